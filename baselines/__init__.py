@@ -1,0 +1,1 @@
+"""Classical baselines: fixed-camera-height monocular VO (VISO2-M style), stereo PnP."""

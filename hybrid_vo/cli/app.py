@@ -1,0 +1,14 @@
+"""The Typer applications the command modules register on (kept free of heavy imports)."""
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="hybrid-vo",
+    help="Learned monocular visual odometry (L-VO + PnP/RANSAC fused in GTSAM) with dense mapping.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+train_app = typer.Typer(help="Train a network (depth, flow, lvo).", no_args_is_help=True)
+app.add_typer(train_app, name="train")

@@ -1,0 +1,1 @@
+"""Evaluation: KITTI odometry metric, trajectory metrics, depth metrics, plots."""

@@ -1,0 +1,1 @@
+"""Learned front end: optical flow and monocular depth."""

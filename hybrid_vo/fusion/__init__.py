@@ -1,0 +1,1 @@
+"""Pose-graph fusion of odometry streams on GTSAM."""

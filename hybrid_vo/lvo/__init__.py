@@ -1,0 +1,1 @@
+"""L-VO: 3D flow association, dual-stream network, bivariate Gaussian loss."""

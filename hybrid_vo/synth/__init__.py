@@ -1,0 +1,1 @@
+"""Procedural KITTI-like driving worlds rendered with Open3D ray casting."""

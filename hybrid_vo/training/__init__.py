@@ -1,0 +1,1 @@
+"""Training loop, checkpoints and distributed helpers shared by all networks."""

@@ -1,0 +1,1 @@
+"""Shipped trained weights, each with a model card."""
