@@ -1,0 +1,132 @@
+"""Checkpoints that record what they hold: architecture, config, epoch, weights, optimiser.
+
+A checkpoint is a dict saved with ``torch.save``::
+
+    {"format": "hybrid-vo-checkpoint", "version": 1, "arch": {...}, "config": {...},
+     "epoch": int, "model": state_dict, "optimizer": state_dict | None, "extra": {...}}
+
+``arch`` is a small JSON-able dict that fully determines the network's tensor shapes
+(e.g. ``{"name": "depthnet", "base": 16, "in_ch": 3}``). :func:`load_checkpoint` refuses a
+file whose ``arch`` differs from the expected one, or whose weights do not fit the model,
+with an :class:`~hybrid_vo.errors.InputError` naming the file. Writes are atomic.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from hybrid_vo.errors import InputError
+
+FORMAT = "hybrid-vo-checkpoint"
+VERSION = 1
+
+
+def unwrap(model):
+    """The bare module inside DistributedDataParallel / DataParallel wrappers."""
+    return getattr(model, "module", model)
+
+
+def save_checkpoint(path: str | Path, model, optimizer=None, epoch: int = 0, config: Any = None,
+                    arch: dict | None = None, extra: dict | None = None, half: bool = False) -> Path:
+    """Write a checkpoint atomically (temporary file + rename); returns the path.
+
+    config: a dataclass or dict (stored as a dict). half=True stores floating weights as
+    float16 (for shipped weights; loading casts them back to the model's dtype).
+    """
+    import dataclasses
+
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = unwrap(model).state_dict()
+    if half:
+        state = {k: (v.half() if v.is_floating_point() else v) for k, v in state.items()}
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)
+    payload = {
+        "format": FORMAT, "version": VERSION, "arch": dict(arch or {}), "config": config,
+        "epoch": int(epoch), "model": state,
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "extra": dict(extra or {}),
+    }
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict:
+    """Read and validate the container (not the architecture) of a checkpoint file."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("checkpoint file not found", path)
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as exc:
+        raise InputError(f"unreadable checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})",
+                         path) from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
+        raise InputError("not a hybrid-vo checkpoint (missing format/model fields)", path)
+    return ckpt
+
+
+def check_arch(path: str | Path, found: dict, expected: dict) -> None:
+    """Raise InputError naming ``path`` and the differing keys when ``found != expected``."""
+    if dict(found) == dict(expected):
+        return
+    keys = sorted(set(found) | set(expected))
+    diffs = [f"{k}: file has {found.get(k, '<missing>')!r}, expected {expected.get(k, '<missing>')!r}"
+             for k in keys if found.get(k) != expected.get(k)]
+    raise InputError("checkpoint is for another architecture (" + "; ".join(diffs) + ")", path)
+
+
+def load_checkpoint(path: str | Path, expected_arch: dict | None = None, model=None, optimizer=None,
+                    map_location: str = "cpu") -> dict:
+    """Load a checkpoint; check its architecture; optionally fill ``model``/``optimizer``.
+
+    expected_arch: when given, the file's ``arch`` must equal it (else InputError).
+    model: when given, its state is loaded strictly; a missing/unexpected key or a tensor of
+    another size is an InputError naming the file (not a torch traceback).
+    Returns the checkpoint dict (``epoch``, ``config``, ``arch``, ``extra``, ...).
+    """
+    ckpt = read_checkpoint(path, map_location)
+    if expected_arch is not None:
+        check_arch(path, ckpt.get("arch", {}), expected_arch)
+    if model is not None:
+        target = unwrap(model)
+        own = target.state_dict()
+        state = ckpt["model"]
+        missing = sorted(set(own) - set(state))
+        unexpected = sorted(set(state) - set(own))
+        bad = [f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}" for k in own
+               if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
+        if missing or unexpected or bad:
+            parts = []
+            if missing:
+                parts.append(f"missing {len(missing)} tensors (e.g. {missing[0]})")
+            if unexpected:
+                parts.append(f"{len(unexpected)} unexpected tensors (e.g. {unexpected[0]})")
+            if bad:
+                parts.append(f"{len(bad)} tensors of another size (e.g. {bad[0]})")
+            raise InputError("checkpoint does not fit the model: " + "; ".join(parts), path)
+        state = {k: v.to(own[k].dtype) if v.is_floating_point() else v for k, v in state.items()}
+        target.load_state_dict(state, strict=True)
+    if optimizer is not None and ckpt.get("optimizer") is not None:
+        try:
+            optimizer.load_state_dict(ckpt["optimizer"])
+        except (ValueError, KeyError) as exc:
+            raise InputError(f"optimizer state does not fit ({exc})", path) from None
+    return ckpt
+
+
+def latest_checkpoint(out_dir: str | Path, name: str = "last.pt") -> Path | None:
+    """The resumable checkpoint in ``out_dir`` (``last.pt``), or None."""
+    p = Path(out_dir) / name
+    return p if p.is_file() else None

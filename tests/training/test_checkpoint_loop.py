@@ -1,0 +1,90 @@
+import json
+
+import pytest
+import torch
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.training import fit, load_checkpoint, save_checkpoint, seed_everything
+
+
+def _net(hidden=8):
+    return torch.nn.Sequential(torch.nn.Linear(3, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, 1))
+
+
+def _data(n=32):
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(n, 3, generator=g)
+    y = x @ torch.tensor([[1.0], [-2.0], [0.5]])
+    return torch.utils.data.TensorDataset(x, y)
+
+
+def _step(model, batch):
+    x, y = batch
+    loss = torch.nn.functional.mse_loss(model(x), y)
+    return loss, {"mse": loss.detach()}
+
+
+def test_checkpoint_roundtrip_and_arch_mismatch(tmp_path):
+    m = _net()
+    opt = torch.optim.Adam(m.parameters())
+    p = save_checkpoint(tmp_path / "a.pt", m, opt, epoch=3, config={"lr": 1e-3}, arch={"name": "mlp", "hidden": 8})
+    m2 = _net()
+    ck = load_checkpoint(p, {"name": "mlp", "hidden": 8}, model=m2)
+    assert ck["epoch"] == 3 and ck["config"] == {"lr": 1e-3}
+    for a, b in zip(m.parameters(), m2.parameters()):
+        assert torch.equal(a, b)
+    with pytest.raises(InputError, match="a.pt.*hidden"):
+        load_checkpoint(p, {"name": "mlp", "hidden": 16})
+    # same arch dict, but the weights do not fit the model given
+    with pytest.raises(InputError, match="another size"):
+        load_checkpoint(p, None, model=_net(16))
+    # not a checkpoint at all / missing
+    (tmp_path / "junk.pt").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="junk.pt"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(InputError, match="not found"):
+        load_checkpoint(tmp_path / "none.pt")
+
+
+def test_half_checkpoint_loads_into_float_model(tmp_path):
+    m = _net()
+    save_checkpoint(tmp_path / "h.pt", m, None, arch={"n": 1}, half=True)
+    m2 = _net()
+    load_checkpoint(tmp_path / "h.pt", {"n": 1}, model=m2)
+    assert m2[0].weight.dtype == torch.float32
+    assert torch.allclose(m2[0].weight, m[0].weight, atol=1e-3)
+
+
+def _train(out, epochs, resume=False):
+    seed_everything(0)
+    m = _net()
+    opt = torch.optim.SGD(m.parameters(), lr=0.05)
+    loader = torch.utils.data.DataLoader(_data(), batch_size=8, shuffle=True,
+                                         generator=torch.Generator().manual_seed(1))
+    val = lambda model: {"loss": float(_step(model, _data(16)[:])[0])}
+    r = fit(m, opt, loader, _step, epochs=epochs, out_dir=out, arch={"name": "mlp"}, val_fn=val,
+            resume=resume, log_every=1, progress=False)
+    return m, r
+
+
+def test_fit_logs_decreases_loss_and_resumes(tmp_path):
+    m, r = _train(tmp_path / "run", 4)
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert len(hist) == 4 and hist[-1]["val_loss"] < hist[0]["val_loss"]
+    rows = (tmp_path / "run" / "losses.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("epoch,step,loss,mse") and len(rows) == 1 + 16
+    assert (tmp_path / "run" / "best.pt").is_file()
+    # resume: continue the 4-epoch run to 6 epochs
+    m2, r2 = _train(tmp_path / "run", 6, resume=True)
+    assert r2.epochs_done == 6 and r2.steps_done == 24
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert [h["epoch"] for h in hist] == list(range(6))
+    with pytest.raises(InputError, match="resume"):
+        _train(tmp_path / "empty", 2, resume=True)
+
+
+def test_fit_is_deterministic(tmp_path):
+    a, _ = _train(tmp_path / "a", 2)
+    b, _ = _train(tmp_path / "b", 2)
+    for p, q in zip(a.parameters(), b.parameters()):
+        assert torch.equal(p, q)
