@@ -1,0 +1,124 @@
+"""Choosing 3D-2D correspondences from dense flow and depth (pure numpy/OpenCV maths, no I/O).
+
+From the flow k->k+1 and the metric depth of frame k, pick a spatially spread set of the most
+consistent flow vectors: the image is cut into a grid of cells and, in each cell, the pixels
+with the smallest consistency error are kept (forward-backward error when the backward flow is
+given, else the deviation from the local median flow). Pixels on moving objects, with invalid,
+too near or too far depth (sky) or whose target leaves the image are never chosen.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """N chosen pixels of frame k and where the flow moves them in frame k+1.
+
+    uv_k: (N, 2) float64 pixels (u, v) in frame k; uv_k1: (N, 2) in frame k+1;
+    depth: (N,) metric z-depth of frame k at uv_k (m); score: (N,) consistency error (px,
+    smaller is better); cells: number of grid cells that contributed at least one pixel.
+    """
+
+    uv_k: np.ndarray
+    uv_k1: np.ndarray
+    depth: np.ndarray
+    score: np.ndarray
+    cells: int
+
+    def __len__(self) -> int:
+        return len(self.depth)
+
+
+def forward_backward_error(flow_fw: np.ndarray, flow_bw: np.ndarray) -> np.ndarray:
+    """(H, W) forward-backward error |F_fw(p) + F_bw(p + F_fw(p))| in pixels
+    (inf where the forward target leaves the image)."""
+    H, W = flow_fw.shape[:2]
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    map_x = u + flow_fw[..., 0].astype(np.float32)
+    map_y = v + flow_fw[..., 1].astype(np.float32)
+    bw = cv2.remap(flow_bw.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan, np.nan))
+    err = np.linalg.norm(flow_fw + bw, axis=-1)
+    inside = (map_x >= 0) & (map_x <= W - 1) & (map_y >= 0) & (map_y <= H - 1)
+    return np.where(inside & np.isfinite(err), err, np.inf).astype(np.float32)
+
+
+def local_flow_inconsistency(flow: np.ndarray, ksize: int = 5) -> np.ndarray:
+    """(H, W) distance in pixels between each flow vector and its ksize x ksize median."""
+    f = np.ascontiguousarray(flow.astype(np.float32))
+    med = np.stack([cv2.medianBlur(np.ascontiguousarray(f[..., c]), ksize) for c in range(2)],
+                   axis=-1)
+    return np.linalg.norm(f - med, axis=-1)
+
+
+def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.ndarray | None = None,
+                           moving_mask: np.ndarray | None = None, grid: tuple[int, int] = (16, 6),
+                           per_cell: int = 6, fb_thresh: float = 1.0, min_depth: float = 1.0,
+                           max_depth: float = 60.0, border_px: float = 1.0) -> Correspondences:
+    """Grid-spread, consistency-ranked correspondences for PnP.
+
+    flow: (H, W, 2) flow k->k+1 in px; depth: (H, W) metric depth of frame k (0/NaN invalid);
+    flow_bw: optional (H, W, 2) flow k+1->k for the forward-backward check (pixels with error
+    above ``fb_thresh`` px are dropped); moving_mask: optional (H, W) bool, True = moving;
+    grid: (cells along u, cells along v); per_cell: pixels kept per cell.
+    """
+    flow = np.asarray(flow, dtype=np.float32)
+    depth = np.asarray(depth, dtype=np.float32)
+    H, W = depth.shape
+    if flow.shape != (H, W, 2):
+        raise ValueError(f"flow {flow.shape} does not match depth {depth.shape}")
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    u1 = u + flow[..., 0]
+    v1 = v + flow[..., 1]
+    valid = np.isfinite(depth) & (depth > min_depth) & (depth < max_depth)
+    valid &= np.isfinite(u1) & np.isfinite(v1)
+    valid &= (u1 >= border_px) & (u1 <= W - 1 - border_px) & (v1 >= border_px) & (v1 <= H - 1 - border_px)
+    if moving_mask is not None:
+        valid &= ~np.asarray(moving_mask, dtype=bool)
+    if flow_bw is not None:
+        score = forward_backward_error(flow, np.asarray(flow_bw, dtype=np.float32))
+        fb_ok = _fb_mask(flow, flow_bw, fb_thresh, score)
+        valid &= fb_ok
+    else:
+        score = local_flow_inconsistency(flow)
+    valid &= np.isfinite(score)
+
+    idx = np.flatnonzero(valid.ravel())
+    if idx.size == 0:
+        e = np.zeros((0, 2))
+        return Correspondences(e, e.copy(), np.zeros(0), np.zeros(0), 0)
+    gx, gy = grid
+    cell = (np.minimum((u.ravel()[idx] * gx / W).astype(int), gx - 1)
+            + gx * np.minimum((v.ravel()[idx] * gy / H).astype(int), gy - 1))
+    s = score.ravel()[idx]
+    order = np.lexsort((s, cell))  # by cell, then by score ascending
+    cell_sorted = cell[order]
+    first = np.r_[0, np.flatnonzero(np.diff(cell_sorted)) + 1]
+    rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
+    keep = idx[order[rank < per_cell]]
+    uv_k = np.stack([u.ravel()[keep], v.ravel()[keep]], axis=-1).astype(np.float64)
+    uv_k1 = np.stack([u1.ravel()[keep], v1.ravel()[keep]], axis=-1).astype(np.float64)
+    return Correspondences(uv_k, uv_k1, depth.ravel()[keep].astype(np.float64),
+                           score.ravel()[keep].astype(np.float64), int(len(first)))
+
+
+def _fb_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, thresh: float, err: np.ndarray) -> np.ndarray:
+    """The front end's forward-backward mask when it is available, else err < thresh."""
+    try:
+        from hybrid_vo.frontend.flow import forward_backward_mask
+    except ImportError:
+        return err < thresh
+    return np.asarray(forward_backward_mask(flow_fw, flow_bw, thresh), dtype=bool) & (err < thresh)
+
+
+def median_flow_magnitude(flow: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Median |flow| in px over ``mask`` (all pixels when None); the stationarity test."""
+    mag = np.linalg.norm(np.asarray(flow, dtype=np.float32), axis=-1)
+    if mask is not None:
+        mag = mag[np.asarray(mask, dtype=bool)]
+    mag = mag[np.isfinite(mag)]
+    return float(np.median(mag)) if mag.size else float("nan")

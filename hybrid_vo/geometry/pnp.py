@@ -1,0 +1,257 @@
+"""The PnP/RANSAC odometry stream: relative pose k->k+1 from flow and metric depth of frame k.
+
+Pure maths (numpy + OpenCV), no I/O. The 3D points of frame k (learned metric depth,
+back-projected) and their flow targets in frame k+1 give a PnP problem; OpenCV's
+``solvePnPRansac`` solves it, ``solvePnPRefineLM`` refines it on the inliers. Metric scale
+comes from the depth.
+
+Conventions (../shared/DESIGN.md):
+- OpenCV returns T_{k+1<-k} (points of camera k into camera k+1); the result here is
+  ``T_rel = inv(T_{k+1<-k}) = inv(T_k) @ T_{k+1}`` (camera k+1 in camera k).
+- The covariance is 6x6 in GTSAM Pose3 order (rotation, translation) "in the frame of the first
+  pose of the pair": the error (d_theta, d_t) with R_true = Exp(d_theta) @ R and
+  t_true = t + d_t, both in camera-k axes. :func:`hybrid_vo.fusion.pose_graph.cov_first_to_local`
+  turns it into GTSAM's BetweenFactor tangent.
+
+The covariance is sigma^2 (J^T J)^-1 of the reprojection residuals at the solution (sigma^2 the
+inlier residual variance, floored), plus the term a common depth-scale error adds: the learned
+depth's scale error s moves the translation by (s - 1) t, so ``depth_scale_sigma^2 t t^T`` is
+added to the translation block.
+
+Failure is explicit: ``ok`` is False with a ``status`` saying why ("too_few_points",
+"too_few_inliers", "degenerate", "implausible", "failed"), the pose is the identity and the
+covariance is inflated (``FAILED_SIGMA``); callers drop such factors. A near-stationary car
+(median flow below ``stationary_px``) gives the identity with ok=True, status "stationary" and a
+covariance bounded by the motion that could hide under that flow.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from hybrid_vo.geometry.camera import Intrinsics, backproject
+from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
+                                                select_correspondences)
+from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
+
+FAILED_SIGMA = (1.0, 10.0)  # (rad, m) standard deviations of a failed estimate
+
+
+@dataclass
+class PnPConfig:
+    """Settings of the PnP/RANSAC stream (pixels at the working image size)."""
+
+    grid: tuple[int, int] = (16, 6)        # cells along u, v for spreading correspondences
+    per_cell: int = 6                      # pixels kept per cell
+    fb_thresh_px: float = 1.0              # forward-backward error limit
+    min_depth: float = 1.0                 # m; nearer points are not trusted
+    max_depth: float = 50.0                # m; farther points (and sky) are not used
+    ransac_px: float = 1.0                 # RANSAC inlier threshold
+    ransac_iters: int = 200
+    ransac_confidence: float = 0.999
+    refine: str = "lm"                     # "lm" | "sqpnp" | "none"
+    min_points: int = 20
+    min_inliers: int = 15
+    min_inlier_ratio: float = 0.25
+    min_inlier_cells: int = 6              # inliers must cover at least this many grid cells
+    stationary_px: float = 0.3             # median static flow below this: the car stands
+    min_pixel_sigma: float = 0.3           # floor of the residual standard deviation (px)
+    depth_scale_sigma: float = 0.03        # relative std of the depth's common scale error
+    max_translation: float = 5.0           # m per frame; more is implausible for a car
+    max_rotation: float = 0.35             # rad per frame
+    max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
+
+
+@dataclass
+class PnPResult:
+    """One relative-pose estimate of the PnP stream.
+
+    T_rel: (4,4) camera k+1 in camera k; cov: (6,6) (rotation, translation), frame of camera
+    k; ok: usable as a factor; status: "ok", "stationary" or the reason of failure;
+    n_points / n_inliers: correspondences used / RANSAC inliers; rms_px: inlier reprojection
+    RMS; median_flow_px: median static flow magnitude.
+    """
+
+    T_rel: np.ndarray
+    cov: np.ndarray
+    ok: bool
+    status: str
+    n_points: int = 0
+    n_inliers: int = 0
+    rms_px: float = float("nan")
+    median_flow_px: float = float("nan")
+    extras: dict = field(default_factory=dict)
+
+
+def failed(status: str, **kw) -> PnPResult:
+    """An explicit failure: identity pose with an inflated covariance, ok=False."""
+    sr, st = FAILED_SIGMA
+    cov = np.diag([sr**2] * 3 + [st**2] * 3)
+    return PnPResult(np.eye(4), cov, False, status, **kw)
+
+
+def reprojection_jacobian(P1: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(2N, 6) Jacobian of the pixel projections of points P1 (N,3) (in camera k+1) with
+    respect to a right perturbation T_rel -> T_rel @ Exp(xi), xi = (omega, v).
+
+    Then P1 -> Exp(-xi) P1 ~ P1 + [P1]x omega - v.
+    """
+    x, y, z = P1[:, 0], P1[:, 1], P1[:, 2]
+    fx, fy, s = intr.fx, intr.fy, intr.skew
+    zi = 1.0 / z
+    # d(u, v) / d(X, Y, Z) with u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy
+    Jp = np.zeros((len(P1), 2, 3))
+    Jp[:, 0, 0] = fx * zi
+    Jp[:, 0, 1] = s * zi
+    Jp[:, 0, 2] = -(fx * x + s * y) * zi**2
+    Jp[:, 1, 1] = fy * zi
+    Jp[:, 1, 2] = -fy * y * zi**2
+    dP = np.zeros((len(P1), 3, 6))
+    dP[:, 0, 1], dP[:, 0, 2] = -z, y        # [P1]x
+    dP[:, 1, 0], dP[:, 1, 2] = z, -x
+    dP[:, 2, 0], dP[:, 2, 1] = -y, x
+    dP[:, :, 3:] = -np.eye(3)
+    return np.einsum("nij,njk->nik", Jp, dP).reshape(-1, 6)
+
+
+def local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
+    """Covariance of a right perturbation of T_rel (GTSAM's tangent) -> frame of camera k
+    (d_theta = R omega, d_t = R v)."""
+    B = np.zeros((6, 6))
+    B[:3, :3] = T_rel[:3, :3]
+    B[3:, 3:] = T_rel[:3, :3]
+    return B @ cov_local @ B.T
+
+
+def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
+              cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
+    """Pose of camera k+1 from 3D points of camera k (N,3) and their pixels in k+1 (N,2).
+
+    ``cells`` (N,) optional grid-cell ids of the points, for the inlier-coverage test.
+    """
+    cfg = cfg or PnPConfig()
+    n = len(points_k)
+    if n < max(cfg.min_points, 6):
+        return failed("too_few_points", n_points=n)
+    obj = np.ascontiguousarray(points_k, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(uv_k1, dtype=np.float64).reshape(-1, 1, 2)
+    K = intr.K
+    try:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            obj, img, K, None, iterationsCount=cfg.ransac_iters,
+            reprojectionError=cfg.ransac_px, confidence=cfg.ransac_confidence,
+            flags=cv2.SOLVEPNP_EPNP)
+    except cv2.error:
+        return failed("failed", n_points=n)
+    if not ok or inl is None or len(inl) < 4:
+        return failed("too_few_inliers", n_points=n, n_inliers=0 if inl is None else len(inl))
+    inl = inl.ravel()
+    if cfg.refine != "none":
+        if cfg.refine == "sqpnp":
+            _, rvec, tvec = cv2.solvePnP(obj[inl], img[inl], K, None, flags=cv2.SOLVEPNP_SQPNP)
+        else:
+            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
+        # re-score all points at the refined pose (refinement may add or drop inliers)
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+        res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
+        inl = np.flatnonzero(res_all < cfg.ransac_px)
+    n_in = len(inl)
+    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_ratio * n:
+        return failed("too_few_inliers", n_points=n, n_inliers=n_in)
+    if cells is not None and len(np.unique(np.asarray(cells)[inl])) < cfg.min_inlier_cells:
+        return failed("degenerate", n_points=n, n_inliers=n_in,
+                      extras={"reason": "inliers cover too few grid cells"})
+
+    R_k1k = cv2.Rodrigues(rvec)[0]
+    T_k1k = make_pose(R_k1k, tvec.ravel())
+    T_rel = invert(T_k1k)
+    P1 = obj.reshape(-1, 3)[inl] @ R_k1k.T + tvec.reshape(1, 3)
+    if np.any(P1[:, 2] <= 1e-6):
+        return failed("degenerate", n_points=n, n_inliers=n_in,
+                      extras={"reason": "inlier behind camera k+1"})
+    proj, _ = cv2.projectPoints(obj[inl], rvec, tvec, K, None)
+    r = (proj.reshape(-1, 2) - img[inl].reshape(-1, 2)).ravel()
+    dof = max(2 * n_in - 6, 1)
+    sigma2 = max(float(r @ r) / dof, cfg.min_pixel_sigma**2)
+    J = reprojection_jacobian(P1, intr)
+    JtJ = J.T @ J
+    try:
+        cov_local = sigma2 * np.linalg.inv(JtJ)
+    except np.linalg.LinAlgError:
+        return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
+    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
+    t = T_rel[:3, 3]
+    cov[3:, 3:] += cfg.depth_scale_sigma**2 * np.outer(t, t)
+    rms = float(np.sqrt(np.mean(r**2) * 2.0))
+    if not np.all(np.isfinite(cov)) or np.sqrt(np.max(np.diag(cov)[3:])) > cfg.max_translation_sigma:
+        return failed("degenerate", n_points=n, n_inliers=n_in, rms_px=rms,
+                      extras={"reason": "translation unobservable"})
+    if np.linalg.norm(t) > cfg.max_translation or rotation_angle(T_rel[:3, :3]) > cfg.max_rotation:
+        return failed("implausible", n_points=n, n_inliers=n_in, rms_px=rms)
+    return PnPResult(T_rel, cov, True, "ok", n_points=n, n_inliers=n_in, rms_px=rms)
+
+
+def stationary_result(median_flow_px: float, median_depth: float, intr: Intrinsics,
+                      cfg: PnPConfig) -> PnPResult:
+    """Identity motion with the covariance of the largest motion hidden under the
+    stationarity threshold: rotation ~ thresh / f rad, translation ~ thresh * depth / f m."""
+    f = 0.5 * (intr.fx + intr.fy)
+    sr = cfg.stationary_px / f
+    st = cfg.stationary_px * max(median_depth, 1.0) / f
+    cov = np.diag([sr**2] * 3 + [st**2] * 3)
+    return PnPResult(np.eye(4), cov, True, "stationary", median_flow_px=median_flow_px)
+
+
+def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsics, *,
+                           flow_bw: np.ndarray | None = None,
+                           moving_mask: np.ndarray | None = None,
+                           cfg: PnPConfig | None = None) -> PnPResult:
+    """The PnP stream for one frame pair.
+
+    flow: (H, W, 2) flow k->k+1 (px); depth_k: (H, W) metric depth of frame k (m, 0 invalid);
+    flow_bw: (H, W, 2) flow k+1->k for the forward-backward check (recommended);
+    moving_mask: (H, W) bool of moving-object pixels in frame k. Returns a :class:`PnPResult`.
+    """
+    cfg = cfg or PnPConfig()
+    depth_k = np.asarray(depth_k, dtype=np.float32)
+    if depth_k.shape != (intr.height, intr.width):
+        raise ValueError(f"depth {depth_k.shape} does not match intrinsics "
+                         f"{intr.width}x{intr.height}")
+    static = np.isfinite(depth_k) & (depth_k > cfg.min_depth) & (depth_k < cfg.max_depth)
+    if moving_mask is not None:
+        static &= ~np.asarray(moving_mask, dtype=bool)
+    med_flow = median_flow_magnitude(flow, static if static.any() else None)
+    if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
+        med_depth = float(np.median(depth_k[static])) if static.any() else 10.0
+        return stationary_result(med_flow, med_depth, intr, cfg)
+    corr = select_correspondences(flow, depth_k, flow_bw=flow_bw, moving_mask=moving_mask,
+                                  grid=cfg.grid, per_cell=cfg.per_cell,
+                                  fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
+                                  max_depth=cfg.max_depth)
+    res = solve_from_correspondences(corr, intr, cfg)
+    res.median_flow_px = med_flow
+    return res
+
+
+def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
+                               cfg: PnPConfig | None = None) -> PnPResult:
+    """Back-project the chosen pixels of frame k and solve the PnP problem."""
+    cfg = cfg or PnPConfig()
+    if len(corr) == 0:
+        return failed("too_few_points")
+    pts = backproject(corr.depth, intr, corr.uv_k)
+    gx, gy = cfg.grid
+    cells = (np.minimum((corr.uv_k[:, 0] * gx / intr.width).astype(int), gx - 1)
+             + gx * np.minimum((corr.uv_k[:, 1] * gy / intr.height).astype(int), gy - 1))
+    return solve_pnp(pts, corr.uv_k1, intr, cfg, cells=cells)
+
+
+def perturb_pose(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """T perturbed in the frame-of-camera-k convention: R' = Exp(d_theta) R, t' = t + d_t,
+    xi = (d_theta, d_t) (6,). Used to sample and to test covariances."""
+    out = np.array(T, dtype=float)
+    out[:3, :3] = so3_exp(xi[:3]) @ out[:3, :3]
+    out[:3, 3] = out[:3, 3] + xi[3:]
+    return out

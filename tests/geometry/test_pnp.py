@@ -1,0 +1,205 @@
+"""PnP/RANSAC stream on analytic scenes: exact recovery, outliers, covariance calibration,
+stationary and degenerate cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_vo.geometry.camera import Intrinsics, backproject, project
+from hybrid_vo.geometry.correspondences import forward_backward_error, select_correspondences
+from hybrid_vo.geometry.pnp import (PnPConfig, estimate_relative_pose, reprojection_jacobian,
+                                    solve_pnp)
+from hybrid_vo.geometry.se3 import invert, pose_from_xyz_euler, so3_exp, so3_log
+
+INTR = Intrinsics(fx=180.0, fy=180.0, cx=159.5, cy=47.5, width=320, height=96)
+
+
+def street_depth(intr: Intrinsics = INTR, cam_h: float = 1.65, half_width: float = 7.0,
+                 far: float = 80.0) -> np.ndarray:
+    """Depth of a straight street: ground at y = cam_h, walls at x = +-half_width, sky beyond
+    ``far`` (0 = invalid)."""
+    rays = backproject(np.ones((intr.height, intr.width)), intr)
+    x, y = rays[..., 0], rays[..., 1]
+    with np.errstate(divide="ignore"):
+        zg = np.where(y > 1e-6, cam_h / y, np.inf)
+        zw = np.where(np.abs(x) > 1e-6, half_width / np.abs(x), np.inf)
+    z = np.minimum(zg, zw)
+    z[z > far] = 0.0
+    # wall tops at 10 m height: above them is sky
+    wall_y = y * z
+    z[(z == zw) & (wall_y < -10.0)] = 0.0
+    return z.astype(np.float32)
+
+
+def exact_flow(depth: np.ndarray, T_rel: np.ndarray, intr: Intrinsics = INTR) -> np.ndarray:
+    """Flow k->k+1 of a static scene with depth of frame k under motion T_rel (k+1 in k)."""
+    P = backproject(depth, intr)
+    P1 = P @ invert(T_rel)[:3, :3].T + invert(T_rel)[:3, 3]
+    uv1, _ = project(P1, intr)
+    uv = np.stack(np.meshgrid(np.arange(intr.width), np.arange(intr.height)), -1)
+    return (uv1 - uv).astype(np.float32)
+
+
+def backward_flow_for(flow_fw: np.ndarray) -> np.ndarray:
+    """A backward flow consistent with flow_fw at the forward targets (nearest splat)."""
+    H, W = flow_fw.shape[:2]
+    bw = np.full_like(flow_fw, 0.0)
+    uv = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).astype(np.float32)
+    t = np.rint(uv + flow_fw).astype(int)
+    ok = (t[..., 0] >= 0) & (t[..., 0] < W) & (t[..., 1] >= 0) & (t[..., 1] < H)
+    bw[t[ok][:, 1], t[ok][:, 0]] = -flow_fw[ok]
+    return bw
+
+
+MOTION = pose_from_xyz_euler(np.array([0.05, -0.01, 1.1]), np.array([0.02, 0.004, -0.003]))
+
+
+def _pose_err(T_est, T_gt):
+    return (np.linalg.norm(so3_log(T_est[:3, :3] @ T_gt[:3, :3].T)),
+            np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))
+
+
+def test_exact_flow_and_depth_recover_motion():
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    res = estimate_relative_pose(flow, depth, INTR)
+    assert res.ok and res.status == "ok", res
+    dr, dt = _pose_err(res.T_rel, MOTION)
+    assert dr < 1e-4 and dt < 1e-3
+    assert res.n_inliers >= 0.9 * res.n_points
+    assert res.cov.shape == (6, 6)
+    assert np.all(np.linalg.eigvalsh(res.cov) > 0)
+
+
+def test_direction_convention_is_camera_k1_in_k():
+    """Forward motion must come out as +z (not -z, the inverse of OpenCV's output)."""
+    depth = street_depth()
+    T = pose_from_xyz_euler(np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    res = estimate_relative_pose(exact_flow(depth, T), depth, INTR)
+    assert res.ok and res.T_rel[2, 3] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_outlier_flow_is_rejected_by_ransac():
+    rng = np.random.default_rng(0)
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    bad = rng.random(depth.shape) < 0.3
+    flow[bad] += rng.uniform(-8, 8, size=(bad.sum(), 2)).astype(np.float32)
+    # no backward flow: ranking by local median consistency, then RANSAC
+    res = estimate_relative_pose(flow, depth, INTR)
+    assert res.ok
+    dr, dt = _pose_err(res.T_rel, MOTION)
+    assert dr < 2e-3 and dt < 0.02
+    assert res.n_inliers < res.n_points  # some outliers were seen and rejected
+
+
+def test_forward_backward_check_drops_inconsistent_pixels():
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    bw = backward_flow_for(flow)
+    err = forward_backward_error(flow, bw)
+    good = np.isfinite(err) & (err < 1.0)
+    assert good[depth > 0].mean() > 0.3  # the splatted backward flow has holes
+    flow_bad = flow.copy()
+    flow_bad[:, :160] += 5.0  # left half inconsistent with the backward flow
+    corr = select_correspondences(flow_bad, depth, flow_bw=bw, fb_thresh=1.0)
+    assert len(corr) > 50 and np.all(corr.uv_k[:, 0] >= 155)
+
+
+def test_moving_mask_and_invalid_depth_are_never_selected():
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    moving = np.zeros(depth.shape, bool)
+    moving[40:80, 100:200] = True
+    corr = select_correspondences(flow, depth, moving_mask=moving, max_depth=50.0)
+    u, v = corr.uv_k[:, 0].astype(int), corr.uv_k[:, 1].astype(int)
+    assert not moving[v, u].any()
+    assert np.all(depth[v, u] > 0) and np.all(corr.depth < 50.0)
+    # grid spreading: many cells, bounded count per cell
+    assert corr.cells >= 40 and len(corr) <= corr.cells * 6
+
+
+def test_covariance_is_calibrated_under_pixel_noise():
+    """Monte Carlo NEES of the (frame-of-camera-k) covariance is near 6 with Gaussian flow noise
+    and exact depth (depth-scale term off)."""
+    rng = np.random.default_rng(1)
+    depth = street_depth()
+    flow0 = exact_flow(depth, MOTION)
+    cfg = PnPConfig(depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0)
+    nees = []
+    for _ in range(40):
+        flow = flow0 + rng.normal(0, 0.4, flow0.shape).astype(np.float32)
+        res = estimate_relative_pose(flow, depth, INTR, cfg=cfg)
+        assert res.ok
+        e = np.r_[so3_log(MOTION[:3, :3] @ res.T_rel[:3, :3].T), MOTION[:3, 3] - res.T_rel[:3, 3]]
+        nees.append(e @ np.linalg.solve(res.cov, e))
+    assert 3.0 < np.mean(nees) < 10.0, np.mean(nees)
+
+
+def test_depth_scale_error_is_covered_by_depth_term():
+    """Depth 5% too large scales the translation by 1.05; the depth-scale term makes that error
+    plausible (NEES small), without it the covariance is over-confident."""
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    e_of = lambda r: np.r_[so3_log(MOTION[:3, :3] @ r.T_rel[:3, :3].T), MOTION[:3, 3] - r.T_rel[:3, 3]]
+    with_term = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=PnPConfig(depth_scale_sigma=0.05))
+    without = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=PnPConfig(depth_scale_sigma=0.0))
+    assert with_term.T_rel[2, 3] == pytest.approx(1.05 * MOTION[2, 3], rel=1e-3)
+    n_with = e_of(with_term) @ np.linalg.solve(with_term.cov, e_of(with_term))
+    n_without = e_of(without) @ np.linalg.solve(without.cov, e_of(without))
+    assert n_with < 12.6 < n_without  # 12.6: chi2(6) 95%
+
+
+def test_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(2)
+    P_k = rng.uniform([-5, -2, 5], [5, 2, 30], size=(10, 3))
+    T = MOTION
+
+    def pix(T_rel):
+        Ti = invert(T_rel)
+        return project(P_k @ Ti[:3, :3].T + Ti[:3, 3], INTR)[0].ravel()
+
+    Ti = invert(T)
+    J = reprojection_jacobian(P_k @ Ti[:3, :3].T + Ti[:3, 3], INTR)
+    eps = 1e-6
+    for i in range(6):
+        xi = np.zeros(6)
+        xi[i] = eps
+        E = np.eye(4)
+        E[:3, :3] = so3_exp(xi[:3])
+        E[:3, 3] = xi[3:]  # first order: Exp(xi) ~ (Exp(omega), v)
+        num = (pix(T @ E) - pix(T)) / eps
+        np.testing.assert_allclose(J[:, i], num, rtol=1e-3, atol=1e-3)
+
+
+def test_stationary_car_gives_identity_flagged():
+    depth = street_depth()
+    flow = exact_flow(depth, pose_from_xyz_euler(np.array([0, 0, 0.005]), np.zeros(3)))
+    res = estimate_relative_pose(flow, depth, INTR)
+    assert res.ok and res.status == "stationary"
+    np.testing.assert_allclose(res.T_rel, np.eye(4))
+    assert np.sqrt(res.cov[5, 5]) < 0.1  # tight, but not zero
+
+
+def test_failures_are_explicit_and_inflated():
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    # no valid depth at all
+    res = estimate_relative_pose(flow, np.zeros_like(depth), INTR)
+    assert not res.ok and res.status in ("too_few_points", "stationary") or res.status == "too_few_points"
+    assert not res.ok
+    assert np.sqrt(res.cov[5, 5]) >= 1.0
+    # random flow: no consistent motion
+    rng = np.random.default_rng(3)
+    res = estimate_relative_pose(rng.uniform(-10, 10, flow.shape).astype(np.float32), depth, INTR)
+    assert not res.ok and res.status in ("too_few_inliers", "degenerate", "implausible")
+    # all points in one small patch: degenerate coverage
+    d = np.zeros_like(depth)
+    d[50:54, 10:14] = depth[50:54, 10:14]
+    res = estimate_relative_pose(flow, d, INTR)
+    assert not res.ok
+
+
+def test_solve_pnp_too_few_points():
+    res = solve_pnp(np.ones((5, 3)), np.ones((5, 2)), INTR)
+    assert not res.ok and res.status == "too_few_points"
