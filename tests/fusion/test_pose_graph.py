@@ -1,0 +1,166 @@
+"""PoseGraph: fusion beats each stream, robust kernels, iSAM2 = batch, analytic marginals,
+covariance conventions, NEES."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_vo.fusion import PoseGraph, cov_first_to_local, mean_nees, nees, relative_pose_error
+from hybrid_vo.geometry.pnp import perturb_pose
+from hybrid_vo.geometry.se3 import accumulate, adjoint, invert, pose_from_xyz_euler, relative_poses
+
+
+def gt_motion(n: int, rng) -> np.ndarray:
+    """(n, 4, 4) car-like relative motions: ~1 m forward, small turns."""
+    t = np.c_[rng.normal(0, 0.02, n), rng.normal(0, 0.01, n), 1.0 + rng.normal(0, 0.1, n)]
+    e = np.c_[rng.normal(0, 0.002, n), rng.normal(0, 0.03, n), rng.normal(0, 0.002, n)]
+    return pose_from_xyz_euler(t, e)
+
+
+def noisy(rel: np.ndarray, cov: np.ndarray, rng) -> np.ndarray:
+    L = np.linalg.cholesky(cov)
+    return np.stack([perturb_pose(T, L @ rng.normal(size=6)) for T in rel])
+
+
+COV_A = np.diag([0.002**2, 0.002**2, 0.002**2, 0.10**2, 0.10**2, 0.10**2])  # good rotation
+COV_B = np.diag([0.02**2, 0.02**2, 0.02**2, 0.02**2, 0.02**2, 0.02**2])     # good translation
+
+
+def _rel_err(rel_est, rel_gt):
+    e = relative_pose_error(rel_est, rel_gt)
+    return np.sqrt(np.mean(np.sum(e[:, :3] ** 2, 1))), np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, 1)))
+
+
+def test_fusion_of_two_streams_beats_each():
+    rng = np.random.default_rng(0)
+    rel_gt = gt_motion(150, rng)
+    a, b = noisy(rel_gt, COV_A, rng), noisy(rel_gt, COV_B, rng)
+    g = PoseGraph()
+    for k in range(len(rel_gt)):
+        g.add_relative(k, k + 1, a[k], COV_A, source="a")
+        g.add_relative(k, k + 1, b[k], COV_B, source="b")
+    poses = g.optimize()
+    assert poses.shape == (151, 4, 4)
+    rf, tf = _rel_err(relative_poses(poses), rel_gt)
+    ra, ta = _rel_err(a, rel_gt)
+    rb, tb = _rel_err(b, rel_gt)
+    assert rf < 1.1 * ra and rf < 0.5 * rb
+    assert tf < 0.5 * ta and tf < 1.1 * tb
+    # and the whole trajectory is better than either dead-reckoned stream
+    gt = accumulate(rel_gt)
+    end = lambda P: np.linalg.norm(P[-1, :3, 3] - gt[-1, :3, 3])
+    ate = lambda P: np.sqrt(np.mean(np.sum((P[:, :3, 3] - gt[:, :3, 3]) ** 2, 1)))
+    assert ate(poses) < ate(accumulate(a)) and ate(poses) < ate(accumulate(b))
+    assert end(poses) < max(end(accumulate(a)), end(accumulate(b)))
+
+
+@pytest.mark.parametrize("kernel", ["huber", "cauchy"])
+def test_robust_kernel_rejects_an_outlier_factor(kernel):
+    rng = np.random.default_rng(1)
+    rel_gt = gt_motion(30, rng)
+    cov = np.diag([0.003**2] * 3 + [0.03**2] * 3)
+    a, b = noisy(rel_gt, cov, rng), noisy(rel_gt, cov, rng)
+    b[10] = b[10] @ pose_from_xyz_euler(np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.2, 0.0]))
+
+    def fused(robust):
+        g = PoseGraph()
+        for k in range(len(rel_gt)):
+            g.add_relative(k, k + 1, a[k], cov, source="a", robust=robust)
+            g.add_relative(k, k + 1, b[k], cov, source="b", robust=robust)
+        return relative_poses(g.optimize())[10], g
+
+    plain, _ = fused(None)
+    rob, g = fused(kernel)
+    err_plain = np.linalg.norm(relative_pose_error(plain, rel_gt[10])[0, 3:])
+    err_rob = np.linalg.norm(relative_pose_error(rob, rel_gt[10])[0, 3:])
+    assert err_plain > 0.5  # the outlier pulls a plain least-squares fit by ~1 m
+    assert err_rob < 0.15 and err_rob < 0.2 * err_plain
+    # the outlier factor stands out in the residuals
+    chi2_b = g.factor_errors("b")
+    assert int(np.argmax(chi2_b)) == 10
+
+
+def test_isam2_matches_batch():
+    rng = np.random.default_rng(2)
+    rel_gt = gt_motion(40, rng)
+    a, b = noisy(rel_gt, COV_A, rng), noisy(rel_gt, COV_B, rng)
+    online = PoseGraph()
+    for k in range(len(rel_gt)):
+        online.add_relative(k, k + 1, a[k], COV_A, source="a")
+        online.add_relative(k, k + 1, b[k], COV_B, source="b")
+        est = online.update()
+        assert est.shape == (k + 2, 4, 4)
+    est = online.update(extra_iterations=3)
+    batch = PoseGraph()
+    for k in range(len(rel_gt)):
+        batch.add_relative(k, k + 1, a[k], COV_A, source="a")
+        batch.add_relative(k, k + 1, b[k], COV_B, source="b")
+    ref = batch.optimize()
+    np.testing.assert_allclose(est, ref, atol=1e-4)
+    np.testing.assert_allclose(online.marginal_covariances(), batch.marginal_covariances(),
+                               rtol=1e-3, atol=1e-10)
+
+
+def test_marginals_analytic_chain_and_fusion():
+    """Chain: Sigma_1 = Ad(T^-1) Sigma_0 Ad(T^-1)^T + Sigma_rel (local tangents).
+    Two parallel measurements: information adds."""
+    T = pose_from_xyz_euler(np.array([0.3, 0.1, 1.5]), np.array([0.1, -0.2, 0.05]))
+    S0 = np.diag([0.01, 0.02, 0.03, 0.1, 0.2, 0.3]) ** 2
+    Sr = np.diag([0.02, 0.01, 0.03, 0.05, 0.04, 0.2]) ** 2
+    g = PoseGraph(prior_cov=S0)
+    g.add_relative(0, 1, T, Sr, cov_frame="local")
+    g.optimize()
+    M = g.marginal_covariances()
+    A = adjoint(invert(T))
+    np.testing.assert_allclose(M[1], A @ S0 @ A.T + Sr, rtol=1e-6, atol=1e-12)
+
+    Sa, Sb = np.diag([1, 2, 3, 4, 5, 6]) * 1e-4, np.diag([6, 5, 4, 3, 2, 1]) * 1e-4
+    g = PoseGraph(prior_sigmas=(1e-9, 1e-9))
+    g.add_relative(0, 1, T, Sa, cov_frame="local")
+    g.add_relative(0, 1, T, Sb, cov_frame="local")
+    g.optimize()
+    expect = np.linalg.inv(np.linalg.inv(Sa) + np.linalg.inv(Sb))
+    np.testing.assert_allclose(g.marginal_covariances()[1], expect, rtol=1e-5, atol=1e-12)
+
+
+def test_first_frame_convention_matches_sampling():
+    """A covariance given in the frame of the first pose, converted for GTSAM, must equal the
+    empirical covariance of GTSAM's local error of samples drawn in that convention."""
+    import gtsam
+
+    rng = np.random.default_rng(3)
+    T = pose_from_xyz_euler(np.array([0.5, 0.0, 1.0]), np.array([0.4, 0.1, 0.0]))
+    C = np.diag([0.01, 0.02, 0.005, 0.05, 0.02, 0.1]) ** 2
+    xs = np.stack([gtsam.Pose3.Logmap(gtsam.Pose3(T).between(gtsam.Pose3(perturb_pose(T, x))))
+                   for x in rng.multivariate_normal(np.zeros(6), C, 4000)])
+    emp = np.cov(xs.T)
+
+    def normalised_gap(expected):
+        d = 1.0 / np.sqrt(np.diag(expected))
+        return np.abs((emp - expected) * np.outer(d, d)).max()
+
+    assert normalised_gap(cov_first_to_local(T, C)) < 0.1
+    assert normalised_gap(C) > 0.3  # the unconverted covariance is measurably wrong
+
+
+def test_nees_is_near_dof_when_calibrated_and_flags_overconfidence():
+    rng = np.random.default_rng(4)
+    rel_gt = gt_motion(800, rng)
+    est = noisy(rel_gt, COV_B, rng)
+    covs = np.repeat(COV_B[None], len(est), 0)
+    assert mean_nees(est, covs, rel_gt) == pytest.approx(6.0, rel=0.1)
+    assert mean_nees(est, covs / 4, rel_gt) == pytest.approx(24.0, rel=0.1)
+    assert nees(est, covs, rel_gt, dims=slice(3, 6)).mean() == pytest.approx(3.0, rel=0.1)
+
+
+def test_bad_input_is_refused():
+    g = PoseGraph()
+    with pytest.raises(ValueError, match="positive definite"):
+        g.add_relative(0, 1, np.eye(4), np.zeros((6, 6)))
+    with pytest.raises(ValueError, match="rotation"):
+        g.add_relative(0, 1, np.diag([2.0, 1, 1, 1]), np.eye(6))
+    with pytest.raises(ValueError, match="neither pose"):
+        g.add_relative(5, 6, np.eye(4), np.eye(6))
+    g.add_relative(0, 1, np.eye(4), np.eye(6))
+    g.add_relative(1, 2, np.eye(4), np.eye(6))
+    assert g.optimize().shape == (3, 4, 4)
