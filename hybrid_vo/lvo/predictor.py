@@ -1,0 +1,199 @@
+"""L-VO inference: flow + inverse depths -> relative pose and its 6x6 covariance.
+
+    pred = load_lvo_predictor()               # shipped 3D model
+    T_rel, cov = pred.predict(flow, inv_depth_k, inv_depth_k1)
+
+``T_rel`` is camera k+1 in camera k (4x4, metres); ``cov`` is 6x6 in GTSAM Pose3 order
+(rotation, translation), see :func:`hybrid_vo.lvo.bivariate.pose_covariance`. Inputs of any
+resolution are associated at that resolution and resized to the network's 320x96 (flow
+vectors scaled with the image).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.lvo.association import associate_3d_flow
+from hybrid_vo.lvo.bivariate import Calibration, pose_covariance, xz_mean
+from hybrid_vo.lvo.network import LVOArch, LVONet, normalise_inputs
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+SHIPPED = {"3d": WEIGHTS_DIR / "lvo_3d.pt", "2d": WEIGHTS_DIR / "lvo_2d.pt"}
+CHECKPOINT_KIND = "hybrid_vo.lvo"
+
+
+def _resize_masked(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+    """Resize (B, C, H, W) with area-like averaging; 0/NaN treated as invalid and ignored."""
+    if tuple(x.shape[-2:]) == tuple(size_hw):
+        return x
+    m = (torch.isfinite(x) & (x > 0)).to(x.dtype)
+    xv = torch.nan_to_num(x, nan=0.0) * m
+    kw = dict(size=size_hw, mode="bilinear", align_corners=False, antialias=True)
+    num, den = F.interpolate(xv, **kw), F.interpolate(m, **kw)
+    return torch.where(den > 0.5, num / den.clamp_min(1e-6), torch.zeros_like(num))
+
+
+def prepare_inputs(flow: torch.Tensor, inv_depth_k: torch.Tensor, inv_depth_k1: torch.Tensor,
+                   arch: LVOArch) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """(B, 2, H, W) flow px, (B, 1, H, W) inverse depths -> normalised network inputs at
+    ``arch.input_size`` (flow stream, depth stream or None) and the (B,) filled fraction."""
+    assoc = associate_3d_flow(flow, inv_depth_k, inv_depth_k1)
+    W, H = arch.input_size
+    f3d, dk = assoc.flow3d, inv_depth_k
+    if f3d.shape[-2:] != (H, W):
+        sx, sy = W / f3d.shape[-1], H / f3d.shape[-2]
+        kw = dict(size=(H, W), mode="bilinear", align_corners=False, antialias=True)
+        f3d = F.interpolate(f3d, **kw)
+        f3d = torch.cat([f3d[:, :1] * sx, f3d[:, 1:2] * sy, f3d[:, 2:]], dim=1)
+        dk = _resize_masked(dk, (H, W))
+    flow_in, depth_in = normalise_inputs(f3d, dk, arch)
+    return flow_in, depth_in, assoc.fill_fraction
+
+
+@dataclass
+class LVOPrediction:
+    """Raw outputs of a batch: trans (N, 6) head, euler (N, 3) rad (e_z, e_y, e_x),
+    T_rel (N, 4, 4), cov (N, 6, 6), fill_fraction (N,)."""
+
+    trans: np.ndarray
+    euler: np.ndarray
+    T_rel: np.ndarray
+    cov: np.ndarray
+    fill_fraction: np.ndarray
+
+
+class LVOPredictor:
+    """Wraps a trained :class:`LVONet` with its calibration.
+
+    mean: "closed" (mu) or "sample" (mean of ``n_samples`` Gaussian draws, the paper's
+    10000); the sample mean converges to mu, the closed form is exact and faster.
+    """
+
+    def __init__(self, model: LVONet, calib: Calibration | None = None, mean: str = "closed",
+                 n_samples: int = 10000, device: str = "cpu", seed: int = 0):
+        if mean not in ("closed", "sample"):
+            raise InputError(f"mean must be 'closed' or 'sample', got {mean!r}")
+        self.model = model.to(device).eval()
+        self.arch = model.arch
+        self.calib = calib or Calibration()
+        self.mean = mean
+        self.n_samples = int(n_samples)
+        self.device = device
+        self.rng = np.random.default_rng(seed)
+
+    # -- input checks ------------------------------------------------------------------
+    @staticmethod
+    def _check(flow: np.ndarray, dk: np.ndarray, dk1: np.ndarray) -> None:
+        if flow.ndim != 4 or flow.shape[-1] != 2:
+            raise InputError(f"flow must be (H, W, 2) (or (N, H, W, 2)), got {flow.shape}")
+        if dk.shape != flow.shape[:-1] or dk1.shape != flow.shape[:-1]:
+            raise InputError(f"inverse depths must be {flow.shape[1:-1]} like the flow, got "
+                             f"{dk.shape[1:]} and {dk1.shape[1:]}")
+        if not np.all(np.isfinite(flow)):
+            raise InputError("flow holds NaN or infinite values")
+        if np.any(dk[np.isfinite(dk)] < 0) or np.any(dk1[np.isfinite(dk1)] < 0):
+            raise InputError("inverse depth must be >= 0 (0 or NaN = invalid)")
+
+    @torch.no_grad()
+    def predict_batch(self, flows: np.ndarray, inv_depth_k: np.ndarray, inv_depth_k1: np.ndarray,
+                      batch_size: int = 64) -> LVOPrediction:
+        """flows (N, H, W, 2) px, inverse depths (N, H, W) 1/m -> :class:`LVOPrediction`."""
+        from hybrid_vo.geometry.se3 import euler_zyx_to_matrix
+
+        flows = np.asarray(flows, dtype=np.float32)
+        dk = np.asarray(inv_depth_k, dtype=np.float32)
+        dk1 = np.asarray(inv_depth_k1, dtype=np.float32)
+        self._check(flows, dk, dk1)
+        trans_l, rot_l, fill_l = [], [], []
+        for s in range(0, len(flows), batch_size):
+            fl = torch.from_numpy(flows[s:s + batch_size]).permute(0, 3, 1, 2).to(self.device)
+            a = torch.from_numpy(dk[s:s + batch_size, None]).to(self.device)
+            b = torch.from_numpy(dk1[s:s + batch_size, None]).to(self.device)
+            flow_in, depth_in, fill = prepare_inputs(fl, a, b, self.arch)
+            trans, rot = self.model(flow_in, depth_in)
+            trans_l.append(trans.double().cpu().numpy())
+            rot_l.append(rot.double().cpu().numpy())
+            fill_l.append(fill.cpu().numpy())
+        trans = np.concatenate(trans_l)
+        euler = np.deg2rad(np.concatenate(rot_l))
+        xz = np.stack([xz_mean(t, self.mean, self.n_samples, self.rng) for t in trans])
+        t = np.stack([xz[:, 0], trans[:, 5], xz[:, 1]], axis=1)
+        R = euler_zyx_to_matrix(euler)
+        T = np.tile(np.eye(4), (len(t), 1, 1))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = t
+        cov = np.stack([pose_covariance(trans[i], euler[i], R[i], self.calib) for i in range(len(t))])
+        return LVOPrediction(trans, euler, T, cov, np.concatenate(fill_l))
+
+    def predict(self, flow: np.ndarray, inv_depth_k: np.ndarray, inv_depth_k1: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """flow (H, W, 2) px k -> k+1, inverse depths (H, W) 1/m (0/NaN invalid) ->
+        (T_rel (4, 4), cov (6, 6) in GTSAM Pose3 order)."""
+        flow = np.asarray(flow)
+        if flow.ndim != 3:
+            raise InputError(f"flow must be (H, W, 2), got {flow.shape}")
+        p = self.predict_batch(flow[None], np.asarray(inv_depth_k)[None], np.asarray(inv_depth_k1)[None])
+        return p.T_rel[0], p.cov[0]
+
+
+# -- checkpoints -----------------------------------------------------------------------
+
+def save_lvo_checkpoint(path: str | Path, model: LVONet, calib: Calibration | None = None,
+                        meta: dict | None = None, half: bool = False) -> None:
+    """Write weights + architecture + calibration atomically (fp16 weights with ``half``)."""
+    import os
+
+    path = Path(path)
+    sd = {k: (v.half() if half and v.is_floating_point() else v).clone()
+          for k, v in model.state_dict().items()}
+    blob = {"kind": CHECKPOINT_KIND, "arch": model.arch.to_dict(), "state_dict": sd,
+            "calibration": (calib or Calibration()).to_dict(), "meta": meta or {}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+
+
+def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
+                        ) -> tuple[LVONet, Calibration, dict]:
+    """Read a checkpoint written by :func:`save_lvo_checkpoint`; InputError when the file
+    is not an L-VO checkpoint or its architecture differs from ``expect_arch``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("L-VO checkpoint not found", path)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
+        raise InputError(f"unreadable checkpoint ({type(exc).__name__}: {exc})", path) from None
+    if not isinstance(blob, dict) or blob.get("kind") != CHECKPOINT_KIND or "arch" not in blob:
+        raise InputError("not an L-VO checkpoint (no 'kind: hybrid_vo.lvo' / architecture)", path)
+    try:
+        arch = LVOArch.from_dict(blob["arch"])
+    except (TypeError, KeyError, ValueError) as exc:
+        raise InputError(f"checkpoint architecture is malformed ({exc})", path) from None
+    if expect_arch is not None and arch != expect_arch:
+        raise InputError(f"checkpoint architecture {arch} does not match the expected {expect_arch}", path)
+    model = LVONet(arch)
+    sd = {k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()}
+    try:
+        model.load_state_dict(sd)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0:2]
+        raise InputError(f"weights do not fit the architecture: {' '.join(first)}", path) from None
+    return model, Calibration.from_dict(blob.get("calibration") or Calibration().to_dict()), blob.get("meta", {})
+
+
+def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
+                       expect_arch: LVOArch | None = None, **kwargs) -> LVOPredictor:
+    """Predictor from a checkpoint; ``path=None`` loads the shipped ``lvo_<variant>.pt``."""
+    if path is None:
+        if variant not in SHIPPED:
+            raise InputError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")
+        path = SHIPPED[variant]
+    model, calib, _ = load_lvo_checkpoint(path, expect_arch)
+    return LVOPredictor(model, calib, **kwargs)
