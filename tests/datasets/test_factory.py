@@ -1,0 +1,62 @@
+"""open_sequence: root resolution (--root, $HYBRID_VO_KITTI, data/kitti, synthetic fallback)."""
+from __future__ import annotations
+
+import sys
+import types
+
+import pytest
+
+from kitti_layout import make_kitti
+from hybrid_vo.datasets import factory
+from hybrid_vo.datasets.factory import open_sequence
+from hybrid_vo.errors import InputError
+
+
+@pytest.fixture()
+def no_defaults(monkeypatch, tmp_path):
+    """No $HYBRID_VO_KITTI and no data/kitti anywhere."""
+    monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(factory, "_REPO", tmp_path / "no-repo")
+    return tmp_path
+
+
+def test_explicit_root(no_defaults):
+    root = make_kitti(no_defaults / "k", extras=False)
+    s = open_sequence("4", root=root, camera=2, frames=(3, 7), size=(40, 24))
+    assert s.source == "kitti" and s.name == "04" and list(s.frame_ids) == [3, 4, 5, 6]
+    assert s.size == (40, 24)
+    with pytest.raises(InputError, match="--root folder not found"):
+        open_sequence("04", root=no_defaults / "missing")
+    with pytest.raises(InputError, match="unknown sequence '05'"):
+        open_sequence("05", root=root)
+
+
+def test_env_then_data_kitti(no_defaults, monkeypatch):
+    root = make_kitti(no_defaults / "env", extras=False)
+    monkeypatch.setenv("HYBRID_VO_KITTI", str(root))
+    assert open_sequence("04").root == root
+    monkeypatch.setenv("HYBRID_VO_KITTI", str(no_defaults / "nowhere"))
+    with pytest.raises(InputError, match="HYBRID_VO_KITTI"):
+        open_sequence("04")
+    monkeypatch.delenv("HYBRID_VO_KITTI")
+    local = make_kitti(no_defaults / "data" / "kitti", extras=False)
+    s = open_sequence("04", size=None)
+    assert s.root.resolve() == local.resolve() and s.source == "kitti"
+
+
+def test_synthetic_fallback(no_defaults, monkeypatch, capsys):
+    calls = []
+
+    def fake_ensure(seq, size=(320, 96), n_frames=None, seed=0, cache_dir=None):
+        calls.append((seq, size, n_frames))
+        return make_kitti(no_defaults / "cache" / seq, seq=seq, extras=True)
+
+    mod = types.ModuleType("hybrid_vo.synth.export")
+    mod.ensure_synthetic_sequence = fake_ensure
+    monkeypatch.setitem(sys.modules, "hybrid_vo.synth.export", mod)
+    s = open_sequence("07", frames=(2, 8), size=(40, 24))
+    assert s.source == "synthetic" and s.name == "07" and len(s) == 6
+    assert calls == [("07", (40, 24), 8)]
+    assert "synthetic" in capsys.readouterr().err
+    assert s.depth(0).shape == (24, 40) and s.flow(0).shape == (24, 40, 2)
