@@ -24,7 +24,7 @@ from hybrid_vo.lvo.network import LVOArch, LVONet, normalise_inputs
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 SHIPPED = {"3d": WEIGHTS_DIR / "lvo_3d.pt", "2d": WEIGHTS_DIR / "lvo_2d.pt"}
-CHECKPOINT_KIND = "hybrid_vo.lvo"
+ARCH_NAME = "lvo"
 
 
 def _resize_masked(x: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
@@ -141,51 +141,46 @@ class LVOPredictor:
         return p.T_rel[0], p.cov[0]
 
 
-# -- checkpoints -----------------------------------------------------------------------
+# -- checkpoints (hybrid_vo.training.checkpoint format) ----------------------------------
+
+def lvo_arch_dict(arch: LVOArch) -> dict:
+    """The ``arch`` record of an L-VO checkpoint (compared on load)."""
+    return {"name": ARCH_NAME, **arch.to_dict()}
+
 
 def save_lvo_checkpoint(path: str | Path, model: LVONet, calib: Calibration | None = None,
-                        meta: dict | None = None, half: bool = False) -> None:
+                        meta: dict | None = None, config=None, half: bool = False,
+                        optimizer=None, epoch: int = 0) -> Path:
     """Write weights + architecture + calibration atomically (fp16 weights with ``half``)."""
-    import os
+    from hybrid_vo.training.checkpoint import save_checkpoint, unwrap
 
-    path = Path(path)
-    sd = {k: (v.half() if half and v.is_floating_point() else v).clone()
-          for k, v in model.state_dict().items()}
-    blob = {"kind": CHECKPOINT_KIND, "arch": model.arch.to_dict(), "state_dict": sd,
-            "calibration": (calib or Calibration()).to_dict(), "meta": meta or {}}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    extra = {"calibration": (calib or Calibration()).to_dict(), "meta": meta or {}}
+    return save_checkpoint(path, model, optimizer, epoch, config, lvo_arch_dict(unwrap(model).arch),
+                           extra, half=half)
 
 
 def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
                         ) -> tuple[LVONet, Calibration, dict]:
-    """Read a checkpoint written by :func:`save_lvo_checkpoint`; InputError when the file
-    is not an L-VO checkpoint or its architecture differs from ``expect_arch``."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("L-VO checkpoint not found", path)
+    """Read an L-VO checkpoint -> (model, calibration, checkpoint dict). InputError when the
+    file is no L-VO checkpoint, its architecture differs from ``expect_arch``, or the weights
+    do not fit."""
+    from hybrid_vo.training.checkpoint import check_arch, load_checkpoint, read_checkpoint
+
+    ck = read_checkpoint(path)
+    found = dict(ck.get("arch") or {})
+    if found.get("name") != ARCH_NAME:
+        raise InputError(f"not an L-VO checkpoint (architecture {found.get('name', '<none>')!r}, "
+                         f"expected {ARCH_NAME!r})", path)
+    if expect_arch is not None:
+        check_arch(path, found, lvo_arch_dict(expect_arch))
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(f"unreadable checkpoint ({type(exc).__name__}: {exc})", path) from None
-    if not isinstance(blob, dict) or blob.get("kind") != CHECKPOINT_KIND or "arch" not in blob:
-        raise InputError("not an L-VO checkpoint (no 'kind: hybrid_vo.lvo' / architecture)", path)
-    try:
-        arch = LVOArch.from_dict(blob["arch"])
+        arch = LVOArch.from_dict({k: v for k, v in found.items() if k != "name"})
     except (TypeError, KeyError, ValueError) as exc:
-        raise InputError(f"checkpoint architecture is malformed ({exc})", path) from None
-    if expect_arch is not None and arch != expect_arch:
-        raise InputError(f"checkpoint architecture {arch} does not match the expected {expect_arch}", path)
+        raise InputError(f"malformed L-VO architecture record ({exc})", path) from None
     model = LVONet(arch)
-    sd = {k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()}
-    try:
-        model.load_state_dict(sd)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[0:2]
-        raise InputError(f"weights do not fit the architecture: {' '.join(first)}", path) from None
-    return model, Calibration.from_dict(blob.get("calibration") or Calibration().to_dict()), blob.get("meta", {})
+    load_checkpoint(path, expected_arch=found, model=model)
+    cal = (ck.get("extra") or {}).get("calibration")
+    return model, (Calibration.from_dict(cal) if cal else Calibration()), ck
 
 
 def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
