@@ -1,0 +1,387 @@
+"""Monocular visual odometry with a fixed camera height, in the style of VISO2-M.
+
+Per frame pair (reference k, current i):
+
+1. Shi-Tomasi corners in k, spread by bucketing, tracked to i with pyramidal LK and a
+   forward-backward check (:mod:`baselines.common`).
+2. Five-point essential matrix in RANSAC and pose recovery (``cv2.findEssentialMat``,
+   ``cv2.recoverPose``) -> rotation and a unit translation (:func:`essential_step`).
+3. The inliers are triangulated in camera k with that unit baseline; the points below the
+   camera in the road region are fitted by a plane in RANSAC whose normal must stay close to
+   the prior ground normal given by the pitch; the metric scale is ``height / h`` where h is
+   the distance of camera k from that plane (:func:`ground_plane_height`). VISO2-M used height
+   1.7 m and pitch -0.03 rad on KITTI, the values the paper gave it.
+
+Near-stationary frames (median feature motion below a threshold) keep the reference frame and
+report the reference pose, as libviso2's demo does when motion is too small; the next frame is
+matched against the same reference. A failed frame (too few tracks, RANSAC or pose recovery
+fails, no ground plane before any scale is known, an implausible step) gets identity motion, as
+VISO2-M outputs on failure, and is flagged in ``info["status"]``. When only the ground fit
+fails, the rotation and direction are kept with the previous frame's scale (flagged
+``no_ground``).
+
+The paper ran VISO2-M at KITTI's full resolution (1242 x 376); the standalone command
+defaults to the sequence's full resolution; ``compare`` may call it at any size. Pixel-valued
+thresholds are given for 1242 pixels of width and scaled with the image.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from baselines.common import (TrackingParams, detect_features, median_flow, to_grey,
+                              track_features)
+from hybrid_vo.errors import InputError
+
+# Frame status values reported in info["status"].
+OK = "ok"
+FIRST = "first"
+STATIONARY = "stationary"
+NO_GROUND = "no_ground"          # rotation and direction from E, scale of the previous frame
+FEW_TRACKS = "few_tracks"        # failures below: identity motion, reference reset
+ESSENTIAL_FAILED = "essential_failed"
+IMPLAUSIBLE = "implausible_step"
+FAILED = (FEW_TRACKS, ESSENTIAL_FAILED, IMPLAUSIBLE)
+
+
+@dataclass(frozen=True)
+class MonoParams:
+    """Settings of :func:`run_mono_fixed_height`. Pixel values are for 1242-pixel-wide images."""
+
+    height: float = 1.7               # camera height above the road (m)
+    pitch: float = -0.03              # camera pitch (rad), VISO2 convention (negative = down)
+    ransac_thresh_px: float = 1.0     # Sampson-distance threshold of the five-point RANSAC
+    ransac_prob: float = 0.999
+    min_tracks: int = 40
+    min_inliers: int = 25
+    min_median_flow_px: float = 1.0   # below: near-stationary, keep the reference frame
+    max_stationary_frames: int = 10   # re-anchor the reference after this many frames
+    min_parallax_deg: float = 0.25    # triangulated points with less parallax are ignored
+    max_step_m: float = 5.0           # a larger metric step (180 km/h at 10 Hz) is implausible
+    ground: "GroundParams" = field(default_factory=lambda: GroundParams())
+    tracking: TrackingParams = TrackingParams()
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """Ground-plane selection and RANSAC fit, in units of the unscaled reconstruction."""
+
+    lateral_ratio: float = 3.0    # road region: |x| < lateral_ratio * (height below camera)
+    depth_ratio: float = 25.0     # and z < depth_ratio * (height below camera)
+    max_tilt_deg: float = 0.0     # plane normal within this angle of the pitch prior (0: fixed)
+    inlier_rel: float = 0.03      # inlier distance / kernel width, fraction of the height
+    min_points: int = 8
+    iterations: int = 200
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EssentialEstimate:
+    """Motion from the five-point step: X_1 = R @ X_0 + t with |t| = 1, and which input
+    matches are inliers (RANSAC and cheirality)."""
+
+    R: np.ndarray        # (3, 3)
+    t: np.ndarray        # (3,) unit
+    inliers: np.ndarray  # (N,) bool
+
+
+def ground_normal_prior(pitch: float) -> np.ndarray:
+    """Unit normal of the road pointing down, in camera coordinates (x right, y down, z
+    forward), for a camera pitched by ``pitch`` (VISO2: n = (0, cos(-pitch), sin(-pitch)))."""
+    return np.array([0.0, np.cos(-pitch), np.sin(-pitch)])
+
+
+def essential_step(pts0: np.ndarray, pts1: np.ndarray, K: np.ndarray, thresh_px: float = 1.0,
+                   prob: float = 0.999, min_inliers: int = 8) -> EssentialEstimate | None:
+    """Five-point RANSAC and pose recovery on matches pts0 -> pts1 ((N, 2) pixels).
+
+    Uses OpenCV's USAC (local optimisation and a final least-squares polish on the inliers;
+    like libviso2, which re-estimates on all inliers), ten times more accurate in rotation
+    than plain RANSAC on the synthetic test world.
+
+    Returns None when RANSAC finds no model or fewer than ``min_inliers`` survive the
+    cheirality check.
+    """
+    p0 = np.ascontiguousarray(pts0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.ascontiguousarray(pts1, dtype=np.float64).reshape(-1, 2)
+    if len(p0) < max(5, min_inliers):
+        return None
+    E, mask = cv2.findEssentialMat(p0, p1, K, method=cv2.USAC_ACCURATE, prob=prob,
+                                   threshold=thresh_px)
+    if E is None or E.shape[0] < 3 or mask is None:
+        return None
+    E = E[:3]
+    if int(mask.sum()) < min_inliers:
+        return None
+    n, R, t, mask2 = cv2.recoverPose(E, p0, p1, K, mask=mask.copy())
+    inliers = mask2.ravel() > 0
+    if n < min_inliers or inliers.sum() < min_inliers:
+        return None
+    t = t.ravel()
+    return EssentialEstimate(R=R, t=t / np.linalg.norm(t), inliers=inliers)
+
+
+def triangulate(pts0: np.ndarray, pts1: np.ndarray, K: np.ndarray, R: np.ndarray,
+                t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate matches with camera 0 = K[I|0], camera 1 = K[R|t].
+
+    Returns (X (N, 3) points in camera 0, parallax (N,) degrees between the two rays).
+    """
+    P0 = K @ np.hstack([np.eye(3), np.zeros((3, 1))])
+    P1 = K @ np.hstack([R, np.asarray(t, float).reshape(3, 1)])
+    Xh = cv2.triangulatePoints(P0, P1, np.asarray(pts0, float).T, np.asarray(pts1, float).T)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = (Xh[:3] / Xh[3]).T
+    c1 = -R.T @ np.asarray(t, float).reshape(3)  # centre of camera 1 in camera 0
+    r0 = X
+    r1 = X - c1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cosang = np.sum(r0 * r1, axis=1) / (np.linalg.norm(r0, axis=1) * np.linalg.norm(r1, axis=1))
+    parallax = np.degrees(np.arccos(np.clip(np.nan_to_num(cosang, nan=1.0), -1.0, 1.0)))
+    return X, parallax
+
+
+def select_road_points(X: np.ndarray, normal: np.ndarray, params: GroundParams = GroundParams()
+                       ) -> np.ndarray:
+    """(N,) bool: points in front of and below the camera, inside the road region
+    (|x| and z bounded relative to the height below the camera, so it is scale free)."""
+    X = np.asarray(X, float)
+    d = X @ normal
+    finite = np.all(np.isfinite(X), axis=1)
+    with np.errstate(invalid="ignore"):
+        return (finite & (X[:, 2] > 0) & (d > 0) & (np.abs(X[:, 0]) < params.lateral_ratio * d)
+                & (X[:, 2] < params.depth_ratio * d))
+
+
+def fit_plane_lsq(X: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through (N>=3, 3) points: unit normal n and offset h with
+    n @ x = h for points on it, n oriented so that h >= 0."""
+    c = X.mean(axis=0)
+    _, _, Vt = np.linalg.svd(X - c, full_matrices=False)
+    n = Vt[-1]
+    h = float(n @ c)
+    if h < 0:
+        n, h = -n, -h
+    return n, h
+
+
+def ground_height_mode(d: np.ndarray, weights: np.ndarray | None = None,
+                       sigma_rel: float = 0.03) -> tuple[float, np.ndarray]:
+    """VISO2-M's height estimate: the mode of the heights below the camera ``d`` (N,) along a
+    fixed normal, by a Gaussian kernel density of width ``sigma_rel`` times the median height,
+    refined by the weighted mean of the heights within two kernel widths of the mode.
+
+    Returns (height, band (N,) bool of the points used).
+    """
+    d = np.asarray(d, float)
+    w = np.ones_like(d) if weights is None else np.asarray(weights, float)
+    sigma = sigma_rel * float(np.median(d))
+    diff = d[:, None] - d[None, :]
+    density = (np.exp(-0.5 * (diff / sigma) ** 2) * w[None, :]).sum(axis=1)
+    mode = float(d[int(np.argmax(density))])
+    band = np.abs(d - mode) < 2.0 * sigma
+    return float(np.sum(w[band] * d[band]) / np.sum(w[band])), band
+
+
+def ground_plane_height(X: np.ndarray, pitch: float = -0.03,
+                        params: GroundParams = GroundParams(),
+                        weights: np.ndarray | None = None) -> dict | None:
+    """Distance of the camera (the origin of X) from the road plane, in X's units.
+
+    X: (N, 3) triangulated points in the camera frame (any scale); weights (N,) optional
+    (e.g. the triangulation parallax). The road candidates (:func:`select_road_points`) are
+    fitted in RANSAC by planes whose downward normal lies within ``max_tilt_deg`` of the
+    pitch prior, inliers within ``inlier_rel`` times the plane's distance, refined by least
+    squares on the inliers. With ``max_tilt_deg == 0`` the normal is the prior itself and the
+    height is VISO2-M's kernel-density mode (:func:`ground_height_mode`). A tilt of the normal
+    by 1 degree moves the height extrapolated from road points 15 m ahead by 15 %, so the
+    default keeps the prior normal, as VISO2-M does.
+
+    Returns None with too few candidates or inliers, else a dict with ``height`` (float),
+    ``normal`` (3,), ``inliers`` (N,) bool and ``candidates`` (int).
+    """
+    X = np.asarray(X, float)
+    prior = ground_normal_prior(pitch)
+    cand = select_road_points(X, prior, params)
+    idx = np.flatnonzero(cand)
+    if len(idx) < params.min_points:
+        return None
+    P = X[idx]
+    wP = None if weights is None else np.asarray(weights, float)[idx]
+    d = P @ prior
+    h0, band = ground_height_mode(d, wP, params.inlier_rel)
+    best_n, best_h, best_mask = prior, h0, band
+    if params.max_tilt_deg > 0 and len(P) >= 3:
+        cos_tilt = np.cos(np.radians(params.max_tilt_deg))
+        rng = np.random.default_rng(params.seed)
+
+        def inliers_of(n, h):
+            return np.abs(P @ n - h) < params.inlier_rel * h
+
+        best_count = int(inliers_of(prior, h0).sum())
+        for _ in range(params.iterations):
+            a, b, c3 = P[rng.choice(len(P), 3, replace=False)]
+            n = np.cross(b - a, c3 - a)
+            nn = np.linalg.norm(n)
+            if nn < 1e-12:
+                continue
+            n = n / nn
+            if n @ prior < 0:
+                n = -n
+            h = float(n @ a)
+            if n @ prior < cos_tilt or h <= 0:
+                continue
+            m = inliers_of(n, h)
+            if m.sum() > best_count:
+                best_n, best_h, best_count, best_mask = n, h, int(m.sum()), m
+        for _ in range(2):  # least-squares refinement on the inliers, within the tilt bound
+            n_ls, h_ls = fit_plane_lsq(P[best_mask])
+            if n_ls @ prior < 0:
+                n_ls, h_ls = -n_ls, -h_ls
+            if n_ls @ prior < cos_tilt or h_ls <= 0:
+                break
+            m = inliers_of(n_ls, h_ls)
+            if m.sum() < params.min_points:
+                break
+            best_n, best_h, best_mask = n_ls, h_ls, m
+    if best_mask.sum() < params.min_points:
+        return None
+    inliers = np.zeros(len(X), bool)
+    inliers[idx[best_mask]] = True
+    return {"height": float(best_h), "normal": best_n, "inliers": inliers,
+            "candidates": int(len(idx))}
+
+
+def relative_from_essential(R: np.ndarray, t_unit: np.ndarray, scale: float) -> np.ndarray:
+    """(X_1 = R X_0 + t) with metric |t| = scale -> T_rel (4, 4), camera 1 in camera 0."""
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = -R.T @ (np.asarray(t_unit, float).reshape(3) * scale)
+    return T
+
+
+def check_sequence_images(seq, i: int, img: np.ndarray) -> None:
+    """InputError unless frame i is (H, W, 3) uint8 at the intrinsics' size."""
+    w, h = seq.intrinsics.size
+    if img is None or img.ndim != 3 or img.shape[2] != 3:
+        raise InputError(f"frame {i} of sequence {seq.name}: expected an (H, W, 3) image, "
+                         f"got {None if img is None else img.shape}")
+    if img.shape[:2] != (h, w):
+        raise InputError(f"frame {i} of sequence {seq.name}: image is {img.shape[1]}x"
+                         f"{img.shape[0]} but the intrinsics are for {w}x{h}")
+
+
+def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progress: bool = True,
+                          params: MonoParams | None = None) -> tuple[np.ndarray, dict]:
+    """Fixed-camera-height monocular VO over a whole sequence.
+
+    seq: a :class:`hybrid_vo.datasets.base.Sequence` (RGB uint8 frames, intrinsics).
+    Returns (poses (N, 4, 4) T_world_cam with poses[0] = I, info) where info holds per-frame
+    lists ``status`` (see the module constants), ``tracks``, ``inliers``, ``ground_points``,
+    ``scale`` (metres per unit baseline, NaN where none) and ``median_flow_px``, plus
+    ``n_failed`` and ``params``.
+    """
+    p = params or MonoParams()
+    p = MonoParams(**{**p.__dict__, "height": float(height), "pitch": float(pitch)})
+    n = len(seq)
+    if n < 2:
+        raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {n}")
+    if not height > 0:
+        raise InputError(f"camera height must be positive, got {height}")
+    intr = seq.intrinsics
+    K = intr.K
+    w = intr.width
+    s = w / 1242.0
+    tp = p.tracking.for_width(w)
+    thresh = max(0.3, p.ransac_thresh_px * min(1.0, 2 * s))
+    min_flow = max(0.3, p.min_median_flow_px * s)
+
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    info = {k: [None] * n for k in ("status", "tracks", "inliers", "ground_points")}
+    info["scale"] = [float("nan")] * n
+    info["median_flow_px"] = [float("nan")] * n
+    info["status"][0] = FIRST
+
+    img0 = seq.image(0)
+    check_sequence_images(seq, 0, img0)
+    ref_i, ref_grey = 0, to_grey(img0)
+    ref_pts = detect_features(ref_grey, tp)
+    last_speed = None  # metres per frame of the last frame with a ground fit
+
+    frames = range(1, n)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc=f"mono-fixed-height {seq.name}", unit="frame")
+    for i in frames:
+        img = seq.image(i)
+        check_sequence_images(seq, i, img)
+        grey = to_grey(img)
+        pts1, ok = track_features(ref_grey, grey, ref_pts, tp)
+        q0, q1 = ref_pts[ok], pts1[ok]
+        info["tracks"][i] = int(ok.sum())
+        flow = median_flow(q0, q1)
+        info["median_flow_px"][i] = flow
+        status, rel = None, None
+        if len(q0) < p.min_tracks:
+            status = FEW_TRACKS
+        elif flow < min_flow and i - ref_i < p.max_stationary_frames:
+            poses[i] = poses[ref_i]
+            info["status"][i] = STATIONARY
+            continue  # keep the reference frame and its features
+        else:
+            est = essential_step(q0, q1, K, thresh, p.ransac_prob, p.min_inliers)
+            if est is None:
+                status = ESSENTIAL_FAILED
+            else:
+                info["inliers"][i] = int(est.inliers.sum())
+                X, par = triangulate(q0[est.inliers], q1[est.inliers], K, est.R, est.t)
+                keep = par >= p.min_parallax_deg
+                ground = ground_plane_height(X[keep], p.pitch, p.ground, weights=par[keep])
+                if ground is not None:
+                    scale = p.height / ground["height"]
+                    info["ground_points"][i] = int(ground["inliers"].sum())
+                    status = OK
+                elif last_speed is not None:
+                    scale = last_speed * (i - ref_i)
+                    status = NO_GROUND
+                else:
+                    status, scale = ESSENTIAL_FAILED, None
+                if scale is not None:
+                    if scale > p.max_step_m * (i - ref_i):
+                        status = IMPLAUSIBLE
+                    else:
+                        rel = relative_from_essential(est.R, est.t, scale)
+                        info["scale"][i] = float(scale)
+                        if status == OK:
+                            last_speed = scale / (i - ref_i)
+        if rel is None:
+            rel = np.eye(4)  # VISO2-M outputs identity motion on failure
+        info["status"][i] = status
+        poses[i] = poses[ref_i] @ rel
+        ref_i, ref_grey = i, grey
+        ref_pts = detect_features(grey, tp)
+    info["n_failed"] = int(sum(st in FAILED for st in info["status"]))
+    info["params"] = {"height": p.height, "pitch": p.pitch, "size": list(intr.size)}
+    return poses, info
+
+
+def main(argv: list[str] | None = None) -> int:
+    from baselines.cli import run_baseline_cli
+
+    return run_baseline_cli(
+        argv, prog="python -m baselines.mono_fixed_height",
+        description="Fixed-camera-height monocular VO (VISO2-M style) on one sequence.",
+        method=lambda seq, args: run_mono_fixed_height(seq, height=args.height, pitch=args.pitch,
+                                                       progress=not args.quiet),
+        extra_args=lambda ap: (ap.add_argument("--height", type=float, default=1.7,
+                                               help="camera height above the road, metres"),
+                               ap.add_argument("--pitch", type=float, default=-0.03,
+                                               help="camera pitch, radians (VISO2 convention)")),
+        needs_stereo=False)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
