@@ -1,0 +1,111 @@
+"""Map files: OctoMap trees (.bt binary max-likelihood, .ot full probabilities) and PLY.
+
+Writes are atomic (temporary name in the same folder, then rename), so an interrupted run
+never leaves a torn map file.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+
+
+def write_octree(tree, path: str | Path) -> Path:
+    """Write a ``pyoctomap.OcTree`` to ``path``: '.ot' keeps the log-odds of every node,
+    '.bt' is OctoMap's compact binary (occupied/free only). The live tree is not changed
+    (OctoMap's writeBinary converts to maximum likelihood in place, so .bt is written from a
+    copy read back from a temporary .ot)."""
+    import pyoctomap
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp(path)
+    if path.suffix == ".ot":
+        ok = tree.write(str(tmp))
+    elif path.suffix == ".bt":
+        scratch = _tmp(path.with_suffix(".ot"))
+        try:
+            if not tree.write(str(scratch)):
+                raise InputError("could not write the octree", scratch)
+            copy = tree.read(str(scratch))
+            ok = copy is not None and copy.writeBinary(str(tmp))
+        finally:
+            scratch.unlink(missing_ok=True)
+    else:
+        raise InputError("octree files end in .bt or .ot", path)
+    if not ok:
+        tmp.unlink(missing_ok=True)
+        raise InputError("could not write the octree", path)
+    os.replace(tmp, path)
+    return path
+
+
+def read_octree(path: str | Path):
+    """Read a .bt or .ot file -> ``pyoctomap.OcTree``."""
+    import pyoctomap
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("octree file not found", path)
+    if path.suffix == ".bt":
+        tree = pyoctomap.OcTree(0.1)
+        if not tree.readBinary(str(path)):
+            raise InputError("unreadable OctoMap .bt file", path)
+        return tree
+    if path.suffix == ".ot":
+        tree = pyoctomap.OcTree(0.1).read(str(path))
+        if tree is None:
+            raise InputError("unreadable OctoMap .ot file", path)
+        return tree
+    raise InputError("octree files end in .bt or .ot", path)
+
+
+def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None) -> Path:
+    """Write a coloured point cloud: points (N, 3) metres, colors (N, 3) uint8 RGB."""
+    import open3d as o3d
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float).reshape(-1, 3)))
+    if colors is not None and len(colors):
+        pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, float).reshape(-1, 3) / 255.0)
+    tmp = _tmp(path)
+    if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
+        raise InputError("could not write PLY", path)
+    os.replace(tmp, path)
+    return path
+
+
+def write_mesh_ply(path: str | Path, mesh) -> Path:
+    """Write an ``open3d.geometry.TriangleMesh`` (vertex colours kept)."""
+    import open3d as o3d
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp(path)
+    if not o3d.io.write_triangle_mesh(str(tmp), mesh):
+        raise InputError("could not write mesh PLY", path)
+    os.replace(tmp, path)
+    return path
+
+
+def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read a PLY point cloud -> points (N, 3), colours (N, 3) uint8 or None."""
+    import open3d as o3d
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("PLY file not found", path)
+    pc = o3d.io.read_point_cloud(str(path))
+    pts = np.asarray(pc.points)
+    if len(pts) == 0 and path.stat().st_size > 300:
+        raise InputError("unreadable PLY file (no points)", path)
+    cols = np.clip(np.round(np.asarray(pc.colors) * 255), 0, 255).astype(np.uint8) if pc.has_colors() else None
+    return pts, cols

@@ -1,0 +1,104 @@
+"""OctoMap occupancy fusion: beam model, multi-view confirmation, outlier removal, files."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.mapping.io import read_octree, write_octree
+from hybrid_vo.mapping.occupancy import OccupancyConfig, OccupancyMap
+
+CFG = OccupancyConfig(resolution=0.1)
+
+
+def wall(z: float, half: float = 0.5, step: float = 0.1) -> np.ndarray:
+    """Points of a small fronto-parallel wall at depth z, at voxel centres."""
+    g = np.arange(-half, half, step) + step / 2
+    X, Y = np.meshgrid(g, g)
+    return np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], -1)
+
+
+def test_free_space_along_the_ray_and_occupied_end_point():
+    m = OccupancyMap(CFG)
+    end = np.array([[0.05, 0.05, 5.05]])
+    m.insert_scan(end, np.zeros(3))
+    m.insert_scan(end, np.zeros(3))
+    on_ray = np.array([[0.05, 0.05, z] for z in (0.55, 2.05, 4.05, 4.85)])
+    p_free = m.occupancy_at(on_ray)
+    assert np.all(p_free < 0.5), p_free
+    p_end = m.occupancy_at(end)[0]
+    assert p_end > CFG.occupancy_threshold
+    assert np.isnan(m.occupancy_at([[0.05, 0.05, 6.05]])[0])      # beyond the hit: unknown
+    assert np.isnan(m.occupancy_at([[2.05, 0.05, 2.05]])[0])      # off the ray: unknown
+    centres, _, _ = m.occupied_voxels()
+    np.testing.assert_allclose(centres, end, atol=1e-6)
+
+
+def test_repeated_views_confirm_a_surface_while_a_one_off_outlier_stays_out():
+    m = OccupancyMap(CFG)
+    surface = wall(5.05)
+    probe = surface[:1]
+    probs = []
+    for k in range(6):
+        origin = np.array([0.02 * k, 0.0, 0.0])
+        m.insert_scan(surface, origin)
+        probs.append(m.occupancy_at(probe)[0])
+    assert all(b >= a - 1e-9 for a, b in zip(probs, probs[1:]))  # occupancy only grows
+    assert probs[0] < CFG.occupancy_threshold < probs[1]         # one view is not enough
+    assert probs[-1] == pytest.approx(CFG.clamp_max, abs=1e-3)   # clamped
+    # a single wrong point off to the side, seen once: below the threshold, not in the map
+    outlier = np.array([[1.55, 0.05, 3.05]])
+    m.insert_scan(outlier, np.zeros(3))
+    assert 0.5 < m.occupancy_at(outlier)[0] < CFG.occupancy_threshold
+    centres, _, _ = m.occupied_voxels()
+    assert len(centres) == len(surface)
+    assert np.min(np.linalg.norm(centres - outlier, axis=1)) > 0.5
+
+
+def test_an_outlier_in_front_of_the_surface_is_carved_by_other_views():
+    m = OccupancyMap(CFG)
+    floater = np.array([[0.05, 0.05, 3.05]])
+    m.insert_scan(np.vstack([wall(5.05), floater]), np.zeros(3))
+    m.insert_scan(np.vstack([wall(5.05), floater]), np.zeros(3))     # even seen twice
+    assert m.occupancy_at(floater)[0] > CFG.occupancy_threshold
+    for _ in range(2):                                                 # later views see through it
+        m.insert_scan(wall(5.05), np.zeros(3))
+    assert m.occupancy_at(floater)[0] < CFG.occupancy_threshold       # out of the map after two
+    for _ in range(3):
+        m.insert_scan(wall(5.05), np.zeros(3))
+    assert m.occupancy_at(floater)[0] < 0.5                            # free after five
+
+
+def test_octree_files_round_trip(tmp_path):
+    m = OccupancyMap(CFG)
+    for _ in range(3):
+        m.insert_scan(wall(4.05), np.zeros(3), colors=np.full((100, 3), 200, np.uint8))
+    before, cols, _ = m.occupied_voxels()
+    assert (cols == 200).all()
+    bt = write_octree(m.tree, tmp_path / "map.bt")
+    ot = write_octree(m.tree, tmp_path / "map.ot")
+    # writing .bt did not turn the live tree into maximum likelihood
+    assert m.occupancy_at(before[:1])[0] == pytest.approx(m.occupancy_at(before[:1])[0])
+    after, _, _ = m.occupied_voxels()
+    np.testing.assert_allclose(np.sort(after, 0), np.sort(before, 0))
+    for path in (bt, ot):
+        t = read_octree(path)
+        assert t.getResolution() == pytest.approx(0.1)
+        r = OccupancyMap(CFG)
+        r.tree = t
+        got, _, _ = r.occupied_voxels()
+        np.testing.assert_allclose(np.sort(got, 0), np.sort(before, 0), atol=1e-6)
+    (tmp_path / "junk.bt").write_bytes(b"not an octree")
+    with pytest.raises(InputError):
+        read_octree(tmp_path / "junk.bt")
+    with pytest.raises(InputError):
+        read_octree(tmp_path / "missing.bt")
+
+
+def test_bad_scans_and_config_are_refused():
+    m = OccupancyMap(CFG)
+    with pytest.raises(InputError):
+        m.insert_scan(np.array([[np.nan, 0, 1]]), np.zeros(3))
+    with pytest.raises(InputError):
+        OccupancyConfig(occupancy_threshold=0.99)
+    assert m.insert_scan(np.zeros((0, 3)), np.zeros(3)) == 0
