@@ -122,3 +122,30 @@ def median_flow_magnitude(flow: np.ndarray, mask: np.ndarray | None = None) -> f
         mag = mag[np.asarray(mask, dtype=bool)]
     mag = mag[np.isfinite(mag)]
     return float(np.median(mag)) if mag.size else float("nan")
+
+
+def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarray,
+                    win: int = 9, levels: int = 2, fb_px: float = 0.5) -> Correspondences:
+    """Refine the flow targets of ``corr`` with pyramidal Lucas-Kanade started at the dense
+    flow, keeping points whose backward track returns within ``fb_px`` pixels.
+
+    Dense flow at low resolution (DIS at 320x96) under-estimates large motions by 10-25 %
+    on KITTI; LK on the chosen pixels removes most of that bias (tools/bench_pipeline.py).
+    grey_k, grey_k1: (H, W) uint8.
+    """
+    if len(corr) == 0:
+        return corr
+    p0 = corr.uv_k.astype(np.float32).reshape(-1, 1, 2)
+    p1 = corr.uv_k1.astype(np.float32).reshape(-1, 1, 2).copy()
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(grey_k, grey_k1, p0, p1, winSize=(win, win), maxLevel=levels,
+                                         criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(grey_k1, grey_k, p1, p0.copy(), winSize=(win, win),
+                                           maxLevel=levels, criteria=crit,
+                                           flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
+    H, W = grey_k.shape[:2]
+    q = p1.reshape(-1, 2).astype(np.float64)
+    ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < fb_px)
+    ok &= (q[:, 0] >= 0) & (q[:, 0] <= W - 1) & (q[:, 1] >= 0) & (q[:, 1] <= H - 1)
+    return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], fb[ok].astype(np.float64), corr.cells)

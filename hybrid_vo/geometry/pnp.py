@@ -33,7 +33,7 @@ import numpy as np
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject
 from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
-                                                select_correspondences)
+                                                refine_with_klt, select_correspondences)
 from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
 
 FAILED_SIGMA = (1.0, 10.0)  # (rad, m) standard deviations of a failed estimate
@@ -52,6 +52,8 @@ class PnPConfig:
     ransac_iters: int = 200
     ransac_confidence: float = 0.999
     refine: str = "lm"                     # "lm" | "sqpnp" | "none"
+    klt_refine: bool = True                # refine chosen flow targets with LK (needs images)
+    klt_fb_px: float = 0.5                 # LK forward-backward limit
     min_points: int = 20
     min_inliers: int = 15
     min_inlier_ratio: float = 0.25
@@ -207,12 +209,16 @@ def stationary_result(median_flow_px: float, median_depth: float, intr: Intrinsi
 def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsics, *,
                            flow_bw: np.ndarray | None = None,
                            moving_mask: np.ndarray | None = None,
-                           cfg: PnPConfig | None = None) -> PnPResult:
+                           cfg: PnPConfig | None = None,
+                           grey_k: np.ndarray | None = None,
+                           grey_k1: np.ndarray | None = None) -> PnPResult:
     """The PnP stream for one frame pair.
 
     flow: (H, W, 2) flow k->k+1 (px); depth_k: (H, W) metric depth of frame k (m, 0 invalid);
     flow_bw: (H, W, 2) flow k+1->k for the forward-backward check (recommended);
-    moving_mask: (H, W) bool of moving-object pixels in frame k. Returns a :class:`PnPResult`.
+    moving_mask: (H, W) bool of moving-object pixels in frame k; grey_k, grey_k1: (H, W)
+    uint8 images, when given (and ``cfg.klt_refine``) the chosen targets are refined with
+    Lucas-Kanade. Returns a :class:`PnPResult`.
     """
     cfg = cfg or PnPConfig()
     depth_k = np.asarray(depth_k, dtype=np.float32)
@@ -230,6 +236,8 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
                                   grid=cfg.grid, per_cell=cfg.per_cell,
                                   fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
                                   max_depth=cfg.max_depth)
+    if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
+        corr = refine_with_klt(corr, grey_k, grey_k1, fb_px=cfg.klt_fb_px)
     res = solve_from_correspondences(corr, intr, cfg)
     res.median_flow_px = med_flow
     return res

@@ -1,0 +1,515 @@
+"""The frame loop: Sequence -> front end (flow, depth) -> L-VO and PnP streams -> fusion.
+
+    cfg = load_config(PipelineConfig, "my.yaml")
+    result = run_pipeline(seq, cfg, out_dir="runs/05")     # resumes from runs/05 when present
+    result.trajectories["fused"]                             # (N, 4, 4) T_world_cam
+
+Per frame pair k -> k+1 the loop computes the forward and backward flow, the metric depth of
+frame k+1 (frame k's is kept from the previous step), the PnP/RANSAC estimate
+(:mod:`hybrid_vo.geometry.pnp`) and the L-VO estimate (:mod:`hybrid_vo.lvo.predictor`). Every
+stream stores T_rel (camera k+1 in camera k) and a 6x6 covariance in the frame of camera k
+(../shared/DESIGN.md) with an ok flag and a status. The streams are fused in a GTSAM pose graph
+(:class:`hybrid_vo.fusion.PoseGraph`); a pair that no stream measured gets a
+constant-velocity factor with an inflated covariance (said in ``notes``), never a silent pose.
+
+Long runs are resumable: the per-frame stream results are written atomically to
+``OUT/streams.npz`` every ``run.checkpoint_every`` pairs; a rerun with the same out dir,
+sequence and front-end settings continues where the last one stopped.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.datasets.base import Sequence
+from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
+from hybrid_vo.geometry.se3 import accumulate, invert
+
+STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
+STREAMS = ("pnp", "lvo")
+
+
+# -- configuration -----------------------------------------------------------------------
+@dataclass
+class FlowConfig:
+    name: str = "dis"              # "dis" | "learned"
+    preset: str = "fast"           # DIS preset
+    backward: bool = True          # also compute k+1 -> k flow for the forward-backward check
+
+
+@dataclass
+class DepthConfig:
+    source: str = "learned"        # "learned" | "sgbm" | "gt" (ground truth, diagnostics)
+    weights: str = ""              # learned depth checkpoint; "" = the shipped one
+    fallback: str = "sgbm"         # when the learned model is missing: "sgbm" | "none"
+
+
+@dataclass
+class LVOConfig:
+    enabled: bool = True
+    weights: str = ""              # "" = shipped lvo_<variant>.pt
+    variant: str = "3d"
+
+
+@dataclass
+class FusionConfig:
+    streams: tuple[str, ...] = ("pnp", "lvo")
+    robust: str = "huber"          # "none" | "huber" | "cauchy"
+    mode: str = "batch"            # "batch" (LM at the end) | "isam2" (online)
+    fallback_sigma_rot: float = 0.05   # rad, constant-velocity factor where no stream measured
+    fallback_sigma_trans: float = 1.0  # m
+
+
+@dataclass
+class RunConfig:
+    checkpoint_every: int = 25
+    progress: bool = True
+
+
+@dataclass
+class PipelineConfig:
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    depth: DepthConfig = field(default_factory=DepthConfig)
+    pnp: PnPConfig = field(default_factory=PnPConfig)
+    lvo: LVOConfig = field(default_factory=LVOConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+def note(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# -- per-frame results ---------------------------------------------------------------------
+@dataclass
+class StreamResults:
+    """Per-pair results of every stream for pairs 0..n_pairs-1 (pair k = frames k, k+1).
+
+    T: {stream: (M, 4, 4)}, cov: {stream: (M, 6, 6)} (frame of camera k), ok: {stream: (M,)
+    bool}, status: {stream: (M,) str}; times: (M, len(STAGES)) seconds; done: pairs filled.
+    """
+
+    n_pairs: int
+    T: dict = field(default_factory=dict)
+    cov: dict = field(default_factory=dict)
+    ok: dict = field(default_factory=dict)
+    status: dict = field(default_factory=dict)
+    times: np.ndarray | None = None
+    done: int = 0
+
+    @classmethod
+    def empty(cls, n_pairs: int) -> "StreamResults":
+        r = cls(n_pairs)
+        for s in STREAMS:
+            r.T[s] = np.tile(np.eye(4), (n_pairs, 1, 1))
+            r.cov[s] = np.tile(np.eye(6), (n_pairs, 1, 1))
+            r.ok[s] = np.zeros(n_pairs, bool)
+            r.status[s] = np.array(["not_run"] * n_pairs, dtype=object)
+        r.times = np.full((n_pairs, len(STAGES)), np.nan)
+        return r
+
+    def save(self, path: Path, meta: dict) -> None:
+        """Atomic write (temporary file + rename)."""
+        arrays = {"done": np.array(self.done), "times": self.times,
+                  "meta": np.array(json.dumps(meta))}
+        for s in STREAMS:
+            arrays[f"{s}_T"] = self.T[s]
+            arrays[f"{s}_cov"] = self.cov[s]
+            arrays[f"{s}_ok"] = self.ok[s]
+            arrays[f"{s}_status"] = np.array([str(x) for x in self.status[s]])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path, meta: dict) -> "StreamResults":
+        try:
+            z = np.load(path, allow_pickle=False)
+            old = json.loads(str(z["meta"]))
+        except Exception as exc:  # noqa: BLE001 - a broken checkpoint is bad input
+            raise InputError(f"unreadable checkpoint ({type(exc).__name__}); delete it to start over",
+                             path) from None
+        if old != meta:
+            diff = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
+            raise InputError(f"checkpoint is of another run (differs in {', '.join(diff)}); "
+                             "delete it or choose another --out", path)
+        r = cls(int(meta["n_pairs"]))
+        for s in STREAMS:
+            r.T[s] = z[f"{s}_T"]
+            r.cov[s] = z[f"{s}_cov"]
+            r.ok[s] = z[f"{s}_ok"]
+            r.status[s] = z[f"{s}_status"].astype(object)
+        r.times = z["times"]
+        r.done = int(z["done"])
+        return r
+
+
+@dataclass
+class PipelineResult:
+    """Outputs of :func:`run_pipeline`.
+
+    trajectories: {"pnp", "lvo", "fused": (N, 4, 4)} T_world_cam (streams that ran);
+    streams: per-pair :class:`StreamResults`; stage_ms: {stage: median ms per pair};
+    fps: {method: frames/s from the stages the method needs}; marginals: (N, 6, 6) of the
+    fused poses (GTSAM local tangent) or None; notes: what fell back and why.
+    """
+
+    trajectories: dict
+    streams: StreamResults
+    stage_ms: dict
+    fps: dict
+    marginals: np.ndarray | None
+    notes: list
+    depth_source: str
+    fused_fallbacks: int = 0
+
+
+# -- input checks ------------------------------------------------------------------------
+def check_sequence(seq: Sequence) -> None:
+    """Refuse input the pipeline cannot use: a clip of one frame, intrinsics that do not match
+    the images."""
+    n = len(seq)
+    if n < 2:
+        raise InputError(f"sequence {seq.name}: the clip has {n} frame(s); odometry needs at least 2")
+    intr = seq.intrinsics
+    W, H = intr.size
+    if not (0.2 * W < intr.cx < 0.8 * W and 0.2 * H < intr.cy < 0.8 * H) or intr.fx <= 0 or intr.fy <= 0:
+        raise InputError(f"sequence {seq.name}: intrinsics (fx {intr.fx:.1f}, cx {intr.cx:.1f}, "
+                         f"cy {intr.cy:.1f}) do not match {W}x{H} images (principal point far "
+                         "from the image centre: calibration of another resolution?)")
+
+
+def check_frame(seq: Sequence, i: int, img: np.ndarray, prev: np.ndarray | None) -> None:
+    """Refuse blank frames, frames of the wrong size, and (outside synthetic worlds that stand
+    still) bit-identical consecutive frames."""
+    W, H = seq.intrinsics.size
+    if img.shape[:2] != (H, W):
+        raise InputError(f"sequence {seq.name} frame {int(seq.frame_ids[i])}: image is "
+                         f"{img.shape[1]}x{img.shape[0]} but the intrinsics are for {W}x{H}")
+    if int(img.max()) < 8 or float(img.std()) < 1.0:
+        raise InputError(f"sequence {seq.name} frame {int(seq.frame_ids[i])}: the image is blank "
+                         "(all black or constant)")
+    if prev is not None and np.array_equal(img, prev):
+        still = False
+        if seq.source == "synthetic" and seq.poses is not None:
+            rel = invert(seq.poses[i - 1]) @ seq.poses[i]
+            still = np.linalg.norm(rel[:3, 3]) < 1e-6
+        if not still:
+            raise InputError(f"sequence {seq.name} frame {int(seq.frame_ids[i])} is a duplicate "
+                             f"of frame {int(seq.frame_ids[i - 1])} (identical pixels)")
+
+
+# -- front-end builders ------------------------------------------------------------------
+class DepthSource:
+    """Metric depth per frame from the configured source; ``kind`` says which one runs."""
+
+    def __init__(self, seq: Sequence, cfg: DepthConfig, notes: list):
+        self.seq = seq
+        self.kind = cfg.source
+        self._pred = None
+        if cfg.source not in ("learned", "sgbm", "gt"):
+            raise InputError(f"depth.source must be 'learned', 'sgbm' or 'gt', got {cfg.source!r}")
+        if cfg.source == "learned":
+            try:
+                from hybrid_vo.frontend.depth import load_depth_predictor
+
+                self._pred = load_depth_predictor(cfg.weights or None)
+            except (ImportError, InputError, FileNotFoundError) as exc:
+                why = f"learned depth model not available ({type(exc).__name__}: {exc})"
+                if cfg.fallback == "sgbm" and seq.stereo is not None:
+                    msg = f"{why}; falling back to stereo SGBM depth"
+                    note(f"hybrid-vo: {msg}")
+                    notes.append(msg)
+                    self.kind = "sgbm"
+                else:
+                    raise InputError(f"{why}, and sequence {seq.name} camera {seq.camera} has no "
+                                     "right images for the SGBM fallback (depth.source: gt works "
+                                     "for synthetic worlds)") from None
+        if self.kind == "sgbm" and seq.stereo is None:
+            raise InputError(f"depth.source sgbm: sequence {seq.name} camera {seq.camera} has no "
+                             "right images")
+        if self.kind == "gt" and seq.depth(0) is None:
+            raise InputError(f"depth.source gt: sequence {seq.name} has no ground-truth depth "
+                             "(only synthetic worlds do)")
+
+    def __call__(self, i: int, img: np.ndarray) -> np.ndarray:
+        if self.kind == "learned":
+            return np.asarray(self._pred.predict(img, self.seq.intrinsics), dtype=np.float32)
+        if self.kind == "gt":
+            return np.asarray(self.seq.depth(i), dtype=np.float32)
+        from hybrid_vo.frontend.stereo import sgbm_depth
+
+        return sgbm_depth(img, self.seq.right_image(i), self.seq.intrinsics, self.seq.stereo.baseline)
+
+
+def load_lvo(cfg: LVOConfig, notes: list):
+    """The L-VO predictor, or None (with a note) when it is disabled or not shipped."""
+    if not cfg.enabled:
+        return None
+    try:
+        from hybrid_vo.lvo.predictor import load_lvo_predictor
+
+        return load_lvo_predictor(cfg.weights or None, variant=cfg.variant)
+    except (ImportError, InputError, FileNotFoundError) as exc:
+        msg = f"L-VO not available ({type(exc).__name__}: {exc}); the lvo stream is skipped"
+        note(f"hybrid-vo: {msg}")
+        notes.append(msg)
+        return None
+
+
+def _inv_depth(d: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(d, dtype=np.float32)
+    ok = np.isfinite(d) & (d > 0)
+    out[ok] = 1.0 / d[ok]
+    return out
+
+
+def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict:
+    front = {"flow": dataclasses.asdict(cfg.flow), "depth": dataclasses.asdict(cfg.depth),
+             "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
+             "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on}
+    h = hashlib.sha1(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return {"sequence": seq.name, "camera": int(seq.camera), "source": seq.source,
+            "size": list(seq.size), "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
+            "n_pairs": len(seq) - 1, "front_end": h}
+
+
+# -- fusion --------------------------------------------------------------------------------
+def fallback_cov(cfg: FusionConfig) -> np.ndarray:
+    return np.diag([cfg.fallback_sigma_rot**2] * 3 + [cfg.fallback_sigma_trans**2] * 3)
+
+
+def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Chain one stream's relative poses; a failed pair repeats the last good motion
+    (constant velocity; identity before the first). Returns (poses, number of fallbacks)."""
+    rel = np.array(T, dtype=float)
+    last = np.eye(4)
+    n_fb = 0
+    for k in range(len(rel)):
+        if ok[k]:
+            last = rel[k]
+        else:
+            rel[k] = last
+            n_fb += 1
+    return accumulate(rel, T0), n_fb
+
+
+def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
+         n_pairs: int | None = None):
+    """Batch pose graph over the first ``n_pairs`` pairs -> (poses, graph, fallbacks)."""
+    from hybrid_vo.fusion.pose_graph import PoseGraph
+
+    n_pairs = res.done if n_pairs is None else n_pairs
+    graph = PoseGraph(first_pose=T0)
+    robust = None if cfg.robust in ("none", "", None) else cfg.robust
+    n_fb = 0
+    last = np.eye(4)
+    for k in range(n_pairs):
+        added = False
+        for s in cfg.streams:
+            if s in res.ok and res.ok[s][k]:
+                graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k], robust=robust, source=s)
+                added = True
+        if added:
+            # the motion to repeat if the next pair has no measurement: the best stream's
+            ok_s = [s for s in cfg.streams if s in res.ok and res.ok[s][k]]
+            best = min(ok_s, key=lambda s: np.trace(res.cov[s][k][3:, 3:]))
+            last = res.T[best][k]
+        else:
+            graph.add_relative(k, k + 1, last, fallback_cov(cfg), source="fallback")
+            n_fb += 1
+    return graph, n_fb
+
+
+# -- the loop --------------------------------------------------------------------------------
+def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str | Path | None = None,
+                 streams: tuple[str, ...] = ("pnp", "lvo")) -> PipelineResult:
+    """Run the front end and the streams over ``seq``, fuse, and return all trajectories.
+
+    streams: which streams to compute ("pnp", "lvo"); out_dir: where the resumable
+    checkpoint ``streams.npz`` lives (None = no checkpoint).
+    """
+    cfg = cfg or PipelineConfig()
+    notes: list[str] = []
+    check_sequence(seq)
+    from hybrid_vo.frontend.flow import make_flow_estimator
+
+    flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}
+    flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
+    depth_src = DepthSource(seq, cfg.depth, notes)
+    lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
+    run_pnp = "pnp" in streams
+    meta = _meta(seq, cfg, depth_src.kind, lvo is not None)
+    n_pairs = len(seq) - 1
+    ckpt = None if out_dir is None else Path(out_dir) / "streams.npz"
+    if ckpt is not None and ckpt.is_file():
+        res = StreamResults.load(ckpt, meta)
+        if res.done < n_pairs:
+            note(f"hybrid-vo: resuming {seq.name} from pair {res.done} of {n_pairs} ({ckpt})")
+    else:
+        res = StreamResults.empty(n_pairs)
+    T0 = seq.poses[0] if seq.poses is not None else None
+
+    isam_graph = None
+    if cfg.fusion.mode == "isam2":
+        from hybrid_vo.fusion.pose_graph import PoseGraph
+
+        if res.done > 0:
+            isam_graph, _ = fuse(res, cfg.fusion, T0, res.done)
+            isam_graph.update()
+        else:
+            isam_graph = PoseGraph(first_pose=T0)
+    elif cfg.fusion.mode != "batch":
+        raise InputError(f"fusion.mode must be 'batch' or 'isam2', got {cfg.fusion.mode!r}")
+
+    start = res.done
+    pairs = range(start, n_pairs)
+    if cfg.run.progress and n_pairs - start > 1:
+        from tqdm import tqdm
+
+        pairs = tqdm(pairs, desc=f"pipeline {seq.name}", unit="frame", total=n_pairs,
+                     initial=start, file=sys.stderr)
+    img_k = depth_k = None
+    last_fb = np.eye(4)
+    for k in pairs:
+        t0 = time.perf_counter()
+        if img_k is None:
+            img_k = seq.image(k)
+            check_frame(seq, k, img_k, seq.image(k - 1) if k > 0 else None)
+        img_k1 = seq.image(k + 1)
+        check_frame(seq, k + 1, img_k1, img_k)
+        t1 = time.perf_counter()
+        flow = flow_est(img_k, img_k1)
+        flow_bw = flow_est(img_k1, img_k) if cfg.flow.backward else None
+        t2 = time.perf_counter()
+        if depth_k is None:
+            depth_k = depth_src(k, img_k)
+        depth_k1 = depth_src(k + 1, img_k1) if lvo is not None or k + 1 < n_pairs else None
+        t3 = time.perf_counter()
+        if run_pnp:
+            from hybrid_vo.frontend.flow import to_grey
+
+            moving = seq.moving_mask(k)
+            p = estimate_relative_pose(flow, depth_k, seq.intrinsics, flow_bw=flow_bw,
+                                       moving_mask=moving, cfg=cfg.pnp,
+                                       grey_k=to_grey(img_k), grey_k1=to_grey(img_k1))
+            res.T["pnp"][k], res.cov["pnp"][k] = p.T_rel, p.cov
+            res.ok["pnp"][k], res.status["pnp"][k] = p.ok, p.status
+        t4 = time.perf_counter()
+        if lvo is not None:
+            T_l, cov_l = lvo.predict(flow, _inv_depth(depth_k), _inv_depth(depth_k1))
+            from hybrid_vo.fusion.pose_graph import cov_local_to_first
+
+            # the L-VO predictor gives GTSAM's local tangent; streams store frame-of-camera-k
+            ok_l = bool(np.all(np.isfinite(T_l)) and np.all(np.isfinite(cov_l)))
+            res.T["lvo"][k] = T_l if ok_l else np.eye(4)
+            res.cov["lvo"][k] = cov_local_to_first(T_l, cov_l) if ok_l else np.eye(6)
+            res.ok["lvo"][k], res.status["lvo"][k] = ok_l, "ok" if ok_l else "non_finite"
+        t5 = time.perf_counter()
+        if isam_graph is not None:
+            robust = None if cfg.fusion.robust in ("none", "") else cfg.fusion.robust
+            added = False
+            for s in cfg.fusion.streams:
+                if res.ok[s][k]:
+                    isam_graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k], robust=robust, source=s)
+                    last_fb, added = res.T[s][k], True
+            if not added:
+                isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
+            isam_graph.update()
+        t6 = time.perf_counter()
+        res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5]
+        res.done = k + 1
+        img_k, depth_k = img_k1, depth_k1
+        if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
+            res.save(ckpt, meta)
+
+    # -- trajectories --------------------------------------------------------------------
+    traj: dict[str, np.ndarray] = {}
+    active = [s for s in STREAMS if (s == "pnp" and run_pnp) or (s == "lvo" and lvo is not None)]
+    for s in active:
+        traj[s], n_fb = dead_reckon(res.T[s], res.ok[s], T0)
+        if n_fb:
+            counts = {st: int(np.sum(res.status[s] == st)) for st in set(res.status[s][~res.ok[s]])}
+            msg = f"{s}: {n_fb} of {n_pairs} pairs failed {counts}; constant velocity used there"
+            notes.append(msg)
+    fuse_streams = tuple(s for s in cfg.fusion.streams if s in active)
+    marg = None
+    n_fb = 0
+    t_f0 = time.perf_counter()
+    if fuse_streams:
+        fcfg = dataclasses.replace(cfg.fusion, streams=fuse_streams)
+        if isam_graph is not None:
+            traj["fused"] = isam_graph.update()
+            graph = isam_graph
+            n_fb = sum(1 for f in graph.factors if f.source == "fallback")
+        else:
+            graph, n_fb = fuse(res, fcfg, T0)
+            traj["fused"] = graph.optimize()
+            if n_pairs:
+                res.times[:, STAGES.index("fusion")] = (time.perf_counter() - t_f0) / n_pairs
+        try:
+            marg = graph.marginal_covariances()
+        except RuntimeError as exc:  # indeterminate system: report, do not crash
+            notes.append(f"marginals unavailable: {exc}")
+        if n_fb:
+            notes.append(f"fused: {n_fb} of {n_pairs} pairs had no stream measurement; "
+                         "constant-velocity factor with inflated covariance used")
+        if len(fuse_streams) < len(cfg.fusion.streams):
+            notes.append(f"fused uses only {', '.join(fuse_streams)}")
+    stage_ms = {st: float(np.nanmedian(res.times[:, i]) * 1e3) if np.any(np.isfinite(res.times[:, i])) else 0.0
+                for i, st in enumerate(STAGES)}
+    fps = method_fps(res.times, active, bool(fuse_streams))
+    return PipelineResult(traj, res, stage_ms, fps, marg, notes, depth_src.kind, n_fb)
+
+
+def method_fps(times: np.ndarray, streams: list[str], fused: bool) -> dict:
+    """Frames per second of each method from the median per-pair time of the stages it uses."""
+    col = {s: i for i, s in enumerate(STAGES)}
+
+    def fps(stages):
+        t = np.nansum(times[:, [col[s] for s in stages]], axis=1)
+        t = t[np.isfinite(t) & (t > 0)]
+        return float(1.0 / np.median(t)) if t.size else float("nan")
+
+    out = {}
+    for s in streams:
+        out[s] = fps(["read", "flow", "depth", s])
+    if fused:
+        out["fused"] = fps(["read", "flow", "depth", *streams, "fusion"])
+    return out
+
+
+# -- errors of short runs (no 100 m segment) -----------------------------------------------------
+def per_frame_errors(gt: np.ndarray, est: np.ndarray) -> dict:
+    """Per frame pair: translation error (m), relative scale error |(|t_est| / |t_gt|) - 1|
+    (moving pairs only), rotation error (deg); and the drift over the run."""
+    from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
+
+    rg, re = relative_poses(gt), relative_poses(est)
+    t_err = np.linalg.norm(rg[:, :3, 3] - re[:, :3, 3], axis=1)
+    ng, ne = np.linalg.norm(rg[:, :3, 3], axis=1), np.linalg.norm(re[:, :3, 3], axis=1)
+    moving = ng > 0.05
+    scale = np.abs(ne[moving] / ng[moving] - 1.0)
+    r_err = np.degrees(rotation_angle(np.swapaxes(re[:, :3, :3], 1, 2) @ rg[:, :3, :3]))
+    length = float(np.sum(ng))
+    # drift: end-point error after aligning the first poses
+    E = invert(invert(gt[0]) @ gt[-1]) @ (invert(est[0]) @ est[-1])
+    return {"trans_err_m": float(np.mean(t_err)) if len(t_err) else float("nan"),
+            "trans_err_median_m": float(np.median(t_err)) if len(t_err) else float("nan"),
+            "scale_err_pct": float(100 * np.mean(scale)) if scale.size else float("nan"),
+            "scale_err_median_pct": float(100 * np.median(scale)) if scale.size else float("nan"),
+            "rot_err_deg": float(np.mean(r_err)) if len(r_err) else float("nan"),
+            "path_length_m": length,
+            "drift_t_m": float(np.linalg.norm(E[:3, 3])),
+            "drift_t_pct": float(100 * np.linalg.norm(E[:3, 3]) / length) if length > 0 else float("nan"),
+            "drift_r_deg": float(np.degrees(rotation_angle(E[:3, :3])))}
