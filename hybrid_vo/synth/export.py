@@ -1,0 +1,287 @@
+"""Export a synthetic world in the KITTI odometry layout (../shared/DESIGN.md), plus exact
+ground truth, and a cache of such worlds for commands that run without KITTI.
+
+Layout written under ROOT::
+
+    poses/NN.txt                         camera-0 poses T_world_cam0 (KITTI), first = identity
+    sequences/NN/calib.txt               P0..P3 (KITTI's camera offsets, scaled K), Tr
+    sequences/NN/times.txt               0.1 s per frame
+    sequences/NN/image_2/%06d.png        left colour camera (KITTI cam2)
+    sequences/NN/image_3/%06d.png        right colour camera (cam3; cam2-cam3 baseline 0.532 m)
+    sequences/NN/depth_2/, depth_3/      metric z-depth PNG (depth * 256, 0 = sky)
+    sequences/NN/flow_2/%06d.npy         flow of frame k -> k+1 in image_2 (float32 H x W x 2);
+                                         the last frame has none (there is no k+1)
+    sequences/NN/mask_2/%06d.png         moving-object mask (255 = moving car), only when the
+                                         world has moving cars
+    sequences/NN/world.json              what world this is (seed, size, frames, trajectory)
+
+Cameras 2 and 3 sit where KITTI's do relative to camera 0 (x offsets from KITTI's P2, P3 of
+sequence 00; no y/z offsets), so poses/NN.txt are camera-0 poses exactly as in KITTI and a
+reader must conjugate them to camera 2. Every file is written atomically; frames whose files
+all exist are kept, so an interrupted export resumes. A folder holding another world
+(other seed, size, frame count, trajectory or moving cars) is refused with InputError.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+FORMAT = "hybrid-vo-synth"
+VERSION = 1
+ENV_KITTI = "HYBRID_VO_KITTI"
+ENV_CACHE = "HYBRID_VO_CACHE"
+
+# KITTI sequence 00 calibration (full resolution 1241 x 376)
+KITTI_FULL_SIZE = (1241, 376)
+KITTI_FX, KITTI_CX, KITTI_CY = 718.856, 607.1928, 185.2157
+# x offsets t_x = P[0,3] / fx of KITTI's rectified cameras (P_c = K [I | t_c])
+CAMERA_TX = {0: 0.0, 1: -386.1448 / 718.856, 2: 45.38225 / 718.856, 3: -337.2877 / 718.856}
+KITTI_TR = np.array([
+    [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
+    [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
+    [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01]])
+GENERATED = "generated"
+
+
+def kitti_intrinsics(size=(320, 96)):
+    """KITTI cam2 intrinsics (sequence 00) scaled to ``size`` (W, H)."""
+    from hybrid_vo.geometry.camera import Intrinsics
+
+    full = Intrinsics(KITTI_FX, KITTI_FX, KITTI_CX, KITTI_CY, *KITTI_FULL_SIZE)
+    return full if tuple(size) == KITTI_FULL_SIZE else full.scaled(int(size[0]), int(size[1]))
+
+
+def T_cam0_cam(camera: int) -> np.ndarray:
+    """Pose of rectified camera ``camera`` in camera 0 (a pure x translation, -t_x)."""
+    T = np.eye(4)
+    T[0, 3] = -CAMERA_TX[camera]
+    return T
+
+
+def _read_poses(path: Path) -> np.ndarray:
+    try:
+        from hybrid_vo.datasets.poses import read_kitti_poses
+    except ImportError:  # pragma: no cover - foundation module missing
+        rows = np.loadtxt(path, ndmin=2)
+        if rows.shape[1] != 12:
+            raise InputError("pose lines must hold 12 numbers", path) from None
+        P = np.tile(np.eye(4), (len(rows), 1, 1))
+        P[:, :3, :4] = rows.reshape(-1, 3, 4)
+        return P
+    return read_kitti_poses(path)
+
+
+def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=None):
+    """Camera-0 poses (N,4,4) rebased so the first is the identity, and a description.
+
+    trajectory: a KITTI pose file, an (N,4,4) array, "generated" (always generate), or None:
+    $HYBRID_VO_KITTI/poses/NN.txt when present, else a generated KITTI-like trajectory
+    (default length per id 00-21; other ids need n_frames).
+    """
+    from hybrid_vo.geometry.se3 import invert
+    from hybrid_vo.synth.trajectory import default_length, generate_trajectory
+
+    if n_frames is not None and int(n_frames) < 2:
+        raise InputError(f"--frames must be at least 2, got {n_frames}")
+    poses, source, path = None, None, None
+    if isinstance(trajectory, np.ndarray):
+        poses, source = np.asarray(trajectory, float), "array"
+    elif trajectory is not None and str(trajectory) != GENERATED:
+        path = Path(trajectory)
+        poses, source = _read_poses(path), "file"
+    elif trajectory is None and os.environ.get(ENV_KITTI):
+        p = Path(os.environ[ENV_KITTI]) / "poses" / f"{seq}.txt"
+        if p.is_file():
+            path = p
+            poses, source = _read_poses(p), "kitti"
+    if poses is not None:
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) < 2:
+            raise InputError("a trajectory needs at least 2 poses", path)
+        if n_frames is not None:
+            if n_frames > len(poses):
+                raise InputError(f"the trajectory has {len(poses)} poses but {n_frames} frames were asked for",
+                                 path)
+            poses = poses[:n_frames]
+        poses = invert(poses[0]) @ poses
+    else:
+        n = n_frames if n_frames is not None else default_length(seq)
+        if n is None:
+            raise InputError(f"sequence {seq} has no ground truth to follow (not 00-21, no --trajectory, "
+                             f"no ${ENV_KITTI}/poses/{seq}.txt): give --frames N for a generated trajectory")
+        poses, source = generate_trajectory(seq, int(n), seed), GENERATED
+    digest = hashlib.sha256(np.round(poses[:, :3, :], 6).tobytes()).hexdigest()[:16]
+    desc = {"source": source, "path": None if path is None else str(path), "sha256": digest}
+    return poses, desc
+
+
+def _calib_text(size) -> str:
+    K = kitti_intrinsics(size).K
+    lines = []
+    for c in range(4):
+        P = K @ np.hstack([np.eye(3), np.array([[CAMERA_TX[c]], [0.0], [0.0]])])
+        lines.append(f"P{c}: " + " ".join(f"{x:.12e}" for x in P.ravel()))
+    lines.append("Tr: " + " ".join(f"{x:.12e}" for x in KITTI_TR.ravel()))
+    return "\n".join(lines) + "\n"
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    import cv2
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+        raise InputError("could not write image", path)
+    os.replace(tmp, path)
+
+
+def _identity(seq, size, seed, n_frames, moving_cars, traj_desc) -> dict:
+    return {"format": FORMAT, "version": VERSION, "sequence": seq, "seed": int(seed),
+            "size": [int(size[0]), int(size[1])], "frames": int(n_frames),
+            "moving_cars": int(moving_cars), "trajectory_sha256": traj_desc["sha256"]}
+
+
+def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
+    """Refuse a folder that holds another world; write world.json for a new one."""
+    wj = seq_dir / "world.json"
+    if wj.is_file():
+        try:
+            old = json.loads(wj.read_text())
+        except (OSError, ValueError):
+            raise InputError("unreadable world.json: not a folder this exporter wrote", wj) from None
+        old_ident = {k: old.get(k) for k in ident}
+        if old_ident != ident:
+            diff = ", ".join(f"{k} {old_ident[k]} (asked {ident[k]})" for k in ident if old_ident[k] != ident[k])
+            raise InputError(f"holds another synthetic world: {diff}; use another --out or the same options",
+                             wj)
+        return
+    if seq_dir.is_dir() and any((seq_dir / d).is_dir() and any((seq_dir / d).iterdir())
+                                for d in ("image_2", "image_3")):
+        raise InputError("holds images but no world.json: refusing to mix them with a synthetic world",
+                         seq_dir)
+    _atomic_text(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65,
+                                 "frame_rate_hz": 10.0}, indent=2) + "\n")
+
+
+def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 96), seed: int = 0,
+                    trajectory=None, moving_cars: int = 0, progress: bool = True,
+                    frames: range | None = None) -> Path:
+    """Render and write sequence ``seq`` of a synthetic world under ``out_root``.
+
+    seq: two-digit id (seeds the generated trajectory and the world together with ``seed``).
+    n_frames: frame count (default: the whole trajectory file, or the per-id default length).
+    size: (W, H) of the images. trajectory: see :func:`resolve_trajectory`.
+    moving_cars: number of cars driving on the other lanes. frames: optionally render only
+    this range of frame indices (the rest may be rendered later; used for parallel export).
+    Returns out_root (Path).
+    """
+    from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
+    from hybrid_vo.datasets.poses import write_kitti_poses
+    from hybrid_vo.synth.render import Renderer
+    from hybrid_vo.synth.world import build_world
+
+    seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
+    size = (int(size[0]), int(size[1]))
+    if size[0] < 16 or size[1] < 16:
+        raise InputError(f"image size {size[0]}x{size[1]} is too small (16x16 at least)")
+    out_root = Path(out_root)
+    if out_root.exists() and not out_root.is_dir():
+        raise InputError("output path exists and is not a folder", out_root)
+    poses0, desc = resolve_trajectory(seq, n_frames, seed, trajectory)
+    n = len(poses0)
+    seq_dir = out_root / "sequences" / seq
+    ident = _identity(seq, size, seed, n, moving_cars, desc)
+    seq_dir.mkdir(parents=True, exist_ok=True)
+    _check_world(seq_dir, ident, desc)
+
+    _atomic_text(seq_dir / "calib.txt", _calib_text(size))
+    _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
+    pose_file = out_root / "poses" / f"{seq}.txt"
+    pose_file.parent.mkdir(parents=True, exist_ok=True)
+    write_kitti_poses(pose_file, poses0)
+
+    dirs = {k: seq_dir / k for k in ("image_2", "image_3", "depth_2", "depth_3", "flow_2")}
+    if moving_cars > 0:
+        dirs["mask_2"] = seq_dir / "mask_2"
+    for d in dirs.values():
+        d.mkdir(exist_ok=True)
+
+    def files(k):
+        f = {"image_2": dirs["image_2"] / f"{k:06d}.png", "image_3": dirs["image_3"] / f"{k:06d}.png",
+             "depth_2": dirs["depth_2"] / f"{k:06d}.png", "depth_3": dirs["depth_3"] / f"{k:06d}.png"}
+        if k + 1 < n:
+            f["flow_2"] = dirs["flow_2"] / f"{k:06d}.npy"
+        if "mask_2" in dirs:
+            f["mask_2"] = dirs["mask_2"] / f"{k:06d}.png"
+        return f
+
+    todo = [k for k in (frames if frames is not None else range(n))
+            if 0 <= k < n and not all(p.is_file() for p in files(k).values())]
+    if not todo:
+        return out_root
+    world = build_world(poses0, seed=seed, moving_cars=moving_cars, seq=seq)
+    renderer = Renderer(world, kitti_intrinsics(size))
+    T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"synth {seq} {size[0]}x{size[1]}", unit="frame",
+                   initial=0, leave=False)
+    try:
+        for k in todo:
+            f = files(k)
+            t = k * 0.1
+            left = renderer.render(poses0[k] @ T2, t, poses0[k + 1] @ T2 if k + 1 < n else None, t + 0.1)
+            right = renderer.render(poses0[k] @ T3, t)
+            write_depth_png(f["depth_2"], left.depth)
+            write_depth_png(f["depth_3"], right.depth)
+            if "flow_2" in f:
+                write_flow(f["flow_2"], left.flow)
+            if "mask_2" in f:
+                _write_png(f["mask_2"], (left.moving * 255).astype(np.uint8))
+            _write_png(f["image_3"], right.rgb)
+            _write_png(f["image_2"], left.rgb)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out_root
+
+
+def default_cache_dir() -> Path:
+    """$HYBRID_VO_CACHE/synth, else ~/.cache/hybrid-vo/synth."""
+    base = os.environ.get(ENV_CACHE)
+    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "synth"
+
+
+def ensure_synthetic_sequence(seq: str, size=(320, 96), n_frames: int | None = None, seed: int = 0,
+                              cache_dir=None, moving_cars: int = 0) -> Path:
+    """Root of a cached synthetic world holding sequence ``seq`` (generated trajectory),
+    rendering it on first use (resumes an interrupted one). Cache folder:
+    ``<cache>/<seq>_<W>x<H>_s<seed>_n<frames>[_m<cars>]``."""
+    from hybrid_vo.synth.trajectory import default_length
+
+    seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
+    n = n_frames if n_frames is not None else default_length(seq)
+    if n is None:
+        raise InputError(f"sequence {seq} has no default length for the synthetic world: give a frame count")
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    name = f"{seq}_{int(size[0])}x{int(size[1])}_s{int(seed)}_n{int(n)}" + (f"_m{moving_cars}" if moving_cars else "")
+    root = cache / name
+    return export_sequence(seq, root, n_frames=int(n), size=size, seed=seed, trajectory=GENERATED,
+                           moving_cars=moving_cars)

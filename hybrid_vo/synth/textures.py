@@ -1,0 +1,262 @@
+"""Procedural, anti-aliased surface textures and lighting (pure maths, no I/O).
+
+Every texture is a function of coordinates attached to the surface (uv in metres, or world
+x/z for the ground), so a surface point has the same colour in every frame and in both
+cameras: warping with exact depth/pose/flow reproduces it (Lambertian, view-independent
+shading). Detail is band-limited noise sampled from a periodic tile at several octaves;
+octaves and pattern edges finer than the pixel footprint are faded out (texture-space
+filtering), which keeps the images free of aliasing at 320x96 without supersampling.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hybrid_vo.synth import world as W
+
+TILE = 256
+_FEATURE_TEXELS = 6.0  # typical feature size of the tile's noise, in texels
+
+
+def _hash01(*ints) -> np.ndarray:
+    """Deterministic hash of integer arrays -> float32 in [0, 1)."""
+    h = np.uint64(0x9E3779B97F4A7C15)
+    out = np.zeros(np.broadcast(*ints).shape, dtype=np.uint64)
+    for i, a in enumerate(ints):
+        a = np.asarray(a).astype(np.int64).astype(np.uint64)
+        out = out ^ ((a + np.uint64(0x632BE59BD9B4E019 + i * 0x1234567)) * h)
+        out = out ^ (out >> np.uint64(29))
+        out = out * np.uint64(0xBF58476D1CE4E5B9)
+        out = out ^ (out >> np.uint64(32))
+    return ((out >> np.uint64(40)).astype(np.float64) / float(1 << 24)).astype(np.float32)
+
+
+class NoiseBank:
+    """A periodic band-limited noise tile (zero mean, unit std) and filtered fBm on it."""
+
+    def __init__(self, seed: int = 0):
+        rng = np.random.default_rng(seed + 7919)
+        white = rng.normal(size=(TILE, TILE))
+        fy = np.fft.fftfreq(TILE)[:, None]
+        fx = np.fft.fftfreq(TILE)[None, :]
+        f = np.sqrt(fx ** 2 + fy ** 2)
+        f0 = 1.0 / _FEATURE_TEXELS
+        band = np.exp(-0.5 * ((f - f0) / (0.45 * f0)) ** 2)
+        tile = np.real(np.fft.ifft2(np.fft.fft2(white) * band))
+        tile = (tile - tile.mean()) / tile.std()
+        self.tile = tile.astype(np.float32)
+
+    def sample(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Bilinear lookup at texel coordinates (u, v) (any shape, wraps around)."""
+        import cv2
+
+        shape = u.shape
+        n = u.size
+        if n == 0:
+            return np.zeros(shape, np.float32)
+        cols = 4096 if n > 4096 else n
+        rows = -(-n // cols)
+        pad = rows * cols - n
+        mu = np.mod(np.asarray(u, np.float64).ravel(), TILE).astype(np.float32)
+        mv = np.mod(np.asarray(v, np.float64).ravel(), TILE).astype(np.float32)
+        if pad:
+            mu = np.concatenate([mu, np.zeros(pad, np.float32)])
+            mv = np.concatenate([mv, np.zeros(pad, np.float32)])
+        out = cv2.remap(self.tile, mu.reshape(rows, cols), mv.reshape(rows, cols), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_WRAP)
+        return out.ravel()[:n].reshape(shape)
+
+    def fbm(self, u, v, footprint, wavelength, octaves=4, gain=0.55, salt=0.0, aniso=1.0):
+        """Sum of octaves of noise with feature size ``wavelength`` metres halving per octave;
+        octaves finer than ~2.5 pixels (``footprint`` metres per pixel) fade out."""
+        out = np.zeros(np.shape(u), np.float32)
+        amp = 1.0
+        lam = wavelength
+        for i in range(octaves):
+            w = np.clip(lam / np.maximum(footprint, 1e-6) / 2.5 - 1.0, 0.0, 1.0)
+            if np.any(w > 0):
+                sc = _FEATURE_TEXELS / lam
+                off = 37.3 * (i + 1) + salt * 91.7
+                out += (amp * w) * self.sample(u * sc * aniso + off, v * sc + 1.61 * off)
+            amp *= gain
+            lam *= 0.5
+        return out
+
+
+def _line_coverage(x, half_width, footprint):
+    """Fraction of a pixel (a box ``footprint`` wide centred at x) covered by |x| < half_width."""
+    fp = np.maximum(footprint, 1e-6)
+    overlap = np.minimum(x + 0.5 * fp, half_width) - np.maximum(x - 0.5 * fp, -half_width)
+    return np.clip(overlap / fp, 0.0, 1.0).astype(np.float32)
+
+
+def _periodic_coverage(x, period, duty, footprint):
+    """Filtered square wave: 1 on [0, duty*period) of every period, box-filtered by footprint."""
+    fp = np.maximum(footprint, 1e-6)
+
+    def integ(t):  # integral of the square wave from 0 to t
+        n = np.floor(t / period)
+        r = t - n * period
+        return n * duty * period + np.minimum(r, duty * period)
+
+    return ((integ(x + 0.5 * fp) - integ(x - 0.5 * fp)) / fp).astype(np.float32)
+
+
+def _mortar(x, period, width, footprint):
+    """Coverage of thin joints every ``period`` (joint of ``width``), box-filtered."""
+    return 1.0 - _periodic_coverage(x + width / 2, period, 1.0 - width / period, footprint)
+
+
+class Shader:
+    """Colour of surface points from their material attributes, plus sky and lighting."""
+
+    def __init__(self, style: "W.WorldStyle", seed: int):
+        self.style = style
+        self.noise = NoiseBank(seed)
+        left, right = W.road_edges(style)
+        lw = style.lane_width
+        # lane markings: (lateral position, half width, dashed)
+        marks = [(lw / 2, 0.06, False), (-(style.n_lanes - 0.5) * lw, 0.06, False)]
+        for j in range(1, style.n_lanes):
+            centre = j == style.n_lanes // 2
+            marks.append((lw / 2 - j * lw, 0.06, not centre))
+        self.marks = marks
+
+    def albedo(self, mat, uv, X, footprint, base, objrand):
+        """Linear albedo (N,3) of N surface points.
+
+        mat (N,) material ids, uv (N,2) metres, X (N,3) world points, footprint (N,) metres
+        per pixel, base (N,3) object albedo, objrand (N,) per-object random numbers.
+        """
+        out = base.astype(np.float32).copy()
+        nz = self.noise
+        for m in np.unique(mat):
+            sel = np.flatnonzero(mat == m)
+            u, v = uv[sel, 0], uv[sel, 1]
+            fp = footprint[sel]
+            b = out[sel]
+            orand = objrand[sel]
+            if m in (W.ROAD, W.GROUND):
+                gx, gz = X[sel, 0], X[sel, 2]
+                grain = nz.fbm(gx, gz, fp, 0.25, 4, 0.6)
+                patch = nz.fbm(gx, gz, fp, 5.0, 2, 0.5, salt=3)
+                col = b * (1.0 + 0.22 * grain + 0.12 * patch)[:, None]
+                if m == W.ROAD:
+                    cov = np.zeros(len(sel), np.float32)
+                    for lat, hw, dashed in self.marks:
+                        c = _line_coverage(u - lat, hw, fp)
+                        if dashed:
+                            c = c * _periodic_coverage(v, 9.0, 1.0 / 3.0, fp)
+                        cov = np.maximum(cov, c)
+                    wear = np.clip(0.85 + 0.15 * grain, 0.5, 1.0)
+                    col = col * (1 - cov)[:, None] + (0.7 * wear * cov)[:, None]
+                out[sel] = col
+            elif m == W.KERB:
+                n = nz.fbm(u, v, fp, 0.2, 3)
+                joint = _mortar(u, 1.0, 0.02, fp)
+                out[sel] = b * ((1.0 + 0.15 * n) * (1 - 0.5 * joint))[:, None]
+            elif m == W.PAVEMENT:
+                slab = 0.5
+                iu, iv = np.floor(u / slab), np.floor(v / slab)
+                var = _hash01(iu, iv) - 0.5
+                fade = np.clip(slab / fp / 3.0 - 1.0, 0.0, 1.0)
+                n = nz.fbm(u, v, fp, 0.12, 3)
+                joint = np.maximum(_mortar(u, slab, 0.015, fp), _mortar(v, slab, 0.015, fp))
+                f = (1.0 + 0.25 * var * fade + 0.12 * n) * (1 - 0.45 * joint)
+                out[sel] = b * f[:, None]
+            elif m == W.GRASS:
+                gx, gz = X[sel, 0], X[sel, 2]
+                n = nz.fbm(gx, gz, fp, 0.15, 4, 0.65, salt=5)
+                lo = nz.fbm(gx, gz, fp, 4.0, 2, salt=6)
+                dry = np.clip(0.5 + 0.4 * lo, 0, 1)[:, None]
+                col = b * (1 - dry) + np.array([0.3, 0.26, 0.12], np.float32) * dry
+                out[sel] = col * (1.0 + 0.35 * n)[:, None]
+            elif m == W.FACADE:
+                out[sel] = self._facade(u, v, fp, b, orand)
+            elif m == W.ROOF:
+                n = nz.fbm(u, v, fp, 0.3, 3)
+                out[sel] = 0.25 * b * (1.0 + 0.2 * n)[:, None]
+            elif m in (W.POLE, W.TYRE):
+                n = nz.fbm(u * 0.2, v, fp, 0.3, 3, salt=orand)
+                out[sel] = b * (1.0 + 0.2 * n)[:, None]
+            elif m == W.TRUNK:
+                n = nz.fbm(u, v * 0.25, fp, 0.08, 3, salt=orand)
+                out[sel] = b * (1.0 + 0.4 * n)[:, None]
+            elif m == W.FOLIAGE:
+                x, y, z = X[sel, 0], X[sel, 1], X[sel, 2]
+                n = 0.5 * (nz.fbm(x + 0.6 * z, y, fp, 0.35, 4, 0.7, salt=8)
+                           + nz.fbm(z - 0.6 * x, y, fp, 0.35, 4, 0.7, salt=9))
+                out[sel] = b * np.clip(1.0 + 0.6 * n, 0.2, 2.0)[:, None]
+            elif m == W.CAR_BODY:
+                n = nz.fbm(u, v, fp, 0.3, 2, salt=orand)
+                out[sel] = b * (1.0 + 0.06 * n)[:, None]
+            elif m == W.CAR_GLASS:
+                n = nz.fbm(u, v, fp, 0.4, 2, salt=orand)
+                g = np.clip(0.06 + 0.05 * v + 0.03 * n, 0.02, 0.2)
+                out[sel] = np.stack([g, g * 1.05, g * 1.15], 1)
+            elif m == W.SIGN:
+                border = 1.0 - _periodic_coverage(u - 0.06, 0.7, 0.58 / 0.7, fp) * \
+                    _periodic_coverage(v - 0.06, 0.7, 0.58 / 0.7, fp)
+                col = b * (1 - border)[:, None] + 0.8 * border[:, None]
+                out[sel] = col
+        return out
+
+    def _facade(self, u, v, fp, base, orand):
+        """Walls with bricks or plaster, floors of windows with per-window variation."""
+        nz = self.noise
+        floor_h = 2.9 + 0.5 * orand
+        col_w = 2.0 + 1.5 * _hash01(np.floor(orand * 1e6))
+        fx, fy = u / col_w, (v - 0.4) / floor_h
+        iu, iv = np.floor(fx), np.floor(fy)
+        ru, rv = fx - iu, fy - iv
+        # window (anti-aliased rectangle inside each cell)
+        px = fp / col_w
+        py = fp / floor_h
+        win = (_periodic_coverage(fx - 0.22, 1.0, 0.56, px) * _periodic_coverage(fy - 0.3, 1.0, 0.5, py))
+        win = win * (v > 0.8)
+        brick = orand < 0.45
+        # bricks: 0.25 x 0.075 m, every other row shifted
+        row = np.floor(v / 0.075)
+        bu = u + 0.125 * (np.mod(row, 2))
+        mortar = np.maximum(_mortar(v, 0.075, 0.012, fp), _mortar(bu, 0.25, 0.012, fp))
+        bvar = _hash01(np.floor(bu / 0.25), row) - 0.5
+        bfade = np.clip(0.075 / fp / 2.0 - 1.0, 0.0, 1.0)
+        wall_b = (1.0 + 0.25 * bvar * bfade) * (1 - 0.35 * mortar)
+        plaster = 1.0 + 0.12 * nz.fbm(u, v, fp, 0.4, 4, salt=orand * 10)
+        grime = 1.0 + 0.1 * nz.fbm(u, v, fp, 3.0, 2, salt=orand * 10 + 1)
+        wall = np.where(brick, wall_b, plaster) * grime
+        wall = wall * (0.75 + 0.25 * np.clip(v / 1.5, 0, 1))  # darker near the ground
+        glass = (0.05 + 0.12 * _hash01(iu, iv, np.floor(orand * 1e6)))
+        glass = glass * (1.0 + 0.3 * ru - 0.2 * rv)
+        gcol = np.stack([glass * 0.9, glass, glass * 1.1], 1)
+        wcol = base * wall[:, None]
+        return (wcol * (1 - win)[:, None] + gcol * win[:, None]).astype(np.float32)
+
+    def shade(self, albedo, normal, dirs, mat):
+        """Lambertian shading: albedo (N,3), unit normals (N,3) (flipped to face the ray),
+        ray directions (N,3). Returns linear radiance (N,3)."""
+        st = self.style
+        n = normal
+        flip = np.sum(n * dirs, axis=1) > 0
+        n = np.where(flip[:, None], -n, n)
+        lam = np.clip(n @ st.sun_dir, 0.0, None)
+        sky = 0.5 * (1.0 - n[:, 1])  # upward-facing surfaces see more sky (y is down)
+        light = st.ambient * (0.6 + 0.4 * sky) + st.sun_strength * lam
+        return albedo * light[:, None].astype(np.float32)
+
+    def sky(self, dirs_world):
+        """Sky radiance (N,3) for world ray directions (N,3): a gradient and soft clouds."""
+        d = dirs_world / np.linalg.norm(dirs_world, axis=1, keepdims=True)
+        up = np.clip(-d[:, 1], 0.0, 1.0)
+        horizon = np.array([0.85, 0.88, 0.92], np.float32)
+        col = horizon + (self.style.sky_tint.astype(np.float32) - horizon) * np.sqrt(up)[:, None]
+        k = 1.0 / (up + 0.08)
+        cu, cv = d[:, 0] * k, d[:, 2] * k
+        cl = self.noise.fbm(cu * 20.0, cv * 20.0, np.full(len(d), 1e-4, np.float32), 8.0, 3, salt=11)
+        cloud = np.clip(0.5 * cl, 0, 1)[:, None] * np.clip(up * 4, 0, 1)[:, None]
+        return (col * (1 - cloud) + 0.95 * cloud).astype(np.float32)
+
+
+def to_srgb8(radiance: np.ndarray, exposure: float = 1.0) -> np.ndarray:
+    """Linear radiance -> 8-bit sRGB-like (gamma 2.2)."""
+    c = np.clip(radiance * exposure, 0.0, 1.0) ** (1.0 / 2.2)
+    return (c * 255.0 + 0.5).astype(np.uint8)

@@ -1,0 +1,152 @@
+"""KITTI-like camera trajectories (pure maths, no I/O).
+
+A generated trajectory imitates a car driving through a town at 10 Hz: straight streets and
+gentle bends at 5-14 m/s, 90-degree turns at junctions at 4-7 m/s, full stops of 1-6 s, gentle
+hills, and small pitch/roll vibration of the car body. Speed is planned with acceleration
+limits (forward/backward pass over arc length), so it is smooth and physically plausible.
+
+Poses are T_world_cam0 (4x4) in KITTI's convention: camera x right, y down, z forward; the
+world is the first camera (the first pose is the identity) and the ground lies ~1.65 m below
+the camera (+y).
+"""
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from hybrid_vo.geometry.se3 import invert, rot_x, rot_y, rot_z
+
+FRAME_RATE_HZ = 10.0
+CAMERA_HEIGHT_M = 1.65
+MAX_SPEED_MPS = 15.0
+ACCEL_MPS2 = 1.5
+DECEL_MPS2 = 2.5
+_DS = 0.1  # arc-length step of the planner (m)
+
+
+def sequence_rng(seq: str, seed: int, salt: str = "") -> np.random.Generator:
+    """A numpy Generator determined by (sequence id, seed, salt), stable across runs/machines."""
+    key = zlib.crc32(f"{seq}|{salt}".encode()) & 0xFFFFFFFF
+    return np.random.default_rng([key, int(seed) & 0xFFFFFFFF])
+
+
+def default_length(seq: str) -> int | None:
+    """Default frame count of a generated trajectory for KITTI ids 00-21 (500-1200 frames,
+    fixed per id, independent of the seed); None for other ids (the caller must say)."""
+    if not (len(seq) == 2 and seq.isdigit() and int(seq) <= 21):
+        return None
+    rng = sequence_rng(seq, 0, "length")
+    return int(rng.integers(5, 13)) * 100
+
+
+def _smooth(x: np.ndarray, sigma_samples: float) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma_samples, mode="nearest")
+
+
+def _plan_segments(rng: np.random.Generator, min_length_m: float):
+    """Piecewise plan over arc length: lists of (length, curvature, speed limit) and stop
+    arc-lengths with dwell times."""
+    lengths, curv, vmax, stops = [], [], [], []
+    total = 0.0
+    cruise = rng.uniform(8.0, 13.0)
+    # start from standstill with a short straight
+    while total < min_length_m:
+        r = rng.random()
+        if r < 0.55:  # straight street or gentle bend
+            L = rng.uniform(40.0, 250.0)
+            k = 0.0 if rng.random() < 0.6 else rng.choice([-1, 1]) / rng.uniform(150.0, 600.0)
+            v = min(MAX_SPEED_MPS - 0.5, cruise + rng.uniform(-3.0, 2.5))
+        elif r < 0.85:  # junction turn
+            R = rng.uniform(9.0, 22.0)
+            ang = np.deg2rad(rng.uniform(70.0, 100.0))
+            L = R * ang
+            k = rng.choice([-1, 1]) / R
+            v = min(7.0, np.sqrt(2.0 * R))  # ~2 m/s^2 lateral acceleration
+        else:  # stop (traffic light, give way) after a short approach
+            L = rng.uniform(15.0, 40.0)
+            k = 0.0
+            v = min(MAX_SPEED_MPS - 0.5, cruise)
+            stops.append((total + L, rng.uniform(1.0, 6.0)))
+        lengths.append(L)
+        curv.append(k)
+        vmax.append(v)
+        total += L
+    return np.array(lengths), np.array(curv), np.array(vmax), stops
+
+
+def generate_trajectory(seq: str, n_frames: int, seed: int = 0) -> np.ndarray:
+    """(n_frames, 4, 4) KITTI-like T_world_cam0 poses, deterministic in (seq, seed)."""
+    if n_frames < 1:
+        raise ValueError("n_frames must be >= 1")
+    rng = sequence_rng(seq, seed, "trajectory")
+    # Enough road for the worst case (average speed >= ~3 m/s) plus look-ahead.
+    need_m = n_frames / FRAME_RATE_HZ * MAX_SPEED_MPS * 0.6 + 200.0
+    while True:
+        lengths, curv, vmax, stops = _plan_segments(rng, need_m)
+        poses = _simulate(rng, lengths, curv, vmax, stops, n_frames)
+        if poses is not None:
+            return poses
+        need_m *= 2.0
+
+
+def _simulate(rng, lengths, curv, vmax, stops, n_frames):
+    total = float(lengths.sum())
+    s = np.arange(0.0, total, _DS)
+    seg = np.minimum(np.searchsorted(np.cumsum(lengths), s, side="right"), len(lengths) - 1)
+    kappa = _smooth(curv[seg], 4.0 / _DS)  # clothoid-like transitions over ~10 m
+    vlim = np.minimum(vmax[seg], np.sqrt(2.5 / np.maximum(np.abs(kappa), 1e-6)))
+    vlim[0] = 0.0
+    stop_idx = [min(int(round(a / _DS)), len(s) - 1) for a, _ in stops]
+    for i in stop_idx:
+        vlim[i] = 0.0
+    # forward (acceleration) and backward (braking) passes on v^2
+    v2 = vlim ** 2
+    for i in range(1, len(s)):
+        v2[i] = min(v2[i], v2[i - 1] + 2 * ACCEL_MPS2 * _DS)
+    for i in range(len(s) - 2, -1, -1):
+        v2[i] = min(v2[i], v2[i + 1] + 2 * DECEL_MPS2 * _DS)
+    v = np.sqrt(v2)
+    # time to reach each arc length, with dwell at stops (and 1 s at the start)
+    dt = _DS / np.maximum(0.5 * (v[1:] + v[:-1]), 0.05)
+    t = np.concatenate([[0.0], np.cumsum(dt)]) + 1.0
+    t[0] = 0.0
+    for i, (_, dwell) in zip(stop_idx, stops):
+        t[i + 1:] += dwell
+    t_frames = np.arange(n_frames) / FRAME_RATE_HZ
+    if t_frames[-1] > t[-1]:
+        return None
+    s_frames = np.interp(t_frames, t, s)
+
+    heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * _DS)])
+    # gentle hills: sum of low-frequency sinusoids, slope < ~3 %
+    hill = np.zeros_like(s)
+    for _ in range(3):
+        wl = rng.uniform(150.0, 600.0)
+        amp = rng.uniform(0.0, 0.025) * wl / (2 * np.pi)
+        hill += amp * np.sin(2 * np.pi * s / wl + rng.uniform(0, 2 * np.pi))
+    hill -= hill[0]
+    fwd = np.stack([np.sin(heading), np.cos(heading)], axis=1)  # (x, z) per unit arc length
+    xz = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (fwd[1:] + fwd[:-1]) * _DS, axis=0)])
+    slope = np.gradient(hill, _DS)
+
+    x = np.interp(s_frames, s, xz[:, 0])
+    z = np.interp(s_frames, s, xz[:, 1])
+    y = -np.interp(s_frames, s, hill)  # y is down
+    yaw = np.interp(s_frames, s, heading)
+    pitch = np.arctan(np.interp(s_frames, s, slope))
+    # car-body vibration and suspension pitch under acceleration (a few tenths of a degree)
+    speed = np.interp(s_frames, s, v)
+    accel = np.gradient(speed) * FRAME_RATE_HZ
+    vib = _smooth(rng.normal(size=(n_frames, 3)), 1.5) * np.array([0.0015, 0.0012, 0.004])
+    pitch = pitch - 0.003 * accel + vib[:, 0] * np.minimum(speed, 1.0)
+    roll = vib[:, 1] * np.minimum(speed, 1.0)
+    y = y + vib[:, 2] * np.minimum(speed, 1.0)
+
+    poses = np.tile(np.eye(4), (n_frames, 1, 1))
+    for k in range(n_frames):
+        poses[k, :3, :3] = rot_y(yaw[k]) @ rot_x(pitch[k]) @ rot_z(roll[k])
+        poses[k, :3, 3] = (x[k], y[k], z[k])
+    return invert(poses[0]) @ poses

@@ -1,0 +1,561 @@
+"""Procedural urban driving world laid along a camera trajectory (pure maths, no I/O).
+
+The trajectory is resampled into a road centreline (1 m steps). Along it the world builds,
+per sample, ribbons for the road (lane markings live in its texture), kerbs, pavements, a
+grass verge and a wide "catcher" ground just below everything (so no ray escapes through a
+seam), then objects: building blocks of varied frontage, height and setback, street-light
+poles, sign posts, trees and parked cars. Where the path comes back near itself (loops,
+junctions crossed twice) ribbons are clipped where another part of the path is closer, and
+objects are rejected when they would stand on a road or overlap another object, so long
+KITTI trajectories (4500 frames of sequence 00) stay consistent.
+
+Geometry is a triangle soup with, per vertex, surface coordinates ``uv`` in metres and, per
+triangle, a material id, a base albedo and a per-object random number; textures.py turns
+those into colour. Moving cars (optional) have their own mesh and a pose per frame.
+
+Frames: world = first camera-0 frame (x right, y down, z forward); "down" is +y.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, FRAME_RATE_HZ, sequence_rng
+
+# material ids (textures.py)
+SKY, ROAD, KERB, PAVEMENT, GRASS, FACADE, ROOF, POLE, TRUNK, FOLIAGE, CAR_BODY, CAR_GLASS, \
+    TYRE, SIGN, GROUND = range(15)
+N_MATERIALS = 15
+
+KERB_HEIGHT_M = 0.12
+SAMPLE_STEP_M = 1.0
+DOWN = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass
+class MeshParts:
+    """Growing triangle soup: vertices (V,3), uv (V,2) metres, triangles (T,3), and per
+    triangle material (T,), albedo (T,3) linear RGB, object random number (T,)."""
+
+    verts: list = field(default_factory=list)
+    uvs: list = field(default_factory=list)
+    tris: list = field(default_factory=list)
+    mats: list = field(default_factory=list)
+    albedo: list = field(default_factory=list)
+    objrand: list = field(default_factory=list)
+    n_verts: int = 0
+
+    def add(self, V, UV, F, mat, albedo, objrand):
+        V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        self.verts.append(V)
+        self.uvs.append(np.asarray(UV, dtype=np.float64).reshape(-1, 2))
+        self.tris.append(F + self.n_verts)
+        nt = len(F)
+        self.mats.append(np.broadcast_to(np.asarray(mat, dtype=np.uint8), (nt,)).copy())
+        self.albedo.append(np.broadcast_to(np.asarray(albedo, dtype=np.float32), (nt, 3)).copy())
+        self.objrand.append(np.broadcast_to(np.asarray(objrand, dtype=np.float32), (nt,)).copy())
+        self.n_verts += len(V)
+
+    def quad_strip(self, P0, P1, UV0, UV1, mat, albedo, objrand):
+        """Quads between two polylines P0 (N,3) and P1 (N,3) (consecutive samples)."""
+        n = len(P0)
+        if n < 2:
+            return
+        V = np.concatenate([P0, P1])
+        UV = np.concatenate([UV0, UV1])
+        i = np.arange(n - 1)
+        a, b, c, d = i, i + 1, n + i + 1, n + i
+        F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+        self.add(V, UV, F, mat, albedo, objrand)
+
+    def box(self, T, size, mat, albedo, objrand, mats_per_face=None, bottom=True):
+        """Axis-aligned box in the local frame T (4x4: x right, y down, z forward; origin at the
+        centre of the bottom face), size (sx, sy_height, sz). Faces get uv in metres
+        (horizontal along the face, height above the bottom)."""
+        sx, h, sz = size
+        hx, hz = sx / 2, sz / 2
+        faces = []  # (corners in local coords (4,3), uv (4,2), face index)
+        # sides: +x, -x, +z, -z  (corners ordered bottom-left, bottom-right, top-right, top-left)
+        faces.append((np.array([[hx, 0, hz], [hx, 0, -hz], [hx, -h, -hz], [hx, -h, hz]]),
+                      np.array([[0, 0], [sz, 0], [sz, h], [0, h]]), 0))
+        faces.append((np.array([[-hx, 0, -hz], [-hx, 0, hz], [-hx, -h, hz], [-hx, -h, -hz]]),
+                      np.array([[0, 0], [sz, 0], [sz, h], [0, h]]), 1))
+        faces.append((np.array([[-hx, 0, hz], [hx, 0, hz], [hx, -h, hz], [-hx, -h, hz]]),
+                      np.array([[0, 0], [sx, 0], [sx, h], [0, h]]), 2))
+        faces.append((np.array([[hx, 0, -hz], [-hx, 0, -hz], [-hx, -h, -hz], [hx, -h, -hz]]),
+                      np.array([[0, 0], [sx, 0], [sx, h], [0, h]]), 3))
+        faces.append((np.array([[-hx, -h, hz], [hx, -h, hz], [hx, -h, -hz], [-hx, -h, -hz]]),
+                      np.array([[0, 0], [sx, 0], [sx, sz], [0, sz]]), 4))
+        if bottom:
+            faces.append((np.array([[-hx, 0, -hz], [hx, 0, -hz], [hx, 0, hz], [-hx, 0, hz]]),
+                          np.array([[0, 0], [sx, 0], [sx, sz], [0, sz]]), 5))
+        R, t = T[:3, :3], T[:3, 3]
+        for corners, uv, fi in faces:
+            m = mat if mats_per_face is None else mats_per_face[fi]
+            V = corners @ R.T + t
+            self.add(V, uv, [[0, 1, 2], [0, 2, 3]], m, albedo, objrand)
+
+    def ellipsoid(self, centre, radii, mat, albedo, objrand, n_lat=5, n_lon=8):
+        """Low-polygon ellipsoid; uv = (azimuth arc length, height) in metres."""
+        lat = np.linspace(0.0, np.pi, n_lat + 1)
+        lon = np.linspace(0.0, 2 * np.pi, n_lon + 1)
+        la, lo = np.meshgrid(lat, lon, indexing="ij")
+        x = np.sin(la) * np.cos(lo) * radii[0]
+        y = -np.cos(la) * radii[1]
+        z = np.sin(la) * np.sin(lo) * radii[2]
+        V = np.stack([x, y, z], -1).reshape(-1, 3) + centre
+        UV = np.stack([lo * max(radii[0], radii[2]), -y + radii[1]], -1).reshape(-1, 2)
+        idx = np.arange((n_lat + 1) * (n_lon + 1)).reshape(n_lat + 1, n_lon + 1)
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+        F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+        self.add(V, UV, F, mat, albedo, objrand)
+
+    def finish(self) -> "Mesh":
+        if not self.verts:
+            z = np.zeros((0, 3))
+            return Mesh(z.astype(np.float32), np.zeros((0, 2), np.float32), np.zeros((0, 3), np.int32),
+                        np.zeros(0, np.uint8), np.zeros((0, 3), np.float32), np.zeros(0, np.float32))
+        return Mesh(np.concatenate(self.verts).astype(np.float64), np.concatenate(self.uvs).astype(np.float32),
+                    np.concatenate(self.tris).astype(np.int32), np.concatenate(self.mats),
+                    np.concatenate(self.albedo), np.concatenate(self.objrand))
+
+
+@dataclass
+class Mesh:
+    """Triangle soup with texture attributes (see :class:`MeshParts`)."""
+
+    vertices: np.ndarray  # (V,3) float64 metres
+    uv: np.ndarray        # (V,2) float32 metres
+    triangles: np.ndarray  # (T,3) int32
+    material: np.ndarray  # (T,) uint8
+    albedo: np.ndarray    # (T,3) float32 linear RGB
+    objrand: np.ndarray   # (T,) float32 in [0,1)
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.triangles)
+
+
+@dataclass
+class MovingCar:
+    """A car driving along the centreline: arc length s(t) = s0 + direction * speed * t."""
+
+    mesh: Mesh            # in the car frame (x right, y down, z forward, origin on the ground)
+    lateral_m: float      # offset from the camera path, + right
+    direction: int        # +1 with the camera, -1 oncoming
+    speed_mps: float
+    s0_m: float
+
+
+@dataclass
+class Centreline:
+    """The camera path resampled every SAMPLE_STEP_M: s (M,), points c (M,3) (camera height),
+    unit forward f, right r and down d (M,3), signed curvature kappa (M,) (+ = turning right)."""
+
+    s: np.ndarray
+    c: np.ndarray
+    f: np.ndarray
+    r: np.ndarray
+    d: np.ndarray
+    kappa: np.ndarray
+
+    def frame_at(self, s_query: float, lateral: float, height_above_road: float = 0.0):
+        """Pose (4x4, x right, y down, z forward) on the road surface at arc length s_query,
+        lateral offset ``lateral`` (+ right), raised by height_above_road."""
+        i = np.clip(np.interp(s_query, self.s, np.arange(len(self.s))), 0, len(self.s) - 1)
+        i0 = int(np.floor(i))
+        i1 = min(i0 + 1, len(self.s) - 1)
+        w = i - i0
+        c = (1 - w) * self.c[i0] + w * self.c[i1]
+        f = (1 - w) * self.f[i0] + w * self.f[i1]
+        d = (1 - w) * self.d[i0] + w * self.d[i1]
+        f /= np.linalg.norm(f)
+        d = d - f * (d @ f)
+        d /= np.linalg.norm(d)
+        r = np.cross(d, f)
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2] = r, d, f
+        T[:3, 3] = c + lateral * r + (CAMERA_HEIGHT_M - height_above_road) * d
+        return T
+
+
+def make_centreline(positions: np.ndarray) -> Centreline:
+    """Resample camera positions (N,3) by arc length into a smooth centreline."""
+    from scipy.ndimage import gaussian_filter1d
+
+    p = np.asarray(positions, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-4])
+    p = p[keep]
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    total = cum[-1]
+    if total < 2.0:  # (nearly) standing still: a short straight street along the view
+        p = np.array([p[0], p[0] + [0, 0, 2.0]])
+        cum = np.array([0.0, 2.0])
+        total = 2.0
+    # extend 60 m before the start and after the end so the street continues in view
+    ext = 60.0
+    d0 = p[min(1, len(p) - 1)] - p[0]
+    d1 = p[-1] - p[max(len(p) - 2, 0)]
+    d0 /= max(np.linalg.norm(d0), 1e-9)
+    d1 /= max(np.linalg.norm(d1), 1e-9)
+    s = np.arange(-ext, total + ext + 1e-9, SAMPLE_STEP_M)
+    c = np.stack([np.interp(s, cum, p[:, j]) for j in range(3)], 1)
+    before, after = s < 0, s > total
+    c[before] = p[0] + np.outer(s[before], d0)
+    c[after] = p[-1] + np.outer(s[after] - total, d1)
+    c_s = gaussian_filter1d(c, 2.0, axis=0, mode="nearest")
+    f = np.gradient(c_s, axis=0)
+    f = gaussian_filter1d(f, 2.0, axis=0, mode="nearest")
+    f /= np.linalg.norm(f, axis=1, keepdims=True)
+    d = DOWN - f * (f @ DOWN)[:, None]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = np.cross(d, f)
+    heading = np.unwrap(np.arctan2(f[:, 0], f[:, 2]))
+    kappa = gaussian_filter1d(np.gradient(heading, s), 2.0, mode="nearest")
+    return Centreline(s=s, c=c, f=f, r=r, d=d, kappa=kappa)
+
+
+@dataclass
+class WorldStyle:
+    """Per-world appearance and layout parameters drawn from the seed."""
+
+    lane_width: float
+    n_lanes: int
+    parking: float         # width of the parking strip on each side (0 = none)
+    pavement_width: float
+    sun_dir: np.ndarray    # unit vector towards the sun, world frame
+    sun_strength: float
+    ambient: float
+    sky_tint: np.ndarray
+    asphalt: float         # base asphalt reflectance
+
+
+@dataclass
+class World:
+    """Static mesh, moving cars, centreline and style of one procedural world."""
+
+    static: Mesh
+    cars: list
+    centreline: Centreline
+    style: WorldStyle
+    seed: int
+
+    def car_pose(self, car: MovingCar, t: float) -> np.ndarray | None:
+        """T_world_car at time t (s), or None when the car is off the modelled street."""
+        s = car.s0_m + car.direction * car.speed_mps * t
+        cl = self.centreline
+        if s < cl.s[0] + 5 or s > cl.s[-1] - 5:
+            return None
+        T = cl.frame_at(s, car.lateral_m)
+        if car.direction < 0:
+            T[:3, 0] *= -1
+            T[:3, 2] *= -1
+        return T
+
+
+def _style(rng: np.random.Generator) -> WorldStyle:
+    elev = np.deg2rad(rng.uniform(20.0, 60.0))
+    azim = rng.uniform(0, 2 * np.pi)
+    sun = np.array([np.cos(elev) * np.sin(azim), -np.sin(elev), np.cos(elev) * np.cos(azim)])
+    return WorldStyle(
+        lane_width=float(rng.uniform(3.0, 3.6)),
+        n_lanes=int(rng.choice([2, 2, 4])),
+        parking=float(rng.choice([0.0, 2.2, 2.2])),
+        pavement_width=float(rng.uniform(2.0, 4.0)),
+        sun_dir=sun,
+        sun_strength=float(rng.uniform(0.7, 1.1)),
+        ambient=float(rng.uniform(0.35, 0.55)),
+        sky_tint=np.array([rng.uniform(0.45, 0.6), rng.uniform(0.6, 0.75), rng.uniform(0.85, 1.0)]),
+        asphalt=float(rng.uniform(0.12, 0.2)),
+    )
+
+
+def road_edges(style: WorldStyle) -> tuple[float, float]:
+    """Lateral offsets (left < 0 < right) of the kerbs from the camera path (right lane)."""
+    right = style.lane_width / 2 + style.parking + 0.3
+    left = -(style.n_lanes - 0.5) * style.lane_width - style.parking - 0.3
+    return left, right
+
+
+class _Occupancy:
+    """Footprints already used, on a 0.5 m grid of the ground plane (x, z)."""
+
+    def __init__(self):
+        self.cells: set = set()
+
+    @staticmethod
+    def _cells(pts_xz):
+        return set(map(tuple, np.floor(np.asarray(pts_xz) / 0.5).astype(np.int64).tolist()))
+
+    def free(self, pts_xz) -> bool:
+        return self.cells.isdisjoint(self._cells(pts_xz))
+
+    def take(self, pts_xz):
+        self.cells |= self._cells(pts_xz)
+
+
+def _footprint_points(T, sx, sz, step=0.5):
+    xs = np.linspace(-sx / 2, sx / 2, max(2, int(np.ceil(sx / step)) + 1))
+    zs = np.linspace(-sz / 2, sz / 2, max(2, int(np.ceil(sz / step)) + 1))
+    gx, gz = np.meshgrid(xs, zs)
+    local = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], 1)
+    P = local @ T[:3, :3].T + T[:3, 3]
+    return P[:, [0, 2]]
+
+
+def _car_mesh(rng: np.random.Generator, objrand: float) -> tuple[Mesh, float, float]:
+    """A simple car (body, cabin, 4 wheels) in its own frame; returns (mesh, length, width)."""
+    parts = MeshParts()
+    L = rng.uniform(3.8, 4.8)
+    W = rng.uniform(1.7, 1.9)
+    colours = np.array([[0.6, 0.6, 0.62], [0.05, 0.05, 0.06], [0.7, 0.05, 0.04], [0.1, 0.15, 0.4],
+                        [0.8, 0.8, 0.78], [0.25, 0.3, 0.28], [0.5, 0.35, 0.15]])
+    col = colours[rng.integers(len(colours))] * rng.uniform(0.8, 1.1)
+    body = np.eye(4)
+    body[1, 3] = -0.3
+    parts.box(body, (W, 0.75, L), CAR_BODY, col, objrand)
+    cabin = np.eye(4)
+    cabin[1, 3] = -1.05
+    cabin[2, 3] = -0.2
+    parts.box(cabin, (W * 0.9, rng.uniform(0.45, 0.6), L * 0.5), CAR_GLASS, col, objrand,
+              mats_per_face=[CAR_GLASS, CAR_GLASS, CAR_GLASS, CAR_GLASS, CAR_BODY, CAR_BODY])
+    for sxw in (-1, 1):
+        for szw in (-1, 1):
+            wh = np.eye(4)
+            wh[:3, 3] = (sxw * (W / 2 - 0.12), 0.0, szw * (L / 2 - 0.8))
+            parts.box(wh, (0.26, 0.62, 0.62), TYRE, (0.03, 0.03, 0.03), objrand)
+    return parts.finish(), L, W
+
+
+def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq: str = "00") -> World:
+    """Procedural world along T_world_cam0 poses (N,4,4), deterministic in (poses, seed)."""
+    from scipy.spatial import cKDTree
+
+    rng = sequence_rng(seq, seed, "world")
+    style = _style(rng)
+    cl = make_centreline(poses_cam0[:, :3, 3])
+    M = len(cl.s)
+    tree = cKDTree(cl.c[:, [0, 2]])
+    left_edge, right_edge = road_edges(style)
+    pw = style.pavement_width
+    w_clear = max(-left_edge, right_edge) + pw
+
+    # lateral extent per sample and side: stop where another part of the path is closer
+    steps = np.arange(0.5, 40.01, 0.5)
+    ext = {}
+    for side in (+1, -1):
+        Q = cl.c[:, None, :] + side * steps[None, :, None] * cl.r[:, None, :]
+        dist, _ = tree.query(Q[..., [0, 2]].reshape(-1, 2))
+        dist = dist.reshape(M, len(steps))
+        inner = (side * cl.kappa)[:, None] * steps[None, :] > 0.9
+        bad = (dist < np.minimum(w_clear, steps[None, :] - 0.5)) | inner
+        first = np.where(bad.any(1), bad.argmax(1), len(steps))
+        e = np.where(first > 0, steps[np.maximum(first - 1, 0)], 0.25)
+        from scipy.ndimage import minimum_filter1d
+        ext[side] = minimum_filter1d(e, 3)
+    ext_r, ext_l = ext[+1], ext[-1]
+
+    parts = MeshParts()
+    gnd = cl.c + CAMERA_HEIGHT_M * cl.d  # road surface under the camera path
+
+    def ribbon(l0, l1, h0, h1, mat, albedo, objrand=0.0, uv_mode="lateral"):
+        """Ribbon between lateral offsets l0 < l1 (arrays (M,) or scalars, clipped to the
+        extents) at heights h0, h1 above the road."""
+        l0 = np.clip(np.broadcast_to(l0, (M,)), -ext_l, ext_r)
+        l1 = np.clip(np.broadcast_to(l1, (M,)), -ext_l, ext_r)
+        ok = (l1 - l0) > 1e-3
+        P0 = gnd + l0[:, None] * cl.r - h0 * cl.d
+        P1 = gnd + l1[:, None] * cl.r - h1 * cl.d
+        if uv_mode == "lateral":
+            UV0 = np.stack([l0, cl.s], 1)
+            UV1 = np.stack([l1, cl.s], 1)
+        else:  # vertical face: (arc length, height)
+            UV0 = np.stack([cl.s, np.full(M, h0)], 1)
+            UV1 = np.stack([cl.s, np.full(M, h1)], 1)
+        # split into runs where the ribbon exists
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return
+        breaks = np.flatnonzero(np.diff(idx) > 1)
+        for run in np.split(idx, breaks + 1):
+            if len(run) >= 2:
+                parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], mat, albedo, objrand)
+
+    a = style.asphalt
+    ribbon(left_edge, right_edge, 0.0, 0.0, ROAD, (a, a, a * 1.05))
+    kerb_col = (0.45, 0.45, 0.43)
+    pave_col = np.array([0.42, 0.4, 0.37]) * rng.uniform(0.8, 1.15)
+    grass_col = np.array([0.16, 0.25, 0.08]) * rng.uniform(0.8, 1.2)
+    for side in (+1, -1):
+        edge = right_edge if side > 0 else -left_edge
+        e = ext_r if side > 0 else ext_l
+        has = e >= edge  # the kerb exists where the road reaches it
+        lat = side * edge * np.ones(M)
+        kerb_l = np.where(has, lat, np.nan)
+        # vertical kerb face (a ribbon in height), only where the road reaches the kerb
+        P0 = gnd + kerb_l[:, None] * cl.r
+        P1 = P0 - KERB_HEIGHT_M * cl.d
+        UV0 = np.stack([cl.s, np.zeros(M)], 1)
+        UV1 = np.stack([cl.s, np.full(M, KERB_HEIGHT_M)], 1)
+        idx = np.flatnonzero(has)
+        if len(idx):
+            for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+                if len(run) >= 2:
+                    if side > 0:
+                        parts.quad_strip(P1[run], P0[run], UV1[run], UV0[run], KERB, kerb_col, 0.0)
+                    else:
+                        parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], KERB, kerb_col, 0.0)
+        lo, hi = (edge, edge + pw) if side > 0 else (-(edge + pw), -edge)
+        ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, PAVEMENT, pave_col)
+        lo, hi = (edge + pw, 40.0) if side > 0 else (-40.0, -(edge + pw))
+        ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, GRASS, grass_col)
+    # catcher ground just below everything, never clipped (fills seams and crossings)
+    P0 = gnd - 45.0 * cl.r + 0.04 * cl.d
+    P1 = gnd + 45.0 * cl.r + 0.04 * cl.d
+    parts.quad_strip(P0, P1, np.stack([np.full(M, -45.0), cl.s], 1), np.stack([np.full(M, 45.0), cl.s], 1),
+                     GROUND, (a * 1.1, a * 1.05, a), 0.0)
+
+    occ = _Occupancy()
+    ground_tree = tree
+
+    def clear_of_path(T, sx, sz, need):
+        pts = _footprint_points(T, sx, sz)
+        d, _ = ground_tree.query(pts)
+        return bool(np.all(d >= need)), pts
+
+    s_min, s_max = cl.s[0], cl.s[-1]
+    # districts every ~150-300 m: dense town, residential, open road
+    district_edges = [s_min]
+    while district_edges[-1] < s_max:
+        district_edges.append(district_edges[-1] + rng.uniform(150.0, 300.0))
+    district = rng.choice(["town", "town", "residential", "residential", "open"], size=len(district_edges))
+
+    def district_at(s):
+        return district[min(np.searchsorted(district_edges, s, side="right") - 1, len(district) - 1)]
+
+    for side in (+1, -1):
+        edge = right_edge if side > 0 else -left_edge
+        # buildings
+        s = s_min + rng.uniform(0, 5)
+        while s < s_max:
+            kind = district_at(s)
+            if kind == "town":
+                frontage, gap = rng.uniform(8, 28), rng.uniform(0.0, 3.0) * (rng.random() < 0.5)
+                setback, height, depth = rng.uniform(0.0, 2.0), rng.uniform(7, 22), rng.uniform(10, 16)
+            elif kind == "residential":
+                frontage, gap = rng.uniform(7, 14), rng.uniform(3, 10)
+                setback, height, depth = rng.uniform(3.0, 9.0), rng.uniform(4.5, 9), rng.uniform(7, 11)
+            else:
+                frontage, gap = rng.uniform(8, 20), rng.uniform(30, 90)
+                setback, height, depth = rng.uniform(8, 25), rng.uniform(4, 10), rng.uniform(8, 15)
+            sc = s + frontage / 2
+            lat = side * (edge + pw + setback + depth / 2)
+            if sc < s_max:
+                T = cl.frame_at(sc, lat)
+                fp_ok, pts = clear_of_path(T, frontage, depth, edge + pw - 0.2)
+                if fp_ok and occ.free(pts):
+                    occ.take(pts)
+                    T2 = T.copy()
+                    T2[:3, 3] += 3.0 * T[:3, 1]  # sink 3 m to sit on slopes
+                    hue = rng.random()
+                    base = _facade_colour(rng)
+                    parts.box(T2, (depth, height + 3.0, frontage), FACADE, base, hue,
+                              mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False)
+            s += frontage + gap
+        # poles (street lights, signs) on the pavement near the kerb
+        s = s_min + rng.uniform(0, 20)
+        while s < s_max:
+            lat = side * (edge + 0.5)
+            T = cl.frame_at(s, lat, KERB_HEIGHT_M)
+            ok, pts = clear_of_path(T, 0.3, 0.3, edge + 0.2)
+            if ok and occ.free(pts):
+                occ.take(pts)
+                hgt = rng.uniform(5.0, 8.0)
+                parts.box(T, (0.16, hgt, 0.16), POLE, (0.35, 0.36, 0.38), rng.random())
+                if rng.random() < 0.4:  # sign panel
+                    Tp = T.copy()
+                    Tp[:3, 3] += -2.2 * T[:3, 1] + side * -0.1 * T[:3, 0]
+                    Tp[:3, :3] = T[:3, :3]
+                    parts.box(Tp, (0.04 if True else 0, 0.7, 0.7), SIGN, _sign_colour(rng), rng.random())
+            s += rng.uniform(18.0, 40.0)
+        # trees on the pavement / verge
+        s = s_min + rng.uniform(0, 10)
+        while s < s_max:
+            kind = district_at(s)
+            if kind == "town" and rng.random() < 0.5:
+                s += rng.uniform(10, 30)
+                continue
+            lat = side * (edge + pw * rng.uniform(0.55, 0.9) + (rng.uniform(0, 6) if kind == "open" else 0))
+            T = cl.frame_at(s, lat, KERB_HEIGHT_M)
+            ok, pts = clear_of_path(T, 0.5, 0.5, edge + 0.5)
+            if ok and occ.free(pts):
+                occ.take(pts)
+                trunk_h = rng.uniform(1.8, 3.0)
+                parts.box(T, (0.3, trunk_h + 0.5, 0.3), TRUNK, (0.2, 0.13, 0.07), rng.random())
+                r = rng.uniform(1.2, 2.6)
+                ctr = T[:3, 3] + (-(trunk_h + r * 0.8)) * T[:3, 1]
+                green = np.array([0.1, 0.22, 0.05]) * rng.uniform(0.7, 1.3, size=3)
+                parts.ellipsoid(ctr, (r, r * rng.uniform(0.8, 1.3), r), FOLIAGE, green, rng.random())
+            s += rng.uniform(6.0, 18.0)
+        # parked cars in the parking strip
+        if style.parking > 0:
+            s = s_min + rng.uniform(0, 10)
+            while s < s_max:
+                if rng.random() < 0.35:
+                    s += rng.uniform(5, 25)
+                    continue
+                mesh, L, W = _car_mesh(rng, rng.random())
+                lat = side * (edge - 0.3 - style.parking / 2)
+                T = cl.frame_at(s, lat)
+                if rng.random() < 0.5 and side < 0:  # some park facing the other way
+                    T[:3, 0] *= -1
+                    T[:3, 2] *= -1
+                ok, pts = clear_of_path(T, W, L, 1.6 + W / 2)
+                if ok and occ.free(pts):
+                    occ.take(pts)
+                    V = mesh.vertices @ T[:3, :3].T + T[:3, 3]
+                    parts.add(V, mesh.uv, mesh.triangles, 0, 0, 0)
+                    parts.mats[-1] = mesh.material.copy()
+                    parts.albedo[-1] = mesh.albedo.copy()
+                    parts.objrand[-1] = mesh.objrand.copy()
+                s += L + rng.uniform(0.6, 3.0)
+
+    cars = []
+    if moving_cars > 0:
+        t_end = len(poses_cam0) / FRAME_RATE_HZ
+        cam_s = _camera_arclength(poses_cam0, cl)
+        lanes_other = [-(j * style.lane_width) for j in range(1, style.n_lanes)]
+        for _ in range(int(moving_cars)):
+            mesh, L, W = _car_mesh(rng, rng.random())
+            lateral = float(rng.choice(lanes_other))
+            direction = -1 if (style.n_lanes == 2 or lateral <= -style.n_lanes / 2 * style.lane_width) else 1
+            speed = float(rng.uniform(6.0, 13.0))
+            t_pass = rng.uniform(0, t_end)
+            s_pass = np.interp(t_pass, np.arange(len(cam_s)) / FRAME_RATE_HZ, cam_s)
+            if direction > 0:
+                s_pass += rng.uniform(8.0, 30.0)
+            s0 = s_pass - direction * speed * t_pass
+            cars.append(MovingCar(mesh, lateral, direction, speed, float(s0)))
+    return World(static=parts.finish(), cars=cars, centreline=cl, style=style, seed=seed)
+
+
+def _camera_arclength(poses, cl: Centreline) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    idx = cKDTree(cl.c).query(poses[:, :3, 3])[1]
+    return cl.s[idx]
+
+
+def _facade_colour(rng) -> np.ndarray:
+    palette = np.array([[0.55, 0.5, 0.42], [0.6, 0.35, 0.25], [0.7, 0.68, 0.6], [0.45, 0.45, 0.47],
+                        [0.75, 0.65, 0.45], [0.5, 0.3, 0.2], [0.62, 0.6, 0.55], [0.35, 0.38, 0.42]])
+    return palette[rng.integers(len(palette))] * rng.uniform(0.75, 1.1, size=3)
+
+
+def _sign_colour(rng) -> np.ndarray:
+    palette = np.array([[0.05, 0.15, 0.6], [0.75, 0.05, 0.05], [0.8, 0.7, 0.1], [0.8, 0.8, 0.8]])
+    return palette[rng.integers(len(palette))]
