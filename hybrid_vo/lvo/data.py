@@ -1,0 +1,228 @@
+"""Cached L-VO training pairs: flow and inverse depth computed once per sequence.
+
+For each sequence a cache file ``<cache_dir>/<name>.npz`` holds, at the working size:
+
+    flow       (N-1, H, W, 2) float16   flow k -> k+1 in pixels (DIS by default)
+    inv_depth  (N, H, W) float32        inverse depth 1/m, 0 = invalid
+    t          (N-1, 3) float64         ground-truth translation (x, y, z) of T_rel, metres
+    euler      (N-1, 3) float64         ground-truth (e_z, e_y, e_x) of T_rel, radians
+    meta       JSON string              sequence, source, flow/depth method, intrinsics, size
+
+Files are written atomically (temporary file + rename) and an existing file with the same
+meta is reused, so an interrupted caching run resumes where it stopped (per sequence).
+
+Depth sources: "gt" (the sequence's ground-truth depth, e.g. the synthetic depth_2/),
+"sgbm" (OpenCV SGBM on the stereo pair), "predicted" (the shipped monocular depth network).
+Flow sources: "dis" (OpenCV DIS, :class:`hybrid_vo.frontend.flow.DISFlow`) or "gt".
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+PAPER_TRAIN = ("00", "02", "08", "09")
+PAPER_TEST = ("03", "04", "05", "06", "07", "10")
+FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))
+SPLITS = {"paper": (PAPER_TRAIN, PAPER_TEST), "full": (FULL_TRAIN, ())}
+CACHE_VERSION = 1
+
+
+@dataclass
+class PairSet:
+    """All pairs of one cached sequence (arrays as in the module docstring)."""
+
+    name: str
+    flow: np.ndarray
+    inv_depth: np.ndarray
+    t: np.ndarray
+    euler: np.ndarray
+    meta: dict
+
+    def __len__(self) -> int:
+        return len(self.flow)
+
+
+def inverse_depth(depth: np.ndarray) -> np.ndarray:
+    """Metric depth (H, W) (0/NaN invalid) -> inverse depth 1/m (0 invalid), float32."""
+    d = np.asarray(depth, dtype=np.float32)
+    out = np.zeros_like(d)
+    ok = np.isfinite(d) & (d > 0)
+    out[ok] = 1.0 / d[ok]
+    return out
+
+
+def motion_labels(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4, 4) poses -> translations (N-1, 3) and Euler (e_z, e_y, e_x) (N-1, 3) of
+    T_rel = inv(T_k) T_{k+1}."""
+    from hybrid_vo.geometry.se3 import matrix_to_euler_zyx, relative_poses
+
+    rel = relative_poses(poses)
+    return rel[:, :3, 3].copy(), matrix_to_euler_zyx(rel[:, :3, :3])
+
+
+class DepthSource:
+    """Callable (seq, i) -> metric depth (H, W) float32 at the working size, 0 = invalid."""
+
+    def __init__(self, kind: str, predictor=None):
+        if kind not in ("gt", "sgbm", "predicted"):
+            raise InputError(f"depth source must be gt, sgbm or predicted, got {kind!r}")
+        self.kind = kind
+        self._pred = predictor
+
+    def __call__(self, seq, i: int) -> np.ndarray:
+        if self.kind == "gt":
+            d = seq.depth(i)
+            if d is None:
+                raise InputError(f"sequence {seq.name} has no ground-truth depth for frame {i}")
+            return d
+        if self.kind == "sgbm":
+            from hybrid_vo.frontend.stereo import sgbm_depth
+
+            right = seq.right_image(i)
+            if right is None or seq.stereo is None:
+                raise InputError(f"sequence {seq.name} has no right image for SGBM depth")
+            return sgbm_depth(seq.image(i), right, seq.intrinsics, seq.stereo.baseline)
+        if self._pred is None:
+            from hybrid_vo.frontend.depth import load_depth_predictor
+
+            self._pred = load_depth_predictor()
+        return self._pred.predict(seq.image(i), seq.intrinsics)
+
+
+def _meta(seq, flow: str, depth: str, extra: dict | None) -> dict:
+    intr = seq.intrinsics
+    return {"version": CACHE_VERSION, "sequence": seq.name, "source": seq.source,
+            "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])], "n_frames": len(seq),
+            "size": list(seq.size), "flow": flow, "depth": depth,
+            "intrinsics": [intr.fx, intr.fy, intr.cx, intr.cy], **(extra or {})}
+
+
+def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt",
+                     depth_source: DepthSource | None = None, extra_meta: dict | None = None,
+                     progress: bool = True) -> Path:
+    """Compute flow, inverse depth and labels for every pair of ``seq`` into ``path``.
+
+    An existing file with the same meta is kept (resume). Raises InputError when the
+    sequence has no poses or fewer than two frames.
+    """
+    from tqdm import tqdm
+
+    path = Path(path)
+    meta = _meta(seq, flow, depth, extra_meta)
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if json.loads(str(z["meta"])) == meta:
+                    return path
+        except (OSError, ValueError, KeyError):
+            pass  # torn or stale: rebuild
+    if seq.poses is None:
+        raise InputError(f"sequence {seq.name} has no ground-truth poses; L-VO training needs them")
+    if len(seq) < 2:
+        raise InputError(f"sequence {seq.name} has {len(seq)} frame(s); pairs need at least 2")
+    if flow == "dis":
+        from hybrid_vo.frontend.flow import DISFlow
+
+        est = DISFlow()
+    elif flow != "gt":
+        raise InputError(f"flow source must be dis or gt, got {flow!r}")
+    dsrc = depth_source or DepthSource(depth)
+    W, H = seq.size
+    n = len(seq)
+    flows = np.zeros((n - 1, H, W, 2), np.float16)
+    invd = np.zeros((n, H, W), np.float32)
+    prev = seq.image(0)
+    for i in tqdm(range(n), desc=f"cache {seq.name}", disable=not progress, leave=False):
+        invd[i] = inverse_depth(dsrc(seq, i))
+        if i + 1 < n:
+            if flow == "dis":
+                nxt = seq.image(i + 1)
+                flows[i] = est(prev, nxt)
+                prev = nxt
+            else:
+                f = seq.flow(i)
+                if f is None:
+                    raise InputError(f"sequence {seq.name} has no ground-truth flow for frame {i}")
+                flows[i] = f
+    t, e = motion_labels(seq.poses)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, flow=flows, inv_depth=invd, t=t, euler=e, meta=np.array(json.dumps(meta)))
+    os.replace(tmp, path)
+    return path
+
+
+def load_pair_cache(path: str | Path) -> PairSet:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("pair cache not found", path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            ps = PairSet(meta["sequence"], z["flow"], z["inv_depth"], z["t"], z["euler"], meta)
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"unreadable pair cache ({exc})", path) from None
+    if not (len(ps.flow) == len(ps.t) == len(ps.euler) == len(ps.inv_depth) - 1):
+        raise InputError("pair cache arrays disagree in length", path)
+    return ps
+
+
+def subset(ps: PairSet, idx: np.ndarray) -> "PairView":
+    return PairView(ps, np.asarray(idx, dtype=np.int64))
+
+
+@dataclass
+class PairView:
+    """Pairs ``idx`` of a :class:`PairSet` (no copy)."""
+
+    ps: PairSet
+    idx: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.idx)
+
+
+class PairDataset:
+    """torch-style dataset over several :class:`PairSet` / :class:`PairView`.
+
+    Item: dict flow (2, H, W) float32 px, invd_k / invd_k1 (1, H, W) 1/m, t (3,), euler (3,),
+    cx () principal point column (px).
+    """
+
+    def __init__(self, parts):
+        self.parts = [p if isinstance(p, PairView) else PairView(p, np.arange(len(p))) for p in parts]
+        self.parts = [p for p in self.parts if len(p)]
+        self._offsets = np.cumsum([0] + [len(p) for p in self.parts])
+
+    def __len__(self) -> int:
+        return int(self._offsets[-1])
+
+    def locate(self, i: int) -> tuple[PairSet, int]:
+        j = int(np.searchsorted(self._offsets, i, side="right") - 1)
+        v = self.parts[j]
+        return v.ps, int(v.idx[i - self._offsets[j]])
+
+    def __getitem__(self, i: int) -> dict:
+        import torch
+
+        ps, k = self.locate(int(i))
+        return {"flow": torch.from_numpy(ps.flow[k].astype(np.float32)).permute(2, 0, 1),
+                "invd_k": torch.from_numpy(ps.inv_depth[k][None].copy()),
+                "invd_k1": torch.from_numpy(ps.inv_depth[k + 1][None].copy()),
+                "t": torch.from_numpy(ps.t[k].astype(np.float32)),
+                "euler": torch.from_numpy(ps.euler[k].astype(np.float32)),
+                "cx": torch.tensor(float(ps.meta["intrinsics"][2]), dtype=torch.float32)}
+
+
+def split_train_val(ps: PairSet, val_fraction: float) -> tuple[PairView, PairView]:
+    """Contiguous split: the last ``val_fraction`` of the pairs validate (less leakage
+    between neighbouring frames than a random split)."""
+    n = len(ps)
+    n_val = int(round(n * val_fraction)) if n >= 10 else 0
+    return PairView(ps, np.arange(0, n - n_val)), PairView(ps, np.arange(n - n_val, n))

@@ -1,0 +1,397 @@
+"""Training recipe of L-VO (paper Sec. 4.2): typed config, cached data, augmentation, fit,
+calibration of the covariance on validation residuals.
+
+Full recipe (config defaults): Adam (0.9, 0.999), lr 1e-4 decayed by 0.95 per epoch, batch
+100, 100 epochs, 320x96 inputs, L2 on the weights as Adam's (coupled) ``weight_decay`` (the
+paper's lambda3 ||W||^2 has gradient 2 lambda3 W, i.e. weight_decay = 2 lambda3).
+
+Augmentation, on cached flow + inverse depth (the images are gone by then):
+* geometric: a horizontal mirror about the principal point column (u -> 2 cx - u, flow
+  u -> -u) with mirrored labels (x -> -x, e_z -> -e_z, e_y -> -e_y): the only one of the
+  paper's geometric augmentations that keeps the labels exact. Image translation shifts the
+  principal point, image rotation mixes y into x (and needs fx = fy), and scaling the flow
+  changes translation- and rotation-induced flow differently; a consistent version of those
+  would need re-rendering, so they are not applied.
+* photometric: colour/brightness/gamma act on the images before flow; with cached flow they
+  are replaced by perturbing the cached inputs: Gaussian flow noise (px) and a smooth
+  multiplicative inverse-depth error (per-pixel field + a per-pair global scale), which also
+  stands in for the errors of a learned depth network when training on ground-truth depth.
+
+Run: ``hybrid-vo train lvo [--config YAML] [--out DIR] [--resume]``, or multi-process
+``torchrun --nproc_per_node=N -m hybrid_vo.cli train lvo ...`` (DDP, gloo on CPU).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+_REPO = Path(__file__).resolve().parents[2]
+
+
+def _shared_data() -> Path:
+    return Path(os.environ.get("HYBRID_VO_SHARED_DATA", _REPO.parent / "shared" / "data"))
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("HYBRID_VO_CACHE", "").strip()
+    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_pairs"
+
+
+@dataclass
+class LVONetConfig:
+    variant: str = "3d"
+    width: float = 1.0
+    depth_inputs: str = "fz+invdepth"
+
+
+@dataclass
+class LVODataConfig:
+    """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: one per
+    (sequence, seed), ``synth_frames`` frames (0 = the generator's default length) following
+    the real KITTI trajectory when its pose file is available. Real KITTI clips in
+    ../shared/data/kitti are added with SGBM stereo depth (``real_kitti``)."""
+
+    split: str = "paper"
+    synth_seeds: list = field(default_factory=lambda: [0])
+    synth_frames: int = 0
+    val_fraction: float = 0.1
+    real_kitti: bool = True
+    kitti_root: str = ""
+    flow: str = "dis"
+    depth: str = "gt"
+    cache_dir: str = ""
+    size: list = field(default_factory=lambda: [320, 96])
+
+
+@dataclass
+class LVOAugConfig:
+    flip_prob: float = 0.5
+    flow_noise_px: float = 0.1
+    depth_pixel_noise: float = 0.05   # std of log inverse depth, smooth field per frame
+    depth_scale_noise: float = 0.03   # std of a per-pair global log scale
+
+
+@dataclass
+class LVOTrainConfig:
+    seed: int = 0
+    epochs: int = 100
+    batch_size: int = 100
+    lr: float = 1e-4
+    lr_decay: float = 0.95
+    betas: list = field(default_factory=lambda: [0.9, 0.999])
+    weight_decay: float = 1e-5
+    lambda_y: float = 100.0
+    lambda_rot: float = 1.0
+    grad_clip: float = 100.0
+    time_limit_min: float = 0.0
+    threads: int = 2
+    device: str = "cpu"
+    ckpt_every: int = 1
+    log_every: int = 10
+    net: LVONetConfig = field(default_factory=LVONetConfig)
+    data: LVODataConfig = field(default_factory=LVODataConfig)
+    aug: LVOAugConfig = field(default_factory=LVOAugConfig)
+
+
+def arch_from_config(cfg: LVOTrainConfig):
+    from hybrid_vo.lvo.network import LVOArch
+
+    return LVOArch(variant=cfg.net.variant, width=float(cfg.net.width),
+                   input_size=tuple(cfg.data.size), depth_inputs=cfg.net.depth_inputs)
+
+
+# -- data ------------------------------------------------------------------------------
+
+def synthetic_world(seq: str, seed: int, size, n_frames: int | None):
+    """A synthetic world for ``seq`` (following the real KITTI trajectory when the shared
+    pose file exists), opened as a :class:`~hybrid_vo.datasets.kitti.KittiOdometry`."""
+    import inspect
+
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.synth.export import ensure_synthetic_sequence
+
+    kw = {"size": tuple(size), "n_frames": n_frames, "seed": seed}
+    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    if traj.is_file() and "trajectory" in inspect.signature(ensure_synthetic_sequence).parameters:
+        kw["trajectory"] = traj
+    root = Path(ensure_synthetic_sequence(seq, **kw))
+    return KittiOdometry(root, seq, camera=2, size=tuple(size), source="synthetic")
+
+
+def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, progress=True):
+    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
+
+    n = cfg.synth_frames or None
+    s = synthetic_world(seq, seed, cfg.size, n)
+    path = cache / f"synth_{seq}_s{seed}_n{len(s)}_{cfg.flow}_{cfg.depth}_{cfg.size[0]}x{cfg.size[1]}.npz"
+    build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth, extra_meta={"seed": seed}, progress=progress)
+    return load_pair_cache(path)
+
+
+def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
+    """Cached pair sets of the real KITTI clips (colour camera 2 with SGBM depth; the grey
+    sequence 01 uses cameras 0/1)."""
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
+
+    root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+    if not (root / "sequences").is_dir():
+        log(f"lvo data: no real KITTI clips at {root}; training on synthetic data only")
+        return []
+    out = []
+    for seq in seqs:
+        d = root / "sequences" / seq
+        if not d.is_dir():
+            continue
+        cam = 0 if (d / "image_0").is_dir() and len(list((d / "image_0").glob("*.png"))) > \
+            len(list((d / "image_2").glob("*.png"))) else 2
+        s = KittiOdometry(root, seq, camera=cam, size=tuple(cfg.size))
+        if s.poses is None or s.stereo is None or len(s) < 2:
+            continue
+        path = cache / f"kitti_{seq}_c{cam}_n{len(s)}_{cfg.flow}_sgbm_{cfg.size[0]}x{cfg.size[1]}.npz"
+        build_pair_cache(s, path, flow=cfg.flow, depth="sgbm", extra_meta={"camera": cam})
+        out.append(load_pair_cache(path))
+    return out
+
+
+def build_datasets(cfg: LVOTrainConfig, log=print):
+    """(train PairDataset, val PairDataset, description) from the config."""
+    from hybrid_vo.lvo.data import SPLITS, PairDataset, split_train_val
+
+    d = cfg.data
+    if d.split not in SPLITS:
+        raise InputError(f"lvo: split must be one of {sorted(SPLITS)}, got {d.split!r}")
+    train_seqs, _ = SPLITS[d.split]
+    cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
+    train_parts, val_parts, desc = [], [], []
+    for seq in train_seqs:
+        for seed in d.synth_seeds:
+            ps = cache_synthetic(seq, int(seed), d, cache)
+            tr, va = split_train_val(ps, d.val_fraction)
+            train_parts.append(tr)
+            val_parts.append(va)
+            desc.append(f"synthetic {seq} seed {seed}: {len(tr)} train + {len(va)} val pairs")
+    if d.real_kitti:
+        for ps in real_kitti_sets(d, train_seqs, cache, log):
+            train_parts.append(ps)
+            desc.append(f"real KITTI {ps.name} ({ps.meta['source']}, SGBM depth): {len(ps)} pairs")
+    for line in desc:
+        log("lvo data: " + line)
+    return PairDataset(train_parts), PairDataset(val_parts), desc
+
+
+# -- augmentation (batch level, torch) ---------------------------------------------------
+
+def mirror_about_cx(x, cx):
+    """Mirror (B, C, H, W) maps about the column u = cx (per sample), bilinear, border."""
+    import torch
+    import torch.nn.functional as F
+
+    B, _, H, W = x.shape
+    u = torch.arange(W, dtype=x.dtype, device=x.device)
+    src = 2.0 * cx.to(x.dtype)[:, None] - u[None]                      # (B, W)
+    gx = (2.0 * src / (W - 1) - 1.0)[:, None, :].expand(B, H, W)
+    gy = torch.linspace(-1, 1, H, dtype=x.dtype, device=x.device)[None, :, None].expand(B, H, W)
+    return F.grid_sample(x, torch.stack([gx, gy], -1), mode="bilinear", padding_mode="border",
+                         align_corners=True)
+
+
+def mirror_depth_about_cx(d, cx):
+    """Mirror inverse depth keeping invalid (0) pixels invalid (nearest on the mask)."""
+    import torch
+
+    m = (d > 0).to(d.dtype)
+    num = mirror_about_cx(torch.cat([d * m, m], 1), cx)
+    return torch.where(num[:, 1:] > 0.999, num[:, :1] / num[:, 1:].clamp_min(1e-6), torch.zeros_like(d))
+
+
+def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
+    """Label-consistent mirror + input noise (see the module docstring). Returns a new dict."""
+    import torch
+    import torch.nn.functional as F
+
+    flow, dk, dk1 = batch["flow"].clone(), batch["invd_k"].clone(), batch["invd_k1"].clone()
+    t, e = batch["t"].clone(), batch["euler"].clone()
+    B, _, H, W = flow.shape
+    flip = torch.rand(B, generator=gen) < aug.flip_prob
+    if flip.any():
+        cx = batch["cx"][flip]
+        f = mirror_about_cx(flow[flip], cx)
+        f[:, 0] = -f[:, 0]
+        flow[flip] = f
+        dk[flip] = mirror_depth_about_cx(dk[flip], cx)
+        dk1[flip] = mirror_depth_about_cx(dk1[flip], cx)
+        t[flip, 0] = -t[flip, 0]
+        e[flip, 0] = -e[flip, 0]
+        e[flip, 1] = -e[flip, 1]
+    if aug.flow_noise_px > 0:
+        flow = flow + aug.flow_noise_px * torch.randn(flow.shape, generator=gen)
+    if aug.depth_pixel_noise > 0 or aug.depth_scale_noise > 0:
+        g = aug.depth_scale_noise * torch.randn(B, 1, 1, 1, generator=gen)
+
+        def field():
+            low = torch.randn(B, 1, max(2, H // 16), max(2, W // 16), generator=gen)
+            return aug.depth_pixel_noise * F.interpolate(low, size=(H, W), mode="bilinear", align_corners=False)
+
+        dk = dk * torch.exp(g + field())
+        dk1 = dk1 * torch.exp(g + field())
+    return {**batch, "flow": flow, "invd_k": dk, "invd_k1": dk1, "t": t, "euler": e}
+
+
+# -- steps -----------------------------------------------------------------------------
+
+def forward_batch(model, batch: dict, device="cpu"):
+    """Network outputs (trans (B, 6), rot_deg (B, 3)) for a batch of raw pairs."""
+    from hybrid_vo.lvo.predictor import prepare_inputs
+    from hybrid_vo.training.checkpoint import unwrap
+
+    arch = unwrap(model).arch
+    flow_in, depth_in, _ = prepare_inputs(batch["flow"].to(device), batch["invd_k"].to(device),
+                                          batch["invd_k1"].to(device), arch)
+    return model(flow_in, depth_in)
+
+
+def predict_dataset(model, ds, batch_size: int = 64, device="cpu"):
+    """(trans (N, 6), euler_pred rad (N, 3), t_gt (N, 3), euler_gt (N, 3)) without augmentation."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    outs = {"trans": [], "rot": [], "t": [], "e": []}
+    model.eval()
+    with torch.no_grad():
+        for b in DataLoader(ds, batch_size=batch_size, shuffle=False):
+            tr, rot = forward_batch(model, b, device)
+            outs["trans"].append(tr.double().cpu().numpy())
+            outs["rot"].append(np.deg2rad(rot.double().cpu().numpy()))
+            outs["t"].append(b["t"].double().numpy())
+            outs["e"].append(b["euler"].double().numpy())
+    return tuple(np.concatenate(outs[k]) for k in ("trans", "rot", "t", "e"))
+
+
+def val_metrics(trans, rot, t_gt, e_gt, calib=None) -> dict:
+    """Validation numbers: NLL, RMS errors, NEES (2-dof x/z; 6-dof with a calibration)."""
+    import torch
+
+    from hybrid_vo.lvo.bivariate import bivariate_nll, xz_nees
+
+    nll = float(bivariate_nll(torch.from_numpy(trans), torch.from_numpy(t_gt[:, [0, 2]])).mean())
+    m = {"nll": nll,
+         "rmse_x": float(np.sqrt(np.mean((trans[:, 0] - t_gt[:, 0]) ** 2))),
+         "rmse_z": float(np.sqrt(np.mean((trans[:, 1] - t_gt[:, 2]) ** 2))),
+         "rmse_y": float(np.sqrt(np.mean((trans[:, 5] - t_gt[:, 1]) ** 2))),
+         "rmse_rot_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((rot - e_gt) ** 2, 1))))),
+         "nees_xz_uncal": float(np.mean(xz_nees(trans, t_gt[:, [0, 2]])))}
+    if calib is not None:
+        m.update(nees6(trans, rot, t_gt, e_gt, calib))
+    return m
+
+
+def nees6(trans, rot, t_gt, e_gt, calib) -> dict:
+    """Mean 6-dof NEES (should be ~6) and 2-dof x/z NEES (~2) under ``calib``."""
+    from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+    from hybrid_vo.lvo.bivariate import nees, pose_covariance, xz_nees
+
+    t_pred = np.stack([trans[:, 0], trans[:, 5], trans[:, 1]], 1)
+    T_est = pose_from_xyz_euler(t_pred, rot)
+    T_gt = pose_from_xyz_euler(t_gt, e_gt)
+    covs = np.stack([pose_covariance(trans[i], rot[i], T_est[i, :3, :3], calib) for i in range(len(trans))])
+    n6 = nees(T_est, covs, T_gt)
+    return {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
+            "nees_xz": float(np.mean(xz_nees(trans, t_gt[:, [0, 2]], calib.sxz_scale)))}
+
+
+def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, log=print,
+              ship_to: str | Path | None = None) -> dict:
+    """Build data, train, calibrate; writes ``out_dir/lvo_<variant>.pt`` (+ last/best.pt,
+    losses.csv, history.json, summary.json). Returns the summary dict."""
+    import torch
+
+    from hybrid_vo.lvo.bivariate import LossWeights, calibrate, lvo_loss
+    from hybrid_vo.lvo.network import LVONet
+    from hybrid_vo.lvo.predictor import lvo_arch_dict, save_lvo_checkpoint
+    from hybrid_vo.training.checkpoint import unwrap
+    from hybrid_vo.training.distributed import (cleanup_distributed, init_distributed, make_loader,
+                                                wrap_model)
+    from hybrid_vo.training.loop import fit, write_json_atomic
+    from hybrid_vo.training.seeding import seed_everything
+
+    out = Path(out_dir)
+    torch.set_num_threads(max(1, int(cfg.threads)))
+    ctx = init_distributed(cfg.device)
+    seed_everything(cfg.seed + ctx.rank, deterministic=False)
+    arch = arch_from_config(cfg)
+    train_ds, val_ds, desc = build_datasets(cfg, log if ctx.is_main else (lambda *_: None))
+    if len(train_ds) == 0:
+        raise InputError("lvo: no training pairs (check the split and data sources)")
+    model = wrap_model(LVONet(arch), ctx)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
+                           weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
+    loader = make_loader(train_ds, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
+    weights = LossWeights(cfg.lambda_y, cfg.lambda_rot, 0.0)
+    gen = torch.Generator().manual_seed(cfg.seed + 7919 * ctx.rank)
+
+    def step_fn(m, batch):
+        b = augment_batch(batch, cfg.aug, gen)
+        trans, rot = forward_batch(m, b, ctx.device)
+        loss, parts = lvo_loss(trans, rot, b["t"].to(ctx.device), b["euler"].to(ctx.device), weights)
+        return loss, parts
+
+    def val_fn(m):
+        if len(val_ds) == 0:
+            return {}
+        mm = val_metrics(*predict_dataset(m, val_ds, device=ctx.device))
+        lw = weights
+        mm["loss"] = mm["nll"] + lw.lambda_y * mm["rmse_y"] ** 2 + lw.lambda_rot * mm["rmse_rot_deg"] ** 2
+        return mm
+
+    t0 = time.time()
+    res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
+              config=dataclasses.asdict(cfg), ctx=ctx, val_fn=val_fn if len(val_ds) else None,
+              val_key="loss", scheduler=sched, resume=resume, ckpt_every=cfg.ckpt_every,
+              log_every=cfg.log_every,
+              time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
+              grad_clip=cfg.grad_clip or None, desc=f"lvo-{arch.variant}")
+    summary = {}
+    if ctx.is_main:
+        net = unwrap(model)
+        calib_src = val_ds if len(val_ds) else train_ds
+        pred = predict_dataset(net, calib_src, device=ctx.device)
+        cal = calibrate(*pred)
+        metrics = val_metrics(*pred, calib=cal)
+        summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
+                   "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
+                   "train_pairs": len(train_ds), "val_pairs": len(val_ds), "data": desc,
+                   "wall_s": time.time() - t0, "calibration": cal.to_dict(), "val": metrics,
+                   "config": dataclasses.asdict(cfg)}
+        final = out / f"lvo_{arch.variant}.pt"
+        save_lvo_checkpoint(final, net, cal, meta=summary, config=dataclasses.asdict(cfg),
+                            epoch=res.epochs_done)
+        if ship_to is not None:
+            save_lvo_checkpoint(Path(ship_to) / f"lvo_{arch.variant}.pt", net, cal,
+                                meta=summary, config=dataclasses.asdict(cfg), half=True,
+                                epoch=res.epochs_done)
+        write_json_atomic(out / "summary.json", summary)
+        log(f"lvo-{arch.variant}: {res.epochs_done} epochs, {res.steps_done} steps, "
+            f"val NLL {metrics['nll']:.3f}, rmse x/z {metrics['rmse_x']:.3f}/{metrics['rmse_z']:.3f} m, "
+            f"rot {metrics['rmse_rot_deg']:.3f} deg, NEES6 {metrics['nees6_mean']:.2f} -> {final}")
+    cleanup_distributed()
+    return summary
+
+
+def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> LVOTrainConfig:
+    from hybrid_vo.config import load_config
+
+    return load_config(LVOTrainConfig, path, overrides)
+
+
+def dump_json(obj) -> str:
+    return json.dumps(obj, indent=2)

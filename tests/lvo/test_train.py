@@ -1,0 +1,106 @@
+"""Training pieces: label-consistent mirror augmentation, overfitting, end-to-end recipe."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hybrid_vo.geometry.se3 import euler_zyx_to_matrix, matrix_to_euler_zyx
+from hybrid_vo.lvo.bivariate import LossWeights, lvo_loss
+from hybrid_vo.lvo.data import PairDataset, PairSet
+from hybrid_vo.lvo.network import LVOArch, LVONet
+from hybrid_vo.lvo.train import (LVOAugConfig, LVOTrainConfig, augment_batch, forward_batch,
+                                 mirror_about_cx)
+
+from lvo_planes import make_pair, make_pairs
+
+
+def _pairset(name, intr, t, e, data):
+    flows = np.stack([d[0] for d in data]).astype(np.float16)
+    # a PairSet holds N+1 depth maps for N pairs; give each pair its own two frames
+    return [PairSet(name + str(i), flows[i:i + 1], np.stack([data[i][1], data[i][2]]), t[i:i + 1],
+                    e[i:i + 1], {"intrinsics": [intr.fx, intr.fy, intr.cx, intr.cy]})
+            for i in range(len(data))]
+
+
+def test_mirror_about_cx_is_label_consistent():
+    intr, t, e, data = make_pairs(1, seed=3, size=(64, 24), cx=30.5)
+    flow, dk, _ = data[0]
+    S = np.diag([-1.0, 1.0, 1.0])
+    R_m = S @ euler_zyx_to_matrix(e[0]) @ S
+    e_m = matrix_to_euler_zyx(R_m)
+    np.testing.assert_allclose(e_m, [-e[0, 0], -e[0, 1], e[0, 2]], atol=1e-12)
+    # the mirrored scene (x -> -x of the planes) under the mirrored motion ...
+    import lvo_planes as C
+    saved = C.PLANES
+    try:
+        C.PLANES = [(S @ n, c) for n, c in saved]
+        t_m = S @ t[0]
+        # the mirror about cx maps pixel u to 2 cx - u only if the mirrored camera keeps cx
+        flow_m, dk_m, _ = make_pair(intr, t_m, e_m)
+    finally:
+        C.PLANES = saved
+    # ... equals the augmentation applied to the original flow
+    f = torch.from_numpy(flow).permute(2, 0, 1)[None].double()
+    aug = mirror_about_cx(f, torch.tensor([intr.cx]))[0]
+    aug[0] = -aug[0]
+    inner = slice(0, 2 * 30 - 1)  # columns whose mirror source lies inside the image
+    np.testing.assert_allclose(aug.permute(1, 2, 0).numpy()[:, inner], flow_m[:, inner], atol=1e-4)
+
+
+def test_augment_batch_flips_labels():
+    intr, t, e, data = make_pairs(4, seed=1)
+    ds = PairDataset(_pairset("a", intr, t, e, data))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    out = augment_batch(batch, LVOAugConfig(flip_prob=1.0, flow_noise_px=0, depth_pixel_noise=0,
+                                            depth_scale_noise=0))
+    assert torch.allclose(out["t"][:, 0], -batch["t"][:, 0])
+    assert torch.allclose(out["t"][:, 1:], batch["t"][:, 1:])
+    assert torch.allclose(out["euler"][:, :2], -batch["euler"][:, :2])
+    assert torch.allclose(out["euler"][:, 2], batch["euler"][:, 2])
+    assert torch.all(out["invd_k"] >= 0)
+    noisy = augment_batch(batch, LVOAugConfig(flip_prob=0.0))
+    assert torch.equal(noisy["t"], batch["t"]) and not torch.equal(noisy["flow"], batch["flow"])
+
+
+def test_tiny_overfit_loss_decreases():
+    torch.manual_seed(0)
+    intr, t, e, data = make_pairs(6, seed=2)
+    ds = PairDataset(_pairset("a", intr, t, e, data))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(6)])
+    net = LVONet(LVOArch(width=0.125))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(60):
+        trans, rot = forward_batch(net, batch)
+        loss, _ = lvo_loss(trans, rot, batch["t"], batch["euler"], LossWeights())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-5:]) < 0.5 * losses[0]
+    trans, _ = forward_batch(net, batch)
+    assert (trans[:, 1] - batch["t"][:, 2]).abs().mean().item() < 0.2
+
+
+def test_train_lvo_end_to_end(tmp_path, monkeypatch):
+    import hybrid_vo.lvo.train as T
+    from hybrid_vo.lvo.predictor import load_lvo_predictor
+
+    intr, t, e, data = make_pairs(12, seed=4)
+    sets = _pairset("a", intr, t, e, data)
+    monkeypatch.setattr(T, "build_datasets", lambda cfg, log=print: (PairDataset(sets[:9]), PairDataset(sets[9:]), ["test"]))
+    cfg = LVOTrainConfig(epochs=2, batch_size=4, threads=1, lr=1e-3)
+    cfg.net.width = 0.125
+    summ = T.train_lvo(cfg, tmp_path / "run", ship_to=tmp_path / "ship", log=lambda *a: None)
+    assert summ["epochs_done"] == 2 and summ["val_pairs"] == 3
+    assert (tmp_path / "run" / "last.pt").is_file()
+    hist = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert len(hist) == 2 and "val_nll" in hist[0]
+    p = load_lvo_predictor(tmp_path / "ship" / "lvo_3d.pt")
+    T_rel, cov = p.predict(*data[0])
+    assert T_rel.shape == (4, 4) and np.all(np.linalg.eigvalsh(cov) > 0)
+    # resume continues from last.pt to the new epoch count
+    cfg.epochs = 3
+    summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
+    assert summ2["epochs_done"] == 3
