@@ -89,6 +89,8 @@ def write_mesh_ply(path: str | Path, mesh) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if mesh.has_vertex_colors():  # TSDF colour averages can overshoot [0, 1] by rounding
+        mesh.vertex_colors = o3d.utility.Vector3dVector(np.clip(np.asarray(mesh.vertex_colors), 0.0, 1.0))
     tmp = _tmp(path)
     if not o3d.io.write_triangle_mesh(str(tmp), mesh):
         raise InputError("could not write mesh PLY", path)

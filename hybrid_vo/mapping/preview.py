@@ -20,7 +20,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     eye, target, up = (np.asarray(a, float) for a in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, -up)  # right = forward x down
+    x = np.cross(-up, z)  # right = down x forward
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     T = np.eye(4)
@@ -96,6 +96,22 @@ def perspective_camera(poses: np.ndarray, back: float = 12.0, up: float = 7.0, a
     return look_at(eye, target, R0 @ np.array([0.0, -1.0, 0.0]))
 
 
+def fit_intrinsics(points: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
+                   margin: float = 0.92) -> Intrinsics:
+    """Square-pixel intrinsics that frame the 1st..99th percentile of the points seen from
+    ``T_world_cam`` (in front of it) in a ``width`` x ``height`` image."""
+    T_cw = np.linalg.inv(T_world_cam)
+    pc = points @ T_cw[:3, :3].T + T_cw[:3, 3] if len(points) else np.zeros((0, 3))
+    pc = pc[pc[:, 2] > 0.5]
+    if len(pc) < 10:
+        return Intrinsics(0.5 * width, 0.5 * width, (width - 1) / 2, (height - 1) / 2, width, height)
+    x, y = pc[:, 0] / pc[:, 2], pc[:, 1] / pc[:, 2]
+    (x0, x1), (y0, y1) = np.percentile(x, [1, 99]), np.percentile(y, [1, 99])
+    f = margin * min(width / max(x1 - x0, 1e-3), height / max(y1 - y0, 1e-3))
+    return Intrinsics(f, f, (width - 1) / 2 - f * (x0 + x1) / 2, (height - 1) / 2 - f * (y0 + y1) / 2,
+                      width, height)
+
+
 def save_preview(path: str | Path, points: np.ndarray, colors: np.ndarray, poses: np.ndarray,
                  title: str = "", max_points: int = 400_000, seed: int = 0) -> Path:
     """Write a PNG with a bird's-eye view (colour = height above the first camera) and a
@@ -131,9 +147,9 @@ def save_preview(path: str | Path, points: np.ndarray, colors: np.ndarray, poses
     ax.set_aspect("equal")
     ax.legend(loc="lower right", fontsize=8)
     ax = axes[1]
-    vintr = Intrinsics(500.0, 500.0, 479.5, 239.5, 960, 480)
     T_view = perspective_camera(poses)
-    img = splat(pts, cols, T_view, vintr, point_px=2, background=(235, 235, 240))
+    vintr = fit_intrinsics(pts, T_view, 960, 480)
+    img = splat(pts, cols, T_view, vintr, point_px=3, background=(235, 235, 240))
     ax.imshow(img)
     uv, z = project((centres - T_view[:3, 3]) @ T_view[:3, :3], vintr)
     ok = z > 0.1

@@ -118,7 +118,8 @@ class TSDFMap:
         w = self.cfg.min_weight if min_weight is None else float(min_weight)
         if self.n_frames == 0:
             return self._o3d.geometry.TriangleMesh()
-        mesh = self.grid.extract_triangle_mesh(weight_threshold=w)
+        # Open3D keeps voxels with weight strictly above the threshold; weights count frames
+        mesh = self.grid.extract_triangle_mesh(weight_threshold=w - 0.5)
         return mesh.to_legacy()
 
     def extract_points(self, min_weight: float | None = None, remove_outliers: bool = True

@@ -45,7 +45,7 @@ def render_depth(T_world_cam: np.ndarray, intr: Intrinsics = INTR) -> np.ndarray
     return t.reshape(intr.height, intr.width).astype(np.float32)
 
 
-def surface_samples(spacing: float = 0.05, x_range=(-6.0, 6.0), z_range=(0.0, WALL_Z)) -> np.ndarray:
+def surface_samples(spacing: float = 0.05, x_range=(-12.0, 12.0), z_range=(0.0, WALL_Z)) -> np.ndarray:
     """(N, 3) points on the scene's surfaces (ground, box faces, wall) at ``spacing`` metres."""
     s = spacing
     xs = np.arange(x_range[0], x_range[1] + 1e-9, s)
@@ -55,7 +55,7 @@ def surface_samples(spacing: float = 0.05, x_range=(-6.0, 6.0), z_range=(0.0, WA
     inside = (ground[:, 0] > BOX_MIN[0]) & (ground[:, 0] < BOX_MAX[0]) & \
         (ground[:, 2] > BOX_MIN[2]) & (ground[:, 2] < BOX_MAX[2])
     ground = ground[~inside]
-    ys = np.arange(-6.0, GROUND_Y + 1e-9, s)
+    ys = np.arange(-8.0, GROUND_Y + 1e-9, s)
     X, Y = np.meshgrid(xs, ys)
     wall = np.stack([X.ravel(), Y.ravel(), np.full(X.size, WALL_Z)], -1)
     faces = []
