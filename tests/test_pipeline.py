@@ -1,0 +1,165 @@
+"""The frame loop on a small analytic street world: accuracy, stationary frames, failures,
+resume after interruption, iSAM2 vs batch, and bad input."""
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.pipeline import (DepthConfig, LVOConfig, PipelineConfig, StreamResults,
+                                per_frame_errors, run_pipeline)
+from test_pipeline_scene import StreetSequence
+
+
+def _cfg(**depth) -> PipelineConfig:
+    cfg = PipelineConfig(depth=DepthConfig(**({"source": "gt"} | depth)), lvo=LVOConfig(enabled=False))
+    cfg.run.progress = False
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def street():
+    return StreetSequence(24, stop=(8, 12))
+
+
+def test_pipeline_tracks_the_street_and_detects_the_stop(street):
+    r = run_pipeline(street, _cfg())
+    P = r.trajectories["fused"]
+    assert P.shape == (24, 4, 4) and set(r.trajectories) == {"pnp", "fused"}
+    e = per_frame_errors(street.poses, P)
+    assert e["scale_err_pct"] < 3.0 and e["rot_err_deg"] < 0.3 and e["drift_t_pct"] < 3.0
+    st = r.streams.status["pnp"]
+    assert all(st[k] == "stationary" for k in range(8, 11))
+    assert st[3] == "ok" and st[20] == "ok"
+    assert np.allclose(P[8, :3, 3], P[11, :3, 3], atol=1e-3)  # the stop stays put
+    assert set(r.stage_ms) >= {"flow", "depth", "pnp", "fusion"} and r.fps["fused"] > 0
+    assert r.marginals is not None and r.marginals.shape == (24, 6, 6)
+
+
+def test_sgbm_depth_works_without_ground_truth(street):
+    r = run_pipeline(street, _cfg(source="sgbm"))
+    e = per_frame_errors(street.poses, r.trajectories["pnp"])
+    assert e["scale_err_pct"] < 5.0 and e["drift_t_pct"] < 5.0
+
+
+class _Interrupting(StreetSequence):
+    def __init__(self, *a, stop_at=None, **kw):
+        super().__init__(*a, **kw)
+        self.stop_at = stop_at
+
+    def image(self, i):
+        if self.stop_at is not None and i == self.stop_at:
+            raise KeyboardInterrupt
+        return super().image(i)
+
+
+def test_interrupted_run_resumes_and_matches(tmp_path, capsys):
+    cfg = _cfg()
+    cfg.run.checkpoint_every = 5
+    ref = run_pipeline(StreetSequence(20), cfg)
+    seq = _Interrupting(20, stop_at=13)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(seq, cfg, out_dir=tmp_path)
+    saved = np.load(tmp_path / "streams.npz")
+    assert int(saved["done"]) == 10
+    seq.stop_at = None
+    res = run_pipeline(seq, cfg, out_dir=tmp_path)
+    assert "resuming" in capsys.readouterr().err
+    np.testing.assert_allclose(res.trajectories["fused"], ref.trajectories["fused"], atol=1e-6)
+    assert res.streams.done == 19
+    # another front-end setting: the checkpoint is refused, not mixed
+    cfg2 = _cfg()
+    cfg2.pnp.ransac_px = 2.0
+    with pytest.raises(InputError, match="another run"):
+        run_pipeline(seq, cfg2, out_dir=tmp_path)
+
+
+def test_isam2_matches_batch(street):
+    cfg = _cfg()
+    cfg.fusion.mode = "isam2"
+    a = run_pipeline(street, cfg).trajectories["fused"]
+    b = run_pipeline(street, _cfg()).trajectories["fused"]
+    np.testing.assert_allclose(a, b, atol=1e-3)
+
+
+class _HoleInDepth(StreetSequence):
+    def depth(self, i):
+        d = super().depth(i)
+        return np.zeros_like(d) if i == 5 else d
+
+
+def test_failed_pair_falls_back_explicitly():
+    r = run_pipeline(_HoleInDepth(12), _cfg())
+    assert not r.streams.ok["pnp"][5] and r.streams.status["pnp"][5] == "too_few_points"
+    assert r.fused_fallbacks == 1 and any("constant-velocity" in n for n in r.notes)
+    P = r.trajectories["fused"]
+    assert np.all(np.isfinite(P))
+    e = per_frame_errors(StreetSequence(12).poses, P)
+    assert e["drift_t_pct"] < 5.0  # constant velocity bridges one pair
+
+
+def test_missing_learned_depth_falls_back_to_sgbm_or_errors(monkeypatch, street):
+    fake = types.ModuleType("hybrid_vo.frontend.depth")
+
+    def load_depth_predictor(path=None):
+        raise InputError("shipped depth weights not found", "weights/depth.pt")
+
+    fake.load_depth_predictor = load_depth_predictor
+    monkeypatch.setitem(sys.modules, "hybrid_vo.frontend.depth", fake)
+    r = run_pipeline(StreetSequence(4), _cfg(source="learned"))
+    assert r.depth_source == "sgbm" and any("SGBM" in n for n in r.notes)
+    with pytest.raises(InputError, match="no right images|SGBM"):
+        run_pipeline(StreetSequence(4), _cfg(source="learned", fallback="none"))
+
+
+class _Broken(StreetSequence):
+    def __init__(self, *a, black=None, dup=None, **kw):
+        super().__init__(*a, **kw)
+        self.black, self.dup = black, dup
+
+    def image(self, i):
+        if i == self.black:
+            return np.zeros_like(super().image(0))
+        if self.dup is not None and i == self.dup:
+            return super().image(i - 1)
+        return super().image(i)
+
+
+@pytest.mark.parametrize("kind,match", [("one", "at least 2"), ("black", "blank"),
+                                        ("dup", "duplicate"), ("intr", "intrinsics")])
+def test_bad_input_is_refused(kind, match):
+    if kind == "one":
+        seq = StreetSequence(1)
+    elif kind == "black":
+        seq = _Broken(6, black=3)
+    elif kind == "dup":
+        seq = _Broken(6, dup=3, source="kitti")
+    else:
+        seq = StreetSequence(4)
+        from dataclasses import replace
+
+        seq.intrinsics = replace(seq.intrinsics, cx=600.0)  # full-resolution calib on 320 px
+    with pytest.raises(InputError, match=match):
+        run_pipeline(seq, _cfg())
+
+
+def test_synthetic_standstill_duplicates_are_accepted():
+    seq = StreetSequence(8, stop=(3, 5))  # renders bit-identical frames while standing
+    assert np.array_equal(seq.image(3), seq.image(4))
+    r = run_pipeline(seq, _cfg())
+    assert r.streams.status["pnp"][3] == "stationary"
+
+
+def test_stream_results_roundtrip(tmp_path):
+    r = StreamResults.empty(3)
+    r.T["pnp"][1] = np.diag([1.0, 1, 1, 1])
+    r.ok["pnp"][1] = True
+    r.status["pnp"][1] = "ok"
+    r.done = 2
+    meta = {"n_pairs": 3, "sequence": "x"}
+    r.save(tmp_path / "s.npz", meta)
+    back = StreamResults.load(tmp_path / "s.npz", meta)
+    assert back.done == 2 and back.ok["pnp"][1] and back.status["pnp"][1] == "ok"
