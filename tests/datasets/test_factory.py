@@ -60,3 +60,17 @@ def test_synthetic_fallback(no_defaults, monkeypatch, capsys):
     assert calls == [("07", (40, 24), 8)]
     assert "synthetic" in capsys.readouterr().err
     assert s.depth(0).shape == (24, 40) and s.flow(0).shape == (24, 40, 2)
+
+
+def test_real_synthetic_fallback(no_defaults, monkeypatch, capsys):
+    pytest.importorskip("hybrid_vo.synth.export")
+    pytest.importorskip("open3d")
+    monkeypatch.setenv("HYBRID_VO_CACHE", str(no_defaults / "cache"))
+    s = open_sequence("05", frames=(1, 4), size=(64, 32))
+    assert s.source == "synthetic" and list(s.frame_ids) == [1, 2, 3] and s.size == (64, 32)
+    assert s.image(0).shape == (32, 64, 3) and s.poses.shape == (3, 4, 4)
+    d = s.depth(0)
+    assert d.shape == (32, 64) and (d > 0).mean() > 0.5
+    assert "synthetic" in capsys.readouterr().err
+    # generated once, then reused from the cache
+    assert len(open_sequence("05", frames=(1, 4), size=(64, 32))) == 3
