@@ -124,6 +124,9 @@ class LVONet(nn.Module):
     def __init__(self, arch: LVOArch | None = None):
         super().__init__()
         self.arch = arch or LVOArch()
+        # bf16 autocast of the convolution streams and the squeeze (training speed on CPUs
+        # with AMX / on GPUs); the regressors always run in float32. Not part of the arch.
+        self.conv_bf16 = False
         ch = self.arch.stream_channels
         n = ch[-1]
         self.flow_stream = conv_stream(2, ch)
@@ -154,10 +157,12 @@ class LVONet(nn.Module):
         W, H = self.arch.input_size
         if flow_in.shape[-2:] != (H, W):
             raise ValueError(f"L-VO input must be {W}x{H}, got {flow_in.shape[-1]}x{flow_in.shape[-2]}")
-        feats = [self.flow_stream(flow_in)]
-        if self.depth_stream is not None:
-            if depth_in is None:
-                raise ValueError("the 3D L-VO needs the depth-flow stream input")
-            feats.append(self.depth_stream(depth_in))
-        f3d = self.squeeze(torch.cat(feats, dim=1)).flatten(1)
+        if self.depth_stream is not None and depth_in is None:
+            raise ValueError("the 3D L-VO needs the depth-flow stream input")
+        with torch.autocast(flow_in.device.type, dtype=torch.bfloat16, enabled=self.conv_bf16):
+            feats = [self.flow_stream(flow_in)]
+            if self.depth_stream is not None:
+                feats.append(self.depth_stream(depth_in))
+            f3d = self.squeeze(torch.cat(feats, dim=1))
+        f3d = f3d.float().flatten(1)
         return self.trans_head(f3d), self.rot_head(f3d)

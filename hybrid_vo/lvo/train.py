@@ -54,14 +54,15 @@ class LVONetConfig:
 
 @dataclass
 class LVODataConfig:
-    """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: one per
-    (sequence, seed), ``synth_frames`` frames (0 = the generator's default length) following
-    the real KITTI trajectory when its pose file is available. Real KITTI clips in
+    """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: ``synth_windows``
+    per sequence, each ``synth_frames`` frames of the real KITTI trajectory (windows spread
+    over it, one world seed each) when its pose file is available. Real KITTI clips in
     ../shared/data/kitti are added with SGBM stereo depth (``real_kitti``)."""
 
     split: str = "paper"
-    synth_seeds: list = field(default_factory=lambda: [0])
-    synth_frames: int = 0
+    synth_windows: int = 3            # worlds per training sequence (windows of its trajectory)
+    synth_frames: int = 200           # frames per world (0 = the whole trajectory)
+    synth_seed: int = 0               # world w of a sequence uses seed synth_seed + w
     val_fraction: float = 0.1
     real_kitti: bool = True
     kitti_root: str = ""
@@ -91,6 +92,7 @@ class LVOTrainConfig:
     lambda_y: float = 100.0
     lambda_rot: float = 1.0
     grad_clip: float = 100.0
+    bf16: bool = False                # bf16 autocast of the conv streams (+ channels_last)
     time_limit_min: float = 0.0
     threads: int = 2
     device: str = "cpu"
@@ -110,29 +112,57 @@ def arch_from_config(cfg: LVOTrainConfig):
 
 # -- data ------------------------------------------------------------------------------
 
-def synthetic_world(seq: str, seed: int, size, n_frames: int | None):
-    """A synthetic world for ``seq`` (following the real KITTI trajectory when the shared
-    pose file exists), opened as a :class:`~hybrid_vo.datasets.kitti.KittiOdometry`."""
-    import inspect
+def default_world_dir() -> Path:
+    base = os.environ.get("HYBRID_VO_CACHE", "").strip()
+    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_worlds"
 
+
+def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int = 0,
+                    world_dir: str | Path | None = None, progress: bool = True):
+    """A synthetic world for ``seq`` opened as :class:`~hybrid_vo.datasets.kitti.KittiOdometry`.
+
+    With the real KITTI pose file of ``seq`` (../shared/data/kitti/poses) the world follows
+    frames ``offset .. offset + n_frames - 1`` of the real trajectory (rebased to start at the
+    identity); without it, the synth generator's KITTI-like trajectory is used.
+    """
     from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.synth.export import ensure_synthetic_sequence
+    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.synth.export import ensure_synthetic_sequence, export_sequence
 
-    kw = {"size": tuple(size), "n_frames": n_frames, "seed": seed}
+    size = (int(size[0]), int(size[1]))
     traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
-    if traj.is_file() and "trajectory" in inspect.signature(ensure_synthetic_sequence).parameters:
-        kw["trajectory"] = traj
-    root = Path(ensure_synthetic_sequence(seq, **kw))
-    return KittiOdometry(root, seq, camera=2, size=tuple(size), source="synthetic")
+    if traj.is_file():
+        poses = read_kitti_poses(traj)
+        n = len(poses) - offset if not n_frames else int(n_frames)
+        if offset < 0 or offset + n > len(poses):
+            raise InputError(f"frames {offset}..{offset + n - 1} are beyond the {len(poses)} poses", traj)
+        root = Path(world_dir or default_world_dir()) / f"{seq}_kitti{offset}_n{n}_s{seed}_{size[0]}x{size[1]}"
+        export_sequence(seq, root, n_frames=n, size=size, seed=seed,
+                        trajectory=poses[offset:offset + n], progress=progress)
+    else:
+        root = Path(ensure_synthetic_sequence(seq, size=size, n_frames=n_frames, seed=seed))
+    return KittiOdometry(root, seq, camera=2, size=size, source="synthetic")
 
 
-def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, progress=True):
+def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
+    """``n_windows`` start frames spread evenly over the real trajectory of ``seq``."""
+    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    if not traj.is_file() or n_windows <= 1 or not n_frames:
+        return [0] * max(1, n_windows)
+    total = sum(1 for line in traj.read_text().splitlines() if line.strip())
+    last = max(0, total - n_frames)
+    return [int(round(x)) for x in np.linspace(0, last, n_windows)]
+
+
+def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset: int = 0,
+                    progress=True):
     from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
 
-    n = cfg.synth_frames or None
-    s = synthetic_world(seq, seed, cfg.size, n)
-    path = cache / f"synth_{seq}_s{seed}_n{len(s)}_{cfg.flow}_{cfg.depth}_{cfg.size[0]}x{cfg.size[1]}.npz"
-    build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth, extra_meta={"seed": seed}, progress=progress)
+    s = synthetic_world(seq, seed, cfg.size, cfg.synth_frames or None, offset, progress=progress)
+    path = cache / (f"synth_{seq}_o{offset}_s{seed}_n{len(s)}_{cfg.flow}_{cfg.depth}_"
+                    f"{cfg.size[0]}x{cfg.size[1]}.npz")
+    build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth,
+                     extra_meta={"seed": seed, "offset": offset}, progress=progress)
     return load_pair_cache(path)
 
 
@@ -173,12 +203,14 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
     train_parts, val_parts, desc = [], [], []
     for seq in train_seqs:
-        for seed in d.synth_seeds:
-            ps = cache_synthetic(seq, int(seed), d, cache)
+        for w, off in enumerate(window_offsets(seq, d.synth_windows, d.synth_frames)):
+            seed = d.synth_seed + w
+            ps = cache_synthetic(seq, seed, d, cache, off)
             tr, va = split_train_val(ps, d.val_fraction)
             train_parts.append(tr)
             val_parts.append(va)
-            desc.append(f"synthetic {seq} seed {seed}: {len(tr)} train + {len(va)} val pairs")
+            desc.append(f"synthetic {seq} frames {off}+{len(ps) + 1} seed {seed}: "
+                        f"{len(tr)} train + {len(va)} val pairs")
     if d.real_kitti:
         for ps in real_kitti_sets(d, train_seqs, cache, log):
             train_parts.append(ps)
@@ -256,6 +288,12 @@ def forward_batch(model, batch: dict, device="cpu"):
     arch = unwrap(model).arch
     flow_in, depth_in, _ = prepare_inputs(batch["flow"].to(device), batch["invd_k"].to(device),
                                           batch["invd_k1"].to(device), arch)
+    if getattr(unwrap(model), "conv_bf16", False):
+        import torch
+
+        cl = torch.channels_last
+        flow_in = flow_in.contiguous(memory_format=cl)
+        depth_in = None if depth_in is None else depth_in.contiguous(memory_format=cl)
     return model(flow_in, depth_in)
 
 
@@ -331,7 +369,11 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     train_ds, val_ds, desc = build_datasets(cfg, log if ctx.is_main else (lambda *_: None))
     if len(train_ds) == 0:
         raise InputError("lvo: no training pairs (check the split and data sources)")
-    model = wrap_model(LVONet(arch), ctx)
+    net0 = LVONet(arch)
+    if cfg.bf16:
+        net0.conv_bf16 = True
+        net0 = net0.to(memory_format=torch.channels_last)
+    model = wrap_model(net0, ctx)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
                            weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
@@ -363,6 +405,8 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     summary = {}
     if ctx.is_main:
         net = unwrap(model)
+        net.conv_bf16 = False
+        net = net.to(memory_format=torch.contiguous_format)
         calib_src = val_ds if len(val_ds) else train_ds
         pred = predict_dataset(net, calib_src, device=ctx.device)
         cal = calibrate(*pred)

@@ -48,3 +48,15 @@ def test_arch_roundtrip():
     assert LVOArch.from_dict(a.to_dict()) == a
     with pytest.raises(ValueError):
         LVOArch(variant="4d")
+
+
+def test_bf16_conv_streams_close_to_fp32():
+    torch.manual_seed(0)
+    net = LVONet(LVOArch(width=0.125))
+    x, d = torch.randn(2, 2, 96, 320), torch.randn(2, 2, 96, 320)
+    ref = net(x, d)
+    net.conv_bf16 = True
+    out = net(x, d)
+    assert out[0].dtype == torch.float32
+    for a, b in zip(ref, out):
+        assert torch.allclose(a, b, atol=5e-3 + 0.05 * a.abs().max().item())

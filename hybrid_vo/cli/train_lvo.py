@@ -1,0 +1,46 @@
+"""``hybrid-vo train lvo``: train the L-VO network (paper recipe; see hybrid_vo/lvo/train.py)."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from hybrid_vo.cli.app import train_app
+
+
+@train_app.command("lvo")
+def train_lvo_cmd(
+    config: Optional[str] = typer.Option(None, "--config", help="YAML overriding LVOTrainConfig defaults"),
+    out: str = typer.Option("", "--out", help="run folder (default out/train_lvo_<variant>)"),
+    resume: bool = typer.Option(False, "--resume", help="continue from OUT/last.pt"),
+    variant: Optional[str] = typer.Option(None, "--variant", help="3d (dual stream) or 2d (flow only)"),
+    split: Optional[str] = typer.Option(None, "--split", help="paper (00,02,08,09) or full (00-10)"),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="epochs (full recipe: 100)"),
+    batch_size: Optional[int] = typer.Option(None, "--batch-size", help="batch (paper: 100)"),
+    width: Optional[float] = typer.Option(None, "--width", help="channel multiplier (1.0 = paper)"),
+    depth: Optional[str] = typer.Option(None, "--depth", help="depth of the synthetic worlds: gt or predicted"),
+    synth_windows: Optional[int] = typer.Option(None, "--synth-windows", help="worlds per training sequence"),
+    synth_frames: Optional[int] = typer.Option(None, "--synth-frames", help="frames per world"),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", help="stop after this many minutes"),
+    threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads"),
+    ship: bool = typer.Option(False, "--ship", help="also write fp16 weights to hybrid_vo/weights/"),
+    prepare_only: bool = typer.Option(False, "--prepare-only", help="only render worlds and cache pairs"),
+) -> None:
+    """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the
+    real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.lvo.train import build_datasets, load_train_config, train_lvo
+    from hybrid_vo.lvo.predictor import WEIGHTS_DIR
+
+    over = {k: v for k, v in {
+        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size,
+        "net.width": width, "data.depth": depth, "data.synth_windows": synth_windows,
+        "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
+    }.items() if v is not None}
+    cfg = load_train_config(config, over)
+    if prepare_only:
+        tr, va, _ = build_datasets(cfg, note)
+        note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs")
+        return
+    out_dir = out or f"out/train_lvo_{cfg.net.variant}"
+    train_lvo(cfg, out_dir, resume=resume, log=note, ship_to=WEIGHTS_DIR if ship else None)

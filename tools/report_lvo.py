@@ -1,0 +1,233 @@
+#!/usr/bin/env python
+"""Table-I style report of L-VO(3D) and L-VO(2D) on the synthetic test sequences.
+
+    .venv/bin/python tools/report_lvo.py [--seqs 03,04,05,06,07,10] [--frames 400]
+        [--depth gt|predicted] [--depth-noise 0.05,0.03] [--mean closed|sample]
+        [--model 3d=PATH --model 2d=PATH] [--out out/report_lvo] [--prepare-only]
+
+Each test sequence is a synthetic world following the first ``--frames`` frames of the real
+KITTI trajectory of that sequence (../shared/data/kitti/poses; a generated KITTI-like one
+without it), world seed 100 (training worlds use seeds 0-2 and other trajectories). Flow is
+DIS on the rendered images; depth is the world's ground truth perturbed by the training
+noise model (``--depth-noise`` pixel,scale log-std; 0,0 for exact depth) or the learned
+depth network (``--depth predicted``). Poses are chained from the predicted relative motions
+and scored with the KITTI devkit metric (t_rel %, r_rel deg/100 m over 100..800 m segments).
+
+Writes OUT/report.md, OUT/report.json, OUT/traj_<seq>.png and prints the markdown table.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+PAPER = {  # Table I of the paper (real KITTI, 320x92): (t_rel %, r_rel deg/100 m)
+    "2d": {"03": (3.35, 1.62), "04": (4.15, 2.53), "05": (2.49, 1.19), "06": (3.19, 1.54),
+           "07": (17.2, 10.4), "10": (7.24, 3.06), "mean": (6.27, 3.39)},
+    "3d": {"03": (3.18, 1.31), "04": (2.04, 0.81), "05": (2.59, 0.99), "06": (1.39, 0.95),
+           "07": (2.81, 2.54), "10": (4.38, 3.12), "mean": (2.73, 1.62)},
+}
+TEST_SEED = 100
+
+
+def test_pairs(seq: str, frames: int, depth: str, size, cache: Path):
+    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
+    from hybrid_vo.lvo.train import _shared_data, synthetic_world
+
+    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
+    n = min(frames, n_all)
+    s = synthetic_world(seq, TEST_SEED, size, n, 0)
+    path = cache / f"test_{seq}_s{TEST_SEED}_n{len(s)}_dis_{depth}_{size[0]}x{size[1]}.npz"
+    build_pair_cache(s, path, flow="dis", depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
+    return load_pair_cache(path), s.poses
+
+
+def perturb_depth(invd: np.ndarray, pixel: float, scale: float, seed: int) -> np.ndarray:
+    """The training noise model, fixed by ``seed``: smooth per-frame field + per-pair scale
+    (here per frame pair k, k+1 sharing the scale of frame k's pair)."""
+    import torch
+
+    from hybrid_vo.lvo.train import LVOAugConfig, augment_batch
+
+    if pixel <= 0 and scale <= 0:
+        return invd
+    g = torch.Generator().manual_seed(seed)
+    t = torch.from_numpy(invd[:, None].astype(np.float32))
+    z = torch.zeros(len(invd), 3)
+    b = {"flow": torch.zeros(len(invd), 2, *invd.shape[1:]), "invd_k": t, "invd_k1": t.clone(),
+         "t": z, "euler": z, "cx": torch.zeros(len(invd))}
+    out = augment_batch(b, LVOAugConfig(flip_prob=0, flow_noise_px=0, depth_pixel_noise=pixel,
+                                        depth_scale_noise=scale), g)
+    return out["invd_k"][:, 0].numpy()
+
+
+def plot_top(paths: dict, gt: np.ndarray, out: Path, title: str) -> None:
+    try:
+        from hybrid_vo.eval.plots import plot_trajectories
+
+        plot_trajectories(paths, gt, out)
+        return
+    except ImportError:
+        pass
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
+    for name, P in paths.items():
+        ax.plot(P[:, 0, 3], P[:, 2, 3], lw=1.2, label=name)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m]")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def time_inference(pred, ps, n: int = 30) -> dict:
+    """Seconds per frame pair: DIS flow, association + network (batch 1), sampling mean."""
+    import cv2
+
+    from hybrid_vo.frontend.flow import DISFlow
+    from hybrid_vo.lvo.predictor import LVOPredictor
+
+    rng = np.random.default_rng(0)
+    img = (rng.random((ps.flow.shape[1], ps.flow.shape[2], 3)) * 255).astype(np.uint8)
+    img2 = np.roll(img, 2, axis=1)
+    dis = DISFlow()
+    dis(img, img2)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        dis(img, img2)
+    t_dis = (time.perf_counter() - t0) / n
+    k = min(n, len(ps))
+    fl = ps.flow[:k].astype(np.float32)
+    pred.predict(fl[0], ps.inv_depth[0], ps.inv_depth[1])
+    t0 = time.perf_counter()
+    for i in range(k):
+        pred.predict(fl[i], ps.inv_depth[i], ps.inv_depth[i + 1])
+    t_net = (time.perf_counter() - t0) / k
+    sp = LVOPredictor(pred.model, pred.calib, mean="sample", n_samples=10000)
+    t0 = time.perf_counter()
+    for i in range(k):
+        sp.predict(fl[i], ps.inv_depth[i], ps.inv_depth[i + 1])
+    t_samp = (time.perf_counter() - t0) / k
+    del cv2
+    return {"dis_flow_s": t_dis, "lvo_closed_s": t_net, "lvo_sample10000_s": t_samp}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seqs", default="03,04,05,06,07,10")
+    ap.add_argument("--frames", type=int, default=400, help="frames per test sequence (from the start)")
+    ap.add_argument("--depth", default="gt", choices=["gt", "predicted"])
+    ap.add_argument("--depth-noise", default="0.05,0.03", help="pixel,scale log-std added to gt depth")
+    ap.add_argument("--mean", default="closed", choices=["closed", "sample"])
+    ap.add_argument("--model", action="append", default=[], help="VARIANT=PATH (default: shipped)")
+    ap.add_argument("--out", default="out/report_lvo")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--prepare-only", action="store_true")
+    a = ap.parse_args(argv)
+
+    import torch
+
+    from hybrid_vo.eval.kitti_metric import evaluate_sequences
+    from hybrid_vo.geometry.se3 import accumulate, relative_poses
+    from hybrid_vo.lvo.bivariate import nees
+    from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_predictor
+    from hybrid_vo.lvo.train import default_cache_dir
+
+    torch.set_num_threads(a.threads)
+    seqs = [f"{int(s):02d}" for s in a.seqs.split(",") if s.strip()]
+    size = (320, 96)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = default_cache_dir()
+    data = {s: test_pairs(s, a.frames, a.depth, size, cache) for s in seqs}
+    if a.prepare_only:
+        print(f"prepared {sum(len(p) for p, _ in data.values())} test pairs in {cache}")
+        return 0
+    models = dict(SHIPPED)
+    for m in a.model:
+        k, _, v = m.partition("=")
+        models[k] = Path(v)
+    models = {k: v for k, v in models.items() if Path(v).is_file()}
+    pix, sc = (float(x) for x in a.depth_noise.split(","))
+    results, timing, nees_stats, meta = {}, {}, {}, {}
+    runs_by_model = {}
+    for vi, (variant, path) in enumerate(sorted(models.items(), key=lambda kv: kv[0] != "3d")):
+        pred = load_lvo_predictor(path, mean=a.mean)
+        meta[variant] = {"path": str(path), "arch": pred.arch.to_dict(), "calibration": pred.calib.to_dict()}
+        runs, nees_all, fills = {}, [], []
+        for si, (s, (ps, gt)) in enumerate(data.items()):
+            invd = perturb_depth(ps.inv_depth, pix, sc, seed=1000 + si)
+            p = pred.predict_batch(ps.flow.astype(np.float32), invd[:-1], invd[1:])
+            est = accumulate(p.T_rel)
+            runs[s] = (gt, est)
+            nees_all.append(nees(p.T_rel, p.cov, relative_poses(gt)))
+            fills.append(float(p.fill_fraction.mean()))
+            np.savetxt(out / f"{variant}_{s}.txt", est[:, :3, :].reshape(len(est), 12), fmt="%.6e")
+        ev = evaluate_sequences(runs)
+        runs_by_model[variant] = runs
+        results[variant] = ev
+        n6 = np.concatenate(nees_all)
+        nees_stats[variant] = {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
+                               "dof": 6, "fill_fraction_mean": float(np.mean(fills))}
+        timing[variant] = time_inference(pred, next(iter(data.values()))[0])
+    for s, (ps, gt) in data.items():
+        plot_top({f"L-VO({v.upper()})": runs_by_model[v][s][1] for v in runs_by_model}, gt,
+                 out / f"traj_{s}.png", f"synthetic {s}")
+
+    fmt = lambda x: "-" if x is None else f"{x:.2f}"
+    variants = list(results)
+    head = "| Seq. | frames | length (m) | " + " | ".join(
+        f"L-VO({v.upper()}) t_rel (%) | L-VO({v.upper()}) r_rel (deg/100 m)" for v in variants) + " |"
+    lines = [head, "|" + "---|" * (3 + 2 * len(variants))]
+    for s, (ps, gt) in data.items():
+        length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
+        cells = []
+        for v in variants:
+            e = results[v].per_sequence[s]
+            cells += [fmt(e.t_rel), fmt(e.r_rel)]
+        lines.append(f"| {s} | {len(gt)} | {length:.0f} | " + " | ".join(cells) + " |")
+    cells = []
+    for v in variants:
+        cells += [fmt(results[v].t_rel_mean), fmt(results[v].r_rel_mean)]
+    lines.append("| Mean | | | " + " | ".join(cells) + " |")
+    paper = [f"| paper L-VO({v.upper()}) (real KITTI) mean | {PAPER[v]['mean'][0]:.2f} % | "
+             f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
+    md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
+          f"Depth: {a.depth}" + (f" + noise (log-std pixel {pix}, scale {sc})" if a.depth == "gt" else "")
+          + f"; flow: DIS; translation mean: {a.mean}; {a.frames} frames max per sequence "
+          f"(from frame 0 of the KITTI trajectory), world seed {TEST_SEED}.", "", *lines, "",
+          "| reference | t_rel | r_rel |", "|---|---|---|", *paper, "",
+          "| model | mean NEES (6 dof, ideal 6) | median NEES | mean filled fraction |", "|---|---|---|---|",
+          *[f"| L-VO({v.upper()}) | {nees_stats[v]['nees6_mean']:.2f} | {nees_stats[v]['nees6_median']:.2f} | "
+            f"{nees_stats[v]['fill_fraction_mean']:.3f} |" for v in variants], "",
+          "| model | DIS flow (ms/pair) | association + network, closed mean (ms/pair) | "
+          "with 10000-sample mean (ms/pair) |", "|---|---|---|---|",
+          *[f"| L-VO({v.upper()}) | {timing[v]['dis_flow_s'] * 1e3:.1f} | {timing[v]['lvo_closed_s'] * 1e3:.1f} | "
+            f"{timing[v]['lvo_sample10000_s'] * 1e3:.1f} |" for v in variants], ""]
+    (out / "report.md").write_text("\n".join(md))
+    rep = {"sequences": seqs, "frames": a.frames, "depth": a.depth, "depth_noise": [pix, sc],
+           "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},
+           "nees": nees_stats, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
+    (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
