@@ -33,6 +33,12 @@ class View:
     moving: np.ndarray
 
 
+def _rotate(P: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rows of P (N,3) rotated by R (3,3): P @ R.T (einsum: numpy's matmul is slow for
+    tall (N,3) x (3,3) products)."""
+    return np.einsum("ij,kj->ik", P, R)
+
+
 def _scene(vertices: np.ndarray, triangles: np.ndarray):
     import open3d as o3d
 
@@ -56,7 +62,10 @@ class Renderer:
         u, v = np.meshgrid(np.arange(intr.width, dtype=np.float64), np.arange(intr.height, dtype=np.float64))
         y = (v - intr.cy) / intr.fy
         x = (u - intr.cx - intr.skew * y) / intr.fx
-        self.dirs_cam = np.stack([x, y, np.ones_like(x)], -1).reshape(-1, 3)  # z = 1: t_hit is z-depth
+        # z = 1 in the camera frame, so t_hit is the z-depth
+        self.dirs_cam = np.stack([x, y, np.ones_like(x)], -1).reshape(-1, 3).astype(np.float32)
+        self._u0, self._v0 = u.ravel(), v.ravel()
+        self._uv_tri = self.static.uv[self.static.triangles]  # (T, 3, 2)
         self._dyn_cache: dict = {}
 
     # -- moving cars ------------------------------------------------------------------
@@ -98,108 +107,133 @@ class Renderer:
     def render(self, T_world_cam: np.ndarray, t: float, T_world_cam_next: np.ndarray | None = None,
                t_next: float | None = None) -> View:
         """Render the camera at pose T_world_cam (4x4) at time t (s); with the next pose (and
-        time) also the flow to it."""
+        time, default t + 0.1 s) also the flow to it."""
+        return self.render_views([(T_world_cam, T_world_cam_next)], t, t_next)[0]
+
+    def render_views(self, cams, t: float, t_next: float | None = None) -> list:
+        """Render several cameras at the same time t in one batch of rays.
+
+        cams: list of (T_world_cam, T_world_cam_next or None). Returns a list of :class:`View`.
+        """
         import open3d as o3d
 
         intr = self.intr
         H, Wd = intr.height, intr.width
-        R, o = T_world_cam[:3, :3], T_world_cam[:3, 3]
-        dirs = self.dirs_cam @ R.T
-        rays = np.empty((len(dirs), 6), np.float32)
-        rays[:, :3] = o
-        rays[:, 3:] = dirs
+        npx = H * Wd
+        nv = len(cams)
+        n = npx * nv
+        rays = np.empty((n, 6), np.float32)
+        for i, (T, _) in enumerate(cams):
+            rays[i * npx:(i + 1) * npx, :3] = T[:3, 3]
+            rays[i * npx:(i + 1) * npx, 3:] = _rotate(self.dirs_cam, T[:3, :3].astype(np.float32))
+        dirs = rays[:, 3:]
         rays_t = o3d.core.Tensor(rays)
         ans = self.scene.cast_rays(rays_t, nthreads=self.nthreads)
-        t_hit = ans["t_hit"].numpy().astype(np.float64)
+        t_hit = ans["t_hit"].numpy()
         prim = ans["primitive_ids"].numpy()
         bary = ans["primitive_uvs"].numpy()
         nrm = ans["primitive_normals"].numpy()
-        n = len(dirs)
-        hit = np.isfinite(t_hit)
-        car_of = np.full(n, -1, np.int32)
+        car_of = None
 
-        dyn = self._dynamic(t, o) if self.world.cars else None
+        dyn = self._dynamic(t, cams[0][0][:3, 3]) if self.world.cars else None
         if dyn is not None:
             dscene, d_idx, d_uv, d_mat, d_alb, d_orand, d_poses = dyn
             a2 = dscene.cast_rays(rays_t, nthreads=self.nthreads)
-            t2 = a2["t_hit"].numpy().astype(np.float64)
-            closer = np.isfinite(t2) & (t2 < t_hit)
-            car_prim = a2["primitive_ids"].numpy()
-            t_hit = np.where(closer, t2, t_hit)
-            bary[closer] = a2["primitive_uvs"].numpy()[closer]
-            nrm[closer] = a2["primitive_normals"].numpy()[closer]
-            hit = hit | closer
-            car_of[closer] = d_idx[car_prim[closer]]
-        else:
-            closer = np.zeros(n, bool)
-
-        st = hit & ~closer
+            t2 = a2["t_hit"].numpy()
+            closer = t2 < t_hit  # inf < inf is False
+            if closer.any():
+                car_prim = a2["primitive_ids"].numpy()
+                t_hit = np.where(closer, t2, t_hit)
+                bary = np.where(closer[:, None], a2["primitive_uvs"].numpy(), bary)
+                nrm = np.where(closer[:, None], a2["primitive_normals"].numpy(), nrm)
+                car_of = np.full(n, -1, np.int32)
+                car_of[closer] = d_idx[car_prim[closer]]
+        hit = np.isfinite(t_hit)
         ids = np.flatnonzero(hit)
-        # gather per-hit attributes
+        th = t_hit[ids]
         m = self.static
-        mat = np.zeros(n, np.uint8)
-        base = np.zeros((n, 3), np.float32)
-        orand = np.zeros(n, np.float32)
-        uv = np.zeros((n, 2), np.float32)
-        b1, b2 = bary[:, 0], bary[:, 1]
+        b1 = bary[ids, 0][:, None]
+        b2 = bary[ids, 1][:, None]
         b0 = 1.0 - b1 - b2
-        if st.any():
-            tri = prim[st].astype(np.int64)
-            F = m.triangles[tri]
-            uv[st] = (b0[st, None] * m.uv[F[:, 0]] + b1[st, None] * m.uv[F[:, 1]] + b2[st, None] * m.uv[F[:, 2]])
-            mat[st] = m.material[tri]
-            base[st] = m.albedo[tri]
-            orand[st] = m.objrand[tri]
-        if closer.any():
-            tri = car_prim[closer].astype(np.int64)
-            U = d_uv[tri]  # (k, 3, 2)
-            uv[closer] = b0[closer, None] * U[:, 0] + b1[closer, None] * U[:, 1] + b2[closer, None] * U[:, 2]
-            mat[closer] = d_mat[tri]
-            base[closer] = d_alb[tri]
-            orand[closer] = d_orand[tri]
 
-        X = o + dirs * np.where(hit, t_hit, 0.0)[:, None]  # world hit points (float64)
+        def interp(U):  # (k, 3, 2) vertex uv of the hit triangles -> (k, 2)
+            return U[:, 0] * b0 + U[:, 1] * b1 + U[:, 2] * b2
+
+        if car_of is None:
+            tri = prim[ids]
+            uv = interp(self._uv_tri[tri])
+            mat, base, orand = m.material[tri], m.albedo[tri], m.objrand[tri]
+        else:
+            on_car = car_of[ids] >= 0
+            st = ~on_car
+            tri_s = prim[ids[st]]
+            tri_c = car_prim[ids[on_car]]
+            U = np.empty((len(ids), 3, 2), np.float32)
+            U[st] = self._uv_tri[tri_s]
+            U[on_car] = d_uv[tri_c]
+            uv = interp(U)
+            mat = np.empty(len(ids), np.uint8)
+            base = np.empty((len(ids), 3), np.float32)
+            orand = np.empty(len(ids), np.float32)
+            mat[st], mat[on_car] = m.material[tri_s], d_mat[tri_c]
+            base[st], base[on_car] = m.albedo[tri_s], d_alb[tri_c]
+            orand[st], orand[on_car] = m.objrand[tri_s], d_orand[tri_c]
+
+        d_hit = dirs[ids]
+        X = rays[ids, :3] + d_hit * th[:, None]  # world hit points
+        inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d_hit, d_hit))
+        nh = nrm[ids]
+        cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
+        fp = th / np.float32(intr.fx) / np.maximum(cosang, 0.12)
+        alb = self.shader.albedo(mat, uv, X, fp, base, orand)
         radiance = np.empty((n, 3), np.float32)
-        dn = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-        if len(ids):
-            cosang = np.abs(np.sum(nrm[ids] * dn[ids], axis=1))
-            fp = (t_hit[ids] / intr.fx / np.maximum(cosang, 0.12)).astype(np.float32)
-            alb = self.shader.albedo(mat[ids], uv[ids], X[ids], fp, base[ids], orand[ids])
-            radiance[ids] = self.shader.shade(alb, nrm[ids].astype(np.float32), dn[ids].astype(np.float32),
-                                              mat[ids])
-        sky = ~hit
-        if sky.any():
+        radiance[ids] = self.shader.shade(alb, nh, d_hit, mat)
+        sky = np.flatnonzero(~hit)
+        if len(sky):
             radiance[sky] = self.shader.sky(dirs[sky])
-        rgb = to_srgb8(radiance).reshape(H, Wd, 3)
-        depth = np.where(hit, t_hit, 0.0).astype(np.float32).reshape(H, Wd)
-        moving = (car_of >= 0).reshape(H, Wd)
+        rgb = to_srgb8(radiance)
+        depth = np.where(hit, t_hit, 0.0).astype(np.float32)
 
-        flow = None
-        if T_world_cam_next is not None:
-            t_next = t + 0.1 if t_next is None else t_next
-            Xn = X.copy()
-            for ci in np.unique(car_of[car_of >= 0]):
-                Tk = d_poses[int(ci)]
+        views = []
+        for i, (T, T_next) in enumerate(cams):
+            sl = slice(i * npx, (i + 1) * npx)
+            moving = np.zeros(npx, bool) if car_of is None else car_of[sl] >= 0
+            flow = None
+            if T_next is not None:
+                flow = self._flow(i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs[sl], hit[sl])
+            views.append(View(rgb=rgb[sl].reshape(H, Wd, 3), depth=depth[sl].reshape(H, Wd),
+                              flow=flow, moving=moving.reshape(H, Wd)))
+        return views
+
+    def _flow(self, i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs, hit):
+        """Flow of view i's pixels to the camera at T_next (see module doc)."""
+        intr = self.intr
+        t_next = t + 0.1 if t_next is None else t_next
+        lo, hi = np.searchsorted(ids, [i * npx, (i + 1) * npx])
+        pix = ids[lo:hi] - i * npx
+        Xv = X[lo:hi].astype(np.float64)
+        if car_of is not None:
+            cv = car_of[ids[lo:hi]]
+            d_poses = dyn[6]
+            for ci in np.unique(cv[cv >= 0]):
                 Tk1 = self.car_pose(int(ci), t_next)
                 if Tk1 is None:
                     continue
-                sel = car_of == ci
-                M = Tk1 @ invert(Tk)
-                Xn[sel] = Xn[sel] @ M[:3, :3].T + M[:3, 3]
-            Tn = invert(T_world_cam_next)
-            Pc = Xn @ Tn[:3, :3].T + Tn[:3, 3]
-            # sky: a point at infinity along the ray only sees the rotation
-            Pc[sky] = dirs[sky] @ Tn[:3, :3].T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                zc = Pc[:, 2]
-                y = Pc[:, 1] / zc
-                x = Pc[:, 0] / zc
-            un = intr.fx * x + intr.skew * y + intr.cx
-            vn = intr.fy * y + intr.cy
-            u0 = np.tile(np.arange(Wd, dtype=np.float64), H)
-            v0 = np.repeat(np.arange(H, dtype=np.float64), Wd)
-            fl = np.stack([un - u0, vn - v0], -1)
-            bad = ~np.isfinite(fl).all(1) | (zc <= 1e-6)
-            fl[bad] = 0.0  # behind the next camera: no meaningful flow (never in practice)
-            flow = fl.astype(np.float32).reshape(H, Wd, 2)
-        return View(rgb=rgb, depth=depth, flow=flow, moving=moving)
+                sel = cv == ci
+                M = Tk1 @ invert(d_poses[int(ci)])
+                Xv[sel] = _rotate(Xv[sel], M[:3, :3]) + M[:3, 3]
+        Tn = invert(T_next)
+        Pc = np.empty((npx, 3))
+        Pc[pix] = _rotate(Xv, Tn[:3, :3]) + Tn[:3, 3]
+        sky = ~hit
+        # sky: a point at infinity along the ray only sees the rotation
+        Pc[sky] = _rotate(dirs[sky].astype(np.float64), Tn[:3, :3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zc = Pc[:, 2]
+            y = Pc[:, 1] / zc
+            x = Pc[:, 0] / zc
+            fl = np.stack([intr.fx * x + intr.skew * y + intr.cx - self._u0,
+                           intr.fy * y + intr.cy - self._v0], -1)
+        bad = ~np.isfinite(fl).all(1) | (zc <= 1e-6)
+        fl[bad] = 0.0  # behind the next camera: no meaningful flow (never in practice)
+        return fl.astype(np.float32).reshape(intr.height, intr.width, 2)

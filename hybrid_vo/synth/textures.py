@@ -46,24 +46,22 @@ class NoiseBank:
         self.tile = tile.astype(np.float32)
 
     def sample(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Bilinear lookup at texel coordinates (u, v) (any shape, wraps around)."""
+        """Bilinear lookup at texel coordinates (u, v) (1-D arrays, wraps around)."""
         import cv2
 
-        shape = u.shape
         n = u.size
         if n == 0:
-            return np.zeros(shape, np.float32)
+            return np.zeros(u.shape, np.float32)
         cols = 4096 if n > 4096 else n
         rows = -(-n // cols)
-        pad = rows * cols - n
-        mu = np.mod(np.asarray(u, np.float64).ravel(), TILE).astype(np.float32)
-        mv = np.mod(np.asarray(v, np.float64).ravel(), TILE).astype(np.float32)
-        if pad:
-            mu = np.concatenate([mu, np.zeros(pad, np.float32)])
-            mv = np.concatenate([mv, np.zeros(pad, np.float32)])
+        mu = np.zeros(rows * cols, np.float32)
+        mv = np.zeros(rows * cols, np.float32)
+        # wrap into the tile (remap's fixed-point maps hold only 16-bit coordinates)
+        mu[:n] = u - np.floor(u * (1.0 / TILE)) * TILE
+        mv[:n] = v - np.floor(v * (1.0 / TILE)) * TILE
         out = cv2.remap(self.tile, mu.reshape(rows, cols), mv.reshape(rows, cols), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_WRAP)
-        return out.ravel()[:n].reshape(shape)
+        return out.reshape(-1)[:n]
 
     def fbm(self, u, v, footprint, wavelength, octaves=4, gain=0.55, salt=0.0, aniso=1.0):
         """Sum of octaves of noise with feature size ``wavelength`` metres halving per octave;
@@ -232,16 +230,16 @@ class Shader:
         return (wcol * (1 - win)[:, None] + gcol * win[:, None]).astype(np.float32)
 
     def shade(self, albedo, normal, dirs, mat):
-        """Lambertian shading: albedo (N,3), unit normals (N,3) (flipped to face the ray),
+        """Lambertian shading: albedo (N,3), unit normals (N,3) (turned to face the ray),
         ray directions (N,3). Returns linear radiance (N,3)."""
         st = self.style
-        n = normal
-        flip = np.sum(n * dirs, axis=1) > 0
-        n = np.where(flip[:, None], -n, n)
-        lam = np.clip(n @ st.sun_dir, 0.0, None)
-        sky = 0.5 * (1.0 - n[:, 1])  # upward-facing surfaces see more sky (y is down)
-        light = st.ambient * (0.6 + 0.4 * sky) + st.sun_strength * lam
-        return albedo * light[:, None].astype(np.float32)
+        nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+        facing = np.where(nx * dirs[:, 0] + ny * dirs[:, 1] + nz * dirs[:, 2] > 0, -1.0, 1.0).astype(np.float32)
+        sx, sy, sz = (np.float32(c) for c in st.sun_dir)
+        lam = np.maximum((nx * sx + ny * sy + nz * sz) * facing, 0.0)
+        sky = 0.5 - 0.5 * ny * facing  # upward-facing surfaces see more sky (y is down)
+        light = np.float32(st.ambient) * (0.6 + 0.4 * sky) + np.float32(st.sun_strength) * lam
+        return albedo * light[:, None]
 
     def sky(self, dirs_world):
         """Sky radiance (N,3) for world ray directions (N,3): a gradient and soft clouds."""
@@ -256,7 +254,10 @@ class Shader:
         return (col * (1 - cloud) + 0.95 * cloud).astype(np.float32)
 
 
+_SRGB_LUT = (np.linspace(0.0, 1.0, 4096) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
+
+
 def to_srgb8(radiance: np.ndarray, exposure: float = 1.0) -> np.ndarray:
-    """Linear radiance -> 8-bit sRGB-like (gamma 2.2)."""
-    c = np.clip(radiance * exposure, 0.0, 1.0) ** (1.0 / 2.2)
-    return (c * 255.0 + 0.5).astype(np.uint8)
+    """Linear radiance -> 8-bit sRGB-like (gamma 2.2, through a 4096-entry table)."""
+    q = np.clip(radiance * np.float32(exposure * 4095.0), 0.0, 4095.0).astype(np.uint16)
+    return _SRGB_LUT[q]
