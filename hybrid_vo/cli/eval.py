@@ -28,8 +28,9 @@ def _read_trajectory(path: Path):
 
 @app.command("eval")
 def eval_command(
-    gt: Path = typer.Option(..., "--gt", help="Ground-truth poses (KITTI format, or TUM)."),
-    est: Path = typer.Option(..., "--est", help="Estimated poses, one per ground-truth frame."),
+    gt: Path = typer.Option(..., "--gt", help="Ground-truth poses (KITTI format, or TUM), or a folder "
+                            "of NN.txt files (with --est a folder: every sequence in both is scored)."),
+    est: Path = typer.Option(..., "--est", help="Estimated poses, one per ground-truth frame (or a folder)."),
     align: str = typer.Option("se3", "--align", help="Alignment for ATE: none, scale, se3 or sim3. "
                               "t_rel/r_rel are the devkit's, always on the unaligned estimate."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
@@ -51,6 +52,9 @@ def eval_command(
 
     if align not in ALIGNMENTS:
         raise InputError(f"--align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
+    if gt.is_dir() or est.is_dir():
+        _eval_folders(gt, est, align, as_json)
+        return
     P_gt = _read_trajectory(gt)
     P_est = _read_trajectory(est)
     if len(P_gt) != len(P_est):
@@ -107,3 +111,41 @@ def eval_command(
         typer.echo(f"{name:<{width}}  {value}")
     for p in result.get("plots", []):
         typer.echo(f"{'plot':<{width}}  {p}")
+
+
+def _eval_folders(gt_dir: Path, est_dir: Path, align: str, as_json: bool) -> None:
+    """Score every sequence NN.txt found in both folders: per sequence, pooled over all
+    segments (the devkit's statistics) and the mean of the per-sequence values (papers' tables)."""
+    import json
+
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.kitti_metric import evaluate_sequences
+    from hybrid_vo.eval.trajectory_metrics import ate
+
+    for p in (gt_dir, est_dir):
+        if not p.is_dir():
+            raise InputError("--gt and --est must both be files or both be folders", p)
+    names = sorted(p.stem for p in est_dir.glob("*.txt") if (gt_dir / p.name).is_file())
+    if not names:
+        raise InputError(f"no NN.txt in this folder has a ground-truth file of the same name in {gt_dir}", est_dir)
+    runs = {}
+    for n in names:
+        P_gt, P_est = _read_trajectory(gt_dir / f"{n}.txt"), _read_trajectory(est_dir / f"{n}.txt")
+        if len(P_gt) != len(P_est):
+            raise InputError(f"{len(P_est)} poses but the ground truth has {len(P_gt)}", est_dir / f"{n}.txt")
+        runs[n] = (P_gt, P_est)
+    res = evaluate_sequences(runs)
+    per = {n: {**e.to_dict(), "ate": ate(*runs[n], align=align).rmse, "frames": len(runs[n][0])}
+           for n, e in res.per_sequence.items()}
+    out = {"t_rel": res.pooled.t_rel, "r_rel": res.pooled.r_rel, "segments": res.pooled.segments,
+           "t_rel_mean_of_sequences": res.t_rel_mean, "r_rel_mean_of_sequences": res.r_rel_mean,
+           "align": align, "sequences": per}
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    f = lambda v, p=4: "-" if v is None else f"{v:.{p}f}"
+    typer.echo(f"{'sequence':<10}{'frames':>8}{'segments':>10}{'t_rel %':>10}{'r_rel':>10}{'ATE m':>10}")
+    for n, r in per.items():
+        typer.echo(f"{n:<10}{r['frames']:>8}{r['segments']:>10}{f(r['t_rel']):>10}{f(r['r_rel']):>10}{f(r['ate'], 3):>10}")
+    typer.echo(f"{'pooled':<10}{'':>8}{out['segments']:>10}{f(out['t_rel']):>10}{f(out['r_rel']):>10}")
+    typer.echo(f"{'mean':<10}{'':>8}{'':>10}{f(out['t_rel_mean_of_sequences']):>10}{f(out['r_rel_mean_of_sequences']):>10}")

@@ -97,3 +97,23 @@ def test_console_script(files):
     p = subprocess.run([str(exe), "eval", "--gt", str(files / "gt.txt"), "--est", str(files / "nope.txt"), "--json"],
                        capture_output=True, text=True, timeout=120, env={**os.environ, "MPLBACKEND": "Agg"})
     assert p.returncode == 2 and "not found" in p.stderr
+
+
+def test_folders_of_sequences(tmp_path, capsys):
+    (tmp_path / "gt").mkdir()
+    (tmp_path / "est").mkdir()
+    for name, n, s in (("00", 2000, 1.02), ("01", 4000, 1.04)):
+        g = straight(n, 0.125)
+        e = g.copy()
+        e[:, :3, 3] *= s
+        write_kitti_poses(tmp_path / "gt" / f"{name}.txt", g)
+        write_kitti_poses(tmp_path / "est" / f"{name}.txt", e)
+    code, out, _ = run(["eval", "--gt", str(tmp_path / "gt"), "--est", str(tmp_path / "est"), "--json"], capsys)
+    r = json.loads(out)
+    assert code == 0 and set(r["sequences"]) == {"00", "01"}
+    a, b = r["sequences"]["00"], r["sequences"]["01"]
+    assert r["segments"] == a["segments"] + b["segments"]
+    assert r["t_rel_mean_of_sequences"] == pytest.approx((a["t_rel"] + b["t_rel"]) / 2)
+    assert a["t_rel"] < r["t_rel"] < b["t_rel"] and r["t_rel"] > r["t_rel_mean_of_sequences"]
+    code, out, _ = run(["eval", "--gt", str(tmp_path / "gt"), "--est", str(tmp_path / "est")], capsys)
+    assert code == 0 and "pooled" in out and "mean" in out
