@@ -40,8 +40,7 @@ def eval_command(
     """KITTI odometry metric (t_rel %, r_rel deg/100 m, exactly as the devkit), ATE, RPE,
     per-step scale error and end-point drift.
 
-    Frame k of --est is frame k of --gt; runs shorter than 100 m have no KITTI segments
-    (t_rel/r_rel null), so read the drift for those.
+    Frame k of --est is frame k of --gt. Runs shorter than 100 m have no KITTI segments (t_rel and r_rel are null): read the end-point drift for those.
     """
     import json
     import math
