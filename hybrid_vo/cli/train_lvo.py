@@ -17,6 +17,8 @@ def train_lvo_cmd(
     split: Optional[str] = typer.Option(None, "--split", help="paper (00,02,08,09) or full (00-10)"),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="epochs (full recipe: 100)"),
     batch_size: Optional[int] = typer.Option(None, "--batch-size", help="batch (paper: 100)"),
+    lr: Optional[float] = typer.Option(None, "--lr", help="initial learning rate (paper: 1e-4)"),
+    bf16: Optional[bool] = typer.Option(None, "--bf16/--no-bf16", help="bf16 autocast of the conv streams"),
     width: Optional[float] = typer.Option(None, "--width", help="channel multiplier (1.0 = paper)"),
     depth: Optional[str] = typer.Option(None, "--depth", help="depth of the synthetic worlds: gt or predicted"),
     synth_windows: Optional[int] = typer.Option(None, "--synth-windows", help="worlds per training sequence"),
@@ -33,7 +35,7 @@ def train_lvo_cmd(
     from hybrid_vo.lvo.predictor import WEIGHTS_DIR
 
     over = {k: v for k, v in {
-        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size,
+        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "bf16": bf16,
         "net.width": width, "data.depth": depth, "data.synth_windows": synth_windows,
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
     }.items() if v is not None}

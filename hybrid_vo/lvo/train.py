@@ -346,6 +346,19 @@ def nees6(trans, rot, t_gt, e_gt, calib) -> dict:
             "nees_xz": float(np.mean(xz_nees(trans, t_gt[:, [0, 2]], calib.sxz_scale)))}
 
 
+def init_output_biases(net, ds) -> None:
+    """Start the regressors at the training means of z, y and the Euler angles (the last
+    layers are initialised near zero, so the first predictions are these means)."""
+    import torch
+
+    t = np.concatenate([p.ps.t[p.idx] for p in ds.parts]) if len(ds) else np.zeros((1, 3))
+    e = np.concatenate([p.ps.euler[p.idx] for p in ds.parts]) if len(ds) else np.zeros((1, 3))
+    with torch.no_grad():
+        net.trans_head[-1].bias[1] = float(t[:, 2].mean())
+        net.trans_head[-1].bias[5] = float(t[:, 1].mean())
+        net.rot_head[-1].bias[:] = torch.from_numpy(np.rad2deg(e.mean(0))).float()
+
+
 def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, log=print,
               ship_to: str | Path | None = None) -> dict:
     """Build data, train, calibrate; writes ``out_dir/lvo_<variant>.pt`` (+ last/best.pt,
@@ -370,6 +383,8 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     if len(train_ds) == 0:
         raise InputError("lvo: no training pairs (check the split and data sources)")
     net0 = LVONet(arch)
+    if not resume:
+        init_output_biases(net0, train_ds)
     if cfg.bf16:
         net0.conv_bf16 = True
         net0 = net0.to(memory_format=torch.channels_last)

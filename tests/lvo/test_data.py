@@ -1,0 +1,73 @@
+"""Pair cache: contents, labels, resume (no recompute), rebuild on other settings, errors."""
+import numpy as np
+import pytest
+
+from hybrid_vo.datasets.base import Sequence
+from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.camera import Intrinsics
+from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+from hybrid_vo.lvo.data import (PairDataset, build_pair_cache, inverse_depth, load_pair_cache,
+                                split_train_val)
+
+
+class TinySeq(Sequence):
+    def __init__(self, n=5, with_poses=True):
+        self.name, self.camera, self.source = "77", 2, "synthetic"
+        self.frame_ids = np.arange(n)
+        self.intrinsics = Intrinsics(50.0, 50.0, 15.5, 7.5, 32, 16)
+        t = np.stack([np.zeros(n), np.zeros(n), np.arange(n) * 0.8], 1)
+        self._poses = pose_from_xyz_euler(t, np.zeros((n, 3))) if with_poses else None
+        self.calls = 0
+
+    def image(self, i):
+        return np.full((16, 32, 3), i, np.uint8)
+
+    @property
+    def poses(self):
+        return self._poses
+
+    def depth(self, i):
+        self.calls += 1
+        d = np.full((16, 32), 10.0 - i, np.float32)
+        d[0, :] = 0.0  # sky
+        return d
+
+    def flow(self, i):
+        return np.full((16, 32, 2), 0.5 * i, np.float32)
+
+
+def test_cache_contents_and_resume(tmp_path):
+    s = TinySeq()
+    p = build_pair_cache(s, tmp_path / "c.npz", flow="gt", depth="gt", progress=False)
+    ps = load_pair_cache(p)
+    assert len(ps) == 4 and ps.inv_depth.shape == (5, 16, 32) and ps.flow.shape == (4, 16, 32, 2)
+    np.testing.assert_allclose(ps.t[:, 2], 0.8)
+    np.testing.assert_allclose(ps.inv_depth[2, 5, 5], 1 / 8.0, rtol=1e-6)
+    assert np.all(ps.inv_depth[:, 0] == 0)
+    calls = s.calls
+    build_pair_cache(s, p, flow="gt", depth="gt", progress=False)
+    assert s.calls == calls  # reused, nothing recomputed
+    build_pair_cache(s, p, flow="gt", depth="gt", extra_meta={"seed": 3}, progress=False)
+    assert s.calls == 2 * calls  # other settings: rebuilt
+    assert not list(tmp_path.glob(".*tmp*"))
+    ds = PairDataset([ps])
+    item = ds[3]
+    assert item["flow"].shape == (2, 16, 32) and item["invd_k1"].shape == (1, 16, 32)
+    assert float(item["cx"]) == pytest.approx(15.5)
+    tr, va = split_train_val(ps, 0.5)
+    assert len(tr) + len(va) == 4
+
+
+def test_cache_errors(tmp_path):
+    with pytest.raises(InputError, match="poses"):
+        build_pair_cache(TinySeq(with_poses=False), tmp_path / "x.npz", flow="gt", progress=False)
+    with pytest.raises(InputError):
+        build_pair_cache(TinySeq(), tmp_path / "y.npz", flow="raft", progress=False)
+    (tmp_path / "bad.npz").write_bytes(b"junk")
+    with pytest.raises(InputError):
+        load_pair_cache(tmp_path / "bad.npz")
+
+
+def test_inverse_depth():
+    d = np.array([[2.0, 0.0], [np.nan, -1.0]])
+    np.testing.assert_allclose(inverse_depth(d), [[0.5, 0.0], [0.0, 0.0]])
