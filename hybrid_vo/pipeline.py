@@ -36,6 +36,7 @@ from hybrid_vo.geometry.se3 import accumulate, invert
 
 STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
 STREAMS = ("pnp", "lvo")
+STATE_VERSION = 2  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------
@@ -281,7 +282,7 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
     h = hashlib.sha1(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:12]
     return {"sequence": seq.name, "camera": int(seq.camera), "source": seq.source,
             "size": list(seq.size), "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
-            "n_pairs": len(seq) - 1, "front_end": h}
+            "n_pairs": len(seq) - 1, "front_end": h, "version": STATE_VERSION}
 
 
 # -- fusion --------------------------------------------------------------------------------

@@ -57,62 +57,60 @@ def local_flow_inconsistency(flow: np.ndarray, ksize: int = 5) -> np.ndarray:
 
 def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.ndarray | None = None,
                            moving_mask: np.ndarray | None = None, grid: tuple[int, int] = (16, 6),
-                           per_cell: int = 6, fb_thresh: float = 1.0, min_depth: float = 1.0,
-                           max_depth: float = 60.0, border_px: float = 1.0) -> Correspondences:
+                           per_cell: int = 6, fb_thresh: float = 1.0, fb_rel: float = 0.05,
+                           min_depth: float = 1.0, max_depth: float = 60.0, border_px: float = 1.0,
+                           stride: int = 2) -> Correspondences:
     """Grid-spread, consistency-ranked correspondences for PnP.
 
     flow: (H, W, 2) flow k->k+1 in px; depth: (H, W) metric depth of frame k (0/NaN invalid);
-    flow_bw: optional (H, W, 2) flow k+1->k for the forward-backward check (pixels with error
-    above ``fb_thresh`` px are dropped); moving_mask: optional (H, W) bool, True = moving;
-    grid: (cells along u, cells along v); per_cell: pixels kept per cell.
+    flow_bw: optional (H, W, 2) flow k+1->k for the forward-backward check: a pixel is kept when
+    |fw + bw(x + fw)| < fb_thresh + fb_rel (|fw| + |bw|), the test of
+    :func:`hybrid_vo.frontend.flow.forward_backward_mask`, evaluated here at the candidates
+    only; moving_mask: optional (H, W) bool, True = moving; grid: (cells along u, cells along
+    v); per_cell: pixels kept per cell; stride: candidates every ``stride`` pixels.
     """
     flow = np.asarray(flow, dtype=np.float32)
     depth = np.asarray(depth, dtype=np.float32)
     H, W = depth.shape
     if flow.shape != (H, W, 2):
         raise ValueError(f"flow {flow.shape} does not match depth {depth.shape}")
-    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
-    u1 = u + flow[..., 0]
-    v1 = v + flow[..., 1]
-    valid = np.isfinite(depth) & (depth > min_depth) & (depth < max_depth)
-    valid &= np.isfinite(u1) & np.isfinite(v1)
+    o = stride // 2
+    vv, uu = np.mgrid[o:H:stride, o:W:stride]
+    u, v = uu.ravel().astype(np.float32), vv.ravel().astype(np.float32)
+    fw = flow[vv, uu].reshape(-1, 2)
+    d = depth[vv, uu].ravel()
+    u1, v1 = u + fw[:, 0], v + fw[:, 1]
+    valid = np.isfinite(d) & (d > min_depth) & (d < max_depth) & np.isfinite(u1) & np.isfinite(v1)
     valid &= (u1 >= border_px) & (u1 <= W - 1 - border_px) & (v1 >= border_px) & (v1 <= H - 1 - border_px)
     if moving_mask is not None:
-        valid &= ~np.asarray(moving_mask, dtype=bool)
+        valid &= ~np.asarray(moving_mask, dtype=bool)[vv, uu].ravel()
     if flow_bw is not None:
-        score = forward_backward_error(flow, np.asarray(flow_bw, dtype=np.float32))
-        fb_ok = _fb_mask(flow, flow_bw, fb_thresh, score)
-        valid &= fb_ok
+        mx = np.where(valid, u1, 0).astype(np.float32).reshape(1, -1)
+        my = np.where(valid, v1, 0).astype(np.float32).reshape(1, -1)
+        bw = cv2.remap(np.asarray(flow_bw, dtype=np.float32), mx, my, cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+        score = np.linalg.norm(fw + bw, axis=1)
+        valid &= score < fb_thresh + fb_rel * (np.linalg.norm(fw, axis=1) + np.linalg.norm(bw, axis=1))
     else:
-        score = local_flow_inconsistency(flow)
+        score = local_flow_inconsistency(flow)[vv, uu].ravel()
     valid &= np.isfinite(score)
-
-    idx = np.flatnonzero(valid.ravel())
+    idx = np.flatnonzero(valid)
     if idx.size == 0:
         e = np.zeros((0, 2))
         return Correspondences(e, e.copy(), np.zeros(0), np.zeros(0), 0)
     gx, gy = grid
-    cell = (np.minimum((u.ravel()[idx] * gx / W).astype(int), gx - 1)
-            + gx * np.minimum((v.ravel()[idx] * gy / H).astype(int), gy - 1))
-    s = score.ravel()[idx]
-    order = np.lexsort((s, cell))  # by cell, then by score ascending
+    cell = (np.minimum((u[idx] * gx / W).astype(np.int64), gx - 1)
+            + gx * np.minimum((v[idx] * gy / H).astype(np.int64), gy - 1))
+    sc = score[idx].astype(np.float64)
+    order = np.argsort(cell + sc / (sc.max() + 1.0), kind="stable")  # by cell, then score
     cell_sorted = cell[order]
     first = np.r_[0, np.flatnonzero(np.diff(cell_sorted)) + 1]
     rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
     keep = idx[order[rank < per_cell]]
-    uv_k = np.stack([u.ravel()[keep], v.ravel()[keep]], axis=-1).astype(np.float64)
-    uv_k1 = np.stack([u1.ravel()[keep], v1.ravel()[keep]], axis=-1).astype(np.float64)
-    return Correspondences(uv_k, uv_k1, depth.ravel()[keep].astype(np.float64),
-                           score.ravel()[keep].astype(np.float64), int(len(first)))
-
-
-def _fb_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, thresh: float, err: np.ndarray) -> np.ndarray:
-    """The front end's forward-backward mask when it is available, else err < thresh."""
-    try:
-        from hybrid_vo.frontend.flow import forward_backward_mask
-    except ImportError:
-        return err < thresh
-    return np.asarray(forward_backward_mask(flow_fw, flow_bw, thresh), dtype=bool) & (err < thresh)
+    uv_k = np.stack([u[keep], v[keep]], axis=-1).astype(np.float64)
+    uv_k1 = np.stack([u1[keep], v1[keep]], axis=-1).astype(np.float64)
+    return Correspondences(uv_k, uv_k1, d[keep].astype(np.float64), score[keep].astype(np.float64),
+                           int(len(first)))
 
 
 def median_flow_magnitude(flow: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -21,8 +21,9 @@ added to the translation block.
 Failure is explicit: ``ok`` is False with a ``status`` saying why ("too_few_points",
 "too_few_inliers", "degenerate", "implausible", "failed"), the pose is the identity and the
 covariance is inflated (``FAILED_SIGMA``); callers drop such factors. A near-stationary car
-(median flow below ``stationary_px``) gives the identity with ok=True, status "stationary" and a
-covariance bounded by the motion that could hide under that flow.
+(median flow below ``stationary_px`` and a PnP motion within noise of zero, or a failed PnP)
+gives the identity with ok=True, status "stationary" and a covariance bounded by the motion
+that could hide under that flow; slow but clearly measured motion keeps its PnP estimate.
 """
 from __future__ import annotations
 
@@ -47,7 +48,7 @@ class PnPConfig:
     per_cell: int = 6                      # pixels kept per cell
     fb_thresh_px: float = 1.0              # forward-backward error limit
     min_depth: float = 1.0                 # m; nearer points are not trusted
-    max_depth: float = 50.0                # m; farther points (and sky) are not used
+    max_depth: float = 120.0               # m; farther points (and sky) are not used
     ransac_px: float = 1.0                 # RANSAC inlier threshold
     ransac_iters: int = 200
     ransac_confidence: float = 0.999
@@ -144,7 +145,7 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             obj, img, K, None, iterationsCount=cfg.ransac_iters,
             reprojectionError=cfg.ransac_px, confidence=cfg.ransac_confidence,
-            flags=cv2.SOLVEPNP_EPNP)
+            flags=cv2.SOLVEPNP_AP3P)  # minimal 4-point solver: fastest in RANSAC
     except cv2.error:
         return failed("failed", n_points=n)
     if not ok or inl is None or len(inl) < 4:
@@ -228,10 +229,9 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     static = np.isfinite(depth_k) & (depth_k > cfg.min_depth) & (depth_k < cfg.max_depth)
     if moving_mask is not None:
         static &= ~np.asarray(moving_mask, dtype=bool)
-    med_flow = median_flow_magnitude(flow, static if static.any() else None)
-    if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
-        med_depth = float(np.median(depth_k[static])) if static.any() else 10.0
-        return stationary_result(med_flow, med_depth, intr, cfg)
+    sub = (slice(None, None, 2), slice(None, None, 2))  # every 4th pixel is plenty for a median
+    med_flow = median_flow_magnitude(flow[sub], static[sub] if static.any() else None)
+    med_depth = float(np.median(depth_k[static])) if static.any() else 10.0
     corr = select_correspondences(flow, depth_k, flow_bw=flow_bw, moving_mask=moving_mask,
                                   grid=cfg.grid, per_cell=cfg.per_cell,
                                   fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
@@ -239,6 +239,16 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
         corr = refine_with_klt(corr, grey_k, grey_k1, fb_px=cfg.klt_fb_px)
     res = solve_from_correspondences(corr, intr, cfg)
+    if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
+        # Slow or standing: PnP is still well posed (unlike the essential matrix), so keep a
+        # PnP motion that is clearly non-zero; snap to "stationary" when it is within noise
+        # of zero or when PnP failed.
+        t = np.linalg.norm(res.T_rel[:3, 3])
+        sig_t = float(np.sqrt(np.trace(res.cov[3:, 3:])))
+        if not res.ok or t < max(2.0 * sig_t, 0.01):
+            stat = stationary_result(med_flow, med_depth, intr, cfg)
+            stat.n_points, stat.n_inliers = res.n_points, res.n_inliers
+            return stat
     res.median_flow_px = med_flow
     return res
 
