@@ -8,6 +8,7 @@ Layout (../shared/DESIGN.md)::
     ROOT/sequences/NN/velodyne/%06d.bin          optional scans
     ROOT/sequences/NN/depth_C/%06d.png           optional ground-truth depth (synthetic)
     ROOT/sequences/NN/flow_C/%06d.npy            optional ground-truth flow (synthetic)
+    ROOT/sequences/NN/mask_C/%06d.png            optional moving-object mask (synthetic)
     ROOT/poses/NN.txt                            camera-0 ground truth, one line per frame
 
 A directory may hold only some frames of a sequence (a clip); the frames present are listed
@@ -189,6 +190,26 @@ class KittiOdometry(Sequence):
             raise InputError(f"flow is {f.shape[1]}x{f.shape[0]}, images are "
                              f"{self.full_size[0]}x{self.full_size[1]}", p)
         return resize_flow(f, self.size)
+
+    def moving_mask(self, i: int) -> np.ndarray | None:
+        """(H, W) bool mask of moving-object pixels from ``mask_C/%06d.png`` (255 = moving,
+        written by the synthetic world), at the working size; None when absent. A working
+        pixel is moving when any source pixel it covers is."""
+        import cv2
+
+        p = self._extra("mask", i, ".png")
+        if p is None:
+            return None
+        m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if m is None:
+            raise InputError("unreadable mask PNG", p)
+        if (m.shape[1], m.shape[0]) != self.full_size:
+            raise InputError(f"mask is {m.shape[1]}x{m.shape[0]}, images are "
+                             f"{self.full_size[0]}x{self.full_size[1]}", p)
+        moving = (m > 127).astype(np.float32)
+        if (m.shape[1], m.shape[0]) != self.size:
+            moving = resize_image(moving, self.size)
+        return moving > 0
 
     def _velo_path(self, i: int) -> Path:
         return self.seq_dir / "velodyne" / f"{int(self.frame_ids[i]):06d}.bin"

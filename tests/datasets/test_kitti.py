@@ -83,7 +83,13 @@ def test_depth_and_flow_extras_resized(root):
     assert f.shape == (24, 40, 2)
     np.testing.assert_allclose(f[..., 0], 2.0) and np.testing.assert_allclose(f[..., 1], -1.0)
     s0 = KittiOdometry(root, "04", camera=0)
-    assert s0.flow(0) is None and s0.depth(0) is None
+    assert s0.flow(0) is None and s0.depth(0) is None and s0.moving_mask(0) is None
+    mask = np.zeros((48, 80), np.uint8)
+    mask[10:12, 31:33] = 255  # a 2x2 car in the full image -> one or more working pixels
+    (root / "sequences/04/mask_2").mkdir()
+    cv2.imwrite(str(root / "sequences/04/mask_2/000002.png"), mask)
+    m = s.moving_mask(0)
+    assert m.shape == (24, 40) and m.dtype == bool and m[5, 15] and m[5, 16] and m.sum() == 2
 
 
 def test_velodyne_projection(root):
