@@ -65,12 +65,12 @@ class NoiseBank:
 
     def fbm(self, u, v, footprint, wavelength, octaves=4, gain=0.55, salt=0.0, aniso=1.0):
         """Sum of octaves of noise with feature size ``wavelength`` metres halving per octave;
-        octaves finer than ~2.5 pixels (``footprint`` metres per pixel) fade out."""
+        octaves finer than ~3 pixels fade, below 1.5 pixels they vanish (``footprint`` metres per pixel) fade out."""
         out = np.zeros(np.shape(u), np.float32)
         amp = 1.0
         lam = wavelength
         for i in range(octaves):
-            w = np.clip(lam / np.maximum(footprint, 1e-6) / 2.5 - 1.0, 0.0, 1.0)
+            w = np.clip(lam / np.maximum(footprint, 1e-6) / 1.5 - 1.0, 0.0, 1.0)
             if np.any(w > 0):
                 sc = _FEATURE_TEXELS / lam
                 off = 37.3 * (i + 1) + salt * 91.7
@@ -135,9 +135,9 @@ class Shader:
             orand = objrand[sel]
             if m in (W.ROAD, W.GROUND):
                 gx, gz = X[sel, 0], X[sel, 2]
-                grain = nz.fbm(gx, gz, fp, 0.25, 4, 0.6)
-                patch = nz.fbm(gx, gz, fp, 5.0, 2, 0.5, salt=3)
-                col = b * (1.0 + 0.22 * grain + 0.12 * patch)[:, None]
+                grain = nz.fbm(gx, gz, fp, 0.5, 5, 0.7)
+                patch = nz.fbm(gx, gz, fp, 6.0, 2, 0.5, salt=3)
+                col = b * np.clip(1.0 + 0.3 * grain + 0.15 * patch, 0.3, 2.0)[:, None]
                 if m == W.ROAD:
                     cov = np.zeros(len(sel), np.float32)
                     for lat, hw, dashed in self.marks:
@@ -157,17 +157,17 @@ class Shader:
                 iu, iv = np.floor(u / slab), np.floor(v / slab)
                 var = _hash01(iu, iv) - 0.5
                 fade = np.clip(slab / fp / 3.0 - 1.0, 0.0, 1.0)
-                n = nz.fbm(u, v, fp, 0.12, 3)
+                n = nz.fbm(u, v, fp, 0.25, 4, 0.6)
                 joint = np.maximum(_mortar(u, slab, 0.015, fp), _mortar(v, slab, 0.015, fp))
-                f = (1.0 + 0.25 * var * fade + 0.12 * n) * (1 - 0.45 * joint)
+                f = (1.0 + 0.3 * var * fade + 0.2 * n) * (1 - 0.45 * joint)
                 out[sel] = b * f[:, None]
             elif m == W.GRASS:
                 gx, gz = X[sel, 0], X[sel, 2]
-                n = nz.fbm(gx, gz, fp, 0.15, 4, 0.65, salt=5)
+                n = nz.fbm(gx, gz, fp, 0.4, 5, 0.7, salt=5)
                 lo = nz.fbm(gx, gz, fp, 4.0, 2, salt=6)
                 dry = np.clip(0.5 + 0.4 * lo, 0, 1)[:, None]
                 col = b * (1 - dry) + np.array([0.3, 0.26, 0.12], np.float32) * dry
-                out[sel] = col * (1.0 + 0.35 * n)[:, None]
+                out[sel] = col * np.clip(1.0 + 0.4 * n, 0.3, 2.0)[:, None]
             elif m == W.FACADE:
                 out[sel] = self._facade(u, v, fp, b, orand)
             elif m == W.ROOF:
@@ -219,8 +219,8 @@ class Shader:
         bvar = _hash01(np.floor(bu / 0.25), row) - 0.5
         bfade = np.clip(0.075 / fp / 2.0 - 1.0, 0.0, 1.0)
         wall_b = (1.0 + 0.25 * bvar * bfade) * (1 - 0.35 * mortar)
-        plaster = 1.0 + 0.12 * nz.fbm(u, v, fp, 0.4, 4, salt=orand * 10)
-        grime = 1.0 + 0.1 * nz.fbm(u, v, fp, 3.0, 2, salt=orand * 10 + 1)
+        plaster = 1.0 + 0.22 * nz.fbm(u, v, fp, 0.6, 5, 0.65, salt=orand * 10)
+        grime = 1.0 + 0.15 * nz.fbm(u, v, fp, 3.0, 2, salt=orand * 10 + 1)
         wall = np.where(brick, wall_b, plaster) * grime
         wall = wall * (0.75 + 0.25 * np.clip(v / 1.5, 0, 1))  # darker near the ground
         glass = (0.05 + 0.12 * _hash01(iu, iv, np.floor(orand * 1e6)))

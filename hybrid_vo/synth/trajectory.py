@@ -109,16 +109,24 @@ def _simulate(rng, lengths, curv, vmax, stops, n_frames):
     for i in range(len(s) - 2, -1, -1):
         v2[i] = min(v2[i], v2[i + 1] + 2 * DECEL_MPS2 * _DS)
     v = np.sqrt(v2)
-    # time to reach each arc length, with dwell at stops (and 1 s at the start)
+    # time to reach each arc length; standing still 1 s at the start and dwell at stops
     dt = _DS / np.maximum(0.5 * (v[1:] + v[:-1]), 0.05)
     t = np.concatenate([[0.0], np.cumsum(dt)]) + 1.0
-    t[0] = 0.0
     for i, (_, dwell) in zip(stop_idx, stops):
         t[i + 1:] += dwell
+    ks, kt = [0.0], [0.0]  # knots (s, t); a stop is a repeated s at two times
+    dwell_at = {i: dw for i, (_, dw) in zip(stop_idx, stops)}
+    for i in range(len(s)):
+        ks.append(s[i])
+        kt.append(t[i])
+        if i in dwell_at:
+            ks.append(s[i])
+            kt.append(t[i] + dwell_at[i])
+    s, t = np.asarray(s), np.asarray(t)
     t_frames = np.arange(n_frames) / FRAME_RATE_HZ
     if t_frames[-1] > t[-1]:
         return None
-    s_frames = np.interp(t_frames, t, s)
+    s_frames = np.interp(t_frames, np.asarray(kt), np.asarray(ks))
 
     heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * _DS)])
     # gentle hills: sum of low-frequency sinusoids, slope < ~3 %

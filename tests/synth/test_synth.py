@@ -1,0 +1,264 @@
+"""The synthetic world: ground truth consistency (warping, stereo), export layout, resume,
+refusal of a mismatched folder, determinism, generated trajectories."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.camera import backproject, pixel_grid, project
+from hybrid_vo.geometry.se3 import invert
+from hybrid_vo.synth.export import T_cam0_cam, ensure_synthetic_sequence, export_sequence, kitti_intrinsics
+from hybrid_vo.synth.render import Renderer
+from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, default_length, generate_trajectory
+from hybrid_vo.synth.world import MovingCar, _car_mesh, build_world
+
+T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A world along a generated trajectory, with one oncoming car in view, at 320x96."""
+    poses = generate_trajectory("03", 60, seed=0)
+    world = build_world(poses, seed=0, seq="03")
+    mesh, _, _ = _car_mesh(np.random.default_rng(1), 0.3)
+    world.cars.append(MovingCar(mesh, -world.style.lane_width, -1, 10.0, 45.0))
+    intr = kitti_intrinsics((320, 96))
+    return poses, world, intr, Renderer(world, intr)
+
+
+def _frames(scene, k):
+    poses, world, intr, r = scene
+    left, right = r.render_views([(poses[k] @ T2, poses[k + 1] @ T2), (poses[k] @ T3, None)], k * 0.1)
+    nxt = r.render_views([(poses[k + 1] @ T2, None)], (k + 1) * 0.1)[0]
+    return left, right, nxt
+
+
+def _warp_error(img_k, img_k1, depth_k1, target_uv, target_z):
+    """|img_k - img_k1 sampled at target_uv| per pixel, and the pixels seen in both frames."""
+    H, W = depth_k1.shape
+    mu, mv = target_uv[..., 0].astype(np.float32), target_uv[..., 1].astype(np.float32)
+    warped = cv2.remap(img_k1.astype(np.float32), mu, mv, cv2.INTER_LINEAR)
+    z_seen = cv2.remap(depth_k1, mu, mv, cv2.INTER_NEAREST)
+    inside = (mu >= 0) & (mu <= W - 1) & (mv >= 0) & (mv <= H - 1)
+    visible = inside & (target_z > 0) & (np.abs(z_seen - target_z) < 0.03 * target_z)
+    return np.abs(warped - img_k.astype(np.float32)).mean(-1), visible
+
+
+def test_warp_with_depth_and_pose_reproduces_static_pixels(scene):
+    poses, world, intr, _ = scene
+    k = 20
+    left, _, nxt = _frames(scene, k)
+    assert left.moving.sum() > 20, "the test car should be in view"
+    T_rel = invert(poses[k + 1] @ T2) @ (poses[k] @ T2)  # camera k -> camera k+1
+    X = backproject(left.depth, intr)
+    uv, z = project(X @ T_rel[:3, :3].T + T_rel[:3, 3], intr)
+    err, vis = _warp_error(left.rgb, nxt.rgb, nxt.depth, uv, np.where(left.depth > 0, z, 0))
+    static = vis & ~left.moving
+    assert static.mean() > 0.6
+    assert np.median(err[static]) < 1.5
+    assert np.percentile(err[static], 90) < 8.0
+    # the check is sensitive: 10 cm too much forward motion is visible on textured pixels
+    grey = cv2.cvtColor(left.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    textured = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1)) > 20
+    T_bad = T_rel.copy()
+    T_bad[2, 3] -= 0.1
+    uvb, zb = project(X @ T_bad[:3, :3].T + T_bad[:3, 3], intr)
+    err_b, vis_b = _warp_error(left.rgb, nxt.rgb, nxt.depth, uvb, np.where(left.depth > 0, zb, 0))
+    good = static & textured
+    bad = vis_b & ~left.moving & textured
+    assert good.sum() > 1000
+    assert np.median(err_b[bad]) > 1.5 * np.median(err[good])
+
+
+def test_flow_is_exact_for_static_pixels_and_warps_moving_ones(scene):
+    poses, world, intr, _ = scene
+    k = 20
+    left, _, nxt = _frames(scene, k)
+    T_rel = invert(poses[k + 1] @ T2) @ (poses[k] @ T2)
+    uv, z = project(backproject(left.depth, intr) @ T_rel[:3, :3].T + T_rel[:3, 3], intr)
+    grid = pixel_grid(intr.width, intr.height)
+    static = (left.depth > 0) & ~left.moving
+    assert np.abs(grid + left.flow - uv)[static].max() < 1e-3
+    # moving pixels do not follow the camera motion alone
+    assert np.abs(grid + left.flow - uv)[left.moving].max() > 0.5
+    # warping with the flow reproduces static and moving pixels (visibility from a depth check
+    # where the depth the point should have in k+1 is known: static pixels; moving ones
+    # are checked without it)
+    err, vis = _warp_error(left.rgb, nxt.rgb, nxt.depth, grid + left.flow, np.where(static, z, 0))
+    assert np.median(err[vis]) < 1.5
+    mu = (grid + left.flow)[..., 0].astype(np.float32)
+    mv = (grid + left.flow)[..., 1].astype(np.float32)
+    lands_on_car = cv2.remap(nxt.moving.astype(np.uint8), mu, mv, cv2.INTER_NEAREST) > 0
+    car = left.moving & lands_on_car
+    assert car.sum() > 10 and lands_on_car[left.moving].mean() > 0.8
+    warped = cv2.remap(nxt.rgb.astype(np.float32), mu, mv, cv2.INTER_LINEAR)
+    err_car = np.abs(warped - left.rgb.astype(np.float32)).mean(-1)[car]
+    assert np.median(err_car) < 6.0
+    # sky: rotation-only flow of points at infinity
+    sky = left.depth == 0
+    R = (invert(poses[k + 1] @ T2) @ (poses[k] @ T2))[:3, :3]
+    d = np.concatenate([grid, np.ones(grid.shape[:2] + (1,))], -1)
+    d = np.stack([(d[..., 0] - intr.cx) / intr.fx, (d[..., 1] - intr.cy) / intr.fy, np.ones(grid.shape[:2])], -1)
+    uv_inf, _ = project(d @ R.T, intr)
+    assert np.abs(grid + left.flow - uv_inf)[sky].max() < 1e-3
+
+
+def test_depth_agrees_between_left_and_right_views(scene):
+    poses, world, intr, _ = scene
+    left, right, _ = _frames(scene, 20)
+    T_r_l = invert(T3) @ T2  # left camera in the right camera frame
+    assert abs(-T_r_l[0, 3] - 0.532) < 0.002
+    uv, z = project(backproject(left.depth, intr) @ T_r_l[:3, :3].T + T_r_l[:3, 3], intr)
+    z_right = cv2.remap(right.depth, uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32),
+                        cv2.INTER_NEAREST)
+    inside = (uv[..., 0] >= 0) & (uv[..., 0] <= intr.width - 1) & (left.depth > 0)
+    rel = np.abs(z_right - z) / np.maximum(z, 1e-6)
+    agree = rel[inside] < 0.01
+    assert agree.mean() > 0.85  # the rest: occluded in the right view, or depth edges
+    # a wrong baseline disagrees
+    uvb, zb = project(backproject(left.depth, intr) + np.array([-0.7, 0, 0]), intr)
+    zb_right = cv2.remap(right.depth, uvb[..., 0].astype(np.float32), uvb[..., 1].astype(np.float32),
+                         cv2.INTER_NEAREST)
+    assert (np.abs(zb_right - zb) / np.maximum(zb, 1e-6))[inside].__lt__(0.01).mean() < agree.mean() - 0.2
+
+
+def test_sgbm_recovers_depth_on_textured_pixels(scene):
+    poses, world, intr, _ = scene
+    left, right, _ = _frames(scene, 20)
+    gl = cv2.cvtColor(left.rgb, cv2.COLOR_RGB2GRAY)
+    gr = cv2.cvtColor(right.rgb, cv2.COLOR_RGB2GRAY)
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=64, blockSize=5, P1=8 * 25, P2=32 * 25,
+                                 uniquenessRatio=5, speckleWindowSize=50, speckleRange=2,
+                                 mode=cv2.STEREO_SGBM_MODE_HH)
+    disp = sgbm.compute(gl, gr).astype(np.float32) / 16.0
+    baseline = 0.532
+    est = np.where(disp > 0.5, intr.fx * baseline / np.maximum(disp, 1e-6), 0)
+    textured = cv2.Laplacian(gl.astype(np.float32), cv2.CV_32F, ksize=3)
+    textured = np.abs(textured) > 2.0
+    gt = left.depth
+    eval_px = (gt > 0) & (gt < 40) & textured
+    eval_px[:, :64] = False  # no right-view overlap at the left border for 64 disparities
+    ok = (est > 0) & (np.abs(est - gt) < 0.1 * gt)
+    assert eval_px.sum() > 2000
+    assert ok[eval_px].mean() > 0.6, ok[eval_px].mean()
+
+
+def test_camera_height_and_trajectory_are_kitti_like():
+    poses = generate_trajectory("07", 800, seed=3)
+    assert np.allclose(poses[0], np.eye(4))
+    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    speed = step * 10.0
+    assert speed.max() <= 15.0 + 1e-6
+    accel = np.abs(np.diff(speed)) * 10.0
+    assert accel.max() < 4.0  # smooth
+    assert (speed < 0.05).any() and speed.max() > 5.0  # stops and driving
+    yaw = np.arctan2(poses[:, 0, 2], poses[:, 2, 2])
+    assert np.ptp(np.unwrap(yaw)) > np.deg2rad(45)  # turns
+    # deterministic per (seq, seed), different for another seed or id
+    assert np.array_equal(poses, generate_trajectory("07", 800, seed=3))
+    assert not np.allclose(poses[-1], generate_trajectory("07", 800, seed=4)[-1])
+    assert default_length("07") == default_length("07") and 500 <= default_length("07") <= 1200
+    assert default_length("22") is None
+    # the road is 1.65 m below the camera: rendered depth of a road pixel matches the plane
+    world = build_world(poses[:40], seed=3, seq="07")
+    intr = kitti_intrinsics((160, 48))
+    view = Renderer(world, intr).render(poses[0] @ T2, 0.0)
+    v = intr.height - 2
+    col = int(round(intr.cx))
+    z_plane = intr.fy * CAMERA_HEIGHT_M / (v - intr.cy)
+    assert abs(view.depth[v, col] - z_plane) < 0.05 * z_plane
+
+
+def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    gt = read_kitti_poses(kitti_root / "poses" / "00.txt")[:30]
+    out = export_sequence("00", tmp_path, size=(64, 32), trajectory=kitti_root / "poses" / "00.txt",
+                          n_frames=30, progress=False)
+    written = read_kitti_poses(out / "poses" / "00.txt")
+    assert np.allclose(written, invert(gt[0]) @ gt, atol=1e-6)
+    meta = json.loads((out / "sequences" / "00" / "world.json").read_text())
+    assert meta["trajectory"]["source"] == "file" and meta["frames"] == 30
+
+
+def test_export_layout_resume_refusal_and_determinism(tmp_path):
+    from hybrid_vo.datasets.calib import read_odometry_calib
+    from hybrid_vo.datasets.depth_io import read_depth_png, read_flow
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    root = export_sequence("05", tmp_path / "a", n_frames=4, size=(64, 32), seed=2, progress=False)
+    sd = root / "sequences" / "05"
+    for d in ("image_2", "image_3", "depth_2", "depth_3"):
+        assert sorted(p.name for p in (sd / d).iterdir()) == [f"{k:06d}.png" for k in range(4)]
+    assert sorted(p.name for p in (sd / "flow_2").iterdir()) == [f"{k:06d}.npy" for k in range(3)]
+    assert not list(sd.glob("**/.*tmp*"))
+    assert read_flow(sd / "flow_2" / "000000.npy").shape == (32, 64, 2)
+    assert cv2.imread(str(sd / "image_2" / "000000.png")).shape == (32, 64, 3)
+    assert read_depth_png(sd / "depth_2" / "000000.png").max() > 1.0
+    calib = read_odometry_calib(sd / "calib.txt")
+    assert abs(calib.baseline(2, 3) - 0.532) < 0.002
+    assert np.allclose(calib.T_cam0_cam(2), T2, atol=1e-9)
+    intr = kitti_intrinsics((64, 32))
+    assert np.allclose(calib.K(2), intr.K)
+    assert len(read_kitti_poses(root / "poses" / "05.txt")) == 4
+    assert len((sd / "times.txt").read_text().split()) == 4
+
+    # resume: kept frames are not rewritten, a missing one is rendered again identically
+    img2 = sd / "image_2" / "000002.png"
+    before = img2.read_bytes()
+    kept = sd / "image_2" / "000001.png"
+    mtime = kept.stat().st_mtime_ns
+    img2.unlink()
+    export_sequence("05", tmp_path / "a", n_frames=4, size=(64, 32), seed=2, progress=False)
+    assert img2.read_bytes() == before
+    assert kept.stat().st_mtime_ns == mtime
+
+    # another seed or size in the same folder is refused
+    with pytest.raises(InputError, match="another synthetic world"):
+        export_sequence("05", tmp_path / "a", n_frames=4, size=(64, 32), seed=3, progress=False)
+    with pytest.raises(InputError, match="another synthetic world"):
+        export_sequence("05", tmp_path / "a", n_frames=4, size=(80, 32), seed=2, progress=False)
+
+    # determinism: the same world elsewhere is byte-identical; another seed differs
+    other = export_sequence("05", tmp_path / "b", n_frames=4, size=(64, 32), seed=2, progress=False)
+    for d, name in (("image_3", "000003.png"), ("depth_2", "000001.png"), ("flow_2", "000000.npy")):
+        assert (other / "sequences" / "05" / d / name).read_bytes() == (sd / d / name).read_bytes()
+    third = export_sequence("05", tmp_path / "c", n_frames=4, size=(64, 32), seed=5, progress=False)
+    assert (third / "sequences/05/image_2/000000.png").read_bytes() != (sd / "image_2/000000.png").read_bytes()
+
+
+def test_cache_and_cli(tmp_path, monkeypatch, capsys):
+    from hybrid_vo.cli import main
+
+    monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
+    root = ensure_synthetic_sequence("04", size=(64, 32), n_frames=3, cache_dir=tmp_path / "cache")
+    assert root.name == "04_64x32_s0_n3" and (root / "sequences/04/image_2/000002.png").is_file()
+    assert ensure_synthetic_sequence("04", size=(64, 32), n_frames=3, cache_dir=tmp_path / "cache") == root
+
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--seq", "42", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    assert "--frames" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--seq", "42", "--out", str(tmp_path / "x"), "--frames", "2", "--size", "64x32",
+              "--quiet"])
+    assert exc.value.code == 0
+    assert (tmp_path / "x/sequences/42/image_3/000001.png").is_file()
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--seq", "42", "--out", str(tmp_path / "x"), "--frames", "2", "--size", "64x32",
+              "--seed", "1", "--quiet"])
+    assert exc.value.code == 2
+    assert "seed" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--seq", "01", "--out", str(tmp_path / "y"), "--trajectory", str(tmp_path / "nope.txt")])
+    assert exc.value.code == 2
+
+
+def test_moving_cars_mask_exported(tmp_path):
+    root = export_sequence("06", tmp_path, n_frames=3, size=(64, 32), moving_cars=4, progress=False)
+    masks = sorted((root / "sequences/06/mask_2").iterdir())
+    assert len(masks) == 3 and cv2.imread(str(masks[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint8
