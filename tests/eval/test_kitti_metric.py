@@ -147,3 +147,53 @@ def test_real_ground_truth_perturbed(kitti_root):
     assert e.t_rel == pytest.approx(t_ref, rel=1e-4) and e.r_rel == pytest.approx(r_ref, rel=1e-3)
     same = kitti_odometry_errors(gt, gt)
     assert same.t_rel < 1e-10 and same.r_rel == 0.0
+
+
+def devkit_loop(gt, est):
+    """Line-by-line transliteration of the devkit's calcSequenceErrors with numpy float32
+    scalars (float) and float64 (double), independent of the vectorised implementation."""
+    f32 = np.float32
+    dist = [f32(0.0)]
+    for i in range(1, len(gt)):
+        dx = f32(gt[i - 1][0, 3] - gt[i][0, 3])
+        dy = f32(gt[i - 1][1, 3] - gt[i][1, 3])
+        dz = f32(gt[i - 1][2, 3] - gt[i][2, 3])
+        dist.append(f32(dist[i - 1] + np.sqrt(f32(f32(dx * dx) + f32(dy * dy)) + f32(dz * dz))))
+    out = []
+    for first in range(0, len(gt), 10):
+        for L in LENGTHS:
+            L = f32(L)
+            last = next((i for i in range(first, len(dist)) if dist[i] > f32(dist[first] + L)), -1)
+            if last == -1:
+                continue
+            E = devkit_matmul(devkit_inv(devkit_matmul(devkit_inv(est[first]), est[last])),
+                              devkit_matmul(devkit_inv(gt[first]), gt[last]))
+            a, b, c = f32(E[0, 0]), f32(E[1, 1]), f32(E[2, 2])
+            d = f32(0.5 * (np.float64(f32(f32(a + b) + c)) - 1.0))
+            r = f32(np.arccos(np.float64(max(min(d, f32(1.0)), f32(-1.0)))))
+            tx, ty, tz = f32(E[0, 3]), f32(E[1, 3]), f32(E[2, 3])
+            t = np.sqrt(f32(f32(tx * tx) + f32(ty * ty)) + f32(tz * tz))
+            speed = f32(np.float64(L) / (0.1 * np.float64(f32(last - first + 1))))
+            out.append((first, last, float(L), f32(r / L), f32(t / L), speed))
+    return out
+
+
+def test_vectorised_matches_devkit_transliteration(kitti_root):
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    gt = read_kitti_poses(kitti_root / "poses" / "04.txt")
+    rng = np.random.default_rng(7)
+    rel = relative_poses(gt)
+    est = accumulate(np.stack([T @ make_pose(so3_exp(rng.normal(0, 1e-3, 3)), rng.normal(0, 0.03, 3))
+                               for T in rel]))
+    e = kitti_odometry_errors(gt, est)
+    ref = devkit_loop(gt, est)
+    assert e.segments == len(ref) > 0
+    got = list(zip(e.first_frame, e.last_frame, e.length.astype(float), e.r_err, e.t_err, e.speed))
+    for g, r in zip(got, ref):
+        assert g[:3] == r[:3]
+        assert g[3] == r[3] and g[4] == r[4] and g[5] == r[5]  # bit for bit
+    t = np.float32(0)
+    for r in ref:
+        t = np.float32(t + r[4])
+    assert e.t_rel == pytest.approx(float(np.float32(t / np.float32(len(ref)))) * 100, rel=1e-7)
