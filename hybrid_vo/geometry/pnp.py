@@ -62,6 +62,11 @@ class PnPConfig:
     stationary_px: float = 0.3             # median static flow below this: the car stands
     min_pixel_sigma: float = 0.3           # floor of the residual standard deviation (px)
     depth_scale_sigma: float = 0.03        # relative std of the depth's common scale error
+    # variance multipliers of the reprojection covariance: flow errors are correlated across
+    # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated on the synthetic training
+    # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
+    cov_scale_rot: float = 1.0
+    cov_scale_trans: float = 1.0
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
@@ -185,6 +190,8 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
     except np.linalg.LinAlgError:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
     cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
+    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
+    cov = D @ cov @ D
     t = T_rel[:3, 3]
     cov[3:, 3:] += cfg.depth_scale_sigma**2 * np.outer(t, t)
     rms = float(np.sqrt(np.mean(r**2) * 2.0))

@@ -1,0 +1,102 @@
+"""hybrid-vo compare: outputs per DESIGN.md on an analytic street world, real KITTI clips,
+short-run reporting, and bad input (exit 2)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from test_pipeline_scene import StreetSequence  # noqa: E402
+
+from hybrid_vo.cli.compare import format_table, parse_methods, run_compare  # noqa: E402
+from hybrid_vo.errors import InputError  # noqa: E402
+
+
+def _gt_yaml(tmp_path) -> Path:
+    p = tmp_path / "cfg.yaml"
+    p.write_text("depth:\n  source: gt\nlvo:\n  enabled: false\n")
+    return p
+
+
+def _cli(args) -> int:
+    from hybrid_vo.cli import main
+
+    try:
+        main(args)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+def test_compare_writes_design_outputs(tmp_path):
+    seq = StreetSequence(30, speed=1.2)
+    summ = run_compare("90", sequence=seq, methods=["pnp", "fused", "lvo"], out=tmp_path,
+                       config=_gt_yaml(tmp_path), tum=True, plots=True, progress=False)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == json.loads(json.dumps(summ))
+    assert on_disk["sequence"] == "90" and on_disk["frames"] == [0, 29]
+    assert on_disk["source"] == "synthetic"
+    for m in ("pnp", "fused"):
+        r = on_disk["methods"][m]
+        assert {"t_rel", "r_rel", "segments", "ate", "fps"} <= set(r)
+        P = np.loadtxt(tmp_path / m / "90.txt")
+        assert P.shape == (30, 12)
+        assert (tmp_path / m / "90.tum").is_file()
+    assert "skipped" in on_disk["methods"]["lvo"]  # disabled in the config: said, not faked
+    # 35 m: no 100 m segment -> drift and per-frame errors instead of NaN
+    assert on_disk["short_run"] and on_disk["methods"]["pnp"]["segments"] == 0
+    assert on_disk["methods"]["pnp"]["t_rel"] is None
+    pf = on_disk["methods"]["pnp"]["per_frame"]
+    assert 0 <= pf["scale_err_pct"] < 3.0 and pf["trans_err_m"] < 0.05
+    assert on_disk["methods"]["pnp"]["drift"]["drift_t_pct"] < 3.0
+    assert on_disk["methods"]["pnp"]["nees"] > 0
+    text = format_table(on_disk)
+    assert "drift %" in text and "pnp" in text and "shorter than" in text
+    assert any(Path(p).is_file() for p in on_disk.get("plots", []))
+
+
+def test_long_run_has_kitti_segments(tmp_path):
+    seq = StreetSequence(110, speed=1.0)  # 109 m
+    summ = run_compare("91", sequence=seq, methods=["pnp"], out=tmp_path,
+                       config=_gt_yaml(tmp_path), plots=False, progress=False)
+    r = summ["methods"]["pnp"]
+    assert not summ["short_run"] and r["segments"] > 0 and r["t_rel"] is not None
+    assert r["t_rel"] < 3.0
+    assert "t_rel %" in format_table(summ)
+
+
+def test_methods_are_validated():
+    assert parse_methods("pnp, fused,pnp") == ["pnp", "fused"]
+    with pytest.raises(InputError, match="unknown method"):
+        parse_methods("pnp,orb")
+
+
+def test_cli_bad_input_exits_2(tmp_path, capsys):
+    assert _cli(["compare", "--seq", "05", "--methods", "orb", "--out", str(tmp_path)]) == 2
+    assert "unknown method" in capsys.readouterr().err
+    assert _cli(["compare", "--seq", "xx", "--out", str(tmp_path)]) == 2
+    assert _cli(["compare", "--seq", "05", "--size", "big", "--out", str(tmp_path)]) == 2
+
+
+def test_cli_on_real_kitti_clip(kitti_root, tmp_path, capsys):
+    """Clip 01 grey, frames 0-20 with SGBM depth (stereo), plus bad real input."""
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("depth:\n  source: sgbm\nlvo:\n  enabled: false\n")
+    rc = _cli(["compare", "--seq", "01", "--root", str(kitti_root), "--camera", "0", "--frames", "0:21",
+               "--methods", "pnp,fused", "--out", str(tmp_path / "o"), "--config", str(cfg), "--no-plots"])
+    io = capsys.readouterr()
+    assert rc == 0, io.err
+    summ = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summ["source"] == "kitti" and summ["frames"] == [0, 20]
+    r = summ["methods"]["pnp"]
+    assert r["segments"] == 0 and r["per_frame"]["scale_err_pct"] < 30.0
+    assert r["per_frame"]["rot_err_deg"] < 1.0
+    assert "shorter than" in io.err
+    # a clip of one frame
+    rc = _cli(["compare", "--seq", "01", "--root", str(kitti_root), "--camera", "0", "--frames", "3:4",
+               "--out", str(tmp_path / "one"), "--config", str(cfg)])
+    assert rc == 2 and "at least 2" in capsys.readouterr().err
