@@ -1,0 +1,119 @@
+"""Monocular metric depth from the learned network: :class:`DepthPredictor`.
+
+The network (:class:`~hybrid_vo.frontend.depth_net.DepthNet`) runs at its training size
+(320x96 by default): any input is resized to it with area averaging and the depth is resized
+back (bilinear) to the input size. Its output q is inverse depth normalised to the reference
+focal f0 (pixels at the network size); for a camera whose focal at the network size is
+f = fx * net_width / image_width the metric depth is
+
+    depth = (1 / q) * f / f0
+
+so a camera with a different focal length (or a crop of another field of view) is handled
+exactly, provided the principal point is near the image centre as in training.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.frontend.depth_net import DepthNet
+from hybrid_vo.geometry.camera import Intrinsics
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "depth_kitti_320x96.pt"
+
+
+class DepthPredictor:
+    """Metric depth (H, W) float32 from one RGB (or grey replicated) uint8 image."""
+
+    def __init__(self, net: DepthNet, size: tuple[int, int] = (320, 96), device: str = "cpu"):
+        import torch
+
+        self.net = net.to(device).eval()
+        self.size = (int(size[0]), int(size[1]))
+        self.device = device
+        self._torch = torch
+
+    @property
+    def f0(self) -> float:
+        return self.net.f0
+
+    def predict_inv_depth_normalised(self, img: np.ndarray) -> np.ndarray:
+        """Normalised inverse depth q (h, w) at the network size, 1/m at focal f0."""
+        import cv2
+
+        torch = self._torch
+        im = np.asarray(img)
+        if im.ndim == 2:
+            im = np.repeat(im[..., None], 3, axis=2)
+        if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
+            raise InputError(f"depth: image must be (H, W, 3) uint8, got {im.shape} {im.dtype}")
+        w, h = self.size
+        if im.shape[1] != w or im.shape[0] != h:
+            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+        x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float().div_(255.0)[None]
+        with torch.no_grad():
+            q = self.net(x.to(self.device))[0][0, 0]
+        return q.cpu().numpy().astype(np.float32)
+
+    def predict(self, img: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+        """Metric z-depth (H, W) float32 in metres at the input image's size."""
+        import cv2
+
+        H, W = img.shape[:2]
+        if intrinsics.size != (W, H):
+            raise InputError(f"depth: image is {W}x{H} but the intrinsics are for "
+                             f"{intrinsics.width}x{intrinsics.height}")
+        q = self.predict_inv_depth_normalised(img)
+        f_net = intrinsics.fx * self.size[0] / W
+        depth = (1.0 / q) * (f_net / self.f0)
+        if depth.shape != (H, W):
+            depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_LINEAR)
+        return depth.astype(np.float32)
+
+    def predict_inv_depth(self, img: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+        """Metric inverse depth (H, W) float32 in 1/m."""
+        return (1.0 / self.predict(img, intrinsics)).astype(np.float32)
+
+
+def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple[DepthNet, dict]:
+    """The network and its checkpoint dict from ``path`` (None: the shipped weights)."""
+    from hybrid_vo.training.checkpoint import load_checkpoint, read_checkpoint
+
+    p = Path(path) if path is not None else DEFAULT_WEIGHTS
+    if not p.is_file():
+        hint = " (the shipped depth weights are missing: train them with tools/train_depth.sh)" if path is None else ""
+        raise InputError("depth weights not found" + hint, p)
+    ck = read_checkpoint(p)
+    arch = ck.get("arch") or {}
+    if arch.get("name") != "depthnet":
+        raise InputError(f"not a depth network checkpoint (arch {arch.get('name')!r})", p)
+    try:
+        net = DepthNet.from_arch(arch)
+    except TypeError as exc:
+        raise InputError(f"depth checkpoint has an unknown architecture ({exc})", p) from None
+    load_checkpoint(p, expected_arch=net.arch(), model=net)
+    return net.to(device).eval(), ck
+
+
+def load_depth_predictor(path: str | Path | None = None, device: str = "cpu") -> DepthPredictor:
+    """A :class:`DepthPredictor` from ``path`` or (None) the shipped weights
+    hybrid_vo/weights/depth_kitti_320x96.pt. Missing or mismatching files: InputError."""
+    net, ck = load_depth_net(path, device)
+    size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
+    return DepthPredictor(net, size=(int(size[0]), int(size[1])), device=device)
+
+
+def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: dict | None = None) -> Path:
+    """Ship a training checkpoint: float16 weights, architecture, config and size only."""
+    from hybrid_vo.training.checkpoint import load_checkpoint, save_checkpoint
+
+    net, ck = load_depth_net(ckpt_path)
+    size = ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
+    return save_checkpoint(out_path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(),
+                           extra={"size": list(size), "metrics": metrics or {}}, half=True)
+
+
+__all__ = ["DepthNet", "DepthPredictor", "load_depth_predictor", "load_depth_net", "export_depth_weights"]

@@ -1,0 +1,233 @@
+"""In-memory training samples for the depth network, built from :class:`Sequence` objects.
+
+Three kinds, one per training mode (all images (3, H, W) float32 in [0, 1] at the working size):
+- stereo:  left, right, f0b = f0 * baseline [px m]  (self-supervised stereo, Godard)
+- synth:   image, q_gt (1, H, W) normalised inverse depth f / (f0 * depth), valid mask
+- mono:    target, prev, next, K (3, 3), T_prev_tgt, T_next_tgt (4, 4)  (known poses)
+A :class:`MixedDepthDataset` zips them so one batch holds a mini-batch of every active mode.
+Augmentation (training only): random greyscale (replicated to 3 channels), brightness /
+contrast / gamma jitter, horizontal flips (stereo: flip both and swap views, Godard's trick;
+synth: flip image and depth; mono: no flip, it would change the poses).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from hybrid_vo.datasets.base import Sequence
+
+
+def _to_chw(img: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / 255.0
+
+
+def _is_grey(img: np.ndarray) -> bool:
+    return bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 1], img[..., 2]))
+
+
+def stereo_samples(seq: Sequence, f0: float, step: int = 1, teacher: Sequence | None = None) -> list[dict]:
+    """Stereo pairs of ``seq``; with ``teacher`` (the same frames at a higher resolution) each
+    sample also carries SGBM's normalised inverse depth ``q_sgbm`` and ``sgbm_valid``."""
+    import cv2
+
+    from hybrid_vo.frontend.stereo import sgbm_depth
+
+    rig = seq.stereo
+    if rig is None:
+        return []
+    out = []
+    w, h = seq.size
+    for i in range(0, len(seq), step):
+        r = seq.right_image(i)
+        if r is None:
+            continue
+        s = {"left": _to_chw(seq.image(i)), "right": _to_chw(r), "f0b": np.float32(f0 * rig.baseline)}
+        if teacher is not None:
+            d_hi = sgbm_depth(teacher.image(i), teacher.right_image(i), teacher.intrinsics, rig.baseline)
+            d = cv2.resize(d_hi, (w, h), interpolation=cv2.INTER_NEAREST)
+            valid = d > 0
+            q = np.zeros_like(d)
+            q[valid] = seq.intrinsics.fx / (f0 * d[valid])
+            s["q_sgbm"], s["sgbm_valid"] = q[None].astype(np.float32), valid[None]
+        out.append(s)
+    return out
+
+
+def synth_samples(seq: Sequence, f0: float, step: int = 1) -> list[dict]:
+    out = []
+    f = seq.intrinsics.fx
+    for i in range(0, len(seq), step):
+        d = seq.depth(i)
+        if d is None:
+            continue
+        valid = np.isfinite(d) & (d > 0)
+        q = np.zeros_like(d, dtype=np.float32)
+        q[valid] = f / (f0 * d[valid])
+        out.append({"image": _to_chw(seq.image(i)), "q_gt": q[None], "valid": valid[None]})
+    return out
+
+
+def mono_samples(seq: Sequence, step: int = 1) -> list[dict]:
+    poses = seq.poses
+    if poses is None or len(seq) < 3:
+        return []
+    imgs = [_to_chw(seq.image(i)) for i in range(len(seq))]
+    K = seq.intrinsics.K.astype(np.float32)
+    out = []
+    for i in range(1, len(seq) - 1, step):
+        Ti = poses[i]
+        out.append({"target": imgs[i], "prev": imgs[i - 1], "next": imgs[i + 1], "K": K,
+                    "T_prev_tgt": (np.linalg.inv(poses[i - 1]) @ Ti).astype(np.float32),
+                    "T_next_tgt": (np.linalg.inv(poses[i + 1]) @ Ti).astype(np.float32)})
+    return out
+
+
+class Augment:
+    """Photometric jitter and greyscale conversion, applied identically to a group of images."""
+
+    def __init__(self, grey_prob: float = 0.5, jitter: float = 0.2, rng: np.random.Generator | None = None):
+        self.grey_prob, self.jitter = grey_prob, jitter
+        self.rng = rng
+
+    def _r(self):
+        return self.rng if self.rng is not None else np.random
+
+    def __call__(self, imgs: list[np.ndarray]) -> list[np.ndarray]:
+        r = self._r()
+        grey = r.random() < self.grey_prob
+        b = 1.0 + r.uniform(-self.jitter, self.jitter)
+        c = 1.0 + r.uniform(-self.jitter, self.jitter)
+        g = 1.0 + r.uniform(-self.jitter, self.jitter)
+        out = []
+        for x in imgs:
+            if grey:
+                y = 0.299 * x[0] + 0.587 * x[1] + 0.114 * x[2]
+                x = np.repeat(y[None], 3, axis=0)
+            m = x.mean()
+            x = np.clip((x - m) * c + m * b, 0.0, 1.0) ** g
+            out.append(x.astype(np.float32))
+        return out
+
+
+class ModeDataset(torch.utils.data.Dataset):
+    """Samples of one mode with training-time augmentation."""
+
+    def __init__(self, kind: str, samples: list[dict], augment: bool = True, grey_prob: float = 0.5,
+                 flip_prob: float = 0.5, crop_width: int = 0):
+        self.kind, self.samples = kind, samples
+        self.augment, self.flip_prob = augment, flip_prob
+        self.crop_width = int(crop_width)
+        self.aug = Augment(grey_prob)
+
+    def _crop(self, s: dict) -> dict:
+        """Random full-height crop of ``crop_width`` columns (multiple of 32) of every image-
+        shaped array; the principal point of mono samples moves with it."""
+        w = next(v for v in s.values() if isinstance(v, np.ndarray) and v.ndim == 3).shape[-1]
+        cw = self.crop_width
+        if cw <= 0 or cw >= w:
+            return s
+        x0 = int(np.random.randint(0, w - cw + 1))
+        out = {}
+        for k, v in s.items():
+            if isinstance(v, np.ndarray) and v.ndim == 3 and v.shape[-1] == w:
+                out[k] = np.ascontiguousarray(v[..., x0:x0 + cw])
+            else:
+                out[k] = v
+        if "K" in out:
+            K = out["K"].copy()
+            K[0, 2] -= x0
+            out["K"] = K
+        return out
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> dict:
+        s = dict(self.samples[i])
+        if not self.augment:
+            return {k: torch.as_tensor(np.asarray(v)) for k, v in s.items()}
+        s = self._crop(s)
+        if self.kind == "stereo":
+            left, right = self.aug([s["left"], s["right"]])
+            # Godard's flip: mirrored right image becomes the left one; the SGBM teacher is
+            # for the original left view only, so it is masked out on flipped samples
+            if np.random.random() < self.flip_prob:
+                left, right = right[..., ::-1].copy(), left[..., ::-1].copy()
+                if "sgbm_valid" in s:
+                    s["sgbm_valid"] = np.zeros_like(s["sgbm_valid"])
+            s["left"], s["right"] = left, right
+        elif self.kind == "synth":
+            (img,) = self.aug([s["image"]])
+            q, v = s["q_gt"], s["valid"]
+            if np.random.random() < self.flip_prob:
+                img, q, v = img[..., ::-1].copy(), q[..., ::-1].copy(), v[..., ::-1].copy()
+            s["image"], s["q_gt"], s["valid"] = img, q, v
+        elif self.kind == "mono":
+            s["target"], s["prev"], s["next"] = self.aug([s["target"], s["prev"], s["next"]])
+        return {k: torch.as_tensor(np.asarray(v)) for k, v in s.items()}
+
+
+class MixedDepthDataset(torch.utils.data.Dataset):
+    """Zips mode datasets: item i holds item i mod len(mode) of every mode (one epoch = the
+    longest mode once)."""
+
+    def __init__(self, modes: dict[str, ModeDataset]):
+        self.modes = {k: v for k, v in modes.items() if len(v) > 0}
+        if not self.modes:
+            from hybrid_vo.errors import InputError
+
+            raise InputError("depth training: no training samples (check the data roots and modes)")
+
+    def __len__(self) -> int:
+        return max(len(v) for v in self.modes.values())
+
+    def __getitem__(self, i: int) -> dict:
+        return {k: v[i % len(v)] for k, v in self.modes.items()}
+
+
+class RawStereoClip(Sequence):
+    """Minimal adapter for a KITTI raw drive's rectified grey stereo pair (image_00/01) at the
+    working size: images, right images, stereo rig, intrinsics. Used when
+    hybrid_vo.datasets.kitti_raw is not available; no poses (raw has oxts, not shipped here)."""
+
+    def __init__(self, date_dir, drive: str, size=(320, 96), left: int = 0, right: int = 1):
+        from pathlib import Path
+
+        from hybrid_vo.datasets.calib import read_raw_calib
+        from hybrid_vo.datasets.imageio import check_same_size, list_frames
+        from hybrid_vo.datasets.base import StereoRig
+        from hybrid_vo.geometry.camera import Intrinsics
+
+        date_dir = Path(date_dir)
+        self.calib = read_raw_calib(date_dir)
+        d = date_dir / drive
+        lf = list_frames(d / f"image_{left:02d}" / "data")
+        rf = list_frames(d / f"image_{right:02d}" / "data")
+        ids = sorted(set(lf) & set(rf))
+        if not ids:
+            from hybrid_vo.errors import InputError
+
+            raise InputError("no stereo frames (image_00/data, image_01/data)", d)
+        self._l = [lf[i] for i in ids]
+        self._r = [rf[i] for i in ids]
+        self.full_size = check_same_size(self._l)
+        self.name, self.camera, self.source = drive, left, "kitti_raw"
+        self.frame_ids = np.asarray(ids)
+        full = Intrinsics.from_K(self.calib.P_rect[left][:, :3], *self.full_size)
+        self.intrinsics = full if size is None else full.scaled(*size)
+        self._rig = StereoRig(baseline=self.calib.baseline(left, right), right_camera=right)
+
+    def _read(self, p):
+        from hybrid_vo.datasets.imageio import read_rgb, resize_image
+
+        return resize_image(read_rgb(p, True, self.full_size), self.size)
+
+    def image(self, i):
+        return self._read(self._l[i])
+
+    def right_image(self, i):
+        return self._read(self._r[i])
+
+    @property
+    def stereo(self):
+        return self._rig

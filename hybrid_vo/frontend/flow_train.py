@@ -1,0 +1,230 @@
+"""Training recipe of the learned flow: exact synthetic flow (+ photometric loss on real pairs).
+
+- supervised: multi-scale end-point error against the synthetic world's exact flow
+  (PWC-Net level weights), on worlds of :mod:`hybrid_vo.synth` (seeds disjoint from the
+  evaluation worlds of tools/eval_flow.py);
+- ``w_photo``: unsupervised SSIM + L1 photometric loss of img2 warped by the flow into img1
+  on real KITTI pairs, with edge-aware flow smoothness, masked where img1 pixels leave the view.
+Run: ``hybrid-vo train flow [--config YAML] [--out DIR] [--resume]`` (torchrun-ready).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class FlowNetConfig:
+    feat: list = field(default_factory=lambda: [16, 32, 48, 64])
+    radius: int = 3
+    est: list = field(default_factory=lambda: [64, 48, 32])
+
+
+@dataclass
+class FlowTrainConfig:
+    seed: int = 0
+    epochs: int = 20
+    batch_size: int = 4
+    lr: float = 4e-4
+    time_limit_min: float = 0.0
+    threads: int = 2
+    w_photo: float = 0.1
+    smooth: float = 0.05
+    grey_prob: float = 0.5
+    synth_worlds: list = field(default_factory=lambda: ["00:0", "01:1", "02:2", "08:3", "09:4", "01:5"])
+    synth_frames: int = 40
+    synth_val: str = "00:1000"
+    real_pairs: list = field(default_factory=lambda: ["01/0", "02/2", "08/2"])
+    kitti_root: str = ""
+    size: list = field(default_factory=lambda: [320, 96])
+    ckpt_every: int = 1
+    log_every: int = 10
+    device: str = "cpu"
+    net: FlowNetConfig = field(default_factory=FlowNetConfig)
+
+
+def _to_chw(img):
+    return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / 255.0
+
+
+def _world(entry: str, size, n_frames: int):
+    from hybrid_vo.frontend.depth_train import open_synthetic
+
+    seq, seed = entry.split(":")
+    return open_synthetic(seq, size, n_frames, int(seed))
+
+
+def synth_flow_samples(seq) -> list[dict]:
+    out = []
+    imgs = [_to_chw(seq.image(i)) for i in range(len(seq))]
+    for i in range(len(seq) - 1):
+        f = seq.flow(i)
+        if f is None:
+            continue
+        out.append({"img1": imgs[i], "img2": imgs[i + 1],
+                    "flow": np.ascontiguousarray(f.transpose(2, 0, 1), dtype=np.float32)})
+    return out
+
+
+def real_pairs(seq) -> list[dict]:
+    imgs = [_to_chw(seq.image(i)) for i in range(len(seq))]
+    return [{"img1": imgs[i], "img2": imgs[i + 1]} for i in range(len(seq) - 1)]
+
+
+class FlowDataset:
+    """Zips synthetic (supervised) and real (photometric) pairs with augmentation."""
+
+    def __init__(self, synth: list[dict], real: list[dict], grey_prob: float = 0.5, augment: bool = True):
+        from hybrid_vo.frontend.depth_data import Augment
+
+        self.synth, self.real, self.augment = synth, real, augment
+        self.aug = Augment(grey_prob)
+
+    def __len__(self):
+        return max(len(self.synth), len(self.real))
+
+    def _one(self, s: dict, flip: bool) -> dict:
+        import torch
+
+        s = dict(s)
+        if self.augment:
+            s["img1"], s["img2"] = self.aug([s["img1"], s["img2"]])
+            if flip:
+                s = {k: v[..., ::-1].copy() for k, v in s.items()}
+                if "flow" in s:
+                    s["flow"][0] *= -1.0
+        return {k: torch.as_tensor(v) for k, v in s.items()}
+
+    def __getitem__(self, i):
+        out = {}
+        if self.synth:
+            out["synth"] = self._one(self.synth[i % len(self.synth)], self.augment and np.random.random() < 0.5)
+        if self.real:
+            out["real"] = self._one(self.real[i % len(self.real)], self.augment and np.random.random() < 0.5)
+        return out
+
+
+def make_step_fn(cfg: FlowTrainConfig):
+    import torch
+    import torch.nn.functional as F
+
+    from hybrid_vo.frontend.losses import edge_aware_smoothness, flow_epe, photometric_error, warp_by_flow
+
+    level_w = [1.0, 0.5, 0.25, 0.125]
+
+    def step(model, batch):
+        keys = [k for k in ("synth", "real") if k in batch]
+        x1 = torch.cat([batch[k]["img1"] for k in keys], 0)
+        x2 = torch.cat([batch[k]["img2"] for k in keys], 0)
+        sizes = [batch[k]["img1"].shape[0] for k in keys]
+        flows = model(x1, x2)
+        logs, total = {}, x1.new_zeros(())
+        parts = [dict(zip(keys, torch.split(f, sizes, 0))) for f in flows]
+        if "synth" in batch:
+            gt = batch["synth"]["flow"]
+            for w, p in zip(level_w, parts):
+                f = p["synth"]
+                g = gt if f.shape[-2:] == gt.shape[-2:] else F.adaptive_avg_pool2d(gt, f.shape[-2:])
+                e = flow_epe(f, g)
+                total = total + w * e
+                if f.shape[-2:] == gt.shape[-2:]:
+                    logs["epe"] = float(e.detach())
+        if "real" in batch and cfg.w_photo > 0:
+            b = batch["real"]
+            f = parts[0]["real"]
+            warped = warp_by_flow(b["img2"], f)
+            h, w = f.shape[-2:]
+            v, u = torch.meshgrid(torch.arange(h, dtype=f.dtype), torch.arange(w, dtype=f.dtype), indexing="ij")
+            inside = ((u + f[:, 0] >= 0) & (u + f[:, 0] <= w - 1) & (v + f[:, 1] >= 0) & (v + f[:, 1] <= h - 1))
+            inside = inside.unsqueeze(1).to(f.dtype)
+            ph = (photometric_error(warped, b["img1"]) * inside).sum() / inside.sum().clamp(min=1)
+            sm = edge_aware_smoothness(f[:, :1].abs() + 1.0, b["img1"]) + edge_aware_smoothness(f[:, 1:].abs() + 1.0, b["img1"])
+            L = ph + cfg.smooth * sm
+            logs["photo"] = float(ph.detach())
+            total = total + cfg.w_photo * L
+        return total, logs
+
+    return step
+
+
+def make_val_fn(val: list[dict]):
+    import torch
+
+    def val_fn(model):
+        if not val:
+            return {"loss": 0.0}
+        errs = []
+        for i in range(0, len(val), 8):
+            ch = val[i:i + 8]
+            x1 = torch.as_tensor(np.stack([s["img1"] for s in ch]))
+            x2 = torch.as_tensor(np.stack([s["img2"] for s in ch]))
+            g = torch.as_tensor(np.stack([s["flow"] for s in ch]))
+            f = model(x1, x2)[0]
+            errs.append(torch.linalg.vector_norm(f - g, dim=1).mean().item() * len(ch))
+        epe = sum(errs) / len(val)
+        return {"epe": epe, "loss": epe}
+
+    return val_fn
+
+
+def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bool = True):
+    import dataclasses
+
+    import torch
+
+    from hybrid_vo.config import save_config
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.frontend.depth_train import _parse_entry, _shared_data
+    from hybrid_vo.frontend.flow_net import FlowNet
+    from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
+                                    seed_everything, wrap_model)
+
+    torch.set_num_threads(max(1, int(cfg.threads)))
+    ctx = init_distributed(device=cfg.device)
+    log = print if ctx.is_main else (lambda *a, **k: None)
+    seed_everything(cfg.seed)
+    size = tuple(cfg.size)
+    t0 = time.monotonic()
+    synth = []
+    for e in cfg.synth_worlds:
+        synth += synth_flow_samples(_world(e, size, cfg.synth_frames))
+    val = synth_flow_samples(_world(cfg.synth_val, size, 10)) if cfg.synth_val else []
+    real = []
+    if cfg.w_photo > 0:
+        root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+        for e in cfg.real_pairs:
+            seq, cam = _parse_entry(e)
+            real += real_pairs(KittiOdometry(root, seq, camera=cam, size=size))
+    log(f"flow data: {len(synth)} synthetic pairs, {len(real)} real pairs, {len(val)} val pairs "
+        f"({time.monotonic() - t0:.0f} s)")
+    ds = FlowDataset(synth, real, grey_prob=cfg.grey_prob)
+    net = FlowNet(**dataclasses.asdict(cfg.net))
+    arch = net.arch()
+    model = wrap_model(net, ctx)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(cfg.epochs * 0.75)], gamma=0.2)
+    loader = make_loader(ds, cfg.batch_size, ctx, seed=cfg.seed)
+    out = Path(out_dir)
+    if ctx.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, out / "config.yaml")
+    res = fit(model, opt, loader, make_step_fn(cfg), epochs=cfg.epochs, out_dir=out, arch=arch, config=cfg,
+              ctx=ctx, val_fn=make_val_fn(val), val_key="epe", scheduler=sched, resume=resume,
+              ckpt_every=cfg.ckpt_every, log_every=cfg.log_every,
+              time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
+              desc="flow", progress=progress, grad_clip=10.0)
+    cleanup_distributed()
+    return res
+
+
+def export_flow_weights(ckpt_path, out_path, metrics: dict | None = None):
+    """Ship a flow checkpoint as float16 weights with its architecture and config."""
+    from hybrid_vo.frontend.flow_net import load_flow_net
+    from hybrid_vo.training.checkpoint import save_checkpoint
+
+    net, ck = load_flow_net(ckpt_path)
+    return save_checkpoint(out_path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(),
+                           extra={"metrics": metrics or {}}, half=True)

@@ -1,0 +1,119 @@
+import numpy as np
+import pytest
+import torch
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.frontend.depth import DepthPredictor, export_depth_weights, load_depth_predictor
+from hybrid_vo.frontend.depth_net import DepthNet
+from hybrid_vo.frontend.losses import monocular_pose_loss, stereo_losses, supervised_inv_depth_loss
+from hybrid_vo.geometry.camera import Intrinsics
+from hybrid_vo.training import save_checkpoint
+
+TINY = dict(enc=(4, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8))
+
+
+def _texture(h, w, seed=0):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = cv2.resize(rng.random((h // 4, w // 4)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+    img = (img - img.min()) / (img.max() - img.min())
+    return torch.from_numpy(np.repeat(img[None], 3, 0))[None].float()
+
+
+def test_depthnet_shapes_range_and_arch_roundtrip():
+    net = DepthNet(**TINY).eval()
+    with torch.no_grad():
+        outs = net(torch.rand(2, 3, 64, 128))
+    assert [tuple(o.shape) for o in outs] == [(2, 2, 64, 128), (2, 2, 32, 64), (2, 2, 16, 32), (2, 2, 8, 16)]
+    for o in outs:
+        assert float(o.min()) >= 1 / 100.0 - 1e-6 and float(o.max()) <= 1 / 0.5 + 1e-6
+    # starts near 10 m
+    assert abs(float(outs[0].median()) - 0.1) < 0.02
+    again = DepthNet.from_arch(net.arch())
+    assert again.arch() == net.arch()
+
+
+def test_stereo_loss_prefers_true_disparity():
+    h, w = 32, 96
+    right = _texture(h, w, 1)
+    d_true = 4.0
+    # left pixel (u, v) sees right pixel (u - d): left = right shifted right by d
+    from hybrid_vo.frontend.losses import shift_horizontal
+
+    left = shift_horizontal(right, torch.full((1, 1, h, w), d_true), -1.0)
+    f0b = torch.tensor([100.0])
+    def total(d):
+        q = torch.full((1, 1, h, w), d / 100.0)
+        L = stereo_losses(left, right, q, q, f0b)
+        return float(L["appearance"])
+    assert total(d_true) < 0.3 * total(1.0)
+    assert total(d_true) < 0.3 * total(8.0)
+
+
+def test_mono_pose_loss_prefers_true_depth():
+    h, w, f, Z, tx = 32, 96, 50.0, 5.0, 0.5
+    K = torch.tensor([[[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]]])
+    src = _texture(h, w, 2)
+    shift = f * tx / Z                      # source camera at +tx sees the plane shifted left
+    from hybrid_vo.frontend.losses import shift_horizontal
+
+    tgt = shift_horizontal(src, torch.full((1, 1, h, w), shift), -1.0)
+    T = torch.eye(4)[None].clone()
+    T[0, 0, 3] = -tx                        # target point X -> source frame X - tx
+    def loss(z):
+        return float(monocular_pose_loss(tgt, [src], torch.full((1, 1, h, w), z), K, [T]))
+    assert loss(Z) < 0.5 * loss(2 * Z) and loss(Z) < 0.5 * loss(Z / 2)
+
+
+def test_supervised_loss_zero_at_target_and_masks_invalid():
+    q = torch.rand(1, 1, 8, 8) + 0.1
+    valid = torch.ones_like(q, dtype=torch.bool)
+    assert float(supervised_inv_depth_loss(q, q, valid)) < 1e-6
+    wrong = q.clone()
+    wrong[..., :4] = 5.0
+    valid[..., :4] = False
+    assert float(supervised_inv_depth_loss(wrong, q, valid)) < 1e-6
+    assert float(supervised_inv_depth_loss(wrong, q, torch.ones_like(valid))) > 0.5
+
+
+def test_predictor_focal_scaling_and_resizing():
+    torch.manual_seed(0)
+    net = DepthNet(**TINY)
+    pred = DepthPredictor(net, size=(128, 64))
+    img = (np.random.default_rng(0).random((64, 128, 3)) * 255).astype(np.uint8)
+    intr = Intrinsics(60.0, 60.0, 64.0, 32.0, 128, 64)
+    d1 = pred.predict(img, intr)
+    d2 = pred.predict(img, Intrinsics(120.0, 120.0, 64.0, 32.0, 128, 64))
+    assert d1.shape == (64, 128) and d1.dtype == np.float32
+    np.testing.assert_allclose(d2, 2 * d1, rtol=1e-5)
+    q = pred.predict_inv_depth_normalised(img)
+    np.testing.assert_allclose(d1, (1 / q) * 60.0 / net.f0, rtol=1e-5)
+    # a 2x larger image with 2x focal: same focal at the network size -> same depth (resized)
+    import cv2
+
+    big = cv2.resize(img, (256, 128), interpolation=cv2.INTER_LINEAR)
+    d_big = pred.predict(big, intr.scaled(256, 128))
+    assert d_big.shape == (128, 256)
+    assert abs(np.median(d_big) / np.median(d1) - 1) < 0.05
+    with pytest.raises(InputError):
+        pred.predict(img, intr.scaled(64, 32))
+
+
+def test_load_depth_predictor_errors(tmp_path):
+    net = DepthNet(**TINY)
+    p = save_checkpoint(tmp_path / "d.pt", net, None, arch=net.arch(), config={"data": {"size": [128, 64]}})
+    pred = load_depth_predictor(p)
+    assert pred.size == (128, 64)
+    shipped = export_depth_weights(p, tmp_path / "ship.pt")
+    assert load_depth_predictor(shipped).net.arch() == net.arch()
+    with pytest.raises(InputError, match="not found"):
+        load_depth_predictor(tmp_path / "missing.pt")
+    # checkpoint claims one architecture but holds weights of another
+    other = DepthNet(enc=(8, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8))
+    save_checkpoint(tmp_path / "bad.pt", other, None, arch=net.arch())
+    with pytest.raises(InputError, match="bad.pt.*another size"):
+        load_depth_predictor(tmp_path / "bad.pt")
+    save_checkpoint(tmp_path / "flow.pt", torch.nn.Linear(2, 2), None, arch={"name": "flownet"})
+    with pytest.raises(InputError, match="not a depth"):
+        load_depth_predictor(tmp_path / "flow.pt")
