@@ -30,7 +30,7 @@ class TrackingParams:
     def for_width(self, width: int) -> "TrackingParams":
         s = width / self.reference_width
         win = max(9, int(round(self.lk_window_px * s)) | 1)
-        levels = int(np.clip(round(self.lk_levels + np.log2(max(s, 1e-3))), 2, self.lk_levels))
+        levels = int(np.clip(round(self.lk_levels + np.log2(max(s, 1e-3))), 3, self.lk_levels))
         return TrackingParams(
             max_corners=self.max_corners,
             quality_level=self.quality_level,
@@ -39,7 +39,7 @@ class TrackingParams:
             per_bucket=self.per_bucket,
             lk_window_px=win,
             lk_levels=levels,
-            fb_thresh_px=max(0.3, self.fb_thresh_px * min(1.0, 2 * s)),
+            fb_thresh_px=max(0.5, self.fb_thresh_px * min(1.0, 2 * s)),
             reference_width=width,
         )
 

@@ -42,8 +42,9 @@ STATIONARY = "stationary"
 NO_GROUND = "no_ground"          # rotation and direction from E, scale of the previous frame
 FEW_TRACKS = "few_tracks"        # failures below: identity motion, reference reset
 ESSENTIAL_FAILED = "essential_failed"
+NO_SCALE = "no_scale"            # no ground plane and no earlier scale to keep
 IMPLAUSIBLE = "implausible_step"
-FAILED = (FEW_TRACKS, ESSENTIAL_FAILED, IMPLAUSIBLE)
+FAILED = (FEW_TRACKS, ESSENTIAL_FAILED, NO_SCALE, IMPLAUSIBLE)
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,7 @@ class GroundParams:
     depth_ratio: float = 25.0     # and z < depth_ratio * (height below camera)
     max_tilt_deg: float = 0.0     # plane normal within this angle of the pitch prior (0: fixed)
     inlier_rel: float = 0.03      # inlier distance / kernel width, fraction of the height
-    min_points: int = 8
+    min_points: int = 6
     iterations: int = 200
     seed: int = 0
 
@@ -348,7 +349,7 @@ def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progre
                     scale = last_speed * (i - ref_i)
                     status = NO_GROUND
                 else:
-                    status, scale = ESSENTIAL_FAILED, None
+                    status, scale = NO_SCALE, None
                 if scale is not None:
                     if scale > p.max_step_m * (i - ref_i):
                         status = IMPLAUSIBLE
