@@ -34,6 +34,8 @@ def eval_command(
     align: str = typer.Option("se3", "--align", help="Alignment for ATE: none, scale, se3 or sim3. "
                               "t_rel/r_rel are the devkit's, always on the unaligned estimate."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
+    frames: Optional[str] = typer.Option(None, "--frames", help="A:B: score ground-truth frames A..B-1 "
+                                         "only (when --est covers a clip of the sequence)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write a bird's-eye trajectory PNG here "
                                         "(and the errors vs length/speed next to it, *_errors.png)."),
 ):
@@ -56,6 +58,15 @@ def eval_command(
         return
     P_gt = _read_trajectory(gt)
     P_est = _read_trajectory(est)
+    if frames is not None:
+        from hybrid_vo.cli.common import parse_frames
+
+        a, b = parse_frames(frames)
+        a = 0 if a is None else a
+        b = len(P_gt) if b is None else b
+        if b > len(P_gt):
+            raise InputError(f"--frames {frames}: the ground truth has only {len(P_gt)} poses", gt)
+        P_gt = P_gt[a:b]
     if len(P_gt) != len(P_est):
         raise InputError(f"{len(P_est)} poses but the ground truth {gt} has {len(P_gt)} "
                          f"(one estimated pose per ground-truth frame)", est)

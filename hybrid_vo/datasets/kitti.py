@@ -74,6 +74,7 @@ class KittiOdometry(Sequence):
         if not self.image_dir.is_dir():
             raise InputError(f"camera {self.camera} has no image folder", self.image_dir)
         files = list_frames(self.image_dir)
+        self.frames_present = np.array(list(files), dtype=np.int64)  # every frame on disk
         self.frame_ids = select_frames(list(files), frames, self.image_dir)
         self._files = [files[f] for f in self.frame_ids]
         self.full_size = check_same_size(self._files)

@@ -117,3 +117,17 @@ def test_folders_of_sequences(tmp_path, capsys):
     assert a["t_rel"] < r["t_rel"] < b["t_rel"] and r["t_rel"] > r["t_rel_mean_of_sequences"]
     code, out, _ = run(["eval", "--gt", str(tmp_path / "gt"), "--est", str(tmp_path / "est")], capsys)
     assert code == 0 and "pooled" in out and "mean" in out
+
+
+def test_frames_selects_the_clip_of_the_ground_truth(files, capsys):
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    est = read_kitti_poses(files / "est.txt")[500:1500]
+    write_kitti_poses(files / "clip.txt", est)
+    code, out, _ = run(["eval", "--gt", str(files / "gt.txt"), "--est", str(files / "clip.txt"),
+                        "--frames", "500:1500", "--json"], capsys)
+    r = json.loads(out)
+    assert code == 0 and r["frames"] == 1000 and r["t_rel"] == pytest.approx(2.0, abs=0.01)
+    code, _, err = run(["eval", "--gt", str(files / "gt.txt"), "--est", str(files / "clip.txt"),
+                        "--frames", "500:9000"], capsys)
+    assert code == 2 and "only 2000 poses" in err

@@ -28,6 +28,7 @@ def test_clip_lists_frames_present(root):
 def test_frames_range_and_missing_frame(root):
     s = KittiOdometry(root, 4, camera=2, frames=(3, 6), size=None)
     assert list(s.frame_ids) == [3, 4, 5] and s.size == (80, 48)
+    assert list(s.frames_present) == list(range(2, 10))
     s = KittiOdometry(root, "04", camera=2, frames=(None, 5), size=None)
     assert list(s.frame_ids) == [2, 3, 4]
     with pytest.raises(InputError, match=r"frame 0 requested .*frames present: 2-9"):
