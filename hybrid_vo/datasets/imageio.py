@@ -19,6 +19,20 @@ from hybrid_vo.errors import InputError
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
+def check_size(size) -> tuple[int, int] | None:
+    """A working size (width, height) of positive integers, or None (full resolution)."""
+    if size is None:
+        return None
+    try:
+        W, H = (int(v) for v in size)
+        ok = (W, H) == tuple(size) and W > 0 and H > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InputError(f"size must be (width, height) in positive pixels, got {size!r}")
+    return W, H
+
+
 def list_frames(folder: Path, pattern: str = r"(\d+)\.png") -> dict[int, Path]:
     """{frame number: path} of the files in ``folder`` whose names match ``pattern``."""
     rx = re.compile(pattern)

@@ -25,8 +25,8 @@ import numpy as np
 
 from hybrid_vo.datasets.base import Sequence, StereoRig
 from hybrid_vo.datasets.calib import OdometryCalib, read_odometry_calib
-from hybrid_vo.datasets.imageio import (check_same_size, list_frames, read_rgb, read_times, resize_depth,
-                                        resize_flow, resize_image, select_frames)
+from hybrid_vo.datasets.imageio import (check_same_size, check_size, list_frames, read_rgb, read_times,
+                                        resize_depth, resize_flow, resize_image, select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 from hybrid_vo.geometry.se3 import conjugate, invert
@@ -80,6 +80,7 @@ class KittiOdometry(Sequence):
         self.full_size = check_same_size(self._files)
         K = self.calib.K(self.camera)
         self.full_intrinsics = Intrinsics.from_K(K, *self.full_size)
+        size = check_size(size)
         self.intrinsics = self.full_intrinsics if size is None else self.full_intrinsics.scaled(*size)
         self._grey = self.camera in GREY_CAMERAS
         self._right = self._find_right()

@@ -21,8 +21,8 @@ import numpy as np
 
 from hybrid_vo.datasets.base import Sequence, StereoRig
 from hybrid_vo.datasets.calib import RawCalib, read_raw_calib
-from hybrid_vo.datasets.imageio import (check_same_size, list_frames, read_rgb, resize_image,
-                                        select_frames)
+from hybrid_vo.datasets.imageio import (check_same_size, check_size, list_frames, read_rgb,
+                                        resize_image, select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 
@@ -107,6 +107,7 @@ class KittiRaw(Sequence):
             raise InputError(f"images are {self.full_size[0]}x{self.full_size[1]} but S_rect_{self.camera:02d} "
                              f"says {s[0]}x{s[1]} (not the rectified images?)", img_dir)
         self.full_intrinsics = Intrinsics.from_K(self.calib.P_rect[self.camera][:, :3], *self.full_size)
+        size = check_size(size)
         self.intrinsics = self.full_intrinsics if size is None else self.full_intrinsics.scaled(*size)
         self._grey = self.camera in (0, 1)
         ts = parse_timestamps(cam_dir / "timestamps.txt")

@@ -118,6 +118,8 @@ def test_bad_inputs(tmp_path):
     seq = root / "sequences/04"
     with pytest.raises(InputError, match="unknown sequence '07'"):
         KittiOdometry(root, "07")
+    with pytest.raises(InputError, match="size must be"):
+        KittiOdometry(root, "04", size=(0, 96))
     # mixed image sizes
     cv2.imwrite(str(seq / "image_2/000005.png"), np.zeros((10, 10, 3), np.uint8))
     with pytest.raises(InputError, match="mixed image sizes") as ei:
