@@ -278,6 +278,99 @@ def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     return {**batch, "flow": flow, "invd_k": dk, "invd_k1": dk1, "t": t, "euler": e}
 
 
+# -- associated pairs: the association layer run once, augmentation applied after it ----
+
+class AssociatedPairs:
+    """The 3D flow of every pair computed once (float16, (N, 4, H, W) = u, v, F_Z, D_k),
+    so a training step skips the association; :func:`augment_associated` perturbs it.
+
+    Inverse-depth noise after association: with D_k' = D_k e^{n0}, D_{k+1}' = D_{k+1} e^{n1}
+    and W = D_{k+1}(p + F_XY) = F_Z + D_k, F_Z' = W e^{n1} - D_k e^{n0}, exact for associated
+    pixels when the smooth field n1 is read at p instead of p + F_XY (fields vary over ~16 px).
+    """
+
+    def __init__(self, ds, chunk: int = 64, progress: bool = True):
+        import torch
+        from torch.utils.data import DataLoader
+        from tqdm import tqdm
+
+        from hybrid_vo.lvo.association import associate_3d_flow
+
+        n = len(ds)
+        first = ds[0]
+        H, W = first["flow"].shape[-2:]
+        self.x = torch.empty((n, 4, H, W), dtype=torch.float16)
+        self.t = torch.empty((n, 3))
+        self.euler = torch.empty((n, 3))
+        self.cx = torch.empty(n)
+        self.fill = torch.empty(n)
+        i = 0
+        with torch.no_grad():
+            for b in tqdm(DataLoader(ds, batch_size=chunk, shuffle=False), desc="associate",
+                          disable=not progress, leave=False):
+                a = associate_3d_flow(b["flow"], b["invd_k"], b["invd_k1"])
+                k = len(b["flow"])
+                self.x[i:i + k] = torch.cat([a.flow3d, b["invd_k"]], 1).half()
+                self.t[i:i + k], self.euler[i:i + k], self.cx[i:i + k] = b["t"], b["euler"], b["cx"]
+                self.fill[i:i + k] = a.fill_fraction
+                i += k
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def __getitem__(self, i: int) -> dict:
+        return {"x": self.x[i].float(), "t": self.t[i], "euler": self.euler[i], "cx": self.cx[i]}
+
+
+def augment_associated(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
+    """Mirror about cx (labels mirrored) and input noise on associated batches ("x" =
+    (B, 4, H, W) u, v, F_Z, D_k); same model as :func:`augment_batch`."""
+    import torch
+    import torch.nn.functional as F
+
+    x, t, e = batch["x"].clone(), batch["t"].clone(), batch["euler"].clone()
+    B, _, H, W = x.shape
+    flip = torch.rand(B, generator=gen) < aug.flip_prob
+    if flip.any():
+        xf = mirror_about_cx(x[flip], batch["cx"][flip])
+        xf[:, 0] = -xf[:, 0]
+        x[flip] = xf
+        t[flip, 0] = -t[flip, 0]
+        e[flip, 0] = -e[flip, 0]
+        e[flip, 1] = -e[flip, 1]
+    if aug.flow_noise_px > 0:
+        x[:, :2] += aug.flow_noise_px * torch.randn((B, 2, H, W), generator=gen)
+    if aug.depth_pixel_noise > 0 or aug.depth_scale_noise > 0:
+        g = aug.depth_scale_noise * torch.randn(B, 1, 1, 1, generator=gen)
+
+        def field():
+            low = torch.randn(B, 1, max(2, H // 16), max(2, W // 16), generator=gen)
+            return aug.depth_pixel_noise * F.interpolate(low, size=(H, W), mode="bilinear", align_corners=False)
+
+        dk, fz = x[:, 3:4], x[:, 2:3]
+        s0, s1 = torch.exp(g + field()), torch.exp(g + field())
+        x[:, 2:3] = (fz + dk) * s1 - dk * s0
+        x[:, 3:4] = dk * s0
+    return {**batch, "x": x, "t": t, "euler": e}
+
+
+def forward_associated(model, batch: dict, device="cpu"):
+    """Network outputs for an associated batch (at the network's input size)."""
+    import torch
+
+    from hybrid_vo.lvo.network import normalise_inputs
+    from hybrid_vo.training.checkpoint import unwrap
+
+    net = unwrap(model)
+    x = batch["x"].to(device)
+    flow_in, depth_in = normalise_inputs(x[:, :3], x[:, 3:4], net.arch)
+    if getattr(net, "conv_bf16", False):
+        cl = torch.channels_last
+        flow_in = flow_in.contiguous(memory_format=cl)
+        depth_in = None if depth_in is None else depth_in.contiguous(memory_format=cl)
+    return model(flow_in, depth_in)
+
+
 # -- steps -----------------------------------------------------------------------------
 
 def forward_batch(model, batch: dict, device="cpu"):
@@ -392,13 +485,18 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
                            weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
-    loader = make_loader(train_ds, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
+    W, H = arch.input_size
+    if tuple(train_ds[0]["flow"].shape[-2:]) != (H, W):
+        raise InputError(f"lvo: cached pairs are {train_ds[0]['flow'].shape[-1]}x"
+                         f"{train_ds[0]['flow'].shape[-2]}, the network takes {W}x{H}")
+    train_assoc = AssociatedPairs(train_ds, progress=ctx.is_main)
+    loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
     weights = LossWeights(cfg.lambda_y, cfg.lambda_rot, 0.0)
     gen = torch.Generator().manual_seed(cfg.seed + 7919 * ctx.rank)
 
     def step_fn(m, batch):
-        b = augment_batch(batch, cfg.aug, gen)
-        trans, rot = forward_batch(m, b, ctx.device)
+        b = augment_associated(batch, cfg.aug, gen)
+        trans, rot = forward_associated(m, b, ctx.device)
         loss, parts = lvo_loss(trans, rot, b["t"].to(ctx.device), b["euler"].to(ctx.device), weights)
         return loss, parts
 

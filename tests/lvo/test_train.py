@@ -104,3 +104,30 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
     assert summ2["epochs_done"] == 3
+
+
+def test_associated_augmentation_matches_raw_path():
+    """Noise-free, mirror-free: the cached association gives the same network inputs; the
+    post-association depth noise equals the raw-path noise when the fields are constant."""
+    from hybrid_vo.lvo.train import AssociatedPairs, augment_associated, forward_associated
+
+    torch.manual_seed(0)
+    intr, t, e, data = make_pairs(3, seed=5)
+    ds = PairDataset(_pairset("a", intr, t, e, data))
+    ap = AssociatedPairs(ds, progress=False)
+    net = LVONet(LVOArch(width=0.125))
+    raw = torch.utils.data.default_collate([ds[i] for i in range(3)])
+    asc = torch.utils.data.default_collate([ap[i] for i in range(3)])
+    a = forward_batch(net, raw)
+    b = forward_associated(net, asc)
+    for u, v in zip(a, b):
+        assert torch.allclose(u, v, atol=1e-3, rtol=1e-2)
+    cfg = LVOAugConfig(flip_prob=1.0, flow_noise_px=0, depth_pixel_noise=0, depth_scale_noise=0.1)
+    g1, g2 = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
+    ra = augment_batch(raw, cfg, g1)
+    aa = augment_associated(asc, cfg, g2)
+    assert torch.allclose(ra["t"], aa["t"]) and torch.allclose(ra["euler"], aa["euler"])
+    a = forward_batch(net, ra)
+    b = forward_associated(net, aa)
+    for u, v in zip(a, b):
+        assert torch.allclose(u, v, atol=2e-3, rtol=2e-2)
