@@ -178,20 +178,18 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
 
 def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 96), seed: int = 0,
                     trajectory=None, moving_cars: int = 0, progress: bool = True,
-                    frames: range | None = None) -> Path:
+                    frames: range | None = None, workers: int | None = None) -> Path:
     """Render and write sequence ``seq`` of a synthetic world under ``out_root``.
 
     seq: two-digit id (seeds the generated trajectory and the world together with ``seed``).
     n_frames: frame count (default: the whole trajectory file, or the per-id default length).
     size: (W, H) of the images. trajectory: see :func:`resolve_trajectory`.
     moving_cars: number of cars driving on the other lanes. frames: optionally render only
-    this range of frame indices (the rest may be rendered later; used for parallel export).
+    this range of frame indices (the rest may be rendered later). workers: processes
+    (default: $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs).
     Returns out_root (Path).
     """
-    from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
     from hybrid_vo.datasets.poses import write_kitti_poses
-    from hybrid_vo.synth.render import Renderer
-    from hybrid_vo.synth.world import build_world
 
     seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
     size = (int(size[0]), int(size[1]))
@@ -213,54 +211,115 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     pose_file.parent.mkdir(parents=True, exist_ok=True)
     write_kitti_poses(pose_file, poses0)
 
-    dirs = {k: seq_dir / k for k in ("image_2", "image_3", "depth_2", "depth_3", "flow_2")}
-    if moving_cars > 0:
-        dirs["mask_2"] = seq_dir / "mask_2"
-    for d in dirs.values():
-        d.mkdir(exist_ok=True)
-
-    def files(k):
-        f = {"image_2": dirs["image_2"] / f"{k:06d}.png", "image_3": dirs["image_3"] / f"{k:06d}.png",
-             "depth_2": dirs["depth_2"] / f"{k:06d}.png", "depth_3": dirs["depth_3"] / f"{k:06d}.png"}
-        if k + 1 < n:
-            f["flow_2"] = dirs["flow_2"] / f"{k:06d}.npy"
-        if "mask_2" in dirs:
-            f["mask_2"] = dirs["mask_2"] / f"{k:06d}.png"
-        return f
-
-    todo = [k for k in (frames if frames is not None else range(n))
-            if 0 <= k < n and not all(p.is_file() for p in files(k).values())]
+    writer = _FrameWriter(seq_dir, n, moving_cars > 0)
+    todo = [k for k in (frames if frames is not None else range(n)) if 0 <= k < n and not writer.done(k)]
     if not todo:
         return out_root
-    world = build_world(poses0, seed=seed, moving_cars=moving_cars, seq=seq)
-    renderer = Renderer(world, kitti_intrinsics(size))
-    T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
+    job = dict(seq=seq, poses0=poses0, size=size, seed=seed, moving_cars=moving_cars, seq_dir=seq_dir)
+    n_workers = _worker_count(len(todo), size, workers)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo), desc=f"synth {seq} {size[0]}x{size[1]}", unit="frame",
-                   initial=0, leave=False)
+        bar = tqdm(total=len(todo), desc=f"synth {seq} {size[0]}x{size[1]}", unit="frame", leave=False)
     try:
-        for k in todo:
-            f = files(k)
-            t = k * 0.1
-            left = renderer.render(poses0[k] @ T2, t, poses0[k + 1] @ T2 if k + 1 < n else None, t + 0.1)
-            right = renderer.render(poses0[k] @ T3, t)
-            write_depth_png(f["depth_2"], left.depth)
-            write_depth_png(f["depth_3"], right.depth)
-            if "flow_2" in f:
-                write_flow(f["flow_2"], left.flow)
-            if "mask_2" in f:
-                _write_png(f["mask_2"], (left.moving * 255).astype(np.uint8))
-            _write_png(f["image_3"], right.rgb)
-            _write_png(f["image_2"], left.rgb)
-            if bar is not None:
-                bar.update(1)
+        if n_workers <= 1:
+            _worker_init(job)
+            for k in todo:
+                _worker_render([k])
+                if bar is not None:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            chunk = max(1, min(16, len(todo) // (4 * n_workers)))
+            parts = [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
+            with ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"),
+                                     initializer=_worker_init, initargs=(job,)) as pool:
+                for fut in as_completed([pool.submit(_worker_render, part) for part in parts]):
+                    done = fut.result()
+                    if bar is not None:
+                        bar.update(done)
     finally:
         if bar is not None:
             bar.close()
     return out_root
+
+
+def _worker_count(n_todo: int, size, workers: int | None) -> int:
+    """Processes to render with: ``workers``, else $HYBRID_VO_SYNTH_WORKERS, else up to 2
+    when the job is big enough to pay for starting them (a few seconds each)."""
+    if workers is None:
+        env = os.environ.get("HYBRID_VO_SYNTH_WORKERS")
+        if env:
+            try:
+                workers = int(env)
+            except ValueError:
+                raise InputError(f"HYBRID_VO_SYNTH_WORKERS must be an integer, got {env!r}") from None
+        else:
+            cost = n_todo * size[0] * size[1]
+            workers = min(2, os.cpu_count() or 1) if cost > 300 * 320 * 96 else 1
+    return max(1, min(int(workers), n_todo))
+
+
+class _FrameWriter:
+    """Paths of one frame's files and whether they are all there."""
+
+    def __init__(self, seq_dir: Path, n: int, with_mask: bool):
+        self.n = n
+        names = ["image_2", "image_3", "depth_2", "depth_3", "flow_2"] + (["mask_2"] if with_mask else [])
+        self.dirs = {d: seq_dir / d for d in names}
+        for d in self.dirs.values():
+            d.mkdir(exist_ok=True)
+
+    def files(self, k: int) -> dict:
+        f = {d: self.dirs[d] / f"{k:06d}.png" for d in ("image_2", "image_3", "depth_2", "depth_3")}
+        if k + 1 < self.n:
+            f["flow_2"] = self.dirs["flow_2"] / f"{k:06d}.npy"
+        if "mask_2" in self.dirs:
+            f["mask_2"] = self.dirs["mask_2"] / f"{k:06d}.png"
+        return f
+
+    def done(self, k: int) -> bool:
+        return all(p.is_file() for p in self.files(k).values())
+
+
+_STATE: dict = {}
+
+
+def _worker_init(job: dict) -> None:
+    """Build the world and renderer once per process."""
+    from hybrid_vo.synth.render import Renderer
+    from hybrid_vo.synth.world import build_world
+
+    world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["moving_cars"], seq=job["seq"])
+    _STATE.clear()
+    _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"])),
+                  writer=_FrameWriter(job["seq_dir"], len(job["poses0"]), job["moving_cars"] > 0))
+
+
+def _worker_render(frames: list) -> int:
+    """Render and write the given frames (both cameras, depth, flow, mask); returns the count."""
+    from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
+
+    poses0, renderer, writer = _STATE["job"]["poses0"], _STATE["renderer"], _STATE["writer"]
+    n = len(poses0)
+    T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
+    for k in frames:
+        f = writer.files(k)
+        t = k * 0.1
+        nxt = poses0[k + 1] @ T2 if k + 1 < n else None
+        left, right = renderer.render_views([(poses0[k] @ T2, nxt), (poses0[k] @ T3, None)], t, t + 0.1)
+        write_depth_png(f["depth_2"], left.depth)
+        write_depth_png(f["depth_3"], right.depth)
+        if "flow_2" in f:
+            write_flow(f["flow_2"], left.flow)
+        if "mask_2" in f:
+            _write_png(f["mask_2"], (left.moving * 255).astype(np.uint8))
+        _write_png(f["image_3"], right.rgb)
+        _write_png(f["image_2"], left.rgb)
+    return len(frames)
 
 
 def default_cache_dir() -> Path:

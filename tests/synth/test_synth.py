@@ -262,3 +262,22 @@ def test_moving_cars_mask_exported(tmp_path):
     root = export_sequence("06", tmp_path, n_frames=3, size=(64, 32), moving_cars=4, progress=False)
     masks = sorted((root / "sequences/06/mask_2").iterdir())
     assert len(masks) == 3 and cv2.imread(str(masks[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+
+
+def test_dataset_generator_follows_kitti_poses_per_seed(tmp_path, kitti_root):
+    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.synth.dataset import PAPER_TEST, PAPER_TRAIN, generate_dataset
+
+    assert PAPER_TRAIN == ("00", "02", "08", "09") and PAPER_TEST == ("03", "04", "05", "06", "07", "10")
+    roots = generate_dataset(tmp_path, ["02", "33"], seeds=[0, 1], size=(64, 32), n_frames=3,
+                             pose_dir=kitti_root / "poses", progress=False)
+    assert [r.name for r in roots] == ["seed_0", "seed_1"]
+    gt = read_kitti_poses(kitti_root / "poses" / "02.txt")[:3]
+    for r in roots:
+        assert np.allclose(read_kitti_poses(r / "poses" / "02.txt"), invert(gt[0]) @ gt, atol=1e-6)
+        assert len(read_kitti_poses(r / "poses" / "33.txt")) == 3  # no KITTI poses: generated
+    a = (roots[0] / "sequences/02/image_2/000001.png").read_bytes()
+    b = (roots[1] / "sequences/02/image_2/000001.png").read_bytes()
+    assert a != b  # another world around the same trajectory
+    meta = json.loads((tmp_path / "dataset.json").read_text())
+    assert meta["trajectories"]["33"] == "generated" and meta["seeds"] == [0, 1]

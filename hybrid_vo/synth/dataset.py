@@ -1,0 +1,75 @@
+"""Synthetic training sets: several worlds (seeds) per KITTI sequence id, paper split.
+
+Layout: ``ROOT/seed_S/`` is a KITTI odometry root (``sequences/NN``, ``poses/NN.txt``) per
+seed, so every loader reads each seed unchanged, plus ``ROOT/dataset.json`` describing the
+set. Each sequence follows the real KITTI trajectory when a pose folder is given (speeds,
+turns, stops and lengths are KITTI's; the seed changes the world around it), otherwise a
+generated KITTI-like trajectory (the seed changes both).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from hybrid_vo.errors import InputError
+
+PAPER_TRAIN = ("00", "02", "08", "09")
+PAPER_TEST = ("03", "04", "05", "06", "07", "10")
+SPLITS = {"train": PAPER_TRAIN, "test": PAPER_TEST, "all": PAPER_TRAIN + PAPER_TEST}
+
+
+def default_pose_dir() -> Path | None:
+    """$HYBRID_VO_KITTI/poses when it exists, else None (generated trajectories)."""
+    env = os.environ.get("HYBRID_VO_KITTI")
+    if env and (Path(env) / "poses").is_dir():
+        return Path(env) / "poses"
+    return None
+
+
+def seed_root(root, seed: int) -> Path:
+    """KITTI-layout root of one seed of a dataset."""
+    return Path(root) / f"seed_{int(seed)}"
+
+
+def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96), n_frames: int | None = None,
+                     pose_dir=None, moving_cars: int = 0, progress: bool = True) -> list[Path]:
+    """Render ``sequences`` x ``seeds`` under ``root`` (resumable); returns the seed roots.
+
+    n_frames caps each sequence (first n frames; default: the whole KITTI trajectory, or the
+    generated default length). pose_dir: folder of KITTI pose files NN.txt to follow (None:
+    generated trajectories for every id); a sequence missing there is generated.
+    """
+    from hybrid_vo.synth.export import GENERATED, export_sequence
+
+    root = Path(root)
+    pose_dir = None if pose_dir is None else Path(pose_dir)
+    if pose_dir is not None and not pose_dir.is_dir():
+        raise InputError("pose folder not found", pose_dir)
+    seqs = [f"{int(s):02d}" for s in sequences]
+    seeds = [int(s) for s in seeds]
+    if not seqs or not seeds:
+        raise InputError("a dataset needs at least one sequence and one seed")
+    manifest = {"format": "hybrid-vo-synth-dataset", "sequences": seqs, "seeds": seeds, "size": list(size),
+                "frames_cap": n_frames, "moving_cars": moving_cars, "trajectories": {}}
+    roots = []
+    for seed in seeds:
+        sroot = seed_root(root, seed)
+        for seq in seqs:
+            traj = GENERATED
+            if pose_dir is not None and (pose_dir / f"{seq}.txt").is_file():
+                traj = pose_dir / f"{seq}.txt"
+            n = n_frames
+            if traj != GENERATED and n is not None:
+                from hybrid_vo.datasets.poses import read_kitti_poses
+
+                n = min(n, len(read_kitti_poses(traj)))
+            manifest["trajectories"][seq] = "generated" if traj == GENERATED else str(traj)
+            export_sequence(seq, sroot, n_frames=n, size=size, seed=seed, trajectory=traj,
+                            moving_cars=moving_cars, progress=progress)
+        roots.append(sroot)
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f".dataset.json.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=2) + "\n")
+    os.replace(tmp, root / "dataset.json")
+    return roots
