@@ -63,3 +63,12 @@ def test_module_entry_point(kitti_root, tmp_path):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "09.txt").is_file()
+
+
+def test_package_entry_point_dispatches(kitti_root, tmp_path, capsys):
+    from baselines.__main__ import main
+
+    assert main([]) == 2 and "usage" in capsys.readouterr().err
+    assert main(["stereo", "--seq", "09", "--root", str(kitti_root), "--frames", "0:3",
+                 "--size", "414x125", "--out", str(tmp_path), "--quiet"]) == 0
+    assert (tmp_path / "09.txt").is_file()
