@@ -84,6 +84,17 @@ class PipelineConfig:
     lvo: LVOConfig = field(default_factory=LVOConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    # extra PnP factors k -> k+s for each stride s here (e.g. [2]): one more flow pair and PnP
+    # per stride and frame; longer baselines halve the per-metre rotation noise of the graph
+    skip_strides: tuple[int, ...] = ()
+    # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
+    # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
+    skip_cov_scale: float = 1.8
+
+
+def skip_stream(s: int) -> str:
+    """Name of the PnP stream over stride ``s`` (entry i holds frames i -> i + s)."""
+    return f"pnp_s{int(s)}"
 
 
 def note(msg: str) -> None:
@@ -108,9 +119,9 @@ class StreamResults:
     done: int = 0
 
     @classmethod
-    def empty(cls, n_pairs: int) -> "StreamResults":
+    def empty(cls, n_pairs: int, names=STREAMS) -> "StreamResults":
         r = cls(n_pairs)
-        for s in STREAMS:
+        for s in names:
             r.T[s] = np.tile(np.eye(4), (n_pairs, 1, 1))
             r.cov[s] = np.tile(np.eye(6), (n_pairs, 1, 1))
             r.ok[s] = np.zeros(n_pairs, bool)
@@ -121,8 +132,8 @@ class StreamResults:
     def save(self, path: Path, meta: dict) -> None:
         """Atomic write (temporary file + rename)."""
         arrays = {"done": np.array(self.done), "times": self.times,
-                  "meta": np.array(json.dumps(meta))}
-        for s in STREAMS:
+                  "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T))}
+        for s in self.T:
             arrays[f"{s}_T"] = self.T[s]
             arrays[f"{s}_cov"] = self.cov[s]
             arrays[f"{s}_ok"] = self.ok[s]
@@ -145,7 +156,7 @@ class StreamResults:
             raise InputError(f"checkpoint is of another run (differs in {', '.join(diff)}); "
                              "delete it or choose another --out", path)
         r = cls(int(meta["n_pairs"]))
-        for s in STREAMS:
+        for s in [str(x) for x in z["names"]]:
             r.T[s] = z[f"{s}_T"]
             r.cov[s] = z[f"{s}_cov"]
             r.ok[s] = z[f"{s}_ok"]
@@ -278,7 +289,8 @@ def _inv_depth(d: np.ndarray) -> np.ndarray:
 def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict:
     front = {"flow": dataclasses.asdict(cfg.flow), "depth": dataclasses.asdict(cfg.depth),
              "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
-             "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on}
+             "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on,
+             "skip_strides": [int(x) for x in cfg.skip_strides], "skip_cov_scale": cfg.skip_cov_scale}
     h = hashlib.sha1(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:12]
     return {"sequence": seq.name, "camera": int(seq.camera), "source": seq.source,
             "size": list(seq.size), "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
@@ -329,6 +341,12 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         else:
             graph.add_relative(k, k + 1, last, fallback_cov(cfg), source="fallback")
             n_fb += 1
+    for name in (n for n in res.T if n.startswith("pnp_s") and "pnp" in cfg.streams):
+        stride = int(name[5:])
+        for i in range(max(0, n_pairs + 1 - stride)):
+            if res.ok[name][i]:
+                graph.add_relative(i, i + stride, res.T[name][i], res.cov[name][i], robust=robust,
+                                   source=name)
     return graph, n_fb
 
 
@@ -343,7 +361,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     cfg = cfg or PipelineConfig()
     notes: list[str] = []
     check_sequence(seq)
-    from hybrid_vo.frontend.flow import make_flow_estimator
+    from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
 
     flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}
     flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
@@ -352,13 +370,15 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     run_pnp = "pnp" in streams
     meta = _meta(seq, cfg, depth_src.kind, lvo is not None)
     n_pairs = len(seq) - 1
+    strides = sorted({int(x) for x in cfg.skip_strides if int(x) >= 2}) if run_pnp else []
+    names = STREAMS + tuple(skip_stream(x) for x in strides)
     ckpt = None if out_dir is None else Path(out_dir) / "streams.npz"
     if ckpt is not None and ckpt.is_file():
         res = StreamResults.load(ckpt, meta)
         if res.done < n_pairs:
             note(f"hybrid-vo: resuming {seq.name} from pair {res.done} of {n_pairs} ({ckpt})")
     else:
-        res = StreamResults.empty(n_pairs)
+        res = StreamResults.empty(n_pairs, names)
     T0 = seq.poses[0] if seq.poses is not None else None
 
     isam_graph = None
@@ -382,6 +402,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                      initial=start, file=sys.stderr)
     img_k = depth_k = None
     last_fb = np.eye(4)
+    history: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame -> (image, depth), for strides
     for k in pairs:
         t0 = time.perf_counter()
         if img_k is None:
@@ -398,7 +419,6 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
         depth_k1 = depth_src(k + 1, img_k1) if lvo is not None or k + 1 < n_pairs else None
         t3 = time.perf_counter()
         if run_pnp:
-            from hybrid_vo.frontend.flow import to_grey
 
             moving = seq.moving_mask(k)
             p = estimate_relative_pose(flow, depth_k, seq.intrinsics, flow_bw=flow_bw,
@@ -406,6 +426,26 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                                        grey_k=to_grey(img_k), grey_k1=to_grey(img_k1))
             res.T["pnp"][k], res.cov["pnp"][k] = p.T_rel, p.cov
             res.ok["pnp"][k], res.status["pnp"][k] = p.ok, p.status
+        for stride in strides:
+            i = k + 1 - stride
+            if i < 0:
+                continue
+            if i not in history:
+                im_i = seq.image(i)
+                history[i] = (im_i, depth_src(i, im_i))
+            im_i, d_i = history[i]
+            f_s = flow_est(im_i, img_k1)
+            b_s = flow_est(img_k1, im_i) if cfg.flow.backward else None
+            p = estimate_relative_pose(f_s, d_i, seq.intrinsics, flow_bw=b_s, cfg=cfg.pnp,
+                                       grey_k=to_grey(im_i), grey_k1=to_grey(img_k1))
+            nm = skip_stream(stride)
+            res.T[nm][i], res.cov[nm][i] = p.T_rel, p.cov * (cfg.skip_cov_scale if p.ok else 1.0)
+            res.ok[nm][i], res.status[nm][i] = p.ok, p.status
+        if strides:
+            history[k] = (img_k, depth_k)
+            history[k + 1] = (img_k1, depth_k1)
+            for old in [f for f in history if f < k + 2 - max(strides)]:
+                del history[old]
         t4 = time.perf_counter()
         if lvo is not None:
             T_l, cov_l = lvo.predict(flow, _inv_depth(depth_k), _inv_depth(depth_k1))
@@ -426,6 +466,10 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                     last_fb, added = res.T[s][k], True
             if not added:
                 isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
+            for stride in strides:
+                i, nm = k + 1 - stride, skip_stream(stride)
+                if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
+                    isam_graph.add_relative(i, k + 1, res.T[nm][i], res.cov[nm][i], robust=robust, source=nm)
             isam_graph.update()
         t6 = time.perf_counter()
         res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5]

@@ -163,3 +163,19 @@ def test_stream_results_roundtrip(tmp_path):
     r.save(tmp_path / "s.npz", meta)
     back = StreamResults.load(tmp_path / "s.npz", meta)
     assert back.done == 2 and back.ok["pnp"][1] and back.status["pnp"][1] == "ok"
+
+
+def test_skip_factors_enter_the_graph(street):
+    cfg = _cfg()
+    cfg.skip_strides = (2,)
+    r = run_pipeline(street, cfg)
+    ok2 = r.streams.ok["pnp_s2"]
+    assert ok2[:20].sum() >= 15 and not ok2[-1]  # the last entry has no frame i + 2
+    e = per_frame_errors(street.poses, r.trajectories["fused"])
+    assert e["scale_err_pct"] < 3.0 and e["drift_t_pct"] < 3.0
+    # the stride-2 estimates agree with the composition of consecutive ones
+    from hybrid_vo.geometry.se3 import invert
+
+    P = street.poses
+    T2 = invert(P[3]) @ P[5]
+    assert np.linalg.norm(r.streams.T["pnp_s2"][3][:3, 3] - T2[:3, 3]) < 0.1

@@ -39,32 +39,48 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
 def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> dict:
     from hybrid_vo.config import load_config
     from hybrid_vo.fusion.nees import nees
-    from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.pipeline import PipelineConfig, run_pipeline
+    from hybrid_vo.geometry.se3 import invert
+    from hybrid_vo.pipeline import PipelineConfig, run_pipeline, skip_stream
 
     cfg = load_config(PipelineConfig, config, overrides={"pnp.cov_scale_rot": 1.0,
                                                          "pnp.cov_scale_trans": 1.0,
+                                                         "skip_cov_scale": 1.0,
                                                          "lvo.enabled": False})
-    rot, tra = [], []
-    for s in seqs:
-        seq = open_world(s, frames)
-        r = run_pipeline(seq, cfg, out_dir=out / f"calib_{s}", streams=("pnp",))
+    strides = [1] + sorted({int(x) for x in cfg.skip_strides if int(x) >= 2})
+    acc = {s: {"rot": [], "trans": []} for s in strides}
+    depth_kind = None
+    for q in seqs:
+        seq = open_world(q, frames)
+        r = run_pipeline(seq, cfg, out_dir=out / f"calib_{q}", streams=("pnp",))
+        depth_kind = r.depth_source
         st = r.streams
-        sel = st.status["pnp"].astype(str) == "ok"
-        rel = relative_poses(seq.poses)
-        T, C = st.T["pnp"][sel], st.cov["pnp"][sel]
-        rot.append(nees(T, C, rel[sel], dims=slice(0, 3)))
-        tra.append(nees(T, C, rel[sel], dims=slice(3, 6)))
-        print(f"{s}: {sel.sum()} pairs, mean NEES rot {rot[-1].mean():.2f}, trans {tra[-1].mean():.2f} "
-              f"(depth: {r.depth_source})", file=sys.stderr)
-    rot, tra = np.concatenate(rot), np.concatenate(tra)
-    # the covariance is inflated by the depth-scale term before the translation NEES is taken,
-    # so the multiplier is approximate there; one refinement pass would make it exact
-    res = {"cov_scale_rot": float(rot.mean() / 3.0), "cov_scale_trans": float(tra.mean() / 3.0),
-           "pairs": int(len(rot)), "sequences": seqs, "frames": frames,
-           "depth_source": r.depth_source}
+        P = seq.poses
+        for s in strides:
+            name = "pnp" if s == 1 else skip_stream(s)
+            n = len(P) - s
+            rel = np.stack([invert(P[i]) @ P[i + s] for i in range(n)])
+            sel = st.status[name][:n].astype(str) == "ok"
+            T, C = st.T[name][:n][sel], st.cov[name][:n][sel]
+            acc[s]["rot"].append(nees(T, C, rel[sel], dims=slice(0, 3)))
+            acc[s]["trans"].append(nees(T, C, rel[sel], dims=slice(3, 6)))
+            print(f"{q} stride {s}: {sel.sum()} pairs, mean NEES rot {acc[s]['rot'][-1].mean():.2f}, "
+                  f"trans {acc[s]['trans'][-1].mean():.2f} (depth: {depth_kind})", file=sys.stderr)
+    m = {s: {k: float(np.concatenate(v).mean()) for k, v in d.items()} for s, d in acc.items()}
+    # NEES scales inversely with the variance: multiplier = mean NEES / dof (3 per block).
+    # The depth-scale term is added after the multiplier, so the translation value is slightly
+    # conservative.
+    res = {"cov_scale_rot": m[1]["rot"] / 3.0, "cov_scale_trans": m[1]["trans"] / 3.0,
+           "pairs_per_stride": {s: int(sum(len(x) for x in acc[s]["rot"])) for s in strides},
+           "mean_nees_unscaled": m, "sequences": seqs, "frames": frames, "depth_source": depth_kind}
+    if len(strides) > 1:
+        s2 = strides[1]
+        res["skip_cov_scale"] = 0.5 * (m[s2]["rot"] / m[1]["rot"] + m[s2]["trans"] / m[1]["trans"])
     print(json.dumps(res, indent=2))
     print(f"pnp:\n  cov_scale_rot: {res['cov_scale_rot']:.3g}\n  cov_scale_trans: {res['cov_scale_trans']:.3g}")
+    if "skip_cov_scale" in res:
+        print(f"skip_cov_scale: {res['skip_cov_scale']:.3g}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "calibration.json").write_text(json.dumps(res, indent=2))
     return res
 
 

@@ -65,8 +65,8 @@ class PnPConfig:
     # variance multipliers of the reprojection covariance: flow errors are correlated across
     # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated on the synthetic training
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
-    cov_scale_rot: float = 1.0
-    cov_scale_trans: float = 1.0
+    cov_scale_rot: float = 8.0     # synthetic 00, 300 frames, SGBM depth (see the model card in the report)
+    cov_scale_trans: float = 11.0
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate

@@ -127,7 +127,8 @@ def test_covariance_is_calibrated_under_pixel_noise():
     rng = np.random.default_rng(1)
     depth = street_depth()
     flow0 = exact_flow(depth, MOTION)
-    cfg = PnPConfig(depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0)
+    cfg = PnPConfig(depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0,
+                    cov_scale_rot=1.0, cov_scale_trans=1.0)  # the raw covariance
     nees = []
     for _ in range(40):
         flow = flow0 + rng.normal(0, 0.4, flow0.shape).astype(np.float32)
