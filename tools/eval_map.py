@@ -1,0 +1,294 @@
+"""Map accuracy and completeness on the synthetic world, with and without multi-view fusion.
+
+For each depth condition (ground truth; a learned-depth-like corruption of it; the shipped
+depth network when its weights are present) and each map (unfused back-projection of every
+frame, OctoMap occupied voxels, Open3D TSDF surface), it measures against the true geometry:
+
+- accuracy: distance from each map point to the reference surface; share within --thresh
+  (precision) and the median;
+- completeness: distance from each reference point to the map; share within --thresh (recall).
+
+The reference surface is the ground-truth depth of every frame, back-projected densely with
+the ground-truth poses (what the cameras saw, unfiltered up to --max-depth).
+
+    .venv/bin/python tools/eval_map.py --seq 07 --frames 0:60 --out runs/eval_map
+    .venv/bin/python tools/eval_map.py --seq 07 --frames 0:60 --poses fused07.txt --out runs/eval_map
+
+Writes OUT/eval_map.json, OUT/eval_map.png (bars per condition and map) and one preview per
+condition (OUT/preview_<condition>.png).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hybrid_vo.errors import InputError  # noqa: E402
+from hybrid_vo.geometry.camera import Intrinsics  # noqa: E402
+from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig  # noqa: E402
+from hybrid_vo.mapping.metrics import map_quality  # noqa: E402
+from hybrid_vo.mapping.occupancy import OccupancyConfig  # noqa: E402
+from hybrid_vo.mapping.points import DepthFilter, frame_points  # noqa: E402
+from hybrid_vo.mapping.tsdf import TSDFConfig  # noqa: E402
+
+
+def learned_like_depth(depth: np.ndarray, rng: np.random.Generator, rel_noise: float = 0.03,
+                       blur_px: int = 2, blob_share: float = 0.03) -> np.ndarray:
+    """Corrupt exact depth the way monocular networks err:
+
+    - smooth relative error (low-frequency field, std ``rel_noise``): depth off by a few percent
+      over whole regions;
+    - border blur: inverse depth box-filtered over (2 blur_px + 1) pixels, so pixels at object
+      borders take depths between foreground and background ("flying pixels");
+    - wrong regions: rectangles covering ``blob_share`` of the image predicted 15-50 % too near
+      or too far, different in every frame.
+    Invalid pixels (0) stay invalid.
+    """
+    import cv2
+
+    H, W = depth.shape
+    valid = depth > 0
+    inv = np.where(valid, 1.0 / np.maximum(depth, 1e-6), 0.0).astype(np.float32)
+    if blur_px > 0:
+        k = 2 * blur_px + 1
+        num = cv2.blur(inv, (k, k))
+        den = cv2.blur(valid.astype(np.float32), (k, k))
+        inv = np.where(valid, num / np.maximum(den, 1e-6), 0.0)
+    field = cv2.resize(rng.standard_normal((max(2, H // 16), max(2, W // 16))).astype(np.float32), (W, H),
+                       interpolation=cv2.INTER_CUBIC)
+    d = np.where(valid, 1.0 / np.maximum(inv, 1e-6), 0.0) * (1.0 + rel_noise * field)
+    area = 0
+    while area < blob_share * H * W:
+        h, w = rng.integers(4, max(5, H // 4)), rng.integers(4, max(5, W // 8))
+        v, u = rng.integers(0, H - h), rng.integers(0, W - w)
+        d[v:v + h, u:u + w] *= rng.choice([rng.uniform(0.5, 0.85), rng.uniform(1.15, 1.5)])
+        area += h * w
+    return np.where(valid, d, 0.0).astype(np.float32)
+
+
+def reference_surface(seq, poses: np.ndarray, max_depth: float, stride: int = 1) -> np.ndarray:
+    """Dense ground-truth points of every frame in the world (no edge filter)."""
+    filt = DepthFilter(min_depth=0.1, max_depth=max_depth, max_rel_gradient=0, erode_px=0, stride=stride)
+    pts = [frame_points(seq.depth(i), seq.intrinsics, poses[i], filt=filt).points for i in range(len(seq))]
+    return np.concatenate(pts)
+
+
+def world_surface_samples(root: Path, seq, spacing: float, radius: float,
+                          rng: np.random.Generator) -> np.ndarray | None:
+    """Points sampled uniformly (about one per ``spacing``^2) on the synthetic world's static
+    mesh, in the map's world frame (camera ``seq.camera`` at the clip's first frame), kept
+    within ``radius`` m of a camera centre. None when the world cannot be rebuilt."""
+    try:
+        from hybrid_vo.datasets.poses import read_kitti_poses
+        from hybrid_vo.synth.world import build_world
+    except ImportError:
+        return None
+    pose_file = Path(root) / "poses" / f"{seq.name}.txt"
+    if not pose_file.is_file():
+        return None
+    poses0 = read_kitti_poses(pose_file)
+    mesh = build_world(poses0, seed=0, moving_cars=0, seq=seq.name).static
+    T_0c = seq.calib.T_cam0_cam(seq.camera)
+    map_T_w0 = np.linalg.inv(poses0[int(seq.frame_ids[0])] @ T_0c)
+    V = mesh.vertices @ map_T_w0[:3, :3].T + map_T_w0[:3, 3]
+    A, B, C = (V[mesh.triangles[:, j]] for j in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(B - A, C - A), axis=1)
+    counts = rng.poisson(area / spacing ** 2)
+    idx = np.repeat(np.arange(len(area)), counts)
+    r1, r2 = rng.random(len(idx)), rng.random(len(idx))
+    s1 = np.sqrt(r1)
+    pts = (1 - s1)[:, None] * A[idx] + (s1 * (1 - r2))[:, None] * B[idx] + (s1 * r2)[:, None] * C[idx]
+    from scipy.spatial import cKDTree
+
+    centres = np.asarray(seq.poses)[:, :3, 3]
+    d, _ = cKDTree(centres).query(pts, k=1)
+    return pts[d <= radius]
+
+
+def build(seq, poses: np.ndarray, depth_of, cfg: MapConfig, desc: str) -> tuple[MapBuilder, float]:
+    from tqdm import tqdm
+
+    b = MapBuilder(cfg)
+    t0 = time.perf_counter()
+    for i in tqdm(range(len(seq)), desc=desc, unit="frame", file=sys.stderr):
+        b.add_frame(depth_of(i), seq.intrinsics, poses[i], seq.image(i))
+    return b, time.perf_counter() - t0
+
+
+def evaluate(b: MapBuilder, surface: np.ndarray, seen: np.ndarray, thresh: float,
+             first_frame_pts: np.ndarray) -> dict:
+    """Accuracy against ``surface`` (the true geometry), completeness against ``seen`` (the
+    true surface points the cameras observed)."""
+    from dataclasses import asdict
+
+    maps = {"single frame 0": first_frame_pts, "all frames, unfused": b.raw_points()[0],
+            "octomap": b.occupancy_points()[0], "tsdf": b.tsdf_points()[0]}
+    out = {}
+    for name, p in maps.items():
+        acc = map_quality(p, surface, thresh)
+        comp = map_quality(p, seen, thresh)
+        q = replace(acc, completeness_median=comp.completeness_median, completeness_share=comp.completeness_share,
+                    n_ref=comp.n_ref)
+        f = 2 * q.accuracy_share * q.completeness_share / max(q.accuracy_share + q.completeness_share, 1e-12)
+        out[name] = asdict(replace(q, f_score=f))
+    return out
+
+
+def plot(results: dict, path: Path, thresh: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conds = list(results)
+    maps = list(next(iter(results.values()))["quality"])
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    keys = [("accuracy_share", f"accuracy: share of map within {thresh} m"),
+            ("completeness_share", f"completeness: share of surface within {thresh} m"),
+            ("accuracy_median", "median map-to-surface distance (m)")]
+    w = 0.8 / len(maps)
+    for ax, (key, title) in zip(axes, keys):
+        for j, m in enumerate(maps):
+            vals = [results[c]["quality"][m][key] for c in conds]
+            ax.bar(np.arange(len(conds)) + (j - (len(maps) - 1) / 2) * w, vals, w, label=m)
+        ax.set_xticks(np.arange(len(conds)))
+        ax.set_xticklabels(conds, rotation=10, fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seq", default="07")
+    ap.add_argument("--frames", default="0:60", help="A:B (frames A..B-1 of the synthetic world)")
+    ap.add_argument("--size", default="320x96")
+    ap.add_argument("--root", default=None, help="a KITTI-layout root with depth_2/ (default: the synthetic world)")
+    ap.add_argument("--poses", default=None, help="KITTI pose file (e.g. the fused trajectory) used for the noisy/learned maps")
+    ap.add_argument("--depth-weights", default=None, help="depth checkpoint for the 'learned' condition")
+    ap.add_argument("--resolution", type=float, default=0.2)
+    ap.add_argument("--voxel", type=float, default=0.15)
+    ap.add_argument("--max-depth", type=float, default=30.0)
+    ap.add_argument("--thresh", type=float, default=0.2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--occ-threshold", type=float, default=OccupancyConfig.occupancy_threshold)
+    ap.add_argument("--prob-hit", type=float, default=OccupancyConfig.prob_hit)
+    ap.add_argument("--prob-miss", type=float, default=OccupancyConfig.prob_miss)
+    ap.add_argument("--min-views", type=float, default=TSDFConfig.min_weight)
+    ap.add_argument("--noise", type=float, default=0.03, help="smooth relative depth error (std) of the noisy condition")
+    ap.add_argument("--blob-share", type=float, default=0.03, help="image share of wrong regions per noisy frame")
+    ap.add_argument("--only", default=None, help="comma-separated substrings: run only matching conditions")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+
+    from hybrid_vo.cli.common import parse_frames, parse_size
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.mapping.preview import save_preview
+
+    fr = parse_frames(args.frames)
+    size = parse_size(args.size)
+    root = args.root
+    if root is None:
+        from hybrid_vo.synth.export import ensure_synthetic_sequence
+
+        root = ensure_synthetic_sequence(args.seq, size=size, n_frames=fr[1] if fr and fr[1] else None)
+    seq = open_sequence(args.seq, root=root, frames=fr, size=size)
+    if seq.depth(0) is None or seq.poses is None:
+        raise InputError("the evaluation needs ground-truth depth and poses (a synthetic world)", root)
+    gt_poses = np.asarray(seq.poses)
+    est_poses = gt_poses
+    if args.poses:
+        from hybrid_vo.cli.map import resolve_poses
+
+        est_poses = resolve_poses(args.poses, seq)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth),
+                    occupancy=OccupancyConfig(resolution=args.resolution, prob_hit=args.prob_hit,
+                                              prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold),
+                    tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth, min_weight=args.min_views))
+    seen = reference_surface(seq, gt_poses, args.max_depth)
+    print(f"completeness reference: {len(seen)} ground-truth depth points from {len(seq)} frames", file=sys.stderr)
+    surface = None
+    if args.root is None:  # the synthetic world: its mesh is the true geometry
+        surface = world_surface_samples(Path(root), seq, 0.05, args.max_depth + 5.0, np.random.default_rng(1))
+    if surface is None:
+        surface = seen
+        print("accuracy reference: the same ground-truth depth points (no world mesh)", file=sys.stderr)
+    else:
+        print(f"accuracy reference: {len(surface)} points sampled on the world mesh", file=sys.stderr)
+
+    rng = np.random.default_rng(args.seed)
+    noisy = {}
+
+    def noisy_depth(i):
+        if i not in noisy:
+            noisy[i] = learned_like_depth(seq.depth(i), rng, rel_noise=args.noise, blob_share=args.blob_share)
+        return noisy[i]
+
+    conditions = {"gt depth, gt poses": (seq.depth, gt_poses),
+                  "noisy depth, gt poses": (noisy_depth, gt_poses)}
+    if args.poses:
+        conditions["noisy depth, given poses"] = (noisy_depth, est_poses)
+    try:
+        from hybrid_vo.frontend.depth import load_depth_predictor
+
+        pred = load_depth_predictor(args.depth_weights)
+        learned = {}
+
+        def learned_depth(i):
+            if i not in learned:
+                learned[i] = pred.predict(seq.image(i), seq.intrinsics)
+            return learned[i]
+        conditions["learned depth, gt poses"] = (learned_depth, gt_poses)
+        if args.poses:
+            conditions["learned depth, given poses"] = (learned_depth, est_poses)
+    except (ImportError, InputError) as exc:
+        print(f"no learned depth condition: {exc}", file=sys.stderr)
+
+    if args.only:
+        keep = [t.strip() for t in args.only.split(",")]
+        conditions = {k: v for k, v in conditions.items() if any(t in k for t in keep)}
+    results = {}
+    for name, (depth_of, poses) in conditions.items():
+        b, secs = build(seq, poses, depth_of, cfg, name)
+        first = frame_points(depth_of(0), seq.intrinsics, poses[0], filt=cfg.filter).points
+        q = evaluate(b, surface, seen, args.thresh, first)
+        results[name] = {"quality": q, "seconds": secs, "frames": len(seq),
+                         "rss_mib_last": b.stats[-1].rss / 2**20}
+        tag = name.replace(", ", "_").replace(" ", "-")
+        pts, cols = b.tsdf_points()
+        save_preview(out / f"preview_{tag}.png", pts, cols, poses, title=f"{name}: TSDF surface")
+        for m, v in q.items():
+            print(f"{name:28s} {m:22s} n={v['n_map']:7d}  acc<{args.thresh}={v['accuracy_share']:.3f} "
+                  f"acc_med={v['accuracy_median']:.3f}  comp<{args.thresh}={v['completeness_share']:.3f} "
+                  f"comp_med={v['completeness_median']:.3f}  F={v['f_score']:.3f}")
+    summary = {"sequence": args.seq, "source": seq.source, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
+               "size": list(size), "threshold_m": args.thresh, "completeness_reference_points": int(len(seen)),
+               "accuracy_reference_points": int(len(surface)),
+               "config": vars(args),
+               "results": results}
+    tmp = out / ".eval_map.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    tmp.replace(out / "eval_map.json")
+    plot(results, out / "eval_map.png", args.thresh)
+    print(f"wrote {out / 'eval_map.json'} and {out / 'eval_map.png'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except InputError as exc:
+        print(f"eval_map: error: {exc}", file=sys.stderr)
+        sys.exit(2)
