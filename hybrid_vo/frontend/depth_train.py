@@ -58,6 +58,7 @@ class DepthDataConfig:
     synth_frames: int = 40
     synth_step: int = 2
     synth_val_seed: int = 1000
+    synth_cache: str = ""             # cache folder of the synthetic worlds ("" = hybrid_vo.synth default)
     size: list = field(default_factory=lambda: [320, 96])
 
 
@@ -139,9 +140,10 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
     synth_val = []
     if cfg.w_synth > 0 and d.synth_seqs:
         for k, sq in enumerate(d.synth_seqs):
-            s = open_synthetic(sq, size, d.synth_frames, d.synth_seed + k)
+            s = open_synthetic(sq, size, d.synth_frames, d.synth_seed + k, d.synth_cache)
             synth += synth_samples(s, f0, step=d.synth_step)
-        s = open_synthetic(d.synth_seqs[0], size, max(4, d.synth_frames // 4), d.synth_val_seed)
+        s = open_synthetic(d.synth_seqs[0], size, max(4, d.synth_frames // 4), d.synth_val_seed,
+                           d.synth_cache)
         synth_val = synth_samples(s, f0, step=2)
     val_stereo = []
     for e in d.val:
@@ -158,12 +160,13 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
     return MixedDepthDataset(modes), {"stereo": val_stereo, "synth": synth_val}
 
 
-def open_synthetic(seq: str, size, n_frames: int, seed: int):
-    """A cached synthetic world (hybrid_vo.synth) as a Sequence with depth."""
+def open_synthetic(seq: str, size, n_frames: int, seed: int, cache: str | Path | None = None):
+    """A cached synthetic world (hybrid_vo.synth) as a Sequence with depth and flow."""
     from hybrid_vo.datasets.kitti import KittiOdometry
     from hybrid_vo.synth.export import ensure_synthetic_sequence
 
-    root = ensure_synthetic_sequence(seq, size=tuple(size), n_frames=n_frames, seed=seed)
+    root = ensure_synthetic_sequence(seq, size=tuple(size), n_frames=n_frames, seed=seed,
+                                     cache_dir=Path(cache) if cache else None)
     return KittiOdometry(root, seq, camera=2, size=tuple(size), source="synthetic")
 
 

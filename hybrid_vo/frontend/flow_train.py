@@ -37,6 +37,7 @@ class FlowTrainConfig:
     synth_worlds: list = field(default_factory=lambda: ["00:0", "01:1", "02:2", "08:3", "09:4", "01:5"])
     synth_frames: int = 40
     synth_val: str = "00:1000"
+    synth_cache: str = ""             # "" = hybrid_vo.synth's default cache
     real_pairs: list = field(default_factory=lambda: ["01/0", "02/2", "08/2"])
     kitti_root: str = ""
     size: list = field(default_factory=lambda: [320, 96])
@@ -50,11 +51,11 @@ def _to_chw(img):
     return np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32) / 255.0
 
 
-def _world(entry: str, size, n_frames: int):
+def _world(entry: str, size, n_frames: int, cache: str = ""):
     from hybrid_vo.frontend.depth_train import open_synthetic
 
     seq, seed = entry.split(":")
-    return open_synthetic(seq, size, n_frames, int(seed))
+    return open_synthetic(seq, size, n_frames, int(seed), cache)
 
 
 def synth_flow_samples(seq) -> list[dict]:
@@ -190,8 +191,8 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     t0 = time.monotonic()
     synth = []
     for e in cfg.synth_worlds:
-        synth += synth_flow_samples(_world(e, size, cfg.synth_frames))
-    val = synth_flow_samples(_world(cfg.synth_val, size, 10)) if cfg.synth_val else []
+        synth += synth_flow_samples(_world(e, size, cfg.synth_frames, cfg.synth_cache))
+    val = synth_flow_samples(_world(cfg.synth_val, size, 10, cfg.synth_cache)) if cfg.synth_val else []
     real = []
     if cfg.w_photo > 0:
         root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"

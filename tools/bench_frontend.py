@@ -1,0 +1,94 @@
+#!/usr/bin/env python
+"""Inference time per frame (median over repeats) of the front end at 320x96 on this machine:
+the depth network and every flow backend (DIS presets, learned flow), single-threaded by
+default (the pipeline's setting). Images: real KITTI 00 frames when present, else noise.
+
+    .venv/bin/python tools/bench_frontend.py [--threads 1] [--repeats 30] [--json OUT.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def _time(fn, repeats: int, warmup: int = 3) -> dict:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    ts = np.asarray(ts) * 1e3
+    return {"median_ms": float(np.median(ts)), "p90_ms": float(np.percentile(ts, 90)),
+            "fps_at_median": float(1e3 / np.median(ts))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--size", default="320x96")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+
+    import cv2
+    import torch
+
+    torch.set_num_threads(a.threads)
+    cv2.setNumThreads(a.threads)
+    w, h = (int(x) for x in a.size.lower().split("x"))
+    from hybrid_vo.frontend.depth_train import _shared_data
+
+    root = _shared_data() / "kitti"
+    try:
+        from hybrid_vo.datasets.kitti import KittiOdometry
+
+        s = KittiOdometry(root, "00", camera=2, frames=(0, 2), size=(w, h))
+        img1, img2, intr = s.image(0), s.image(1), s.intrinsics
+        src = "KITTI 00"
+    except Exception:
+        rng = np.random.default_rng(0)
+        img1 = (rng.random((h, w, 3)) * 255).astype(np.uint8)
+        img2 = np.roll(img1, 2, axis=1)
+        from hybrid_vo.geometry.camera import Intrinsics
+
+        intr = Intrinsics(0.58 * w, 0.58 * w, w / 2, h / 2, w, h)
+        src = "noise"
+    res = {"size": [w, h], "threads": a.threads, "images": src, "backends": {}}
+    from hybrid_vo.frontend.depth import load_depth_predictor
+    from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
+
+    try:
+        dp = load_depth_predictor()
+        res["backends"]["depth_net"] = _time(lambda: dp.predict(img1, intr), a.repeats)
+        res["backends"]["depth_net"]["params_M"] = sum(p.numel() for p in dp.net.parameters()) / 1e6
+    except Exception as exc:
+        print(f"depth not timed: {exc}", file=sys.stderr)
+    for preset in ("ultrafast", "fast", "medium"):
+        est = DISFlow(preset)
+        res["backends"][f"flow_dis_{preset}"] = _time(lambda: est(img1, img2), a.repeats)
+    try:
+        lf = LearnedFlow()
+        res["backends"]["flow_learned"] = _time(lambda: lf(img1, img2), a.repeats)
+        res["backends"]["flow_learned"]["params_M"] = sum(p.numel() for p in lf.net.parameters()) / 1e6
+    except Exception as exc:
+        print(f"learned flow not timed: {exc}", file=sys.stderr)
+    print(f"front end at {w}x{h}, {a.threads} thread(s), {src}:")
+    for k, v in res["backends"].items():
+        print(f"  {k:20s} median {v['median_ms']:7.2f} ms  p90 {v['p90_ms']:7.2f} ms  ({v['fps_at_median']:.0f} fps)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
