@@ -52,8 +52,9 @@ def _scene(vertices: np.ndarray, triangles: np.ndarray):
 class Renderer:
     """Renders views of ``world`` with pinhole intrinsics ``intr``."""
 
-    def __init__(self, world: "W.World", intr: Intrinsics, nthreads: int = 0):
+    def __init__(self, world: "W.World", intr: Intrinsics, nthreads: int = 0, shadows: bool = True):
         self.world = world
+        self.shadows = shadows
         self.intr = intr
         self.nthreads = nthreads
         self.static = world.static
@@ -67,6 +68,12 @@ class Renderer:
         self._u0, self._v0 = u.ravel(), v.ravel()
         self._uv_tri = self.static.uv[self.static.triangles]  # (T, 3, 2)
         self._dyn_cache: dict = {}
+        self._car_centre, self._car_radius = [], []
+        for car in world.cars:
+            V = car.mesh.vertices
+            c = 0.5 * (V.min(0) + V.max(0))
+            self._car_centre.append(c)
+            self._car_radius.append(float(np.linalg.norm(V - c, axis=1).max()) + 0.05)
 
     # -- moving cars ------------------------------------------------------------------
     def _dynamic(self, t: float, cam_pos: np.ndarray):
@@ -99,6 +106,33 @@ class Renderer:
             self._dyn_cache.pop(next(iter(self._dyn_cache)))
         self._dyn_cache[key] = out
         return out
+
+    def _car_candidates(self, cams, car_poses: dict) -> np.ndarray:
+        """(n_views * H * W,) bool: rays that may hit a moving car (inside the projection of
+        each car's bounding sphere), so the car scene is cast only where it matters."""
+        intr = self.intr
+        H, Wd = intr.height, intr.width
+        out = np.zeros((len(cams), H, Wd), bool)
+        for i, (T, _) in enumerate(cams):
+            Tinv = invert(T)
+            for ci, Tc in car_poses.items():
+                r = self._car_radius[ci]
+                centre = Tc[:3, :3] @ self._car_centre[ci] + Tc[:3, 3]
+                p = Tinv[:3, :3] @ centre + Tinv[:3, 3]
+                if p[2] < -r:
+                    continue
+                if p[2] <= r + 0.1:
+                    out[i] = True
+                    break
+                u = intr.fx * p[0] / p[2] + intr.cx
+                v = intr.fy * p[1] / p[2] + intr.cy
+                # sphere outline: radius grows off-axis (up to 1/cos^2 of the view angle)
+                rad = max(intr.fx, intr.fy) * r / (p[2] - r) * (1 + (p[0] ** 2 + p[1] ** 2) / p[2] ** 2) + 2
+                u0, u1 = int(max(np.floor(u - rad), 0)), int(min(np.ceil(u + rad), Wd - 1))
+                v0, v1 = int(max(np.floor(v - rad), 0)), int(min(np.ceil(v + rad), H - 1))
+                if u0 <= u1 and v0 <= v1:
+                    out[i, v0:v1 + 1, u0:u1 + 1] = True
+        return out.reshape(-1)
 
     def car_pose(self, ci: int, t: float) -> np.ndarray | None:
         return self.world.car_pose(self.world.cars[ci], t)
@@ -138,16 +172,23 @@ class Renderer:
         dyn = self._dynamic(t, cams[0][0][:3, 3]) if self.world.cars else None
         if dyn is not None:
             dscene, d_idx, d_uv, d_mat, d_alb, d_orand, d_poses = dyn
-            a2 = dscene.cast_rays(rays_t, nthreads=self.nthreads)
-            t2 = a2["t_hit"].numpy()
-            closer = t2 < t_hit  # inf < inf is False
-            if closer.any():
-                car_prim = a2["primitive_ids"].numpy()
-                t_hit = np.where(closer, t2, t_hit)
-                bary = np.where(closer[:, None], a2["primitive_uvs"].numpy(), bary)
-                nrm = np.where(closer[:, None], a2["primitive_normals"].numpy(), nrm)
-                car_of = np.full(n, -1, np.int32)
-                car_of[closer] = d_idx[car_prim[closer]]
+            cand = np.flatnonzero(self._car_candidates(cams, d_poses))
+            if len(cand):
+                a2 = dscene.cast_rays(o3d.core.Tensor(rays[cand]), nthreads=self.nthreads)
+                t2 = a2["t_hit"].numpy()
+                closer_c = t2 < t_hit[cand]  # inf < inf is False
+                if closer_c.any():
+                    sel = cand[closer_c]
+                    car_prim = np.zeros(n, np.uint32)
+                    car_prim[sel] = a2["primitive_ids"].numpy()[closer_c]
+                    t_hit = t_hit.copy()
+                    t_hit[sel] = t2[closer_c]
+                    bary = bary.copy()
+                    bary[sel] = a2["primitive_uvs"].numpy()[closer_c]
+                    nrm = nrm.copy()
+                    nrm[sel] = a2["primitive_normals"].numpy()[closer_c]
+                    car_of = np.full(n, -1, np.int32)
+                    car_of[sel] = d_idx[car_prim[sel]]
         hit = np.isfinite(t_hit)
         ids = np.flatnonzero(hit)
         th = t_hit[ids]
@@ -186,8 +227,23 @@ class Renderer:
         cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
         fp = th / np.float32(intr.fx) / np.maximum(cosang, 0.12)
         alb = self.shader.albedo(mat, uv, X, fp, base, orand)
+        # normals towards the viewer, then cast shadows of the static scene (sun rays)
+        facing = np.einsum("ij,ij->i", nh, d_hit) > 0
+        nf = np.where(facing[:, None], -nh, nh).astype(np.float32)
+        sun_visible = None
+        if self.shadows:
+            sun = self.world.style.sun_dir.astype(np.float32)
+            lit = np.flatnonzero(nf @ sun > 0)
+            sun_visible = np.zeros(len(ids), np.float32)
+            if len(lit):
+                srays = np.empty((len(lit), 6), np.float32)
+                srays[:, :3] = X[lit] + 0.02 * nf[lit]
+                srays[:, 3:] = sun
+                occl = self.scene.test_occlusions(o3d.core.Tensor(srays), tnear=0.0, tfar=500.0,
+                                                  nthreads=self.nthreads).numpy()
+                sun_visible[lit] = ~occl
         radiance = np.empty((n, 3), np.float32)
-        radiance[ids] = self.shader.shade(alb, nh, d_hit, mat)
+        radiance[ids] = self.shader.shade(alb, nf, sun_visible)
         sky = np.flatnonzero(~hit)
         if len(sky):
             radiance[sky] = self.shader.sky(dirs[sky])

@@ -135,9 +135,9 @@ class Shader:
             orand = objrand[sel]
             if m in (W.ROAD, W.GROUND):
                 gx, gz = X[sel, 0], X[sel, 2]
-                grain = nz.fbm(gx, gz, fp, 0.5, 5, 0.7)
-                patch = nz.fbm(gx, gz, fp, 6.0, 2, 0.5, salt=3)
-                col = b * np.clip(1.0 + 0.3 * grain + 0.15 * patch, 0.3, 2.0)[:, None]
+                grain = nz.fbm(gx, gz, fp, 0.3, 5, 0.8)
+                patch = nz.fbm(gx, gz, fp, 6.0, 3, 0.6, salt=3)
+                col = b * np.clip(1.0 + 0.25 * grain + 0.12 * patch, 0.3, 2.0)[:, None]
                 if m == W.ROAD:
                     cov = np.zeros(len(sel), np.float32)
                     for lat, hw, dashed in self.marks:
@@ -219,7 +219,7 @@ class Shader:
         bvar = _hash01(np.floor(bu / 0.25), row) - 0.5
         bfade = np.clip(0.075 / fp / 2.0 - 1.0, 0.0, 1.0)
         wall_b = (1.0 + 0.25 * bvar * bfade) * (1 - 0.35 * mortar)
-        plaster = 1.0 + 0.22 * nz.fbm(u, v, fp, 0.6, 5, 0.65, salt=orand * 10)
+        plaster = 1.0 + 0.14 * nz.fbm(u, v, fp, 0.3, 5, 0.8, salt=orand * 10)
         grime = 1.0 + 0.15 * nz.fbm(u, v, fp, 3.0, 2, salt=orand * 10 + 1)
         wall = np.where(brick, wall_b, plaster) * grime
         wall = wall * (0.75 + 0.25 * np.clip(v / 1.5, 0, 1))  # darker near the ground
@@ -229,15 +229,17 @@ class Shader:
         wcol = base * wall[:, None]
         return (wcol * (1 - win)[:, None] + gcol * win[:, None]).astype(np.float32)
 
-    def shade(self, albedo, normal, dirs, mat):
-        """Lambertian shading: albedo (N,3), unit normals (N,3) (turned to face the ray),
-        ray directions (N,3). Returns linear radiance (N,3)."""
+    def shade(self, albedo, normal, sun_visible=None):
+        """Lambertian shading, view-independent: albedo (N,3), unit normals (N,3) already
+        turned towards the viewer, sun_visible (N,) bool (False = in a cast shadow) or None.
+        Returns linear radiance (N,3)."""
         st = self.style
         nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
-        facing = np.where(nx * dirs[:, 0] + ny * dirs[:, 1] + nz * dirs[:, 2] > 0, -1.0, 1.0).astype(np.float32)
         sx, sy, sz = (np.float32(c) for c in st.sun_dir)
-        lam = np.maximum((nx * sx + ny * sy + nz * sz) * facing, 0.0)
-        sky = 0.5 - 0.5 * ny * facing  # upward-facing surfaces see more sky (y is down)
+        lam = np.maximum(nx * sx + ny * sy + nz * sz, 0.0)
+        if sun_visible is not None:
+            lam = lam * sun_visible
+        sky = 0.5 - 0.5 * ny  # upward-facing surfaces see more sky (y is down)
         light = np.float32(st.ambient) * (0.6 + 0.4 * sky) + np.float32(st.sun_strength) * lam
         return albedo * light[:, None]
 

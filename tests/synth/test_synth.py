@@ -281,3 +281,18 @@ def test_dataset_generator_follows_kitti_poses_per_seed(tmp_path, kitti_root):
     assert a != b  # another world around the same trajectory
     meta = json.loads((tmp_path / "dataset.json").read_text())
     assert meta["trajectories"]["33"] == "generated" and meta["seeds"] == [0, 1]
+
+
+def test_car_ray_culling_changes_nothing(scene):
+    poses, world, intr, r = scene
+    k = 20
+    cams = [(poses[k] @ T2, poses[k + 1] @ T2), (poses[k] @ T3, None)]
+    fast = r.render_views(cams, k * 0.1)
+    full = Renderer(world, intr)
+    full._car_candidates = lambda cams_, car_poses: np.ones(len(cams_) * intr.width * intr.height, bool)
+    slow = full.render_views(cams, k * 0.1)
+    assert fast[0].moving.sum() > 20
+    for a, b in zip(fast, slow):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+        assert np.array_equal(a.moving, b.moving)
+    assert np.array_equal(fast[0].flow, slow[0].flow)
