@@ -36,7 +36,7 @@ from hybrid_vo.geometry.se3 import accumulate, invert
 
 STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
 STREAMS = ("pnp", "lvo")
-STATE_VERSION = 2  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 3  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------
@@ -89,7 +89,7 @@ class PipelineConfig:
     skip_strides: tuple[int, ...] = ()
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
-    skip_cov_scale: float = 1.8
+    skip_cov_scale: float = 1.3
 
 
 def skip_stream(s: int) -> str:

@@ -54,7 +54,9 @@ class PnPConfig:
     ransac_confidence: float = 0.999
     refine: str = "lm"                     # "lm" | "sqpnp" | "none"
     klt_refine: bool = True                # refine chosen flow targets with LK (needs images)
-    klt_fb_px: float = 0.5                 # LK forward-backward limit
+    klt_fb_px: float = 0.3                 # LK forward-backward limit
+    klt_win: int = 7                       # LK window (px); small: the road shears patches
+    klt_levels: int = 2                    # LK pyramid levels above the image
     min_points: int = 20
     min_inliers: int = 15
     min_inlier_ratio: float = 0.25
@@ -65,8 +67,8 @@ class PnPConfig:
     # variance multipliers of the reprojection covariance: flow errors are correlated across
     # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated on the synthetic training
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
-    cov_scale_rot: float = 8.0     # synthetic 00, 300 frames, SGBM depth (see the model card in the report)
-    cov_scale_trans: float = 11.0
+    cov_scale_rot: float = 7.0     # calibrated: synthetic 00, 300 frames, SGBM depth
+    cov_scale_trans: float = 9.7
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
@@ -244,7 +246,8 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
                                   fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
                                   max_depth=cfg.max_depth)
     if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
-        corr = refine_with_klt(corr, grey_k, grey_k1, fb_px=cfg.klt_fb_px)
+        corr = refine_with_klt(corr, grey_k, grey_k1, win=cfg.klt_win, levels=cfg.klt_levels,
+                               fb_px=cfg.klt_fb_px)
     res = solve_from_correspondences(corr, intr, cfg)
     if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
         # Slow or standing: PnP is still well posed (unlike the essential matrix), so keep a
