@@ -57,9 +57,8 @@ def map_command(
         tsdf=TSDFConfig(voxel_size=voxel, depth_min=min_depth, depth_max=max_depth, min_weight=min_views))
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     n = len(sequence)
-    T_world = resolve_poses(poses, sequence)
+    T_world = resolve_poses(poses, sequence, Path(out) / "pipeline")
     depth_of = depth_source(depth, sequence, depth_weights)
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     note(f"map: sequence {seq_id} ({sequence.source}), {n} frames at {wh[0]}x{wh[1]}, "
          f"depth {depth}, poses {poses} -> {out}")
@@ -99,8 +98,9 @@ def map_command(
          f"octree {last.occupancy_bytes / 2**20:.1f} MiB, TSDF {last.tsdf_bytes / 2**20:.1f} MiB")
 
 
-def resolve_poses(spec: str, sequence):
-    """(N, 4, 4) T_world_cam for the frames of ``sequence`` from 'gt', 'fused' or a pose file."""
+def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None):
+    """(N, 4, 4) T_world_cam for the frames of ``sequence`` from 'gt', 'fused' (runs the
+    pipeline, resumable in ``pipeline_dir``) or a KITTI pose file."""
     import numpy as np
 
     from hybrid_vo.cli.common import note
@@ -113,8 +113,17 @@ def resolve_poses(spec: str, sequence):
             raise InputError(f"sequence {sequence.name} has no ground-truth poses; pass --poses FILE")
         return np.asarray(P, float)
     if spec == "fused":
-        raise InputError("--poses fused: run `hybrid-vo compare --methods fused --out DIR` first and "
-                         "pass its trajectory DIR/fused/NN.txt as --poses FILE")
+        try:
+            from hybrid_vo.pipeline import run_pipeline
+        except ImportError as exc:
+            raise InputError("--poses fused needs hybrid_vo.pipeline; pass a trajectory file "
+                             "(`hybrid-vo compare` writes DIR/fused/NN.txt) as --poses FILE") from exc
+        note(f"map: estimating the fused trajectory of {n} frames (L-VO + PnP in GTSAM)")
+        result = run_pipeline(sequence, None, out_dir=pipeline_dir)
+        P = np.asarray(result.trajectories["fused"], float)
+        if P.shape != (n, 4, 4):
+            raise InputError(f"the pipeline returned {P.shape[0]} fused poses for {n} frames")
+        return P
     from hybrid_vo.datasets.poses import read_kitti_poses
 
     path = Path(spec)
