@@ -10,6 +10,11 @@ to OUT/report.md and OUT/report.json (per-sequence compare outputs under OUT/NN/
     python tools/report_hybrid.py --seqs 05 --frames 200
     python tools/report_hybrid.py --calibrate --seqs 00,02   # PnP covariance scales (train split)
 
+--kitti ROOT runs the methods on the short real KITTI clips instead (01 frames 0-50 grey
+camera 0; 00, 02, 08, 09 colour camera 2, as many frames as present) and tabulates, per clip
+and method, the per-frame translation error (m), scale error (%), rotation error (deg) and the
+drift over the clip (these clips are shorter than 100 m: no t_rel / r_rel).
+
 --calibrate runs the PnP stream with unscaled covariance on the given (training) worlds and
 prints the variance multipliers cov_scale_rot / cov_scale_trans that make each block's mean
 3-dof NEES equal 3, as YAML for --config or the PnPConfig defaults.
@@ -99,6 +104,34 @@ def report(seqs: list[str], frames: int, methods: list[str], config: str | None,
     return rows
 
 
+KITTI_CLIPS = (("01", 0, (0, 51)), ("00", 2, None), ("02", 2, None), ("08", 2, None), ("09", 2, None))
+
+
+def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -> tuple[str, dict]:
+    from hybrid_vo.cli.compare import run_compare
+    from hybrid_vo.datasets.kitti import KittiOdometry
+
+    f = lambda v, p=3: "-" if v is None else f"{v:.{p}f}"
+    lines = ["| clip | m | method | t_err m/frame | scale err % (mean / median) | r_err deg/frame | drift % | fps |",
+             "|---|---|---|---|---|---|---|---|"]
+    rows = {}
+    for seq_id, cam, frames in KITTI_CLIPS:
+        seq = KittiOdometry(root, seq_id, camera=cam, frames=frames, source="kitti")
+        summ = run_compare(seq_id, sequence=seq, methods=methods + (["stereo"] if "stereo" not in methods else []),
+                           out=out / f"kitti_{seq_id}", config=config, plots=True, progress=False)
+        rows[seq_id] = summ
+        for m, r in summ["methods"].items():
+            if "skipped" in r:
+                lines.append(f"| {seq_id} cam{cam} | | {m} | skipped | | | | |")
+                continue
+            pf, dr = r["per_frame"], r["drift"]
+            lines.append(f"| {seq_id} cam{cam} {summ['frames'][0]}-{summ['frames'][1]} | "
+                         f"{f(summ['path_length_m'], 1)} | {m} | {f(pf['trans_err_m'])} | "
+                         f"{f(pf['scale_err_pct'], 1)} / {f(pf['scale_err_median_pct'], 1)} | "
+                         f"{f(pf['rot_err_deg'])} | {f(dr['drift_t_pct'], 1)} | {f(r.get('fps'), 1)} |")
+    return "\n".join(lines), rows
+
+
 def format_report(rows: dict, methods: list[str]) -> tuple[str, dict]:
     f = lambda v, p=2: "-" if v is None else f"{v:.{p}f}"
     head = ["seq", "m"] + [f"{m} t_rel" for m in methods] + [f"{m} r_rel" for m in methods] + \
@@ -146,6 +179,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/report_hybrid"))
     ap.add_argument("--calibrate", action="store_true", help="PnP covariance scales instead")
+    ap.add_argument("--kitti", type=Path, default=None, help="real KITTI root: per-frame errors on its clips")
     a = ap.parse_args(argv)
     from hybrid_vo.errors import InputError
 
@@ -155,6 +189,13 @@ def main(argv=None) -> int:
             calibrate(seqs, a.frames, a.config, a.out)
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
+        if a.kitti is not None:
+            text, rows = kitti_clips(a.kitti, methods, a.config, a.out)
+            a.out.mkdir(parents=True, exist_ok=True)
+            (a.out / "kitti_clips.md").write_text(text + "\n")
+            (a.out / "kitti_clips.json").write_text(json.dumps(rows, indent=2))
+            print(text)
+            return 0
         rows = report(seqs, a.frames, methods, a.config, a.out)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
