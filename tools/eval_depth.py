@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     ap.add_argument("--root", default=None, help="KITTI odometry root (default ../shared/data/kitti)")
     ap.add_argument("--seq", default="00")
     ap.add_argument("--frames", default="0:10")
-    ap.add_argument("--synth", default="05:2000:20,07:2001:20",
+    ap.add_argument("--synth", default="05:2000:60,07:2001:60",
                     help="test worlds SEQ:SEED:FRAMES (disjoint from the training seeds)")
     ap.add_argument("--synth-cache", default=str(REPO / "runs" / "synth_cache"))
     ap.add_argument("--no-sgbm", action="store_true", help="skip the SGBM reference rows")
@@ -125,14 +125,11 @@ def main(argv=None) -> int:
         results[f"{name}/learned"] = evaluate(lambda s: pred.predict(s["image"], s["intr"]), samples, crop)
         timing[name] = (time.perf_counter() - t) / max(1, len(samples))
         if not a.no_sgbm and samples and samples[0]["right"] is not None:
-            def sg(s):
-                d = sgbm_depth(s["image"], s["right"], s["intr"], s["baseline"])
-                return np.where(d > 0, d, np.nan)  # invalid SGBM pixels are not scored
-            # SGBM has holes: it is scored on its own valid pixels (coverage reported)
-            cov = [float(np.mean((sgbm_depth(s["image"], s["right"], s["intr"], s["baseline"]) > 0)[s["gt"] > 0]))
-                   for s in samples]
-            r = evaluate(sg, samples, crop)
-            r["coverage_of_gt"] = float(np.mean(cov))
+            for s in samples:
+                s["sgbm"] = sgbm_depth(s["image"], s["right"], s["intr"], s["baseline"])
+            # SGBM has holes: it is scored on its own valid pixels (its coverage is reported)
+            r = evaluate(lambda s: np.where(s["sgbm"] > 0, s["sgbm"], np.nan), samples, crop)
+            r["coverage_of_gt"] = float(np.mean([np.mean(s["sgbm"][s["gt"] > 0] > 0) for s in samples]))
             results[f"{name}/sgbm"] = r
     report = {"weights": str(a.weights or "shipped"), "results": results,
               "seconds_per_image_incl_resize": timing,

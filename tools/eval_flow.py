@@ -56,7 +56,7 @@ def real_pairs(root, entries):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None, help="learned flow checkpoint (default: shipped)")
-    ap.add_argument("--synth", default="05:2000:20,07:2001:20")
+    ap.add_argument("--synth", default="05:2000:60,07:2001:60")
     ap.add_argument("--synth-cache", default=str(REPO / "runs" / "synth_cache"))
     ap.add_argument("--root", default=None)
     ap.add_argument("--real", default="00/2,09/2")

@@ -15,5 +15,5 @@ nice -n 10 .venv/bin/hybrid-vo train flow --out "$OUT" \
 import sys
 from hybrid_vo.frontend.flow_train import export_flow_weights
 out = sys.argv[1]
-print("exported", export_flow_weights(f"{out}/best.pt", "hybrid_vo/weights/flow_synth_320x96.pt"))
+print("exported", export_flow_weights(f"{out}/last.pt", "hybrid_vo/weights/flow_synth_320x96.pt"))
 PYEOF

@@ -70,6 +70,7 @@ class DepthTrainConfig:
     lr: float = 3e-4
     weight_decay: float = 0.0
     time_limit_min: float = 0.0       # 0 = no limit; otherwise stop (and checkpoint) after it
+    max_steps: int = 0                # 0 = no limit; otherwise stop after this many optimiser steps
     threads: int = 2
     w_stereo: float = 1.0
     w_synth: float = 1.0
@@ -327,6 +328,6 @@ def train_depth(cfg: DepthTrainConfig, out_dir: str | Path, resume: bool = False
               config=cfg, ctx=ctx, val_fn=make_val_fn(val, cfg), val_key="loss", scheduler=sched,
               resume=resume, ckpt_every=cfg.ckpt_every, log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
-              desc="depth", progress=progress)
+              max_steps=cfg.max_steps if cfg.max_steps > 0 else None, desc="depth", progress=progress)
     cleanup_distributed()
     return res

@@ -30,13 +30,14 @@ class FlowTrainConfig:
     batch_size: int = 4
     lr: float = 4e-4
     time_limit_min: float = 0.0
+    max_steps: int = 0
     threads: int = 2
     w_photo: float = 0.1
     smooth: float = 0.05
     grey_prob: float = 0.5
     synth_worlds: list = field(default_factory=lambda: ["00:0", "01:1", "02:2", "08:3", "09:4", "01:5"])
     synth_frames: int = 40
-    synth_val: str = "00:1000"
+    synth_val: str = "03:1001:30"     # SEQ:SEED[:FRAMES] of the validation world
     synth_cache: str = ""             # "" = hybrid_vo.synth's default cache
     real_pairs: list = field(default_factory=lambda: ["01/0", "02/2", "08/2"])
     kitti_root: str = ""
@@ -52,10 +53,13 @@ def _to_chw(img):
 
 
 def _world(entry: str, size, n_frames: int, cache: str = ""):
+    """A synthetic world from "SEQ:SEED[:FRAMES]" (FRAMES overrides ``n_frames``)."""
     from hybrid_vo.frontend.depth_train import open_synthetic
 
-    seq, seed = entry.split(":")
-    return open_synthetic(seq, size, n_frames, int(seed), cache)
+    parts = entry.split(":")
+    seq, seed = parts[0], int(parts[1])
+    n = int(parts[2]) if len(parts) > 2 else n_frames
+    return open_synthetic(seq, size, n, seed, cache)
 
 
 def synth_flow_samples(seq) -> list[dict]:
@@ -216,7 +220,7 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
               ctx=ctx, val_fn=make_val_fn(val), val_key="epe", scheduler=sched, resume=resume,
               ckpt_every=cfg.ckpt_every, log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
-              desc="flow", progress=progress, grad_clip=10.0)
+              max_steps=cfg.max_steps if cfg.max_steps > 0 else None, desc="flow", progress=progress, grad_clip=10.0)
     cleanup_distributed()
     return res
 
