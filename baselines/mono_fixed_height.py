@@ -16,7 +16,8 @@ Near-stationary frames (median feature motion below a threshold) keep the refere
 report the reference pose, as libviso2's demo does when motion is too small; the next frame is
 matched against the same reference. A failed frame (too few tracks, RANSAC or pose recovery
 fails, no ground plane before any scale is known, an implausible step) gets identity motion, as
-VISO2-M outputs on failure, and is flagged in ``info["status"]``. When only the ground fit
+VISO2-M outputs on failure, and is flagged in ``info["status"]``; except after too few tracks,
+the reference is kept for up to ``max_retry_frames`` so that the motion is not lost. When only the ground fit
 fails, the rotation and direction are kept with the previous frame's scale (flagged
 ``no_ground``).
 
@@ -59,6 +60,7 @@ class MonoParams:
     min_inliers: int = 25
     min_median_flow_px: float = 1.0   # below: near-stationary, keep the reference frame
     max_stationary_frames: int = 10   # re-anchor the reference after this many frames
+    max_retry_frames: int = 2         # after a failure keep the reference this many frames
     min_parallax_deg: float = 0.25    # triangulated points with less parallax are ignored
     max_step_m: float = 5.0           # a larger metric step (180 km/h at 10 Hz) is implausible
     ground: "GroundParams" = field(default_factory=lambda: GroundParams())
@@ -328,10 +330,12 @@ def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progre
         status, rel = None, None
         if len(q0) < p.min_tracks:
             status = FEW_TRACKS
-        elif flow < min_flow and i - ref_i < p.max_stationary_frames:
-            poses[i] = poses[ref_i]
-            info["status"][i] = STATIONARY
-            continue  # keep the reference frame and its features
+        elif flow < min_flow:
+            status = STATIONARY
+            if i - ref_i < p.max_stationary_frames:
+                poses[i] = poses[ref_i]
+                info["status"][i] = status
+                continue  # keep the reference frame and its features
         else:
             est = essential_step(q0, q1, K, thresh, p.ransac_prob, p.min_inliers)
             if est is None:
@@ -358,9 +362,13 @@ def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progre
                         info["scale"][i] = float(scale)
                         if status == OK:
                             last_speed = scale / (i - ref_i)
+        info["status"][i] = status
+        if rel is None and status in FAILED and status != FEW_TRACKS \
+                and i - ref_i <= p.max_retry_frames:
+            poses[i] = poses[ref_i]  # identity motion; retry the next frame against the
+            continue                 # same reference, which then has more parallax
         if rel is None:
             rel = np.eye(4)  # VISO2-M outputs identity motion on failure
-        info["status"][i] = status
         poses[i] = poses[ref_i] @ rel
         ref_i, ref_grey = i, grey
         ref_pts = detect_features(grey, tp)
