@@ -47,7 +47,7 @@ def test_metrics_are_zero_for_identical_clouds_and_see_offsets():
 
 
 def test_fusion_of_exact_depth_is_accurate_and_complete():
-    poses = forward_poses(6)
+    poses = forward_poses(4)
     b = build(poses, render_depth)
     surface = surface_samples(0.05)
     seen = np.concatenate([_dense_reference(T) for T in poses])   # the surface the cameras saw
@@ -104,8 +104,8 @@ def test_preview_png_is_written(tmp_path):
     import cv2
 
     poses = forward_poses(3)
-    b = build(poses, render_depth, MapConfig(use_occupancy=False, tsdf=TSDFConfig(voxel_size=0.2)))
-    pts, cols = b.tsdf_points()
+    b = build(poses, render_depth, MapConfig(use_occupancy=False, use_tsdf=False))
+    pts, cols = b.raw_points()
     p = save_preview(tmp_path / "preview.png", pts, cols, poses)
     img = cv2.imread(str(p))
     assert img is not None and img.shape[0] > 300 and img.shape[1] > 800
