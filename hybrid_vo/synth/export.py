@@ -33,7 +33,7 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 1
+VERSION = 2  # bump whenever the rendered world changes (cache folders are per version)
 ENV_KITTI = "HYBRID_VO_KITTI"
 ENV_CACHE = "HYBRID_VO_CACHE"
 
@@ -332,7 +332,8 @@ def ensure_synthetic_sequence(seq: str, size=(320, 96), n_frames: int | None = N
                               cache_dir=None, moving_cars: int = 0) -> Path:
     """Root of a cached synthetic world holding sequence ``seq`` (generated trajectory),
     rendering it on first use (resumes an interrupted one). Cache folder:
-    ``<cache>/<seq>_<W>x<H>_s<seed>_n<frames>[_m<cars>]``."""
+    ``<cache>/v<VERSION>/<seq>_<W>x<H>_s<seed>_n<frames>[_m<cars>]`` (a new renderer version
+    renders afresh instead of mixing with an old one)."""
     from hybrid_vo.synth.trajectory import default_length
 
     seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
@@ -341,6 +342,6 @@ def ensure_synthetic_sequence(seq: str, size=(320, 96), n_frames: int | None = N
         raise InputError(f"sequence {seq} has no default length for the synthetic world: give a frame count")
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     name = f"{seq}_{int(size[0])}x{int(size[1])}_s{int(seed)}_n{int(n)}" + (f"_m{moving_cars}" if moving_cars else "")
-    root = cache / name
+    root = cache / f"v{VERSION}" / name
     return export_sequence(seq, root, n_frames=int(n), size=size, seed=seed, trajectory=GENERATED,
                            moving_cars=moving_cars)

@@ -247,7 +247,8 @@ class Renderer:
         sky = np.flatnonzero(~hit)
         if len(sky):
             radiance[sky] = self.shader.sky(dirs[sky])
-        rgb = to_srgb8(radiance)
+        st = self.world.style
+        rgb = to_srgb8(radiance * st.white_balance.astype(np.float32), st.exposure)
         depth = np.where(hit, t_hit, 0.0).astype(np.float32)
 
         views = []

@@ -70,10 +70,10 @@ class MeshParts:
         F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
         self.add(V, UV, F, mat, albedo, objrand)
 
-    def box(self, T, size, mat, albedo, objrand, mats_per_face=None, bottom=True):
+    def box(self, T, size, mat, albedo, objrand, mats_per_face=None, bottom=True, v0=0.0):
         """Axis-aligned box in the local frame T (4x4: x right, y down, z forward; origin at the
         centre of the bottom face), size (sx, sy_height, sz). Faces get uv in metres
-        (horizontal along the face, height above the bottom)."""
+        (horizontal along the face, height above the bottom plus ``v0``)."""
         sx, h, sz = size
         hx, hz = sx / 2, sz / 2
         faces = []  # (corners in local coords (4,3), uv (4,2), face index)
@@ -95,7 +95,23 @@ class MeshParts:
         for corners, uv, fi in faces:
             m = mat if mats_per_face is None else mats_per_face[fi]
             V = corners @ R.T + t
+            uv = uv.astype(np.float64)
+            if fi < 4:
+                uv[:, 1] += v0
             self.add(V, uv, [[0, 1, 2], [0, 2, 3]], m, albedo, objrand)
+
+    def cone(self, T, radius, height, mat, albedo, objrand, n_seg=9):
+        """Cone standing on the origin of frame T (y down), apex ``height`` above it."""
+        a = np.linspace(0.0, 2 * np.pi, n_seg + 1)
+        ring = np.stack([radius * np.cos(a), np.zeros_like(a), radius * np.sin(a)], 1)
+        apex = np.array([[0.0, -height, 0.0]])
+        V = np.concatenate([ring, np.repeat(apex, n_seg + 1, 0)]) @ T[:3, :3].T + T[:3, 3]
+        slant = np.hypot(radius, height)
+        UV = np.concatenate([np.stack([a * radius, np.zeros_like(a)], 1),
+                             np.stack([a * radius * 0.5, np.full_like(a, slant)], 1)])
+        i = np.arange(n_seg)
+        F = np.stack([i, i + 1, n_seg + 1 + i], 1)
+        self.add(V, UV, F, mat, albedo, objrand)
 
     def ellipsoid(self, centre, radii, mat, albedo, objrand, n_lat=5, n_lon=8):
         """Low-polygon ellipsoid; uv = (azimuth arc length, height) in metres."""
@@ -232,6 +248,8 @@ class WorldStyle:
     ambient: float
     sky_tint: np.ndarray
     asphalt: float         # base asphalt reflectance
+    exposure: float = 1.0  # camera exposure (multiplies radiance)
+    white_balance: np.ndarray = field(default_factory=lambda: np.ones(3))
 
 
 @dataclass
@@ -271,6 +289,8 @@ def _style(rng: np.random.Generator) -> WorldStyle:
         ambient=float(rng.uniform(0.35, 0.55)),
         sky_tint=np.array([rng.uniform(0.45, 0.6), rng.uniform(0.6, 0.75), rng.uniform(0.85, 1.0)]),
         asphalt=float(rng.uniform(0.12, 0.2)),
+        exposure=float(rng.uniform(0.85, 1.15)),
+        white_balance=rng.uniform(0.94, 1.06, size=3),
     )
 
 
@@ -464,7 +484,8 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
                     hue = rng.random()
                     base = _facade_colour(rng)
                     parts.box(T2, (depth, height + 3.0, frontage), FACADE, base, hue,
-                              mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False)
+                              mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False,
+                              v0=-3.0)
             s += frontage + gap
         # poles (street lights, signs) on the pavement near the kerb
         s = s_min + rng.uniform(0, 20)
@@ -480,7 +501,7 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
                     Tp = T.copy()
                     Tp[:3, 3] += -2.2 * T[:3, 1] + side * -0.1 * T[:3, 0]
                     Tp[:3, :3] = T[:3, :3]
-                    parts.box(Tp, (0.04 if True else 0, 0.7, 0.7), SIGN, _sign_colour(rng), rng.random())
+                    parts.box(Tp, (0.7, 0.7, 0.04), SIGN, _sign_colour(rng), rng.random())
             s += rng.uniform(18.0, 40.0)
         # trees on the pavement / verge
         s = s_min + rng.uniform(0, 10)
@@ -494,13 +515,48 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
             ok, pts = clear_of_path(T, 0.5, 0.5, edge + 0.5)
             if ok and occ.free(pts):
                 occ.take(pts)
-                trunk_h = rng.uniform(1.8, 3.0)
-                parts.box(T, (0.3, trunk_h + 0.5, 0.3), TRUNK, (0.2, 0.13, 0.07), rng.random())
-                r = rng.uniform(1.2, 2.6)
-                ctr = T[:3, 3] + (-(trunk_h + r * 0.8)) * T[:3, 1]
                 green = np.array([0.1, 0.22, 0.05]) * rng.uniform(0.7, 1.3, size=3)
-                parts.ellipsoid(ctr, (r, r * rng.uniform(0.8, 1.3), r), FOLIAGE, green, rng.random())
+                if kind != "town" and rng.random() < 0.3:  # conifer
+                    trunk_h = rng.uniform(0.6, 1.2)
+                    parts.box(T, (0.25, trunk_h + 0.5, 0.25), TRUNK, (0.2, 0.13, 0.07), rng.random())
+                    Tc = T.copy()
+                    Tc[:3, 3] += -trunk_h * T[:3, 1]
+                    parts.cone(Tc, rng.uniform(1.0, 2.0), rng.uniform(4.0, 9.0), FOLIAGE, green * 0.7, rng.random())
+                else:
+                    trunk_h = rng.uniform(1.8, 3.0)
+                    parts.box(T, (0.3, trunk_h + 0.5, 0.3), TRUNK, (0.2, 0.13, 0.07), rng.random())
+                    r = rng.uniform(1.2, 2.6)
+                    ctr = T[:3, 3] + (-(trunk_h + r * 0.8)) * T[:3, 1]
+                    parts.ellipsoid(ctr, (r, r * rng.uniform(0.8, 1.3), r), FOLIAGE, green, rng.random())
             s += rng.uniform(6.0, 18.0)
+        # hedges and fences along the back of the pavement (residential and open districts)
+        s = s_min + rng.uniform(0, 10)
+        while s < s_max:
+            kind = district_at(s)
+            length = rng.uniform(4.0, 20.0)
+            if kind == "town" or rng.random() < 0.4:
+                s += length + rng.uniform(2, 15)
+                continue
+            lat = side * (edge + pw + 0.4)
+            T = cl.frame_at(s + length / 2, lat, KERB_HEIGHT_M)
+            ok, pts = clear_of_path(T, 0.7, length, edge + pw - 0.1)
+            if ok and occ.free(pts):
+                occ.take(pts)
+                if rng.random() < 0.6:
+                    parts.box(T, (0.7, rng.uniform(0.7, 1.6), length), FOLIAGE,
+                              np.array([0.08, 0.18, 0.04]) * rng.uniform(0.7, 1.3, size=3), rng.random())
+                else:  # fence: posts and two rails
+                    col = np.array([0.45, 0.35, 0.25]) * rng.uniform(0.6, 1.3)
+                    hgt = rng.uniform(0.8, 1.3)
+                    for z in np.arange(-length / 2, length / 2 + 1e-6, 2.0):
+                        Tp = T.copy()
+                        Tp[:3, 3] += z * T[:3, 2]
+                        parts.box(Tp, (0.08, hgt, 0.08), POLE, col, rng.random())
+                    for y in (0.35 * hgt, 0.85 * hgt):
+                        Tr = T.copy()
+                        Tr[:3, 3] += -y * T[:3, 1]
+                        parts.box(Tr, (0.04, 0.1, length), POLE, col, rng.random())
+            s += length + rng.uniform(2, 15)
         # parked cars in the parking strip
         if style.parking > 0:
             s = s_min + rng.uniform(0, 10)
