@@ -23,7 +23,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -122,23 +121,14 @@ def build(seq, poses: np.ndarray, depth_of, cfg: MapConfig, desc: str) -> tuple[
     return b, time.perf_counter() - t0
 
 
-def evaluate(b: MapBuilder, surface: np.ndarray, seen: np.ndarray, thresh: float,
+def evaluate(b: MapBuilder, surface_tree, seen: np.ndarray, thresh: float,
              first_frame_pts: np.ndarray) -> dict:
-    """Accuracy against ``surface`` (the true geometry), completeness against ``seen`` (the
-    true surface points the cameras observed)."""
-    from dataclasses import asdict
-
+    """Accuracy against the true geometry (``surface_tree``, a cKDTree of its samples),
+    completeness against ``seen`` (the true surface points the cameras observed)."""
     maps = {"single frame 0": first_frame_pts, "all frames, unfused": b.raw_points()[0],
             "octomap": b.occupancy_points()[0], "tsdf": b.tsdf_points()[0]}
-    out = {}
-    for name, p in maps.items():
-        acc = map_quality(p, surface, thresh)
-        comp = map_quality(p, seen, thresh)
-        q = replace(acc, completeness_median=comp.completeness_median, completeness_share=comp.completeness_share,
-                    n_ref=comp.n_ref)
-        f = 2 * q.accuracy_share * q.completeness_share / max(q.accuracy_share + q.completeness_share, 1e-12)
-        out[name] = asdict(replace(q, f_score=f))
-    return out
+    return {name: map_quality(p, surface_tree.data, thresh, completeness_ref=seen,
+                              ref_tree=surface_tree).as_dict() for name, p in maps.items()}
 
 
 def plot(results: dict, path: Path, thresh: float) -> None:
@@ -227,6 +217,9 @@ def main(argv=None) -> int:
         print("accuracy reference: the same ground-truth depth points (no world mesh)", file=sys.stderr)
     else:
         print(f"accuracy reference: {len(surface)} points sampled on the world mesh", file=sys.stderr)
+    from scipy.spatial import cKDTree
+
+    surface_tree = cKDTree(surface)
 
     rng = np.random.default_rng(args.seed)
     noisy = {}
@@ -263,7 +256,7 @@ def main(argv=None) -> int:
     for name, (depth_of, poses) in conditions.items():
         b, secs = build(seq, poses, depth_of, cfg, name)
         first = frame_points(depth_of(0), seq.intrinsics, poses[0], filt=cfg.filter).points
-        q = evaluate(b, surface, seen, args.thresh, first)
+        q = evaluate(b, surface_tree, seen, args.thresh, first)
         results[name] = {"quality": q, "seconds": secs, "frames": len(seq),
                          "rss_mib_last": b.stats[-1].rss / 2**20}
         tag = name.replace(", ", "_").replace(" ", "-")

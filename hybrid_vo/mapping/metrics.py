@@ -43,10 +43,23 @@ def nearest_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return d
 
 
-def map_quality(map_points: np.ndarray, ref_points: np.ndarray, threshold: float = 0.2) -> MapQuality:
-    """Accuracy/completeness of ``map_points`` (N, 3) against ``ref_points`` (M, 3)."""
-    d_acc = nearest_distances(map_points, ref_points)
-    d_comp = nearest_distances(ref_points, map_points)
+def map_quality(map_points: np.ndarray, ref_points: np.ndarray, threshold: float = 0.2,
+                completeness_ref: np.ndarray | None = None, ref_tree=None) -> MapQuality:
+    """Accuracy of ``map_points`` (N, 3) against ``ref_points`` (M, 3) (the true surface) and
+    completeness against ``completeness_ref`` (default: the same points; e.g. only the part of
+    the surface the cameras saw). ``ref_tree``: a prebuilt scipy cKDTree of ref_points."""
+    from scipy.spatial import cKDTree
+
+    map_points = np.asarray(map_points, float).reshape(-1, 3)
+    if ref_tree is not None and len(map_points):
+        d_acc = ref_tree.query(map_points, k=1)[0]
+    else:
+        d_acc = nearest_distances(map_points, ref_points)
+    comp_ref = ref_points if completeness_ref is None else completeness_ref
+    if len(map_points):
+        d_comp = cKDTree(map_points).query(np.asarray(comp_ref, float).reshape(-1, 3), k=1)[0]
+    else:
+        d_comp = np.full(len(comp_ref), np.inf)
     prec = float(np.mean(d_acc <= threshold)) if len(d_acc) else 0.0
     rec = float(np.mean(d_comp <= threshold)) if len(d_comp) else 0.0
     f = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
