@@ -73,7 +73,7 @@ def plot_top(paths: dict, gt: np.ndarray, out: Path, title: str) -> None:
     try:
         from hybrid_vo.eval.plots import plot_trajectories
 
-        plot_trajectories(paths, gt, out)
+        plot_trajectories(paths, gt, out, title=title)
         return
     except ImportError:
         pass
@@ -186,14 +186,29 @@ def main(argv=None) -> int:
         nees_stats[variant] = {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
                                "dof": 6, "fill_fraction_mean": float(np.mean(fills))}
         timing[variant] = time_inference(pred, next(iter(data.values()))[0])
+    # reference without any input: constant motion = mean T_rel of the training worlds
+    train_files = sorted(cache.glob("synth_*.npz"))
+    if train_files:
+        from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+        from hybrid_vo.lvo.data import load_pair_cache
+
+        tr = [load_pair_cache(f) for f in train_files]
+        t_mean = np.concatenate([p.t for p in tr]).mean(0)
+        e_mean = np.concatenate([p.euler for p in tr]).mean(0)
+        step = pose_from_xyz_euler(t_mean, e_mean)
+        runs = {s: (gt, accumulate(np.repeat(step[None], len(gt) - 1, 0))) for s, (_, gt) in data.items()}
+        results["mean-motion"] = evaluate_sequences(runs)
+        meta["mean-motion"] = {"t": t_mean.tolist(), "euler": e_mean.tolist(),
+                               "note": "constant training-mean motion, no input (a floor to beat)"}
     for s, (ps, gt) in data.items():
         plot_top({f"L-VO({v.upper()})": runs_by_model[v][s][1] for v in runs_by_model}, gt,
                  out / f"traj_{s}.png", f"synthetic {s}")
 
     fmt = lambda x: "-" if x is None else f"{x:.2f}"
-    variants = list(results)
+    name = lambda v: f"L-VO({v.upper()})" if v in ("3d", "2d") else v
     head = "| Seq. | frames | length (m) | " + " | ".join(
-        f"L-VO({v.upper()}) t_rel (%) | L-VO({v.upper()}) r_rel (deg/100 m)" for v in variants) + " |"
+        f"{name(v)} t_rel (%) | {name(v)} r_rel (deg/100 m)" for v in results) + " |"
+    variants = list(results)
     lines = [head, "|" + "---|" * (3 + 2 * len(variants))]
     for s, (ps, gt) in data.items():
         length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
@@ -206,6 +221,7 @@ def main(argv=None) -> int:
     for v in variants:
         cells += [fmt(results[v].t_rel_mean), fmt(results[v].r_rel_mean)]
     lines.append("| Mean | | | " + " | ".join(cells) + " |")
+    nets = [v for v in variants if v in nees_stats]
     paper = [f"| paper L-VO({v.upper()}) (real KITTI) mean | {PAPER[v]['mean'][0]:.2f} % | "
              f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
     md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
@@ -215,11 +231,11 @@ def main(argv=None) -> int:
           "| reference | t_rel | r_rel |", "|---|---|---|", *paper, "",
           "| model | mean NEES (6 dof, ideal 6) | median NEES | mean filled fraction |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {nees_stats[v]['nees6_mean']:.2f} | {nees_stats[v]['nees6_median']:.2f} | "
-            f"{nees_stats[v]['fill_fraction_mean']:.3f} |" for v in variants], "",
+            f"{nees_stats[v]['fill_fraction_mean']:.3f} |" for v in nets], "",
           "| model | DIS flow (ms/pair) | association + network, closed mean (ms/pair) | "
           "with 10000-sample mean (ms/pair) |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {timing[v]['dis_flow_s'] * 1e3:.1f} | {timing[v]['lvo_closed_s'] * 1e3:.1f} | "
-            f"{timing[v]['lvo_sample10000_s'] * 1e3:.1f} |" for v in variants], ""]
+            f"{timing[v]['lvo_sample10000_s'] * 1e3:.1f} |" for v in nets], ""]
     (out / "report.md").write_text("\n".join(md))
     rep = {"sequences": seqs, "frames": a.frames, "depth": a.depth, "depth_noise": [pix, sc],
            "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},

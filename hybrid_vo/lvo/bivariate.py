@@ -8,8 +8,10 @@ form without forming Sigma:
     NLL = log(2 pi) + s_x + s_z + 1/2 log(1 - rho^2) + (dx^2 + dz^2 - 2 rho dx dz) / (2 (1 - rho^2))
 
 with log(1 - tanh(a)^2) = -2 log cosh(a) = -2 (|a| + log1p(exp(-2|a|)) - log 2), stable for
-any a. s is clamped to [LOG_SIGMA_MIN, LOG_SIGMA_MAX] (sigma in [0.9 mm, 20 m]) and |a| to
-RHO_RAW_MAX (|rho| <= 0.9993); inside those ranges sigma = exp(s) exactly.
+any a. s is clamped to [LOG_SIGMA_MIN, LOG_SIGMA_MAX] (sigma in [5 mm, 20 m]) and |a| to
+RHO_RAW_MAX (|rho| <= 0.987); inside those ranges sigma = exp(s) exactly. Training may raise
+the lower bound for a warm-up (``log_sigma_min``): a Gaussian NLL whose sigma collapses on
+easy samples early produces loss spikes of 1e3-1e4 on the next hard one.
 
 Loss (mean over the batch; the paper writes sums -- same minimiser, batch-size free):
     NLL + lambda1 (y_p - y_gt)^2 + lambda2 ||e_p - e_gt||^2 (+ lambda3 ||W||^2)
@@ -29,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-LOG_SIGMA_MIN = -7.0
+LOG_SIGMA_MIN = math.log(5e-3)   # sigma >= 5 mm: no per-frame estimate is better than that
 LOG_SIGMA_MAX = 3.0
-RHO_RAW_MAX = 4.0  # |rho| <= tanh(4) = 0.99933
+RHO_RAW_MAX = 2.5  # |rho| <= tanh(2.5) = 0.987
 LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -42,10 +44,11 @@ class LossWeights:
     lambda_w: float = 0.0        # lambda3, explicit L2 on weights (0: use Adam weight decay)
 
 
-def gaussian_params(trans: torch.Tensor) -> dict[str, torch.Tensor]:
+def gaussian_params(trans: torch.Tensor, log_sigma_min: float | None = None) -> dict[str, torch.Tensor]:
     """Translation head (..., 6) -> dict of mu_x, mu_z, log_sx, log_sz, rho_raw, rho, y."""
-    log_sx = trans[..., 2].clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX)
-    log_sz = trans[..., 3].clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX)
+    lo = LOG_SIGMA_MIN if log_sigma_min is None else max(LOG_SIGMA_MIN, float(log_sigma_min))
+    log_sx = trans[..., 2].clamp(lo, LOG_SIGMA_MAX)
+    log_sz = trans[..., 3].clamp(lo, LOG_SIGMA_MAX)
     a = trans[..., 4].clamp(-RHO_RAW_MAX, RHO_RAW_MAX)
     return {"mu_x": trans[..., 0], "mu_z": trans[..., 1], "log_sx": log_sx, "log_sz": log_sz,
             "rho_raw": a, "rho": torch.tanh(a), "y": trans[..., 5]}
@@ -57,9 +60,10 @@ def log_one_minus_tanh2(a: torch.Tensor) -> torch.Tensor:
     return -2.0 * (aa + torch.log1p(torch.exp(-2.0 * aa)) - math.log(2.0))
 
 
-def bivariate_nll(trans: torch.Tensor, xz_gt: torch.Tensor) -> torch.Tensor:
+def bivariate_nll(trans: torch.Tensor, xz_gt: torch.Tensor,
+                  log_sigma_min: float | None = None) -> torch.Tensor:
     """Per-sample NLL (...,) of ground truth (x, z) (..., 2) under the head's Gaussian."""
-    p = gaussian_params(trans)
+    p = gaussian_params(trans, log_sigma_min)
     dx = (xz_gt[..., 0] - p["mu_x"]) * torch.exp(-p["log_sx"])
     dz = (xz_gt[..., 1] - p["mu_z"]) * torch.exp(-p["log_sz"])
     rho = p["rho"]
@@ -75,13 +79,14 @@ def weight_l2(model: torch.nn.Module) -> torch.Tensor:
 
 def lvo_loss(trans: torch.Tensor, rot_deg: torch.Tensor, t_gt: torch.Tensor,
              euler_gt_rad: torch.Tensor, weights: LossWeights = LossWeights(),
-             model: torch.nn.Module | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+             model: torch.nn.Module | None = None, log_sigma_min: float | None = None
+             ) -> tuple[torch.Tensor, dict[str, float]]:
     """Total loss and its parts.
 
     trans (B, 6), rot_deg (B, 3) network outputs; t_gt (B, 3) translation (x, y, z) m;
     euler_gt_rad (B, 3) (e_z, e_y, e_x) radians.
     """
-    nll = bivariate_nll(trans, t_gt[:, [0, 2]]).mean()
+    nll = bivariate_nll(trans, t_gt[:, [0, 2]], log_sigma_min).mean()
     l_y = (trans[:, 5] - t_gt[:, 1]).square().mean()
     l_rot = (rot_deg - torch.rad2deg(euler_gt_rad)).square().sum(dim=1).mean()
     total = nll + weights.lambda_y * l_y + weights.lambda_rot * l_rot

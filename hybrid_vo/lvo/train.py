@@ -92,6 +92,8 @@ class LVOTrainConfig:
     lambda_y: float = 100.0
     lambda_rot: float = 1.0
     grad_clip: float = 100.0
+    sigma_warmup_steps: int = 200     # sigma floor falls from sigma_warmup_start to 5 mm
+    sigma_warmup_start: float = 0.05  # metres
     bf16: bool = False                # bf16 autocast of the conv streams (+ channels_last)
     time_limit_min: float = 0.0
     threads: int = 2
@@ -439,6 +441,17 @@ def nees6(trans, rot, t_gt, e_gt, calib) -> dict:
             "nees_xz": float(np.mean(xz_nees(trans, t_gt[:, [0, 2]], calib.sxz_scale)))}
 
 
+def sigma_floor(step: int, cfg: LVOTrainConfig) -> float | None:
+    """log-sigma lower bound at ``step``: linear from log(sigma_warmup_start) to the
+    permanent floor over ``sigma_warmup_steps`` steps (None afterwards)."""
+    from hybrid_vo.lvo.bivariate import LOG_SIGMA_MIN
+
+    if cfg.sigma_warmup_steps <= 0 or step >= cfg.sigma_warmup_steps:
+        return None
+    a = step / cfg.sigma_warmup_steps
+    return (1 - a) * float(np.log(cfg.sigma_warmup_start)) + a * LOG_SIGMA_MIN
+
+
 def init_output_biases(net, ds) -> None:
     """Start the regressors at the training means of z, y and the Euler angles (the last
     layers are initialised near zero, so the first predictions are these means)."""
@@ -494,10 +507,21 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     weights = LossWeights(cfg.lambda_y, cfg.lambda_rot, 0.0)
     gen = torch.Generator().manual_seed(cfg.seed + 7919 * ctx.rank)
 
+    counter = {"step": 0}
+    if resume:
+        from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
+
+        last = latest_checkpoint(out)
+        if last is not None:
+            counter["step"] = int((read_checkpoint(last).get("extra") or {}).get("step", 0))
+
     def step_fn(m, batch):
         b = augment_associated(batch, cfg.aug, gen)
         trans, rot = forward_associated(m, b, ctx.device)
-        loss, parts = lvo_loss(trans, rot, b["t"].to(ctx.device), b["euler"].to(ctx.device), weights)
+        floor = sigma_floor(counter["step"], cfg)
+        counter["step"] += 1
+        loss, parts = lvo_loss(trans, rot, b["t"].to(ctx.device), b["euler"].to(ctx.device), weights,
+                               log_sigma_min=floor)
         return loss, parts
 
     def val_fn(m):

@@ -131,3 +131,18 @@ def test_associated_augmentation_matches_raw_path():
     b = forward_associated(net, aa)
     for u, v in zip(a, b):
         assert torch.allclose(u, v, atol=2e-3, rtol=2e-2)
+
+
+def test_sigma_floor_warmup():
+    from hybrid_vo.lvo.bivariate import LOG_SIGMA_MIN
+    from hybrid_vo.lvo.train import sigma_floor
+
+    cfg = LVOTrainConfig(sigma_warmup_steps=10, sigma_warmup_start=0.05)
+    f = [sigma_floor(i, cfg) for i in range(10)]
+    assert f[0] == pytest.approx(np.log(0.05)) and all(a > b for a, b in zip(f, f[1:]))
+    assert f[-1] > LOG_SIGMA_MIN and sigma_floor(10, cfg) is None
+    heads = torch.zeros(1, 6)
+    heads[0, 2:4] = -10.0
+    from hybrid_vo.lvo.bivariate import bivariate_nll
+    gt = torch.tensor([[0.0, 0.0]])
+    assert bivariate_nll(heads, gt, f[0]) > bivariate_nll(heads, gt)  # wider floor, wider sigma
