@@ -16,7 +16,7 @@ def map_command(
     camera: int = typer.Option(2, "--camera", help="KITTI camera (2 = left colour)"),
     frames: Optional[str] = typer.Option(None, "--frames", help="A:B = frames A..B-1"),
     size: str = typer.Option("320x96", "--size", help="working size WxH"),
-    depth: str = typer.Option("learned", "--depth", help="depth source: learned | gt | sgbm"),
+    depth: str = typer.Option("auto", "--depth", help="depth source: learned | gt | sgbm | auto (learned, else sgbm, else gt; said on stderr)"),
     depth_weights: Optional[Path] = typer.Option(None, "--depth-weights", help="depth checkpoint (default: shipped weights)"),
     poses: str = typer.Option("gt", "--poses", help="gt | fused | a KITTI pose file (one line per frame run, or per source frame)"),
     out: Path = typer.Option(..., "--out", help="output folder"),
@@ -49,8 +49,8 @@ def map_command(
     seq_id = parse_seq(seq)
     fr = parse_frames(frames)
     wh = parse_size(size)
-    if depth not in ("learned", "gt", "sgbm"):
-        raise InputError(f"--depth must be learned, gt or sgbm, got {depth!r}")
+    if depth not in ("auto", "learned", "gt", "sgbm"):
+        raise InputError(f"--depth must be auto, learned, gt or sgbm, got {depth!r}")
     cfg = MapConfig(
         filter=DepthFilter(min_depth=min_depth, max_depth=max_depth, stride=stride),
         occupancy=OccupancyConfig(resolution=resolution),
@@ -58,6 +58,8 @@ def map_command(
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     n = len(sequence)
     T_world = resolve_poses(poses, sequence, Path(out) / "pipeline")
+    if depth == "auto":
+        depth = auto_depth_kind(sequence, depth_weights)
     depth_of = depth_source(depth, sequence, depth_weights)
     out.mkdir(parents=True, exist_ok=True)
     note(f"map: sequence {seq_id} ({sequence.source}), {n} frames at {wh[0]}x{wh[1]}, "
@@ -136,6 +138,22 @@ def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None):
         return P[ids]
     raise InputError(f"pose file has {len(P)} poses, but {n} frames (source frames {ids[0]}..{ids[-1]}) "
                      "are mapped", path)
+
+
+def auto_depth_kind(sequence, weights: Path | None) -> str:
+    """'learned' when the depth network loads, else 'sgbm' with a right camera, else 'gt'."""
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.errors import InputError
+
+    try:
+        from hybrid_vo.frontend.depth import load_depth_predictor
+
+        load_depth_predictor(None if weights is None else str(weights))
+        return "learned"
+    except (ImportError, InputError) as exc:
+        kind = "sgbm" if sequence.stereo is not None else "gt"
+        note(f"map: learned depth not available ({exc}); using --depth {kind}")
+        return kind
 
 
 def depth_source(kind: str, sequence, weights: Path | None):

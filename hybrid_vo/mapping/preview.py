@@ -129,7 +129,7 @@ def save_preview(path: str | Path, points: np.ndarray, colors: np.ndarray, poses
         keep = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
         pts, cols = pts[keep], cols[keep]
     centres = np.asarray(poses, float)[:, :3, 3]
-    fig, axes = plt.subplots(1, 2, figsize=(15, 6.2), gridspec_kw={"width_ratios": [1, 1.6]})
+    fig, axes = plt.subplots(1, 2, figsize=(15, 6.6), gridspec_kw={"width_ratios": [1, 1.6]})
     ax = axes[0]
     if len(pts):
         height = -pts[:, 1]
