@@ -36,7 +36,7 @@ from hybrid_vo.geometry.se3 import accumulate, invert
 
 STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
 STREAMS = ("pnp", "lvo")
-STATE_VERSION = 3  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 4  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------

@@ -123,7 +123,8 @@ def median_flow_magnitude(flow: np.ndarray, mask: np.ndarray | None = None) -> f
 
 
 def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarray,
-                    win: int = 9, levels: int = 2, fb_px: float = 0.5) -> Correspondences:
+                    win: int = 9, levels: int = 2, fb_px: float = 0.5,
+                    symmetric: bool = False) -> Correspondences:
     """Refine the flow targets of ``corr`` with pyramidal Lucas-Kanade started at the dense
     flow, keeping points whose backward track returns within ``fb_px`` pixels.
 
@@ -144,6 +145,10 @@ def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarr
     fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
     H, W = grey_k.shape[:2]
     q = p1.reshape(-1, 2).astype(np.float64)
+    if symmetric:
+        # LK's bias under patch scaling has opposite signs forward and backward: split the
+        # round-trip residual between the two tracks
+        q = q + 0.5 * (p0 - p0b).reshape(-1, 2)
     ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < fb_px)
     ok &= (q[:, 0] >= 0) & (q[:, 0] <= W - 1) & (q[:, 1] >= 0) & (q[:, 1] <= H - 1)
     return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], fb[ok].astype(np.float64), corr.cells)

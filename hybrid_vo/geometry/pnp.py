@@ -49,7 +49,7 @@ class PnPConfig:
     fb_thresh_px: float = 1.0              # forward-backward error limit
     min_depth: float = 1.0                 # m; nearer points are not trusted
     max_depth: float = 120.0               # m; farther points (and sky) are not used
-    ransac_px: float = 1.0                 # RANSAC inlier threshold
+    ransac_px: float = 0.7                 # RANSAC inlier threshold (px; 1.0 lets biased tails in)
     ransac_iters: int = 200
     ransac_confidence: float = 0.999
     refine: str = "lm"                     # "lm" | "sqpnp" | "none"
@@ -57,6 +57,7 @@ class PnPConfig:
     klt_fb_px: float = 0.3                 # LK forward-backward limit
     klt_win: int = 7                       # LK window (px); small: the road shears patches
     klt_levels: int = 2                    # LK pyramid levels above the image
+    klt_symmetric: bool = False            # split the LK round-trip residual between tracks
     min_points: int = 20
     min_inliers: int = 15
     min_inlier_ratio: float = 0.25
@@ -247,7 +248,7 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
                                   max_depth=cfg.max_depth)
     if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
         corr = refine_with_klt(corr, grey_k, grey_k1, win=cfg.klt_win, levels=cfg.klt_levels,
-                               fb_px=cfg.klt_fb_px)
+                               fb_px=cfg.klt_fb_px, symmetric=cfg.klt_symmetric)
     res = solve_from_correspondences(corr, intr, cfg)
     if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
         # Slow or standing: PnP is still well posed (unlike the essential matrix), so keep a
