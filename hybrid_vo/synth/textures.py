@@ -138,6 +138,12 @@ class Shader:
                 grain = nz.fbm(gx, gz, fp, 0.3, 5, 0.8)
                 patch = nz.fbm(gx, gz, fp, 6.0, 3, 0.6, salt=3)
                 col = b * np.clip(1.0 + 0.25 * grain + 0.12 * patch, 0.3, 2.0)[:, None]
+                # cracks and tar seams: the zero set of a noise field, in some regions only
+                cn = nz.fbm(gx, gz, fp, 1.5, 2, 0.4, salt=13)
+                width = 0.05 + 0.5 * np.minimum(fp, 0.3)  # a filtered line stays ~a pixel wide
+                crack = np.clip(1.0 - np.abs(cn) / width, 0.0, 1.0) * (0.05 / width)
+                crack *= np.clip(2.0 * patch, 0.0, 1.0) * np.clip(0.25 / fp - 1.0, 0.0, 1.0)
+                col = col * (1.0 - 0.6 * crack)[:, None]
                 if m == W.ROAD:
                     cov = np.zeros(len(sel), np.float32)
                     for lat, hw, dashed in self.marks:
@@ -188,8 +194,8 @@ class Shader:
                 n = nz.fbm(u, v, fp, 0.3, 2, salt=orand)
                 out[sel] = b * (1.0 + 0.06 * n)[:, None]
             elif m == W.CAR_GLASS:
-                n = nz.fbm(u, v, fp, 0.4, 2, salt=orand)
-                g = np.clip(0.06 + 0.05 * v + 0.03 * n, 0.02, 0.2)
+                n = nz.fbm(u, v, fp, 0.6, 2, salt=orand)
+                g = np.clip(0.04 + 0.04 * v + 0.012 * n, 0.02, 0.15)
                 out[sel] = np.stack([g, g * 1.05, g * 1.15], 1)
             elif m == W.SIGN:
                 border = 1.0 - _periodic_coverage(u - 0.06, 0.7, 0.58 / 0.7, fp) * \

@@ -29,6 +29,8 @@ SKY, ROAD, KERB, PAVEMENT, GRASS, FACADE, ROOF, POLE, TRUNK, FOLIAGE, CAR_BODY, 
 N_MATERIALS = 15
 
 KERB_HEIGHT_M = 0.12
+VERGE_FLAT_M = 8.0   # flat grass beyond the pavement, then it falls away
+VERGE_SLOPE = 0.08
 SAMPLE_STEP_M = 1.0
 DOWN = np.array([0.0, 1.0, 0.0])
 
@@ -282,14 +284,14 @@ def _style(rng: np.random.Generator) -> WorldStyle:
     return WorldStyle(
         lane_width=float(rng.uniform(3.0, 3.6)),
         n_lanes=int(rng.choice([2, 2, 4])),
-        parking=float(rng.choice([0.0, 2.2, 2.2])),
+        parking=float(rng.choice([0.0, 2.2, 2.2, 2.2])),
         pavement_width=float(rng.uniform(2.0, 4.0)),
         sun_dir=sun,
-        sun_strength=float(rng.uniform(0.7, 1.1)),
-        ambient=float(rng.uniform(0.35, 0.55)),
+        sun_strength=float(rng.uniform(0.9, 1.3)),
+        ambient=float(rng.uniform(0.22, 0.38)),
         sky_tint=np.array([rng.uniform(0.45, 0.6), rng.uniform(0.6, 0.75), rng.uniform(0.85, 1.0)]),
         asphalt=float(rng.uniform(0.12, 0.2)),
-        exposure=float(rng.uniform(0.85, 1.15)),
+        exposure=float(rng.uniform(0.75, 1.05)),
         white_balance=rng.uniform(0.94, 1.06, size=3),
     )
 
@@ -388,8 +390,10 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
         l0 = np.clip(np.broadcast_to(l0, (M,)), -ext_l, ext_r)
         l1 = np.clip(np.broadcast_to(l1, (M,)), -ext_l, ext_r)
         ok = (l1 - l0) > 1e-3
-        P0 = gnd + l0[:, None] * cl.r - h0 * cl.d
-        P1 = gnd + l1[:, None] * cl.r - h1 * cl.d
+        h0 = h0(l0) if callable(h0) else h0
+        h1 = h1(l1) if callable(h1) else h1
+        P0 = gnd + l0[:, None] * cl.r - np.reshape(h0, (-1, 1)) * cl.d
+        P1 = gnd + l1[:, None] * cl.r - np.reshape(h1, (-1, 1)) * cl.d
         if uv_mode == "lateral":
             UV0 = np.stack([l0, cl.s], 1)
             UV1 = np.stack([l1, cl.s], 1)
@@ -431,13 +435,27 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
                         parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], KERB, kerb_col, 0.0)
         lo, hi = (edge, edge + pw) if side > 0 else (-(edge + pw), -edge)
         ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, PAVEMENT, pave_col)
-        lo, hi = (edge + pw, 40.0) if side > 0 else (-40.0, -(edge + pw))
+        flat = edge + pw + VERGE_FLAT_M
+        lo, hi = (edge + pw, flat) if side > 0 else (-flat, -(edge + pw))
         ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, GRASS, grass_col)
+        # beyond, the verge falls away gently, so ground of another street at another height
+        # (KITTI trajectories climb) looks like an embankment rather than a floating slab
+
+        def fall(lat, flat=flat):
+            return KERB_HEIGHT_M - VERGE_SLOPE * np.maximum(np.abs(lat) - flat, 0.0)
+
+        lo, hi = (flat, 40.0) if side > 0 else (-40.0, -flat)
+        ribbon(lo, hi, fall, fall, GRASS, grass_col)
     # catcher ground just below everything, never clipped (fills seams and crossings)
-    P0 = gnd - 45.0 * cl.r + 0.04 * cl.d
-    P1 = gnd + 45.0 * cl.r + 0.04 * cl.d
-    parts.quad_strip(P0, P1, np.stack([np.full(M, -45.0), cl.s], 1), np.stack([np.full(M, 45.0), cl.s], 1),
-                     GROUND, (a * 1.1, a * 1.05, a), 0.0)
+    inner, outer = 12.0, 30.0
+    drop = 0.04 + VERGE_SLOPE * (outer - inner)
+    for l0, l1, d0, d1 in ((-outer, -inner, drop, 0.04), (-inner, inner, 0.04, 0.04), (inner, outer, 0.04, drop)):
+        P0 = gnd + l0 * cl.r + d0 * cl.d
+        P1 = gnd + l1 * cl.r + d1 * cl.d
+        parts.quad_strip(P0, P1, np.stack([np.full(M, l0), cl.s], 1), np.stack([np.full(M, l1), cl.s], 1),
+                         GROUND, (a * 1.1, a * 1.05, a), 0.0)
+
+    _terrain(parts, gnd, tree)
 
     occ = _Occupancy()
     ground_tree = tree
@@ -561,7 +579,7 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
         if style.parking > 0:
             s = s_min + rng.uniform(0, 10)
             while s < s_max:
-                if rng.random() < 0.35:
+                if rng.random() < 0.25:
                     s += rng.uniform(5, 25)
                     continue
                 mesh, L, W = _car_mesh(rng, rng.random())
@@ -597,6 +615,35 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
             s0 = s_pass - direction * speed * t_pass
             cars.append(MovingCar(mesh, lateral, direction, speed, float(s0)))
     return World(static=parts.finish(), cars=cars, centreline=cl, style=style, seed=seed)
+
+
+def _terrain(parts: MeshParts, gnd: np.ndarray, tree, step: float = 4.0, reach: float = 90.0) -> None:
+    """Grass terrain under everything within ``reach`` m of the path: a grid whose height
+    follows the nearest road sample, 0.3 m below it and falling away 5 % beyond 15 m, so
+    streets at different heights meet in embankments instead of floating slabs or holes."""
+    xz = gnd[:, [0, 2]]
+    lo, hi = xz.min(0) - reach, xz.max(0) + reach
+    while np.prod(np.ceil((hi - lo) / step) + 1) > 1.5e6:  # bound memory on huge boxes
+        step *= 1.5
+    gx = np.arange(lo[0], hi[0] + step, step)
+    gz = np.arange(lo[1], hi[1] + step, step)
+    X, Z = np.meshgrid(gx, gz)
+    d, idx = tree.query(np.stack([X.ravel(), Z.ravel()], 1))
+    Y = gnd[idx, 1] + 0.3 + 0.05 * np.maximum(d - 15.0, 0.0)  # y is down
+    keep = (d < reach).reshape(X.shape)
+    V = np.stack([X.ravel(), Y, Z.ravel()], 1)
+    ny, nx = X.shape
+    ids = np.arange(ny * nx).reshape(ny, nx)
+    cell = keep[:-1, :-1] & keep[1:, :-1] & keep[:-1, 1:] & keep[1:, 1:]
+    a, b = ids[:-1, :-1][cell], ids[:-1, 1:][cell]
+    c, e = ids[1:, 1:][cell], ids[1:, :-1][cell]
+    if len(a) == 0:
+        return
+    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, e], 1)])
+    used = np.unique(F)
+    remap = np.full(ny * nx, -1, np.int64)
+    remap[used] = np.arange(len(used))
+    parts.add(V[used], V[used][:, [0, 2]], remap[F], GRASS, (0.13, 0.2, 0.07), 0.5)
 
 
 def _camera_arclength(poses, cl: Centreline) -> np.ndarray:
