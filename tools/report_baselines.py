@@ -73,7 +73,7 @@ def icp_steps(seq, n: int) -> np.ndarray | None:
     return np.array(steps)
 
 
-def run_one(name: str, seq, method: str, runs_dir: Path, force: bool) -> dict:
+def run_one(name: str, seq, method: str, runs_dir: Path, force: bool, **kwargs) -> dict:
     from baselines.mono_fixed_height import run_mono_fixed_height
     from baselines.stereo_pnp import run_stereo_pnp
     from hybrid_vo.datasets.poses import write_kitti_poses
@@ -83,12 +83,13 @@ def run_one(name: str, seq, method: str, runs_dir: Path, force: bool) -> dict:
         return json.loads(js.read_text())
     fn = run_mono_fixed_height if method == "mono" else run_stereo_pnp
     t0 = time.perf_counter()
-    poses, info = fn(seq, progress=True)
+    poses, info = fn(seq, progress=True, **kwargs)
     fps = (len(seq) - 1) / (time.perf_counter() - t0)
     res = {"name": name, "method": method, "sequence": seq.name, "source": seq.source,
            "camera": seq.camera, "size": list(seq.size), "frames": [int(seq.frame_ids[0]),
            int(seq.frame_ids[-1])], "fps": fps, "n_failed": info["n_failed"],
-           "status_counts": {s: info["status"].count(s) for s in set(info["status"])}}
+           "status_counts": {s: info["status"].count(s) for s in set(info["status"])},
+           "options": kwargs}
     if seq.poses is not None:
         res.update(metrics(np.asarray(seq.poses), poses))
     write_kitti_poses(runs_dir / f"{name}.txt", poses)
@@ -149,6 +150,7 @@ def plot_scales(rows: list[dict], path: Path) -> None:
 
 
 ICP_RATIOS: dict[str, list[float]] = {}
+SYNTH_CAMERA = {"height": 1.65, "pitch": 0.0}  # hybrid_vo.synth.trajectory.CAMERA_HEIGHT_M, level
 
 
 def main() -> int:
@@ -204,9 +206,11 @@ def main() -> int:
         root = ensure_synthetic_sequence(sid, size=parse_size(ssize_txt),
                                          n_frames=args.synth_frames, cache_dir=synth_cache)
         seq = KittiOdometry(root, sid, camera=2, size=None, source="synthetic")
-        for method in ("mono", "stereo"):
-            name = f"synth{sid}_{ssize_txt}_n{args.synth_frames}_{method}"
-            rows.append(run_one(name, seq, method, runs_dir, args.force))
+        # the paper's VISO2-M values, then the synthetic camera's own (1.65 m, level)
+        for method, kw in (("mono", {}), ("mono", SYNTH_CAMERA), ("stereo", {})):
+            tag = "_h{height}_p{pitch}".format(**kw) if kw else ""
+            name = f"synth{sid}_{ssize_txt}_n{args.synth_frames}_{method}{tag}"
+            rows.append(run_one(name, seq, method, runs_dir, args.force, **kw))
             print(f"{name}: t_rel {fmt(rows[-1].get('t_rel'), '.2f')} r_rel "
                   f"{fmt(rows[-1].get('r_rel'), '.2f')}", flush=True)
 
@@ -222,7 +226,8 @@ def main() -> int:
     (out / "report.json").write_text(json.dumps(summary, indent=1, default=float))
     md = ["# Baselines on real KITTI clips and synthetic worlds", "",
           "Fixed-height mono (VISO2-M style, height 1.7 m, pitch -0.03 rad) and stereo "
-          "SGBM + PnP. Per-frame errors are of frame-to-frame motions against the ground "
+          "SGBM + PnP (runs tagged _h1.65_p0.0: mono with the synthetic camera's true "
+          "height and pitch). Per-frame errors are of frame-to-frame motions against the ground "
           "truth; t_rel/r_rel only for runs of 100 m or more.", "", table(rows), ""]
     if icp:
         for sid, d in icp.items():
