@@ -31,7 +31,7 @@ def map_command(
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""
     import json
     import sys
-    from dataclasses import asdict
+    from dataclasses import asdict, replace
 
     import numpy as np
     from tqdm import tqdm
@@ -61,6 +61,11 @@ def map_command(
     if depth == "auto":
         depth = auto_depth_kind(sequence, depth_weights)
     depth_of = depth_source(depth, sequence, depth_weights)
+    if depth == "gt" and np.mean(depth_of(0) > 0) < 0.3:
+        # sparse ground truth (projected velodyne): no blur to remove, and eroding would
+        # delete every isolated pixel
+        note("map: sparse ground-truth depth (velodyne): no edge filter or erosion")
+        cfg = replace(cfg, filter=replace(cfg.filter, erode_px=0, max_rel_gradient=0.0))
     out.mkdir(parents=True, exist_ok=True)
     note(f"map: sequence {seq_id} ({sequence.source}), {n} frames at {wh[0]}x{wh[1]}, "
          f"depth {depth}, poses {poses} -> {out}")
