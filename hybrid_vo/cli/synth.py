@@ -23,8 +23,9 @@ def synth(
 ):
     """Render a procedural driving world in the KITTI odometry layout (+ depth_2/3, flow_2).
 
-    The world follows --trajectory, else $HYBRID_VO_KITTI/poses/NN.txt when present, else a
-    KITTI-like trajectory generated from the id and seed. Frames already written are kept.
+    The world follows --trajectory, else $HYBRID_VO_KITTI/poses/NN.txt when present, else a KITTI-like trajectory generated from the id and seed.
+
+    Frames already written are kept (resume); a folder holding another world is refused.
     """
     from hybrid_vo.cli.common import note, parse_seq, parse_size
     from hybrid_vo.errors import InputError
