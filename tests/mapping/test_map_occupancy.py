@@ -102,3 +102,22 @@ def test_bad_scans_and_config_are_refused():
     with pytest.raises(InputError):
         OccupancyConfig(occupancy_threshold=0.99)
     assert m.insert_scan(np.zeros((0, 3)), np.zeros(3)) == 0
+
+
+def test_pruned_coarse_leaves_expand_to_their_voxels(tmp_path):
+    m = OccupancyMap(CFG)
+    g = np.arange(4) * 0.1 + 0.05                        # a solid 0.4 m cube, aligned to 2x2x2 parents
+    cube = np.stack(np.meshgrid(g, g, g + 3.2, indexing="ij"), -1).reshape(-1, 3)
+    for _ in range(2):
+        m.insert_scan(cube, np.array([0.05, 0.05, 0.05]))
+    # equal siblings were pruned online: the cube is held by a few coarse leaves
+    sizes = [round(it.getSize(), 3) for it in m.tree.begin_leafs() if it.current_node.getOccupancy() > 0.5]
+    assert max(sizes) > 0.1 and len(sizes) < 64
+    before, _, _ = m.occupied_voxels()
+    assert len(before) == 64
+    assert len(np.unique(np.round(before, 3), axis=0)) == 64
+    np.testing.assert_allclose(np.sort(before, 0), np.sort(cube, 0), atol=1e-6)
+    r = OccupancyMap(CFG)
+    r.tree = read_octree(write_octree(m.tree, tmp_path / "cube.bt"))
+    after, _, _ = r.occupied_voxels()
+    np.testing.assert_allclose(np.sort(after, 0), np.sort(before, 0), atol=1e-6)
