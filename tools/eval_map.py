@@ -175,6 +175,7 @@ def main(argv=None) -> int:
     ap.add_argument("--prob-hit", type=float, default=OccupancyConfig.prob_hit)
     ap.add_argument("--prob-miss", type=float, default=OccupancyConfig.prob_miss)
     ap.add_argument("--min-views", type=float, default=TSDFConfig.min_weight)
+    ap.add_argument("--trunc-voxels", type=float, default=TSDFConfig.trunc_voxels)
     ap.add_argument("--noise", type=float, default=0.03, help="smooth relative depth error (std) of the noisy condition")
     ap.add_argument("--blob-share", type=float, default=0.03, help="image share of wrong regions per noisy frame")
     ap.add_argument("--only", default=None, help="comma-separated substrings: run only matching conditions")
@@ -206,7 +207,8 @@ def main(argv=None) -> int:
     cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth),
                     occupancy=OccupancyConfig(resolution=args.resolution, prob_hit=args.prob_hit,
                                               prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold),
-                    tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth, min_weight=args.min_views))
+                    tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth, min_weight=args.min_views,
+                                    trunc_voxels=args.trunc_voxels))
     seen = reference_surface(seq, gt_poses, args.max_depth)
     print(f"completeness reference: {len(seen)} ground-truth depth points from {len(seq)} frames", file=sys.stderr)
     surface = None

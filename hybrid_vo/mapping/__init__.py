@@ -1,1 +1,15 @@
-"""Dense 3D mapping: OctoMap occupancy fusion and Open3D TSDF surfaces."""
+"""Dense 3D mapping from (learned) depth and a trajectory (paper sections 3.6 and 4.4).
+
+- :mod:`.points`: depth filtering (range, depth edges / border blur, invalid rims, confidence,
+  stride) and back-projection with the full intrinsics into the world frame.
+- :mod:`.occupancy`: probabilistic occupancy fusion with OctoMap (``pyoctomap``): log-odds beam
+  model with free space along each ray, clamping, occupancy threshold.
+- :mod:`.tsdf`: Open3D VoxelBlockGrid TSDF fusion, marching-cubes surface, statistical outlier
+  removal.
+- :mod:`.map_builder`: the per-frame loop feeding both, with per-frame time and memory.
+- :mod:`.metrics`: accuracy / completeness against reference surface samples.
+- :mod:`.preview`: bird's-eye and perspective preview PNGs (numpy z-buffer splatting).
+- :mod:`.io`: .bt / .ot octree files and PLY point clouds / meshes (atomic writes).
+
+The command is ``hybrid-vo map`` (:mod:`hybrid_vo.cli.map`).
+"""
