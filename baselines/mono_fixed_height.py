@@ -27,7 +27,7 @@ thresholds are given for 1242 pixels of width and scaled with the image.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -287,7 +287,7 @@ def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progre
     ``n_failed`` and ``params``.
     """
     p = params or MonoParams()
-    p = MonoParams(**{**p.__dict__, "height": float(height), "pitch": float(pitch)})
+    p = replace(p, height=float(height), pitch=float(pitch))
     n = len(seq)
     if n < 2:
         raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {n}")

@@ -211,6 +211,7 @@ def main() -> int:
             tag = "_h{height}_p{pitch}".format(**kw) if kw else ""
             name = f"synth{sid}_{ssize_txt}_n{args.synth_frames}_{method}{tag}"
             rows.append(run_one(name, seq, method, runs_dir, args.force, **kw))
+            rows[-1]["world"] = str(root)
             print(f"{name}: t_rel {fmt(rows[-1].get('t_rel'), '.2f')} r_rel "
                   f"{fmt(rows[-1].get('r_rel'), '.2f')}", flush=True)
 
