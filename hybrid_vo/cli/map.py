@@ -26,6 +26,7 @@ def map_command(
     max_depth: float = typer.Option(40.0, "--max-depth", help="farthest depth used (m)"),
     stride: int = typer.Option(1, "--stride", help="use every n-th pixel for the occupancy rays"),
     min_views: float = typer.Option(2.0, "--min-views", help="TSDF voxels need this many frames"),
+    occ_threshold: float = typer.Option(0.75, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""
@@ -53,7 +54,7 @@ def map_command(
         raise InputError(f"--depth must be auto, learned, gt or sgbm, got {depth!r}")
     cfg = MapConfig(
         filter=DepthFilter(min_depth=min_depth, max_depth=max_depth, stride=stride),
-        occupancy=OccupancyConfig(resolution=resolution),
+        occupancy=OccupancyConfig(resolution=resolution, occupancy_threshold=occ_threshold),
         tsdf=TSDFConfig(voxel_size=voxel, depth_min=min_depth, depth_max=max_depth, min_weight=min_views))
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     n = len(sequence)
