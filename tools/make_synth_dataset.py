@@ -33,6 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--poses", type=Path, default=None, help="folder of KITTI pose files NN.txt to follow")
     ap.add_argument("--generated", action="store_true", help="ignore KITTI poses: generated trajectories only")
     ap.add_argument("--moving-cars", type=int, default=0)
+    ap.add_argument("--supersample", type=int, default=1, help="s x s colour rays per pixel (anti-aliasing)")
     args = ap.parse_args(argv)
     try:
         size = parse_size(args.size)
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
         print(f"make_synth_dataset: sequences {','.join(seqs)}, seeds {seeds}, {size[0]}x{size[1]}, "
               f"trajectories from {pose_dir or 'the generator'}", file=sys.stderr)
         roots = generate_dataset(args.out, seqs, seeds, size=size, n_frames=args.frames, pose_dir=pose_dir,
-                                 moving_cars=args.moving_cars)
+                                 moving_cars=args.moving_cars, supersample=args.supersample)
     except (InputError, ValueError) as exc:
         print(f"make_synth_dataset: error: {exc}", file=sys.stderr)
         return 2

@@ -33,12 +33,14 @@ def seed_root(root, seed: int) -> Path:
 
 
 def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96), n_frames: int | None = None,
-                     pose_dir=None, moving_cars: int = 0, progress: bool = True) -> list[Path]:
+                     pose_dir=None, moving_cars: int = 0, progress: bool = True,
+                     supersample: int = 1) -> list[Path]:
     """Render ``sequences`` x ``seeds`` under ``root`` (resumable); returns the seed roots.
 
     n_frames caps each sequence (first n frames; default: the whole KITTI trajectory, or the
     generated default length). pose_dir: folder of KITTI pose files NN.txt to follow (None:
     generated trajectories for every id); a sequence missing there is generated.
+    supersample: s x s colour rays per pixel (see export_sequence).
     """
     from hybrid_vo.synth.export import GENERATED, export_sequence
 
@@ -51,7 +53,8 @@ def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96
     if not seqs or not seeds:
         raise InputError("a dataset needs at least one sequence and one seed")
     manifest = {"format": "hybrid-vo-synth-dataset", "sequences": seqs, "seeds": seeds, "size": list(size),
-                "frames_cap": n_frames, "moving_cars": moving_cars, "trajectories": {}}
+                "frames_cap": n_frames, "moving_cars": moving_cars, "supersample": supersample,
+                "trajectories": {}}
     roots = []
     for seed in seeds:
         sroot = seed_root(root, seed)
@@ -66,7 +69,7 @@ def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96
                 n = min(n, len(read_kitti_poses(traj)))
             manifest["trajectories"][seq] = "generated" if traj == GENERATED else str(traj)
             export_sequence(seq, sroot, n_frames=n, size=size, seed=seed, trajectory=traj,
-                            moving_cars=moving_cars, progress=progress)
+                            moving_cars=moving_cars, progress=progress, supersample=supersample)
         roots.append(sroot)
     root.mkdir(parents=True, exist_ok=True)
     tmp = root / f".dataset.json.{os.getpid()}.tmp"

@@ -148,10 +148,14 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def _identity(seq, size, seed, n_frames, moving_cars, traj_desc) -> dict:
+def _identity(seq, size, seed, n_frames, moving_cars, traj_desc, supersample=1) -> dict:
     return {"format": FORMAT, "version": VERSION, "sequence": seq, "seed": int(seed),
             "size": [int(size[0]), int(size[1])], "frames": int(n_frames),
-            "moving_cars": int(moving_cars), "trajectory_sha256": traj_desc["sha256"]}
+            "moving_cars": int(moving_cars), "trajectory_sha256": traj_desc["sha256"],
+            "supersample": int(supersample)}
+
+
+_IDENTITY_DEFAULTS = {"supersample": 1}  # keys added after version 3 shipped
 
 
 def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
@@ -162,7 +166,7 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
             old = json.loads(wj.read_text())
         except (OSError, ValueError):
             raise InputError("unreadable world.json: not a folder this exporter wrote", wj) from None
-        old_ident = {k: old.get(k) for k in ident}
+        old_ident = {k: old.get(k, _IDENTITY_DEFAULTS.get(k)) for k in ident}
         if old_ident != ident:
             diff = ", ".join(f"{k} {old_ident[k]} (asked {ident[k]})" for k in ident if old_ident[k] != ident[k])
             raise InputError(f"holds another synthetic world: {diff}; use another --out or the same options",
@@ -178,7 +182,7 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
 
 def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 96), seed: int = 0,
                     trajectory=None, moving_cars: int = 0, progress: bool = True,
-                    frames: range | None = None, workers: int | None = None) -> Path:
+                    frames: range | None = None, workers: int | None = None, supersample: int = 1) -> Path:
     """Render and write sequence ``seq`` of a synthetic world under ``out_root``.
 
     seq: two-digit id (seeds the generated trajectory and the world together with ``seed``).
@@ -186,7 +190,9 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     size: (W, H) of the images. trajectory: see :func:`resolve_trajectory`.
     moving_cars: number of cars driving on the other lanes. frames: optionally render only
     this range of frame indices (the rest may be rendered later). workers: processes
-    (default: $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs).
+    (default: $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs). supersample: s x s colour
+    rays per pixel (anti-aliased edges, s^2 times the shading cost; depth/flow stay exact at
+    pixel centres).
     Returns out_root (Path).
     """
     from hybrid_vo.datasets.poses import write_kitti_poses
@@ -201,7 +207,9 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     poses0, desc = resolve_trajectory(seq, n_frames, seed, trajectory)
     n = len(poses0)
     seq_dir = out_root / "sequences" / seq
-    ident = _identity(seq, size, seed, n, moving_cars, desc)
+    if int(supersample) < 1 or int(supersample) > 4:
+        raise InputError(f"supersample must be 1..4, got {supersample}")
+    ident = _identity(seq, size, seed, n, moving_cars, desc, supersample)
     seq_dir.mkdir(parents=True, exist_ok=True)
     _check_world(seq_dir, ident, desc)
 
@@ -215,8 +223,9 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     todo = [k for k in (frames if frames is not None else range(n)) if 0 <= k < n and not writer.done(k)]
     if not todo:
         return out_root
-    job = dict(seq=seq, poses0=poses0, size=size, seed=seed, moving_cars=moving_cars, seq_dir=seq_dir)
-    n_workers = _worker_count(len(todo), size, workers)
+    job = dict(seq=seq, poses0=poses0, size=size, seed=seed, moving_cars=moving_cars, seq_dir=seq_dir,
+               supersample=int(supersample))
+    n_workers = _worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -295,7 +304,7 @@ def _worker_init(job: dict) -> None:
 
     world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["moving_cars"], seq=job["seq"])
     _STATE.clear()
-    _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"])),
+    _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"]), supersample=job["supersample"]),
                   writer=_FrameWriter(job["seq_dir"], len(job["poses0"]), job["moving_cars"] > 0))
 
 

@@ -52,9 +52,11 @@ def _scene(vertices: np.ndarray, triangles: np.ndarray):
 class Renderer:
     """Renders views of ``world`` with pinhole intrinsics ``intr``."""
 
-    def __init__(self, world: "W.World", intr: Intrinsics, nthreads: int = 0, shadows: bool = True):
+    def __init__(self, world: "W.World", intr: Intrinsics, nthreads: int = 0, shadows: bool = True,
+                 supersample: int = 1):
         self.world = world
         self.shadows = shadows
+        self.supersample = int(supersample)
         self.intr = intr
         self.nthreads = nthreads
         self.static = world.static
@@ -66,6 +68,13 @@ class Renderer:
         # z = 1 in the camera frame, so t_hit is the z-depth
         self.dirs_cam = np.stack([x, y, np.ones_like(x)], -1).reshape(-1, 3).astype(np.float32)
         self._u0, self._v0 = u.ravel(), v.ravel()
+        self._sub_dirs = []
+        ss = self.supersample
+        for oy in (np.arange(ss) + 0.5) / ss - 0.5:
+            for ox in (np.arange(ss) + 0.5) / ss - 0.5:
+                ys = (v + oy - intr.cy) / intr.fy
+                xs = (u + ox - intr.cx - intr.skew * ys) / intr.fx
+                self._sub_dirs.append(np.stack([xs, ys, np.ones_like(xs)], -1).reshape(-1, 3).astype(np.float32))
         self._uv_tri = self.static.uv[self.static.triangles]  # (T, 3, 2)
         self._dyn_cache: dict = {}
         self._car_centre, self._car_radius = [], []
@@ -148,18 +157,58 @@ class Renderer:
         """Render several cameras at the same time t in one batch of rays.
 
         cams: list of (T_world_cam, T_world_cam_next or None). Returns a list of :class:`View`.
+        Depth, flow and the moving mask are those of the pixel centres; with supersampling
+        the colour is the mean radiance of s x s sub-pixel rays (geometric anti-aliasing).
         """
-        import open3d as o3d
-
         intr = self.intr
         H, Wd = intr.height, intr.width
         npx = H * Wd
-        nv = len(cams)
-        n = npx * nv
-        rays = np.empty((n, 6), np.float32)
+        n = npx * len(cams)
+        dyn = self._dynamic(t, cams[0][0][:3, 3]) if self.world.cars else None
+        cand = None if dyn is None else np.flatnonzero(self._car_candidates(cams, dyn[6]))
+        rays = self._rays(cams, self.dirs_cam)
+        dirs = rays[:, 3:]
+        t_hit, car_of, ids, X, radiance = self._trace(rays, cand, dyn, 1.0, shade=self.supersample == 1)
+        if self.supersample > 1:
+            radiance = np.zeros((n, 3), np.float32)
+            for sub in self._sub_dirs:
+                radiance += self._trace(self._rays(cams, sub), cand, dyn, 1.0 / self.supersample)[4]
+            radiance *= np.float32(1.0 / len(self._sub_dirs))
+        hit = np.isfinite(t_hit)
+        st = self.world.style
+        rgb = to_srgb8(radiance * st.white_balance.astype(np.float32), st.exposure)
+        depth = np.where(hit, t_hit, 0.0).astype(np.float32)
+
+        views = []
+        for i, (T, T_next) in enumerate(cams):
+            sl = slice(i * npx, (i + 1) * npx)
+            moving = np.zeros(npx, bool) if car_of is None else car_of[sl] >= 0
+            flow = None
+            if T_next is not None:
+                flow = self._flow(i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs[sl], hit[sl])
+            views.append(View(rgb=rgb[sl].reshape(H, Wd, 3), depth=depth[sl].reshape(H, Wd),
+                              flow=flow, moving=moving.reshape(H, Wd)))
+        return views
+
+    def _rays(self, cams, dirs_cam) -> np.ndarray:
+        """(n_views * H * W, 6) float32 world rays of the cameras for camera-frame directions."""
+        npx = len(dirs_cam)
+        rays = np.empty((npx * len(cams), 6), np.float32)
         for i, (T, _) in enumerate(cams):
             rays[i * npx:(i + 1) * npx, :3] = T[:3, 3]
-            rays[i * npx:(i + 1) * npx, 3:] = _rotate(self.dirs_cam, T[:3, :3].astype(np.float32))
+            rays[i * npx:(i + 1) * npx, 3:] = _rotate(dirs_cam, T[:3, :3].astype(np.float32))
+        return rays
+
+    def _trace(self, rays, cand, dyn, px_scale, shade=True):
+        """Cast and shade rays (n,6): returns t_hit (n,) (z-depth for z=1 directions),
+        car index per ray (n,) or None, hit ray indices, their world points, radiance (n,3).
+        cand: indices of rays that may hit moving cars; px_scale: pixel size factor of the
+        texture filter footprint (1/s for sub-pixel rays); shade=False: geometry only
+        (radiance None)."""
+        import open3d as o3d
+
+        intr = self.intr
+        n = len(rays)
         dirs = rays[:, 3:]
         rays_t = o3d.core.Tensor(rays)
         ans = self.scene.cast_rays(rays_t, nthreads=self.nthreads)
@@ -169,10 +218,8 @@ class Renderer:
         nrm = ans["primitive_normals"].numpy()
         car_of = None
 
-        dyn = self._dynamic(t, cams[0][0][:3, 3]) if self.world.cars else None
         if dyn is not None:
             dscene, d_idx, d_uv, d_mat, d_alb, d_orand, d_poses = dyn
-            cand = np.flatnonzero(self._car_candidates(cams, d_poses))
             if len(cand):
                 a2 = dscene.cast_rays(o3d.core.Tensor(rays[cand]), nthreads=self.nthreads)
                 t2 = a2["t_hit"].numpy()
@@ -192,6 +239,9 @@ class Renderer:
         hit = np.isfinite(t_hit)
         ids = np.flatnonzero(hit)
         th = t_hit[ids]
+        X = rays[ids, :3] + dirs[ids] * th[:, None]  # world hit points
+        if not shade:
+            return t_hit, car_of, ids, X, None
         m = self.static
         b1 = bary[ids, 0][:, None]
         b2 = bary[ids, 1][:, None]
@@ -221,11 +271,10 @@ class Renderer:
             orand[st], orand[on_car] = m.objrand[tri_s], d_orand[tri_c]
 
         d_hit = dirs[ids]
-        X = rays[ids, :3] + d_hit * th[:, None]  # world hit points
         inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d_hit, d_hit))
         nh = nrm[ids]
         cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
-        fp = th / np.float32(intr.fx) / np.maximum(cosang, 0.12)
+        fp = th * np.float32(px_scale / intr.fx) / np.maximum(cosang, 0.12)
         alb = self.shader.albedo(mat, uv, X, fp, base, orand)
         # normals towards the viewer, then cast shadows of the static scene (sun rays)
         facing = np.einsum("ij,ij->i", nh, d_hit) > 0
@@ -247,20 +296,7 @@ class Renderer:
         sky = np.flatnonzero(~hit)
         if len(sky):
             radiance[sky] = self.shader.sky(dirs[sky])
-        st = self.world.style
-        rgb = to_srgb8(radiance * st.white_balance.astype(np.float32), st.exposure)
-        depth = np.where(hit, t_hit, 0.0).astype(np.float32)
-
-        views = []
-        for i, (T, T_next) in enumerate(cams):
-            sl = slice(i * npx, (i + 1) * npx)
-            moving = np.zeros(npx, bool) if car_of is None else car_of[sl] >= 0
-            flow = None
-            if T_next is not None:
-                flow = self._flow(i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs[sl], hit[sl])
-            views.append(View(rgb=rgb[sl].reshape(H, Wd, 3), depth=depth[sl].reshape(H, Wd),
-                              flow=flow, moving=moving.reshape(H, Wd)))
-        return views
+        return t_hit, car_of, ids, X, radiance
 
     def _flow(self, i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs, hit):
         """Flow of view i's pixels to the camera at T_next (see module doc)."""

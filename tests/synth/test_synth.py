@@ -300,3 +300,25 @@ def test_car_ray_culling_changes_nothing(scene):
         assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
         assert np.array_equal(a.moving, b.moving)
     assert np.array_equal(fast[0].flow, slow[0].flow)
+
+
+def test_supersampling_smooths_edges_but_keeps_geometry(scene):
+    poses, world, intr, r1 = scene
+    k = 20
+    cams = [(poses[k] @ T2, poses[k + 1] @ T2), (poses[k] @ T3, None)]
+    a = r1.render_views(cams, k * 0.1)[0]
+    r2 = Renderer(world, intr, supersample=2)
+    b = r2.render_views(cams, k * 0.1)[0]
+    assert np.array_equal(a.depth, b.depth) and np.array_equal(a.flow, b.flow)
+    diff = np.abs(a.rgb.astype(np.float32) - b.rgb).mean(-1)
+    edges = cv2.dilate((cv2.Canny(cv2.cvtColor(a.rgb, cv2.COLOR_RGB2GRAY), 50, 150) > 0).astype(np.uint8),
+                       np.ones((3, 3), np.uint8)) > 0
+    assert diff[edges].mean() > 2 * diff[~edges].mean()  # the change is at edges
+    assert np.median(diff) < 3.0
+    # still photometrically consistent between frames
+    nxt = r2.render_views([(poses[k + 1] @ T2, None)], (k + 1) * 0.1)[0]
+    grid = pixel_grid(intr.width, intr.height)
+    T_rel = invert(poses[k + 1] @ T2) @ (poses[k] @ T2)
+    _, z = project(backproject(b.depth, intr) @ T_rel[:3, :3].T + T_rel[:3, 3], intr)
+    err, vis = _warp_error(b.rgb, nxt.rgb, nxt.depth, grid + b.flow, np.where(b.moving, 0, z))
+    assert np.median(err[vis]) < 1.5
