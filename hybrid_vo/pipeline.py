@@ -36,7 +36,7 @@ from hybrid_vo.geometry.se3 import accumulate, invert
 
 STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
 STREAMS = ("pnp", "lvo")
-STATE_VERSION = 4  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 5  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------
@@ -86,10 +86,10 @@ class PipelineConfig:
     run: RunConfig = field(default_factory=RunConfig)
     # extra PnP factors k -> k+s for each stride s here (e.g. [2]): one more flow pair and PnP
     # per stride and frame; longer baselines halve the per-metre rotation noise of the graph
-    skip_strides: tuple[int, ...] = ()
+    skip_strides: tuple[int, ...] = (2,)
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
-    skip_cov_scale: float = 1.3
+    skip_cov_scale: float = 1.3   # calibrated with the PnP scales above
 
 
 def skip_stream(s: int) -> str:
@@ -494,7 +494,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     if fuse_streams:
         fcfg = dataclasses.replace(cfg.fusion, streams=fuse_streams)
         if isam_graph is not None:
-            traj["fused"] = isam_graph.update()
+            traj["fused"] = isam_graph.update(extra_iterations=3)
             graph = isam_graph
             n_fb = sum(1 for f in graph.factors if f.source == "fallback")
         else:

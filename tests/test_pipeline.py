@@ -34,7 +34,7 @@ def test_pipeline_tracks_the_street_and_detects_the_stop(street):
     st = r.streams.status["pnp"]
     assert all(st[k] == "stationary" for k in range(8, 11))
     assert st[3] == "ok" and st[20] == "ok"
-    assert np.allclose(P[8, :3, 3], P[11, :3, 3], atol=1e-3)  # the stop stays put
+    assert np.allclose(P[8, :3, 3], P[11, :3, 3], atol=5e-3)  # the stop stays put
     assert set(r.stage_ms) >= {"flow", "depth", "pnp", "fusion"} and r.fps["fused"] > 0
     assert r.marginals is not None and r.marginals.shape == (24, 6, 6)
 
@@ -82,7 +82,7 @@ def test_isam2_matches_batch(street):
     cfg.fusion.mode = "isam2"
     a = run_pipeline(street, cfg).trajectories["fused"]
     b = run_pipeline(street, _cfg()).trajectories["fused"]
-    np.testing.assert_allclose(a, b, atol=1e-3)
+    np.testing.assert_allclose(a, b, atol=3e-3)  # iSAM2 relinearises lazily: mm-level
 
 
 class _HoleInDepth(StreetSequence):

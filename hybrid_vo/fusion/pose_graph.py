@@ -211,7 +211,7 @@ class PoseGraph:
         g = self._g
         if self._isam is None:
             params = g.ISAM2Params()
-            params.setRelinearizeThreshold(0.01)
+            params.setRelinearizeThreshold(1e-3)
             params.relinearizeSkip = 1
             self._isam = g.ISAM2(params)
         self._isam.update(self._pending_graph, self._pending_values)

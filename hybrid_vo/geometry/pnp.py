@@ -68,8 +68,8 @@ class PnPConfig:
     # variance multipliers of the reprojection covariance: flow errors are correlated across
     # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated on the synthetic training
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
-    cov_scale_rot: float = 7.0     # calibrated: synthetic 00, 300 frames, SGBM depth
-    cov_scale_trans: float = 9.7
+    cov_scale_rot: float = 4.7     # calibrated: synthetic 00+02, 300 frames each, SGBM depth
+    cov_scale_trans: float = 8.4
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate

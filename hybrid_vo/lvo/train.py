@@ -158,11 +158,18 @@ def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
 
 def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset: int = 0,
                     progress=True):
+    """Pairs of one training world; an existing pair cache is used as it is (the world is
+    neither opened nor re-rendered, so a cache survives changes of the world format)."""
     from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
 
+    def name(n):
+        return (f"synth_{seq}_o{offset}_s{seed}_n{n}_{cfg.flow}_{cfg.depth}_"
+                f"{cfg.size[0]}x{cfg.size[1]}.npz")
+
+    if cfg.synth_frames and (cache / name(cfg.synth_frames)).is_file():
+        return load_pair_cache(cache / name(cfg.synth_frames))
     s = synthetic_world(seq, seed, cfg.size, cfg.synth_frames or None, offset, progress=progress)
-    path = cache / (f"synth_{seq}_o{offset}_s{seed}_n{len(s)}_{cfg.flow}_{cfg.depth}_"
-                    f"{cfg.size[0]}x{cfg.size[1]}.npz")
+    path = cache / name(len(s))
     build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth,
                      extra_meta={"seed": seed, "offset": offset}, progress=progress)
     return load_pair_cache(path)

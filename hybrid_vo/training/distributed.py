@@ -1,6 +1,6 @@
 """DistributedDataParallel under ``torchrun`` (NCCL on GPUs, gloo on CPU), or a single process.
 
-``torchrun --nproc_per_node=2 -m hybrid_vo.cli train depth ...`` sets RANK, WORLD_SIZE,
+``torchrun --nproc_per_node=2 $(which hybrid-vo) train depth ...`` sets RANK, WORLD_SIZE,
 LOCAL_RANK, MASTER_ADDR and MASTER_PORT; :func:`init_distributed` reads them. Without them
 everything runs in one process and every helper is a no-op. Only rank 0 logs, writes
 checkpoints and shows progress bars (:attr:`DistContext.is_main`).
