@@ -35,3 +35,20 @@ def test_mono_fixed_height_on_kitti_01(kitti01):
     assert np.mean(err["rot_err_deg"]) < 0.15
     # the end point after ~52 m of highway
     assert np.linalg.norm(poses[-1, :3, 3] - gt[-1, :3, 3]) < 0.15 * 52
+
+
+@pytest.mark.parametrize("seq_id", ["02", "09"])
+def test_stereo_pnp_on_kitti_colour_clips(kitti_root, seq_id):
+    """Measured at 621x188: per-frame error 0.7-4 % of the step (02), 1.3-8.5 % (09),
+    rotation error below 0.06 deg."""
+    from baselines.stereo_pnp import run_stereo_pnp
+    from hybrid_vo.datasets.kitti import KittiOdometry
+
+    seq = KittiOdometry(kitti_root, seq_id, camera=2, size=(621, 188))
+    poses, info = run_stereo_pnp(seq, progress=False)
+    assert info["n_failed"] == 0
+    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
+    err = per_frame_errors(gt, poses)
+    rel = err["trans_err_m"] / err["gt_step_m"]
+    assert np.median(rel) < 0.06 and rel.max() < 0.15
+    assert err["rot_err_deg"].max() < 0.15
