@@ -12,8 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import time
-_T=[]
 
 from hybrid_vo.geometry.camera import Intrinsics
 from hybrid_vo.geometry.se3 import invert
@@ -204,34 +202,21 @@ class Renderer:
     def _trace(self, rays, cand, dyn, px_scale, shade=True):
         """Cast and shade rays (n,6): returns t_hit (n,) (z-depth for z=1 directions),
         car index per ray (n,) or None, hit ray indices, their world points, radiance (n,3).
-        _T.append((203, time.process_time()))
         cand: indices of rays that may hit moving cars; px_scale: pixel size factor of the
-        _T.append((204, time.process_time()))
         texture filter footprint (1/s for sub-pixel rays); shade=False: geometry only
-        _T.append((205, time.process_time()))
         (radiance None)."""
         import open3d as o3d
 
         intr = self.intr
-        _T.append((209, time.process_time()))
         n = len(rays)
-        _T.append((210, time.process_time()))
         dirs = rays[:, 3:]
-        _T.append((211, time.process_time()))
         rays_t = o3d.core.Tensor(rays)
-        _T.append((212, time.process_time()))
         ans = self.scene.cast_rays(rays_t, nthreads=self.nthreads)
-        _T.append((213, time.process_time()))
         t_hit = ans["t_hit"].numpy()
-        _T.append((214, time.process_time()))
         prim = ans["primitive_ids"].numpy()
-        _T.append((215, time.process_time()))
         bary = ans["primitive_uvs"].numpy()
-        _T.append((216, time.process_time()))
         nrm = ans["primitive_normals"].numpy()
-        _T.append((217, time.process_time()))
         car_of = None
-        _T.append((218, time.process_time()))
 
         if dyn is not None:
             dscene, d_idx, d_uv, d_mat, d_alb, d_orand, d_poses = dyn
@@ -252,23 +237,15 @@ class Renderer:
                     car_of = np.full(n, -1, np.int32)
                     car_of[sel] = d_idx[car_prim[sel]]
         hit = np.isfinite(t_hit)
-        _T.append((238, time.process_time()))
         ids = np.flatnonzero(hit)
-        _T.append((239, time.process_time()))
         th = t_hit[ids]
-        _T.append((240, time.process_time()))
         X = rays[ids, :3] + dirs[ids] * th[:, None]  # world hit points
-        _T.append((241, time.process_time()))
         if not shade:
             return t_hit, car_of, ids, X, None
         m = self.static
-        _T.append((244, time.process_time()))
         b1 = bary[ids, 0][:, None]
-        _T.append((245, time.process_time()))
         b2 = bary[ids, 1][:, None]
-        _T.append((246, time.process_time()))
         b0 = 1.0 - b1 - b2
-        _T.append((247, time.process_time()))
 
         def interp(U):  # (k, 3, 2) vertex uv of the hit triangles -> (k, 2)
             return U[:, 0] * b0 + U[:, 1] * b1 + U[:, 2] * b2
@@ -294,24 +271,15 @@ class Renderer:
             orand[st], orand[on_car] = m.objrand[tri_s], d_orand[tri_c]
 
         d_hit = dirs[ids]
-        _T.append((272, time.process_time()))
         inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d_hit, d_hit))
-        _T.append((273, time.process_time()))
         nh = nrm[ids]
-        _T.append((274, time.process_time()))
         cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
-        _T.append((275, time.process_time()))
         fp = th * np.float32(px_scale / intr.fx) / np.maximum(cosang, 0.12)
-        _T.append((276, time.process_time()))
         alb = self.shader.albedo(mat, uv, X, fp, base, orand)
-        _T.append((277, time.process_time()))
         # normals towards the viewer, then cast shadows of the static scene (sun rays)
         facing = np.einsum("ij,ij->i", nh, d_hit) > 0
-        _T.append((279, time.process_time()))
         nf = np.where(facing[:, None], -nh, nh).astype(np.float32)
-        _T.append((280, time.process_time()))
         sun_visible = None
-        _T.append((281, time.process_time()))
         if self.shadows:
             sun = self.world.style.sun_dir.astype(np.float32)
             lit = np.flatnonzero(nf @ sun > 0)
@@ -324,11 +292,8 @@ class Renderer:
                                                   nthreads=self.nthreads).numpy()
                 sun_visible[lit] = ~occl
         radiance = np.empty((n, 3), np.float32)
-        _T.append((293, time.process_time()))
         radiance[ids] = self.shader.shade(alb, nf, sun_visible)
-        _T.append((294, time.process_time()))
         sky = np.flatnonzero(~hit)
-        _T.append((295, time.process_time()))
         if len(sky):
             radiance[sky] = self.shader.sky(dirs[sky])
         return t_hit, car_of, ids, X, radiance
