@@ -44,10 +44,19 @@ def test_pairs(seq: str, frames: int, depth: str, size, cache: Path):
     traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
     n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
     n = min(frames, n_all)
-    s = synthetic_world(seq, TEST_SEED, size, n, 0)
-    path = cache / f"test_{seq}_s{TEST_SEED}_n{len(s)}_dis_{depth}_{size[0]}x{size[1]}.npz"
-    build_pair_cache(s, path, flow="dis", depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
-    return load_pair_cache(path), s.poses
+    path = cache / f"test_{seq}_s{TEST_SEED}_n{n}_dis_{depth}_{size[0]}x{size[1]}.npz"
+    if not path.is_file():  # a cache is used as it is, whatever world format made it
+        s = synthetic_world(seq, TEST_SEED, size, n, 0)
+        build_pair_cache(s, path, flow="dis", depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
+    ps = load_pair_cache(path)
+    return ps, poses_from_pairs(ps)
+
+
+def poses_from_pairs(ps) -> np.ndarray:
+    """Ground-truth camera poses (N, 4, 4) chained from the cached relative motions."""
+    from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler
+
+    return accumulate(pose_from_xyz_euler(ps.t, ps.euler))
 
 
 def perturb_depth(invd: np.ndarray, pixel: float, scale: float, seed: int) -> np.ndarray:
