@@ -179,3 +179,26 @@ def test_skip_factors_enter_the_graph(street):
     P = street.poses
     T2 = invert(P[3]) @ P[5]
     assert np.linalg.norm(r.streams.T["pnp_s2"][3][:3, 3] - T2[:3, 3]) < 0.1
+
+
+def test_lvo_stream_runs_and_is_fused(tmp_path):
+    """Plumbing with an untrained tiny L-VO checkpoint: the stream runs, its covariance comes
+    back in the frame of camera k, and it enters the graph."""
+    torch = pytest.importorskip("torch")
+    from hybrid_vo.lvo.network import LVOArch, LVONet
+    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
+
+    torch.manual_seed(0)
+    ck = tmp_path / "lvo_tiny.pt"
+    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    cfg = _cfg()
+    cfg.lvo = LVOConfig(enabled=True, weights=str(ck))
+    cfg.skip_strides = ()
+    seq = StreetSequence(6)
+    r = run_pipeline(seq, cfg)
+    assert set(r.trajectories) == {"pnp", "lvo", "fused"}
+    assert r.streams.ok["lvo"].all()
+    C = r.streams.cov["lvo"]
+    assert np.all(np.linalg.eigvalsh(C) > 0)
+    assert r.stage_ms["lvo"] > 0 and "fused" in r.fps
+    assert np.all(np.isfinite(r.trajectories["fused"]))
