@@ -2,7 +2,10 @@
 
     python tools/report_baselines.py --out out/baselines_report \
         [--kitti ../shared/data/kitti] [--sizes full,320x96] [--synth 05] \
-        [--synth-frames 300] [--synth-sizes 320x96,640x192] [--force]
+        [--synth-frames 300] [--synth-sizes 320x96] [--force]
+    # the report of the helper's run:
+    python tools/report_baselines.py --out out/baselines_report --force \
+        --synth 03,04,05,06,07,10,05@640x192
 
 Runs, per data set and working size, the fixed-height mono baseline (the paper's VISO2-M
 values: height 1.7 m, pitch -0.03 rad) and the stereo SGBM + PnP reference, and writes
@@ -158,7 +161,9 @@ def main() -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--kitti", default=str(REPO.parent / "shared" / "data" / "kitti"))
     ap.add_argument("--sizes", default="full,320x96")
-    ap.add_argument("--synth", default="05", help="synthetic sequence ids, comma separated ('' = none)")
+    ap.add_argument("--synth", default="05",
+                    help="synthetic sequence ids, comma separated, each optionally @WxH "
+                         "(e.g. 03,05,05@640x192; '' = none)")
     ap.add_argument("--synth-frames", type=int, default=300)
     ap.add_argument("--synth-sizes", default="320x96",
                     help="render sizes of the synthetic worlds, comma separated")
@@ -199,8 +204,11 @@ def main() -> int:
         print(f"no KITTI clips at {kroot}: skipping the real-data part", file=sys.stderr)
 
     synth_cache = Path(args.synth_cache) if args.synth_cache else out / "synth_cache"
-    for sid, ssize_txt in [(s, z) for s in args.synth.split(",") if s
-                           for z in args.synth_sizes.split(",") if z]:
+    jobs = []
+    for item in [s.strip() for s in args.synth.split(",") if s.strip()]:
+        sid, _, at = item.partition("@")  # "05" (every --synth-sizes) or "05@640x192"
+        jobs += [(sid, at)] if at else [(sid, z) for z in args.synth_sizes.split(",") if z]
+    for sid, ssize_txt in jobs:
         from hybrid_vo.synth.export import ensure_synthetic_sequence
 
         root = ensure_synthetic_sequence(sid, size=parse_size(ssize_txt),
