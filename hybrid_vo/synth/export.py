@@ -33,7 +33,7 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 3  # bump whenever the rendered world changes (cache folders are per version)
+VERSION = 4  # bump whenever the rendered world changes (cache folders are per version)
 ENV_KITTI = "HYBRID_VO_KITTI"
 ENV_CACHE = "HYBRID_VO_CACHE"
 

@@ -21,12 +21,13 @@ def _hash01(*ints) -> np.ndarray:
     """Deterministic hash of integer arrays -> float32 in [0, 1)."""
     h = np.uint64(0x9E3779B97F4A7C15)
     out = np.zeros(np.broadcast(*ints).shape, dtype=np.uint64)
-    for i, a in enumerate(ints):
-        a = np.asarray(a).astype(np.int64).astype(np.uint64)
-        out = out ^ ((a + np.uint64(0x632BE59BD9B4E019 + i * 0x1234567)) * h)
-        out = out ^ (out >> np.uint64(29))
-        out = out * np.uint64(0xBF58476D1CE4E5B9)
-        out = out ^ (out >> np.uint64(32))
+    with np.errstate(over="ignore"):  # wrap-around multiplication is the point
+        for i, a in enumerate(ints):
+            a = np.asarray(a).astype(np.int64).astype(np.uint64)
+            out = out ^ ((a + np.uint64(0x632BE59BD9B4E019 + i * 0x1234567)) * h)
+            out = out ^ (out >> np.uint64(29))
+            out = out * np.uint64(0xBF58476D1CE4E5B9)
+            out = out ^ (out >> np.uint64(32))
     return ((out >> np.uint64(40)).astype(np.float64) / float(1 << 24)).astype(np.float32)
 
 
@@ -151,6 +152,12 @@ class Shader:
                         if dashed:
                             c = c * _periodic_coverage(v, 9.0, 1.0 / 3.0, fp)
                         cov = np.maximum(cov, c)
+                    if len(self.style.crossings):  # zebra stripes 4 m long across the road
+                        j = np.clip(np.searchsorted(self.style.crossings, v) - 1, 0, None)
+                        ds = v - self.style.crossings[j]
+                        along = _line_coverage(ds - 2.0, 2.0, fp)
+                        stripes = _periodic_coverage(u, 1.0, 0.5, fp)
+                        cov = np.maximum(cov, along * stripes)
                     wear = np.clip(0.85 + 0.15 * grain, 0.5, 1.0)
                     col = col * (1 - cov)[:, None] + (0.7 * wear * cov)[:, None]
                 out[sel] = col
@@ -176,9 +183,13 @@ class Shader:
                 out[sel] = col * np.clip(1.0 + 0.4 * n, 0.3, 2.0)[:, None]
             elif m == W.FACADE:
                 out[sel] = self._facade(u, v, fp, b, orand)
-            elif m == W.ROOF:
+            elif m == W.ROOF:  # tiles: rows of 0.3 m, staggered 0.25 m tiles
                 n = nz.fbm(u, v, fp, 0.3, 3)
-                out[sel] = 0.25 * b * (1.0 + 0.2 * n)[:, None]
+                row = np.floor(v / 0.3)
+                joint = np.maximum(_mortar(v, 0.3, 0.03, fp), _mortar(u + 0.125 * np.mod(row, 2), 0.25, 0.02, fp))
+                var = (_hash01(np.floor((u + 0.125 * np.mod(row, 2)) / 0.25), row) - 0.5) * \
+                    np.clip(0.25 / fp / 2.0 - 1.0, 0.0, 1.0)
+                out[sel] = b * ((1.0 + 0.15 * n + 0.2 * var) * (1 - 0.4 * joint))[:, None]
             elif m in (W.POLE, W.TYRE):
                 n = nz.fbm(u * 0.2, v, fp, 0.3, 3, salt=orand)
                 out[sel] = b * (1.0 + 0.2 * n)[:, None]
@@ -215,8 +226,21 @@ class Shader:
         # window (anti-aliased rectangle inside each cell)
         px = fp / col_w
         py = fp / floor_h
-        win = (_periodic_coverage(fx - 0.22, 1.0, 0.56, px) * _periodic_coverage(fy - 0.3, 1.0, 0.5, py))
-        win = win * (v > 0.8)
+        style_r = _hash01(np.floor(orand * 1e6), 7)
+        ww = 0.35 + 0.3 * style_r            # window width / column width
+        wh = 0.4 + 0.2 * _hash01(np.floor(orand * 1e6), 8)
+        x0, y0 = 0.5 - ww / 2, 0.3
+        win = _periodic_coverage(fx - x0, 1.0, ww, px) * _periodic_coverage(fy - y0, 1.0, wh, py)
+        fw = 0.08  # frame: a slightly larger rectangle
+        frame = _periodic_coverage(fx - x0 + fw * 0.5, 1.0, ww + fw, px) * \
+            _periodic_coverage(fy - y0 + fw * 0.5, 1.0, wh + fw, py)
+        frame = np.clip(frame - win, 0.0, 1.0)
+        shop = (_hash01(np.floor(orand * 1e6), 9) < 0.4) & (v < floor_h + 0.4)
+        shop_win = _periodic_coverage(u / 4.0 - 0.05, 1.0, 0.85, fp / 4.0) * _line_coverage(v - 1.6, 1.1, fp)
+        ground = v < floor_h + 0.4
+        win = np.where(ground, np.where(shop, shop_win, 0.0), win)
+        frame = np.where(ground, 0.0, frame)
+        win = win * (v > 0.5)
         brick = orand < 0.45
         # bricks: 0.25 x 0.075 m, every other row shifted
         row = np.floor(v / 0.075)
@@ -233,6 +257,7 @@ class Shader:
         glass = glass * (1.0 + 0.3 * ru - 0.2 * rv)
         gcol = np.stack([glass * 0.9, glass, glass * 1.1], 1)
         wcol = base * wall[:, None]
+        wcol = wcol * (1 - frame)[:, None] + np.float32(0.7) * frame[:, None]
         return (wcol * (1 - win)[:, None] + gcol * win[:, None]).astype(np.float32)
 
     def shade(self, albedo, normal, sun_visible=None):

@@ -115,6 +115,22 @@ class MeshParts:
         F = np.stack([i, i + 1, n_seg + 1 + i], 1)
         self.add(V, UV, F, mat, albedo, objrand)
 
+    def gable_roof(self, T, sx, sz, h, albedo, objrand):
+        """Pitched roof on the frame T (origin at the centre of the eaves, y down): two slopes
+        (ROOF) meeting in a ridge along z, and two gable triangles (FACADE colour of roof)."""
+        hx, hz = sx / 2, sz / 2
+        loc = np.array([[-hx, 0, -hz], [-hx, 0, hz], [0, -h, hz], [0, -h, -hz],
+                        [hx, 0, -hz], [hx, 0, hz]], dtype=float)
+        V = loc @ T[:3, :3].T + T[:3, 3]
+        slope = float(np.hypot(hx, h))
+        # left slope 0-1-2-3, right slope 4-5-2-3 (uv: along the ridge, up the slope)
+        self.add(V[[0, 1, 2, 3]], [[0, 0], [sz, 0], [sz, slope], [0, slope]], [[0, 1, 2], [0, 2, 3]],
+                 ROOF, albedo, objrand)
+        self.add(V[[4, 5, 2, 3]], [[0, 0], [sz, 0], [sz, slope], [0, slope]], [[0, 1, 2], [0, 2, 3]],
+                 ROOF, albedo, objrand)
+        self.add(V[[0, 4, 3]], [[0, 0], [sx, 0], [hx, h]], [[0, 1, 2]], ROOF, albedo * 0.8, objrand)
+        self.add(V[[1, 5, 2]], [[0, 0], [sx, 0], [hx, h]], [[0, 1, 2]], ROOF, albedo * 0.8, objrand)
+
     def ellipsoid(self, centre, radii, mat, albedo, objrand, n_lat=5, n_lon=8):
         """Low-polygon ellipsoid; uv = (azimuth arc length, height) in metres."""
         lat = np.linspace(0.0, np.pi, n_lat + 1)
@@ -251,6 +267,7 @@ class WorldStyle:
     sky_tint: np.ndarray
     asphalt: float         # base asphalt reflectance
     exposure: float = 1.0  # camera exposure (multiplies radiance)
+    crossings: np.ndarray = field(default_factory=lambda: np.zeros(0))  # zebra crossings (arc length, m)
     white_balance: np.ndarray = field(default_factory=lambda: np.ones(3))
 
 
@@ -383,6 +400,11 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
 
     parts = MeshParts()
     gnd = cl.c + CAMERA_HEIGHT_M * cl.d  # road surface under the camera path
+    # zebra crossings: before some junction turns and now and then on straights
+    turn_start = np.flatnonzero((np.abs(cl.kappa[1:]) > 1 / 40) & (np.abs(cl.kappa[:-1]) <= 1 / 40))
+    cross = [cl.s[i] - 12.0 for i in turn_start if rng.random() < 0.5]
+    cross += list(rng.uniform(cl.s[0], cl.s[-1], size=int((cl.s[-1] - cl.s[0]) / 400.0) + 1))
+    style.crossings = np.sort(np.asarray(cross, dtype=float))
 
     def ribbon(l0, l1, h0, h1, mat, albedo, objrand=0.0, uv_mode="lateral"):
         """Ribbon between lateral offsets l0 < l1 (arrays (M,) or scalars, clipped to the
@@ -504,6 +526,11 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
                     parts.box(T2, (depth, height + 3.0, frontage), FACADE, base, hue,
                               mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False,
                               v0=-3.0)
+                    if kind != "town" and rng.random() < 0.7:  # pitched roof, ridge along the street
+                        Tr = T.copy()
+                        Tr[:3, 3] += -height * T[:3, 1]
+                        parts.gable_roof(Tr, depth + 0.6, frontage + 0.6, rng.uniform(2.0, 4.0),
+                                         _roof_colour(rng), rng.random())
             s += frontage + gap
         # poles (street lights, signs) on the pavement near the kerb
         s = s_min + rng.uniform(0, 20)
@@ -657,6 +684,11 @@ def _facade_colour(rng) -> np.ndarray:
     palette = np.array([[0.55, 0.5, 0.42], [0.6, 0.35, 0.25], [0.7, 0.68, 0.6], [0.45, 0.45, 0.47],
                         [0.75, 0.65, 0.45], [0.5, 0.3, 0.2], [0.62, 0.6, 0.55], [0.35, 0.38, 0.42]])
     return palette[rng.integers(len(palette))] * rng.uniform(0.75, 1.1, size=3)
+
+
+def _roof_colour(rng) -> np.ndarray:
+    palette = np.array([[0.45, 0.15, 0.1], [0.3, 0.3, 0.32], [0.5, 0.25, 0.15], [0.2, 0.2, 0.22]])
+    return palette[rng.integers(len(palette))] * rng.uniform(0.8, 1.15, size=3)
 
 
 def _sign_colour(rng) -> np.ndarray:
