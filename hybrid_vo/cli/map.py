@@ -25,8 +25,8 @@ def map_command(
     min_depth: float = typer.Option(0.5, "--min-depth", help="nearest depth used (m)"),
     max_depth: float = typer.Option(40.0, "--max-depth", help="farthest depth used (m)"),
     stride: int = typer.Option(1, "--stride", help="use every n-th pixel for the occupancy rays"),
-    min_views: float = typer.Option(2.0, "--min-views", help="TSDF voxels need this many frames"),
-    occ_threshold: float = typer.Option(0.75, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
+    min_views: float = typer.Option(3.0, "--min-views", help="TSDF voxels need this many frames"),
+    occ_threshold: float = typer.Option(0.9, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""

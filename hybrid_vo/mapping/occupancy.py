@@ -11,10 +11,11 @@ end point and logit(prob_miss) for every voxel the ray crosses before it (free s
 OctoMap's ``insertPointCloud`` computes with its 3D DDA ray traversal. A voxel is occupied when
 P > ``occupancy_threshold``.
 
-With the defaults (hit 0.7, miss 0.4, threshold 0.75) one isolated hit (P = 0.7) stays *below*
-the threshold: a voxel must be confirmed by a second view before it enters the map, and a
-wrong depth in front of a real surface is carved away by the rays of the other views that pass
-through it. This is the multi-view outlier removal the paper relies on.
+With the defaults (hit 0.7, miss 0.4, threshold 0.9) one or two hits (P = 0.7, 0.845) stay
+*below* the threshold: a voxel must be confirmed by three views before it enters the map (0.75
+asks for two), and a wrong depth in front of a real surface is carved away by the rays of the
+other views that pass through it. This is the multi-view outlier removal the paper relies on;
+tools/eval_map.py measures the trade-off (stricter: more accurate, less complete).
 
 Colours are averaged per voxel beside the tree (OctoMap's OcTree stores no colour; the .bt
 format is colourless).
@@ -47,7 +48,7 @@ class OccupancyConfig:
     prob_miss: float = 0.4
     clamp_min: float = 0.12
     clamp_max: float = 0.97
-    occupancy_threshold: float = 0.75
+    occupancy_threshold: float = 0.9
     max_range: float = -1.0
 
     def __post_init__(self):

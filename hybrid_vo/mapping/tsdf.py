@@ -35,7 +35,7 @@ class TSDFConfig:
     trunc_voxels: float = 4.0
     depth_min: float = 0.5
     depth_max: float = 40.0
-    min_weight: float = 2.0
+    min_weight: float = 3.0
     initial_blocks: int = 4000
     outlier_neighbors: int = 20
     outlier_std: float = 2.0

@@ -12,8 +12,10 @@ from hybrid_vo.mapping.points import DepthFilter
 from hybrid_vo.mapping.tsdf import TSDFConfig
 from map_scene import INTR, forward_poses, render_depth, surface_samples
 
-CFG = MapConfig(filter=DepthFilter(max_depth=30.0), occupancy=OccupancyConfig(resolution=0.2),
-                tsdf=TSDFConfig(voxel_size=0.1, initial_blocks=500), raw_voxel=0.02)
+# two views confirm a voxel (the defaults ask for three): the test sequences are short
+CFG = MapConfig(filter=DepthFilter(max_depth=30.0),
+                occupancy=OccupancyConfig(resolution=0.2, occupancy_threshold=0.75),
+                tsdf=TSDFConfig(voxel_size=0.1, initial_blocks=500, min_weight=2.0), raw_voxel=0.02)
 
 
 def corrupt(depth: np.ndarray, rng: np.random.Generator, n_blobs: int = 6, size: int = 8) -> np.ndarray:

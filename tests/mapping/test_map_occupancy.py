@@ -8,7 +8,7 @@ from hybrid_vo.errors import InputError
 from hybrid_vo.mapping.io import read_octree, write_octree
 from hybrid_vo.mapping.occupancy import OccupancyConfig, OccupancyMap
 
-CFG = OccupancyConfig(resolution=0.1)
+CFG = OccupancyConfig(resolution=0.1, occupancy_threshold=0.75)  # two hits confirm a voxel
 
 
 def wall(z: float, half: float = 0.5, step: float = 0.1) -> np.ndarray:
