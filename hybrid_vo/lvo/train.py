@@ -17,8 +17,15 @@ Augmentation, on cached flow + inverse depth (the images are gone by then):
   multiplicative inverse-depth error (per-pixel field + a per-pair global scale), which also
   stands in for the errors of a learned depth network when training on ground-truth depth.
 
+Deviations needed for stable/cheap training, all in the config: the association layer is run
+once per cached pair and augmentation is applied after it (:class:`AssociatedPairs`); the
+output biases start at the training means; the sigma of the bivariate Gaussian has a 5 mm
+floor, raised to 5 cm and lowered linearly over the first ``sigma_warmup_steps`` steps
+(without it the NLL spikes to 1e3-1e4 when sigma collapses early); ``bf16`` autocasts the
+convolution streams (AMX on this CPU, ~3x faster), the regressors stay float32.
+
 Run: ``hybrid-vo train lvo [--config YAML] [--out DIR] [--resume]``, or multi-process
-``torchrun --nproc_per_node=N -m hybrid_vo.cli train lvo ...`` (DDP, gloo on CPU).
+``torchrun --nproc_per_node=N .venv/bin/hybrid-vo train lvo ...`` (DDP, gloo on CPU).
 """
 from __future__ import annotations
 
