@@ -67,6 +67,39 @@ def bench_export(size, frames: int, workers: int) -> dict:
             "export_fps_wall": frames / wall, "export_s": wall, "main_process_cpu_s": cpu}
 
 
+def write_preview(path: Path, size=(1241, 376), seq: str = "05", frame: int = 250, seed: int = 0) -> None:
+    """Contact sheet of one frame: left, right, left depth (turbo, near = red), left flow
+    (HSV wheel), moving-car mask, rendered with 5 moving cars."""
+    import cv2
+    import numpy as np
+
+    from hybrid_vo.synth.export import T_cam0_cam, kitti_intrinsics
+    from hybrid_vo.synth.render import Renderer
+    from hybrid_vo.synth.trajectory import generate_trajectory
+    from hybrid_vo.synth.world import build_world
+
+    poses = generate_trajectory(seq, frame + 2, seed=seed)
+    world = build_world(poses, seed=seed, moving_cars=5, seq=seq)
+    r = Renderer(world, kitti_intrinsics(size))
+    T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
+    left, right = r.render_views([(poses[frame] @ T2, poses[frame + 1] @ T2), (poses[frame] @ T3, None)],
+                                 frame * 0.1)
+    inv = np.where(left.depth > 0, 1.0 / np.maximum(left.depth, 1e-3), 0)
+    depth_vis = cv2.applyColorMap(np.clip(inv / 0.5 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    depth_vis[left.depth == 0] = 0
+    mag, ang = cv2.cartToPolar(left.flow[..., 0], left.flow[..., 1])
+    hsv = np.zeros(left.rgb.shape, np.uint8)
+    hsv[..., 0] = (ang * 90 / np.pi).astype(np.uint8)
+    hsv[..., 1] = 255
+    hsv[..., 2] = np.clip(mag / max(np.percentile(mag, 99), 2.0) * 255, 0, 255).astype(np.uint8)
+    flow_vis = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    mask_vis = cv2.cvtColor(left.rgb, cv2.COLOR_RGB2BGR) // 2
+    mask_vis[left.moving] = (0, 0, 255)
+    sheet = np.vstack([cv2.cvtColor(left.rgb, cv2.COLOR_RGB2BGR), cv2.cvtColor(right.rgb, cv2.COLOR_RGB2BGR),
+                       depth_vis, flow_vis, mask_vis])
+    cv2.imwrite(str(path), sheet)
+
+
 def main(argv=None) -> int:
     from hybrid_vo.cli.common import parse_size
 
@@ -77,7 +110,13 @@ def main(argv=None) -> int:
     ap.add_argument("--export-frames", type=int, default=200, help="frames of the 320x96 export run (0: skip)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--preview", type=Path, default=None, help="write a contact-sheet PNG of one full-size "
+                    "frame (left, right, depth, flow, moving mask) and exit")
     args = ap.parse_args(argv)
+    if args.preview:
+        write_preview(args.preview)
+        print(args.preview)
+        return 0
     results = {"load_average_before": os.getloadavg(), "cpu_count": os.cpu_count(), "render": [], "export": []}
     for text in args.sizes.split(","):
         size = parse_size(text)
