@@ -21,6 +21,7 @@ def synth(
     moving_cars: int = typer.Option(0, "--moving-cars", help="Cars driving on the other lanes."),
     supersample: int = typer.Option(1, "--supersample", help="s x s colour rays per pixel (anti-aliased "
                                     "edges, ~s^2 slower; depth and flow stay exact)."),
+    right_flow: bool = typer.Option(False, "--right-flow", help="Also write flow_3 (right camera flow)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
 ):
     """Render a procedural driving world in the KITTI odometry layout (+ depth_2/3, flow_2).
@@ -45,5 +46,6 @@ def synth(
     note(f"synth: sequence {seq_id}, {len(poses)} frames at {w}x{h}, seed {seed}, following {src}")
     export_sequence(seq_id, out, n_frames=len(poses), size=(w, h), seed=seed,
                     trajectory=trajectory if trajectory is not None else None,
-                    moving_cars=moving_cars, progress=not quiet, supersample=supersample)
+                    moving_cars=moving_cars, progress=not quiet, supersample=supersample,
+                    right_flow=right_flow)
     note(f"synth: wrote {out}/sequences/{seq_id} and {out}/poses/{seq_id}.txt")

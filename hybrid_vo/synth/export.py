@@ -11,8 +11,9 @@ Layout written under ROOT::
     sequences/NN/depth_2/, depth_3/      metric z-depth PNG (depth * 256, 0 = sky)
     sequences/NN/flow_2/%06d.npy         flow of frame k -> k+1 in image_2 (float32 H x W x 2);
                                          the last frame has none (there is no k+1)
-    sequences/NN/mask_2/%06d.png         moving-object mask (255 = moving car), only when the
+    sequences/NN/mask_2/, mask_3/        moving-object masks (255 = moving car), only when the
                                          world has moving cars
+    sequences/NN/flow_3/%06d.npy         flow of the right camera, only on request (right_flow)
     sequences/NN/world.json              what world this is (seed, size, frames, trajectory)
 
 Cameras 2 and 3 sit where KITTI's do relative to camera 0 (x offsets from KITTI's P2, P3 of
@@ -182,7 +183,8 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
 
 def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 96), seed: int = 0,
                     trajectory=None, moving_cars: int = 0, progress: bool = True,
-                    frames: range | None = None, workers: int | None = None, supersample: int = 1) -> Path:
+                    frames: range | None = None, workers: int | None = None, supersample: int = 1,
+                    right_flow: bool = False) -> Path:
     """Render and write sequence ``seq`` of a synthetic world under ``out_root``.
 
     seq: two-digit id (seeds the generated trajectory and the world together with ``seed``).
@@ -192,7 +194,7 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     this range of frame indices (the rest may be rendered later). workers: processes
     (default: $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs). supersample: s x s colour
     rays per pixel (anti-aliased edges, s^2 times the shading cost; depth/flow stay exact at
-    pixel centres).
+    pixel centres). right_flow: also write flow_3 (the right camera's flow, k -> k+1).
     Returns out_root (Path).
     """
     from hybrid_vo.datasets.poses import write_kitti_poses
@@ -219,12 +221,12 @@ def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 
     pose_file.parent.mkdir(parents=True, exist_ok=True)
     write_kitti_poses(pose_file, poses0)
 
-    writer = _FrameWriter(seq_dir, n, moving_cars > 0)
+    writer = _FrameWriter(seq_dir, n, moving_cars > 0, right_flow)
     todo = [k for k in (frames if frames is not None else range(n)) if 0 <= k < n and not writer.done(k)]
     if not todo:
         return out_root
     job = dict(seq=seq, poses0=poses0, size=size, seed=seed, moving_cars=moving_cars, seq_dir=seq_dir,
-               supersample=int(supersample))
+               supersample=int(supersample), right_flow=bool(right_flow))
     n_workers = _worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
     bar = None
     if progress:
@@ -275,19 +277,22 @@ def _worker_count(n_todo: int, size, workers: int | None) -> int:
 class _FrameWriter:
     """Paths of one frame's files and whether they are all there."""
 
-    def __init__(self, seq_dir: Path, n: int, with_mask: bool):
+    def __init__(self, seq_dir: Path, n: int, with_mask: bool, right_flow: bool = False):
         self.n = n
-        names = ["image_2", "image_3", "depth_2", "depth_3", "flow_2"] + (["mask_2"] if with_mask else [])
+        names = ["image_2", "image_3", "depth_2", "depth_3", "flow_2"] + (["mask_2", "mask_3"] if with_mask else []) \
+            + (["flow_3"] if right_flow else [])
         self.dirs = {d: seq_dir / d for d in names}
         for d in self.dirs.values():
             d.mkdir(exist_ok=True)
 
     def files(self, k: int) -> dict:
         f = {d: self.dirs[d] / f"{k:06d}.png" for d in ("image_2", "image_3", "depth_2", "depth_3")}
-        if k + 1 < self.n:
-            f["flow_2"] = self.dirs["flow_2"] / f"{k:06d}.npy"
-        if "mask_2" in self.dirs:
-            f["mask_2"] = self.dirs["mask_2"] / f"{k:06d}.png"
+        for d in ("flow_2", "flow_3"):
+            if k + 1 < self.n and d in self.dirs:
+                f[d] = self.dirs[d] / f"{k:06d}.npy"
+        for d in ("mask_2", "mask_3"):
+            if d in self.dirs:
+                f[d] = self.dirs[d] / f"{k:06d}.png"
         return f
 
     def done(self, k: int) -> bool:
@@ -305,7 +310,8 @@ def _worker_init(job: dict) -> None:
     world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["moving_cars"], seq=job["seq"])
     _STATE.clear()
     _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"]), supersample=job["supersample"]),
-                  writer=_FrameWriter(job["seq_dir"], len(job["poses0"]), job["moving_cars"] > 0))
+                  writer=_FrameWriter(job["seq_dir"], len(job["poses0"]), job["moving_cars"] > 0,
+                                      job["right_flow"]))
 
 
 def _worker_render(frames: list) -> int:
@@ -318,14 +324,18 @@ def _worker_render(frames: list) -> int:
     for k in frames:
         f = writer.files(k)
         t = k * 0.1
-        nxt = poses0[k + 1] @ T2 if k + 1 < n else None
-        left, right = renderer.render_views([(poses0[k] @ T2, nxt), (poses0[k] @ T3, None)], t, t + 0.1)
+        nxt2 = poses0[k + 1] @ T2 if k + 1 < n else None
+        nxt3 = poses0[k + 1] @ T3 if k + 1 < n and "flow_3" in f else None
+        left, right = renderer.render_views([(poses0[k] @ T2, nxt2), (poses0[k] @ T3, nxt3)], t, t + 0.1)
         write_depth_png(f["depth_2"], left.depth)
         write_depth_png(f["depth_3"], right.depth)
         if "flow_2" in f:
             write_flow(f["flow_2"], left.flow)
+        if "flow_3" in f:
+            write_flow(f["flow_3"], right.flow)
         if "mask_2" in f:
             _write_png(f["mask_2"], (left.moving * 255).astype(np.uint8))
+            _write_png(f["mask_3"], (right.moving * 255).astype(np.uint8))
         _write_png(f["image_3"], right.rgb)
         _write_png(f["image_2"], left.rgb)
     return len(frames)

@@ -262,10 +262,28 @@ def test_cache_and_cli(tmp_path, monkeypatch, capsys):
     assert exc.value.code == 2
 
 
-def test_moving_cars_mask_exported(tmp_path):
-    root = export_sequence("06", tmp_path, n_frames=3, size=(64, 32), moving_cars=4, progress=False)
-    masks = sorted((root / "sequences/06/mask_2").iterdir())
-    assert len(masks) == 3 and cv2.imread(str(masks[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+def test_moving_cars_masks_and_right_flow_exported(tmp_path):
+    from hybrid_vo.datasets.depth_io import read_depth_png, read_flow
+
+    root = export_sequence("06", tmp_path, n_frames=3, size=(64, 32), moving_cars=4, progress=False,
+                           right_flow=True)
+    sd = root / "sequences/06"
+    for d in ("mask_2", "mask_3"):
+        masks = sorted((sd / d).iterdir())
+        assert len(masks) == 3 and cv2.imread(str(masks[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint8
+    assert sorted(p.name for p in (sd / "flow_3").iterdir()) == ["000000.npy", "000001.npy"]
+    # the right flow is the flow of the right camera: its static pixels follow its own motion
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    P = read_kitti_poses(root / "poses/06.txt")
+    intr = kitti_intrinsics((64, 32))
+    d3 = read_depth_png(sd / "depth_3/000000.png")
+    T_rel = invert(P[1] @ T3) @ (P[0] @ T3)
+    uv, _ = project(backproject(d3, intr) @ T_rel[:3, :3].T + T_rel[:3, 3], intr)
+    moving = cv2.imread(str(sd / "mask_3/000000.png"), cv2.IMREAD_UNCHANGED) > 0
+    ok = (d3 > 0) & ~moving & (d3 < 60)
+    err = np.abs(pixel_grid(64, 32) + read_flow(sd / "flow_3/000000.npy") - uv)[ok]
+    assert err.max() < 0.05  # depth PNG quantisation (1/256 m) only
 
 
 def test_dataset_generator_follows_kitti_poses_per_seed(tmp_path, kitti_root):
