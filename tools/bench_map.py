@@ -80,6 +80,7 @@ def main(argv=None) -> int:
 
         root = ensure_synthetic_sequence(args.seq, size=size, n_frames=fr[1] if fr and fr[1] else None)
     seq = open_sequence(args.seq, root=root, frames=fr, size=size)
+    source = "synthetic" if args.root is None else seq.source
     poses = resolve_poses("gt", seq)
     depth_of = depth_source(args.depth, seq, None)
     frames = [(depth_of(i), seq.image(i), poses[i]) for i in range(len(seq))]
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
               f"median ({1000 * r['s_per_frame_p90']:.1f} p90), map {r['map_mib_last']:.1f} MiB, "
               f"RSS {r['rss_mib_start']:.0f} -> {r['rss_mib_last']:.0f} MiB, extraction {r['extract_s']:.2f} s, "
               f"{r['map_points']} points")
-    summary = {"sequence": args.seq, "source": seq.source, "size": list(size), "depth": args.depth,
+    summary = {"sequence": args.seq, "source": source, "size": list(size), "depth": args.depth,
                "config": vars(args), "results": res}
     tmp = out / ".bench_map.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1))
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
         ax.set_xlabel("frame")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"map fusion cost, sequence {args.seq} ({seq.source}) at {size[0]}x{size[1]}, depth {args.depth}")
+    fig.suptitle(f"map fusion cost, sequence {args.seq} ({source}) at {size[0]}x{size[1]}, depth {args.depth}")
     fig.tight_layout()
     fig.savefig(out / "bench_map.png", dpi=100)
     plt.close(fig)

@@ -166,14 +166,14 @@ def _figure(pred, sets, path):
         d = pred.predict(s["image"], s["intr"])
         ax[r, 0].imshow(s["image"])
         ax[r, 0].set_title(f"{name} {s['id']}", fontsize=8)
-        ax[r, 1].imshow(1.0 / np.clip(d, 0.5, 80), cmap="magma", vmin=0, vmax=0.5)
+        ax[r, 1].imshow(1.0 / np.clip(d, 0.5, 80), cmap="magma", vmin=0, vmax=0.25)
         ax[r, 1].set_title("learned inverse depth", fontsize=8)
         g = s["gt"].copy()
         if name.startswith("kitti"):
             import cv2
 
             g = cv2.dilate(g, np.ones((5, 5), np.uint8))
-        ax[r, 2].imshow(np.where(g > 0, 1.0 / np.maximum(g, 0.5), np.nan), cmap="magma", vmin=0, vmax=0.5)
+        ax[r, 2].imshow(np.where(g > 0, 1.0 / np.maximum(g, 0.5), np.nan), cmap="magma", vmin=0, vmax=0.25)
         ax[r, 2].set_title("ground truth inverse depth", fontsize=8)
         for a_ in ax[r]:
             a_.axis("off")

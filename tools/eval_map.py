@@ -194,6 +194,7 @@ def main(argv=None) -> int:
 
         root = ensure_synthetic_sequence(args.seq, size=size, n_frames=fr[1] if fr and fr[1] else None)
     seq = open_sequence(args.seq, root=root, frames=fr, size=size)
+    source = "synthetic" if args.root is None else seq.source
     if seq.depth(0) is None or seq.poses is None:
         raise InputError("the evaluation needs ground-truth depth and poses (a synthetic world)", root)
     gt_poses = np.asarray(seq.poses)
@@ -268,7 +269,7 @@ def main(argv=None) -> int:
             print(f"{name:28s} {m:22s} n={v['n_map']:7d}  acc<{args.thresh}={v['accuracy_share']:.3f} "
                   f"acc_med={v['accuracy_median']:.3f}  comp<{args.thresh}={v['completeness_share']:.3f} "
                   f"comp_med={v['completeness_median']:.3f}  F={v['f_score']:.3f}")
-    summary = {"sequence": args.seq, "source": seq.source, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
+    summary = {"sequence": args.seq, "source": source, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
                "size": list(size), "threshold_m": args.thresh, "completeness_reference_points": int(len(seen)),
                "accuracy_reference_points": int(len(surface)),
                "config": vars(args),

@@ -185,8 +185,9 @@ class OccupancyMap:
         if not self._color_sum:
             return 0
         packed = np.fromiter(self._color_sum.keys(), dtype=np.int64, count=len(self._color_sum))
-        likely, _ = self.leaves(0.5)
-        drop = packed[~np.isin(packed, self._pack(likely))]
+        keys = np.stack([(packed >> 32) & 0xFFFF, (packed >> 16) & 0xFFFF, packed & 0xFFFF], -1)
+        probs = self.occupancy_at(self.centers_of(keys))   # one tree search per entry
+        drop = packed[~(probs >= 0.5)]
         for k in drop.tolist():
             del self._color_sum[k]
         return len(drop)

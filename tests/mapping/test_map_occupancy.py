@@ -121,3 +121,15 @@ def test_pruned_coarse_leaves_expand_to_their_voxels(tmp_path):
     r.tree = read_octree(write_octree(m.tree, tmp_path / "cube.bt"))
     after, _, _ = r.occupied_voxels()
     np.testing.assert_allclose(np.sort(after, 0), np.sort(before, 0), atol=1e-6)
+
+
+def test_colours_of_carved_voxels_are_forgotten():
+    m = OccupancyMap(CFG)
+    floater = np.array([[0.05, 0.05, 3.05]])
+    m.insert_scan(np.vstack([wall(5.05), floater]), np.zeros(3), colors=np.full((101, 3), 90, np.uint8))
+    for _ in range(5):
+        m.insert_scan(wall(5.05), np.zeros(3), colors=np.full((100, 3), 90, np.uint8))
+    assert len(m._color_sum) == 101
+    assert m.forget_free_colors() == 1 and len(m._color_sum) == 100
+    _, cols, _ = m.occupied_voxels()
+    assert (cols == 90).all()
