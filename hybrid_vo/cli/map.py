@@ -78,6 +78,9 @@ def map_command(
         builder.add_frame(d, intr, T_world[i], sequence.image(i))
 
     occ_pts, occ_cols = builder.occupancy_points()
+    if len(occ_pts) == 0:
+        note(f"map: no voxel reached the occupancy threshold {occ_threshold} ({n} frames; one frame "
+             "gives P = 0.7 per hit): occupied.ply is empty, lower --occ-threshold for short clips")
     write_octree(builder.occupancy.tree, out / "map.ot")
     write_octree(builder.occupancy.tree, out / "map.bt")
     write_ply(out / "occupied.ply", occ_pts, occ_cols)

@@ -73,10 +73,16 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp(path)
+    if len(points) == 0:  # Open3D refuses to write an empty cloud; a valid empty PLY is clearer
+        tmp.write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
+                       "property double z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"
+                       "end_header\n")
+        os.replace(tmp, path)
+        return path
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float).reshape(-1, 3)))
     if colors is not None and len(colors):
         pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, float).reshape(-1, 3) / 255.0)
-    tmp = _tmp(path)
     if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
         raise InputError("could not write PLY", path)
     os.replace(tmp, path)
@@ -107,7 +113,7 @@ def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
         raise InputError("PLY file not found", path)
     pc = o3d.io.read_point_cloud(str(path))
     pts = np.asarray(pc.points)
-    if len(pts) == 0 and path.stat().st_size > 300:
+    if len(pts) == 0 and b"element vertex 0" not in path.read_bytes()[:400]:
         raise InputError("unreadable PLY file (no points)", path)
     cols = np.clip(np.round(np.asarray(pc.colors) * 255), 0, 255).astype(np.uint8) if pc.has_colors() else None
     return pts, cols

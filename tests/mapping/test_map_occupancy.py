@@ -133,3 +133,18 @@ def test_colours_of_carved_voxels_are_forgotten():
     assert m.forget_free_colors() == 1 and len(m._color_sum) == 100
     _, cols, _ = m.occupied_voxels()
     assert (cols == 90).all()
+
+
+def test_ply_round_trip_including_an_empty_cloud(tmp_path):
+    from hybrid_vo.mapping.io import read_ply, write_ply
+
+    pts = np.array([[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]])
+    cols = np.array([[255, 0, 10], [0, 128, 255]], np.uint8)
+    p, c = read_ply(write_ply(tmp_path / "a.ply", pts, cols))
+    np.testing.assert_allclose(p, pts)
+    assert c.tolist() == cols.tolist()
+    p, c = read_ply(write_ply(tmp_path / "empty.ply", np.zeros((0, 3)), np.zeros((0, 3), np.uint8)))
+    assert p.shape == (0, 3)
+    (tmp_path / "bad.ply").write_text("ply\nformat ascii 1.0\nelement vertex 5\nend_header\n" + "x" * 400)
+    with pytest.raises(InputError):
+        read_ply(tmp_path / "bad.ply")
