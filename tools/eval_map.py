@@ -203,6 +203,12 @@ def main(argv=None) -> int:
         from hybrid_vo.cli.map import resolve_poses
 
         est_poses = resolve_poses(args.poses, seq)
+        # anchor the estimate at the first ground-truth pose (no fitting): the map of the
+        # estimated trajectory is then compared in the true world frame
+        est_poses = gt_poses[0] @ np.linalg.inv(est_poses[0]) @ est_poses
+        drift = np.linalg.norm(est_poses[:, :3, 3] - gt_poses[:, :3, 3], axis=1)
+        print(f"given poses: position error after anchoring: median {np.median(drift):.3f} m, "
+              f"last {drift[-1]:.3f} m", file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth),
