@@ -199,6 +199,7 @@ def main(argv=None) -> int:
         raise InputError("the evaluation needs ground-truth depth and poses (a synthetic world)", root)
     gt_poses = np.asarray(seq.poses)
     est_poses = gt_poses
+    pose_error = None
     if args.poses:
         from hybrid_vo.cli.map import resolve_poses
 
@@ -207,6 +208,7 @@ def main(argv=None) -> int:
         # estimated trajectory is then compared in the true world frame
         est_poses = gt_poses[0] @ np.linalg.inv(est_poses[0]) @ est_poses
         drift = np.linalg.norm(est_poses[:, :3, 3] - gt_poses[:, :3, 3], axis=1)
+        pose_error = {"median_m": float(np.median(drift)), "last_m": float(drift[-1]), "file": args.poses}
         print(f"given poses: position error after anchoring: median {np.median(drift):.3f} m, "
               f"last {drift[-1]:.3f} m", file=sys.stderr)
     out = Path(args.out)
@@ -278,7 +280,7 @@ def main(argv=None) -> int:
     summary = {"sequence": args.seq, "source": source, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
                "size": list(size), "threshold_m": args.thresh, "completeness_reference_points": int(len(seen)),
                "accuracy_reference_points": int(len(surface)),
-               "config": vars(args),
+               "config": vars(args), "given_pose_error": pose_error,
                "results": results}
     tmp = out / ".eval_map.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1))
