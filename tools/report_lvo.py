@@ -8,7 +8,8 @@
 Each test sequence is a synthetic world following the first ``--frames`` frames of the real
 KITTI trajectory of that sequence (../shared/data/kitti/poses; a generated KITTI-like one
 without it), world seed 100 (training worlds use seeds 0-2 and other trajectories). Flow is
-DIS on the rendered images; depth is the world's ground truth perturbed by the training
+DIS on the rendered images (``--flow dis``) or the world's exact flow (``--flow gt``, plus
+``--flow-noise`` px); depth is the world's ground truth perturbed by the training
 noise model (``--depth-noise`` pixel,scale log-std; 0,0 for exact depth) or the learned
 depth network (``--depth predicted``). Poses are chained from the predicted relative motions
 and scored with the KITTI devkit metric (t_rel %, r_rel deg/100 m over 100..800 m segments).
@@ -37,17 +38,17 @@ PAPER = {  # Table I of the paper (real KITTI, 320x92): (t_rel %, r_rel deg/100 
 TEST_SEED = 100
 
 
-def test_pairs(seq: str, frames: int, depth: str, size, cache: Path):
+def test_pairs(seq: str, frames: int, depth: str, size, cache: Path, flow: str = "dis"):
     from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
     from hybrid_vo.lvo.train import _shared_data, synthetic_world
 
     traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
     n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
     n = min(frames, n_all)
-    path = cache / f"test_{seq}_s{TEST_SEED}_n{n}_dis_{depth}_{size[0]}x{size[1]}.npz"
+    path = cache / f"test_{seq}_s{TEST_SEED}_n{n}_{flow}_{depth}_{size[0]}x{size[1]}.npz"
     if not path.is_file():  # a cache is used as it is, whatever world format made it
         s = synthetic_world(seq, TEST_SEED, size, n, 0)
-        build_pair_cache(s, path, flow="dis", depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
+        build_pair_cache(s, path, flow=flow, depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
     ps = load_pair_cache(path)
     return ps, poses_from_pairs(ps)
 
@@ -142,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seqs", default="03,04,05,06,07,10")
     ap.add_argument("--frames", type=int, default=400, help="frames per test sequence (from the start)")
     ap.add_argument("--depth", default="gt", choices=["gt", "predicted"])
+    ap.add_argument("--flow", default="dis", choices=["dis", "gt"], help="DIS on the images or the exact flow")
+    ap.add_argument("--flow-noise", type=float, default=0.0, help="Gaussian noise (px) added to the flow")
     ap.add_argument("--depth-noise", default="0.05,0.03", help="pixel,scale log-std added to gt depth")
     ap.add_argument("--mean", default="closed", choices=["closed", "sample"])
     ap.add_argument("--model", action="append", default=[], help="VARIANT=PATH (default: shipped)")
@@ -164,7 +167,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cache = default_cache_dir()
-    data = {s: test_pairs(s, a.frames, a.depth, size, cache) for s in seqs}
+    data = {s: test_pairs(s, a.frames, a.depth, size, cache, a.flow) for s in seqs}
     if a.prepare_only:
         print(f"prepared {sum(len(p) for p, _ in data.values())} test pairs in {cache}")
         return 0
@@ -182,7 +185,10 @@ def main(argv=None) -> int:
         runs, nees_all, fills = {}, [], []
         for si, (s, (ps, gt)) in enumerate(data.items()):
             invd = perturb_depth(ps.inv_depth, pix, sc, seed=1000 + si)
-            p = pred.predict_batch(ps.flow.astype(np.float32), invd[:-1], invd[1:])
+            fl = ps.flow.astype(np.float32)
+            if a.flow_noise > 0:
+                fl = fl + np.random.default_rng(2000 + si).normal(0, a.flow_noise, fl.shape).astype(np.float32)
+            p = pred.predict_batch(fl, invd[:-1], invd[1:])
             est = accumulate(p.T_rel)
             runs[s] = (gt, est)
             nees_all.append(nees(p.T_rel, p.cov, relative_poses(gt)))
@@ -235,7 +241,8 @@ def main(argv=None) -> int:
              f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
     md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
           f"Depth: {a.depth}" + (f" + noise (log-std pixel {pix}, scale {sc})" if a.depth == "gt" else "")
-          + f"; flow: DIS; translation mean: {a.mean}; {a.frames} frames max per sequence "
+          + f"; flow: {'DIS' if a.flow == 'dis' else 'exact (synthetic ground truth)'}"
+          + (f" + {a.flow_noise} px noise" if a.flow_noise > 0 else "") + f"; translation mean: {a.mean}; {a.frames} frames max per sequence "
           f"(from frame 0 of the KITTI trajectory), world seed {TEST_SEED}.", "", *lines, "",
           "| reference | t_rel | r_rel |", "|---|---|---|", *paper, "",
           "| model | mean NEES (6 dof, ideal 6) | median NEES | mean filled fraction |", "|---|---|---|---|",
@@ -247,6 +254,7 @@ def main(argv=None) -> int:
             f"{timing[v]['lvo_sample10000_s'] * 1e3:.1f} |" for v in nets], ""]
     (out / "report.md").write_text("\n".join(md))
     rep = {"sequences": seqs, "frames": a.frames, "depth": a.depth, "depth_noise": [pix, sc],
+           "flow": a.flow, "flow_noise_px": a.flow_noise,
            "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},
            "nees": nees_stats, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
     (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))

@@ -20,6 +20,9 @@ def train_lvo_cmd(
     lr: Optional[float] = typer.Option(None, "--lr", help="initial learning rate (paper: 1e-4)"),
     bf16: Optional[bool] = typer.Option(None, "--bf16/--no-bf16", help="bf16 autocast of the conv streams"),
     width: Optional[float] = typer.Option(None, "--width", help="channel multiplier (1.0 = paper)"),
+    flow: Optional[str] = typer.Option(None, "--flow", help="flow of the synthetic worlds: dis or gt (exact)"),
+    lambda_mean: Optional[float] = typer.Option(None, "--lambda-mean", help="extra L2 on the (x, z) means"),
+    flow_noise: Optional[float] = typer.Option(None, "--flow-noise", help="flow noise augmentation (px)"),
     depth: Optional[str] = typer.Option(None, "--depth", help="depth of the synthetic worlds: gt or predicted"),
     synth_windows: Optional[int] = typer.Option(None, "--synth-windows", help="worlds per training sequence"),
     synth_frames: Optional[int] = typer.Option(None, "--synth-frames", help="frames per world"),
@@ -36,7 +39,8 @@ def train_lvo_cmd(
 
     over = {k: v for k, v in {
         "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "bf16": bf16,
-        "net.width": width, "data.depth": depth, "data.synth_windows": synth_windows,
+        "net.width": width, "data.depth": depth, "data.flow": flow, "lambda_mean": lambda_mean,
+        "aug.flow_noise_px": flow_noise, "data.synth_windows": synth_windows,
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
     }.items() if v is not None}
     cfg = load_train_config(config, over)

@@ -96,6 +96,7 @@ class LVOTrainConfig:
     lr_decay: float = 0.95
     betas: list = field(default_factory=lambda: [0.9, 0.999])
     weight_decay: float = 1e-5
+    lambda_mean: float = 0.0          # extra L2 on (mu_x, mu_z) in m^2 (0 = paper's pure NLL)
     lambda_y: float = 100.0
     lambda_rot: float = 1.0
     grad_clip: float = 100.0
@@ -146,11 +147,19 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
         if offset < 0 or offset + n > len(poses):
             raise InputError(f"frames {offset}..{offset + n - 1} are beyond the {len(poses)} poses", traj)
         root = Path(world_dir or default_world_dir()) / f"{seq}_kitti{offset}_n{n}_s{seed}_{size[0]}x{size[1]}"
-        export_sequence(seq, root, n_frames=n, size=size, seed=seed,
-                        trajectory=poses[offset:offset + n], progress=progress)
+        if not _world_complete(root, seq, n):  # a complete export is reused as it is
+            export_sequence(seq, root, n_frames=n, size=size, seed=seed,
+                            trajectory=poses[offset:offset + n], progress=progress)
     else:
         root = Path(ensure_synthetic_sequence(seq, size=size, n_frames=n_frames, seed=seed))
     return KittiOdometry(root, seq, camera=2, size=size, source="synthetic")
+
+
+def _world_complete(root: Path, seq: str, n: int) -> bool:
+    d = root / "sequences" / seq
+    count = lambda sub, ext: len(list((d / sub).glob(f"*{ext}"))) if (d / sub).is_dir() else 0
+    return (count("image_2", ".png") == n and count("depth_2", ".png") == n
+            and count("flow_2", ".npy") == n - 1 and (root / "poses" / f"{seq}.txt").is_file())
 
 
 def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
@@ -202,8 +211,9 @@ def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
         s = KittiOdometry(root, seq, camera=cam, size=tuple(cfg.size))
         if s.poses is None or s.stereo is None or len(s) < 2:
             continue
-        path = cache / f"kitti_{seq}_c{cam}_n{len(s)}_{cfg.flow}_sgbm_{cfg.size[0]}x{cfg.size[1]}.npz"
-        build_pair_cache(s, path, flow=cfg.flow, depth="sgbm", extra_meta={"camera": cam})
+        path = cache / f"kitti_{seq}_c{cam}_n{len(s)}_dis_sgbm_{cfg.size[0]}x{cfg.size[1]}.npz"
+        # real clips have no ground-truth flow: DIS whatever the synthetic flow source
+        build_pair_cache(s, path, flow="dis", depth="sgbm", extra_meta={"camera": cam})
         out.append(load_pair_cache(path))
     return out
 
@@ -534,8 +544,13 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
         trans, rot = forward_associated(m, b, ctx.device)
         floor = sigma_floor(counter["step"], cfg)
         counter["step"] += 1
-        loss, parts = lvo_loss(trans, rot, b["t"].to(ctx.device), b["euler"].to(ctx.device), weights,
+        t_gt = b["t"].to(ctx.device)
+        loss, parts = lvo_loss(trans, rot, t_gt, b["euler"].to(ctx.device), weights,
                                log_sigma_min=floor)
+        if cfg.lambda_mean > 0:
+            l_mu = (trans[:, :2] - t_gt[:, [0, 2]]).square().sum(1).mean()
+            loss = loss + cfg.lambda_mean * l_mu
+            parts["l2_mean"] = l_mu.item()
         return loss, parts
 
     def val_fn(m):
