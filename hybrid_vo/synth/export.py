@@ -8,7 +8,7 @@ Layout written under ROOT::
     sequences/NN/times.txt               0.1 s per frame
     sequences/NN/image_2/%06d.png        left colour camera (KITTI cam2)
     sequences/NN/image_3/%06d.png        right colour camera (cam3; cam2-cam3 baseline 0.532 m)
-    sequences/NN/depth_2/, depth_3/      metric z-depth PNG (depth * 256, 0 = sky)
+    sequences/NN/depth_2/, depth_3/      metric z-depth PNG (depth * 256; 0 = sky or beyond 255.99 m)
     sequences/NN/flow_2/%06d.npy         flow of frame k -> k+1 in image_2 (float32 H x W x 2);
                                          the last frame has none (there is no k+1)
     sequences/NN/mask_2/, mask_3/        moving-object masks (255 = moving car), only when the
@@ -34,7 +34,7 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 4  # bump whenever the rendered world changes (cache folders are per version)
+VERSION = 5  # bump whenever the rendered world changes (cache folders are per version)
 ENV_KITTI = "HYBRID_VO_KITTI"
 ENV_CACHE = "HYBRID_VO_CACHE"
 
@@ -302,6 +302,14 @@ class _FrameWriter:
 _STATE: dict = {}
 
 
+def _storable(depth: np.ndarray) -> np.ndarray:
+    """Depth the PNG format can hold: beyond 255.99 m (road straight to the horizon) is marked
+    invalid (0) rather than clipped to a wrong value."""
+    from hybrid_vo.datasets.depth_io import MAX_DEPTH_PNG
+
+    return np.where(depth < MAX_DEPTH_PNG, depth, 0.0).astype(np.float32)
+
+
 def _worker_init(job: dict) -> None:
     """Build the world and renderer once per process."""
     from hybrid_vo.synth.render import Renderer
@@ -327,8 +335,8 @@ def _worker_render(frames: list) -> int:
         nxt2 = poses0[k + 1] @ T2 if k + 1 < n else None
         nxt3 = poses0[k + 1] @ T3 if k + 1 < n and "flow_3" in f else None
         left, right = renderer.render_views([(poses0[k] @ T2, nxt2), (poses0[k] @ T3, nxt3)], t, t + 0.1)
-        write_depth_png(f["depth_2"], left.depth)
-        write_depth_png(f["depth_3"], right.depth)
+        write_depth_png(f["depth_2"], _storable(left.depth))
+        write_depth_png(f["depth_3"], _storable(right.depth))
         if "flow_2" in f:
             write_flow(f["flow_2"], left.flow)
         if "flow_3" in f:

@@ -202,7 +202,8 @@ def test_export_layout_resume_refusal_and_determinism(tmp_path):
     assert not list(sd.glob("**/.*tmp*"))
     assert read_flow(sd / "flow_2" / "000000.npy").shape == (32, 64, 2)
     assert cv2.imread(str(sd / "image_2" / "000000.png")).shape == (32, 64, 3)
-    assert read_depth_png(sd / "depth_2" / "000000.png").max() > 1.0
+    d0 = read_depth_png(sd / "depth_2" / "000000.png")
+    assert d0.max() > 1.0 and d0.max() < 255.99  # beyond the PNG range is invalid, never clipped
     calib = read_odometry_calib(sd / "calib.txt")
     assert abs(calib.baseline(2, 3) - 0.532) < 0.002
     assert np.allclose(calib.T_cam0_cam(2), T2, atol=1e-9)
