@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Inference time per frame (median over repeats) of the front end at 320x96 on this machine:
+"""Inference time per frame (median over repeats, wall and CPU time) of the front end at 320x96 on this machine:
 the depth network and every flow backend (DIS presets, learned flow), single-threaded by
 default (the pipeline's setting). Images: real KITTI 00 frames when present, else noise.
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -22,14 +23,15 @@ sys.path.insert(0, str(REPO))
 def _time(fn, repeats: int, warmup: int = 3) -> dict:
     for _ in range(warmup):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t)
-    ts = np.asarray(ts) * 1e3
+        cs.append(time.process_time() - c)
+    ts, cs = np.asarray(ts) * 1e3, np.asarray(cs) * 1e3
     return {"median_ms": float(np.median(ts)), "p90_ms": float(np.percentile(ts, 90)),
-            "fps_at_median": float(1e3 / np.median(ts))}
+            "cpu_median_ms": float(np.median(cs)), "fps_at_median": float(1e3 / np.median(ts))}
 
 
 def main(argv=None) -> int:
@@ -63,7 +65,8 @@ def main(argv=None) -> int:
 
         intr = Intrinsics(0.58 * w, 0.58 * w, w / 2, h / 2, w, h)
         src = "noise"
-    res = {"size": [w, h], "threads": a.threads, "images": src, "backends": {}}
+    res = {"size": [w, h], "threads": a.threads, "images": src, "load_average": os.getloadavg()[0],
+           "backends": {}}
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
 
@@ -84,7 +87,10 @@ def main(argv=None) -> int:
         print(f"learned flow not timed: {exc}", file=sys.stderr)
     print(f"front end at {w}x{h}, {a.threads} thread(s), {src}:")
     for k, v in res["backends"].items():
-        print(f"  {k:20s} median {v['median_ms']:7.2f} ms  p90 {v['p90_ms']:7.2f} ms  ({v['fps_at_median']:.0f} fps)")
+        print(f"  {k:20s} median {v['median_ms']:7.2f} ms  p90 {v['p90_ms']:7.2f} ms  "
+              f"CPU time {v['cpu_median_ms']:7.2f} ms  ({v['fps_at_median']:.0f} fps wall)")
+    print(f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: on a busy machine the "
+          "wall times include waiting; the CPU time is the cost of one frame)")
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2))
     return 0
