@@ -103,7 +103,14 @@ def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=Non
             poses, source = _read_poses(p), "kitti"
     if poses is not None:
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) < 2:
-            raise InputError("a trajectory needs at least 2 poses", path)
+            raise InputError(f"a trajectory needs at least 2 poses of shape (4, 4), got {poses.shape}", path)
+        if not np.all(np.isfinite(poses)):
+            raise InputError("the trajectory holds NaN or infinite values", path)
+        R = poses[:, :3, :3]
+        err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+        if err.max() > 1e-2 or np.any(np.linalg.det(R) <= 0):
+            k = int(np.argmax((err > 1e-2) | (np.linalg.det(R) <= 0)))
+            raise InputError(f"pose {k} of the trajectory is not a rigid transform", path)
         if n_frames is not None:
             if n_frames > len(poses):
                 raise InputError(f"the trajectory has {len(poses)} poses but {n_frames} frames were asked for",

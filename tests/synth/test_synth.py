@@ -341,3 +341,19 @@ def test_supersampling_smooths_edges_but_keeps_geometry(scene):
     _, z = project(backproject(b.depth, intr) @ T_rel[:3, :3].T + T_rel[:3, 3], intr)
     err, vis = _warp_error(b.rgb, nxt.rgb, nxt.depth, grid + b.flow, np.where(b.moving, 0, z))
     assert np.median(err[vis]) < 1.5
+
+
+def test_bad_trajectories_are_refused(tmp_path):
+    bad = np.tile(np.eye(4), (5, 1, 1))
+    bad[3, :3, :3] *= 2.0
+    with pytest.raises(InputError, match="pose 3"):
+        export_sequence("01", tmp_path, trajectory=bad, size=(64, 32), progress=False)
+    bad[3] = np.eye(4)
+    bad[2, 0, 3] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        export_sequence("01", tmp_path, trajectory=bad, size=(64, 32), progress=False)
+    with pytest.raises(InputError, match="at least 2"):
+        export_sequence("01", tmp_path, trajectory=np.eye(4)[None], size=(64, 32), progress=False)
+    with pytest.raises(InputError, match="poses but 9 frames"):
+        export_sequence("01", tmp_path, trajectory=np.tile(np.eye(4), (5, 1, 1)), n_frames=9, size=(64, 32),
+                        progress=False)
