@@ -90,7 +90,7 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     intr, t, e, data = make_pairs(12, seed=4)
     sets = _pairset("a", intr, t, e, data)
     monkeypatch.setattr(T, "build_datasets", lambda cfg, log=print: (PairDataset(sets[:9]), PairDataset(sets[9:]), ["test"]))
-    cfg = LVOTrainConfig(epochs=2, batch_size=4, threads=1, lr=1e-3, bf16=True)
+    cfg = LVOTrainConfig(epochs=2, batch_size=4, threads=1, lr=1e-3, bf16=True, lambda_mean=100.0)
     cfg.net.width = 0.125
     summ = T.train_lvo(cfg, tmp_path / "run", ship_to=tmp_path / "ship", log=lambda *a: None)
     assert summ["epochs_done"] == 2 and summ["val_pairs"] == 3
