@@ -516,7 +516,7 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
             lat = side * (edge + pw + setback + depth / 2)
             if sc < s_max:
                 T = cl.frame_at(sc, lat)
-                fp_ok, pts = clear_of_path(T, frontage, depth, edge + pw - 0.2)
+                fp_ok, pts = clear_of_path(T, depth, frontage, edge + pw - 0.2)  # x lateral, z along
                 if fp_ok and occ.free(pts):
                     occ.take(pts)
                     T2 = T.copy()
