@@ -76,3 +76,30 @@ def test_blank_frames_fail_with_identity_motion():
     poses, info = run_stereo_pnp(seq, progress=False)
     assert info["status"][1:] == [FEW_POINTS] * 2 and info["n_failed"] == 2
     np.testing.assert_allclose(poses, np.tile(np.eye(4), (3, 1, 1)))
+
+
+def test_translation_refit_on_near_points():
+    """With the rotation fixed, the translation is refitted on the near points only: a wrong
+    starting translation is corrected and far points with biased depth cannot pull it."""
+    from baselines.stereo_pnp import refine_translation_near
+
+    rng = np.random.default_rng(3)
+    intr = kitti_like_intrinsics(621, 188)
+    K = intr.K
+    X0 = np.column_stack([rng.uniform(-10, 10, 400), rng.uniform(-3, 1.7, 400),
+                          np.concatenate([rng.uniform(5, 25, 100), rng.uniform(35, 60, 300)])])
+    T_rel = make_pose(rot_y(0.01), [0.05, 0.0, 1.0])
+    T10 = np.linalg.inv(T_rel)
+    X1 = X0 @ T10[:3, :3].T + T10[:3, 3]
+    uv1 = X1[:, :2] / X1[:, 2:] * [intr.fx, intr.fy] + [intr.cx, intr.cy]
+    uv1 += rng.normal(0, 0.2, uv1.shape)
+    X0_measured = X0.copy()
+    X0_measured[100:] *= 1.3  # far stereo depth 30 % too deep
+    start = T_rel.copy()
+    start[:3, 3] += [0.1, -0.05, 0.15]
+    near = X0_measured[:, 2] < 30.0
+    T = refine_translation_near(start, X0_measured, uv1, K, near)
+    assert np.linalg.norm(T[:3, 3] - T_rel[:3, 3]) < 0.01
+    np.testing.assert_allclose(T[:3, :3], start[:3, :3])
+    T_far = refine_translation_near(start, X0_measured, uv1, K, ~near)
+    assert np.linalg.norm(T_far[:3, 3] - T_rel[:3, 3]) > 0.05  # the biased points would
