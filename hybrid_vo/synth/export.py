@@ -34,7 +34,7 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 6  # bump whenever the rendered world changes (cache folders are per version)
+VERSION = 7  # bump whenever the rendered world changes (cache folders are per version)
 ENV_KITTI = "HYBRID_VO_KITTI"
 ENV_CACHE = "HYBRID_VO_CACHE"
 

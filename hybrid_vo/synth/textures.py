@@ -144,7 +144,7 @@ class Shader:
                 width = 0.05 + 0.5 * np.minimum(fp, 0.3)  # a filtered line stays ~a pixel wide
                 crack = np.clip(1.0 - np.abs(cn) / width, 0.0, 1.0) * (0.05 / width)
                 crack *= np.clip(2.0 * patch, 0.0, 1.0) * np.clip(0.25 / fp - 1.0, 0.0, 1.0)
-                col = col * (1.0 - 0.6 * crack)[:, None]
+                col = col * (1.0 - 0.75 * crack)[:, None]
                 if m == W.ROAD:
                     cov = np.zeros(len(sel), np.float32)
                     for lat, hw, dashed in self.marks:
@@ -238,8 +238,10 @@ class Shader:
         shop = (_hash01(np.floor(orand * 1e6), 9) < 0.4) & (v < floor_h + 0.4)
         shop_win = _periodic_coverage(u / 4.0 - 0.05, 1.0, 0.85, fp / 4.0) * _line_coverage(v - 1.6, 1.1, fp)
         ground = v < floor_h + 0.4
-        win = np.where(ground, np.where(shop, shop_win, 0.0), win)
-        frame = np.where(ground, 0.0, frame)
+        # ground floor: a shop front, or windows over a sill (lower half of the cell blank)
+        plain = (_periodic_coverage(fx - x0, 1.0, ww, px) * _line_coverage(v - 1.9, 0.7, fp))
+        win = np.where(ground, np.where(shop, shop_win, plain), win)
+        frame = np.where(ground & shop, 0.0, frame)
         win = win * (v > 0.5)
         brick = orand < 0.45
         # bricks: 0.25 x 0.075 m, every other row shifted
@@ -278,7 +280,7 @@ class Shader:
         """Sky radiance (N,3) for world ray directions (N,3): a gradient and soft clouds."""
         d = dirs_world / np.linalg.norm(dirs_world, axis=1, keepdims=True)
         up = np.clip(-d[:, 1], 0.0, 1.0)
-        horizon = np.array([0.85, 0.88, 0.92], np.float32)
+        horizon = np.array([0.78, 0.84, 0.92], np.float32)
         col = horizon + (self.style.sky_tint.astype(np.float32) - horizon) * np.sqrt(up)[:, None]
         k = 1.0 / (up + 0.08)
         cu, cv = d[:, 0] * k, d[:, 2] * k
