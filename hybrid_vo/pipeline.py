@@ -34,9 +34,9 @@ from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
 from hybrid_vo.geometry.se3 import accumulate, invert
 
-STAGES = ("read", "flow", "depth", "pnp", "lvo", "fusion")
+STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "fusion")  # skip: stride-s PnP (flow + PnP)
 STREAMS = ("pnp", "lvo")
-STATE_VERSION = 5  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 6  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------
@@ -426,6 +426,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                                        grey_k=to_grey(img_k), grey_k1=to_grey(img_k1))
             res.T["pnp"][k], res.cov["pnp"][k] = p.T_rel, p.cov
             res.ok["pnp"][k], res.status["pnp"][k] = p.ok, p.status
+        t4a = time.perf_counter()
         for stride in strides:
             i = k + 1 - stride
             if i < 0:
@@ -472,7 +473,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                     isam_graph.add_relative(i, k + 1, res.T[nm][i], res.cov[nm][i], robust=robust, source=nm)
             isam_graph.update()
         t6 = time.perf_counter()
-        res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5]
+        res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4a - t3, t4 - t4a, t5 - t4, t6 - t5]
         res.done = k + 1
         img_k, depth_k = img_k1, depth_k1
         if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
@@ -530,7 +531,7 @@ def method_fps(times: np.ndarray, streams: list[str], fused: bool) -> dict:
     for s in streams:
         out[s] = fps(["read", "flow", "depth", s])
     if fused:
-        out["fused"] = fps(["read", "flow", "depth", *streams, "fusion"])
+        out["fused"] = fps(["read", "flow", "depth", *streams, "skip", "fusion"])
     return out
 
 

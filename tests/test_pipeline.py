@@ -17,6 +17,7 @@ from test_pipeline_scene import StreetSequence
 def _cfg(**depth) -> PipelineConfig:
     cfg = PipelineConfig(depth=DepthConfig(**({"source": "gt"} | depth)), lvo=LVOConfig(enabled=False))
     cfg.run.progress = False
+    cfg.skip_strides = ()  # stride-2 factors have their own test; keep the rest fast
     return cfg
 
 

@@ -18,7 +18,7 @@ from hybrid_vo.errors import InputError  # noqa: E402
 
 def _gt_yaml(tmp_path) -> Path:
     p = tmp_path / "cfg.yaml"
-    p.write_text("depth:\n  source: gt\nlvo:\n  enabled: false\n")
+    p.write_text("depth:\n  source: gt\nlvo:\n  enabled: false\nskip_strides: []\n")
     return p
 
 
@@ -33,21 +33,21 @@ def _cli(args) -> int:
 
 
 def test_compare_writes_design_outputs(tmp_path):
-    seq = StreetSequence(30, speed=1.2)
+    seq = StreetSequence(16, speed=1.5)
     summ = run_compare("90", sequence=seq, methods=["pnp", "fused", "lvo"], out=tmp_path,
                        config=_gt_yaml(tmp_path), tum=True, plots=True, progress=False)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk == json.loads(json.dumps(summ))
-    assert on_disk["sequence"] == "90" and on_disk["frames"] == [0, 29]
+    assert on_disk["sequence"] == "90" and on_disk["frames"] == [0, 15]
     assert on_disk["source"] == "synthetic"
     for m in ("pnp", "fused"):
         r = on_disk["methods"][m]
         assert {"t_rel", "r_rel", "segments", "ate", "fps"} <= set(r)
         P = np.loadtxt(tmp_path / m / "90.txt")
-        assert P.shape == (30, 12)
+        assert P.shape == (16, 12)
         assert (tmp_path / m / "90.tum").is_file()
     assert "skipped" in on_disk["methods"]["lvo"]  # disabled in the config: said, not faked
-    # 35 m: no 100 m segment -> drift and per-frame errors instead of NaN
+    # 22 m: no 100 m segment -> drift and per-frame errors instead of NaN
     assert on_disk["short_run"] and on_disk["methods"]["pnp"]["segments"] == 0
     assert on_disk["methods"]["pnp"]["t_rel"] is None
     pf = on_disk["methods"]["pnp"]["per_frame"]
@@ -60,7 +60,7 @@ def test_compare_writes_design_outputs(tmp_path):
 
 
 def test_long_run_has_kitti_segments(tmp_path):
-    seq = StreetSequence(110, speed=1.0)  # 109 m
+    seq = StreetSequence(56, speed=2.0)  # 110 m
     summ = run_compare("91", sequence=seq, methods=["pnp"], out=tmp_path,
                        config=_gt_yaml(tmp_path), plots=False, progress=False)
     r = summ["methods"]["pnp"]
