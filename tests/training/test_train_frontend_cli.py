@@ -78,7 +78,6 @@ def test_train_depth_ddp_two_gloo_processes(kitti_root, tmp_path):
     assert ck["arch"]["name"] == "depthnet" and ck["extra"]["step"] == 2
 
 
-@pytest.mark.slow
 def test_train_depth_synthetic_mode(tmp_path):
     pytest.importorskip("open3d")
     out = tmp_path / "syn"
@@ -93,3 +92,23 @@ def test_train_depth_synthetic_mode(tmp_path):
     assert r.exit_code == 0, r.output
     hist = json.loads((out / "history.json").read_text())
     assert hist[0]["train_synth"] > 0 and "val_absrel_synth" in hist[0]
+
+
+def test_train_flow_cli_tiny(kitti_root, tmp_path):
+    pytest.importorskip("open3d")
+    out = tmp_path / "flow"
+    sets = ["epochs=1", "batch_size=2", "threads=1", "size=[64, 32]", "synth_worlds=['00:0']",
+            "synth_frames=4", "synth_val=''", f"synth_cache={tmp_path / 'cache'}", "w_photo=0.1",
+            "real_pairs=['09/2']", f"kitti_root={kitti_root}", "net.feat=[4, 8, 8, 8]", "net.est=[8, 8, 8]",
+            "net.radius=2"]
+    args = ["train", "flow", "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    r = _run(args)
+    assert r.exit_code == 0, r.output
+    hist = json.loads((out / "history.json").read_text())
+    assert hist[0]["train_photo"] > 0 and hist[0]["train_epe"] >= 0
+    from hybrid_vo.frontend.flow_net import load_flow_net
+
+    net, ck = load_flow_net(out / "last.pt")
+    assert ck["arch"]["radius"] == 2
