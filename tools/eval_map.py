@@ -23,6 +23,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -139,7 +140,7 @@ def plot(results: dict, path: Path, thresh: float) -> None:
 
     conds = list(results)
     maps = list(next(iter(results.values()))["quality"])
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(min(24, max(16, 3.0 * len(conds))), 5.2))
     keys = [("accuracy_share", f"accuracy: share of map within {thresh} m"),
             ("completeness_share", f"completeness: share of surface within {thresh} m"),
             ("accuracy_median", "median map-to-surface distance (m)")]
@@ -149,7 +150,7 @@ def plot(results: dict, path: Path, thresh: float) -> None:
             vals = [results[c]["quality"][m][key] for c in conds]
             ax.bar(np.arange(len(conds)) + (j - (len(maps) - 1) / 2) * w, vals, w, label=m)
         ax.set_xticks(np.arange(len(conds)))
-        ax.set_xticklabels(conds, rotation=10, fontsize=8)
+        ax.set_xticklabels([c.replace(" [", "\n[") for c in conds], rotation=0, fontsize=7)
         ax.set_title(title, fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -178,6 +179,9 @@ def main(argv=None) -> int:
     ap.add_argument("--trunc-voxels", type=float, default=TSDFConfig.trunc_voxels)
     ap.add_argument("--noise", type=float, default=0.03, help="smooth relative depth error (std) of the noisy condition")
     ap.add_argument("--blob-share", type=float, default=0.03, help="image share of wrong regions per noisy frame")
+    ap.add_argument("--variants", default=None,
+                    help="more fusion settings measured in the same run, e.g. "
+                         "'two-views:occ=0.75,views=2;trunc8:trunc=8' (keys: occ, hit, miss, views, trunc)")
     ap.add_argument("--only", default=None, help="comma-separated substrings: run only matching conditions")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
@@ -263,18 +267,42 @@ def main(argv=None) -> int:
     if args.only:
         keep = [t.strip() for t in args.only.split(",")]
         conditions = {k: v for k, v in conditions.items() if any(t in k for t in keep)}
+    variants = {"": cfg}
+    for item in filter(None, (args.variants or "").split(";")):
+        vname, _, spec = item.partition(":")
+        occ, tsdf = cfg.occupancy, cfg.tsdf
+        for kv in filter(None, spec.split(",")):
+            k, _, v = kv.partition("=")
+            k, v = k.strip(), float(v)
+            if k == "occ":
+                occ = replace(occ, occupancy_threshold=v)
+            elif k == "hit":
+                occ = replace(occ, prob_hit=v)
+            elif k == "miss":
+                occ = replace(occ, prob_miss=v)
+            elif k == "views":
+                tsdf = replace(tsdf, min_weight=v)
+            elif k == "trunc":
+                tsdf = replace(tsdf, trunc_voxels=v)
+            else:
+                raise InputError(f"--variants: unknown key {k!r} (occ, hit, miss, views, trunc)")
+        variants[vname.strip()] = replace(cfg, occupancy=occ, tsdf=tsdf)
+    runs = [(c, v) for c in conditions for v in variants]
     results = {}
-    for name, (depth_of, poses) in conditions.items():
-        b, secs = build(seq, poses, depth_of, cfg, name)
+    for cond, vname in runs:
+        depth_of, poses = conditions[cond]
+        name = cond if not vname else f"{cond} [{vname}]"
+        b, secs = build(seq, poses, depth_of, variants[vname], name)
         first = frame_points(depth_of(0), seq.intrinsics, poses[0], filt=cfg.filter).points
         q = evaluate(b, surface_tree, seen, args.thresh, first)
-        results[name] = {"quality": q, "seconds": secs, "frames": len(seq),
+        results[name] = {"quality": q, "seconds": secs, "frames": len(seq), "variant": vname or "default",
+                         "occupancy": asdict(variants[vname].occupancy), "tsdf": asdict(variants[vname].tsdf),
                          "rss_mib_last": b.stats[-1].rss / 2**20}
-        tag = name.replace(", ", "_").replace(" ", "-")
+        tag = name.replace(", ", "_").replace(" ", "-").replace("[", "").replace("]", "")
         pts, cols = b.tsdf_points()
         save_preview(out / f"preview_{tag}.png", pts, cols, poses, title=f"{name}: TSDF surface")
         for m, v in q.items():
-            print(f"{name:28s} {m:22s} n={v['n_map']:7d}  acc<{args.thresh}={v['accuracy_share']:.3f} "
+            print(f"{name:40s} {m:22s} n={v['n_map']:7d}  acc<{args.thresh}={v['accuracy_share']:.3f} "
                   f"acc_med={v['accuracy_median']:.3f}  comp<{args.thresh}={v['completeness_share']:.3f} "
                   f"comp_med={v['completeness_median']:.3f}  F={v['f_score']:.3f}")
     summary = {"sequence": args.seq, "source": source, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
