@@ -36,7 +36,7 @@ from hybrid_vo.geometry.se3 import accumulate, invert
 
 STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "fusion")  # skip: stride-s PnP (flow + PnP)
 STREAMS = ("pnp", "lvo")
-STATE_VERSION = 6  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 7  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 # -- configuration -----------------------------------------------------------------------
@@ -52,6 +52,14 @@ class DepthConfig:
     source: str = "learned"        # "learned" | "sgbm" | "gt" (ground truth, diagnostics)
     weights: str = ""              # learned depth checkpoint; "" = the shipped one
     fallback: str = "sgbm"         # when the learned model is missing: "sgbm" | "none"
+    # learned depth beyond this is treated as invalid: the network saturates near its range
+    # end (100 m) on sky and distant facades, and such points made PnP see no translation
+    learned_max_depth: float = 50.0
+    # relative std of the per-frame common depth-scale error, by source (the PnP covariance's
+    # depth term); learned: measured on synthetic 10 (std of the per-frame scale ratio 0.18)
+    scale_sigma_learned: float = 0.18
+    scale_sigma_sgbm: float = 0.03
+    scale_sigma_gt: float = 0.005
 
 
 @dataclass
@@ -229,6 +237,7 @@ class DepthSource:
         self.seq = seq
         self.kind = cfg.source
         self._pred = None
+        self.learned_max_depth = cfg.learned_max_depth
         if cfg.source not in ("learned", "sgbm", "gt"):
             raise InputError(f"depth.source must be 'learned', 'sgbm' or 'gt', got {cfg.source!r}")
         if cfg.source == "learned":
@@ -256,7 +265,9 @@ class DepthSource:
 
     def __call__(self, i: int, img: np.ndarray) -> np.ndarray:
         if self.kind == "learned":
-            return np.asarray(self._pred.predict(img, self.seq.intrinsics), dtype=np.float32)
+            d = np.asarray(self._pred.predict(img, self.seq.intrinsics), dtype=np.float32)
+            d[~(d < self.learned_max_depth)] = 0.0
+            return d
         if self.kind == "gt":
             return np.asarray(self.seq.depth(i), dtype=np.float32)
         from hybrid_vo.frontend.stereo import sgbm_depth
@@ -366,6 +377,9 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}
     flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
     depth_src = DepthSource(seq, cfg.depth, notes)
+    scale_sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
+                   "gt": cfg.depth.scale_sigma_gt}[depth_src.kind]
+    cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=scale_sigma))
     lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
     run_pnp = "pnp" in streams
     meta = _meta(seq, cfg, depth_src.kind, lvo is not None)
