@@ -143,7 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seqs", default="03,04,05,06,07,10")
     ap.add_argument("--frames", type=int, default=400, help="frames per test sequence (from the start)")
     ap.add_argument("--depth", default="gt", choices=["gt", "predicted"])
-    ap.add_argument("--flow", default="dis", choices=["dis", "gt"], help="DIS on the images or the exact flow")
+    ap.add_argument("--flow", default="dis", choices=["dis", "learned", "gt"],
+                    help="DIS or the learned flow network on the images, or the exact flow")
     ap.add_argument("--flow-noise", type=float, default=0.0, help="Gaussian noise (px) added to the flow")
     ap.add_argument("--depth-noise", default="0.05,0.03", help="pixel,scale log-std added to gt depth")
     ap.add_argument("--mean", default="closed", choices=["closed", "sample"])
@@ -241,7 +242,7 @@ def main(argv=None) -> int:
              f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
     md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
           f"Depth: {a.depth}" + (f" + noise (log-std pixel {pix}, scale {sc})" if a.depth == "gt" else "")
-          + f"; flow: {'DIS' if a.flow == 'dis' else 'exact (synthetic ground truth)'}"
+          + f"; flow: { {'dis': 'DIS', 'learned': 'learned flow network'}.get(a.flow, 'exact (synthetic ground truth)') }"
           + (f" + {a.flow_noise} px noise" if a.flow_noise > 0 else "") + f"; translation mean: {a.mean}; {a.frames} frames max per sequence "
           f"(from frame 0 of the KITTI trajectory), world seed {TEST_SEED}.", "", *lines, "",
           "| reference | t_rel | r_rel |", "|---|---|---|", *paper, "",

@@ -13,7 +13,8 @@ meta is reused, so an interrupted caching run resumes where it stopped (per sequ
 
 Depth sources: "gt" (the sequence's ground-truth depth, e.g. the synthetic depth_2/),
 "sgbm" (OpenCV SGBM on the stereo pair), "predicted" (the shipped monocular depth network).
-Flow sources: "dis" (OpenCV DIS, :class:`hybrid_vo.frontend.flow.DISFlow`) or "gt".
+Flow sources: "dis" (OpenCV DIS, :class:`hybrid_vo.frontend.flow.DISFlow`), "learned" (the
+shipped flow network) or "gt".
 """
 from __future__ import annotations
 
@@ -126,12 +127,12 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
         raise InputError(f"sequence {seq.name} has no ground-truth poses; L-VO training needs them")
     if len(seq) < 2:
         raise InputError(f"sequence {seq.name} has {len(seq)} frame(s); pairs need at least 2")
-    if flow == "dis":
-        from hybrid_vo.frontend.flow import DISFlow
+    if flow in ("dis", "learned"):
+        from hybrid_vo.frontend.flow import make_flow_estimator
 
-        est = DISFlow()
+        est = make_flow_estimator(flow)
     elif flow != "gt":
-        raise InputError(f"flow source must be dis or gt, got {flow!r}")
+        raise InputError(f"flow source must be dis, learned or gt, got {flow!r}")
     dsrc = depth_source or DepthSource(depth)
     W, H = seq.size
     n = len(seq)
@@ -141,7 +142,7 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
     for i in tqdm(range(n), desc=f"cache {seq.name}", disable=not progress, leave=False):
         invd[i] = inverse_depth(dsrc(seq, i))
         if i + 1 < n:
-            if flow == "dis":
+            if flow != "gt":
                 nxt = seq.image(i + 1)
                 flows[i] = est(prev, nxt)
                 prev = nxt
