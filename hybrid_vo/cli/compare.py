@@ -19,7 +19,7 @@ DEFAULT_METHODS = "baseline,pnp,lvo,fused"
 # Frames of the synthetic world when no KITTI data is given and --frames is not: long enough
 # for KITTI's 100 m segments at the generated speeds, short enough that world generation +
 # all methods finish in well under 5 minutes on a 2-core CPU.
-DEFAULT_SYNTH_FRAMES = 400
+DEFAULT_SYNTH_FRAMES = 300
 
 
 def parse_methods(text: str) -> list[str]:
