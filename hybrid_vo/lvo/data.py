@@ -150,7 +150,10 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
                 f = seq.flow(i)
                 if f is None:
                     raise InputError(f"sequence {seq.name} has no ground-truth flow for frame {i}")
-                flows[i] = f
+                # exact flow of points that nearly touch the camera can exceed float16;
+                # clip to 4 image widths (nothing an estimator would report) and drop NaN
+                lim = 4.0 * max(W, H)
+                flows[i] = np.clip(np.nan_to_num(f, nan=0.0, posinf=lim, neginf=-lim), -lim, lim)
     t, e = motion_labels(seq.poses)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")

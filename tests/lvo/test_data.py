@@ -71,3 +71,15 @@ def test_cache_errors(tmp_path):
 def test_inverse_depth():
     d = np.array([[2.0, 0.0], [np.nan, -1.0]])
     np.testing.assert_allclose(inverse_depth(d), [[0.5, 0.0], [0.0, 0.0]])
+
+
+def test_exact_flow_overflow_is_clipped(tmp_path):
+    class Huge(TinySeq):
+        def flow(self, i):
+            f = super().flow(i)
+            f[0, 0] = [1e6, np.nan]
+            return f
+
+    ps = load_pair_cache(build_pair_cache(Huge(), tmp_path / "h.npz", flow="gt", progress=False))
+    assert np.all(np.isfinite(ps.flow.astype(np.float32)))
+    assert ps.flow[0, 0, 0, 0] == pytest.approx(4 * 32) and ps.flow[0, 0, 0, 1] == 0
