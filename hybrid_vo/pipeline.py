@@ -82,6 +82,9 @@ class FusionConfig:
 class RunConfig:
     checkpoint_every: int = 25
     progress: bool = True
+    # torch intra-op threads for the networks (0 = leave torch's setting): on a small shared
+    # CPU, 2+ threads oversubscribe and made depth inference 20x slower than 1 thread
+    torch_threads: int = 1
 
 
 @dataclass
@@ -372,6 +375,13 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     cfg = cfg or PipelineConfig()
     notes: list[str] = []
     check_sequence(seq)
+    if cfg.run.torch_threads > 0:
+        try:
+            import torch
+
+            torch.set_num_threads(cfg.run.torch_threads)
+        except ImportError:
+            pass
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
 
     flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}

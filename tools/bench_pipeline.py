@@ -11,7 +11,7 @@ fusion) and the end-to-end frames/s of each method, as a table and as JSON (--js
 
 Fusion is batch LM at the end by default: its cost is reported per frame (total / pairs);
 with --fusion isam2 it is the median incremental update. Threads: torch and OpenCV use
---threads (default 2, the machine's cores).
+--threads (default 1: on a shared 2-core CPU more threads oversubscribe).
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--depth", default=None, help="override depth.source (learned|sgbm|gt)")
     ap.add_argument("--fusion", default=None, help="override fusion.mode (batch|isam2)")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch/OpenCV threads (1 is fastest on a loaded 2-core CPU)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -61,6 +61,7 @@ def main(argv=None) -> int:
             over["fusion.mode"] = a.fusion
         cfg = load_config(PipelineConfig, a.config, overrides=over)
         cfg.run.progress = False
+        cfg.run.torch_threads = a.threads
         frames = parse_frames(a.frames)
         if frames is None and resolve_root(a.root)[0] is None:
             frames = (0, 100)
