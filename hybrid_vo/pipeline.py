@@ -76,6 +76,11 @@ class FusionConfig:
     mode: str = "batch"            # "batch" (LM at the end) | "isam2" (online)
     fallback_sigma_rot: float = 0.05   # rad, constant-velocity factor where no stream measured
     fallback_sigma_trans: float = 1.0  # m
+    # covariance multipliers applied when a stream enters the graph (and in its NEES):
+    # pnp_cov_scale -1 = by depth source (learned: LEARNED_PNP_COV_SCALE, else 1, the PnP
+    # covariance being calibrated with SGBM depth); measured on synthetic 00 (training split)
+    pnp_cov_scale: float = -1.0
+    lvo_cov_scale: float = 1.0
 
 
 @dataclass
@@ -195,6 +200,7 @@ class PipelineResult:
     notes: list
     depth_source: str
     fused_fallbacks: int = 0
+    cov_scales: dict = field(default_factory=dict)  # fusion-time multipliers per stream
 
 
 # -- input checks ------------------------------------------------------------------------
@@ -312,6 +318,20 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
 
 
 # -- fusion --------------------------------------------------------------------------------
+LEARNED_PNP_COV_SCALE = 1.0  # set from tools/report_hybrid.py on synthetic 00 (see below)
+
+
+def stream_cov_scales(cfg: FusionConfig, depth_kind: str) -> dict:
+    """{stream: variance multiplier} used when fusing (skip streams share pnp's)."""
+    p = cfg.pnp_cov_scale if cfg.pnp_cov_scale > 0 else (
+        LEARNED_PNP_COV_SCALE if depth_kind == "learned" else 1.0)
+    return {"pnp": float(p), "lvo": float(cfg.lvo_cov_scale)}
+
+
+def _scale_of(scales: dict, name: str) -> float:
+    return scales.get("pnp" if name.startswith("pnp") else name, 1.0)
+
+
 def fallback_cov(cfg: FusionConfig) -> np.ndarray:
     return np.diag([cfg.fallback_sigma_rot**2] * 3 + [cfg.fallback_sigma_trans**2] * 3)
 
@@ -332,10 +352,11 @@ def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None) -> 
 
 
 def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
-         n_pairs: int | None = None):
-    """Batch pose graph over the first ``n_pairs`` pairs -> (poses, graph, fallbacks)."""
+         n_pairs: int | None = None, scales: dict | None = None):
+    """Batch pose graph over the first ``n_pairs`` pairs -> (graph, fallbacks)."""
     from hybrid_vo.fusion.pose_graph import PoseGraph
 
+    scales = scales or {}
     n_pairs = res.done if n_pairs is None else n_pairs
     graph = PoseGraph(first_pose=T0)
     robust = None if cfg.robust in ("none", "", None) else cfg.robust
@@ -345,7 +366,8 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         added = False
         for s in cfg.streams:
             if s in res.ok and res.ok[s][k]:
-                graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k], robust=robust, source=s)
+                graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k] * _scale_of(scales, s),
+                                   robust=robust, source=s)
                 added = True
         if added:
             # the motion to repeat if the next pair has no measurement: the best stream's
@@ -359,7 +381,8 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         stride = int(name[5:])
         for i in range(max(0, n_pairs + 1 - stride)):
             if res.ok[name][i]:
-                graph.add_relative(i, i + stride, res.T[name][i], res.cov[name][i], robust=robust,
+                graph.add_relative(i, i + stride, res.T[name][i],
+                                   res.cov[name][i] * _scale_of(scales, name), robust=robust,
                                    source=name)
     return graph, n_fb
 
@@ -390,6 +413,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     scale_sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
                    "gt": cfg.depth.scale_sigma_gt}[depth_src.kind]
     cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=scale_sigma))
+    scales = stream_cov_scales(cfg.fusion, depth_src.kind)
     lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
     run_pnp = "pnp" in streams
     meta = _meta(seq, cfg, depth_src.kind, lvo is not None)
@@ -410,7 +434,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
         from hybrid_vo.fusion.pose_graph import PoseGraph
 
         if res.done > 0:
-            isam_graph, _ = fuse(res, cfg.fusion, T0, res.done)
+            isam_graph, _ = fuse(res, cfg.fusion, T0, res.done, scales)
             isam_graph.update()
         else:
             isam_graph = PoseGraph(first_pose=T0)
@@ -487,14 +511,16 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             added = False
             for s in cfg.fusion.streams:
                 if res.ok[s][k]:
-                    isam_graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k], robust=robust, source=s)
+                    isam_graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k] * _scale_of(scales, s),
+                                            robust=robust, source=s)
                     last_fb, added = res.T[s][k], True
             if not added:
                 isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
             for stride in strides:
                 i, nm = k + 1 - stride, skip_stream(stride)
                 if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
-                    isam_graph.add_relative(i, k + 1, res.T[nm][i], res.cov[nm][i], robust=robust, source=nm)
+                    isam_graph.add_relative(i, k + 1, res.T[nm][i], res.cov[nm][i] * _scale_of(scales, nm),
+                                            robust=robust, source=nm)
             isam_graph.update()
         t6 = time.perf_counter()
         res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4a - t3, t4 - t4a, t5 - t4, t6 - t5]
@@ -523,7 +549,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             graph = isam_graph
             n_fb = sum(1 for f in graph.factors if f.source == "fallback")
         else:
-            graph, n_fb = fuse(res, fcfg, T0)
+            graph, n_fb = fuse(res, fcfg, T0, scales=scales)
             traj["fused"] = graph.optimize()
             if n_pairs:
                 res.times[:, STAGES.index("fusion")] = (time.perf_counter() - t_f0) / n_pairs
@@ -539,7 +565,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     stage_ms = {st: float(np.nanmedian(res.times[:, i]) * 1e3) if np.any(np.isfinite(res.times[:, i])) else 0.0
                 for i, st in enumerate(STAGES)}
     fps = method_fps(res.times, active, bool(fuse_streams))
-    return PipelineResult(traj, res, stage_ms, fps, marg, notes, depth_src.kind, n_fb)
+    return PipelineResult(traj, res, stage_ms, fps, marg, notes, depth_src.kind, n_fb, scales)
 
 
 def method_fps(times: np.ndarray, streams: list[str], fused: bool) -> dict:
