@@ -84,3 +84,16 @@ def test_checkpoint_roundtrip_and_arch_mismatch(tmp_path, predictor):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(InputError):
         load_lvo_predictor(tmp_path / "junk.pt")
+
+
+@pytest.mark.parametrize("variant", ["3d", "2d"])
+def test_shipped_weights(variant):
+    from hybrid_vo.lvo.predictor import SHIPPED
+
+    if not SHIPPED[variant].is_file():
+        pytest.skip("no shipped L-VO weights")
+    p = load_lvo_predictor(variant=variant)
+    assert p.arch.variant == variant and p.arch.stream_channels == (64, 128, 256, 512)
+    assert p.arch.input_size == (320, 96)
+    T, cov = p.predict(*_inputs())
+    assert np.all(np.isfinite(T)) and np.all(np.linalg.eigvalsh(cov) > 0)
