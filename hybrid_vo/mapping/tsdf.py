@@ -26,15 +26,15 @@ from hybrid_vo.geometry.camera import Intrinsics
 @dataclass(frozen=True)
 class TSDFConfig:
     """voxel_size (m), block_resolution (voxels per block edge), trunc_voxels (truncation distance
-    in voxels; 8 x 0.15 m = 1.2 m: learned depth errs by several percent, i.e. around a metre at
-    20-30 m, and a truncation below the error leaves the noise un-averaged: tools/eval_map.py,
-    variant trunc8 vs 4), depth_min/depth_max (m, integration range), min_weight (frames a voxel needs at
+    in voxels; 4 x 0.15 m = 0.6 m. tools/eval_map.py on the synthetic world: 8 voxels helps
+    zero-mean depth noise (F 0.77 -> 0.87) but hurts the biased errors of the shipped depth
+    network (accuracy 0.20 -> 0.13), so the default stays at 4), depth_min/depth_max (m, integration range), min_weight (frames a voxel needs at
     extraction), outlier_neighbors / outlier_std (statistical outlier removal; 0 neighbours
     disables it)."""
 
     voxel_size: float = 0.15
     block_resolution: int = 8
-    trunc_voxels: float = 8.0
+    trunc_voxels: float = 4.0
     depth_min: float = 0.5
     depth_max: float = 40.0
     min_weight: float = 3.0
