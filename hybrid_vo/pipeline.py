@@ -76,11 +76,13 @@ class FusionConfig:
     mode: str = "batch"            # "batch" (LM at the end) | "isam2" (online)
     fallback_sigma_rot: float = 0.05   # rad, constant-velocity factor where no stream measured
     fallback_sigma_trans: float = 1.0  # m
-    # covariance multipliers applied when a stream enters the graph (and in its NEES):
-    # pnp_cov_scale -1 = by depth source (learned: LEARNED_PNP_COV_SCALE, else 1, the PnP
-    # covariance being calibrated with SGBM depth); measured on synthetic 00 (training split)
-    pnp_cov_scale: float = -1.0
-    lvo_cov_scale: float = 1.0
+    # (rotation, translation) variance multipliers applied when a stream enters the graph
+    # (and in its reported NEES). pnp: -1 = by depth source (learned: LEARNED_PNP_COV_SCALE;
+    # SGBM/gt: 1, the PnP covariance itself being calibrated with SGBM depth). Measured on
+    # synthetic world 00 (training split) as median block NEES / 2.37 (the chi2(3) median):
+    # robust to the catastrophic frames that the robust kernel handles.
+    pnp_cov_scale: tuple[float, float] = (-1.0, -1.0)
+    lvo_cov_scale: tuple[float, float] = (0.3, 7.2)
 
 
 @dataclass
@@ -318,18 +320,26 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
 
 
 # -- fusion --------------------------------------------------------------------------------
-LEARNED_PNP_COV_SCALE = 1.0  # set from tools/report_hybrid.py on synthetic 00 (see below)
+LEARNED_PNP_COV_SCALE = (4.2, 7.7)  # synthetic 00, learned depth (FusionConfig comment)
 
 
 def stream_cov_scales(cfg: FusionConfig, depth_kind: str) -> dict:
-    """{stream: variance multiplier} used when fusing (skip streams share pnp's)."""
-    p = cfg.pnp_cov_scale if cfg.pnp_cov_scale > 0 else (
-        LEARNED_PNP_COV_SCALE if depth_kind == "learned" else 1.0)
-    return {"pnp": float(p), "lvo": float(cfg.lvo_cov_scale)}
+    """{stream: (rot, trans) variance multipliers} used when fusing (skip streams share pnp's)."""
+    p = tuple(cfg.pnp_cov_scale)
+    if min(p) <= 0:
+        p = LEARNED_PNP_COV_SCALE if depth_kind == "learned" else (1.0, 1.0)
+    return {"pnp": tuple(float(x) for x in p), "lvo": tuple(float(x) for x in cfg.lvo_cov_scale)}
 
 
-def _scale_of(scales: dict, name: str) -> float:
-    return scales.get("pnp" if name.startswith("pnp") else name, 1.0)
+def scale_cov(cov: np.ndarray, scale) -> np.ndarray:
+    """cov (..., 6, 6) with its rotation / translation blocks scaled by (rot, trans) variance
+    multipliers (correlations kept)."""
+    d = np.sqrt(np.r_[[scale[0]] * 3, [scale[1]] * 3])
+    return np.asarray(cov) * d[:, None] * d[None, :]
+
+
+def _scale_of(scales: dict, name: str):
+    return scales.get("pnp" if name.startswith("pnp") else name, (1.0, 1.0))
 
 
 def fallback_cov(cfg: FusionConfig) -> np.ndarray:
@@ -366,7 +376,7 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         added = False
         for s in cfg.streams:
             if s in res.ok and res.ok[s][k]:
-                graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k] * _scale_of(scales, s),
+                graph.add_relative(k, k + 1, res.T[s][k], scale_cov(res.cov[s][k], _scale_of(scales, s)),
                                    robust=robust, source=s)
                 added = True
         if added:
@@ -382,7 +392,7 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         for i in range(max(0, n_pairs + 1 - stride)):
             if res.ok[name][i]:
                 graph.add_relative(i, i + stride, res.T[name][i],
-                                   res.cov[name][i] * _scale_of(scales, name), robust=robust,
+                                   scale_cov(res.cov[name][i], _scale_of(scales, name)), robust=robust,
                                    source=name)
     return graph, n_fb
 
@@ -511,7 +521,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             added = False
             for s in cfg.fusion.streams:
                 if res.ok[s][k]:
-                    isam_graph.add_relative(k, k + 1, res.T[s][k], res.cov[s][k] * _scale_of(scales, s),
+                    isam_graph.add_relative(k, k + 1, res.T[s][k], scale_cov(res.cov[s][k], _scale_of(scales, s)),
                                             robust=robust, source=s)
                     last_fb, added = res.T[s][k], True
             if not added:
@@ -519,7 +529,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             for stride in strides:
                 i, nm = k + 1 - stride, skip_stream(stride)
                 if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
-                    isam_graph.add_relative(i, k + 1, res.T[nm][i], res.cov[nm][i] * _scale_of(scales, nm),
+                    isam_graph.add_relative(i, k + 1, res.T[nm][i], scale_cov(res.cov[nm][i], _scale_of(scales, nm)),
                                             robust=robust, source=nm)
             isam_graph.update()
         t6 = time.perf_counter()

@@ -203,3 +203,16 @@ def test_lvo_stream_runs_and_is_fused(tmp_path):
     assert np.all(np.linalg.eigvalsh(C) > 0)
     assert r.stage_ms["lvo"] > 0 and "fused" in r.fps
     assert np.all(np.isfinite(r.trajectories["fused"]))
+
+
+def test_scale_cov_scales_blocks_and_keeps_correlation():
+    from hybrid_vo.pipeline import scale_cov
+
+    A = np.random.default_rng(0).normal(size=(6, 6))
+    C = A @ A.T + 6 * np.eye(6)
+    S = scale_cov(C, (4.0, 9.0))
+    np.testing.assert_allclose(S[:3, :3], 4 * C[:3, :3])
+    np.testing.assert_allclose(S[3:, 3:], 9 * C[3:, 3:])
+    np.testing.assert_allclose(S[:3, 3:], 6 * C[:3, 3:])
+    corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))
+    np.testing.assert_allclose(corr(S), corr(C))

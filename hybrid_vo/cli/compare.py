@@ -158,8 +158,10 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
         for s in ("pnp", "lvo"):
             if s in results and s in pipe.trajectories:
                 ok = pipe.streams.ok[s]
-                scale = pipe.cov_scales.get(s, 1.0)  # as the stream entered the graph
-                v = nees(pipe.streams.T[s][ok], scale * pipe.streams.cov[s][ok], rel_gt[ok]) if ok.any() else np.zeros(0)
+                from hybrid_vo.pipeline import scale_cov
+
+                C = scale_cov(pipe.streams.cov[s][ok], pipe.cov_scales.get(s, (1.0, 1.0)))  # as fused
+                v = nees(pipe.streams.T[s][ok], C, rel_gt[ok]) if ok.any() else np.zeros(0)
                 results[s]["nees"] = float(np.mean(v)) if v.size else None
                 results[s]["ok_pairs"] = int(ok.sum())
                 st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
