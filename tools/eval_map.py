@@ -31,7 +31,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hybrid_vo.errors import InputError  # noqa: E402
-from hybrid_vo.geometry.camera import Intrinsics  # noqa: E402
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig  # noqa: E402
 from hybrid_vo.mapping.metrics import map_quality  # noqa: E402
 from hybrid_vo.mapping.occupancy import OccupancyConfig  # noqa: E402

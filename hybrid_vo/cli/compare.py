@@ -200,8 +200,6 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
 
 def evaluate(gt, est) -> dict:
     """KITTI t_rel / r_rel / segments, ATE (SE(3)-aligned, m), drift and per-frame errors."""
-    import numpy as np
-
     from hybrid_vo.pipeline import per_frame_errors
 
     if gt is None:

@@ -72,6 +72,23 @@ def check_same_size(paths: list[Path]) -> tuple[int, int]:
     return size0
 
 
+def find_right_images(folder: Path, frame_ids, left_size: tuple[int, int]) -> list[Path] | None:
+    """The right camera's image paths for ``frame_ids`` in ``folder``, or None when the folder
+    or any of the frames is missing (no stereo). InputError when their size differs from the
+    left images' ``left_size`` (W, H)."""
+    if not folder.is_dir():
+        return None
+    files = list_frames(folder)
+    if not all(f in files for f in frame_ids):
+        return None
+    paths = [files[f] for f in frame_ids]
+    size = check_same_size(paths)
+    if size != tuple(left_size):
+        raise InputError(f"right images are {size[0]}x{size[1]} but the left ones are "
+                         f"{left_size[0]}x{left_size[1]}", folder)
+    return paths
+
+
 def read_rgb(path: Path, grey: bool, expect_size: tuple[int, int] | None = None) -> np.ndarray:
     """Read an image -> (H, W, 3) uint8 RGB; grey images are replicated to three channels."""
     import cv2

@@ -25,7 +25,8 @@ import numpy as np
 
 from hybrid_vo.datasets.base import Sequence, StereoRig
 from hybrid_vo.datasets.calib import OdometryCalib, read_odometry_calib
-from hybrid_vo.datasets.imageio import (check_same_size, check_size, list_frames, read_rgb, read_times,
+from hybrid_vo.datasets.imageio import (check_same_size, check_size, find_right_images, list_frames,
+                                        read_rgb, read_times,
                                         resize_depth, resize_flow, resize_image, select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
@@ -96,18 +97,8 @@ class KittiOdometry(Sequence):
         rc = RIGHT_OF.get(self.camera)
         if rc is None:
             return None
-        d = self.seq_dir / f"image_{rc}"
-        if not d.is_dir():
-            return None
-        files = list_frames(d)
-        if not all(f in files for f in self.frame_ids):
-            return None
-        paths = [files[f] for f in self.frame_ids]
-        size = check_same_size(paths)
-        if size != self.full_size:
-            raise InputError(f"right images are {size[0]}x{size[1]} but the left ones are "
-                             f"{self.full_size[0]}x{self.full_size[1]}", d)
-        return rc, paths
+        paths = find_right_images(self.seq_dir / f"image_{rc}", self.frame_ids, self.full_size)
+        return None if paths is None else (rc, paths)
 
     def right_image(self, i: int) -> np.ndarray | None:
         if self._right is None:

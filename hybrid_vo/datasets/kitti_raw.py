@@ -21,7 +21,8 @@ import numpy as np
 
 from hybrid_vo.datasets.base import Sequence, StereoRig
 from hybrid_vo.datasets.calib import RawCalib, read_raw_calib
-from hybrid_vo.datasets.imageio import (check_same_size, check_size, list_frames, read_rgb,
+from hybrid_vo.datasets.imageio import (check_same_size, check_size, find_right_images, list_frames,
+                                        read_rgb,
                                         resize_image, select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
@@ -121,18 +122,9 @@ class KittiRaw(Sequence):
         rc = RIGHT_OF.get(self.camera)
         if rc is None or rc not in self.calib.P_rect:
             return None
-        d = self.drive_dir / f"image_{rc:02d}" / "data"
-        if not d.is_dir():
-            return None
-        files = list_frames(d)
-        if not all(f in files for f in self.frame_ids):
-            return None
-        paths = [files[f] for f in self.frame_ids]
-        size = check_same_size(paths)
-        if size != self.full_size:
-            raise InputError(f"right images are {size[0]}x{size[1]} but the left ones are "
-                             f"{self.full_size[0]}x{self.full_size[1]}", d)
-        return rc, paths
+        paths = find_right_images(self.drive_dir / f"image_{rc:02d}" / "data", self.frame_ids,
+                                  self.full_size)
+        return None if paths is None else (rc, paths)
 
     def image(self, i: int) -> np.ndarray:
         return resize_image(read_rgb(self._files[i], self._grey, self.full_size), self.size)

@@ -108,7 +108,7 @@ def load_depth_predictor(path: str | Path | None = None, device: str = "cpu") ->
 
 def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: dict | None = None) -> Path:
     """Ship a training checkpoint: float16 weights, architecture, config and size only."""
-    from hybrid_vo.training.checkpoint import load_checkpoint, save_checkpoint
+    from hybrid_vo.training.checkpoint import save_checkpoint
 
     net, ck = load_depth_net(ckpt_path)
     size = ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]

@@ -105,10 +105,10 @@ def _raw_root(cfg: DepthDataConfig) -> Path:
 
 def _open_raw(root: Path, drive: str, size):
     """A KITTI raw drive ("DATE/DATE_drive_XXXX_sync") as a stereo Sequence (grey cams 0/1)."""
-    from hybrid_vo.frontend.depth_data import RawStereoClip
+    from hybrid_vo.datasets.kitti_raw import KittiRaw
 
     date, name = drive.split("/")
-    return RawStereoClip(root / date, name, size=size)
+    return KittiRaw(root / date, name, camera=0, size=size)
 
 
 def build_datasets(cfg: DepthTrainConfig, log=print):

@@ -245,7 +245,6 @@ class PoseGraph:
     def factor_errors(self, source: str | None = None) -> np.ndarray:
         """Whitened squared error (chi^2, Gaussian part) of each relative factor at the
         current estimate, optionally of one source only; large values flag outliers."""
-        g = self._g
         vals = self._last_result if self._last_result is not None else self.initial
         out = []
         for f in self.factors:

@@ -22,8 +22,6 @@ def write_octree(tree, path: str | Path) -> Path:
     '.bt' is OctoMap's compact binary (occupied/free only). The live tree is not changed
     (OctoMap's writeBinary converts to maximum likelihood in place, so .bt is written from a
     copy read back from a temporary .ot)."""
-    import pyoctomap
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp(path)
