@@ -66,7 +66,7 @@ def main(argv=None) -> int:
 
     from hybrid_vo.cli.common import parse_frames, parse_size
     from hybrid_vo.cli.map import depth_source, resolve_poses
-    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
     from hybrid_vo.mapping.map_builder import MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
     from hybrid_vo.mapping.points import DepthFilter
@@ -74,13 +74,11 @@ def main(argv=None) -> int:
 
     fr = parse_frames(args.frames)
     size = parse_size(args.size)
-    root = args.root
-    if root is None:
-        from hybrid_vo.synth.export import ensure_synthetic_sequence
-
-        root = ensure_synthetic_sequence(args.seq, size=size, n_frames=fr[1] if fr and fr[1] else None)
-    seq = open_sequence(args.seq, root=root, frames=fr, size=size)
-    source = "synthetic" if args.root is None else seq.source
+    if args.root is None:
+        seq = open_synthetic_sequence(args.seq, frames=fr, size=size, reason="no --root")
+    else:
+        seq = open_sequence(args.seq, root=args.root, frames=fr, size=size)
+    source = seq.source
     poses = resolve_poses("gt", seq)
     depth_of = depth_source(args.depth, seq, None)
     frames = [(depth_of(i), seq.image(i), poses[i]) for i in range(len(seq))]

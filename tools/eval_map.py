@@ -186,18 +186,17 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from hybrid_vo.cli.common import parse_frames, parse_size
-    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
     from hybrid_vo.mapping.preview import save_preview
 
     fr = parse_frames(args.frames)
     size = parse_size(args.size)
-    root = args.root
-    if root is None:
-        from hybrid_vo.synth.export import ensure_synthetic_sequence
-
-        root = ensure_synthetic_sequence(args.seq, size=size, n_frames=fr[1] if fr and fr[1] else None)
-    seq = open_sequence(args.seq, root=root, frames=fr, size=size)
-    source = "synthetic" if args.root is None else seq.source
+    if args.root is None:
+        seq = open_synthetic_sequence(args.seq, frames=fr, size=size, reason="no --root")
+    else:
+        seq = open_sequence(args.seq, root=args.root, frames=fr, size=size)
+    root = seq.root
+    source = seq.source
     if seq.depth(0) is None or seq.poses is None:
         raise InputError("the evaluation needs ground-truth depth and poses (a synthetic world)", root)
     gt_poses = np.asarray(seq.poses)

@@ -51,12 +51,24 @@ def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera:
     path, how = resolve_root(root)
     if path is not None:
         return KittiOdometry(path, seq, camera=camera, frames=frames, size=size, source="kitti")
+    return open_synthetic_sequence(seq, camera=camera, frames=frames, size=size,
+                                   reason=f"no KITTI data (--root, ${ENV_ROOT}, data/kitti)")
 
+
+def open_synthetic_sequence(seq: str | int, camera: int = 2,
+                            frames: tuple[int | None, int | None] | None = None,
+                            size: tuple[int, int] | None = (320, 96),
+                            reason: str = "synthetic world requested") -> Sequence:
+    """Sequence ``seq`` of the cached synthetic world (source "synthetic"), rendered on first
+    use with enough frames to cover ``frames`` (the sequence's default length otherwise); said
+    on stderr. For tools that need ground truth whatever $HYBRID_VO_KITTI says."""
+    from hybrid_vo.datasets.kitti import KittiOdometry
     from hybrid_vo.synth.export import ensure_synthetic_sequence
 
+    seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq)
     n_frames = None if frames is None or frames[1] is None else int(frames[1])
     synth_size = size if size is not None else (320, 96)
     synth_root = Path(ensure_synthetic_sequence(seq, size=synth_size, n_frames=n_frames))
-    print(f"no KITTI data (--root, ${ENV_ROOT}, data/kitti): using the synthetic world for "
-         f"sequence {seq} at {synth_root}", file=sys.stderr, flush=True)
+    print(f"{reason}: using the synthetic world for sequence {seq} at {synth_root}",
+          file=sys.stderr, flush=True)
     return KittiOdometry(synth_root, seq, camera=camera, frames=frames, size=size, source="synthetic")
