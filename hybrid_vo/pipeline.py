@@ -82,7 +82,17 @@ class FusionConfig:
     # synthetic world 00 (training split) as median block NEES / 2.37 (the chi2(3) median):
     # robust to the catastrophic frames that the robust kernel handles.
     pnp_cov_scale: tuple[float, float] = (-1.0, -1.0)
-    lvo_cov_scale: tuple[float, float] = (0.3, 7.2)
+    # lvo: the shipped L-VO's errors are mostly bias (a ~33 % scale error), which the median
+    # NEES does not see (it gave (0.3, 7.2), with which fusion tripled PnP's t_rel). Swept on
+    # synthetic training world 02 with learned depth, PnP-only graph 5.84 %: (0.3, 7.2) 23.4 %,
+    # (10, 72) 10.9 %, (10, 720) 6.52 % with r_rel 2.73 -> 2.65, (10, 7200) 5.92 %.
+    lvo_cov_scale: tuple[float, float] = (10.0, 720.0)
+    # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
+    # helps the graph, but with learned depth their translation is scale-biased (synthetic
+    # training world 02, PnP-only graph with skips: scale error 11.6 % -> 27 %). -1 = by depth
+    # source: learned 100 (world 02: fused t_rel 8.54 -> 4.10 %, PnP alone 5.84 %), SGBM/gt 1
+    # (their skip factors are calibrated by PipelineConfig.skip_cov_scale).
+    skip_trans_scale: float = -1.0
 
 
 @dataclass
@@ -104,6 +114,7 @@ class PipelineConfig:
     run: RunConfig = field(default_factory=RunConfig)
     # extra PnP factors k -> k+s for each stride s here (e.g. [2]): one more flow pair and PnP
     # per stride and frame; longer baselines halve the per-metre rotation noise of the graph
+    # (their translation weight: FusionConfig.skip_trans_scale)
     skip_strides: tuple[int, ...] = (2,)
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
@@ -312,7 +323,8 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
     front = {"flow": dataclasses.asdict(cfg.flow), "depth": dataclasses.asdict(cfg.depth),
              "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
              "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on,
-             "skip_strides": [int(x) for x in cfg.skip_strides], "skip_cov_scale": cfg.skip_cov_scale}
+             "skip_strides": [int(x) for x in cfg.skip_strides],
+             "skip_cov_scale": cfg.skip_cov_scale}
     h = hashlib.sha1(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:12]
     return {"sequence": seq.name, "camera": int(seq.camera), "source": seq.source,
             "size": list(seq.size), "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
@@ -321,6 +333,7 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
 
 # -- fusion --------------------------------------------------------------------------------
 LEARNED_PNP_COV_SCALE = (4.2, 7.7)  # synthetic 00, learned depth (FusionConfig comment)
+LEARNED_SKIP_TRANS_SCALE = 100.0    # synthetic 02, learned depth (FusionConfig.skip_trans_scale)
 
 
 def stream_cov_scales(cfg: FusionConfig, depth_kind: str) -> dict:
@@ -328,7 +341,12 @@ def stream_cov_scales(cfg: FusionConfig, depth_kind: str) -> dict:
     p = tuple(cfg.pnp_cov_scale)
     if min(p) <= 0:
         p = LEARNED_PNP_COV_SCALE if depth_kind == "learned" else (1.0, 1.0)
-    return {"pnp": tuple(float(x) for x in p), "lvo": tuple(float(x) for x in cfg.lvo_cov_scale)}
+    pnp = tuple(float(x) for x in p)
+    skip_t = float(cfg.skip_trans_scale)
+    if skip_t <= 0:
+        skip_t = LEARNED_SKIP_TRANS_SCALE if depth_kind == "learned" else 1.0
+    return {"pnp": pnp, "pnp_skip": (pnp[0], pnp[1] * skip_t),
+            "lvo": tuple(float(x) for x in cfg.lvo_cov_scale)}
 
 
 def scale_cov(cov: np.ndarray, scale) -> np.ndarray:
@@ -339,6 +357,8 @@ def scale_cov(cov: np.ndarray, scale) -> np.ndarray:
 
 
 def _scale_of(scales: dict, name: str):
+    if name.startswith("pnp_s"):
+        return scales.get("pnp_skip", scales.get("pnp", (1.0, 1.0)))
     return scales.get("pnp" if name.startswith("pnp") else name, (1.0, 1.0))
 
 
