@@ -80,21 +80,13 @@ class DepthPredictor:
 
 def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple[DepthNet, dict]:
     """The network and its checkpoint dict from ``path`` (None: the shipped weights)."""
-    from hybrid_vo.training.checkpoint import load_checkpoint, read_checkpoint
+    from hybrid_vo.training.checkpoint import load_network
 
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
     if not p.is_file():
         hint = " (the shipped depth weights are missing: train them with tools/train_depth.sh)" if path is None else ""
         raise InputError("depth weights not found" + hint, p)
-    ck = read_checkpoint(p)
-    arch = ck.get("arch") or {}
-    if arch.get("name") != "depthnet":
-        raise InputError(f"not a depth network checkpoint (arch {arch.get('name')!r})", p)
-    try:
-        net = DepthNet.from_arch(arch)
-    except TypeError as exc:
-        raise InputError(f"depth checkpoint has an unknown architecture ({exc})", p) from None
-    load_checkpoint(p, expected_arch=net.arch(), model=net)
+    net, ck = load_network(p, DepthNet, "depthnet", "depth network")
     return net.to(device).eval(), ck
 
 

@@ -122,21 +122,13 @@ DEFAULT_FLOW_WEIGHTS = WEIGHTS_DIR / "flow_synth_320x96.pt"
 
 def load_flow_net(path: str | Path | None = None, device: str = "cpu") -> tuple[FlowNet, dict]:
     """The flow network and its checkpoint dict (None: the shipped weights)."""
-    from hybrid_vo.training.checkpoint import load_checkpoint, read_checkpoint
+    from hybrid_vo.training.checkpoint import load_network
 
     p = Path(path) if path is not None else DEFAULT_FLOW_WEIGHTS
     if not p.is_file():
         raise InputError("flow weights not found" + (" (shipped learned flow missing: use 'dis' or train it "
                                                      "with `hybrid-vo train flow`)" if path is None else ""), p)
-    ck = read_checkpoint(p)
-    arch = ck.get("arch") or {}
-    if arch.get("name") != "flownet":
-        raise InputError(f"not a flow network checkpoint (arch {arch.get('name')!r})", p)
-    try:
-        net = FlowNet.from_arch(arch)
-    except TypeError as exc:
-        raise InputError(f"flow checkpoint has an unknown architecture ({exc})", p) from None
-    load_checkpoint(p, expected_arch=net.arch(), model=net)
+    net, ck = load_network(p, FlowNet, "flownet", "flow network")
     return net.to(device).eval(), ck
 
 

@@ -126,6 +126,24 @@ def load_checkpoint(path: str | Path, expected_arch: dict | None = None, model=N
     return ckpt
 
 
+def load_network(path: str | Path, cls, name: str, what: str):
+    """Build and load a network saved with ``arch["name"] == name`` -> (model, checkpoint).
+
+    ``cls.from_arch(arch)`` rebuilds the architecture; InputError names the file when the
+    checkpoint holds another kind of network ("not a {what} checkpoint") or an unknown variant.
+    """
+    ck = read_checkpoint(path)
+    arch = ck.get("arch") or {}
+    if arch.get("name") != name:
+        raise InputError(f"not a {what} checkpoint (arch {arch.get('name')!r})", path)
+    try:
+        net = cls.from_arch(arch)
+    except TypeError as exc:
+        raise InputError(f"{what} checkpoint has an unknown architecture ({exc})", path) from None
+    load_checkpoint(path, expected_arch=net.arch(), model=net)
+    return net, ck
+
+
 def latest_checkpoint(out_dir: str | Path, name: str = "last.pt") -> Path | None:
     """The resumable checkpoint in ``out_dir`` (``last.pt``), or None."""
     p = Path(out_dir) / name
