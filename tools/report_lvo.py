@@ -39,14 +39,15 @@ TEST_SEED = 100
 
 
 def test_pairs(seq: str, frames: int, depth: str, size, cache: Path, flow: str = "dis"):
-    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
+    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
     from hybrid_vo.lvo.train import _shared_data, synthetic_world
+    from hybrid_vo.synth.export import VERSION
 
     traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
     n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
     n = min(frames, n_all)
-    path = cache / f"test_{seq}_s{TEST_SEED}_n{n}_{flow}_{depth}_{size[0]}x{size[1]}.npz"
-    if not path.is_file():  # a cache is used as it is, whatever world format made it
+    path = cache / f"test_v{VERSION}_{seq}_s{TEST_SEED}_n{n}_{flow}_{depth_tag(depth)}_{size[0]}x{size[1]}.npz"
+    if not path.is_file():  # the name carries the renderer version and the depth weights
         s = synthetic_world(seq, TEST_SEED, size, n, 0)
         build_pair_cache(s, path, flow=flow, depth=depth, extra_meta={"seed": TEST_SEED, "offset": 0})
     ps = load_pair_cache(path)

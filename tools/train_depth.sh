@@ -7,10 +7,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/depth_main}
-TIME_MIN=${2:-26}
+TIME_MIN=${2:-30}
 PY=${PY:-.venv/bin/python}
 nice -n 10 .venv/bin/hybrid-vo train depth --out "$OUT" \
-  --set time_limit_min="$TIME_MIN" --set epochs=40 --set threads=1 --set batch_size=3 \
+  --set time_limit_min="$TIME_MIN" --set epochs=100 --set threads=2 --set batch_size=3 \
   --set crop_width=192 --set data.synth_cache="${SYNTH_CACHE:-runs/synth_cache}" --set w_stereo=1.0 --set w_sgbm=1.0 --set w_synth=1.0 --set w_mono=0.5 \
   ${RESUME:+--resume}
 "$PY" - "$OUT" <<'PYEOF'

@@ -28,7 +28,7 @@ def train_lvo_cmd(
     synth_frames: Optional[int] = typer.Option(None, "--synth-frames", help="frames per world"),
     time_limit: Optional[float] = typer.Option(None, "--time-limit", help="stop after this many minutes"),
     threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads"),
-    ship: bool = typer.Option(False, "--ship", help="also write fp16 weights to hybrid_vo/weights/"),
+    ship: bool = typer.Option(False, "--ship", help="also write int8 weights to hybrid_vo/weights/"),
     prepare_only: bool = typer.Option(False, "--prepare-only", help="only render worlds and cache pairs"),
 ) -> None:
     """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the

@@ -53,7 +53,11 @@ def stereo_samples(seq: Sequence, f0: float, step: int = 1, teacher: Sequence | 
     return out
 
 
-def synth_samples(seq: Sequence, f0: float, step: int = 1) -> list[dict]:
+def synth_samples(seq: Sequence, f0: float, step: int = 1, far_q: float | None = None) -> list[dict]:
+    """Exact-depth samples of a synthetic world. Pixels without depth (sky, or beyond the
+    256 m the export keeps) are masked out, or with ``far_q`` supervised as that normalised
+    inverse depth (the network's far end), so the network learns that sky is far: a sky
+    predicted near, with its near-zero flow, reads as "no translation" to PnP."""
     out = []
     f = seq.intrinsics.fx
     for i in range(0, len(seq), step):
@@ -63,6 +67,9 @@ def synth_samples(seq: Sequence, f0: float, step: int = 1) -> list[dict]:
         valid = np.isfinite(d) & (d > 0)
         q = np.zeros_like(d, dtype=np.float32)
         q[valid] = f / (f0 * d[valid])
+        if far_q is not None:
+            q[~valid] = far_q
+            valid = np.ones_like(valid)
         out.append({"image": _to_chw(seq.image(i)), "q_gt": q[None], "valid": valid[None]})
     return out
 

@@ -53,9 +53,10 @@ class DepthDataConfig:
     raw_step: int = 1
     mono: list = field(default_factory=lambda: ["01/0", "02/2", "08/2"])
     val: list = field(default_factory=lambda: ["09/2"])
-    synth_seqs: list = field(default_factory=lambda: ["00", "01", "02"])
+    synth_seqs: list = field(default_factory=lambda: ["00", "01", "02", "08", "09", "11", "12", "13"])
     synth_seed: int = 0
-    synth_frames: int = 40
+    synth_frames: int = 160
+    synth_sky_far: bool = True        # supervise pixels without depth (sky) as the far end
     synth_step: int = 2
     synth_val_seed: int = 1000
     synth_cache: str = ""             # cache folder of the synthetic worlds ("" = hybrid_vo.synth default)
@@ -142,7 +143,8 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
     if cfg.w_synth > 0 and d.synth_seqs:
         for k, sq in enumerate(d.synth_seqs):
             s = open_synthetic(sq, size, d.synth_frames, d.synth_seed + k, d.synth_cache)
-            synth += synth_samples(s, f0, step=d.synth_step)
+            synth += synth_samples(s, f0, step=d.synth_step,
+                                   far_q=1.0 / cfg.net.max_depth if d.synth_sky_far else None)
         s = open_synthetic(d.synth_seqs[0], size, max(4, d.synth_frames // 4), d.synth_val_seed,
                            d.synth_cache)
         synth_val = synth_samples(s, f0, step=2)

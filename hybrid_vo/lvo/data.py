@@ -96,6 +96,20 @@ class DepthSource:
         return self._pred.predict(seq.image(i), seq.intrinsics)
 
 
+def depth_tag(depth: str) -> str:
+    """Name of a depth source for cache file names: ``predicted`` carries the first 8 hex
+    digits of the shipped depth weights' SHA-256, so new weights never reuse old caches."""
+    if depth != "predicted":
+        return depth
+    import hashlib
+
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
+
+    if not DEFAULT_WEIGHTS.is_file():
+        raise InputError("depth weights not found (train them with tools/train_depth.sh)", DEFAULT_WEIGHTS)
+    return "predicted-" + hashlib.sha256(DEFAULT_WEIGHTS.read_bytes()).hexdigest()[:8]
+
+
 def _meta(seq, flow: str, depth: str, extra: dict | None) -> dict:
     intr = seq.intrinsics
     return {"version": CACHE_VERSION, "sequence": seq.name, "source": seq.source,
@@ -115,7 +129,7 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
     from tqdm import tqdm
 
     path = Path(path)
-    meta = _meta(seq, flow, depth, extra_meta)
+    meta = _meta(seq, flow, depth_tag(depth) if depth_source is None else depth, extra_meta)
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:

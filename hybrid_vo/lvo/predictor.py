@@ -150,13 +150,14 @@ def lvo_arch_dict(arch: LVOArch) -> dict:
 
 def save_lvo_checkpoint(path: str | Path, model: LVONet, calib: Calibration | None = None,
                         meta: dict | None = None, config=None, half: bool = False,
-                        optimizer=None, epoch: int = 0) -> Path:
-    """Write weights + architecture + calibration atomically (fp16 weights with ``half``)."""
+                        optimizer=None, epoch: int = 0, quantize: str | None = None) -> Path:
+    """Write weights + architecture + calibration atomically (fp16 weights with ``half``,
+    per-row int8 matrices with ``quantize="int8"``, as shipped)."""
     from hybrid_vo.training.checkpoint import save_checkpoint, unwrap
 
     extra = {"calibration": (calib or Calibration()).to_dict(), "meta": meta or {}}
     return save_checkpoint(path, model, optimizer, epoch, config, lvo_arch_dict(unwrap(model).arch),
-                           extra, half=half)
+                           extra, half=half, quantize=quantize)
 
 
 def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None

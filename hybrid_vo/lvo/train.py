@@ -124,7 +124,9 @@ def arch_from_config(cfg: LVOTrainConfig):
 
 def default_world_dir() -> Path:
     base = os.environ.get("HYBRID_VO_CACHE", "").strip()
-    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_worlds"
+    from hybrid_vo.synth.export import VERSION
+
+    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_worlds" / f"v{VERSION}"
 
 
 def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int = 0,
@@ -175,11 +177,13 @@ def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
 def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset: int = 0,
                     progress=True):
     """Pairs of one training world; an existing pair cache is used as it is (the world is
-    neither opened nor re-rendered, so a cache survives changes of the world format)."""
-    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
+    neither opened nor re-rendered). Its name holds the renderer version and, for predicted
+    depth, the depth weights' hash, so a new world or depth network makes a new cache."""
+    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
+    from hybrid_vo.synth.export import VERSION
 
     def name(n):
-        return (f"synth_{seq}_o{offset}_s{seed}_n{n}_{cfg.flow}_{cfg.depth}_"
+        return (f"synth_v{VERSION}_{seq}_o{offset}_s{seed}_n{n}_{cfg.flow}_{depth_tag(cfg.depth)}_"
                 f"{cfg.size[0]}x{cfg.size[1]}.npz")
 
     if cfg.synth_frames and (cache / name(cfg.synth_frames)).is_file():
@@ -587,7 +591,7 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
                             epoch=res.epochs_done)
         if ship_to is not None:
             save_lvo_checkpoint(Path(ship_to) / f"lvo_{arch.variant}.pt", net, cal,
-                                meta=summary, config=dataclasses.asdict(cfg), half=True,
+                                meta=summary, config=dataclasses.asdict(cfg), quantize="int8",
                                 epoch=res.epochs_done)
         write_json_atomic(out / "summary.json", summary)
         log(f"lvo-{arch.variant}: {res.epochs_done} epochs, {res.steps_done} steps, "

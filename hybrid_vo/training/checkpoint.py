@@ -3,7 +3,8 @@
 A checkpoint is a dict saved with ``torch.save``::
 
     {"format": "hybrid-vo-checkpoint", "version": 1, "arch": {...}, "config": {...},
-     "epoch": int, "model": state_dict, "optimizer": state_dict | None, "extra": {...}}
+     "epoch": int, "model": state_dict, "optimizer": state_dict | None, "extra": {...},
+     "quantized": "int8"  # only for int8 shipped weights (dequantized on reading)}
 
 ``arch`` is a small JSON-able dict that fully determines the network's tensor shapes
 (e.g. ``{"name": "depthnet", "base": 16, "in_ch": 3}``). :func:`load_checkpoint` refuses a
@@ -27,21 +28,62 @@ def unwrap(model):
     return getattr(model, "module", model)
 
 
+INT8_SUFFIX = ".__int8_scale"   # state-dict key of the per-row scale of an int8 tensor
+INT8_MIN_NUMEL = 4096            # smaller tensors (biases, tiny layers) stay float16
+
+
+def quantize_state_int8(state: dict) -> dict:
+    """Symmetric per-output-row int8 of the floating tensors with >= 2 dims and at least
+    INT8_MIN_NUMEL elements (w ~= q * scale, scale = max|row| / 127, float32); other
+    floating tensors become float16. Inverse: :func:`dequantize_state`."""
+    import torch
+
+    out = {}
+    for k, v in state.items():
+        if not v.is_floating_point():
+            out[k] = v
+        elif v.dim() >= 2 and v.numel() >= INT8_MIN_NUMEL:
+            w = v.detach().float().reshape(v.shape[0], -1)
+            scale = (w.abs().amax(1) / 127.0).clamp_min(1e-12)
+            out[k] = torch.round(w / scale[:, None]).clamp(-127, 127).to(torch.int8).reshape(v.shape)
+            out[k + INT8_SUFFIX] = scale
+        else:
+            out[k] = v.half()
+    return out
+
+
+def dequantize_state(state: dict) -> dict:
+    """Float32 tensors back from :func:`quantize_state_int8` (other tensors unchanged)."""
+    out = {}
+    for k, v in state.items():
+        if k.endswith(INT8_SUFFIX):
+            continue
+        s = state.get(k + INT8_SUFFIX)
+        out[k] = v if s is None else (v.float().reshape(v.shape[0], -1) * s[:, None]).reshape(v.shape)
+    return out
+
+
 def save_checkpoint(path: str | Path, model, optimizer=None, epoch: int = 0, config: Any = None,
-                    arch: dict | None = None, extra: dict | None = None, half: bool = False) -> Path:
+                    arch: dict | None = None, extra: dict | None = None, half: bool = False,
+                    quantize: str | None = None) -> Path:
     """Write a checkpoint atomically (temporary file + rename); returns the path.
 
     config: a dataclass or dict (stored as a dict). half=True stores floating weights as
-    float16 (for shipped weights; loading casts them back to the model's dtype).
+    float16; quantize="int8" stores the large weight matrices as per-row int8 and the rest as
+    float16 (both for shipped weights: loading casts them back to the model's dtype).
     """
     import dataclasses
 
     import torch
 
+    if quantize not in (None, "int8"):
+        raise ValueError(f"quantize must be None or 'int8', got {quantize!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = unwrap(model).state_dict()
-    if half:
+    if quantize == "int8":
+        state = quantize_state_int8(state)
+    elif half:
         state = {k: (v.half() if v.is_floating_point() else v) for k, v in state.items()}
     if dataclasses.is_dataclass(config):
         config = dataclasses.asdict(config)
@@ -51,6 +93,8 @@ def save_checkpoint(path: str | Path, model, optimizer=None, epoch: int = 0, con
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "extra": dict(extra or {}),
     }
+    if quantize:
+        payload["quantized"] = quantize
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -74,6 +118,11 @@ def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict:
                          path) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
         raise InputError("not a hybrid-vo checkpoint (missing format/model fields)", path)
+    q = ckpt.get("quantized")
+    if q == "int8":
+        ckpt["model"] = dequantize_state(ckpt["model"])
+    elif q is not None:
+        raise InputError(f"checkpoint uses an unknown weight quantization {q!r}", path)
     return ckpt
 
 

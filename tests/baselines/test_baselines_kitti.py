@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from baselines.common import per_frame_errors
-from baselines.mono_fixed_height import FAILED, run_mono_fixed_height
+from baselines.mono_fixed_height import run_mono_fixed_height
 
 
 @pytest.fixture(scope="module")

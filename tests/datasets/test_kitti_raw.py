@@ -15,8 +15,8 @@ def write_raw(root, n=6, size=(64, 32)):
     date = root / DATE
     drive = date / f"{DATE}_drive_0007_sync"
     W, H = size
-    P0 = f"50 0 31.5 0 0 50 15.5 0 0 0 1 0"
-    P1 = f"50 0 31.5 -27 0 50 15.5 0 0 0 1 0"
+    P0 = "50 0 31.5 0 0 50 15.5 0 0 0 1 0"
+    P1 = "50 0 31.5 -27 0 50 15.5 0 0 0 1 0"
     date.mkdir(parents=True)
     (date / "calib_cam_to_cam.txt").write_text(
         "calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.95e-02\n"

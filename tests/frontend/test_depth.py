@@ -117,3 +117,32 @@ def test_load_depth_predictor_errors(tmp_path):
     save_checkpoint(tmp_path / "flow.pt", torch.nn.Linear(2, 2), None, arch={"name": "flownet"})
     with pytest.raises(InputError, match="not a depth"):
         load_depth_predictor(tmp_path / "flow.pt")
+
+
+def test_synth_samples_mask_or_supervise_sky_as_far():
+    from types import SimpleNamespace
+
+    from hybrid_vo.frontend.depth_data import synth_samples
+
+    depth = np.full((6, 8), 10.0, np.float32)
+    depth[:2] = 0.0                                    # sky: no depth in the export
+    class OneFrame:
+        intrinsics = SimpleNamespace(fx=200.0)
+
+        def __len__(self):
+            return 1
+
+        def depth(self, i):
+            return depth
+
+        def image(self, i):
+            return np.zeros((6, 8, 3), np.uint8)
+
+    seq = OneFrame()
+    masked, = synth_samples(seq, f0=100.0)
+    assert not masked["valid"][0, :2].any() and masked["valid"][0, 2:].all()
+    np.testing.assert_allclose(masked["q_gt"][0, 2:], 200.0 / (100.0 * 10.0))
+    far, = synth_samples(seq, f0=100.0, far_q=0.01)
+    assert far["valid"].all()
+    np.testing.assert_allclose(far["q_gt"][0, :2], 0.01)
+    np.testing.assert_allclose(far["q_gt"][0, 2:], 0.2)

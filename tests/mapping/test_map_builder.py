@@ -3,10 +3,9 @@ bounded raw cloud, preview image."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
-from hybrid_vo.mapping.metrics import map_quality, nearest_distances
+from hybrid_vo.mapping.metrics import map_quality
 from hybrid_vo.mapping.occupancy import OccupancyConfig
 from hybrid_vo.mapping.points import DepthFilter
 from hybrid_vo.mapping.tsdf import TSDFConfig

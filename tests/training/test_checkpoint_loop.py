@@ -55,6 +55,27 @@ def test_half_checkpoint_loads_into_float_model(tmp_path):
     assert torch.allclose(m2[0].weight, m[0].weight, atol=1e-3)
 
 
+def test_int8_checkpoint_is_small_close_and_transparent(tmp_path):
+    torch.manual_seed(0)
+    m = torch.nn.Sequential(torch.nn.Linear(256, 64), torch.nn.ReLU(), torch.nn.Linear(64, 2))
+    with torch.no_grad():
+        m[0].weight[3] *= 50.0          # one large row: per-row scales keep the others exact
+    save_checkpoint(tmp_path / "f.pt", m, None, arch={"n": 1}, half=True)
+    save_checkpoint(tmp_path / "q.pt", m, None, arch={"n": 1}, quantize="int8")
+    assert (tmp_path / "q.pt").stat().st_size < 0.7 * (tmp_path / "f.pt").stat().st_size
+    m2 = torch.nn.Sequential(torch.nn.Linear(256, 64), torch.nn.ReLU(), torch.nn.Linear(64, 2))
+    ck = load_checkpoint(tmp_path / "q.pt", {"n": 1}, model=m2)
+    assert ck["quantized"] == "int8" and m2[0].weight.dtype == torch.float32
+    w, w2 = m[0].weight, m2[0].weight
+    row_max = w.abs().amax(1, keepdim=True)
+    assert torch.all((w - w2).abs() <= row_max / 254 + 1e-7)      # half a quantisation step
+    assert torch.allclose(m2[2].weight, m[2].weight, atol=1e-3)   # small tensor: float16
+    x = torch.randn(16, 256)
+    assert torch.allclose(m2(x), m(x), rtol=0.02, atol=0.02)
+    with pytest.raises(ValueError, match="quantize"):
+        save_checkpoint(tmp_path / "b.pt", m, None, quantize="int4")
+
+
 def _train(out, epochs, resume=False):
     seed_everything(0)
     m = _net()

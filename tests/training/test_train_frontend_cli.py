@@ -3,7 +3,6 @@ import json
 import socket
 
 import pytest
-import torch
 import torch.multiprocessing as mp
 from typer.testing import CliRunner
 
