@@ -44,6 +44,15 @@ FAILED_SIGMA = (1.0, 10.0)  # (rad, m) standard deviations of a failed estimate
 class PnPConfig:
     """Settings of the PnP/RANSAC stream (pixels at the working image size)."""
 
+    # "pnp": PnP on the depth-lifted points; "essential": rotation and direction from the
+    # five-point essential matrix of the same correspondences, metric scale from the depth
+    # (median ratio of depth to the triangulated depth, as DF-VO), so depth errors reach the
+    # scale only; "auto": essential, PnP where the parallax is too small (turning on the
+    # spot, creeping) or the essential step fails
+    method: str = "auto"
+    essential_px: float = 0.5              # five-point RANSAC threshold (px)
+    min_parallax_deg: float = 0.25         # median inlier parallax needed by the essential mode
+    point_depth_sigma: float = 0.3         # essential mode's covariance: relative depth prior per point
     grid: tuple[int, int] = (16, 6)        # cells along u, v for spreading correspondences
     per_cell: int = 6                      # pixels kept per cell
     fb_thresh_px: float = 1.0              # forward-backward error limit
@@ -136,6 +145,17 @@ def local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
     return B @ cov_local @ B.T
 
 
+def _check_inliers(inl: np.ndarray, n: int, cells: np.ndarray | None, cfg: PnPConfig) -> PnPResult | None:
+    """The failure for too few inliers (count, ratio) or too little grid coverage, else None."""
+    n_in = len(inl)
+    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_ratio * n:
+        return failed("too_few_inliers", n_points=n, n_inliers=n_in)
+    if cells is not None and len(np.unique(np.asarray(cells)[inl])) < cfg.min_inlier_cells:
+        return failed("degenerate", n_points=n, n_inliers=n_in,
+                      extras={"reason": "inliers cover too few grid cells"})
+    return None
+
+
 def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
               cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
     """Pose of camera k+1 from 3D points of camera k (N,3) and their pixels in k+1 (N,2).
@@ -169,11 +189,9 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
         res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
         inl = np.flatnonzero(res_all < cfg.ransac_px)
     n_in = len(inl)
-    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_ratio * n:
-        return failed("too_few_inliers", n_points=n, n_inliers=n_in)
-    if cells is not None and len(np.unique(np.asarray(cells)[inl])) < cfg.min_inlier_cells:
-        return failed("degenerate", n_points=n, n_inliers=n_in,
-                      extras={"reason": "inliers cover too few grid cells"})
+    bad = _check_inliers(inl, n, cells, cfg)
+    if bad is not None:
+        return bad
 
     R_k1k = cv2.Rodrigues(rvec)[0]
     T_k1k = make_pose(R_k1k, tvec.ravel())
@@ -182,22 +200,14 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
     if np.any(P1[:, 2] <= 1e-6):
         return failed("degenerate", n_points=n, n_inliers=n_in,
                       extras={"reason": "inlier behind camera k+1"})
-    proj, _ = cv2.projectPoints(obj[inl], rvec, tvec, K, None)
-    r = (proj.reshape(-1, 2) - img[inl].reshape(-1, 2)).ravel()
-    dof = max(2 * n_in - 6, 1)
-    sigma2 = max(float(r @ r) / dof, cfg.min_pixel_sigma**2)
-    J = reprojection_jacobian(P1, intr)
-    JtJ = J.T @ J
-    try:
-        cov_local = sigma2 * np.linalg.inv(JtJ)
-    except np.linalg.LinAlgError:
+    uv_in = img[inl].reshape(-1, 2)
+    cov = pose_covariance(P1, uv_in, T_rel, intr, cfg)
+    if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
-    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
-    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
-    cov = D @ cov @ D
     t = T_rel[:3, 3]
     cov[3:, 3:] += cfg.depth_scale_sigma**2 * np.outer(t, t)
-    rms = float(np.sqrt(np.mean(r**2) * 2.0))
+    proj = P1[:, :2] / P1[:, 2:3] @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + [intr.cx, intr.cy]
+    rms = float(np.sqrt(np.mean(np.sum((proj - uv_in) ** 2, axis=1))))
     if not np.all(np.isfinite(cov)) or np.sqrt(np.max(np.diag(cov)[3:])) > cfg.max_translation_sigma:
         return failed("degenerate", n_points=n, n_inliers=n_in, rms_px=rms,
                       extras={"reason": "translation unobservable"})
@@ -264,17 +274,150 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     return res
 
 
+def pose_covariance(P1: np.ndarray, uv_k1: np.ndarray, T_rel: np.ndarray, intr: Intrinsics,
+                    cfg: PnPConfig) -> np.ndarray | None:
+    """6x6 covariance (frame of camera k) of the pose that maps the points P1 (N, 3, camera
+    k+1 coordinates) to the pixels uv_k1: sigma^2 (J^T J)^-1 with sigma^2 the residual
+    variance (floored), times the calibrated multipliers. None when J^T J is singular."""
+    proj = P1[:, :2] / P1[:, 2:3]
+    proj = proj @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
+    r = (proj - uv_k1).ravel()
+    dof = max(len(r) - 6, 1)
+    sigma2 = max(float(r @ r) / dof, cfg.min_pixel_sigma**2)
+    J = reprojection_jacobian(P1, intr)
+    try:
+        cov_local = sigma2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return None
+    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
+    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
+    return D @ cov @ D
+
+
+def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, T_rel: np.ndarray,
+                         intr: Intrinsics, cfg: PnPConfig, res_k: np.ndarray | None = None
+                         ) -> np.ndarray | None:
+    """6x6 covariance (frame of camera k) of a two-view pose with uncertain point depths.
+
+    P1: (N, 3) points in camera k+1; rays_k: (N, 3) their viewing rays in camera k (z = 1),
+    so X_k = z * ray. Each point's depth z is a nuisance parameter with a prior of relative
+    std ``point_depth_sigma`` (the depth map); it is marginalised out per point (Schur
+    complement), which leaves rotation and direction to the flow and the scale to the depth
+    priors. Residual variance from the k+1 reprojections (floored); calibrated multipliers
+    applied. The model puts all pixel noise on frame k+1; triangulation splits it between
+    the views, so the frame-k residuals ``res_k`` ((N, 2) px), when given, are added back.
+    None when the information matrix is singular."""
+    proj = P1[:, :2] / P1[:, 2:3]
+    proj = proj @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
+    r = (proj - uv_k1).ravel()
+    n = len(P1)
+    ss = float(r @ r) + (float(np.sum(np.square(res_k))) if res_k is not None else 0.0)
+    sigma2 = max(ss / max(n - 5, 1), cfg.min_pixel_sigma**2)
+    Jx = reprojection_jacobian(P1, intr).reshape(n, 2, 6)
+    # d pixel / d z_i: the projection Jacobian times d P1 / d z = R_{k+1<-k} ray_i
+    x, y, z = P1[:, 0], P1[:, 1], P1[:, 2]
+    Jp = np.zeros((n, 2, 3))
+    Jp[:, 0, 0], Jp[:, 0, 1], Jp[:, 0, 2] = intr.fx / z, intr.skew / z, -(intr.fx * x + intr.skew * y) / z**2
+    Jp[:, 1, 1], Jp[:, 1, 2] = intr.fy / z, -intr.fy * y / z**2
+    R_k1k = T_rel[:3, :3].T
+    Jz = np.einsum("nij,nj->ni", Jp, rays_k @ R_k1k.T)                    # (n, 2)
+    zk = np.linalg.norm(P1 - T_rel[:3, :3].T @ (-T_rel[:3, 3]), axis=1) / np.linalg.norm(rays_k, axis=1)
+    prior = 1.0 / np.maximum(cfg.point_depth_sigma * zk, 1e-6) ** 2       # info of each z_i
+    A = np.einsum("nij,nik->jk", Jx, Jx) / sigma2
+    b = np.einsum("nij,ni->nj", Jx, Jz) / sigma2                           # (n, 6)
+    c = np.einsum("ni,ni->n", Jz, Jz) / sigma2 + prior
+    info = A - np.einsum("nj,nk,n->jk", b, b, 1.0 / c)
+    try:
+        cov_local = np.linalg.inv(0.5 * (info + info.T))
+    except np.linalg.LinAlgError:
+        return None
+    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
+    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
+    return D @ cov @ D
+
+
+def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, intr: Intrinsics,
+                    cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
+    """Relative pose from the essential matrix of matches uv_k -> uv_k1 ((N, 2) px), with the
+    metric scale from the depth of frame k at uv_k ((N,) m): the median over well-triangulated
+    inliers of depth / triangulated depth (unit baseline).
+
+    The covariance is that of the pose given the scaled triangulated points (the reprojection
+    Jacobian with each point's depth marginalised, :func:`essential_covariance`) plus the
+    scale term: the common depth-scale error (``depth_scale_sigma``) and the spread of the
+    per-point ratios, times t t^T. Fails
+    ("low_parallax", "too_few_inliers", "degenerate", "implausible") rather than guess.
+    """
+    from hybrid_vo.geometry.two_view import essential_step, relative_from_essential, triangulate
+
+    cfg = cfg or PnPConfig()
+    n = len(uv_k)
+    if n < max(cfg.min_points, 8):
+        return failed("too_few_points", n_points=n)
+    est = essential_step(uv_k, uv_k1, intr.K, thresh_px=cfg.essential_px,
+                         prob=cfg.ransac_confidence, min_inliers=cfg.min_inliers)
+    if est is None:
+        return failed("too_few_inliers", n_points=n)
+    inl = np.flatnonzero(est.inliers)
+    n_in = len(inl)
+    bad = _check_inliers(inl, n, cells, cfg)
+    if bad is not None:
+        return bad
+    X, parallax = triangulate(uv_k[inl], uv_k1[inl], intr.K, est.R, est.t)
+    if not np.isfinite(parallax).any() or float(np.median(parallax)) < cfg.min_parallax_deg:
+        return failed("low_parallax", n_points=n, n_inliers=n_in)
+    d = np.asarray(depth_k, float)[inl]
+    good = (np.isfinite(X).all(1) & (X[:, 2] > 0) & (parallax >= cfg.min_parallax_deg)
+            & np.isfinite(d) & (d > 0))
+    if good.sum() < cfg.min_inliers:
+        return failed("low_parallax", n_points=n, n_inliers=n_in)
+    log_ratio = np.log(d[good] / X[good, 2])
+    med = float(np.median(log_ratio))
+    scale = float(np.exp(med))
+    spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
+    T_rel = relative_from_essential(est.R, est.t, scale)
+    t = T_rel[:3, 3]
+    P1 = scale * X @ est.R.T + scale * est.t
+    ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
+    rays = X[ok_pts] / X[ok_pts, 2:3]
+    uv_rays = rays[:, :2] @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
+    cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg,
+                                res_k=uv_rays - uv_k[inl][ok_pts])
+           if ok_pts.sum() >= 6 else None)
+    if cov is None:
+        return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
+    cov[3:, 3:] += (cfg.depth_scale_sigma**2 + spread**2) * np.outer(t, t)
+    extras = {"method": "essential", "scale": scale, "scale_spread": spread,
+              "median_parallax_deg": float(np.median(parallax))}
+    if not np.all(np.isfinite(cov)) or np.sqrt(np.max(np.diag(cov)[3:])) > cfg.max_translation_sigma:
+        return failed("degenerate", n_points=n, n_inliers=n_in,
+                      extras={**extras, "reason": "translation unobservable"})
+    if np.linalg.norm(t) > cfg.max_translation or rotation_angle(T_rel[:3, :3]) > cfg.max_rotation:
+        return failed("implausible", n_points=n, n_inliers=n_in, extras=extras)
+    return PnPResult(T_rel, cov, True, "ok", n_points=n, n_inliers=n_in, extras=extras)
+
+
 def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
                                cfg: PnPConfig | None = None) -> PnPResult:
-    """Back-project the chosen pixels of frame k and solve the PnP problem."""
+    """Solve the pair from the chosen pixels of frame k by ``cfg.method``: the essential
+    matrix with depth scale, PnP on the back-projected pixels, or (auto) the first where it
+    is well posed and PnP otherwise."""
     cfg = cfg or PnPConfig()
+    if cfg.method not in ("pnp", "essential", "auto"):
+        raise ValueError(f"PnPConfig.method must be pnp, essential or auto, got {cfg.method!r}")
     if len(corr) == 0:
         return failed("too_few_points")
-    pts = backproject(corr.depth, intr, corr.uv_k)
     gx, gy = cfg.grid
     cells = (np.minimum((corr.uv_k[:, 0] * gx / intr.width).astype(int), gx - 1)
              + gx * np.minimum((corr.uv_k[:, 1] * gy / intr.height).astype(int), gy - 1))
-    return solve_pnp(pts, corr.uv_k1, intr, cfg, cells=cells)
+    if cfg.method != "pnp":
+        res = solve_essential(corr.uv_k, corr.uv_k1, corr.depth, intr, cfg, cells=cells)
+        if res.ok or cfg.method == "essential":
+            return res
+    pts = backproject(corr.depth, intr, corr.uv_k)
+    res = solve_pnp(pts, corr.uv_k1, intr, cfg, cells=cells)
+    res.extras.setdefault("method", "pnp")
+    return res
 
 
 def perturb_pose(T: np.ndarray, xi: np.ndarray) -> np.ndarray:

@@ -9,11 +9,9 @@ from plane_world import PlaneWorldSequence, Texture, forward_poses, kitti_like_i
 from baselines.common import (TrackingParams, bucket_points, detect_features, per_frame_errors,
                               track_features)
 from baselines.mono_fixed_height import (FEW_TRACKS, OK, STATIONARY, GroundParams,
-                                         essential_step, ground_normal_prior,
-                                         ground_plane_height, relative_from_essential,
-                                         run_mono_fixed_height, triangulate)
+                                         ground_normal_prior, ground_plane_height,
+                                         run_mono_fixed_height)
 from hybrid_vo.errors import InputError
-from hybrid_vo.geometry.se3 import make_pose, rot_x, rot_y, rotation_angle
 
 
 def test_bucket_points_caps_each_cell_and_keeps_order():
@@ -39,41 +37,6 @@ def test_track_features_recovers_a_known_shift():
     assert ok[inner].mean() > 0.9
     d = (p1 - p0)[ok & inner]
     np.testing.assert_allclose(np.median(d, axis=0), [2.5, -1.25], atol=0.05)
-
-
-def _project(X, K):
-    x = X @ K.T
-    return x[:, :2] / x[:, 2:]
-
-
-def test_essential_step_recovers_rotation_and_direction():
-    rng = np.random.default_rng(1)
-    K = kitti_like_intrinsics(621, 188).K
-    X0 = np.column_stack([rng.uniform(-8, 8, 400), rng.uniform(-2, 1.7, 400),
-                          rng.uniform(5, 40, 400)])
-    R = rot_y(0.02) @ rot_x(0.005)
-    t = np.array([0.05, 0.01, -1.0])  # X1 = R X0 + t: the camera moves forward ~1 m
-    X1 = X0 @ R.T + t
-    p0 = _project(X0, K) + rng.normal(0, 0.2, (400, 2))
-    p1 = _project(X1, K) + rng.normal(0, 0.2, (400, 2))
-    p1[:40] += rng.uniform(-20, 20, (40, 2))  # gross outliers
-    est = essential_step(p0, p1, K, thresh_px=1.0)
-    assert est is not None
-    assert np.degrees(rotation_angle(est.R.T @ R)) < 0.1
-    assert est.t @ (t / np.linalg.norm(t)) > 0.9995
-    assert est.inliers[:40].mean() < 0.3 and est.inliers[40:].mean() > 0.9
-    # triangulation with the unit baseline gives the points scaled by 1/|t|
-    Xt, par = triangulate(p0[40:], p1[40:], K, est.R, est.t)
-    ratio = np.median(Xt[:, 2] / X0[40:, 2])
-    assert ratio == pytest.approx(1 / np.linalg.norm(t), rel=0.03)
-    # and the metric relative pose inverts X1 = R X0 + t
-    T = relative_from_essential(R, t / np.linalg.norm(t), np.linalg.norm(t))
-    np.testing.assert_allclose(T @ make_pose(R, t), np.eye(4), atol=1e-12)
-
-
-def test_essential_step_fails_cleanly_on_too_few_matches():
-    K = kitti_like_intrinsics().K
-    assert essential_step(np.zeros((4, 2)), np.ones((4, 2)), K) is None
 
 
 @pytest.mark.parametrize("scale", [0.3, 1.0, 4.0])

@@ -119,24 +119,67 @@ def test_moving_mask_and_invalid_depth_are_never_selected():
     assert corr.cells >= 40 and len(corr) <= corr.cells * 6
 
 
-def test_covariance_is_calibrated_under_pixel_noise():
+@pytest.mark.parametrize("method, max_nees", [("pnp", 13.0), ("essential", 20.0)])
+def test_covariance_is_calibrated_under_pixel_noise(method, max_nees):
     """Monte Carlo NEES of the (frame-of-camera-k) covariance is near 6 with Gaussian flow noise
     and exact depth (depth-scale term off). Ranking pixels by local consistency makes the
-    chosen errors slightly correlated, so the raw covariance is up to ~2x over-confident; the
+    chosen errors slightly correlated, so the raw covariance is up to ~2-3x over-confident; the
     stream's cov_scale_* settings calibrate that on data."""
     rng = np.random.default_rng(1)
     depth = street_depth()
     flow0 = exact_flow(depth, MOTION)
-    cfg = PnPConfig(depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0,
-                    cov_scale_rot=1.0, cov_scale_trans=1.0)  # the raw covariance
+    cfg = PnPConfig(method=method, depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0,
+                    essential_px=2.0, cov_scale_rot=1.0, cov_scale_trans=1.0)  # the raw covariance
     nees = []
     for _ in range(40):
         flow = flow0 + rng.normal(0, 0.4, flow0.shape).astype(np.float32)
         res = estimate_relative_pose(flow, depth, INTR, cfg=cfg)
-        assert res.ok
+        assert res.ok and res.extras["method"] == method
         e = np.r_[so3_log(MOTION[:3, :3] @ res.T_rel[:3, :3].T), MOTION[:3, 3] - res.T_rel[:3, 3]]
         nees.append(e @ np.linalg.solve(res.cov, e))
-    assert 3.0 < np.mean(nees) < 13.0, np.mean(nees)
+    assert 3.0 < np.mean(nees) < max_nees, np.mean(nees)
+
+
+def _smooth_depth_error(depth, amp=0.25, seed=4):
+    """depth times a smooth random field exp(amp * n): the shape error of a learned depth."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    low = rng.normal(0.0, 1.0, (4, 8)).astype(np.float32)
+    field = cv2.resize(low, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_CUBIC)
+    return depth * np.exp(amp * field)
+
+
+def test_essential_mode_keeps_rotation_and_direction_under_depth_shape_error():
+    """A depth with a 25 % smooth shape error bends PnP's rotation; the essential mode takes
+    rotation and direction from the flow alone, so only its scale feels the depth."""
+    depth = street_depth()
+    flow = exact_flow(depth, MOTION)
+    bad = _smooth_depth_error(depth)
+    ess = estimate_relative_pose(flow, bad, INTR, cfg=PnPConfig(method="essential"))
+    pnp = estimate_relative_pose(flow, bad, INTR, cfg=PnPConfig(method="pnp", ransac_px=3.0))
+    assert ess.ok and pnp.ok
+    r_ess, _ = _pose_err(ess.T_rel, MOTION)
+    r_pnp, _ = _pose_err(pnp.T_rel, MOTION)
+    assert np.degrees(r_ess) < 0.01 and r_ess < 0.2 * r_pnp
+    t, t_gt = ess.T_rel[:3, 3], MOTION[:3, 3]
+    assert t @ t_gt / (np.linalg.norm(t) * np.linalg.norm(t_gt)) > 1 - 1e-6
+    assert np.linalg.norm(t) == pytest.approx(np.linalg.norm(t_gt), rel=0.1)
+
+
+def test_auto_mode_falls_back_to_pnp_without_parallax():
+    """A pure rotation has no parallax: the essential step cannot give a direction, auto mode
+    solves it by PnP and says so; the essential mode alone fails explicitly."""
+    depth = street_depth()
+    turn = pose_from_xyz_euler(np.zeros(3), np.array([0.03, 0.0, 0.0]))
+    turn[:3, 3] = [0.0, 0.0, 0.004]       # creeping: 4 mm, far below the essential's reach
+    flow = exact_flow(depth, turn)
+    auto = estimate_relative_pose(flow, depth, INTR, cfg=PnPConfig(method="auto"))
+    assert auto.ok and auto.extras["method"] == "pnp"
+    ess = estimate_relative_pose(flow, depth, INTR, cfg=PnPConfig(method="essential", stationary_px=0.0))
+    assert not ess.ok and ess.status in ("low_parallax", "too_few_inliers", "degenerate")
+    with pytest.raises(ValueError, match="method"):
+        estimate_relative_pose(flow, depth, INTR, cfg=PnPConfig(method="bogus"))
 
 
 def test_depth_scale_error_is_covered_by_depth_term():
@@ -145,12 +188,17 @@ def test_depth_scale_error_is_covered_by_depth_term():
     depth = street_depth()
     flow = exact_flow(depth, MOTION)
     e_of = lambda r: np.r_[so3_log(MOTION[:3, :3] @ r.T_rel[:3, :3].T), MOTION[:3, 3] - r.T_rel[:3, 3]]
-    with_term = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=PnPConfig(depth_scale_sigma=0.05))
-    without = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=PnPConfig(depth_scale_sigma=0.0))
+    pnp = lambda sigma: PnPConfig(method="pnp", depth_scale_sigma=sigma)
+    with_term = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=pnp(0.05))
+    without = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=pnp(0.0))
     assert with_term.T_rel[2, 3] == pytest.approx(1.05 * MOTION[2, 3], rel=1e-3)
     n_with = e_of(with_term) @ np.linalg.solve(with_term.cov, e_of(with_term))
     n_without = e_of(without) @ np.linalg.solve(without.cov, e_of(without))
     assert n_with < 12.6 < n_without  # 12.6: chi2(6) 95%
+    # the essential mode's scale is the depth's too, its rotation exact
+    ess = estimate_relative_pose(flow, depth * 1.05, INTR, cfg=PnPConfig(method="essential"))
+    np.testing.assert_allclose(ess.T_rel[:3, 3], 1.05 * MOTION[:3, 3], rtol=2e-3, atol=2e-4)
+    assert ess.extras["scale"] > 0 and _pose_err(ess.T_rel, MOTION)[0] < 1e-4
 
 
 def test_jacobian_matches_finite_differences():
