@@ -53,6 +53,10 @@ class PnPConfig:
     essential_px: float = 0.5              # five-point RANSAC threshold (px)
     min_parallax_deg: float = 0.25         # median inlier parallax needed by the essential mode
     point_depth_sigma: float = 0.3         # essential mode's covariance: relative depth prior per point
+    # essential mode's scale: "reprojection" (1-D Gauss-Newton of the k+1 reprojection of the
+    # depth-lifted points, weighted by their sensitivity) or "ratio" (median of depth over
+    # triangulated depth on points of enough parallax; the threshold biases it up at stride 1)
+    scale_fit: str = "reprojection"
     grid: tuple[int, int] = (16, 6)        # cells along u, v for spreading correspondences
     per_cell: int = 6                      # pixels kept per cell
     fb_thresh_px: float = 1.0              # forward-backward error limit
@@ -336,6 +340,44 @@ def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, 
     return D @ cov @ D
 
 
+def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
+                          intr: Intrinsics, s0: float, huber_px: float = 1.0, iters: int = 6
+                          ) -> tuple[float, float]:
+    """Metric length s of the translation given rotation and direction (X_1 = R X_0 + s t_unit)
+    and depth-lifted points X_k (N, 3) of frame k with their pixels uv_k1 (N, 2) in k+1:
+    Huber-weighted Gauss-Newton on the k+1 reprojection error from s0. Every point counts by
+    how much its pixel moves with s (far and low-parallax points hardly do), so there is no
+    parallax threshold to bias the scale. Returns (s, relative std of s)."""
+    A = np.array([[intr.fx, intr.skew], [0.0, intr.fy]])
+    c = np.array([intr.cx, intr.cy])
+    base = X_k @ R.T
+    s = float(s0)
+    var = np.inf
+    for _ in range(iters):
+        P1 = base + s * t_unit
+        z = P1[:, 2]
+        ok = z > 1e-3
+        if ok.sum() < 6:
+            return float(s0), 1.0
+        P, tz = P1[ok], t_unit
+        uv = (P[:, :2] / P[:, 2:3]) @ A.T + c
+        r = uv - uv_k1[ok]                                                    # (n, 2)
+        # d uv / d s = A (t_xy z - xy t_z) / z^2
+        J = ((tz[:2][None] * P[:, 2:3] - P[:, :2] * tz[2]) / P[:, 2:3] ** 2) @ A.T
+        e = np.linalg.norm(r, axis=1)
+        w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
+        h = float(np.sum(w[:, None] * J * J))
+        if h <= 1e-12:
+            return float(s0), 1.0
+        step = -float(np.sum(w[:, None] * J * r)) / h
+        s = max(s + step, 1e-6)
+        sigma2 = float(np.sum(w[:, None] * r * r)) / max(2 * len(r) - 1, 1)
+        var = sigma2 / h
+        if abs(step) < 1e-6 * max(s, 1e-3):
+            break
+    return s, float(np.sqrt(var)) / s
+
+
 def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, intr: Intrinsics,
                     cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
     """Relative pose from the essential matrix of matches uv_k -> uv_k1 ((N, 2) px), with the
@@ -375,6 +417,12 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     med = float(np.median(log_ratio))
     scale = float(np.exp(med))
     spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
+    if cfg.scale_fit == "reprojection":
+        dv = np.isfinite(d) & (d > 0)
+        scale, spread = fit_translation_scale(backproject(d[dv], intr, uv_k[inl][dv]), uv_k1[inl][dv],
+                                              est.R, est.t, intr, scale, huber_px=cfg.essential_px * 2)
+    elif cfg.scale_fit != "ratio":
+        raise ValueError(f"PnPConfig.scale_fit must be reprojection or ratio, got {cfg.scale_fit!r}")
     T_rel = relative_from_essential(est.R, est.t, scale)
     t = T_rel[:3, 3]
     P1 = scale * X @ est.R.T + scale * est.t

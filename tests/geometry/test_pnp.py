@@ -164,7 +164,7 @@ def test_essential_mode_keeps_rotation_and_direction_under_depth_shape_error():
     assert np.degrees(r_ess) < 0.01 and r_ess < 0.2 * r_pnp
     t, t_gt = ess.T_rel[:3, 3], MOTION[:3, 3]
     assert t @ t_gt / (np.linalg.norm(t) * np.linalg.norm(t_gt)) > 1 - 1e-6
-    assert np.linalg.norm(t) == pytest.approx(np.linalg.norm(t_gt), rel=0.1)
+    assert np.linalg.norm(t) == pytest.approx(np.linalg.norm(t_gt), rel=0.2)  # the depth error, weighted
 
 
 def test_auto_mode_falls_back_to_pnp_without_parallax():
@@ -254,3 +254,26 @@ def test_failures_are_explicit_and_inflated():
 def test_solve_pnp_too_few_points():
     res = solve_pnp(np.ones((5, 3)), np.ones((5, 2)), INTR)
     assert not res.ok and res.status == "too_few_points"
+
+
+def test_translation_scale_fit_is_unbiased_by_flow_noise():
+    """Scale from the reprojection of depth-lifted points: noisy flow leaves it unbiased (the
+    median-ratio estimate on points above a parallax threshold is biased up by the selection)."""
+    from hybrid_vo.geometry.pnp import fit_translation_scale
+
+    rng = np.random.default_rng(5)
+    depth = street_depth()
+    v, u = np.nonzero(depth > 0)
+    pick = rng.choice(len(u), 600, replace=False)
+    uv_k = np.column_stack([u[pick], v[pick]]).astype(float)
+    X_k = backproject(depth[v[pick], u[pick]], INTR, uv_k)
+    Ti = invert(MOTION)                        # X_1 = R X_0 + t
+    R, t = Ti[:3, :3], Ti[:3, 3]
+    uv1, _ = project(X_k @ R.T + t, INTR)
+    est = []
+    for _ in range(30):
+        noisy = uv1 + rng.normal(0, 0.3, uv1.shape)
+        s, rel = fit_translation_scale(X_k, noisy, R, t / np.linalg.norm(t), INTR, s0=0.5)
+        est.append(s)
+        assert 0 < rel < 0.05
+    assert np.mean(est) == pytest.approx(np.linalg.norm(t), rel=0.005)

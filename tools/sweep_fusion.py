@@ -1,0 +1,119 @@
+#!/usr/bin/env python
+"""Choose the fusion's variance multipliers on synthetic *training* worlds.
+
+The streams run once per world (``hybrid_vo.pipeline.run_pipeline``, cached under OUT/NN/);
+then every combination of the grids below is fused again from the cached per-pair results
+(no front end rerun) and scored by the KITTI metric. The best combination (lowest mean of
+t_rel + r_rel over the worlds; t_rel in %, r_rel in deg/100 m) is printed as YAML for
+``--config`` and written with the whole table to OUT/sweep.json and OUT/sweep.md.
+
+    python tools/sweep_fusion.py                          # worlds 00,02, 300 frames each
+    python tools/sweep_fusion.py --seqs 00,02,08 --frames 300 --config my.yaml
+
+Grids: ``--lvo-rot`` / ``--lvo-trans`` (L-VO rotation / translation variance multipliers),
+``--pnp-rot`` / ``--pnp-trans`` (PnP stream), ``--skip-trans`` (stride-s skip factors'
+translation on top of PnP's). Keep the test split (03-07, 10) out of this: it is for
+reporting (tools/report_hybrid.py).
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def floats(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
+def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
+    import dataclasses
+
+    from hybrid_vo.config import load_config
+    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+    from hybrid_vo.pipeline import PipelineConfig, fuse, run_pipeline
+    from tools.report_hybrid import open_world
+
+    cfg = load_config(PipelineConfig, config)
+    cfg.run.progress = False
+    runs = []
+    for q in seqs:
+        seq = open_world(q, frames)
+        r = run_pipeline(seq, cfg, out_dir=out / q)
+        runs.append((q, seq.poses, r))
+        print(f"{q}: streams ready (depth {r.depth_source})", file=sys.stderr)
+    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans"]
+    rows = []
+    for combo in itertools.product(*(grids[n] for n in names)):
+        c = dict(zip(names, combo))
+        scales = {"pnp": (c["pnp_rot"], c["pnp_trans"]),
+                  "pnp_skip": (c["pnp_rot"], c["pnp_trans"] * c["skip_trans"]),
+                  "lvo": (c["lvo_rot"], c["lvo_trans"])}
+        per = {}
+        for q, gt, r in runs:
+            fcfg = dataclasses.replace(cfg.fusion, streams=tuple(s for s in cfg.fusion.streams
+                                                                 if s in r.trajectories))
+            graph, _ = fuse(r.streams, fcfg, gt[0], scales=scales)
+            k = kitti_odometry_errors(gt, graph.optimize(), q)
+            per[q] = (float(k.t_rel), float(k.r_rel))
+        t = float(np.mean([v[0] for v in per.values()]))
+        rr = float(np.mean([v[1] for v in per.values()]))
+        rows.append({**c, "t_rel": t, "r_rel": rr, "score": t + rr, "per_sequence": per})
+    rows.sort(key=lambda x: x["score"])
+    singles = {q: {s: (float(kitti_odometry_errors(gt, r.trajectories[s], q).t_rel),
+                       float(kitti_odometry_errors(gt, r.trajectories[s], q).r_rel))
+                   for s in ("pnp", "lvo") if s in r.trajectories} for q, gt, r in runs}
+    best = rows[0]
+    res = {"sequences": list(seqs), "frames": frames, "config": config, "grids": grids,
+           "best": best, "single_streams": singles, "rows": rows}
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".sweep.json.tmp"
+    tmp.write_text(json.dumps(res, indent=1))
+    tmp.replace(out / "sweep.json")
+    lines = ["| " + " | ".join(names + ["t_rel", "r_rel"]) + " |", "|" + "---|" * (len(names) + 2)]
+    for x in rows[:15]:
+        lines.append("| " + " | ".join([f"{x[n]:g}" for n in names] + [f"{x['t_rel']:.2f}", f"{x['r_rel']:.2f}"]) + " |")
+    single_txt = "; ".join(f"{q}: " + ", ".join(f"{s} {v[0]:.2f}/{v[1]:.2f}" for s, v in d.items())
+                           for q, d in singles.items())
+    (out / "sweep.md").write_text("\n".join(lines) + f"\n\nsingle streams (t_rel/r_rel): {single_txt}\n")
+    print("\n".join(lines))
+    print(f"single streams (t_rel/r_rel): {single_txt}")
+    print(f"fusion:\n  pnp_cov_scale: [{best['pnp_rot']:g}, {best['pnp_trans']:g}]\n"
+          f"  skip_trans_scale: {best['skip_trans']:g}\n"
+          f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]")
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seqs", default="00,02", help="synthetic training worlds")
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--config", default=None, help="pipeline YAML")
+    ap.add_argument("--out", type=Path, default=Path("runs/sweep_fusion"))
+    ap.add_argument("--pnp-rot", default="1")
+    ap.add_argument("--pnp-trans", default="1")
+    ap.add_argument("--skip-trans", default="1,10,100")
+    ap.add_argument("--lvo-rot", default="1,10,100")
+    ap.add_argument("--lvo-trans", default="1,10,100,1000")
+    a = ap.parse_args(argv)
+    from hybrid_vo.errors import InputError
+
+    grids = {"pnp_rot": floats(a.pnp_rot), "pnp_trans": floats(a.pnp_trans),
+             "skip_trans": floats(a.skip_trans), "lvo_rot": floats(a.lvo_rot),
+             "lvo_trans": floats(a.lvo_trans)}
+    try:
+        sweep([s.strip() for s in a.seqs.split(",") if s.strip()], a.frames, a.config, a.out, grids)
+    except InputError as exc:
+        print(f"sweep_fusion: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
