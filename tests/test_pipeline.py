@@ -216,3 +216,24 @@ def test_scale_cov_scales_blocks_and_keeps_correlation():
     np.testing.assert_allclose(S[:3, 3:], 6 * C[:3, 3:])
     corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))
     np.testing.assert_allclose(corr(S), corr(C))
+
+
+def test_retrained_weights_at_the_same_path_do_not_resume(tmp_path):
+    """The resume checkpoint records the weights' digest: new weights under the same file
+    name (a retrained shipped model) start over instead of mixing in the old results."""
+    torch = pytest.importorskip("torch")
+    from hybrid_vo.lvo.network import LVOArch, LVONet
+    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
+
+    ck = tmp_path / "lvo_tiny.pt"
+    torch.manual_seed(0)
+    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    cfg = _cfg()
+    cfg.lvo = LVOConfig(enabled=True, weights=str(ck))
+    seq = StreetSequence(5)
+    run_pipeline(seq, cfg, out_dir=tmp_path / "run")
+    run_pipeline(seq, cfg, out_dir=tmp_path / "run")          # same weights: resumes
+    torch.manual_seed(1)
+    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))      # retrained, same path
+    with pytest.raises(InputError, match="another run"):
+        run_pipeline(seq, cfg, out_dir=tmp_path / "run")
