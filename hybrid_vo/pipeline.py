@@ -56,8 +56,9 @@ class DepthConfig:
     # end (100 m) on sky and distant facades, and such points made PnP see no translation
     learned_max_depth: float = 50.0
     # relative std of the per-frame common depth-scale error, by source (the PnP covariance's
-    # depth term); learned: measured on synthetic 10 (std of the per-frame scale ratio 0.18)
-    scale_sigma_learned: float = 0.18
+    # depth term); learned: std of the per-frame scale ratio of the essential-mode PnP stream
+    # on synthetic training worlds 00 and 02 (0.148, 0.084; 300 frames each)
+    scale_sigma_learned: float = 0.12
     scale_sigma_sgbm: float = 0.03
     scale_sigma_gt: float = 0.005
 
@@ -118,7 +119,9 @@ class PipelineConfig:
     skip_strides: tuple[int, ...] = (2,)
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
-    skip_cov_scale: float = 1.3   # calibrated with the PnP scales above
+    # calibrated with the PnP scales above: ratio of the stride-2 to the stride-1 median NEES
+    # (synthetic 00+02, learned depth, essential mode: rot 2.21, trans 2.45)
+    skip_cov_scale: float = 2.3
 
 
 def skip_stream(s: int) -> str:
@@ -368,11 +371,13 @@ LEARNED_PNP_COV_SCALE = (4.2, 7.7)  # synthetic 00, learned depth (FusionConfig 
 LEARNED_SKIP_TRANS_SCALE = 100.0    # synthetic 02, learned depth (FusionConfig.skip_trans_scale)
 
 
-def stream_cov_scales(cfg: FusionConfig, depth_kind: str) -> dict:
-    """{stream: (rot, trans) variance multipliers} used when fusing (skip streams share pnp's)."""
+def stream_cov_scales(cfg: FusionConfig, depth_kind: str, pnp_method: str = "auto") -> dict:
+    """{stream: (rot, trans) variance multipliers} used when fusing (skip streams share pnp's).
+    The essential / auto PnP modes are calibrated with learned depth in PnPConfig itself; the
+    pure PnP mode with learned depth gets LEARNED_PNP_COV_SCALE."""
     p = tuple(cfg.pnp_cov_scale)
     if min(p) <= 0:
-        p = LEARNED_PNP_COV_SCALE if depth_kind == "learned" else (1.0, 1.0)
+        p = LEARNED_PNP_COV_SCALE if depth_kind == "learned" and pnp_method == "pnp" else (1.0, 1.0)
     pnp = tuple(float(x) for x in p)
     skip_t = float(cfg.skip_trans_scale)
     if skip_t <= 0:
@@ -475,7 +480,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     scale_sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
                    "gt": cfg.depth.scale_sigma_gt}[depth_src.kind]
     cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=scale_sigma))
-    scales = stream_cov_scales(cfg.fusion, depth_src.kind)
+    scales = stream_cov_scales(cfg.fusion, depth_src.kind, cfg.pnp.method)
     lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
     run_pnp = "pnp" in streams
     meta = _meta(seq, cfg, depth_src.kind, lvo is not None)

@@ -16,8 +16,9 @@ and method, the per-frame translation error (m), scale error (%), rotation error
 drift over the clip (these clips are shorter than 100 m: no t_rel / r_rel).
 
 --calibrate runs the PnP stream with unscaled covariance on the given (training) worlds and
-prints the variance multipliers cov_scale_rot / cov_scale_trans that make each block's mean
-3-dof NEES equal 3, as YAML for --config or the PnPConfig defaults.
+prints the variance multipliers (essential_)cov_scale_rot / _trans that make each block's 3-dof
+NEES calibrated (mean = 3 with SGBM depth; median = 2.366 with learned depth, whose few gross
+failures rule the mean), as YAML for --config or the PnPConfig defaults.
 """
 from __future__ import annotations
 
@@ -49,6 +50,8 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> di
 
     cfg = load_config(PipelineConfig, config, overrides={"pnp.cov_scale_rot": 1.0,
                                                          "pnp.cov_scale_trans": 1.0,
+                                                         "pnp.essential_cov_scale_rot": 1.0,
+                                                         "pnp.essential_cov_scale_trans": 1.0,
                                                          "skip_cov_scale": 1.0,
                                                          "lvo.enabled": False})
     strides = [1] + sorted({int(x) for x in cfg.skip_strides if int(x) >= 2})
@@ -71,17 +74,26 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> di
             print(f"{q} stride {s}: {sel.sum()} pairs, mean NEES rot {acc[s]['rot'][-1].mean():.2f}, "
                   f"trans {acc[s]['trans'][-1].mean():.2f} (depth: {depth_kind})", file=sys.stderr)
     m = {s: {k: float(np.concatenate(v).mean()) for k, v in d.items()} for s, d in acc.items()}
-    # NEES scales inversely with the variance: multiplier = mean NEES / dof (3 per block).
-    # The depth-scale term is added after the multiplier, so the translation value is slightly
-    # conservative.
-    res = {"cov_scale_rot": m[1]["rot"] / 3.0, "cov_scale_trans": m[1]["trans"] / 3.0,
+    med = {s: {k: float(np.median(np.concatenate(v))) for k, v in d.items()} for s, d in acc.items()}
+    # NEES scales inversely with the variance. With SGBM depth the errors are near Gaussian:
+    # multiplier = mean NEES / dof (3 per block). With learned depth a few gross failures
+    # (left to the robust kernel) rule the mean: multiplier = median NEES / 2.366 (chi2(3)
+    # median). The depth-scale term is added after the multiplier.
+    robust = depth_kind == "learned"
+    src = med if robust else m
+    dof = 2.366 if robust else 3.0
+    keys = ("essential_cov_scale_rot", "essential_cov_scale_trans") if cfg.pnp.method != "pnp" \
+        else ("cov_scale_rot", "cov_scale_trans")
+    res = {keys[0]: src[1]["rot"] / dof, keys[1]: src[1]["trans"] / dof,
+           "statistic": "median" if robust else "mean", "pnp_method": cfg.pnp.method,
            "pairs_per_stride": {s: int(sum(len(x) for x in acc[s]["rot"])) for s in strides},
-           "mean_nees_unscaled": m, "sequences": seqs, "frames": frames, "depth_source": depth_kind}
+           "mean_nees_unscaled": m, "median_nees_unscaled": med, "sequences": seqs, "frames": frames,
+           "depth_source": depth_kind}
     if len(strides) > 1:
         s2 = strides[1]
-        res["skip_cov_scale"] = 0.5 * (m[s2]["rot"] / m[1]["rot"] + m[s2]["trans"] / m[1]["trans"])
+        res["skip_cov_scale"] = 0.5 * (src[s2]["rot"] / src[1]["rot"] + src[s2]["trans"] / src[1]["trans"])
     print(json.dumps(res, indent=2))
-    print(f"pnp:\n  cov_scale_rot: {res['cov_scale_rot']:.3g}\n  cov_scale_trans: {res['cov_scale_trans']:.3g}")
+    print(f"pnp:\n  {keys[0]}: {res[keys[0]]:.3g}\n  {keys[1]}: {res[keys[1]]:.3g}")
     if "skip_cov_scale" in res:
         print(f"skip_cov_scale: {res['skip_cov_scale']:.3g}")
     out.mkdir(parents=True, exist_ok=True)

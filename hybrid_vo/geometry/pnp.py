@@ -83,6 +83,11 @@ class PnPConfig:
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
     cov_scale_rot: float = 4.7     # calibrated: synthetic 00+02, 300 frames each, SGBM depth
     cov_scale_trans: float = 8.4
+    # the same for the essential mode's covariance: synthetic 00+02, 300 frames each, learned
+    # depth, as median block NEES / 2.37 (the chi2(3) median; the mean is ruled by a few
+    # gross failures that the robust kernel handles): rot 6.01, trans 7.30 unscaled
+    essential_cov_scale_rot: float = 2.5
+    essential_cov_scale_trans: float = 3.1
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
@@ -336,7 +341,7 @@ def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, 
     except np.linalg.LinAlgError:
         return None
     cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
-    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
+    D = np.diag([np.sqrt(cfg.essential_cov_scale_rot)] * 3 + [np.sqrt(cfg.essential_cov_scale_trans)] * 3)
     return D @ cov @ D
 
 
