@@ -1,9 +1,17 @@
 """The PnP/RANSAC odometry stream: relative pose k->k+1 from flow and metric depth of frame k.
 
-Pure maths (numpy + OpenCV), no I/O. The 3D points of frame k (learned metric depth,
-back-projected) and their flow targets in frame k+1 give a PnP problem; OpenCV's
-``solvePnPRansac`` solves it, ``solvePnPRefineLM`` refines it on the inliers. Metric scale
-comes from the depth.
+Pure maths (numpy + OpenCV), no I/O. Correspondences are chosen once (grid-spread, forward-
+backward checked, optionally LK-refined flow vectors) and solved by ``PnPConfig.method``:
+
+- "pnp": the 3D points of frame k (metric depth, back-projected) and their flow targets in
+  frame k+1 give a PnP problem; OpenCV's ``solvePnPRansac`` solves it, ``solvePnPRefineLM``
+  refines it on the inliers. Depth errors bend rotation and direction as well as scale.
+- "essential" (DF-VO style): the five-point essential matrix of the same matches (OpenCV USAC)
+  gives rotation and translation direction from the flow alone; the metric length of the
+  translation is a 1-D robust fit of the depth-lifted points' reprojection
+  (:func:`fit_translation_scale`). Depth errors reach only the scale.
+- "auto" (default): essential, and PnP where the essential step is ill posed (too little
+  parallax: turning on the spot, creeping) or fails.
 
 Conventions (../shared/DESIGN.md):
 - OpenCV returns T_{k+1<-k} (points of camera k into camera k+1); the result here is
@@ -14,12 +22,13 @@ Conventions (../shared/DESIGN.md):
   turns it into GTSAM's BetweenFactor tangent.
 
 The covariance is sigma^2 (J^T J)^-1 of the reprojection residuals at the solution (sigma^2 the
-inlier residual variance, floored), plus the term a common depth-scale error adds: the learned
-depth's scale error s moves the translation by (s - 1) t, so ``depth_scale_sigma^2 t t^T`` is
-added to the translation block.
+inlier residual variance, floored; in the essential mode each point's depth is marginalised,
+:func:`essential_covariance`), times calibrated multipliers, plus the term a common depth-scale
+error adds: the depth's scale error s moves the translation by (s - 1) t, so
+``depth_scale_sigma^2 t t^T`` is added to the translation block.
 
 Failure is explicit: ``ok`` is False with a ``status`` saying why ("too_few_points",
-"too_few_inliers", "degenerate", "implausible", "failed"), the pose is the identity and the
+"too_few_inliers", "low_parallax", "degenerate", "implausible", "failed"), the pose is the identity and the
 covariance is inflated (``FAILED_SIGMA``); callers drop such factors. A near-stationary car
 (median flow below ``stationary_px`` and a PnP motion within noise of zero, or a failed PnP)
 gives the identity with ok=True, status "stationary" and a covariance bounded by the motion
