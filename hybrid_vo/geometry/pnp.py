@@ -61,6 +61,7 @@ class PnPConfig:
     method: str = "auto"
     essential_px: float = 0.5              # five-point RANSAC threshold (px)
     min_parallax_deg: float = 0.25         # median inlier parallax needed by the essential mode
+    max_disagreement_deg: float = 1.0      # auto: essential vs PnP rotation beyond which they are checked
     point_depth_sigma: float = 0.3         # essential mode's covariance: relative depth prior per point
     # essential mode's scale: "reprojection" (1-D Gauss-Newton of the k+1 reprojection of the
     # depth-lifted points, weighted by their sensitivity) or "ratio" (median of depth over
@@ -365,7 +366,19 @@ def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_u
     A = np.array([[intr.fx, intr.skew], [0.0, intr.fy]])
     c = np.array([intr.cx, intr.cy])
     base = X_k @ R.T
-    s = float(s0)
+
+    def cost(sv):  # Huber cost of the k+1 reprojection at length sv (points behind: huber_px)
+        P1 = base + sv * t_unit
+        z = P1[:, 2]
+        ok = z > 1e-3
+        e = np.full(len(P1), huber_px)
+        e[ok] = np.linalg.norm((P1[ok, :2] / z[ok, None]) @ A.T + c - uv_k1[ok], axis=1)
+        return float(np.sum(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px))))
+
+    # a coarse log-spaced search around s0 first: Gauss-Newton alone can walk into the wrong
+    # basin when a few near points dominate
+    grid = float(s0) * np.exp(np.linspace(-1.0, 1.0, 41))
+    s = float(grid[int(np.argmin([cost(g) for g in grid]))])
     var = np.inf
     for _ in range(iters):
         P1 = base + s * t_unit
@@ -472,14 +485,31 @@ def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
     gx, gy = cfg.grid
     cells = (np.minimum((corr.uv_k[:, 0] * gx / intr.width).astype(int), gx - 1)
              + gx * np.minimum((corr.uv_k[:, 1] * gy / intr.height).astype(int), gy - 1))
+    ess = None
     if cfg.method != "pnp":
-        res = solve_essential(corr.uv_k, corr.uv_k1, corr.depth, intr, cfg, cells=cells)
-        if res.ok or cfg.method == "essential":
-            return res
+        ess = solve_essential(corr.uv_k, corr.uv_k1, corr.depth, intr, cfg, cells=cells)
+        if cfg.method == "essential":
+            return ess
     pts = backproject(corr.depth, intr, corr.uv_k)
     res = solve_pnp(pts, corr.uv_k1, intr, cfg, cells=cells)
     res.extras.setdefault("method", "pnp")
-    return res
+    if ess is None or not ess.ok:
+        return res
+    if not res.ok:
+        return ess
+    # Both solved. The five-point step has ambiguous solutions on near-planar scenes (road and
+    # facades), which the depth resolves: where the two rotations disagree and the PnP pose
+    # explains the matches' epipolar geometry about as well, the essential pick was the wrong
+    # twin; otherwise the essential pose stands (PnP carries the depth's errors).
+    dis = np.degrees(rotation_angle(ess.T_rel[:3, :3].T @ res.T_rel[:3, :3]))
+    if dis > cfg.max_disagreement_deg:
+        from hybrid_vo.geometry.two_view import sampson_distance
+
+        n_in = lambda T: int(np.sum(sampson_distance(T, corr.uv_k, corr.uv_k1, intr.K) < cfg.essential_px))
+        if n_in(res.T_rel) >= 0.8 * n_in(ess.T_rel):
+            res.extras["reason"] = f"essential disagreed by {dis:.2f} deg (ambiguous)"
+            return res
+    return ess
 
 
 def perturb_pose(T: np.ndarray, xi: np.ndarray) -> np.ndarray:

@@ -80,3 +80,20 @@ def relative_from_essential(R: np.ndarray, t_unit: np.ndarray, scale: float) -> 
     T[:3, :3] = R.T
     T[:3, 3] = -R.T @ (np.asarray(t_unit, float).reshape(3) * scale)
     return T
+
+
+def sampson_distance(T_rel: np.ndarray, uv0: np.ndarray, uv1: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N,) Sampson distance (px) of matches uv0 -> uv1 ((N, 2)) to the epipolar geometry of
+    the relative pose T_rel (camera 1 in camera 0; only its rotation and direction matter)."""
+    T10 = np.linalg.inv(T_rel)
+    R, t = T10[:3, :3], T10[:3, 3]
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    Ki = np.linalg.inv(K)
+    F = Ki.T @ tx @ R @ Ki
+    x0 = np.column_stack([uv0, np.ones(len(uv0))])
+    x1 = np.column_stack([uv1, np.ones(len(uv1))])
+    Fx0 = x0 @ F.T
+    Ftx1 = x1 @ F
+    num = np.sum(x1 * Fx0, axis=1)
+    den = Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2
+    return np.abs(num) / np.sqrt(np.maximum(den, 1e-18))

@@ -42,3 +42,23 @@ def test_essential_step_recovers_rotation_and_direction():
 def test_essential_step_fails_cleanly_on_too_few_matches():
     K = KITTI_621x188.K
     assert essential_step(np.zeros((4, 2)), np.ones((4, 2)), K) is None
+
+
+def test_sampson_distance_is_zero_on_the_epipolar_geometry_and_measures_offsets():
+    from hybrid_vo.geometry.two_view import sampson_distance
+
+    rng = np.random.default_rng(2)
+    K = KITTI_621x188.K
+    X0 = np.column_stack([rng.uniform(-8, 8, 50), rng.uniform(-2, 1.7, 50), rng.uniform(5, 40, 50)])
+    T10 = make_pose(rot_y(0.02), np.array([0.05, 0.01, -1.0]))   # X1 = R X0 + t
+    X1 = X0 @ T10[:3, :3].T + T10[:3, 3]
+    p0, p1 = _project(X0, K), _project(X1, K)
+    T_rel = np.linalg.inv(T10)
+    assert np.max(sampson_distance(T_rel, p0, p1, K)) < 1e-6
+    # scale-free: a longer baseline along the same direction gives the same geometry
+    T_long = T_rel.copy()
+    T_long[:3, 3] *= 3.0
+    assert np.max(sampson_distance(T_long, p0, p1, K)) < 1e-6
+    # a 2 px shift across the epipolar lines shows up as a distance of up to 2 px
+    d = sampson_distance(T_rel, p0, p1 + np.array([0.0, 2.0]), K)
+    assert np.all(d <= 2.0 + 1e-6) and np.median(d) > 0.3
