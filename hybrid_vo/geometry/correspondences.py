@@ -59,7 +59,7 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
                            moving_mask: np.ndarray | None = None, grid: tuple[int, int] = (16, 6),
                            per_cell: int = 6, fb_thresh: float = 1.0, fb_rel: float = 0.05,
                            min_depth: float = 1.0, max_depth: float = 60.0, border_px: float = 1.0,
-                           stride: int = 2) -> Correspondences:
+                           stride: int = 2, keep_no_depth: bool = False) -> Correspondences:
     """Grid-spread, consistency-ranked correspondences for PnP.
 
     flow: (H, W, 2) flow k->k+1 in px; depth: (H, W) metric depth of frame k (0/NaN invalid);
@@ -67,7 +67,10 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
     |fw + bw(x + fw)| < fb_thresh + fb_rel (|fw| + |bw|), the test of
     :func:`hybrid_vo.frontend.flow.forward_backward_mask`, evaluated here at the candidates
     only; moving_mask: optional (H, W) bool, True = moving; grid: (cells along u, cells along
-    v); per_cell: pixels kept per cell; stride: candidates every ``stride`` pixels.
+    v); per_cell: pixels kept per cell; stride: candidates every ``stride`` pixels;
+    keep_no_depth: also keep pixels without usable depth (invalid or beyond ``max_depth``; their
+    depth is NaN in the result), for solvers that need depth only for the scale (the essential
+    mode: far points pin the rotation). Pixels nearer than ``min_depth`` are dropped either way.
     """
     flow = np.asarray(flow, dtype=np.float32)
     depth = np.asarray(depth, dtype=np.float32)
@@ -80,7 +83,13 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
     fw = flow[vv, uu].reshape(-1, 2)
     d = depth[vv, uu].ravel()
     u1, v1 = u + fw[:, 0], v + fw[:, 1]
-    valid = np.isfinite(d) & (d > min_depth) & (d < max_depth) & np.isfinite(u1) & np.isfinite(v1)
+    has_depth = np.isfinite(d) & (d > min_depth) & (d < max_depth)
+    if keep_no_depth:
+        too_near = np.isfinite(d) & (d > 0) & (d <= min_depth)
+        valid = ~too_near & np.isfinite(u1) & np.isfinite(v1)
+        d = np.where(has_depth, d, np.nan).astype(np.float32)
+    else:
+        valid = has_depth & np.isfinite(u1) & np.isfinite(v1)
     valid &= (u1 >= border_px) & (u1 <= W - 1 - border_px) & (v1 >= border_px) & (v1 <= H - 1 - border_px)
     if moving_mask is not None:
         valid &= ~np.asarray(moving_mask, dtype=bool)[vv, uu].ravel()

@@ -274,7 +274,7 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     corr = select_correspondences(flow, depth_k, flow_bw=flow_bw, moving_mask=moving_mask,
                                   grid=cfg.grid, per_cell=cfg.per_cell,
                                   fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
-                                  max_depth=cfg.max_depth)
+                                  max_depth=cfg.max_depth, keep_no_depth=cfg.method != "pnp")
     if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
         corr = refine_with_klt(corr, grey_k, grey_k1, win=cfg.klt_win, levels=cfg.klt_levels,
                                fb_px=cfg.klt_fb_px, symmetric=cfg.klt_symmetric)
@@ -445,7 +445,7 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     scale = float(np.exp(med))
     spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
     if cfg.scale_fit == "reprojection":
-        dv = np.isfinite(d) & (d > 0)
+        dv = np.isfinite(d) & (d > 0)          # pixels without depth served E only
         scale, spread = fit_translation_scale(backproject(d[dv], intr, uv_k[inl][dv]), uv_k1[inl][dv],
                                               est.R, est.t, intr, scale, huber_px=cfg.essential_px * 2)
     elif cfg.scale_fit != "ratio":
@@ -490,8 +490,9 @@ def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
         ess = solve_essential(corr.uv_k, corr.uv_k1, corr.depth, intr, cfg, cells=cells)
         if cfg.method == "essential":
             return ess
-    pts = backproject(corr.depth, intr, corr.uv_k)
-    res = solve_pnp(pts, corr.uv_k1, intr, cfg, cells=cells)
+    has_d = np.isfinite(corr.depth)       # the essential mode also took pixels without depth
+    pts = backproject(corr.depth[has_d], intr, corr.uv_k[has_d])
+    res = solve_pnp(pts, corr.uv_k1[has_d], intr, cfg, cells=cells[has_d])
     res.extras.setdefault("method", "pnp")
     if ess is None or not ess.ok:
         return res

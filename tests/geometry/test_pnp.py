@@ -62,13 +62,16 @@ def _pose_err(T_est, T_gt):
 def test_exact_flow_and_depth_recover_motion():
     depth = street_depth()
     flow = exact_flow(depth, MOTION)
-    res = estimate_relative_pose(flow, depth, INTR)
-    assert res.ok and res.status == "ok", res
-    dr, dt = _pose_err(res.T_rel, MOTION)
-    assert dr < 1e-4 and dt < 1e-3
-    assert res.n_inliers >= 0.9 * res.n_points
-    assert res.cov.shape == (6, 6)
-    assert np.all(np.linalg.eigvalsh(res.cov) > 0)
+    for method in ("pnp", "essential", "auto"):
+        res = estimate_relative_pose(flow, depth, INTR, cfg=PnPConfig(method=method))
+        assert res.ok and res.status == "ok", res
+        dr, dt = _pose_err(res.T_rel, MOTION)
+        assert dr < 1e-4 and dt < 1e-3
+        # the essential modes also take pixels without depth (here the sky, whose test
+        # "flow" of a zero depth is meaningless): those are outliers
+        assert res.n_inliers >= (0.9 if method == "pnp" else 0.8) * res.n_points
+        assert res.cov.shape == (6, 6)
+        assert np.all(np.linalg.eigvalsh(res.cov) > 0)
 
 
 def test_direction_convention_is_camera_k1_in_k():
@@ -277,3 +280,15 @@ def test_translation_scale_fit_is_unbiased_by_flow_noise():
         est.append(s)
         assert 0 < rel < 0.05
     assert np.mean(est) == pytest.approx(np.linalg.norm(t), rel=0.005)
+
+
+def test_keep_no_depth_selects_far_and_depthless_pixels_with_nan_depth():
+    depth = street_depth()
+    flow = exact_flow(street_depth(far=1e4), MOTION)      # flow defined everywhere but the sky
+    strict = select_correspondences(flow, depth, max_depth=50.0)
+    loose = select_correspondences(flow, depth, max_depth=50.0, keep_no_depth=True)
+    assert np.all(np.isfinite(strict.depth)) and len(loose) > len(strict)
+    nan = ~np.isfinite(loose.depth)
+    u, v = loose.uv_k[nan, 0].astype(int), loose.uv_k[nan, 1].astype(int)
+    assert nan.any() and np.all((depth[v, u] == 0) | (depth[v, u] >= 50.0))
+    assert np.all((loose.depth[~nan] > 1.0) & (loose.depth[~nan] < 50.0))
