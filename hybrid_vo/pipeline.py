@@ -57,8 +57,8 @@ class DepthConfig:
     learned_max_depth: float = 50.0
     # relative std of the per-frame common depth-scale error, by source (the PnP covariance's
     # depth term); learned: std of the per-frame scale ratio of the essential-mode PnP stream
-    # on synthetic training worlds 00 and 02 (0.148, 0.084; 300 frames each)
-    scale_sigma_learned: float = 0.12
+    # on synthetic training worlds 00 and 02 (0.110, 0.066; 300 frames each)
+    scale_sigma_learned: float = 0.09
     scale_sigma_sgbm: float = 0.03
     scale_sigma_gt: float = 0.005
 
@@ -78,21 +78,22 @@ class FusionConfig:
     fallback_sigma_rot: float = 0.05   # rad, constant-velocity factor where no stream measured
     fallback_sigma_trans: float = 1.0  # m
     # (rotation, translation) variance multipliers applied when a stream enters the graph
-    # (and in its reported NEES). pnp: -1 = by depth source (learned: LEARNED_PNP_COV_SCALE;
-    # SGBM/gt: 1, the PnP covariance itself being calibrated with SGBM depth). Measured on
-    # synthetic world 00 (training split) as median block NEES / 2.37 (the chi2(3) median):
-    # robust to the catastrophic frames that the robust kernel handles.
+    # (and in its reported NEES). pnp: -1 = by depth source and PnP mode: 1 for the essential
+    # and auto modes (PnPConfig.essential_cov_scale_* are calibrated with learned depth) and
+    # for SGBM/gt depth (PnPConfig.cov_scale_* are calibrated with SGBM depth); the pure PnP
+    # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
+    # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
     pnp_cov_scale: tuple[float, float] = (-1.0, -1.0)
-    # lvo: the shipped L-VO's errors are mostly bias (a ~33 % scale error), which the median
-    # NEES does not see (it gave (0.3, 7.2), with which fusion tripled PnP's t_rel). Swept on
-    # synthetic training world 02 with learned depth, PnP-only graph 5.84 %: (0.3, 7.2) 23.4 %,
-    # (10, 72) 10.9 %, (10, 720) 6.52 % with r_rel 2.73 -> 2.65, (10, 7200) 5.92 %.
-    lvo_cov_scale: tuple[float, float] = (10.0, 720.0)
+    # lvo: chosen with the PnP stream's by tools/sweep_fusion.py on synthetic training worlds
+    # 00 and 02 (learned depth, 300 frames each; best mean t_rel + r_rel over rot {1, 10, 100}
+    # x trans {10, 100, 1000}): fused 10.88 / 1.23 and 1.01 / 0.99 against PnP alone 10.54 /
+    # 2.16 and 1.95 / 1.67 (t_rel % / r_rel deg/100 m)
+    lvo_cov_scale: tuple[float, float] = (1.0, 10.0)
     # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
-    # helps the graph, but with learned depth their translation is scale-biased (synthetic
-    # training world 02, PnP-only graph with skips: scale error 11.6 % -> 27 %). -1 = by depth
-    # source: learned 100 (world 02: fused t_rel 8.54 -> 4.10 %, PnP alone 5.84 %), SGBM/gt 1
-    # (their skip factors are calibrated by PipelineConfig.skip_cov_scale).
+    # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
+    # stride-2 flows: stride-2 scale ratio 0.86 / 0.96 against 0.92 / 1.00 at stride 1 on
+    # synthetic 00 / 02). -1 = by depth source: learned LEARNED_SKIP_TRANS_SCALE (the sweep
+    # above: 100 of {1, 3, 10, 100}), SGBM/gt 1 (calibrated by PipelineConfig.skip_cov_scale).
     skip_trans_scale: float = -1.0
 
 
@@ -120,8 +121,8 @@ class PipelineConfig:
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
     # calibrated with the PnP scales above: ratio of the stride-2 to the stride-1 median NEES
-    # (synthetic 00+02, learned depth, essential mode: rot 2.21, trans 2.45)
-    skip_cov_scale: float = 2.3
+    # (synthetic 00+02, learned depth, auto mode: rot 1.50, trans 1.94)
+    skip_cov_scale: float = 1.7
 
 
 def skip_stream(s: int) -> str:
@@ -368,7 +369,7 @@ def _meta(seq: Sequence, cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> 
 
 # -- fusion --------------------------------------------------------------------------------
 LEARNED_PNP_COV_SCALE = (4.2, 7.7)  # synthetic 00, learned depth (FusionConfig comment)
-LEARNED_SKIP_TRANS_SCALE = 100.0    # synthetic 02, learned depth (FusionConfig.skip_trans_scale)
+LEARNED_SKIP_TRANS_SCALE = 100.0    # synthetic 00+02, learned depth (FusionConfig.skip_trans_scale)
 
 
 def stream_cov_scales(cfg: FusionConfig, depth_kind: str, pnp_method: str = "auto") -> dict:

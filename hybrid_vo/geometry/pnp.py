@@ -95,9 +95,10 @@ class PnPConfig:
     cov_scale_trans: float = 8.4
     # the same for the essential mode's covariance: synthetic 00+02, 300 frames each, learned
     # depth, as median block NEES / 2.37 (the chi2(3) median; the mean is ruled by a few
-    # gross failures that the robust kernel handles): rot 6.01, trans 7.30 unscaled
-    essential_cov_scale_rot: float = 2.5
-    essential_cov_scale_trans: float = 3.1
+    # gross failures that the robust kernel handles): rot 2.54, trans 4.79 unscaled
+    # (tools/report_hybrid.py --calibrate --seqs 00,02)
+    essential_cov_scale_rot: float = 1.07
+    essential_cov_scale_trans: float = 2.03
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
