@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from hybrid_vo.geometry.camera import Intrinsics, backproject
+from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
                                                 refine_with_klt, select_correspondences)
 from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
@@ -132,6 +132,21 @@ def failed(status: str, **kw) -> PnPResult:
     return PnPResult(np.eye(4), cov, False, status, **kw)
 
 
+def projection_jacobian(P: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(N, 2, 3) d(u, v) / d(X, Y, Z) of the pixel projections of camera-frame points P (N, 3),
+    u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy."""
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    fx, fy, s = intr.fx, intr.fy, intr.skew
+    zi = 1.0 / z
+    Jp = np.zeros((len(P), 2, 3))
+    Jp[:, 0, 0] = fx * zi
+    Jp[:, 0, 1] = s * zi
+    Jp[:, 0, 2] = -(fx * x + s * y) * zi**2
+    Jp[:, 1, 1] = fy * zi
+    Jp[:, 1, 2] = -fy * y * zi**2
+    return Jp
+
+
 def reprojection_jacobian(P1: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """(2N, 6) Jacobian of the pixel projections of points P1 (N,3) (in camera k+1) with
     respect to a right perturbation T_rel -> T_rel @ Exp(xi), xi = (omega, v).
@@ -139,15 +154,7 @@ def reprojection_jacobian(P1: np.ndarray, intr: Intrinsics) -> np.ndarray:
     Then P1 -> Exp(-xi) P1 ~ P1 + [P1]x omega - v.
     """
     x, y, z = P1[:, 0], P1[:, 1], P1[:, 2]
-    fx, fy, s = intr.fx, intr.fy, intr.skew
-    zi = 1.0 / z
-    # d(u, v) / d(X, Y, Z) with u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy
-    Jp = np.zeros((len(P1), 2, 3))
-    Jp[:, 0, 0] = fx * zi
-    Jp[:, 0, 1] = s * zi
-    Jp[:, 0, 2] = -(fx * x + s * y) * zi**2
-    Jp[:, 1, 1] = fy * zi
-    Jp[:, 1, 2] = -fy * y * zi**2
+    Jp = projection_jacobian(P1, intr)
     dP = np.zeros((len(P1), 3, 6))
     dP[:, 0, 1], dP[:, 0, 2] = -z, y        # [P1]x
     dP[:, 1, 0], dP[:, 1, 2] = z, -x
@@ -220,14 +227,13 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
     if np.any(P1[:, 2] <= 1e-6):
         return failed("degenerate", n_points=n, n_inliers=n_in,
                       extras={"reason": "inlier behind camera k+1"})
-    uv_in = img[inl].reshape(-1, 2)
-    cov = pose_covariance(P1, uv_in, T_rel, intr, cfg)
+    res_px = project(P1, intr)[0] - img[inl].reshape(-1, 2)
+    cov = pose_covariance(P1, res_px, T_rel, intr, cfg)
     if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
     t = T_rel[:3, 3]
     cov[3:, 3:] += cfg.depth_scale_sigma**2 * np.outer(t, t)
-    proj = P1[:, :2] / P1[:, 2:3] @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + [intr.cx, intr.cy]
-    rms = float(np.sqrt(np.mean(np.sum((proj - uv_in) ** 2, axis=1))))
+    rms = float(np.sqrt(np.mean(np.sum(res_px**2, axis=1))))
     if not np.all(np.isfinite(cov)) or np.sqrt(np.max(np.diag(cov)[3:])) > cfg.max_translation_sigma:
         return failed("degenerate", n_points=n, n_inliers=n_in, rms_px=rms,
                       extras={"reason": "translation unobservable"})
@@ -294,24 +300,30 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     return res
 
 
-def pose_covariance(P1: np.ndarray, uv_k1: np.ndarray, T_rel: np.ndarray, intr: Intrinsics,
-                    cfg: PnPConfig) -> np.ndarray | None:
-    """6x6 covariance (frame of camera k) of the pose that maps the points P1 (N, 3, camera
-    k+1 coordinates) to the pixels uv_k1: sigma^2 (J^T J)^-1 with sigma^2 the residual
-    variance (floored), times the calibrated multipliers. None when J^T J is singular."""
-    proj = P1[:, :2] / P1[:, 2:3]
-    proj = proj @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
-    r = (proj - uv_k1).ravel()
-    dof = max(len(r) - 6, 1)
-    sigma2 = max(float(r @ r) / dof, cfg.min_pixel_sigma**2)
-    J = reprojection_jacobian(P1, intr)
+def _scaled_first(T_rel: np.ndarray, info: np.ndarray, scale_rot: float, scale_trans: float
+                  ) -> np.ndarray | None:
+    """Covariance in the frame of camera k from the information matrix of a right
+    perturbation of T_rel, times the (rotation, translation) variance multipliers; None when
+    ``info`` is singular."""
     try:
-        cov_local = sigma2 * np.linalg.inv(J.T @ J)
+        cov_local = np.linalg.inv(0.5 * (info + info.T))
     except np.linalg.LinAlgError:
         return None
     cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
-    D = np.diag([np.sqrt(cfg.cov_scale_rot)] * 3 + [np.sqrt(cfg.cov_scale_trans)] * 3)
+    D = np.diag([np.sqrt(scale_rot)] * 3 + [np.sqrt(scale_trans)] * 3)
     return D @ cov @ D
+
+
+def pose_covariance(P1: np.ndarray, residuals: np.ndarray, T_rel: np.ndarray, intr: Intrinsics,
+                    cfg: PnPConfig) -> np.ndarray | None:
+    """6x6 covariance (frame of camera k) of the pose that maps the points P1 (N, 3, camera
+    k+1 coordinates) to their pixels, with reprojection ``residuals`` (N, 2) px:
+    sigma^2 (J^T J)^-1 with sigma^2 the residual variance (floored), times the calibrated
+    multipliers. None when J^T J is singular."""
+    r = np.asarray(residuals, float).ravel()
+    sigma2 = max(float(r @ r) / max(len(r) - 6, 1), cfg.min_pixel_sigma**2)
+    J = reprojection_jacobian(P1, intr)
+    return _scaled_first(T_rel, J.T @ J / sigma2, cfg.cov_scale_rot, cfg.cov_scale_trans)
 
 
 def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, T_rel: np.ndarray,
@@ -327,33 +339,21 @@ def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, 
     applied. The model puts all pixel noise on frame k+1; triangulation splits it between
     the views, so the frame-k residuals ``res_k`` ((N, 2) px), when given, are added back.
     None when the information matrix is singular."""
-    proj = P1[:, :2] / P1[:, 2:3]
-    proj = proj @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
-    r = (proj - uv_k1).ravel()
+    r = (project(P1, intr)[0] - uv_k1).ravel()
     n = len(P1)
     ss = float(r @ r) + (float(np.sum(np.square(res_k))) if res_k is not None else 0.0)
     sigma2 = max(ss / max(n - 5, 1), cfg.min_pixel_sigma**2)
     Jx = reprojection_jacobian(P1, intr).reshape(n, 2, 6)
     # d pixel / d z_i: the projection Jacobian times d P1 / d z = R_{k+1<-k} ray_i
-    x, y, z = P1[:, 0], P1[:, 1], P1[:, 2]
-    Jp = np.zeros((n, 2, 3))
-    Jp[:, 0, 0], Jp[:, 0, 1], Jp[:, 0, 2] = intr.fx / z, intr.skew / z, -(intr.fx * x + intr.skew * y) / z**2
-    Jp[:, 1, 1], Jp[:, 1, 2] = intr.fy / z, -intr.fy * y / z**2
     R_k1k = T_rel[:3, :3].T
-    Jz = np.einsum("nij,nj->ni", Jp, rays_k @ R_k1k.T)                    # (n, 2)
+    Jz = np.einsum("nij,nj->ni", projection_jacobian(P1, intr), rays_k @ R_k1k.T)   # (n, 2)
     zk = np.linalg.norm(P1 - T_rel[:3, :3].T @ (-T_rel[:3, 3]), axis=1) / np.linalg.norm(rays_k, axis=1)
     prior = 1.0 / np.maximum(cfg.point_depth_sigma * zk, 1e-6) ** 2       # info of each z_i
     A = np.einsum("nij,nik->jk", Jx, Jx) / sigma2
     b = np.einsum("nij,ni->nj", Jx, Jz) / sigma2                           # (n, 6)
     c = np.einsum("ni,ni->n", Jz, Jz) / sigma2 + prior
     info = A - np.einsum("nj,nk,n->jk", b, b, 1.0 / c)
-    try:
-        cov_local = np.linalg.inv(0.5 * (info + info.T))
-    except np.linalg.LinAlgError:
-        return None
-    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
-    D = np.diag([np.sqrt(cfg.essential_cov_scale_rot)] * 3 + [np.sqrt(cfg.essential_cov_scale_trans)] * 3)
-    return D @ cov @ D
+    return _scaled_first(T_rel, info, cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
 
 
 def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
@@ -364,16 +364,17 @@ def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_u
     Huber-weighted Gauss-Newton on the k+1 reprojection error from s0. Every point counts by
     how much its pixel moves with s (far and low-parallax points hardly do), so there is no
     parallax threshold to bias the scale. Returns (s, relative std of s)."""
-    A = np.array([[intr.fx, intr.skew], [0.0, intr.fy]])
-    c = np.array([intr.cx, intr.cy])
     base = X_k @ R.T
 
-    def cost(sv):  # Huber cost of the k+1 reprojection at length sv (points behind: huber_px)
+    def residuals(sv):  # k+1 reprojection residuals (n, 2) of the points in front, their mask
         P1 = base + sv * t_unit
-        z = P1[:, 2]
-        ok = z > 1e-3
-        e = np.full(len(P1), huber_px)
-        e[ok] = np.linalg.norm((P1[ok, :2] / z[ok, None]) @ A.T + c - uv_k1[ok], axis=1)
+        ok = P1[:, 2] > 1e-3
+        return P1[ok], ok, project(P1[ok], intr)[0] - uv_k1[ok]
+
+    def cost(sv):  # Huber cost of the k+1 reprojection at length sv (points behind: huber_px)
+        _, ok, r = residuals(sv)
+        e = np.full(len(base), huber_px)
+        e[ok] = np.linalg.norm(r, axis=1)
         return float(np.sum(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px))))
 
     # a coarse log-spaced search around s0 first: Gauss-Newton alone can walk into the wrong
@@ -382,16 +383,10 @@ def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_u
     s = float(grid[int(np.argmin([cost(g) for g in grid]))])
     var = np.inf
     for _ in range(iters):
-        P1 = base + s * t_unit
-        z = P1[:, 2]
-        ok = z > 1e-3
+        P, ok, r = residuals(s)
         if ok.sum() < 6:
             return float(s0), 1.0
-        P, tz = P1[ok], t_unit
-        uv = (P[:, :2] / P[:, 2:3]) @ A.T + c
-        r = uv - uv_k1[ok]                                                    # (n, 2)
-        # d uv / d s = A (t_xy z - xy t_z) / z^2
-        J = ((tz[:2][None] * P[:, 2:3] - P[:, :2] * tz[2]) / P[:, 2:3] ** 2) @ A.T
+        J = projection_jacobian(P, intr) @ t_unit                             # d uv / d s, (n, 2)
         e = np.linalg.norm(r, axis=1)
         w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
         h = float(np.sum(w[:, None] * J * J))
@@ -456,9 +451,8 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     P1 = scale * X @ est.R.T + scale * est.t
     ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
     rays = X[ok_pts] / X[ok_pts, 2:3]
-    uv_rays = rays[:, :2] @ np.array([[intr.fx, 0.0], [intr.skew, intr.fy]]) + np.array([intr.cx, intr.cy])
     cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg,
-                                res_k=uv_rays - uv_k[inl][ok_pts])
+                                res_k=project(rays, intr)[0] - uv_k[inl][ok_pts])
            if ok_pts.sum() >= 6 else None)
     if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
