@@ -66,7 +66,7 @@ def main(argv=None) -> int:
 
     from hybrid_vo.cli.common import parse_frames, parse_size
     from hybrid_vo.cli.map import depth_source, resolve_poses
-    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
+    from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.mapping.map_builder import MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
     from hybrid_vo.mapping.points import DepthFilter
@@ -74,10 +74,7 @@ def main(argv=None) -> int:
 
     fr = parse_frames(args.frames)
     size = parse_size(args.size)
-    if args.root is None:
-        seq = open_synthetic_sequence(args.seq, frames=fr, size=size, reason="no --root")
-    else:
-        seq = open_sequence(args.seq, root=args.root, frames=fr, size=size)
+    seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
     source = seq.source
     poses = resolve_poses("gt", seq)
     depth_of = depth_source(args.depth, seq, None)

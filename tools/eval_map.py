@@ -186,15 +186,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from hybrid_vo.cli.common import parse_frames, parse_size
-    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
+    from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.mapping.preview import save_preview
 
     fr = parse_frames(args.frames)
     size = parse_size(args.size)
-    if args.root is None:
-        seq = open_synthetic_sequence(args.seq, frames=fr, size=size, reason="no --root")
-    else:
-        seq = open_sequence(args.seq, root=args.root, frames=fr, size=size)
+    seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
     root = seq.root
     source = seq.source
     if seq.depth(0) is None or seq.poses is None:

@@ -38,21 +38,23 @@ def resolve_root(root: str | os.PathLike | None = None) -> tuple[Path | None, st
 
 def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera: int = 2,
                   frames: tuple[int | None, int | None] | None = None,
-                  size: tuple[int, int] | None = (320, 96)) -> Sequence:
+                  size: tuple[int, int] | None = (320, 96), root_only: bool = False) -> Sequence:
     """Open sequence ``seq`` of KITTI odometry (source "kitti") or, without any KITTI root,
     of the synthetic world (source "synthetic").
 
     frames: (a, b) source frames a..b-1, either end None; size: working (width, height) or
-    None for full resolution.
+    None for full resolution; root_only: only an explicit ``root`` means KITTI, neither
+    $HYBRID_VO_KITTI nor data/kitti (for tools that need the synthetic ground truth unless
+    told otherwise).
     """
     from hybrid_vo.datasets.kitti import KittiOdometry
 
     seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq)
-    path, how = resolve_root(root)
+    path, _ = resolve_root(root) if root is not None or not root_only else (None, "synthetic")
     if path is not None:
         return KittiOdometry(path, seq, camera=camera, frames=frames, size=size, source="kitti")
-    return open_synthetic_sequence(seq, camera=camera, frames=frames, size=size,
-                                   reason=f"no KITTI data (--root, ${ENV_ROOT}, data/kitti)")
+    reason = "no --root" if root_only else f"no KITTI data (--root, ${ENV_ROOT}, data/kitti)"
+    return open_synthetic_sequence(seq, camera=camera, frames=frames, size=size, reason=reason)
 
 
 def open_synthetic_sequence(seq: str | int, camera: int = 2,

@@ -60,6 +60,13 @@ def test_synthetic_fallback(no_defaults, monkeypatch, capsys):
     assert calls == [("07", (40, 24), 8)]
     assert "synthetic" in capsys.readouterr().err
     assert s.depth(0).shape == (24, 40) and s.flow(0).shape == (24, 40, 2)
+    # root_only: $HYBRID_VO_KITTI does not count, an explicit root still does
+    env_root = make_kitti(no_defaults / "env", extras=False)
+    monkeypatch.setenv("HYBRID_VO_KITTI", str(env_root))
+    assert open_sequence("04").source == "kitti"
+    s = open_sequence("07", frames=(2, 8), size=(40, 24), root_only=True)
+    assert s.source == "synthetic" and "no --root" in capsys.readouterr().err
+    assert open_sequence("04", root=env_root, size=None, root_only=True).source == "kitti"
 
 
 def test_real_synthetic_fallback(no_defaults, monkeypatch, capsys):
