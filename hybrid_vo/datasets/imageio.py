@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.base import StereoRig
 from hybrid_vo.errors import InputError
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -230,3 +231,27 @@ def _spans(nums: list[int]) -> list[tuple[int, int]]:
 
 def _fmt(spans: list[tuple[int, int]]) -> str:
     return ", ".join(f"{a}-{b}" if a != b else f"{a}" for a, b in spans)
+
+
+class ImageFilesMixin:
+    """``image``, ``right_image`` and ``stereo`` of a Sequence whose frames are image files.
+
+    The class sets ``_files`` (left image paths), ``_right`` ((right camera, paths) or None,
+    see :func:`find_right_images`), ``_grey``, ``full_size``, ``size``, ``camera`` and a
+    ``calib`` with ``baseline(left, right)``.
+    """
+
+    def image(self, i: int) -> np.ndarray:
+        return resize_image(read_rgb(self._files[i], self._grey, self.full_size), self.size)
+
+    def right_image(self, i: int) -> np.ndarray | None:
+        if self._right is None:
+            return None
+        return resize_image(read_rgb(self._right[1][i], self._grey, self.full_size), self.size)
+
+    @property
+    def stereo(self) -> StereoRig | None:
+        if self._right is None:
+            return None
+        rc = self._right[0]
+        return StereoRig(baseline=self.calib.baseline(self.camera, rc), right_camera=rc)

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.datasets.base import Sequence, StereoRig
+from hybrid_vo.datasets.base import Sequence
 from hybrid_vo.datasets.calib import OdometryCalib, read_odometry_calib
-from hybrid_vo.datasets.imageio import (check_same_size, check_size, find_right_images, list_frames,
-                                        read_rgb, read_times,
+from hybrid_vo.datasets.imageio import (ImageFilesMixin, check_same_size, check_size, find_right_images, list_frames,
+                                        read_times,
                                         resize_depth, resize_flow, resize_image, select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
@@ -42,7 +42,7 @@ def cam_poses_from_cam0(poses_cam0: np.ndarray, T_0_c: np.ndarray) -> np.ndarray
     return invert(P[0]) @ P
 
 
-class KittiOdometry(Sequence):
+class KittiOdometry(ImageFilesMixin, Sequence):
     """One camera of a KITTI odometry sequence at the working size.
 
     Args:
@@ -89,29 +89,12 @@ class KittiOdometry(Sequence):
         self._times = self._load_times()
 
     # -- images -------------------------------------------------------------------------
-    def image(self, i: int) -> np.ndarray:
-        img = read_rgb(self._files[i], self._grey, self.full_size)
-        return resize_image(img, self.size)
-
     def _find_right(self) -> tuple[int, list[Path]] | None:
         rc = RIGHT_OF.get(self.camera)
         if rc is None:
             return None
         paths = find_right_images(self.seq_dir / f"image_{rc}", self.frame_ids, self.full_size)
         return None if paths is None else (rc, paths)
-
-    def right_image(self, i: int) -> np.ndarray | None:
-        if self._right is None:
-            return None
-        img = read_rgb(self._right[1][i], self._grey, self.full_size)
-        return resize_image(img, self.size)
-
-    @property
-    def stereo(self) -> StereoRig | None:
-        if self._right is None:
-            return None
-        rc = self._right[0]
-        return StereoRig(baseline=self.calib.baseline(self.camera, rc), right_camera=rc)
 
     # -- poses and times ----------------------------------------------------------------
     def _load_poses(self) -> np.ndarray | None:

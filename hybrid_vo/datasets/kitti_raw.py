@@ -19,11 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.datasets.base import Sequence, StereoRig
+from hybrid_vo.datasets.base import Sequence
 from hybrid_vo.datasets.calib import RawCalib, read_raw_calib
-from hybrid_vo.datasets.imageio import (check_same_size, check_size, find_right_images, list_frames,
-                                        read_rgb,
-                                        resize_image, select_frames)
+from hybrid_vo.datasets.imageio import (ImageFilesMixin, check_same_size, check_size, find_right_images, list_frames,
+                                        select_frames)
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 
@@ -60,7 +59,7 @@ def parse_timestamps(path: Path) -> np.ndarray:
     return t
 
 
-class KittiRaw(Sequence):
+class KittiRaw(ImageFilesMixin, Sequence):
     """One camera of a rectified KITTI raw drive at the working size.
 
     Args:
@@ -125,21 +124,6 @@ class KittiRaw(Sequence):
         paths = find_right_images(self.drive_dir / f"image_{rc:02d}" / "data", self.frame_ids,
                                   self.full_size)
         return None if paths is None else (rc, paths)
-
-    def image(self, i: int) -> np.ndarray:
-        return resize_image(read_rgb(self._files[i], self._grey, self.full_size), self.size)
-
-    def right_image(self, i: int) -> np.ndarray | None:
-        if self._right is None:
-            return None
-        return resize_image(read_rgb(self._right[1][i], self._grey, self.full_size), self.size)
-
-    @property
-    def stereo(self) -> StereoRig | None:
-        if self._right is None:
-            return None
-        rc = self._right[0]
-        return StereoRig(baseline=self.calib.baseline(self.camera, rc), right_camera=rc)
 
     @property
     def times(self) -> np.ndarray:
