@@ -323,34 +323,24 @@ def _inv_depth(d: np.ndarray) -> np.ndarray:
     return out
 
 
-def _file_digest(path) -> str:
-    """First 12 hex digits of a file's SHA-1 ("" when the file is missing)."""
-    p = Path(path)
-    if not p.is_file():
-        return ""
-    h = hashlib.sha1()
-    with open(p, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:12]
-
-
 def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict:
     """Digests of the network weights in use, so that retrained (shipped) weights never
     resume from results of the old ones."""
+    from hybrid_vo.training.checkpoint import file_digest
+
     out = {}
     if depth_kind == "learned":
         from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
 
-        out["depth"] = _file_digest(cfg.depth.weights or DEFAULT_WEIGHTS)
+        out["depth"] = file_digest(cfg.depth.weights or DEFAULT_WEIGHTS)
     if lvo_on:
         from hybrid_vo.lvo.predictor import SHIPPED
 
-        out["lvo"] = _file_digest(cfg.lvo.weights or SHIPPED.get(cfg.lvo.variant, ""))
+        out["lvo"] = file_digest(cfg.lvo.weights or SHIPPED.get(cfg.lvo.variant, ""))
     if cfg.flow.name == "learned":
         from hybrid_vo.frontend.flow_net import DEFAULT_FLOW_WEIGHTS
 
-        out["flow"] = _file_digest(DEFAULT_FLOW_WEIGHTS)
+        out["flow"] = file_digest(DEFAULT_FLOW_WEIGHTS)
     return out
 
 

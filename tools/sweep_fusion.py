@@ -48,6 +48,10 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
         r = run_pipeline(seq, cfg, out_dir=out / q)
         runs.append((q, seq.poses, r))
         print(f"{q}: streams ready (depth {r.depth_source})", file=sys.stderr)
+    def t_r(gt, est, q):
+        k = kitti_odometry_errors(gt, est, q)
+        return float(k.t_rel), float(k.r_rel)
+
     names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans"]
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
@@ -60,15 +64,13 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
             fcfg = dataclasses.replace(cfg.fusion, streams=tuple(s for s in cfg.fusion.streams
                                                                  if s in r.trajectories))
             graph, _ = fuse(r.streams, fcfg, gt[0], scales=scales)
-            k = kitti_odometry_errors(gt, graph.optimize(), q)
-            per[q] = (float(k.t_rel), float(k.r_rel))
+            per[q] = t_r(gt, graph.optimize(), q)
         t = float(np.mean([v[0] for v in per.values()]))
         rr = float(np.mean([v[1] for v in per.values()]))
         rows.append({**c, "t_rel": t, "r_rel": rr, "score": t + rr, "per_sequence": per})
     rows.sort(key=lambda x: x["score"])
-    singles = {q: {s: (float(kitti_odometry_errors(gt, r.trajectories[s], q).t_rel),
-                       float(kitti_odometry_errors(gt, r.trajectories[s], q).r_rel))
-                   for s in ("pnp", "lvo") if s in r.trajectories} for q, gt, r in runs}
+    singles = {q: {s: t_r(gt, r.trajectories[s], q) for s in ("pnp", "lvo") if s in r.trajectories}
+               for q, gt, r in runs}
     best = rows[0]
     res = {"sequences": list(seqs), "frames": frames, "config": config, "grids": grids,
            "best": best, "single_streams": singles, "rows": rows}

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hybrid_vo.geometry.se3 import invert
+
 
 @dataclass(frozen=True)
 class EssentialEstimate:
@@ -85,7 +87,7 @@ def relative_from_essential(R: np.ndarray, t_unit: np.ndarray, scale: float) -> 
 def sampson_distance(T_rel: np.ndarray, uv0: np.ndarray, uv1: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(N,) Sampson distance (px) of matches uv0 -> uv1 ((N, 2)) to the epipolar geometry of
     the relative pose T_rel (camera 1 in camera 0; only its rotation and direction matter)."""
-    T10 = np.linalg.inv(T_rel)
+    T10 = invert(T_rel)
     R, t = T10[:3, :3], T10[:3, 3]
     tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
     Ki = np.linalg.inv(K)

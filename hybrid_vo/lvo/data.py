@@ -97,17 +97,17 @@ class DepthSource:
 
 
 def depth_tag(depth: str) -> str:
-    """Name of a depth source for cache file names: ``predicted`` carries the first 8 hex
-    digits of the shipped depth weights' SHA-256, so new weights never reuse old caches."""
+    """Name of a depth source for cache file names: ``predicted`` carries the shipped depth
+    weights' digest, so new weights never reuse old caches."""
     if depth != "predicted":
         return depth
-    import hashlib
-
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
+    from hybrid_vo.training.checkpoint import file_digest
 
-    if not DEFAULT_WEIGHTS.is_file():
+    digest = file_digest(DEFAULT_WEIGHTS)
+    if not digest:
         raise InputError("depth weights not found (train them with tools/train_depth.sh)", DEFAULT_WEIGHTS)
-    return "predicted-" + hashlib.sha256(DEFAULT_WEIGHTS.read_bytes()).hexdigest()[:8]
+    return "predicted-" + digest
 
 
 def _meta(seq, flow: str, depth: str, extra: dict | None) -> dict:

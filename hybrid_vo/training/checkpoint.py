@@ -23,6 +23,21 @@ FORMAT = "hybrid-vo-checkpoint"
 VERSION = 1
 
 
+def file_digest(path: str | Path) -> str:
+    """First 12 hex digits of a file's SHA-1, "" when the file is missing: names a weights
+    file's content, so caches and resumable results of other weights are never reused."""
+    import hashlib
+
+    p = Path(path)
+    if not p.is_file():
+        return ""
+    h = hashlib.sha1()
+    with open(p, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:12]
+
+
 def unwrap(model):
     """The bare module inside DistributedDataParallel / DataParallel wrappers."""
     return getattr(model, "module", model)
