@@ -10,6 +10,9 @@ and with per-image median scaling.
 
     .venv/bin/python tools/eval_depth.py [--weights W.pt] [--out DIR] [--no-sgbm]
 
+Also per ground-truth depth band (0-10, 10-20, 20-40, 40-80 m): metric AbsRel and the median
+ratio prediction / ground truth, which shows where the errors and the scale sit.
+
 Writes DIR/eval_depth.json and DIR/eval_depth.png (inputs, predictions, ground truth).
 """
 from __future__ import annotations
@@ -26,6 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+BANDS = ((0, 10), (10, 20), (20, 40), (40, 80))  # m, ground-truth depth bands of the by-band rows
 
 
 def garg_crop(h: int, w: int) -> np.ndarray:
@@ -49,14 +53,26 @@ def evaluate(predict, samples, crop: bool) -> dict:
     from hybrid_vo.eval.depth_metrics import depth_errors
 
     metric, median = [], []
+    bands = {b: {"abs_rel": [], "median_ratio": []} for b in BANDS}
     for s in samples:
         pred = predict(s)
-        mask = garg_crop(*s["gt"].shape) if crop else None
+        gt = s["gt"]
+        mask = garg_crop(*gt.shape) if crop else None
         if "pred_valid" in s:
             mask = s["pred_valid"] if mask is None else mask & s["pred_valid"]
-        metric.append(depth_errors(pred, s["gt"], max_depth=80.0, mask=mask))
-        median.append(depth_errors(pred, s["gt"], max_depth=80.0, median_scaling=True, mask=mask))
-    return {"metric": mean_metrics(metric), "median_scaled": mean_metrics(median)}
+        metric.append(depth_errors(pred, gt, max_depth=80.0, mask=mask))
+        median.append(depth_errors(pred, gt, max_depth=80.0, median_scaling=True, mask=mask))
+        scored = np.isfinite(pred) & (gt > 1e-3) & (mask if mask is not None else True)
+        for lo, hi in BANDS:  # by ground-truth depth band: where the error and the scale sit
+            m = scored & (gt >= lo) & (gt < hi)
+            e = depth_errors(pred, gt, max_depth=80.0, mask=m)
+            if e["n"]:
+                bands[(lo, hi)]["abs_rel"].append(e["abs_rel"])
+                bands[(lo, hi)]["median_ratio"].append(float(np.median(pred[m] / gt[m])))
+    by_band = {f"{lo}-{hi} m": {"abs_rel": float(np.mean(v["abs_rel"])) if v["abs_rel"] else None,
+                                "median_ratio": float(np.median(v["median_ratio"])) if v["median_ratio"] else None}
+               for (lo, hi), v in bands.items()}
+    return {"metric": mean_metrics(metric), "median_scaled": mean_metrics(median), "by_band": by_band}
 
 
 def kitti_samples(root: Path, seq: str, frames: tuple[int, int] | None):
@@ -144,6 +160,11 @@ def main(argv=None) -> int:
             m = r[mode]
             vals = " ".join(f"{m[k]:8.3f}" if m[k] is not None else f"{'-':>8s}" for k in KEYS)
             print(f"{name:36s} {mode[:8]:8s} {vals}")
+    print("by ground-truth depth band (metric): AbsRel mean over images / median of prediction/gt")
+    for name, r in results.items():
+        cells = [f"{b}: {v['abs_rel']:.3f} / {v['median_ratio']:.3f}" for b, v in r["by_band"].items()
+                 if v["abs_rel"] is not None]
+        print(f"{name:36s} " + "   ".join(cells))
     _figure(pred, sets, out / "eval_depth.png")
     print(f"wrote {out / 'eval_depth.json'} and {out / 'eval_depth.png'}")
     return 0
