@@ -84,11 +84,22 @@ class FusionConfig:
     # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
     # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
     pnp_cov_scale: tuple[float, float] = (-1.0, -1.0)
-    # lvo: chosen with the PnP stream's by tools/sweep_fusion.py on synthetic training worlds
-    # 00 and 02 (learned depth, 300 frames each; best mean t_rel + r_rel over rot {1, 10, 100}
-    # x trans {10, 100, 1000}): fused 10.88 / 1.23 and 1.01 / 0.99 against PnP alone 10.54 /
-    # 2.16 and 1.95 / 1.67 (t_rel % / r_rel deg/100 m)
-    lvo_cov_scale: tuple[float, float] = (1.0, 10.0)
+    # lvo: chosen with lvo_align below by tools/sweep_fusion.py on the eight synthetic
+    # training worlds 00, 01, 02, 08, 09, 11, 12, 13 (learned depth, 300 frames each; rot
+    # {1, 3, 10} x trans {3, 10, 30, 100} x lvo_align {none, scale, scale_rotation}):
+    # fused 3.18 / 0.91 against PnP alone 3.36 / 1.56, L-VO alone 12.93 / 11.04 and the
+    # former unaligned (1, 10) 3.24 / 1.03 (t_rel % / r_rel deg/100 m, means over the
+    # worlds). Those worlds cannot tell alignment from none (the best unaligned, (10, 10):
+    # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
+    # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
+    lvo_cov_scale: tuple[float, float] = (10.0, 30.0)
+    # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
+    # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
+    # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
+    # PnP stream over the previous lvo_align_window pairs (causal, so online and batch
+    # agree; hybrid_vo.fusion.bias), before L-VO enters the graph; "none" keeps L-VO as is
+    lvo_align: str = "scale_rotation"
+    lvo_align_window: int = 50
     # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
     # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
     # stride-2 flows: stride-2 scale ratio 0.86 / 0.96 against 0.92 / 1.00 at stride 1 on
@@ -409,6 +420,48 @@ def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None) -> 
     return accumulate(rel, T0), n_fb
 
 
+LVO_ALIGN_MODES = ("none", "scale", "scale_rotation")
+
+
+def align_lvo(res: StreamResults, cfg: FusionConfig, n_pairs: int) -> StreamResults:
+    """``res`` with the L-VO stream of the first n_pairs aligned to the PnP stream
+    (FusionConfig.lvo_align; hybrid_vo.fusion.bias); ``res`` itself when there is nothing to
+    align. The stored stream results are not changed."""
+    from hybrid_vo.fusion.bias import align_to_reference
+
+    if cfg.lvo_align not in LVO_ALIGN_MODES:
+        raise InputError(f"fusion.lvo_align must be one of {', '.join(LVO_ALIGN_MODES)}, "
+                         f"got {cfg.lvo_align!r}")
+    if (cfg.lvo_align == "none" or "lvo" not in cfg.streams or "lvo" not in res.T
+            or "pnp" not in res.T or n_pairs == 0):
+        return res
+    n = n_pairs
+    T, cov, _ = align_to_reference(res.T["lvo"][:n], res.ok["lvo"][:n], res.T["pnp"][:n],
+                                   res.ok["pnp"][:n], res.cov["lvo"][:n],
+                                   window=int(cfg.lvo_align_window),
+                                   rotation=cfg.lvo_align == "scale_rotation")
+    out = dataclasses.replace(res, T=dict(res.T), cov=dict(res.cov))
+    out.T["lvo"] = np.concatenate([T, res.T["lvo"][n:]])
+    out.cov["lvo"] = np.concatenate([cov, res.cov["lvo"][n:]])
+    return out
+
+
+def lvo_pair_aligned(res: StreamResults, cfg: FusionConfig, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """L-VO's measurement of pair k as :func:`align_lvo` gives it, from the earlier pairs
+    only (the online iSAM2 path: O(window) per pair)."""
+    from hybrid_vo.fusion.bias import apply_correction, correction_at, pair_bias
+
+    T, cov = res.T["lvo"][k], res.cov["lvo"][k]
+    if cfg.lvo_align == "none" or "pnp" not in res.T:
+        return T, cov
+    lo = max(0, k - int(cfg.lvo_align_window))
+    ratio, offset = pair_bias(res.T["lvo"][lo:k], res.ok["lvo"][lo:k], res.T["pnp"][lo:k],
+                              res.ok["pnp"][lo:k])
+    sc, w, _ = correction_at(ratio, offset, k - lo, int(cfg.lvo_align_window),
+                             rotation=cfg.lvo_align == "scale_rotation")
+    return apply_correction(T, cov, sc, w)
+
+
 def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
          n_pairs: int | None = None, scales: dict | None = None):
     """Batch pose graph over the first ``n_pairs`` pairs -> (graph, fallbacks)."""
@@ -416,6 +469,7 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
 
     scales = scales or {}
     n_pairs = res.done if n_pairs is None else n_pairs
+    res = align_lvo(res, cfg, n_pairs)
     graph = PoseGraph(first_pose=T0)
     robust = None if cfg.robust in ("none", "", None) else cfg.robust
     n_fb = 0
@@ -498,6 +552,10 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             isam_graph = PoseGraph(first_pose=T0)
     elif cfg.fusion.mode != "batch":
         raise InputError(f"fusion.mode must be 'batch' or 'isam2', got {cfg.fusion.mode!r}")
+    if cfg.fusion.lvo_align not in LVO_ALIGN_MODES or int(cfg.fusion.lvo_align_window) < 1:
+        raise InputError(f"fusion.lvo_align must be one of {', '.join(LVO_ALIGN_MODES)} with "
+                         f"lvo_align_window >= 1, got {cfg.fusion.lvo_align!r} and "
+                         f"{cfg.fusion.lvo_align_window!r}")
 
     start = res.done
     pairs = range(start, n_pairs)
@@ -569,9 +627,10 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             added = False
             for s in cfg.fusion.streams:
                 if res.ok[s][k]:
-                    isam_graph.add_relative(k, k + 1, res.T[s][k], scale_cov(res.cov[s][k], _scale_of(scales, s)),
+                    T_s, cov_s = lvo_pair_aligned(res, cfg.fusion, k) if s == "lvo" else (res.T[s][k], res.cov[s][k])
+                    isam_graph.add_relative(k, k + 1, T_s, scale_cov(cov_s, _scale_of(scales, s)),
                                             robust=robust, source=s)
-                    last_fb, added = res.T[s][k], True
+                    last_fb, added = T_s, True
             if not added:
                 isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
             for stride in strides:

@@ -7,13 +7,13 @@ then every combination of the grids below is fused again from the cached per-pai
 t_rel + r_rel over the worlds; t_rel in %, r_rel in deg/100 m) is printed as YAML for
 ``--config`` and written with the whole table to OUT/sweep.json and OUT/sweep.md.
 
-    python tools/sweep_fusion.py                          # worlds 00,02, 300 frames each
+    python tools/sweep_fusion.py                  # the 8 training worlds, 300 frames each
     python tools/sweep_fusion.py --seqs 00,02,08 --frames 300 --config my.yaml
 
 Grids: ``--lvo-rot`` / ``--lvo-trans`` (L-VO rotation / translation variance multipliers),
-``--pnp-rot`` / ``--pnp-trans`` (PnP stream), ``--skip-trans`` (stride-s skip factors'
-translation on top of PnP's). Keep the test split (03-07, 10) out of this: it is for
-reporting (tools/report_hybrid.py).
+``--lvo-align`` (FusionConfig.lvo_align modes), ``--pnp-rot`` / ``--pnp-trans`` (PnP
+stream), ``--skip-trans`` (stride-s skip factors' translation on top of PnP's). Keep the
+test split (03-07, 10) out of this: it is for reporting (tools/report_hybrid.py).
 """
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
         k = kitti_odometry_errors(gt, est, q)
         return float(k.t_rel), float(k.r_rel)
 
-    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans"]
+    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align"]
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
@@ -61,8 +61,9 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
                   "lvo": (c["lvo_rot"], c["lvo_trans"])}
         per = {}
         for q, gt, r in runs:
-            fcfg = dataclasses.replace(cfg.fusion, streams=tuple(s for s in cfg.fusion.streams
-                                                                 if s in r.trajectories))
+            fcfg = dataclasses.replace(cfg.fusion, lvo_align=c["lvo_align"],
+                                       streams=tuple(s for s in cfg.fusion.streams
+                                                     if s in r.trajectories))
             graph, _ = fuse(r.streams, fcfg, gt[0], scales=scales)
             per[q] = t_r(gt, graph.optimize(), q)
         t = float(np.mean([v[0] for v in per.values()]))
@@ -80,7 +81,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     tmp.replace(out / "sweep.json")
     lines = ["| " + " | ".join(names + ["t_rel", "r_rel"]) + " |", "|" + "---|" * (len(names) + 2)]
     for x in rows[:15]:
-        lines.append("| " + " | ".join([f"{x[n]:g}" for n in names] + [f"{x['t_rel']:.2f}", f"{x['r_rel']:.2f}"]) + " |")
+        lines.append("| " + " | ".join([f"{x[n]:g}" if isinstance(x[n], float) else str(x[n]) for n in names] + [f"{x['t_rel']:.2f}", f"{x['r_rel']:.2f}"]) + " |")
     single_txt = "; ".join(f"{q}: " + ", ".join(f"{s} {v[0]:.2f}/{v[1]:.2f}" for s, v in d.items())
                            for q, d in singles.items())
     (out / "sweep.md").write_text("\n".join(lines) + f"\n\nsingle streams (t_rel/r_rel): {single_txt}\n")
@@ -88,29 +89,43 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     print(f"single streams (t_rel/r_rel): {single_txt}")
     print(f"fusion:\n  pnp_cov_scale: [{best['pnp_rot']:g}, {best['pnp_trans']:g}]\n"
           f"  skip_trans_scale: {best['skip_trans']:g}\n"
-          f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]")
+          f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]\n"
+          f"  lvo_align: {best['lvo_align']}")
     return res
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seqs", default="00,02", help="synthetic training worlds")
+    ap.add_argument("--seqs", default="00,01,02,08,09,11,12,13", help="synthetic training worlds")
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/sweep_fusion"))
     ap.add_argument("--pnp-rot", default="1")
     ap.add_argument("--pnp-trans", default="1")
-    ap.add_argument("--skip-trans", default="1,10,100")
-    ap.add_argument("--lvo-rot", default="1,10,100")
-    ap.add_argument("--lvo-trans", default="1,10,100,1000")
+    ap.add_argument("--skip-trans", default="100")
+    ap.add_argument("--lvo-rot", default="1,3,10")
+    ap.add_argument("--lvo-trans", default="3,10,30,100")
+    ap.add_argument("--lvo-align", default="none,scale,scale_rotation")
+    ap.add_argument("--allow-test-split", action="store_true",
+                    help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
+    seqs = [s.strip() for s in a.seqs.split(",") if s.strip()]
+    from tools.report_hybrid import TEST_SPLIT
+
+    leaked = sorted(set(seqs) & set(TEST_SPLIT.split(",")))
+    if leaked and not a.allow_test_split:
+        print(f"sweep_fusion: error: {', '.join(leaked)} belong to the test split "
+              f"({TEST_SPLIT}), which reports the fusion and must not choose it "
+              "(--allow-test-split to diagnose anyway)", file=sys.stderr)
+        return 2
     from hybrid_vo.errors import InputError
 
     grids = {"pnp_rot": floats(a.pnp_rot), "pnp_trans": floats(a.pnp_trans),
              "skip_trans": floats(a.skip_trans), "lvo_rot": floats(a.lvo_rot),
-             "lvo_trans": floats(a.lvo_trans)}
+             "lvo_trans": floats(a.lvo_trans),
+             "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()]}
     try:
-        sweep([s.strip() for s in a.seqs.split(",") if s.strip()], a.frames, a.config, a.out, grids)
+        sweep(seqs, a.frames, a.config, a.out, grids)
     except InputError as exc:
         print(f"sweep_fusion: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,128 @@
+"""Online alignment of a biased relative-pose stream to a reference stream.
+
+A learned regressor (L-VO) carries slowly varying biases that its per-pair covariance cannot
+express: its metric scale and a small rotation offset depend on how far the scene is from its
+training data (on the synthetic worlds L-VO's translation reads 0.75-1.03 of the truth while
+the depth-based PnP stream reads 0.92-1.04). Those errors are correlated over time, so a pose
+graph that treats them as independent per-pair noise integrates them into drift.
+
+:func:`align_to_reference` estimates the bias of the source stream against a reference stream
+(the PnP stream, metric through the learned depth) over a sliding window of *earlier* pairs
+where both succeeded (causal, so the same numbers come out online and in batch) and removes
+it: translation times the median length ratio |t_ref| / |t_src|, rotation pre-multiplied by
+Exp of the median rotation offset Log(R_ref R_src^T). The source then brings what it has and
+the reference lacks, its pair-to-pair noise being independent, while the drift-prone
+low-frequency part comes from the reference alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_vo.geometry.se3 import so3_exp, so3_log
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Per-pair corrections applied by :func:`align_to_reference`.
+
+    scale: (M,) translation multipliers (1 where too few earlier pairs); rotation: (M, 3)
+    axis-angle offsets (rad) pre-multiplied onto the source rotations; support: (M,) number
+    of earlier pairs each estimate used.
+    """
+
+    scale: np.ndarray
+    rotation: np.ndarray
+    support: np.ndarray
+
+
+def pair_bias(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray, ok_ref: np.ndarray,
+              min_translation: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pair bias of the source against the reference: (ratio (M,) = |t_ref| / |t_src|,
+    offset (M, 3) = Log(R_ref R_src^T) in rad), NaN where either stream failed (and, for the
+    ratio, where either translation is below ``min_translation`` metres)."""
+    T_src = np.asarray(T_src, float)
+    T_ref = np.asarray(T_ref, float)
+    if T_ref.shape != T_src.shape or T_src.ndim != 3 or T_src.shape[1:] != (4, 4):
+        raise ValueError(f"pair_bias: T_src {T_src.shape} and T_ref {T_ref.shape} must both "
+                         "be (M, 4, 4)")
+    M = len(T_src)
+    both = np.asarray(ok_src, bool)[:M] & np.asarray(ok_ref, bool)[:M]
+    t_src = np.linalg.norm(T_src[:, :3, 3], axis=1)
+    t_ref = np.linalg.norm(T_ref[:, :3, 3], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(both & (t_src > min_translation) & (t_ref > min_translation),
+                         t_ref / t_src, np.nan)
+    offset = np.full((M, 3), np.nan)
+    for k in np.flatnonzero(both):
+        offset[k] = so3_log(T_ref[k, :3, :3] @ T_src[k, :3, :3].T)
+    return ratio, offset
+
+
+def correction_at(ratio: np.ndarray, offset: np.ndarray, k: int, window: int = 50,
+                  min_pairs: int = 5, translation: bool = True, rotation: bool = True
+                  ) -> tuple[float, np.ndarray, int]:
+    """Bias correction of pair k from the earlier pairs max(0, k - window) .. k - 1 of
+    :func:`pair_bias`'s arrays: (scale, rotation offset (3,), number of pairs used). Each is
+    the identity (1, zeros) with fewer than ``min_pairs`` usable pairs."""
+    if window < 1 or min_pairs < 1:
+        raise ValueError("correction_at: window and min_pairs must be >= 1")
+    lo = max(0, k - window)
+    s, w, used = 1.0, np.zeros(3), 0
+    if translation:
+        r = ratio[lo:k]
+        r = r[np.isfinite(r)]
+        used = len(r)
+        if len(r) >= min_pairs:
+            s = float(np.median(r))
+    if rotation:
+        o = offset[lo:k]
+        o = o[np.all(np.isfinite(o), axis=1)]
+        used = max(used, len(o))
+        if len(o) >= min_pairs:
+            w = np.median(o, axis=0)
+    return s, w, used
+
+
+def apply_correction(T: np.ndarray, cov: np.ndarray | None, scale: float, offset: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """One relative pose (4, 4) and its covariance (6, 6, rotation first, first-camera
+    frame, or None) corrected: R <- Exp(offset) R, t <- scale t. The translation block of the
+    covariance scales by scale^2 (cross terms by scale); a fixed rotation offset leaves a
+    first-frame rotation error as it is."""
+    out = np.array(T, float)
+    out[:3, :3] = so3_exp(offset) @ out[:3, :3]
+    out[:3, 3] = scale * out[:3, 3]
+    if cov is None:
+        return out, None
+    d = np.r_[1.0, 1.0, 1.0, scale, scale, scale]
+    return out, np.asarray(cov, float) * d[:, None] * d[None, :]
+
+
+def align_to_reference(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
+                       ok_ref: np.ndarray, cov_src: np.ndarray | None = None, *,
+                       window: int = 50, min_pairs: int = 5, translation: bool = True,
+                       rotation: bool = True, min_translation: float = 0.1
+                       ) -> tuple[np.ndarray, np.ndarray | None, Alignment]:
+    """Remove the windowed bias of a source stream relative to a reference stream.
+
+    T_src, T_ref: (M, 4, 4) relative poses of the same pairs (T_rel = inv(T_k) T_k+1);
+    ok_src, ok_ref: (M,) bool; cov_src: (M, 6, 6) source covariances (rotation first, frame
+    of the first camera) or None. Pair k gets :func:`correction_at` k (medians over the
+    earlier pairs where both streams are ok) through :func:`apply_correction`. Returns
+    (T aligned, cov aligned or None, :class:`Alignment`).
+    """
+    ratio, offset = pair_bias(T_src, ok_src, T_ref, ok_ref, min_translation)
+    M = len(ratio)
+    T_out = np.array(T_src, float)
+    cov_out = None if cov_src is None else np.array(cov_src, float)
+    scale, rot, support = np.ones(M), np.zeros((M, 3)), np.zeros(M, int)
+    for k in range(M):
+        scale[k], rot[k], support[k] = correction_at(ratio, offset, k, window, min_pairs,
+                                                     translation, rotation)
+        T_out[k], c = apply_correction(T_out[k], None if cov_out is None else cov_out[k],
+                                       scale[k], rot[k])
+        if cov_out is not None:
+            cov_out[k] = c
+    return T_out, cov_out, Alignment(scale, rot, support)

@@ -1,0 +1,139 @@
+"""Online bias alignment of a stream to a reference (hybrid_vo.fusion.bias) and its use in
+the pipeline's fusion (FusionConfig.lvo_align)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.fusion.bias import align_to_reference, apply_correction, correction_at, pair_bias
+from hybrid_vo.fusion.nees import relative_pose_error
+from hybrid_vo.geometry.pnp import perturb_pose
+from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, so3_exp, so3_log
+from hybrid_vo.pipeline import FusionConfig, StreamResults, align_lvo, fuse, lvo_pair_aligned
+
+OFFSET = np.array([0.0, 0.004, 0.001])  # rad, a yaw-dominated rotation bias
+
+
+def gt_motion(n: int, rng) -> np.ndarray:
+    t = np.c_[rng.normal(0, 0.02, n), rng.normal(0, 0.01, n), 1.0 + rng.normal(0, 0.1, n)]
+    e = np.c_[rng.normal(0, 0.002, n), rng.normal(0, 0.03, n), rng.normal(0, 0.002, n)]
+    return pose_from_xyz_euler(t, e)
+
+
+def biased(rel: np.ndarray, rng, scale: float, offset: np.ndarray, sr: float, st: float):
+    """rel with rotation pre-multiplied by Exp(offset), translation times scale, noise."""
+    out = []
+    for T in rel:
+        T2 = perturb_pose(T, np.r_[rng.normal(0, sr, 3), rng.normal(0, st, 3)])
+        T2[:3, :3] = so3_exp(offset) @ T2[:3, :3]
+        T2[:3, 3] *= scale
+        out.append(T2)
+    return np.stack(out)
+
+
+def test_alignment_recovers_a_constant_scale_and_rotation_bias():
+    rng = np.random.default_rng(0)
+    rel = gt_motion(120, rng)
+    ref = biased(rel, rng, 1.0, np.zeros(3), 0.001, 0.01)
+    src = biased(rel, rng, 0.8, OFFSET, 0.001, 0.01)
+    ok = np.ones(len(rel), bool)
+    T, _, al = align_to_reference(src, ok, ref, ok, window=40)
+    assert np.all(al.scale[:5] == 1.0) and np.all(al.rotation[:5] == 0.0)   # min_pairs
+    np.testing.assert_allclose(al.scale[20:], 1.0 / 0.8, rtol=0.02)
+    np.testing.assert_allclose(al.rotation[20:], np.tile(-OFFSET, (100, 1)), atol=1e-3)
+    e_before = relative_pose_error(src[20:], rel[20:])
+    e_after = relative_pose_error(T[20:], rel[20:])
+    assert np.abs(e_after[:, 3:]).mean() < 0.3 * np.abs(e_before[:, 3:]).mean()
+    assert np.abs(e_after[:, :3]).mean() < 0.5 * np.abs(e_before[:, :3]).mean()
+
+
+def test_alignment_is_causal_and_ignores_failed_pairs():
+    rng = np.random.default_rng(1)
+    rel = gt_motion(60, rng)
+    ref = biased(rel, rng, 1.0, np.zeros(3), 0.001, 0.01)
+    src = biased(rel, rng, 0.9, OFFSET, 0.001, 0.01)
+    ok_s, ok_r = np.ones(60, bool), np.ones(60, bool)
+    _, _, al = align_to_reference(src, ok_s, ref, ok_r)
+    later = ref.copy()
+    later[30:, :3, 3] *= 5.0                              # the future changes ...
+    _, _, al2 = align_to_reference(src, ok_s, later, ok_r)
+    np.testing.assert_array_equal(al.scale[:31], al2.scale[:31])   # ... not the past
+    bad = ref.copy()
+    bad[::3, :3, 3] *= 100.0                              # garbage where the reference failed
+    ok_bad = ok_r.copy()
+    ok_bad[::3] = False
+    _, _, al3 = align_to_reference(src, ok_s, bad, ok_bad)
+    np.testing.assert_allclose(al3.scale[20:], 1.0 / 0.9, rtol=0.03)
+
+
+def test_correction_scales_the_covariance_and_keeps_the_rotation_block():
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(6, 6))
+    cov = A @ A.T + 6 * np.eye(6)
+    T = gt_motion(1, rng)[0]
+    T2, c2 = apply_correction(T, cov, 1.25, OFFSET)
+    np.testing.assert_allclose(T2[:3, 3], 1.25 * T[:3, 3])
+    np.testing.assert_allclose(so3_log(T2[:3, :3] @ T[:3, :3].T), OFFSET, atol=1e-12)
+    np.testing.assert_allclose(c2[:3, :3], cov[:3, :3])
+    np.testing.assert_allclose(c2[3:, 3:], 1.5625 * cov[3:, 3:])
+    np.testing.assert_allclose(c2[:3, 3:], 1.25 * cov[:3, 3:])
+    ratio, offset = pair_bias(T[None], [True], T2[None], [True])
+    s, w, used = correction_at(ratio, offset, 1, min_pairs=1)
+    assert used == 1 and s == pytest.approx(1.25) and np.allclose(w, OFFSET)
+    with pytest.raises(ValueError, match="must both be"):
+        pair_bias(T[None], [True], np.stack([T, T]), [True, True])
+
+
+def _streams(n: int, rng, lvo_scale: float = 0.8) -> tuple[StreamResults, np.ndarray]:
+    rel = gt_motion(n, rng)
+    r = StreamResults.empty(n, ("pnp", "lvo"))
+    cp = np.diag([1e-3**2] * 3 + [0.05**2] * 3)
+    cl = np.diag([1e-3**2] * 3 + [0.03**2] * 3)
+    r.T["pnp"] = biased(rel, rng, 1.0, np.zeros(3), 1e-3, 0.05)
+    r.T["lvo"] = biased(rel, rng, lvo_scale, OFFSET, 1e-3, 0.03)
+    r.cov["pnp"], r.cov["lvo"] = np.tile(cp, (n, 1, 1)), np.tile(cl, (n, 1, 1))
+    for s in r.ok:
+        r.ok[s][:] = True
+        r.status[s][:] = "ok"
+    r.done = n
+    return r, accumulate(rel)
+
+
+def test_online_measurements_equal_the_batch_alignment():
+    r, _ = _streams(80, np.random.default_rng(3))
+    r.ok["pnp"][10:14] = False
+    cfg = FusionConfig(lvo_align_window=20)
+    a = align_lvo(r, cfg, r.done)
+    for k in (0, 3, 12, 40, 79):
+        T, cov = lvo_pair_aligned(r, cfg, k)
+        np.testing.assert_allclose(T, a.T["lvo"][k], atol=1e-12)
+        np.testing.assert_allclose(cov, a.cov["lvo"][k], atol=1e-15)
+    assert np.array_equal(r.T["lvo"], _streams(80, np.random.default_rng(3))[0].T["lvo"])  # input kept
+
+
+def test_aligned_lvo_no_longer_pulls_the_fused_scale():
+    r, gt = _streams(150, np.random.default_rng(4))
+    length = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum()
+    errs = {}
+    for mode in ("none", "scale_rotation"):
+        g, _ = fuse(r, FusionConfig(lvo_align=mode), gt[0])
+        est = g.optimize()
+        errs[mode] = np.linalg.norm(np.diff(est[:, :3, 3], axis=0), axis=1).sum() / length - 1
+    assert errs["none"] < -0.1                  # the biased L-VO (0.8) drags the scale down
+    assert abs(errs["scale_rotation"]) < 0.02
+
+
+def test_unknown_alignment_mode_is_refused():
+    r, _ = _streams(10, np.random.default_rng(5))
+    with pytest.raises(InputError, match="lvo_align"):
+        align_lvo(r, dataclasses.replace(FusionConfig(), lvo_align="median"), 10)
+
+
+def test_sweep_refuses_the_test_split(capsys):
+    from tools.sweep_fusion import main
+
+    assert main(["--seqs", "00,05"]) == 2
+    assert "05 belong to the test split" in capsys.readouterr().err
