@@ -423,43 +423,54 @@ def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None) -> 
 LVO_ALIGN_MODES = ("none", "scale", "scale_rotation")
 
 
+def check_lvo_align(cfg: FusionConfig) -> None:
+    """InputError unless fusion.lvo_align is a known mode with a window of at least 1."""
+    if cfg.lvo_align not in LVO_ALIGN_MODES or int(cfg.lvo_align_window) < 1:
+        raise InputError(f"fusion.lvo_align must be one of {', '.join(LVO_ALIGN_MODES)} with "
+                         f"lvo_align_window >= 1, got {cfg.lvo_align!r} and "
+                         f"{cfg.lvo_align_window!r}")
+
+
+def lvo_aligner(cfg: FusionConfig, n_pairs: int):
+    """The :class:`~hybrid_vo.fusion.bias.OnlineAlignment` of L-VO to PnP that
+    FusionConfig.lvo_align asks for, or None for "none"."""
+    from hybrid_vo.fusion.bias import OnlineAlignment
+
+    check_lvo_align(cfg)
+    if cfg.lvo_align == "none":
+        return None
+    return OnlineAlignment(n_pairs, int(cfg.lvo_align_window),
+                           rotation=cfg.lvo_align == "scale_rotation")
+
+
 def align_lvo(res: StreamResults, cfg: FusionConfig, n_pairs: int) -> StreamResults:
     """``res`` with the L-VO stream of the first n_pairs aligned to the PnP stream
     (FusionConfig.lvo_align; hybrid_vo.fusion.bias); ``res`` itself when there is nothing to
     align. The stored stream results are not changed."""
-    from hybrid_vo.fusion.bias import align_to_reference
-
-    if cfg.lvo_align not in LVO_ALIGN_MODES:
-        raise InputError(f"fusion.lvo_align must be one of {', '.join(LVO_ALIGN_MODES)}, "
-                         f"got {cfg.lvo_align!r}")
-    if (cfg.lvo_align == "none" or "lvo" not in cfg.streams or "lvo" not in res.T
-            or "pnp" not in res.T or n_pairs == 0):
+    al = lvo_aligner(cfg, n_pairs)
+    if (al is None or "lvo" not in cfg.streams or "lvo" not in res.T or "pnp" not in res.T
+            or n_pairs == 0):
         return res
     n = n_pairs
-    T, cov, _ = align_to_reference(res.T["lvo"][:n], res.ok["lvo"][:n], res.T["pnp"][:n],
-                                   res.ok["pnp"][:n], res.cov["lvo"][:n],
-                                   window=int(cfg.lvo_align_window),
-                                   rotation=cfg.lvo_align == "scale_rotation")
+    al.record_all(res.T["lvo"][:n], res.ok["lvo"][:n], res.T["pnp"][:n], res.ok["pnp"][:n])
     out = dataclasses.replace(res, T=dict(res.T), cov=dict(res.cov))
-    out.T["lvo"] = np.concatenate([T, res.T["lvo"][n:]])
-    out.cov["lvo"] = np.concatenate([cov, res.cov["lvo"][n:]])
+    out.T["lvo"], out.cov["lvo"] = res.T["lvo"].copy(), res.cov["lvo"].copy()
+    for k in range(n):
+        out.T["lvo"][k], out.cov["lvo"][k], _ = al.correct(k, res.T["lvo"][k], res.cov["lvo"][k])
     return out
 
 
-def lvo_pair_aligned(res: StreamResults, cfg: FusionConfig, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """L-VO's measurement of pair k as :func:`align_lvo` gives it, from the earlier pairs
-    only (the online iSAM2 path: O(window) per pair)."""
-    from hybrid_vo.fusion.bias import apply_correction, correction_at, pair_bias
+def robust_kernel(cfg: FusionConfig) -> str | None:
+    """The robust kernel name PoseGraph takes (None for "none")."""
+    return None if cfg.robust in ("none", "", None) else cfg.robust
 
-    T, cov = res.T["lvo"][k], res.cov["lvo"][k]
-    if cfg.lvo_align == "none" or "pnp" not in res.T:
-        return T, cov
-    lo = max(0, k - int(cfg.lvo_align_window))
-    ratio, offset = pair_bias(res.T["lvo"][lo:k], res.ok["lvo"][lo:k], res.T["pnp"][lo:k],
-                              res.ok["pnp"][lo:k])
-    sc, w, _ = correction_at(ratio, offset, k - lo, int(cfg.lvo_align_window),
-                             rotation=cfg.lvo_align == "scale_rotation")
-    return apply_correction(T, cov, sc, w)
+
+def add_factor(graph, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: str,
+               scales: dict, robust: str | None) -> None:
+    """A stream's measurement i -> j into ``graph`` with its fusion-time covariance
+    multipliers (:func:`stream_cov_scales`)."""
+    graph.add_relative(i, j, T, scale_cov(cov, _scale_of(scales, source)), robust=robust,
+                       source=source)
 
 
 def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
@@ -471,15 +482,14 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
     n_pairs = res.done if n_pairs is None else n_pairs
     res = align_lvo(res, cfg, n_pairs)
     graph = PoseGraph(first_pose=T0)
-    robust = None if cfg.robust in ("none", "", None) else cfg.robust
+    robust = robust_kernel(cfg)
     n_fb = 0
     last = np.eye(4)
     for k in range(n_pairs):
         added = False
         for s in cfg.streams:
             if s in res.ok and res.ok[s][k]:
-                graph.add_relative(k, k + 1, res.T[s][k], scale_cov(res.cov[s][k], _scale_of(scales, s)),
-                                   robust=robust, source=s)
+                add_factor(graph, k, k + 1, res.T[s][k], res.cov[s][k], s, scales, robust)
                 added = True
         if added:
             # the motion to repeat if the next pair has no measurement: the best stream's
@@ -493,9 +503,8 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
         stride = int(name[5:])
         for i in range(max(0, n_pairs + 1 - stride)):
             if res.ok[name][i]:
-                graph.add_relative(i, i + stride, res.T[name][i],
-                                   scale_cov(res.cov[name][i], _scale_of(scales, name)), robust=robust,
-                                   source=name)
+                add_factor(graph, i, i + stride, res.T[name][i], res.cov[name][i], name, scales,
+                           robust)
     return graph, n_fb
 
 
@@ -541,21 +550,23 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
         res = StreamResults.empty(n_pairs, names)
     T0 = seq.poses[0] if seq.poses is not None else None
 
-    isam_graph = None
+    check_lvo_align(cfg.fusion)
+    isam_graph = aligner = None
+    robust = robust_kernel(cfg.fusion)
     if cfg.fusion.mode == "isam2":
         from hybrid_vo.fusion.pose_graph import PoseGraph
 
+        aligner = lvo_aligner(cfg.fusion, n_pairs)
         if res.done > 0:
             isam_graph, _ = fuse(res, cfg.fusion, T0, res.done, scales)
             isam_graph.update()
+            if aligner is not None:
+                d = res.done
+                aligner.record_all(res.T["lvo"][:d], res.ok["lvo"][:d], res.T["pnp"][:d], res.ok["pnp"][:d])
         else:
             isam_graph = PoseGraph(first_pose=T0)
     elif cfg.fusion.mode != "batch":
         raise InputError(f"fusion.mode must be 'batch' or 'isam2', got {cfg.fusion.mode!r}")
-    if cfg.fusion.lvo_align not in LVO_ALIGN_MODES or int(cfg.fusion.lvo_align_window) < 1:
-        raise InputError(f"fusion.lvo_align must be one of {', '.join(LVO_ALIGN_MODES)} with "
-                         f"lvo_align_window >= 1, got {cfg.fusion.lvo_align!r} and "
-                         f"{cfg.fusion.lvo_align_window!r}")
 
     start = res.done
     pairs = range(start, n_pairs)
@@ -623,21 +634,22 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             res.ok["lvo"][k], res.status["lvo"][k] = ok_l, "ok" if ok_l else "non_finite"
         t5 = time.perf_counter()
         if isam_graph is not None:
-            robust = None if cfg.fusion.robust in ("none", "") else cfg.fusion.robust
             added = False
             for s in cfg.fusion.streams:
                 if res.ok[s][k]:
-                    T_s, cov_s = lvo_pair_aligned(res, cfg.fusion, k) if s == "lvo" else (res.T[s][k], res.cov[s][k])
-                    isam_graph.add_relative(k, k + 1, T_s, scale_cov(cov_s, _scale_of(scales, s)),
-                                            robust=robust, source=s)
+                    T_s, cov_s = res.T[s][k], res.cov[s][k]
+                    if s == "lvo" and aligner is not None:  # as align_lvo does in batch
+                        T_s, cov_s, _ = aligner.correct(k, T_s, cov_s)
+                    add_factor(isam_graph, k, k + 1, T_s, cov_s, s, scales, robust)
                     last_fb, added = T_s, True
+            if aligner is not None:
+                aligner.record(k, res.T["lvo"][k], res.ok["lvo"][k], res.T["pnp"][k], res.ok["pnp"][k])
             if not added:
                 isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
             for stride in strides:
                 i, nm = k + 1 - stride, skip_stream(stride)
                 if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
-                    isam_graph.add_relative(i, k + 1, res.T[nm][i], scale_cov(res.cov[nm][i], _scale_of(scales, nm)),
-                                            robust=robust, source=nm)
+                    add_factor(isam_graph, i, k + 1, res.T[nm][i], res.cov[nm][i], nm, scales, robust)
             isam_graph.update()
         t6 = time.perf_counter()
         res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4a - t3, t4 - t4a, t5 - t4, t6 - t5]

@@ -6,10 +6,10 @@ training data (on the synthetic worlds L-VO's translation reads 0.75-1.03 of the
 the depth-based PnP stream reads 0.92-1.04). Those errors are correlated over time, so a pose
 graph that treats them as independent per-pair noise integrates them into drift.
 
-:func:`align_to_reference` estimates the bias of the source stream against a reference stream
-(the PnP stream, metric through the learned depth) over a sliding window of *earlier* pairs
-where both succeeded (causal, so the same numbers come out online and in batch) and removes
-it: translation times the median length ratio |t_ref| / |t_src|, rotation pre-multiplied by
+:class:`OnlineAlignment` (one pair at a time, online) and :func:`align_to_reference` (a whole
+stream, built on it) estimate the bias of the source stream against a reference stream (the
+PnP stream, metric through the learned depth) over a sliding window of *earlier* pairs where
+both succeeded (causal, so the same numbers come out online and in batch) and remove it: translation times the median length ratio |t_ref| / |t_src|, rotation pre-multiplied by
 Exp of the median rotation offset Log(R_ref R_src^T). The source then brings what it has and
 the reference lacks, its pair-to-pair noise being independent, while the drift-prone
 low-frequency part comes from the reference alone.
@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_vo.geometry.se3 import so3_exp, so3_log
+from hybrid_vo.fusion.nees import relative_pose_error
+from hybrid_vo.geometry.se3 import so3_exp
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,9 @@ class Alignment:
 def pair_bias(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray, ok_ref: np.ndarray,
               min_translation: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """Per-pair bias of the source against the reference: (ratio (M,) = |t_ref| / |t_src|,
-    offset (M, 3) = Log(R_ref R_src^T) in rad), NaN where either stream failed (and, for the
-    ratio, where either translation is below ``min_translation`` metres)."""
+    offset (M, 3) = Log(R_ref R_src^T) in rad, the rotation part of
+    :func:`~hybrid_vo.fusion.nees.relative_pose_error`), NaN where either stream failed (and,
+    for the ratio, where either translation is below ``min_translation`` metres)."""
     T_src = np.asarray(T_src, float)
     T_ref = np.asarray(T_ref, float)
     if T_ref.shape != T_src.shape or T_src.ndim != 3 or T_src.shape[1:] != (4, 4):
@@ -55,8 +57,8 @@ def pair_bias(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray, ok_ref: 
         ratio = np.where(both & (t_src > min_translation) & (t_ref > min_translation),
                          t_ref / t_src, np.nan)
     offset = np.full((M, 3), np.nan)
-    for k in np.flatnonzero(both):
-        offset[k] = so3_log(T_ref[k, :3, :3] @ T_src[k, :3, :3].T)
+    idx = np.flatnonzero(both)
+    offset[idx] = relative_pose_error(T_src[idx], T_ref[idx])[:, :3]
     return ratio, offset
 
 
@@ -100,6 +102,48 @@ def apply_correction(T: np.ndarray, cov: np.ndarray | None, scale: float, offset
     return out, np.asarray(cov, float) * d[:, None] * d[None, :]
 
 
+class OnlineAlignment:
+    """Causal bias alignment of a source stream to a reference, one pair at a time.
+
+    Pair k is corrected (:meth:`correct`) from the pairs recorded before it (:meth:`record`,
+    :meth:`record_all`): the medians of :func:`correction_at` over the previous ``window``
+    pairs where both streams succeeded. Each pair's bias is computed once when it is recorded.
+    """
+
+    def __init__(self, n_pairs: int, window: int = 50, min_pairs: int = 5,
+                 translation: bool = True, rotation: bool = True, min_translation: float = 0.1):
+        if window < 1 or min_pairs < 1:
+            raise ValueError("OnlineAlignment: window and min_pairs must be >= 1")
+        self.window, self.min_pairs = int(window), int(min_pairs)
+        self.translation, self.rotation = translation, rotation
+        self.min_translation = min_translation
+        self.ratio = np.full(n_pairs, np.nan)
+        self.offset = np.full((n_pairs, 3), np.nan)
+
+    def record_all(self, T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
+                   ok_ref: np.ndarray) -> None:
+        """Record pairs 0..M-1 at once ((M, 4, 4) poses, (M,) flags)."""
+        M = len(T_src)
+        self.ratio[:M], self.offset[:M] = pair_bias(T_src, ok_src, T_ref, ok_ref,
+                                                    self.min_translation)
+
+    def record(self, k: int, T_src: np.ndarray, ok_src: bool, T_ref: np.ndarray,
+               ok_ref: bool) -> None:
+        """Record pair k's bias ((4, 4) poses of both streams, their ok flags)."""
+        r, o = pair_bias(np.asarray(T_src)[None], [ok_src], np.asarray(T_ref)[None], [ok_ref],
+                         self.min_translation)
+        self.ratio[k], self.offset[k] = r[0], o[0]
+
+    def correct(self, k: int, T: np.ndarray, cov: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None, tuple[float, np.ndarray, int]]:
+        """Source pair k (4, 4) and its covariance corrected from the earlier recorded pairs
+        -> (T, cov, (scale, rotation offset, pairs used))."""
+        c = correction_at(self.ratio, self.offset, k, self.window, self.min_pairs,
+                          self.translation, self.rotation)
+        T2, cov2 = apply_correction(T, cov, c[0], c[1])
+        return T2, cov2, c
+
+
 def align_to_reference(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
                        ok_ref: np.ndarray, cov_src: np.ndarray | None = None, *,
                        window: int = 50, min_pairs: int = 5, translation: bool = True,
@@ -109,20 +153,19 @@ def align_to_reference(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
 
     T_src, T_ref: (M, 4, 4) relative poses of the same pairs (T_rel = inv(T_k) T_k+1);
     ok_src, ok_ref: (M,) bool; cov_src: (M, 6, 6) source covariances (rotation first, frame
-    of the first camera) or None. Pair k gets :func:`correction_at` k (medians over the
-    earlier pairs where both streams are ok) through :func:`apply_correction`. Returns
-    (T aligned, cov aligned or None, :class:`Alignment`).
+    of the first camera) or None. Pair k gets :meth:`OnlineAlignment.correct` from the
+    earlier pairs, exactly as online. Returns (T aligned, cov aligned or None,
+    :class:`Alignment`).
     """
-    ratio, offset = pair_bias(T_src, ok_src, T_ref, ok_ref, min_translation)
-    M = len(ratio)
+    M = len(T_src)
+    al = OnlineAlignment(M, window, min_pairs, translation, rotation, min_translation)
+    al.record_all(T_src, ok_src, T_ref, ok_ref)
     T_out = np.array(T_src, float)
     cov_out = None if cov_src is None else np.array(cov_src, float)
     scale, rot, support = np.ones(M), np.zeros((M, 3)), np.zeros(M, int)
     for k in range(M):
-        scale[k], rot[k], support[k] = correction_at(ratio, offset, k, window, min_pairs,
-                                                     translation, rotation)
-        T_out[k], c = apply_correction(T_out[k], None if cov_out is None else cov_out[k],
-                                       scale[k], rot[k])
+        T_out[k], c, (scale[k], rot[k], support[k]) = al.correct(
+            k, T_out[k], None if cov_out is None else cov_out[k])
         if cov_out is not None:
             cov_out[k] = c
     return T_out, cov_out, Alignment(scale, rot, support)

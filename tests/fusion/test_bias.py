@@ -12,7 +12,7 @@ from hybrid_vo.fusion.bias import align_to_reference, apply_correction, correcti
 from hybrid_vo.fusion.nees import relative_pose_error
 from hybrid_vo.geometry.pnp import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, so3_exp, so3_log
-from hybrid_vo.pipeline import FusionConfig, StreamResults, align_lvo, fuse, lvo_pair_aligned
+from hybrid_vo.pipeline import FusionConfig, StreamResults, align_lvo, fuse, lvo_aligner
 
 OFFSET = np.array([0.0, 0.004, 0.001])  # rad, a yaw-dominated rotation bias
 
@@ -107,10 +107,13 @@ def test_online_measurements_equal_the_batch_alignment():
     r.ok["pnp"][10:14] = False
     cfg = FusionConfig(lvo_align_window=20)
     a = align_lvo(r, cfg, r.done)
-    for k in (0, 3, 12, 40, 79):
-        T, cov = lvo_pair_aligned(r, cfg, k)
-        np.testing.assert_allclose(T, a.T["lvo"][k], atol=1e-12)
-        np.testing.assert_allclose(cov, a.cov["lvo"][k], atol=1e-15)
+    online = lvo_aligner(cfg, r.done)        # as the iSAM2 loop runs it: correct, then record
+    for k in range(r.done):
+        T, cov, _ = online.correct(k, r.T["lvo"][k], r.cov["lvo"][k])
+        online.record(k, r.T["lvo"][k], r.ok["lvo"][k], r.T["pnp"][k], r.ok["pnp"][k])
+        if k in (0, 3, 12, 40, 79):
+            np.testing.assert_allclose(T, a.T["lvo"][k], atol=1e-12)
+            np.testing.assert_allclose(cov, a.cov["lvo"][k], atol=1e-15)
     assert np.array_equal(r.T["lvo"], _streams(80, np.random.default_rng(3))[0].T["lvo"])  # input kept
 
 
