@@ -179,7 +179,7 @@ def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
     except (TypeError, KeyError, ValueError) as exc:
         raise InputError(f"malformed L-VO architecture record ({exc})", path) from None
     model = LVONet(arch)
-    load_checkpoint(path, expected_arch=found, model=model)
+    load_checkpoint(path, expected_arch=found, model=model, ckpt=ck)
     cal = (ck.get("extra") or {}).get("calibration")
     return model, (Calibration.from_dict(cal) if cal else Calibration()), ck
 

@@ -152,15 +152,17 @@ def check_arch(path: str | Path, found: dict, expected: dict) -> None:
 
 
 def load_checkpoint(path: str | Path, expected_arch: dict | None = None, model=None, optimizer=None,
-                    map_location: str = "cpu") -> dict:
+                    map_location: str = "cpu", ckpt: dict | None = None) -> dict:
     """Load a checkpoint; check its architecture; optionally fill ``model``/``optimizer``.
 
     expected_arch: when given, the file's ``arch`` must equal it (else InputError).
     model: when given, its state is loaded strictly; a missing/unexpected key or a tensor of
     another size is an InputError naming the file (not a torch traceback).
+    ckpt: what :func:`read_checkpoint` already returned for ``path`` (not read again).
     Returns the checkpoint dict (``epoch``, ``config``, ``arch``, ``extra``, ...).
     """
-    ckpt = read_checkpoint(path, map_location)
+    if ckpt is None:
+        ckpt = read_checkpoint(path, map_location)
     if expected_arch is not None:
         check_arch(path, ckpt.get("arch", {}), expected_arch)
     if model is not None:
@@ -204,7 +206,7 @@ def load_network(path: str | Path, cls, name: str, what: str):
         net = cls.from_arch(arch)
     except TypeError as exc:
         raise InputError(f"{what} checkpoint has an unknown architecture ({exc})", path) from None
-    load_checkpoint(path, expected_arch=net.arch(), model=net)
+    load_checkpoint(path, expected_arch=net.arch(), model=net, ckpt=ck)
     return net, ck
 
 
