@@ -9,14 +9,15 @@ from typer.testing import CliRunner
 TINY_NET = ["net.enc=[4, 8, 8, 8, 8]", "net.dec=[4, 4, 8, 8, 8]"]
 
 
+def _set_args(sets) -> list[str]:
+    """["--set", s] for each s: config overrides on the train command line."""
+    return [a for x in sets for a in ("--set", x)]
+
+
 def _tiny_depth_sets(kitti_root, extra=()):
-    s = ["epochs=1", "batch_size=2", "threads=1", "w_synth=0", "w_sgbm=1.0", "w_mono=0.5",
-         f"data.kitti_root={kitti_root}", "data.size=[64, 32]", "data.stereo=['09/2']",
-         "data.raw_drives=[]", "data.mono=['09/2']", "data.val=['09/2']", *TINY_NET, *extra]
-    args = []
-    for x in s:
-        args += ["--set", x]
-    return args
+    return _set_args(["epochs=1", "batch_size=2", "threads=1", "w_synth=0", "w_sgbm=1.0", "w_mono=0.5",
+                      f"data.kitti_root={kitti_root}", "data.size=[64, 32]", "data.stereo=['09/2']",
+                      "data.raw_drives=[]", "data.mono=['09/2']", "data.val=['09/2']", *TINY_NET, *extra])
 
 
 def _run(args):
@@ -84,10 +85,7 @@ def test_train_depth_synthetic_mode(tmp_path):
             "data.size=[64, 32]", "data.stereo=[]", "data.raw_drives=[]", "data.mono=[]", "data.val=[]",
             "data.synth_seqs=['00']", "data.synth_frames=4", "data.synth_step=1",
             f"data.synth_cache={tmp_path / 'cache'}", *TINY_NET]
-    args = ["train", "depth", "--out", str(out)]
-    for s in sets:
-        args += ["--set", s]
-    r = _run(args)
+    r = _run(["train", "depth", "--out", str(out), *_set_args(sets)])
     assert r.exit_code == 0, r.output
     hist = json.loads((out / "history.json").read_text())
     assert hist[0]["train_synth"] > 0 and "val_absrel_synth" in hist[0]
@@ -100,10 +98,7 @@ def test_train_flow_cli_tiny(kitti_root, tmp_path):
             "synth_frames=4", "synth_val=''", f"synth_cache={tmp_path / 'cache'}", "w_photo=0.1",
             "real_pairs=['09/2']", f"kitti_root={kitti_root}", "net.feat=[4, 8, 8, 8]", "net.est=[8, 8, 8]",
             "net.radius=2"]
-    args = ["train", "flow", "--out", str(out)]
-    for s in sets:
-        args += ["--set", s]
-    r = _run(args)
+    r = _run(["train", "flow", "--out", str(out), *_set_args(sets)])
     assert r.exit_code == 0, r.output
     hist = json.loads((out / "history.json").read_text())
     assert hist[0]["train_photo"] > 0 and hist[0]["train_epe"] >= 0
