@@ -55,9 +55,9 @@ class PnPConfig:
 
     # "pnp": PnP on the depth-lifted points; "essential": rotation and direction from the
     # five-point essential matrix of the same correspondences, metric scale from the depth
-    # (median ratio of depth to the triangulated depth, as DF-VO), so depth errors reach the
-    # scale only; "auto": essential, PnP where the parallax is too small (turning on the
-    # spot, creeping) or the essential step fails
+    # (scale_fit below), so depth errors reach the scale only; "auto": essential, PnP where
+    # the parallax is too small (turning on the spot, creeping) or the essential step fails,
+    # or where PnP's rotation disagrees and explains the epipolar geometry as well
     method: str = "auto"
     essential_px: float = 0.5              # five-point RANSAC threshold (px)
     min_parallax_deg: float = 0.25         # median inlier parallax needed by the essential mode
@@ -404,8 +404,9 @@ def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_u
 def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, intr: Intrinsics,
                     cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
     """Relative pose from the essential matrix of matches uv_k -> uv_k1 ((N, 2) px), with the
-    metric scale from the depth of frame k at uv_k ((N,) m): the median over well-triangulated
-    inliers of depth / triangulated depth (unit baseline).
+    metric scale from the depth of frame k at uv_k ((N,) m, NaN where none): the median over
+    well-triangulated inliers of depth / triangulated depth (unit baseline), which with
+    ``cfg.scale_fit == "reprojection"`` (default) only starts :func:`fit_translation_scale`.
 
     The covariance is that of the pose given the scaled triangulated points (the reprojection
     Jacobian with each point's depth marginalised, :func:`essential_covariance`) plus the
