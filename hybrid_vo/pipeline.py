@@ -6,7 +6,8 @@
 
 Per frame pair k -> k+1 the loop computes the forward and backward flow, the metric depth of
 frame k+1 (frame k's is kept from the previous step), the PnP/RANSAC estimate
-(:mod:`hybrid_vo.geometry.pnp`) and the L-VO estimate (:mod:`hybrid_vo.lvo.predictor`). Every
+(:mod:`hybrid_vo.geometry.pnp`, on a worker thread beside the networks with
+``run.parallel``) and the L-VO estimate (:mod:`hybrid_vo.lvo.predictor`). Every
 stream stores T_rel (camera k+1 in camera k) and a 6x6 covariance in the frame of camera k
 (../shared/DESIGN.md) with an ok flag and a status. The streams are fused in a GTSAM pose graph
 (:class:`hybrid_vo.fusion.PoseGraph`); a pair that no stream measured gets a
@@ -115,6 +116,10 @@ class RunConfig:
     # torch intra-op threads for the networks (0 = leave torch's setting): on a small shared
     # CPU, 2+ threads oversubscribe and made depth inference 20x slower than 1 thread
     torch_threads: int = 1
+    # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
+    # L-VO) instead of after them; the same results, the wall time per pair drops from the
+    # sum of the stages towards the longer of the two (tools/bench_pipeline.py --serial)
+    parallel: bool = True
 
 
 @dataclass
@@ -151,7 +156,9 @@ class StreamResults:
     """Per-pair results of every stream for pairs 0..n_pairs-1 (pair k = frames k, k+1).
 
     T: {stream: (M, 4, 4)}, cov: {stream: (M, 6, 6)} (frame of camera k), ok: {stream: (M,)
-    bool}, status: {stream: (M,) str}; times: (M, len(STAGES)) seconds; done: pairs filled.
+    bool}, status: {stream: (M,) str}; times: (M, len(STAGES)) seconds per stage; wall: (M,)
+    seconds per pair end to end (less than the stages' sum where they ran in parallel, plus
+    batch fusion's share); done: pairs filled.
     """
 
     n_pairs: int
@@ -160,6 +167,7 @@ class StreamResults:
     ok: dict = field(default_factory=dict)
     status: dict = field(default_factory=dict)
     times: np.ndarray | None = None
+    wall: np.ndarray | None = None
     done: int = 0
 
     @classmethod
@@ -171,11 +179,12 @@ class StreamResults:
             r.ok[s] = np.zeros(n_pairs, bool)
             r.status[s] = np.array(["not_run"] * n_pairs, dtype=object)
         r.times = np.full((n_pairs, len(STAGES)), np.nan)
+        r.wall = np.full(n_pairs, np.nan)
         return r
 
     def save(self, path: Path, meta: dict) -> None:
         """Atomic write (temporary file + rename)."""
-        arrays = {"done": np.array(self.done), "times": self.times,
+        arrays = {"done": np.array(self.done), "times": self.times, "wall": self.wall,
                   "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T))}
         for s in self.T:
             arrays[f"{s}_T"] = self.T[s]
@@ -206,6 +215,7 @@ class StreamResults:
             r.ok[s] = z[f"{s}_ok"]
             r.status[s] = z[f"{s}_status"].astype(object)
         r.times = z["times"]
+        r.wall = z["wall"] if "wall" in z.files else np.full(r.n_pairs, np.nan)  # older checkpoints
         r.done = int(z["done"])
         return r
 
@@ -216,7 +226,8 @@ class PipelineResult:
 
     trajectories: {"pnp", "lvo", "fused": (N, 4, 4)} T_world_cam (streams that ran);
     streams: per-pair :class:`StreamResults`; stage_ms: {stage: median ms per pair};
-    fps: {method: frames/s from the stages the method needs}; marginals: (N, 6, 6) of the
+    fps: {method: frames/s}, a single stream's from the stages it needs, the fused one's from
+    the measured wall time per pair (:func:`method_fps`); marginals: (N, 6, 6) of the
     fused poses (GTSAM local tangent) or None; notes: what fell back and why.
     """
 
@@ -578,85 +589,114 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     img_k = depth_k = None
     last_fb = np.eye(4)
     history: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame -> (image, depth), for strides
-    for k in pairs:
-        t0 = time.perf_counter()
-        if img_k is None:
-            img_k = seq.image(k)
-            check_frame(seq, k, img_k, seq.image(k - 1) if k > 0 else None)
-        img_k1 = seq.image(k + 1)
-        check_frame(seq, k + 1, img_k1, img_k)
-        t1 = time.perf_counter()
-        flow = flow_est(img_k, img_k1)
-        flow_bw = flow_est(img_k1, img_k) if cfg.flow.backward else None
-        t2 = time.perf_counter()
-        if depth_k is None:
-            depth_k = depth_src(k, img_k)
-        depth_k1 = depth_src(k + 1, img_k1) if lvo is not None or k + 1 < n_pairs else None
-        t3 = time.perf_counter()
-        if run_pnp:
 
-            moving = seq.moving_mask(k)
+    def geometry(k, img_k, img_k1, depth_k, flow, flow_bw, moving, past) -> tuple[float, float]:
+        """The PnP estimate of pair k and the skip factors i -> k+1 (past: {stride: (image,
+        depth) of frame i}); writes only those entries of ``res``. Returns their seconds."""
+        t0 = time.perf_counter()
+        grey_k1 = to_grey(img_k1)
+        if run_pnp:
             p = estimate_relative_pose(flow, depth_k, seq.intrinsics, flow_bw=flow_bw,
                                        moving_mask=moving, cfg=cfg.pnp,
-                                       grey_k=to_grey(img_k), grey_k1=to_grey(img_k1))
+                                       grey_k=to_grey(img_k), grey_k1=grey_k1)
             res.T["pnp"][k], res.cov["pnp"][k] = p.T_rel, p.cov
             res.ok["pnp"][k], res.status["pnp"][k] = p.ok, p.status
-        t4a = time.perf_counter()
-        for stride in strides:
-            i = k + 1 - stride
-            if i < 0:
-                continue
-            if i not in history:
-                im_i = seq.image(i)
-                history[i] = (im_i, depth_src(i, im_i))
-            im_i, d_i = history[i]
+        t1 = time.perf_counter()
+        for stride, (im_i, d_i) in past.items():
+            i, nm = k + 1 - stride, skip_stream(stride)
             f_s = flow_est(im_i, img_k1)
             b_s = flow_est(img_k1, im_i) if cfg.flow.backward else None
             p = estimate_relative_pose(f_s, d_i, seq.intrinsics, flow_bw=b_s, cfg=cfg.pnp,
-                                       grey_k=to_grey(im_i), grey_k1=to_grey(img_k1))
-            nm = skip_stream(stride)
+                                       grey_k=to_grey(im_i), grey_k1=grey_k1)
             res.T[nm][i], res.cov[nm][i] = p.T_rel, p.cov * (cfg.skip_cov_scale if p.ok else 1.0)
             res.ok[nm][i], res.status[nm][i] = p.ok, p.status
-        if strides:
-            history[k] = (img_k, depth_k)
-            history[k + 1] = (img_k1, depth_k1)
-            for old in [f for f in history if f < k + 2 - max(strides)]:
-                del history[old]
-        t4 = time.perf_counter()
-        if lvo is not None:
-            T_l, cov_l = lvo.predict(flow, _inv_depth(depth_k), _inv_depth(depth_k1))
-            from hybrid_vo.fusion.pose_graph import cov_local_to_first
+        return t1 - t0, time.perf_counter() - t1
 
-            # the L-VO predictor gives GTSAM's local tangent; streams store frame-of-camera-k
-            ok_l = bool(np.all(np.isfinite(T_l)) and np.all(np.isfinite(cov_l)))
-            res.T["lvo"][k] = T_l if ok_l else np.eye(4)
-            res.cov["lvo"][k] = cov_local_to_first(T_l, cov_l) if ok_l else np.eye(6)
-            res.ok["lvo"][k], res.status["lvo"][k] = ok_l, "ok" if ok_l else "non_finite"
-        t5 = time.perf_counter()
-        if isam_graph is not None:
-            added = False
-            for s in cfg.fusion.streams:
-                if res.ok[s][k]:
-                    T_s, cov_s = res.T[s][k], res.cov[s][k]
-                    if s == "lvo" and aligner is not None:  # as align_lvo does in batch
-                        T_s, cov_s, _ = aligner.correct(k, T_s, cov_s)
-                    add_factor(isam_graph, k, k + 1, T_s, cov_s, s, scales, robust)
-                    last_fb, added = T_s, True
-            if aligner is not None:
-                aligner.record(k, res.T["lvo"][k], res.ok["lvo"][k], res.T["pnp"][k], res.ok["pnp"][k])
-            if not added:
-                isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
+    # The geometric work of a pair (PnP, skip factors: OpenCV and NumPy) runs on one worker
+    # thread while this thread runs the networks (depth of k+1, L-VO: torch); both release the
+    # GIL in their heavy calls. The worker only writes its own entries of ``res`` and is
+    # joined before anything reads them, and flow_est is never called by both at once.
+    pool = None
+    if cfg.run.parallel and run_pnp:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-geometry")
+    try:
+        for k in pairs:
+            t0 = time.perf_counter()
+            if img_k is None:
+                img_k = seq.image(k)
+                check_frame(seq, k, img_k, seq.image(k - 1) if k > 0 else None)
+            img_k1 = seq.image(k + 1)
+            check_frame(seq, k + 1, img_k1, img_k)
+            t1 = time.perf_counter()
+            flow = flow_est(img_k, img_k1)
+            flow_bw = flow_est(img_k1, img_k) if cfg.flow.backward else None
+            t2 = time.perf_counter()
+            if depth_k is None:
+                depth_k = depth_src(k, img_k)
+            past = {}
             for stride in strides:
-                i, nm = k + 1 - stride, skip_stream(stride)
-                if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
-                    add_factor(isam_graph, i, k + 1, res.T[nm][i], res.cov[nm][i], nm, scales, robust)
-            isam_graph.update()
-        t6 = time.perf_counter()
-        res.times[k] = [t1 - t0, t2 - t1, t3 - t2, t4a - t3, t4 - t4a, t5 - t4, t6 - t5]
-        res.done = k + 1
-        img_k, depth_k = img_k1, depth_k1
-        if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
-            res.save(ckpt, meta)
+                i = k + 1 - stride
+                if i >= 0:
+                    if i not in history:  # the first pairs after a resume
+                        im_i = seq.image(i)
+                        history[i] = (im_i, depth_src(i, im_i))
+                    past[stride] = history[i]
+            job = (k, img_k, img_k1, depth_k, flow, flow_bw, seq.moving_mask(k) if run_pnp else None, past)
+            t3a = time.perf_counter()
+            fut = pool.submit(geometry, *job) if pool is not None else None
+            t_geo = geometry(*job) if fut is None else None
+            t3b = time.perf_counter()
+            depth_k1 = depth_src(k + 1, img_k1) if lvo is not None or k + 1 < n_pairs else None
+            t4 = time.perf_counter()
+            if lvo is not None:
+                T_l, cov_l = lvo.predict(flow, _inv_depth(depth_k), _inv_depth(depth_k1))
+                from hybrid_vo.fusion.pose_graph import cov_local_to_first
+
+                # the L-VO predictor gives GTSAM's local tangent; streams store frame-of-camera-k
+                ok_l = bool(np.all(np.isfinite(T_l)) and np.all(np.isfinite(cov_l)))
+                res.T["lvo"][k] = T_l if ok_l else np.eye(4)
+                res.cov["lvo"][k] = cov_local_to_first(T_l, cov_l) if ok_l else np.eye(6)
+                res.ok["lvo"][k], res.status["lvo"][k] = ok_l, "ok" if ok_l else "non_finite"
+            t5 = time.perf_counter()
+            if fut is not None:
+                t_geo = fut.result()
+            if strides:
+                history[k] = (img_k, depth_k)
+                history[k + 1] = (img_k1, depth_k1)
+                for old in [f for f in history if f < k + 2 - max(strides)]:
+                    del history[old]
+            t5b = time.perf_counter()
+            if isam_graph is not None:
+                added = False
+                for s in cfg.fusion.streams:
+                    if res.ok[s][k]:
+                        T_s, cov_s = res.T[s][k], res.cov[s][k]
+                        if s == "lvo" and aligner is not None:  # as align_lvo does in batch
+                            T_s, cov_s, _ = aligner.correct(k, T_s, cov_s)
+                        add_factor(isam_graph, k, k + 1, T_s, cov_s, s, scales, robust)
+                        last_fb, added = T_s, True
+                if aligner is not None:
+                    aligner.record(k, res.T["lvo"][k], res.ok["lvo"][k], res.T["pnp"][k], res.ok["pnp"][k])
+                if not added:
+                    isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
+                for stride in strides:
+                    i, nm = k + 1 - stride, skip_stream(stride)
+                    if i >= 0 and res.ok[nm][i] and "pnp" in cfg.fusion.streams:
+                        add_factor(isam_graph, i, k + 1, res.T[nm][i], res.cov[nm][i], nm, scales, robust)
+                isam_graph.update()
+            t6 = time.perf_counter()
+            # depth: frame k+1's (and frame k's / the strides' frames' after a start or resume)
+            res.times[k] = [t1 - t0, t2 - t1, (t3a - t2) + (t4 - t3b), t_geo[0], t_geo[1], t5 - t4, t6 - t5b]
+            res.wall[k] = t6 - t0
+            res.done = k + 1
+            img_k, depth_k = img_k1, depth_k1
+            if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
+                res.save(ckpt, meta)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     # -- trajectories --------------------------------------------------------------------
     traj: dict[str, np.ndarray] = {}
@@ -681,7 +721,9 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             graph, n_fb = fuse(res, fcfg, T0, scales=scales)
             traj["fused"] = graph.optimize()
             if n_pairs:
-                res.times[:, STAGES.index("fusion")] = (time.perf_counter() - t_f0) / n_pairs
+                share = (time.perf_counter() - t_f0) / n_pairs
+                res.times[:, STAGES.index("fusion")] = share
+                res.wall = res.wall + share
         try:
             marg = graph.marginal_covariances()
         except RuntimeError as exc:  # indeterminate system: report, do not crash
@@ -693,12 +735,14 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             notes.append(f"fused uses only {', '.join(fuse_streams)}")
     stage_ms = {st: float(np.nanmedian(res.times[:, i]) * 1e3) if np.any(np.isfinite(res.times[:, i])) else 0.0
                 for i, st in enumerate(STAGES)}
-    fps = method_fps(res.times, active, bool(fuse_streams))
+    fps = method_fps(res.times, active, bool(fuse_streams), res.wall)
     return PipelineResult(traj, res, stage_ms, fps, marg, notes, depth_src.kind, n_fb, scales)
 
 
-def method_fps(times: np.ndarray, streams: list[str], fused: bool) -> dict:
-    """Frames per second of each method from the median per-pair time of the stages it uses."""
+def method_fps(times: np.ndarray, streams: list[str], fused: bool, wall: np.ndarray | None = None) -> dict:
+    """Frames per second of each method: a single stream's from the median per-pair time of
+    the stages it uses (as if run alone); the fused one's from the median measured wall time
+    per pair (``wall``, (M,) s) where it is known, else from the sum of all stages."""
     col = {s: i for i, s in enumerate(STAGES)}
 
     def fps(stages):
@@ -710,7 +754,10 @@ def method_fps(times: np.ndarray, streams: list[str], fused: bool) -> dict:
     for s in streams:
         out[s] = fps(["read", "flow", "depth", s])
     if fused:
-        out["fused"] = fps(["read", "flow", "depth", *streams, "skip", "fusion"])
+        w = np.asarray(wall if wall is not None else [], float)
+        w = w[np.isfinite(w) & (w > 0)]
+        out["fused"] = (float(1.0 / np.median(w)) if w.size
+                        else fps(["read", "flow", "depth", *streams, "skip", "fusion"]))
     return out
 
 

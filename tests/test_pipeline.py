@@ -237,3 +237,70 @@ def test_retrained_weights_at_the_same_path_do_not_resume(tmp_path):
     save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))      # retrained, same path
     with pytest.raises(InputError, match="another run"):
         run_pipeline(seq, cfg, out_dir=tmp_path / "run")
+
+
+def test_parallel_geometry_gives_the_serial_results(tmp_path):
+    """run.parallel runs PnP and the skip factors on a worker thread beside the networks:
+    every stream's numbers are the serial ones, and the wall time per pair is recorded."""
+    torch = pytest.importorskip("torch")
+    from hybrid_vo.lvo.network import LVOArch, LVONet
+    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
+
+    torch.manual_seed(0)
+    ck = tmp_path / "lvo_tiny.pt"
+    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    seq = StreetSequence(10)
+    out = {}
+    for parallel in (False, True):
+        cfg = _cfg()
+        cfg.lvo = LVOConfig(enabled=True, weights=str(ck))
+        cfg.skip_strides = (2,)
+        cfg.run.parallel = parallel
+        out[parallel] = run_pipeline(seq, cfg)
+    a, b = out[False].streams, out[True].streams
+    assert set(a.T) == set(b.T) == {"pnp", "lvo", "pnp_s2"}
+    for s in a.T:
+        np.testing.assert_array_equal(a.T[s], b.T[s])
+        np.testing.assert_array_equal(a.cov[s], b.cov[s])
+        assert list(a.status[s]) == list(b.status[s])
+    np.testing.assert_array_equal(out[False].trajectories["fused"], out[True].trajectories["fused"])
+    assert np.all(b.wall > 0) and out[True].fps["fused"] == pytest.approx(1.0 / np.median(b.wall))
+
+
+class _BadDepthAt(StreetSequence):
+    def depth(self, i):
+        d = super().depth(i)
+        return d[:-1] if i == 4 else d
+
+
+def test_an_error_on_the_geometry_thread_reaches_the_caller():
+    cfg = _cfg()
+    cfg.run.parallel = True
+    with pytest.raises(ValueError, match="does not match intrinsics"):
+        run_pipeline(_BadDepthAt(8), cfg)
+
+
+def test_parallel_run_resumes_and_matches(tmp_path):
+    cfg = _cfg()
+    cfg.skip_strides = (2,)
+    cfg.run.checkpoint_every = 4
+    ref = run_pipeline(StreetSequence(14), cfg)
+    seq = _Interrupting(14, stop_at=9)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(seq, cfg, out_dir=tmp_path)
+    seq.stop_at = None
+    res = run_pipeline(seq, cfg, out_dir=tmp_path)
+    np.testing.assert_allclose(res.trajectories["fused"], ref.trajectories["fused"], atol=1e-6)
+    assert np.isfinite(res.streams.wall).all()
+
+
+def test_checkpoint_without_wall_times_still_loads(tmp_path):
+    r = StreamResults.empty(2)
+    r.done = 1
+    meta = {"n_pairs": 2}
+    r.save(tmp_path / "s.npz", meta)
+    z = dict(np.load(tmp_path / "s.npz"))
+    del z["wall"]  # written before the wall times were recorded
+    np.savez(tmp_path / "old.npz", **z)
+    back = StreamResults.load(tmp_path / "old.npz", meta)
+    assert back.done == 1 and back.wall.shape == (2,) and np.isnan(back.wall).all()
