@@ -147,10 +147,11 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -
 def format_report(rows: dict, methods: list[str]) -> tuple[str, dict]:
     f = lambda v, p=2: "-" if v is None else f"{v:.{p}f}"
     head = ["seq", "m"] + [f"{m} t_rel" for m in methods] + [f"{m} r_rel" for m in methods] + \
-           [f"{m} NEES" for m in methods if m in ("pnp", "lvo")]
+           [f"{m} NEES mean / med" for m in methods if m in ("pnp", "lvo")]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     acc = {m: {"t_rel": [], "r_rel": []} for m in methods}
     nees_acc = {m: [] for m in ("pnp", "lvo")}
+    nees_med_acc = {m: [] for m in ("pnp", "lvo")}
     checks = {}
     for s, summ in rows.items():
         M = summ["methods"]
@@ -162,25 +163,31 @@ def format_report(rows: dict, methods: list[str]) -> tuple[str, dict]:
         for m in ("pnp", "lvo"):
             if cell(m, "nees") is not None:
                 nees_acc[m].append(cell(m, "nees"))
+            if cell(m, "nees_median") is not None:
+                nees_med_acc[m].append(cell(m, "nees_median"))
         singles = [cell(m, "t_rel") for m in ("pnp", "lvo") if cell(m, "t_rel") is not None]
         if cell("fused", "t_rel") is not None and singles:
             checks[s] = bool(cell("fused", "t_rel") <= min(singles) + 1e-9)
         lines.append("| " + " | ".join([s, f(summ.get("path_length_m"), 0)]
                                        + [f(cell(m, "t_rel")) for m in methods]
                                        + [f(cell(m, "r_rel")) for m in methods]
-                                       + [f(cell(m, "nees"), 1) for m in methods if m in ("pnp", "lvo")]) + " |")
+                                       + [f"{f(cell(m, 'nees'), 1)} / {f(cell(m, 'nees_median'), 1)}"
+                                          for m in methods if m in ("pnp", "lvo")]) + " |")
     mean = {m: {k: (float(np.mean(v)) if v else None) for k, v in d.items()} for m, d in acc.items()}
     mnees = {m: (float(np.mean(v)) if v else None) for m, v in nees_acc.items()}
+    mnees_med = {m: (float(np.median(v)) if v else None) for m, v in nees_med_acc.items()}
     lines.append("| " + " | ".join(["mean", ""] + [f(mean[m]["t_rel"]) for m in methods]
                                    + [f(mean[m]["r_rel"]) for m in methods]
-                                   + [f(mnees[m], 1) for m in methods if m in ("pnp", "lvo")]) + " |")
+                                   + [f"{f(mnees[m], 1)} / {f(mnees_med[m], 1)}"
+                                      for m in methods if m in ("pnp", "lvo")]) + " |")
     fused = mean.get("fused", {})
     goals = {"fused_at_or_below_best_single_per_sequence": checks,
              "fused_mean_t_rel_below_2": None if fused.get("t_rel") is None else fused["t_rel"] < 2.0,
              "fused_mean_r_rel_below_1": None if fused.get("r_rel") is None else fused["r_rel"] < 1.0}
     text = "\n".join(lines) + "\n\nt_rel in %, r_rel in deg/100 m (KITTI devkit metric); " \
-        "NEES: mean over the stream's accepted pairs, 6 = calibrated\n\ngoals: " + json.dumps(goals)
-    return text, {"mean": mean, "mean_nees": mnees, "goals": goals}
+        "NEES: mean / median over the stream's accepted pairs, with the fusion-time multipliers " \
+        "(calibrated: 6 / 5.35; mean row: mean of the means / median of the medians)\n\ngoals: " + json.dumps(goals)
+    return text, {"mean": mean, "mean_nees": mnees, "median_nees": mnees_med, "goals": goals}
 
 
 def main(argv=None) -> int:

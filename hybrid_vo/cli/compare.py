@@ -163,6 +163,9 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
                 C = scale_cov(pipe.streams.cov[s][ok], pipe.cov_scales.get(s, (1.0, 1.0)))  # as fused
                 v = nees(pipe.streams.T[s][ok], C, rel_gt[ok]) if ok.any() else np.zeros(0)
                 results[s]["nees"] = float(np.mean(v)) if v.size else None
+                # the mean is ruled by a few gross failures (which the robust kernel handles);
+                # the median of a calibrated 6-dof NEES is 5.35 (chi2(6))
+                results[s]["nees_median"] = float(np.median(v)) if v.size else None
                 results[s]["ok_pairs"] = int(ok.sum())
                 st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
                 results[s]["status_counts"] = {str(a): int(b) for a, b in zip(st, cnt)}

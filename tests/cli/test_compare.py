@@ -53,7 +53,7 @@ def test_compare_writes_design_outputs(tmp_path):
     pf = on_disk["methods"]["pnp"]["per_frame"]
     assert 0 <= pf["scale_err_pct"] < 3.0 and pf["trans_err_m"] < 0.05
     assert on_disk["methods"]["pnp"]["drift"]["drift_t_pct"] < 3.0
-    assert on_disk["methods"]["pnp"]["nees"] > 0
+    assert on_disk["methods"]["pnp"]["nees"] > 0 and on_disk["methods"]["pnp"]["nees_median"] > 0
     text = format_table(on_disk)
     assert "drift %" in text and "pnp" in text and "shorter than" in text
     assert any(Path(p).is_file() for p in on_disk.get("plots", []))
