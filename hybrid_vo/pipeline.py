@@ -484,6 +484,23 @@ def add_factor(graph, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: st
                        source=source)
 
 
+def tightest_motion(measured: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The motion (4, 4) of the (T, cov) measurement with the smallest translation covariance
+    (trace): the constant-velocity guess a following pair without any measurement repeats,
+    in batch and online fusion alike."""
+    return min(measured, key=lambda m: float(np.trace(m[1][3:, 3:])))[0]
+
+
+def last_measured_motion(res: StreamResults, streams, n_pairs: int) -> np.ndarray:
+    """:func:`tightest_motion` of the latest pair before ``n_pairs`` that one of ``streams``
+    measured (the identity when none did): where a resumed online run picks up."""
+    for k in range(n_pairs - 1, -1, -1):
+        measured = [(res.T[s][k], res.cov[s][k]) for s in streams if s in res.ok and res.ok[s][k]]
+        if measured:
+            return tightest_motion(measured)
+    return np.eye(4)
+
+
 def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
          n_pairs: int | None = None, scales: dict | None = None):
     """Batch pose graph over the first ``n_pairs`` pairs -> (graph, fallbacks)."""
@@ -497,16 +514,13 @@ def fuse(res: StreamResults, cfg: FusionConfig, T0: np.ndarray | None = None,
     n_fb = 0
     last = np.eye(4)
     for k in range(n_pairs):
-        added = False
+        measured = []
         for s in cfg.streams:
             if s in res.ok and res.ok[s][k]:
                 add_factor(graph, k, k + 1, res.T[s][k], res.cov[s][k], s, scales, robust)
-                added = True
-        if added:
-            # the motion to repeat if the next pair has no measurement: the best stream's
-            ok_s = [s for s in cfg.streams if s in res.ok and res.ok[s][k]]
-            best = min(ok_s, key=lambda s: np.trace(res.cov[s][k][3:, 3:]))
-            last = res.T[best][k]
+                measured.append((res.T[s][k], res.cov[s][k]))
+        if measured:
+            last = tightest_motion(measured)
         else:
             graph.add_relative(k, k + 1, last, fallback_cov(cfg), source="fallback")
             n_fb += 1
@@ -563,6 +577,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
 
     check_lvo_align(cfg.fusion)
     isam_graph = aligner = None
+    last_fb = np.eye(4)  # online: the motion a pair without any measurement repeats
     robust = robust_kernel(cfg.fusion)
     if cfg.fusion.mode == "isam2":
         from hybrid_vo.fusion.pose_graph import PoseGraph
@@ -571,6 +586,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
         if res.done > 0:
             isam_graph, _ = fuse(res, cfg.fusion, T0, res.done, scales)
             isam_graph.update()
+            last_fb = last_measured_motion(align_lvo(res, cfg.fusion, res.done), cfg.fusion.streams, res.done)
             if aligner is not None:
                 d = res.done
                 aligner.record_all(res.T["lvo"][:d], res.ok["lvo"][:d], res.T["pnp"][:d], res.ok["pnp"][:d])
@@ -587,7 +603,6 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
         pairs = tqdm(pairs, desc=f"pipeline {seq.name}", unit="frame", total=n_pairs,
                      initial=start, file=sys.stderr)
     img_k = depth_k = None
-    last_fb = np.eye(4)
     history: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame -> (image, depth), for strides
 
     def geometry(k, img_k, img_k1, depth_k, flow, flow_bw, moving, past) -> tuple[float, float]:
@@ -669,17 +684,19 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                     del history[old]
             t5b = time.perf_counter()
             if isam_graph is not None:
-                added = False
+                measured = []
                 for s in cfg.fusion.streams:
                     if res.ok[s][k]:
                         T_s, cov_s = res.T[s][k], res.cov[s][k]
                         if s == "lvo" and aligner is not None:  # as align_lvo does in batch
                             T_s, cov_s, _ = aligner.correct(k, T_s, cov_s)
                         add_factor(isam_graph, k, k + 1, T_s, cov_s, s, scales, robust)
-                        last_fb, added = T_s, True
+                        measured.append((T_s, cov_s))
                 if aligner is not None:
                     aligner.record(k, res.T["lvo"][k], res.ok["lvo"][k], res.T["pnp"][k], res.ok["pnp"][k])
-                if not added:
+                if measured:
+                    last_fb = tightest_motion(measured)
+                else:
                     isam_graph.add_relative(k, k + 1, last_fb, fallback_cov(cfg.fusion), source="fallback")
                 for stride in strides:
                     i, nm = k + 1 - stride, skip_stream(stride)

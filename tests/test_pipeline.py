@@ -304,3 +304,19 @@ def test_checkpoint_without_wall_times_still_loads(tmp_path):
     np.savez(tmp_path / "old.npz", **z)
     back = StreamResults.load(tmp_path / "old.npz", meta)
     assert back.done == 1 and back.wall.shape == (2,) and np.isnan(back.wall).all()
+
+
+def test_fallback_motion_is_the_tightest_measurement_in_batch_and_online():
+    from hybrid_vo.pipeline import last_measured_motion, tightest_motion
+
+    A, B = np.eye(4), np.eye(4)
+    A[2, 3], B[2, 3] = 1.0, 2.0
+    loose, tight = np.eye(6), np.eye(6) * 0.01
+    assert tightest_motion([(A, loose), (B, tight)]) is B
+    assert tightest_motion([(B, loose), (A, tight)]) is A  # not the last one added
+    r = StreamResults.empty(4)
+    r.T["pnp"][1], r.cov["pnp"][1], r.ok["pnp"][1] = A, tight, True
+    r.T["lvo"][1], r.cov["lvo"][1], r.ok["lvo"][1] = B, loose, True
+    assert np.array_equal(last_measured_motion(r, ("pnp", "lvo"), 4), A)  # pairs 2, 3 unmeasured
+    assert np.array_equal(last_measured_motion(r, ("lvo",), 4), B)
+    assert np.array_equal(last_measured_motion(r, ("pnp", "lvo"), 1), np.eye(4))  # none before pair 1
