@@ -117,8 +117,9 @@ class RunConfig:
     # CPU, 2+ threads oversubscribe and made depth inference 20x slower than 1 thread
     torch_threads: int = 1
     # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
-    # L-VO) instead of after them; the same results, the wall time per pair drops from the
-    # sum of the stages towards the longer of the two (tools/bench_pipeline.py --serial)
+    # L-VO) instead of after them, and read the frame after next on a reader thread; the same
+    # results, the wall time per pair drops from the sum of the stages towards the longer of
+    # the two (tools/bench_pipeline.py --serial)
     parallel: bool = True
 
 
@@ -631,18 +632,21 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     # thread while this thread runs the networks (depth of k+1, L-VO: torch); both release the
     # GIL in their heavy calls. The worker only writes its own entries of ``res`` and is
     # joined before anything reads them, and flow_est is never called by both at once.
-    pool = None
-    if cfg.run.parallel and run_pnp:
+    # A reader thread decodes the frame after next meanwhile (KITTI: a 1241x376 PNG + resize).
+    pool = reader = next_image = None
+    if cfg.run.parallel:
         from concurrent.futures import ThreadPoolExecutor
 
-        pool = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-geometry")
+        pool = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-geometry") if run_pnp else None
+        reader = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-reader")
     try:
         for k in pairs:
             t0 = time.perf_counter()
             if img_k is None:
                 img_k = seq.image(k)
                 check_frame(seq, k, img_k, seq.image(k - 1) if k > 0 else None)
-            img_k1 = seq.image(k + 1)
+            img_k1 = next_image.result() if next_image is not None else seq.image(k + 1)
+            next_image = reader.submit(seq.image, k + 2) if reader is not None and k + 2 <= n_pairs else None
             check_frame(seq, k + 1, img_k1, img_k)
             t1 = time.perf_counter()
             flow = flow_est(img_k, img_k1)
@@ -712,8 +716,9 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
                 res.save(ckpt, meta)
     finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        for ex in (pool, reader):
+            if ex is not None:
+                ex.shutdown(wait=True, cancel_futures=True)
 
     # -- trajectories --------------------------------------------------------------------
     traj: dict[str, np.ndarray] = {}
