@@ -78,7 +78,8 @@ class LVOPredictor:
                  n_samples: int = 10000, device: str = "cpu", seed: int = 0):
         if mean not in ("closed", "sample"):
             raise InputError(f"mean must be 'closed' or 'sample', got {mean!r}")
-        self.model = model.to(device).eval()
+        # channels-last convolutions: faster on CPU (oneDNN), the same numbers to float rounding
+        self.model = model.to(device).eval().to(memory_format=torch.channels_last)
         self.arch = model.arch
         self.calib = calib or Calibration()
         self.mean = mean
@@ -115,7 +116,9 @@ class LVOPredictor:
             a = torch.from_numpy(dk[s:s + batch_size, None]).to(self.device)
             b = torch.from_numpy(dk1[s:s + batch_size, None]).to(self.device)
             flow_in, depth_in, fill = prepare_inputs(fl, a, b, self.arch)
-            trans, rot = self.model(flow_in, depth_in)
+            cl = torch.channels_last
+            trans, rot = self.model(flow_in.contiguous(memory_format=cl),
+                                    None if depth_in is None else depth_in.contiguous(memory_format=cl))
             trans_l.append(trans.double().cpu().numpy())
             rot_l.append(rot.double().cpu().numpy())
             fill_l.append(fill.cpu().numpy())
