@@ -371,16 +371,18 @@ def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_u
         ok = P1[:, 2] > 1e-3
         return P1[ok], ok, project(P1[ok], intr)[0] - uv_k1[ok]
 
-    def cost(sv):  # Huber cost of the k+1 reprojection at length sv (points behind: huber_px)
-        _, ok, r = residuals(sv)
-        e = np.full(len(base), huber_px)
-        e[ok] = np.linalg.norm(r, axis=1)
-        return float(np.sum(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px))))
+    def costs(svs):  # (G,) Huber costs of the k+1 reprojection at lengths svs (points behind: huber_px)
+        P1 = base[None] + np.asarray(svs, float)[:, None, None] * t_unit       # (G, N, 3)
+        ok = P1[..., 2] > 1e-3
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = project(P1, intr)[0]
+        e = np.where(ok, np.linalg.norm(uv - uv_k1[None], axis=-1), huber_px)
+        return np.sum(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px)), axis=1)
 
     # a coarse log-spaced search around s0 first: Gauss-Newton alone can walk into the wrong
     # basin when a few near points dominate
     grid = float(s0) * np.exp(np.linspace(-1.0, 1.0, 41))
-    s = float(grid[int(np.argmin([cost(g) for g in grid]))])
+    s = float(grid[int(np.argmin(costs(grid)))])
     var = np.inf
     for _ in range(iters):
         P, ok, r = residuals(s)
