@@ -159,7 +159,8 @@ class StreamResults:
     T: {stream: (M, 4, 4)}, cov: {stream: (M, 6, 6)} (frame of camera k), ok: {stream: (M,)
     bool}, status: {stream: (M,) str}; times: (M, len(STAGES)) seconds per stage; wall: (M,)
     seconds per pair end to end (less than the stages' sum where they ran in parallel, plus
-    batch fusion's share); done: pairs filled.
+    batch fusion's share; the checkpoint writes every ``run.checkpoint_every`` pairs are not
+    in it); done: pairs filled.
     """
 
     n_pairs: int
