@@ -32,11 +32,17 @@ def parse_frames(text: str | None) -> tuple[int | None, int | None] | None:
     return a, b
 
 
-def parse_seq(text: str) -> str:
-    """'5' or '05' -> '05' (KITTI sequence ids are two digits)."""
+def parse_seq(text: str, raw_drives: bool = False) -> str:
+    """'5' or '05' -> '05' (KITTI sequence ids are two digits); with ``raw_drives`` also a
+    KITTI raw drive folder name such as 2011_09_26_drive_0001_sync (kept as it is)."""
+    from hybrid_vo.datasets.factory import RAW_DRIVE
+
     t = (text or "").strip()
+    if raw_drives and re.fullmatch(RAW_DRIVE, t):
+        return t
     if not re.fullmatch(r"\d{1,2}", t):
-        raise InputError(f"--seq must be a sequence number like 05, got {text!r}")
+        also = " or a KITTI raw drive like 2011_09_26_drive_0001_sync" if raw_drives else ""
+        raise InputError(f"--seq must be a sequence number like 05{also}, got {text!r}")
     return f"{int(t):02d}"
 
 

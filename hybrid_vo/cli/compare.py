@@ -48,7 +48,7 @@ def compare(
     """Run each method, print a Table-I style table, write poses, summary.json and plots."""
     from hybrid_vo.cli.common import parse_frames, parse_seq, parse_size
 
-    summary = run_compare(parse_seq(seq), root=root, camera=camera, frames=parse_frames(frames),
+    summary = run_compare(parse_seq(seq, raw_drives=True), root=root, camera=camera, frames=parse_frames(frames),
                           size=parse_size(size), methods=parse_methods(methods), out=out,
                           config=config, tum=tum, plots=plots)
     print(format_table(summary))
@@ -148,7 +148,7 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
         path_len = float(np.sum(np.linalg.norm(relative_poses(gt)[:, :3, 3], axis=1)))
     for m, P in traj.items():
         results[m].update(evaluate(gt, P))
-        if results[m].get("segments") == 0:
+        if gt is not None and results[m].get("segments") == 0:
             short = True
     if pipe is not None and gt is not None:
         from hybrid_vo.fusion.nees import nees
@@ -193,7 +193,7 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     if pipe is not None:
         summary["stage_ms"] = pipe.stage_ms
         summary["depth_source"] = pipe.depth_source
-    if plots and traj and gt is not None:
+    if plots and traj:
         summary["plots"] = make_plots(traj, gt, out, seq.name, notes)
     tmp = out / ".summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2))
@@ -245,7 +245,8 @@ def ate_se3(gt, est) -> float:
 
 
 def make_plots(traj: dict, gt, out: Path, name: str, notes: list) -> list[str]:
-    """Bird's-eye trajectories and errors vs length/speed (hybrid_vo.eval.plots)."""
+    """Bird's-eye trajectories and (with ground truth ``gt``) errors vs length/speed
+    (hybrid_vo.eval.plots)."""
     paths = []
     try:
         from hybrid_vo.eval import plots
@@ -258,6 +259,8 @@ def make_plots(traj: dict, gt, out: Path, name: str, notes: list) -> list[str]:
         paths.append(str(p))
     except Exception as exc:  # noqa: BLE001 - a plot must not lose the results
         notes.append(f"trajectory plot failed: {type(exc).__name__}: {exc}")
+    if gt is None:  # no errors to plot; the trajectories above still are
+        return paths
     p = out / f"errors_{name}.png"
     try:
         from hybrid_vo.eval.kitti_metric import kitti_odometry_errors

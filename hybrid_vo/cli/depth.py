@@ -27,7 +27,7 @@ def depth_command(
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.frontend.depth import load_depth_predictor
 
-    seq_id = parse_seq(seq)
+    seq_id = parse_seq(seq, raw_drives=True)
     fr = parse_frames(frames)
     predictor = load_depth_predictor(weights)
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=None)

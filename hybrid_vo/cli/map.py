@@ -47,7 +47,7 @@ def map_command(
     from hybrid_vo.mapping.preview import save_preview
     from hybrid_vo.mapping.tsdf import TSDFConfig
 
-    seq_id = parse_seq(seq)
+    seq_id = parse_seq(seq, raw_drives=True)
     fr = parse_frames(frames)
     wh = parse_size(size)
     if depth not in ("auto", "learned", "gt", "sgbm"):
@@ -121,7 +121,8 @@ def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None):
     if spec == "gt":
         P = sequence.poses
         if P is None:
-            raise InputError(f"sequence {sequence.name} has no ground-truth poses; pass --poses FILE")
+            raise InputError(f"sequence {sequence.name} has no ground-truth poses; pass --poses fused "
+                             "(this toolkit's odometry) or --poses FILE")
         return np.asarray(P, float)
     if spec == "fused":
         try:

@@ -7,6 +7,7 @@ when present, else the built-in synthetic world (generated once and cached; said
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from hybrid_vo.datasets.base import Sequence
 from hybrid_vo.errors import InputError
 
 ENV_ROOT = "HYBRID_VO_KITTI"
+RAW_DRIVE = r"\d{4}_\d{2}_\d{2}_drive_\d{4}_sync"  # a KITTI raw drive folder's name
 _REPO = Path(__file__).resolve().parents[2]
 
 
@@ -39,8 +41,10 @@ def resolve_root(root: str | os.PathLike | None = None) -> tuple[Path | None, st
 def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera: int = 2,
                   frames: tuple[int | None, int | None] | None = None,
                   size: tuple[int, int] | None = (320, 96), root_only: bool = False) -> Sequence:
-    """Open sequence ``seq`` of KITTI odometry (source "kitti") or, without any KITTI root,
-    of the synthetic world (source "synthetic").
+    """Open sequence ``seq`` of KITTI odometry (source "kitti"), a KITTI raw drive (source
+    "kitti_raw", no ground truth: ``root`` is the raw root and ``seq`` the drive folder's name,
+    or ``root`` is the date folder and ``seq`` the drive number) or, without any KITTI root, of
+    the synthetic world (source "synthetic").
 
     frames: (a, b) source frames a..b-1, either end None; size: working (width, height) or
     None for full resolution; root_only: only an explicit ``root`` means KITTI, neither
@@ -49,12 +53,33 @@ def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera:
     """
     from hybrid_vo.datasets.kitti import KittiOdometry
 
-    seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq)
+    seq = str(seq).strip()
     path, _ = resolve_root(root) if root is not None or not root_only else (None, "synthetic")
     if path is not None:
+        date_dir = raw_date_dir(path, seq)
+        if date_dir is not None:
+            from hybrid_vo.datasets.kitti_raw import KittiRaw
+
+            return KittiRaw(date_dir, seq, camera=camera, frames=frames, size=size)
+        seq = f"{int(seq):02d}" if seq.isdigit() else seq
+        if not (path / "sequences").is_dir():
+            drives = sorted(p.name for p in path.glob("*/*_drive_*_sync") if p.is_dir())
+            if drives:
+                raise InputError(f"this is a KITTI raw root: name a drive with --seq (drives here: "
+                                 f"{', '.join(drives)})", path)
         return KittiOdometry(path, seq, camera=camera, frames=frames, size=size, source="kitti")
     reason = "no --root" if root_only else f"no KITTI data (--root, ${ENV_ROOT}, data/kitti)"
     return open_synthetic_sequence(seq, camera=camera, frames=frames, size=size, reason=reason)
+
+
+def raw_date_dir(root: Path, seq: str) -> Path | None:
+    """The KITTI raw date folder that holds drive ``seq`` ("2011_09_26_drive_0001_sync", or its
+    number when ``root`` is the date folder itself), or None when ``root`` is no raw layout."""
+    if (root / "calib_cam_to_cam.txt").is_file():
+        return root
+    if re.fullmatch(RAW_DRIVE, seq) and (root / seq[:10] / "calib_cam_to_cam.txt").is_file():
+        return root / seq[:10]
+    return None
 
 
 def open_synthetic_sequence(seq: str | int, camera: int = 2,

@@ -100,3 +100,21 @@ def test_cli_on_real_kitti_clip(kitti_root, tmp_path, capsys):
     rc = _cli(["compare", "--seq", "01", "--root", str(kitti_root), "--camera", "0", "--frames", "3:4",
                "--out", str(tmp_path / "one"), "--config", str(cfg)])
     assert rc == 2 and "at least 2" in capsys.readouterr().err
+
+
+class _NoGroundTruth(StreetSequence):
+    @property
+    def poses(self):  # like KITTI test sequences 11-21 or a raw drive
+        return None
+
+
+def test_compare_without_ground_truth_writes_poses_and_a_plot(tmp_path):
+    summ = run_compare("91", sequence=_NoGroundTruth(8, name="91"), methods=["pnp", "fused"], out=tmp_path,
+                       config=_gt_yaml(tmp_path), plots=True, progress=False)
+    assert "no ground truth: errors not computed" in summ["notes"]
+    assert not summ["short_run"] and summ["path_length_m"] is None
+    for m in ("pnp", "fused"):
+        assert summ["methods"][m]["t_rel"] is None and summ["methods"][m]["fps"] > 0
+        assert np.loadtxt(tmp_path / m / "91.txt").shape == (8, 12)
+    assert [Path(p).name for p in summ["plots"]] == ["trajectories_91.png"]
+    assert "pnp" in format_table(summ)

@@ -1,4 +1,5 @@
-"""Writes tiny KITTI odometry layouts for the tests (images, calib, times, poses, extras)."""
+"""Writes tiny KITTI odometry layouts (images, calib, times, poses, extras) and KITTI raw
+drives for the tests."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -59,3 +60,31 @@ def make_kitti(root: Path, seq: str = "04", n: int = 12, present=range(2, 10), s
             flow[..., 0], flow[..., 1] = 4.0, -2.0
             write_flow(d / "flow_2" / f"{f:06d}.npy", flow)
     return root
+
+
+RAW_DATE = "2011_09_26"
+
+
+def make_kitti_raw(root, n=6, size=(64, 32)):
+    """A raw date folder ROOT/2011_09_26 with drive 0007 (grey stereo, random images); returns
+    the date folder."""
+    date = root / RAW_DATE
+    drive = date / f"{RAW_DATE}_drive_0007_sync"
+    W, H = size
+    P0 = "50 0 31.5 0 0 50 15.5 0 0 0 1 0"
+    P1 = "50 0 31.5 -27 0 50 15.5 0 0 0 1 0"
+    date.mkdir(parents=True)
+    (date / "calib_cam_to_cam.txt").write_text(
+        "calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.95e-02\n"
+        f"S_rect_00: {W} {H}\nR_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_00: {P0}\n"
+        f"S_rect_01: {W} {H}\nR_rect_01: 1 0 0 0 1 0 0 0 1\nP_rect_01: {P1}\n")
+    (date / "calib_velo_to_cam.txt").write_text("calib_time: x\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
+    rng = np.random.default_rng(0)
+    for c in (0, 1):
+        d = drive / f"image_{c:02d}" / "data"
+        d.mkdir(parents=True)
+        for f in range(n):
+            cv2.imwrite(str(d / f"{f:010d}.png"), rng.integers(0, 255, (H, W), dtype=np.uint8))
+        (drive / f"image_{c:02d}" / "timestamps.txt").write_text(
+            "".join(f"{RAW_DATE.replace('_', '-')} 13:02:{25 + 0.1 * f:012.9f}\n" for f in range(n)))
+    return date

@@ -6,7 +6,7 @@ import types
 
 import pytest
 
-from kitti_layout import make_kitti
+from kitti_layout import RAW_DATE, make_kitti, make_kitti_raw
 from hybrid_vo.datasets import factory
 from hybrid_vo.datasets.factory import open_sequence
 from hybrid_vo.errors import InputError
@@ -81,3 +81,25 @@ def test_real_synthetic_fallback(no_defaults, monkeypatch, capsys):
     assert "synthetic" in capsys.readouterr().err
     # generated once, then reused from the cache
     assert len(open_sequence("05", frames=(1, 4), size=(64, 32))) == 3
+
+
+def test_kitti_raw_drives_open_behind_the_same_factory(no_defaults):
+    date = make_kitti_raw(no_defaults / "raw")
+    drive = f"{RAW_DATE}_drive_0007_sync"
+    s = open_sequence(drive, root=no_defaults / "raw", camera=0, frames=(1, 4), size=(32, 16))
+    assert s.source == "kitti_raw" and s.name == drive and list(s.frame_ids) == [1, 2, 3]
+    assert s.poses is None
+    assert open_sequence("7", root=date, camera=0).name == drive  # the date folder and a number
+    with pytest.raises(InputError, match="KITTI raw root: name a drive.*drive_0007_sync"):
+        open_sequence("07", root=no_defaults / "raw", camera=0)
+
+
+def test_parse_seq_takes_raw_drive_names_where_asked():
+    from hybrid_vo.cli.common import parse_seq
+
+    assert parse_seq("5") == "05"
+    assert parse_seq("2011_09_26_drive_0001_sync", raw_drives=True) == "2011_09_26_drive_0001_sync"
+    with pytest.raises(InputError, match="sequence number like 05, got"):
+        parse_seq("2011_09_26_drive_0001_sync")
+    with pytest.raises(InputError, match="or a KITTI raw drive"):
+        parse_seq("drive_1", raw_drives=True)

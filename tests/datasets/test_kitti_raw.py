@@ -1,37 +1,13 @@
 """KITTI raw reader: date-folder calibration, drive folders, timestamps, stereo, bad input."""
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
+from kitti_layout import RAW_DATE as DATE
+from kitti_layout import make_kitti_raw as write_raw
 from hybrid_vo.datasets.kitti_raw import KittiRaw, parse_timestamps
 from hybrid_vo.errors import InputError
-
-DATE = "2011_09_26"
-
-
-def write_raw(root, n=6, size=(64, 32)):
-    date = root / DATE
-    drive = date / f"{DATE}_drive_0007_sync"
-    W, H = size
-    P0 = "50 0 31.5 0 0 50 15.5 0 0 0 1 0"
-    P1 = "50 0 31.5 -27 0 50 15.5 0 0 0 1 0"
-    date.mkdir(parents=True)
-    (date / "calib_cam_to_cam.txt").write_text(
-        "calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.95e-02\n"
-        f"S_rect_00: {W} {H}\nR_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_00: {P0}\n"
-        f"S_rect_01: {W} {H}\nR_rect_01: 1 0 0 0 1 0 0 0 1\nP_rect_01: {P1}\n")
-    (date / "calib_velo_to_cam.txt").write_text("calib_time: x\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
-    rng = np.random.default_rng(0)
-    for c in (0, 1):
-        d = drive / f"image_{c:02d}" / "data"
-        d.mkdir(parents=True)
-        for f in range(n):
-            cv2.imwrite(str(d / f"{f:010d}.png"), rng.integers(0, 255, (H, W), dtype=np.uint8))
-        (drive / f"image_{c:02d}" / "timestamps.txt").write_text(
-            "".join(f"{DATE.replace('_', '-')} 13:02:{25 + 0.1 * f:012.9f}\n" for f in range(n)))
-    return date
 
 
 def test_tiny_drive(tmp_path):
