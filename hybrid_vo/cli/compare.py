@@ -73,6 +73,8 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     out = Path(out)
     cfg = load_config(PipelineConfig, config)
     cfg.run.progress = progress
+    if "fused" not in methods:  # the streams alone: no graph to build (nor to note)
+        cfg.fusion.streams, cfg.fusion.mode = (), "batch"
     if sequence is None:
         from hybrid_vo.datasets.factory import open_sequence, resolve_root
 
@@ -186,6 +188,10 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
         write_kitti_poses(out / m / f"{seq.name}.txt", P)
         if tum:
             write_tum_poses(out / m / f"{seq.name}.tum", times, P)
+    if gt is not None:  # the frames run, for `hybrid-vo eval --gt` or evo beside the methods' files
+        write_kitti_poses(out / "gt" / f"{seq.name}.txt", gt)
+        if tum:
+            write_tum_poses(out / "gt" / f"{seq.name}.tum", times, gt)
     summary = {"sequence": seq.name, "frames": [first, last], "source": seq.source,
                "camera": int(seq.camera), "size": list(seq.size), "n_frames": n,
                "path_length_m": path_len, "short_run": short,

@@ -46,6 +46,7 @@ def test_compare_writes_design_outputs(tmp_path):
         P = np.loadtxt(tmp_path / m / "90.txt")
         assert P.shape == (16, 12)
         assert (tmp_path / m / "90.tum").is_file()
+    assert np.loadtxt(tmp_path / "gt" / "90.txt").shape == (16, 12)  # the frames run
     assert "skipped" in on_disk["methods"]["lvo"]  # disabled in the config: said, not faked
     # 22 m: no 100 m segment -> drift and per-frame errors instead of NaN
     assert on_disk["short_run"] and on_disk["methods"]["pnp"]["segments"] == 0
@@ -117,4 +118,12 @@ def test_compare_without_ground_truth_writes_poses_and_a_plot(tmp_path):
         assert summ["methods"][m]["t_rel"] is None and summ["methods"][m]["fps"] > 0
         assert np.loadtxt(tmp_path / m / "91.txt").shape == (8, 12)
     assert [Path(p).name for p in summ["plots"]] == ["trajectories_91.png"]
+    assert not (tmp_path / "gt").exists()
     assert "pnp" in format_table(summ)
+
+
+def test_streams_without_fused_build_no_graph(tmp_path):
+    summ = run_compare("92", sequence=StreetSequence(8, name="92"), methods=["pnp"], out=tmp_path,
+                       config=_gt_yaml(tmp_path), plots=False, progress=False)
+    assert set(summ["methods"]) == {"pnp"} and not (tmp_path / "fused").exists()
+    assert not any("fused" in n for n in summ["notes"])
