@@ -597,7 +597,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     elif cfg.fusion.mode != "batch":
         raise InputError(f"fusion.mode must be 'batch' or 'isam2', got {cfg.fusion.mode!r}")
 
-    start = res.done
+    start = saved = res.done
     pairs = range(start, n_pairs)
     if cfg.run.progress and n_pairs - start > 1:
         from tqdm import tqdm
@@ -716,6 +716,19 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             img_k, depth_k = img_k1, depth_k1
             if ckpt is not None and (res.done % max(cfg.run.checkpoint_every, 1) == 0 or res.done == n_pairs):
                 res.save(ckpt, meta)
+                saved = res.done
+    except BaseException as exc:  # Ctrl-C or bad input mid-run: keep every finished pair
+        if ckpt is not None and res.done > saved:
+            try:
+                res.save(ckpt, meta)
+                saved = res.done
+            except Exception:  # noqa: BLE001 - the original error is the one to report
+                pass
+        if ckpt is not None and saved > start:
+            why = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"stopped ({type(exc).__name__})"
+            note(f"hybrid-vo: {why} with {saved} of {n_pairs} pairs done; they are saved in {ckpt}: "
+                 "run the same command again to resume")
+        raise
     finally:
         for ex in (pool, reader):
             if ex is not None:

@@ -65,7 +65,8 @@ def test_interrupted_run_resumes_and_matches(tmp_path, capsys):
     with pytest.raises(KeyboardInterrupt):
         run_pipeline(seq, cfg, out_dir=tmp_path)
     saved = np.load(tmp_path / "streams.npz")
-    assert int(saved["done"]) == 10
+    assert int(saved["done"]) == 12  # every finished pair, not only the last checkpoint's 10
+    assert "interrupted with 12 of 19 pairs done" in capsys.readouterr().err
     seq.stop_at = None
     res = run_pipeline(seq, cfg, out_dir=tmp_path)
     assert "resuming" in capsys.readouterr().err
@@ -273,11 +274,13 @@ class _BadDepthAt(StreetSequence):
         return d[:-1] if i == 4 else d
 
 
-def test_an_error_on_the_geometry_thread_reaches_the_caller():
+def test_an_error_on_the_geometry_thread_reaches_the_caller(tmp_path, capsys):
     cfg = _cfg()
     cfg.run.parallel = True
     with pytest.raises(ValueError, match="does not match intrinsics"):
-        run_pipeline(_BadDepthAt(8), cfg)
+        run_pipeline(_BadDepthAt(8), cfg, out_dir=tmp_path)
+    assert int(np.load(tmp_path / "streams.npz")["done"]) == 4  # pairs 0-3 kept
+    assert "stopped (ValueError) with 4 of 7 pairs done" in capsys.readouterr().err
 
 
 def test_parallel_run_resumes_and_matches(tmp_path):
