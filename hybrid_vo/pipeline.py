@@ -718,6 +718,9 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                 res.save(ckpt, meta)
                 saved = res.done
     except BaseException as exc:  # Ctrl-C or bad input mid-run: keep every finished pair
+        for ex in (pool, reader):  # let the worker finish writing before the results are saved
+            if ex is not None:
+                ex.shutdown(wait=True, cancel_futures=True)
         if ckpt is not None and res.done > saved:
             try:
                 res.save(ckpt, meta)
