@@ -635,6 +635,11 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     # joined before anything reads them, and flow_est is never called by both at once.
     # A reader thread decodes the frame after next meanwhile (KITTI: a 1241x376 PNG + resize).
     pool = reader = next_image = None
+
+    def timed_image(i: int) -> tuple[np.ndarray, float]:
+        t = time.perf_counter()
+        return seq.image(i), time.perf_counter() - t
+
     if cfg.run.parallel:
         from concurrent.futures import ThreadPoolExecutor
 
@@ -646,8 +651,13 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
             if img_k is None:
                 img_k = seq.image(k)
                 check_frame(seq, k, img_k, seq.image(k - 1) if k > 0 else None)
-            img_k1 = next_image.result() if next_image is not None else seq.image(k + 1)
-            next_image = reader.submit(seq.image, k + 2) if reader is not None and k + 2 <= n_pairs else None
+            if next_image is not None:  # read ahead: its decode time, not the wait, is "read"
+                tw = time.perf_counter()
+                img_k1, t_read = next_image.result()
+                t_read -= time.perf_counter() - tw
+            else:
+                img_k1, t_read = seq.image(k + 1), 0.0
+            next_image = reader.submit(timed_image, k + 2) if reader is not None and k + 2 <= n_pairs else None
             check_frame(seq, k + 1, img_k1, img_k)
             t1 = time.perf_counter()
             flow = flow_est(img_k, img_k1)
@@ -710,7 +720,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                 isam_graph.update()
             t6 = time.perf_counter()
             # depth: frame k+1's (and frame k's / the strides' frames' after a start or resume)
-            res.times[k] = [t1 - t0, t2 - t1, (t3a - t2) + (t4 - t3b), t_geo[0], t_geo[1], t5 - t4, t6 - t5b]
+            res.times[k] = [t1 - t0 + t_read, t2 - t1, (t3a - t2) + (t4 - t3b), t_geo[0], t_geo[1], t5 - t4, t6 - t5b]
             res.wall[k] = t6 - t0
             res.done = k + 1
             img_k, depth_k = img_k1, depth_k1

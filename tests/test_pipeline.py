@@ -323,3 +323,18 @@ def test_fallback_motion_is_the_tightest_measurement_in_batch_and_online():
     assert np.array_equal(last_measured_motion(r, ("pnp", "lvo"), 4), A)  # pairs 2, 3 unmeasured
     assert np.array_equal(last_measured_motion(r, ("lvo",), 4), B)
     assert np.array_equal(last_measured_motion(r, ("pnp", "lvo"), 1), np.eye(4))  # none before pair 1
+
+
+class _SlowReads(StreetSequence):
+    def image(self, i):
+        import time
+
+        time.sleep(0.02)
+        return super().image(i)
+
+
+def test_read_ahead_still_books_the_decode_time_as_read():
+    cfg = _cfg()
+    cfg.run.parallel = True
+    r = run_pipeline(_SlowReads(6), cfg)
+    assert r.stage_ms["read"] >= 19.0  # the reader thread's 20 ms per frame, not the wait

@@ -68,6 +68,9 @@ def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera:
                 raise InputError(f"this is a KITTI raw root: name a drive with --seq (drives here: "
                                  f"{', '.join(drives)})", path)
         return KittiOdometry(path, seq, camera=camera, frames=frames, size=size, source="kitti")
+    if re.fullmatch(RAW_DRIVE, seq):  # never a synthetic world under a real drive's name
+        raise InputError(f"{seq} is a KITTI raw drive: give its root with --root RAW_ROOT "
+                         f"(or ${ENV_ROOT}), or the date folder with --root RAW_ROOT/{seq[:10]}")
     reason = "no --root" if root_only else f"no KITTI data (--root, ${ENV_ROOT}, data/kitti)"
     return open_synthetic_sequence(seq, camera=camera, frames=frames, size=size, reason=reason)
 

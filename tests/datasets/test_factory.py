@@ -92,6 +92,8 @@ def test_kitti_raw_drives_open_behind_the_same_factory(no_defaults):
     assert open_sequence("7", root=date, camera=0).name == drive  # the date folder and a number
     with pytest.raises(InputError, match="KITTI raw root: name a drive.*drive_0007_sync"):
         open_sequence("07", root=no_defaults / "raw", camera=0)
+    with pytest.raises(InputError, match="is a KITTI raw drive: give its root"):
+        open_sequence(drive)  # no root anywhere: refused, not a synthetic world of that name
 
 
 def test_parse_seq_takes_raw_drive_names_where_asked():
