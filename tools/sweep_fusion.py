@@ -37,7 +37,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
 
     from hybrid_vo.config import load_config
     from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.pipeline import PipelineConfig, fuse, run_pipeline
+    from hybrid_vo.pipeline import PipelineConfig, fuse, run_pipeline, stream_cov_scales
     from tools.report_hybrid import open_world
 
     cfg = load_config(PipelineConfig, config)
@@ -56,14 +56,15 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
-        scales = {"pnp": (c["pnp_rot"], c["pnp_trans"]),
-                  "pnp_skip": (c["pnp_rot"], c["pnp_trans"] * c["skip_trans"]),
-                  "lvo": (c["lvo_rot"], c["lvo_trans"])}
         per = {}
         for q, gt, r in runs:
             fcfg = dataclasses.replace(cfg.fusion, lvo_align=c["lvo_align"],
+                                       pnp_cov_scale=(c["pnp_rot"], c["pnp_trans"]),
+                                       skip_trans_scale=c["skip_trans"],
+                                       lvo_cov_scale=(c["lvo_rot"], c["lvo_trans"]),
                                        streams=tuple(s for s in cfg.fusion.streams
                                                      if s in r.trajectories))
+            scales = stream_cov_scales(fcfg, r.depth_source, cfg.pnp.method)  # as the pipeline fuses
             graph, _ = fuse(r.streams, fcfg, gt[0], scales=scales)
             per[q] = t_r(gt, graph.optimize(), q)
         t = float(np.mean([v[0] for v in per.values()]))
