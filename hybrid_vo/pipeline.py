@@ -444,32 +444,40 @@ def check_lvo_align(cfg: FusionConfig) -> None:
                          f"{cfg.lvo_align_window!r}")
 
 
+def lvo_align_settings(cfg: FusionConfig) -> dict | None:
+    """The alignment settings (window, rotation) FusionConfig.lvo_align asks for, or None for
+    "none" (hybrid_vo.fusion.bias: OnlineAlignment online, align_to_reference in batch)."""
+    check_lvo_align(cfg)
+    if cfg.lvo_align == "none":
+        return None
+    return {"window": int(cfg.lvo_align_window), "rotation": cfg.lvo_align == "scale_rotation"}
+
+
 def lvo_aligner(cfg: FusionConfig, n_pairs: int):
     """The :class:`~hybrid_vo.fusion.bias.OnlineAlignment` of L-VO to PnP that
     FusionConfig.lvo_align asks for, or None for "none"."""
     from hybrid_vo.fusion.bias import OnlineAlignment
 
-    check_lvo_align(cfg)
-    if cfg.lvo_align == "none":
-        return None
-    return OnlineAlignment(n_pairs, int(cfg.lvo_align_window),
-                           rotation=cfg.lvo_align == "scale_rotation")
+    settings = lvo_align_settings(cfg)
+    return None if settings is None else OnlineAlignment(n_pairs, **settings)
 
 
 def align_lvo(res: StreamResults, cfg: FusionConfig, n_pairs: int) -> StreamResults:
     """``res`` with the L-VO stream of the first n_pairs aligned to the PnP stream
     (FusionConfig.lvo_align; hybrid_vo.fusion.bias); ``res`` itself when there is nothing to
     align. The stored stream results are not changed."""
-    al = lvo_aligner(cfg, n_pairs)
-    if (al is None or "lvo" not in cfg.streams or "lvo" not in res.T or "pnp" not in res.T
+    from hybrid_vo.fusion.bias import align_to_reference
+
+    settings = lvo_align_settings(cfg)
+    if (settings is None or "lvo" not in cfg.streams or "lvo" not in res.T or "pnp" not in res.T
             or n_pairs == 0):
         return res
     n = n_pairs
-    al.record_all(res.T["lvo"][:n], res.ok["lvo"][:n], res.T["pnp"][:n], res.ok["pnp"][:n])
     out = dataclasses.replace(res, T=dict(res.T), cov=dict(res.cov))
     out.T["lvo"], out.cov["lvo"] = res.T["lvo"].copy(), res.cov["lvo"].copy()
-    for k in range(n):
-        out.T["lvo"][k], out.cov["lvo"][k], _ = al.correct(k, res.T["lvo"][k], res.cov["lvo"][k])
+    out.T["lvo"][:n], out.cov["lvo"][:n], _ = align_to_reference(
+        res.T["lvo"][:n], res.ok["lvo"][:n], res.T["pnp"][:n], res.ok["pnp"][:n], res.cov["lvo"][:n],
+        **settings)
     return out
 
 
@@ -634,7 +642,7 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
     # GIL in their heavy calls. The worker only writes its own entries of ``res`` and is
     # joined before anything reads them, and flow_est is never called by both at once.
     # A reader thread decodes the frame after next meanwhile (KITTI: a 1241x376 PNG + resize).
-    pool = reader = next_image = None
+    pool = reader = next_image = failure = None
 
     def timed_image(i: int) -> tuple[np.ndarray, float]:
         t = time.perf_counter()
@@ -728,24 +736,23 @@ def run_pipeline(seq: Sequence, cfg: PipelineConfig | None = None, out_dir: str 
                 res.save(ckpt, meta)
                 saved = res.done
     except BaseException as exc:  # Ctrl-C or bad input mid-run: keep every finished pair
-        for ex in (pool, reader):  # let the worker finish writing before the results are saved
-            if ex is not None:
-                ex.shutdown(wait=True, cancel_futures=True)
-        if ckpt is not None and res.done > saved:
-            try:
-                res.save(ckpt, meta)
-                saved = res.done
-            except Exception:  # noqa: BLE001 - the original error is the one to report
-                pass
-        if ckpt is not None and saved > start:
-            why = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"stopped ({type(exc).__name__})"
-            note(f"hybrid-vo: {why} with {saved} of {n_pairs} pairs done; they are saved in {ckpt}: "
-                 "run the same command again to resume")
+        failure = exc
         raise
     finally:
-        for ex in (pool, reader):
+        for ex in (pool, reader):  # the geometry worker finishes writing before any save
             if ex is not None:
                 ex.shutdown(wait=True, cancel_futures=True)
+        if failure is not None and ckpt is not None:
+            if res.done > saved:
+                try:
+                    res.save(ckpt, meta)
+                    saved = res.done
+                except Exception:  # noqa: BLE001 - the original error is the one to report
+                    pass
+            if saved > start:
+                why = "interrupted" if isinstance(failure, KeyboardInterrupt) else f"stopped ({type(failure).__name__})"
+                note(f"hybrid-vo: {why} with {saved} of {n_pairs} pairs done; they are saved in {ckpt}: "
+                     "run the same command again to resume")
 
     # -- trajectories --------------------------------------------------------------------
     traj: dict[str, np.ndarray] = {}
