@@ -183,16 +183,21 @@ def test_skip_factors_enter_the_graph(street):
     assert np.linalg.norm(r.streams.T["pnp_s2"][3][:3, 3] - T2[:3, 3]) < 0.1
 
 
-def test_lvo_stream_runs_and_is_fused(tmp_path):
-    """Plumbing with an untrained tiny L-VO checkpoint: the stream runs, its covariance comes
-    back in the frame of camera k, and it enters the graph."""
+def _tiny_lvo(path, seed: int = 0):
+    """An untrained tiny L-VO checkpoint at ``path`` (skips without torch)."""
     torch = pytest.importorskip("torch")
     from hybrid_vo.lvo.network import LVOArch, LVONet
     from hybrid_vo.lvo.predictor import save_lvo_checkpoint
 
-    torch.manual_seed(0)
-    ck = tmp_path / "lvo_tiny.pt"
-    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    torch.manual_seed(seed)
+    save_lvo_checkpoint(path, LVONet(LVOArch(width=0.25)))
+    return path
+
+
+def test_lvo_stream_runs_and_is_fused(tmp_path):
+    """Plumbing with an untrained tiny L-VO checkpoint: the stream runs, its covariance comes
+    back in the frame of camera k, and it enters the graph."""
+    ck = _tiny_lvo(tmp_path / "lvo_tiny.pt")
     cfg = _cfg()
     cfg.lvo = LVOConfig(enabled=True, weights=str(ck))
     cfg.skip_strides = ()
@@ -222,20 +227,13 @@ def test_scale_cov_scales_blocks_and_keeps_correlation():
 def test_retrained_weights_at_the_same_path_do_not_resume(tmp_path):
     """The resume checkpoint records the weights' digest: new weights under the same file
     name (a retrained shipped model) start over instead of mixing in the old results."""
-    torch = pytest.importorskip("torch")
-    from hybrid_vo.lvo.network import LVOArch, LVONet
-    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
-
-    ck = tmp_path / "lvo_tiny.pt"
-    torch.manual_seed(0)
-    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    ck = _tiny_lvo(tmp_path / "lvo_tiny.pt")
     cfg = _cfg()
     cfg.lvo = LVOConfig(enabled=True, weights=str(ck))
     seq = StreetSequence(5)
     run_pipeline(seq, cfg, out_dir=tmp_path / "run")
     run_pipeline(seq, cfg, out_dir=tmp_path / "run")          # same weights: resumes
-    torch.manual_seed(1)
-    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))      # retrained, same path
+    _tiny_lvo(ck, seed=1)                                     # retrained, same path
     with pytest.raises(InputError, match="another run"):
         run_pipeline(seq, cfg, out_dir=tmp_path / "run")
 
@@ -243,13 +241,7 @@ def test_retrained_weights_at_the_same_path_do_not_resume(tmp_path):
 def test_parallel_geometry_gives_the_serial_results(tmp_path):
     """run.parallel runs PnP and the skip factors on a worker thread beside the networks:
     every stream's numbers are the serial ones, and the wall time per pair is recorded."""
-    torch = pytest.importorskip("torch")
-    from hybrid_vo.lvo.network import LVOArch, LVONet
-    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
-
-    torch.manual_seed(0)
-    ck = tmp_path / "lvo_tiny.pt"
-    save_lvo_checkpoint(ck, LVONet(LVOArch(width=0.25)))
+    ck = _tiny_lvo(tmp_path / "lvo_tiny.pt")
     seq = StreetSequence(10)
     out = {}
     for parallel in (False, True):
