@@ -33,6 +33,51 @@ class Correspondences:
         return len(self.depth)
 
 
+#: Width of the 2-D maps :func:`sample_bilinear` folds point lists into. cv2.remap refuses
+#: maps (and images) with a side of SHRT_MAX = 32767 or more, so a 1 x N map of N points
+#: fails once N > 32766 (every candidate of a 1241x376 image at stride 2: 116 560 points).
+REMAP_COLS = 4096
+_REMAP_MAX_ROWS = 32766
+
+
+def sample_bilinear(field: np.ndarray, x: np.ndarray, y: np.ndarray, *,
+                    border: int = cv2.BORDER_REPLICATE, border_value: float = 0.0) -> np.ndarray:
+    """Bilinear samples of ``field`` (H, W[, C]) at N points: (N, C) float32 (C = 1 for 2-D).
+
+    x, y: (N,) pixel coordinates (u along the width, v along the height; pixel centres at
+    integers). Points outside the image follow ``border`` (cv2 border mode; BORDER_CONSTANT
+    uses ``border_value``). This is cv2.remap (INTER_LINEAR: coordinates quantised to 1/32 px)
+    with the points folded into maps of at most REMAP_COLS columns, chunked if the rows would
+    exceed remap's limit, so any N works. The image itself must be under 32767 px a side.
+    """
+    f = np.asarray(field, dtype=np.float32)
+    if f.ndim not in (2, 3) or max(f.shape[:2]) >= 32767 or (f.ndim == 3 and f.shape[2] > 4):
+        raise ValueError(f"sample_bilinear: field must be (H, W[, C<=4]) with sides < 32767, got {f.shape}")
+    x = np.asarray(x, dtype=np.float32).ravel()
+    y = np.asarray(y, dtype=np.float32).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"sample_bilinear: x {x.shape} and y {y.shape} differ")
+    C = 1 if f.ndim == 2 else f.shape[2]
+    n = x.size
+    out = np.empty((n, C), np.float32)
+    if n == 0:
+        return out
+    f = np.ascontiguousarray(f)
+    cols = min(n, REMAP_COLS)
+    chunk = cols * _REMAP_MAX_ROWS
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        m = b - a
+        rows = -(-m // cols)
+        mx = np.zeros(rows * cols, np.float32)
+        my = np.zeros(rows * cols, np.float32)
+        mx[:m], my[:m] = x[a:b], y[a:b]
+        s = cv2.remap(f, mx.reshape(rows, cols), my.reshape(rows, cols), cv2.INTER_LINEAR,
+                      borderMode=border, borderValue=(border_value,) * 4)
+        out[a:b] = s.reshape(rows * cols, C)[:m]
+    return out
+
+
 def forward_backward_error(flow_fw: np.ndarray, flow_bw: np.ndarray) -> np.ndarray:
     """(H, W) forward-backward error |F_fw(p) + F_bw(p + F_fw(p))| in pixels
     (inf where the forward target leaves the image)."""
@@ -77,6 +122,8 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
     H, W = depth.shape
     if flow.shape != (H, W, 2):
         raise ValueError(f"flow {flow.shape} does not match depth {depth.shape}")
+    if flow_bw is not None and np.shape(flow_bw) != (H, W, 2):
+        raise ValueError(f"flow_bw {np.shape(flow_bw)} does not match flow {flow.shape}")
     o = stride // 2
     vv, uu = np.mgrid[o:H:stride, o:W:stride]
     u, v = uu.ravel().astype(np.float32), vv.ravel().astype(np.float32)
@@ -94,10 +141,7 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
     if moving_mask is not None:
         valid &= ~np.asarray(moving_mask, dtype=bool)[vv, uu].ravel()
     if flow_bw is not None:
-        mx = np.where(valid, u1, 0).astype(np.float32).reshape(1, -1)
-        my = np.where(valid, v1, 0).astype(np.float32).reshape(1, -1)
-        bw = cv2.remap(np.asarray(flow_bw, dtype=np.float32), mx, my, cv2.INTER_LINEAR,
-                       borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+        bw = sample_bilinear(flow_bw, np.where(valid, u1, 0), np.where(valid, v1, 0))
         score = np.linalg.norm(fw + bw, axis=1)
         valid &= score < fb_thresh + fb_rel * (np.linalg.norm(fw, axis=1) + np.linalg.norm(bw, axis=1))
     else:
