@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.pipeline import (DepthConfig, LVOConfig, PipelineConfig, StreamResults,
-                                per_frame_errors, run_pipeline)
+from hybrid_vo.eval.trajectory_metrics import per_frame_errors
+from hybrid_vo.odometry.config import DepthConfig, LVOConfig, PipelineConfig
+from hybrid_vo.odometry.results import StreamResults
+from hybrid_vo.pipeline import run_pipeline
 from test_pipeline_scene import StreetSequence
 
 
@@ -57,7 +59,8 @@ class _Interrupting(StreetSequence):
         return super().image(i)
 
 
-def test_interrupted_run_resumes_and_matches(tmp_path, capsys):
+def test_interrupted_run_resumes_and_matches(tmp_path, caplog):
+    caplog.set_level("INFO", logger="hybrid_vo")
     cfg = _cfg()
     cfg.run.checkpoint_every = 5
     ref = run_pipeline(StreetSequence(20), cfg)
@@ -66,10 +69,10 @@ def test_interrupted_run_resumes_and_matches(tmp_path, capsys):
         run_pipeline(seq, cfg, out_dir=tmp_path)
     saved = np.load(tmp_path / "streams.npz")
     assert int(saved["done"]) == 12  # every finished pair, not only the last checkpoint's 10
-    assert "interrupted with 12 of 19 pairs done" in capsys.readouterr().err
+    assert "interrupted with 12 of 19 pairs done" in caplog.text
     seq.stop_at = None
     res = run_pipeline(seq, cfg, out_dir=tmp_path)
-    assert "resuming" in capsys.readouterr().err
+    assert "resuming" in caplog.text
     np.testing.assert_allclose(res.trajectories["fused"], ref.trajectories["fused"], atol=1e-6)
     assert res.streams.done == 19
     # another front-end setting: the checkpoint is refused, not mixed
@@ -131,14 +134,12 @@ class _Broken(StreetSequence):
 
 
 @pytest.mark.parametrize("kind,match", [("one", "at least 2"), ("black", "blank"),
-                                        ("dup", "duplicate"), ("intr", "intrinsics")])
+                                        ("intr", "intrinsics")])
 def test_bad_input_is_refused(kind, match):
     if kind == "one":
         seq = StreetSequence(1)
     elif kind == "black":
         seq = _Broken(6, black=3)
-    elif kind == "dup":
-        seq = _Broken(6, dup=3, source="kitti")
     else:
         seq = StreetSequence(4)
         from dataclasses import replace
@@ -153,6 +154,28 @@ def test_synthetic_standstill_duplicates_are_accepted():
     assert np.array_equal(seq.image(3), seq.image(4))
     r = run_pipeline(seq, _cfg())
     assert r.streams.status["pnp"][3] == "stationary"
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_a_duplicated_frame_is_a_standstill_with_a_note(parallel, caplog):
+    """A frame a dataset repeated (real source, the truth moves) is no error: the pair is a
+    standstill (identity, tight covariance), said once on stderr, and the scale of the pairs
+    around it is not blown up."""
+    caplog.set_level("INFO", logger="hybrid_vo")
+    cfg = _cfg()
+    cfg.run.parallel = parallel
+    seq = _Broken(8, dup=4, source="kitti")
+    r = run_pipeline(seq, cfg)
+    assert "frame 4 is a duplicate of frame 3" in caplog.text
+    assert any("duplicate" in n for n in r.notes)
+    st = r.streams
+    assert st.status["pnp"][3] == "stationary" and st.ok["pnp"][3]
+    np.testing.assert_allclose(st.T["pnp"][3], np.eye(4), atol=1e-12)
+    assert np.sqrt(st.cov["pnp"][3][5, 5]) < 0.05  # tight: a standstill, not a missing pair
+    gt_step = np.linalg.norm(np.diff(StreetSequence(8).poses[:, :3, 3], axis=0), axis=1)
+    est_step = np.linalg.norm(np.diff(r.trajectories["fused"][:, :3, 3], axis=0), axis=1)
+    for k in (2, 5, 6):  # the pairs around the repeat keep their scale
+        assert abs(est_step[k] / gt_step[k] - 1) < 0.1
 
 
 def test_stream_results_roundtrip(tmp_path):
@@ -212,7 +235,7 @@ def test_lvo_stream_runs_and_is_fused(tmp_path):
 
 
 def test_scale_cov_scales_blocks_and_keeps_correlation():
-    from hybrid_vo.pipeline import scale_cov
+    from hybrid_vo.fusion.streams import scale_cov
 
     A = np.random.default_rng(0).normal(size=(6, 6))
     C = A @ A.T + 6 * np.eye(6)
@@ -266,13 +289,13 @@ class _BadDepthAt(StreetSequence):
         return d[:-1] if i == 4 else d
 
 
-def test_an_error_on_the_geometry_thread_reaches_the_caller(tmp_path, capsys):
+def test_an_error_on_the_geometry_thread_reaches_the_caller(tmp_path, caplog):
     cfg = _cfg()
     cfg.run.parallel = True
     with pytest.raises(ValueError, match="does not match intrinsics"):
         run_pipeline(_BadDepthAt(8), cfg, out_dir=tmp_path)
     assert int(np.load(tmp_path / "streams.npz")["done"]) == 4  # pairs 0-3 kept
-    assert "stopped (ValueError) with 4 of 7 pairs done" in capsys.readouterr().err
+    assert "stopped (ValueError) with 4 of 7 pairs done" in caplog.text
 
 
 def test_parallel_run_resumes_and_matches(tmp_path):
@@ -302,7 +325,7 @@ def test_checkpoint_without_wall_times_still_loads(tmp_path):
 
 
 def test_fallback_motion_is_the_tightest_measurement_in_batch_and_online():
-    from hybrid_vo.pipeline import last_measured_motion, tightest_motion
+    from hybrid_vo.fusion.streams import last_measured_motion, tightest_motion
 
     A, B = np.eye(4), np.eye(4)
     A[2, 3], B[2, 3] = 1.0, 2.0

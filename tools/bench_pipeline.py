@@ -56,7 +56,9 @@ def main(argv=None) -> int:
     from hybrid_vo.config import load_config
     from hybrid_vo.datasets.factory import open_sequence, resolve_root
     from hybrid_vo.errors import InputError
-    from hybrid_vo.pipeline import STAGES, PipelineConfig, run_pipeline
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.results import STAGES
+    from hybrid_vo.pipeline import run_pipeline
 
     try:
         over = {}

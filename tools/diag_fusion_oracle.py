@@ -28,7 +28,9 @@ def world(q: str, frames: int, out: Path, block: int) -> dict:
 
     from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
     from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.pipeline import PipelineConfig, dead_reckon, fuse, run_pipeline
+    from hybrid_vo.fusion.streams import dead_reckon, fuse
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.pipeline import run_pipeline
     from tools.report_hybrid import open_world
 
     cfg = PipelineConfig()

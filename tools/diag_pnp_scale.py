@@ -32,13 +32,14 @@ def ratios(q: str, frames: int) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
     from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.pipeline import DepthSource, PipelineConfig
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.odometry.config import PipelineConfig
     from tools.report_hybrid import open_world
 
     cfg = PipelineConfig()
     pcfg = dataclasses.replace(cfg.pnp, depth_scale_sigma=cfg.depth.scale_sigma_learned)
     seq = open_world(q, frames)
-    learned = DepthSource(seq, cfg.depth, [])
+    learned = DepthSource.from_config(seq, cfg.depth)
     dis = make_flow_estimator("dis", preset=cfg.flow.preset)
     t_true = np.linalg.norm(relative_poses(seq.poses)[:, :3, 3], axis=1)
     t_est = {v: np.full(len(seq) - 1, np.nan) for v in VARIANTS}

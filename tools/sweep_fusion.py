@@ -37,7 +37,9 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
 
     from hybrid_vo.config import load_config
     from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.pipeline import PipelineConfig, fuse, run_pipeline, stream_cov_scales
+    from hybrid_vo.fusion.streams import fuse, stream_cov_scales
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.pipeline import run_pipeline
     from tools.report_hybrid import open_world
 
     cfg = load_config(PipelineConfig, config)

@@ -22,7 +22,10 @@ for _mod in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point."""
+    """Console entry point: the package's messages go to stderr (hybrid_vo.log)."""
+    from hybrid_vo.log import enable_stderr
+
+    enable_stderr()
     try:
         app(args=argv, prog_name="hybrid-vo")
     except InputError as exc:

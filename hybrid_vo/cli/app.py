@@ -9,6 +9,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain help text: rich markup would turn "A:B:" into an emoji and eat [brackets]
+    rich_markup_mode=None,
 )
-train_app = typer.Typer(help="Train a network (depth, flow, lvo).", no_args_is_help=True)
+train_app = typer.Typer(help="Train a network (depth, flow, lvo).", no_args_is_help=True,
+                        rich_markup_mode=None)
 app.add_typer(train_app, name="train")

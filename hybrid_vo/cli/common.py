@@ -1,10 +1,22 @@
-"""Argument parsing shared by the commands (sizes, frame ranges, sequence ids)."""
+"""What the commands share: the options naming a sequence (defined once here) and their
+parsing (sizes, frame ranges, sequence ids)."""
 from __future__ import annotations
 
 import re
-import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
 
 from hybrid_vo.errors import InputError
+
+# The options that name a sequence and its clip, the same in every command that reads one.
+SeqOption = Annotated[str, typer.Option("--seq", help="sequence id, e.g. 05 (or a KITTI raw drive, e.g. 2011_09_26_drive_0001_sync)")]
+RootOption = Annotated[Optional[Path], typer.Option(
+    "--root", help="KITTI odometry or raw root (else $HYBRID_VO_KITTI, data/kitti, else the synthetic world)")]
+CameraOption = Annotated[int, typer.Option("--camera", help="KITTI camera (0, 1 grey; 2, 3 colour)")]
+FramesOption = Annotated[Optional[str], typer.Option("--frames", help="A:B = frames A..B-1")]
+SizeOption = Annotated[str, typer.Option("--size", help="working size WxH")]
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -46,6 +58,10 @@ def parse_seq(text: str, raw_drives: bool = False) -> str:
     return f"{int(t):02d}"
 
 
+
 def note(msg: str) -> None:
-    """A one-line message for the user on stderr (progress, which data source is used)."""
+    """A one-line message of a command for the user on stderr (the library logs instead:
+    hybrid_vo.log)."""
+    import sys
+
     print(msg, file=sys.stderr, flush=True)

@@ -229,3 +229,26 @@ def drift(gt: np.ndarray, est: np.ndarray) -> Drift:
     L = path_length(gt)
     tm = float(np.linalg.norm(g[:3, 3] - e[:3, 3]))
     return Drift(tm, 100.0 * tm / L if L > 1e-9 else None, float(np.degrees(rotation_angle(E[:3, :3]))), L)
+
+
+def per_frame_errors(gt: np.ndarray, est: np.ndarray, min_step: float = 0.05) -> dict:
+    """The errors of a run too short for the KITTI metric, per frame pair and over the run:
+    translation error |t_est - t_gt| (m, mean and median), relative scale error
+    | |t_est| / |t_gt| - 1 | (%, steps of at least ``min_step`` m), rotation error (deg), the
+    ground-truth path length and the end-point :func:`drift`."""
+    gt, est = _check_pair(gt, est)
+    rg, re = relative_poses(gt), relative_poses(est)
+    t_err = np.linalg.norm(rg[:, :3, 3] - re[:, :3, 3], axis=1)
+    r_err = np.degrees(rotation_angle(np.swapaxes(re[:, :3, :3], 1, 2) @ rg[:, :3, :3]))
+    s = scale_errors(gt, est, min_step)
+    scale = np.abs(s.ratio_minus_one[s.valid])
+    d = drift(gt, est)
+
+    def stat(f, v):
+        return float(f(v)) if len(v) else float("nan")
+
+    return {"trans_err_m": stat(np.mean, t_err), "trans_err_median_m": stat(np.median, t_err),
+            "scale_err_pct": 100 * stat(np.mean, scale), "scale_err_median_pct": 100 * stat(np.median, scale),
+            "rot_err_deg": stat(np.mean, r_err), "path_length_m": float(np.sum(np.linalg.norm(rg[:, :3, 3], axis=1))),
+            "drift_t_m": d.trans_m, "drift_t_pct": float("nan") if d.trans_pct is None else d.trans_pct,
+            "drift_r_deg": d.rot_deg}

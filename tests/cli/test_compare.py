@@ -12,7 +12,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from test_pipeline_scene import StreetSequence  # noqa: E402
 
-from hybrid_vo.cli.compare import format_table, parse_methods, run_compare  # noqa: E402
+from hybrid_vo.eval.compare import format_table, parse_methods, run_compare  # noqa: E402
 from hybrid_vo.errors import InputError  # noqa: E402
 
 
@@ -57,7 +57,53 @@ def test_compare_writes_design_outputs(tmp_path):
     assert on_disk["methods"]["pnp"]["nees"] > 0 and on_disk["methods"]["pnp"]["nees_median"] > 0
     text = format_table(on_disk)
     assert "drift %" in text and "pnp" in text and "shorter than" in text
-    assert any(Path(p).is_file() for p in on_disk.get("plots", []))
+    # plot paths are relative to the output folder, wherever the run started
+    assert on_disk["plots"] and all(not Path(p).is_absolute() and (tmp_path / p).is_file()
+                                    for p in on_disk["plots"])
+    # the footnote explains the columns shown, not the t_rel / r_rel ones left out
+    assert "t_rel in %" not in text and "drift: end-point error" in text
+
+
+def test_compare_writes_the_config_it_ran_and_it_repeats(tmp_path):
+    """OUT/config.yaml is the full configuration as run: loading it gives the same config, and
+    passing it back as --config reproduces the run's poses."""
+    from hybrid_vo.config import load_config
+    from hybrid_vo.odometry.config import PipelineConfig
+
+    seq = StreetSequence(10, speed=1.5)
+    run_compare("90", sequence=seq, methods=["pnp", "fused"], out=tmp_path / "a",
+                config=_gt_yaml(tmp_path), plots=False, progress=False)
+    ran = load_config(PipelineConfig, tmp_path / "a" / "config.yaml")
+    assert ran.depth.source == "gt" and not ran.lvo.enabled and ran.skip_strides == ()
+    expected = load_config(PipelineConfig, _gt_yaml(tmp_path))
+    expected.run.progress = False  # as run_compare(progress=False) ran it
+    assert ran == expected
+    run_compare("90", sequence=seq, methods=["pnp", "fused"], out=tmp_path / "b",
+                config=tmp_path / "a" / "config.yaml", plots=False, progress=False)
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "a" / "fused" / "90.txt"),
+                                  np.loadtxt(tmp_path / "b" / "fused" / "90.txt"))
+
+
+@pytest.mark.parametrize("yaml_text,key", [
+    ("fusion:\n  robust: hubr\n", "fusion.robust"),
+    ("fusion:\n  mode: isam\n", "fusion.mode"),
+    ("depth:\n  source: lerned\n", "depth.source"),
+    ("fusion:\n  pnp_cov_scale: [1, 2, 3]\n", "fusion.pnp_cov_scale"),
+    ("fusion:\n  lvo_align_window: 0\n", "fusion.lvo_align_window"),
+    ("depth:\n  weights: /no/such/depth.pt\n", "depth.weights"),
+    ("skip_strides: [1]\n", "skip_strides"),
+    ("run:\n  checkpoint_every: 2.5\n", "run.checkpoint_every"),
+])
+def test_bad_config_values_are_refused_before_any_work(tmp_path, capsys, yaml_text, key):
+    """Exit 2 with one line naming the key, before the sequence is even opened."""
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(yaml_text)
+    rc = _cli(["compare", "--seq", "05", "--root", str(tmp_path / "no_such_root"), "--config", str(cfg),
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"config.{key}" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
 
 
 def test_long_run_has_kitti_segments(tmp_path):
@@ -117,7 +163,7 @@ def test_compare_without_ground_truth_writes_poses_and_a_plot(tmp_path):
     for m in ("pnp", "fused"):
         assert summ["methods"][m]["t_rel"] is None and summ["methods"][m]["fps"] > 0
         assert np.loadtxt(tmp_path / m / "91.txt").shape == (8, 12)
-    assert [Path(p).name for p in summ["plots"]] == ["trajectories_91.png"]
+    assert summ["plots"] == ["trajectories_91.png"]
     assert not (tmp_path / "gt").exists()
     assert "pnp" in format_table(summ)
 

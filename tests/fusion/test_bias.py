@@ -12,7 +12,9 @@ from hybrid_vo.fusion.bias import align_to_reference, apply_correction, correcti
 from hybrid_vo.fusion.nees import relative_pose_error
 from hybrid_vo.geometry.pnp import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, so3_exp, so3_log
-from hybrid_vo.pipeline import FusionConfig, StreamResults, align_lvo, fuse, lvo_aligner
+from hybrid_vo.fusion.streams import align_lvo, fuse, lvo_aligner
+from hybrid_vo.odometry.config import FusionConfig
+from hybrid_vo.odometry.results import StreamResults
 
 OFFSET = np.array([0.0, 0.004, 0.001])  # rad, a yaw-dominated rotation bias
 

@@ -1,0 +1,296 @@
+"""A compare run: every method on one sequence, evaluated, written and summarised.
+
+:func:`run_compare` runs the pipeline's streams (PnP, L-VO, fused) and the baselines, scores
+each trajectory (:func:`evaluate`: KITTI t_rel / r_rel, ATE, drift and per-frame errors), the
+streams' NEES, and writes OUT/<method>/NN.txt, OUT/gt/NN.txt, OUT/config.yaml (the
+configuration that ran), OUT/summary.json (../shared/DESIGN.md; paths relative to OUT) and PNG
+plots. :func:`format_table` renders a summary as the Table-I style text ``hybrid-vo compare``
+prints. Runs shorter than 100 m have no KITTI segment: then the drift over the run and
+per-frame translation, scale and rotation errors are reported instead of t_rel / r_rel.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+log = logging.getLogger(__name__)
+METHODS = ("baseline", "pnp", "lvo", "fused", "stereo")
+DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
+# Frames of the synthetic world when no KITTI data is given and no clip is: long enough for
+# KITTI's 100 m segments at the generated speeds, short enough that world generation and all
+# methods finish in well under 5 minutes on a 2-core CPU.
+DEFAULT_SYNTH_FRAMES = 300
+
+
+def parse_methods(text: str) -> list[str]:
+    """'pnp, fused' -> ['pnp', 'fused'] (known methods, in order, once each)."""
+    ms = [m.strip().lower() for m in (text or "").split(",") if m.strip()]
+    bad = [m for m in ms if m not in METHODS]
+    if bad or not ms:
+        raise InputError(f"--methods: unknown method(s) {bad or [text]}; choose from {', '.join(METHODS)}")
+    return list(dict.fromkeys(ms))
+
+
+def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320, 96),
+                methods=DEFAULT_METHODS, out: Path | str = "runs/compare", config=None,
+                tum: bool = False, plots: bool = True, progress: bool = True, sequence=None,
+                overrides: dict | None = None) -> dict:
+    """Run ``methods`` on a sequence and write the outputs; returns the summary dict.
+
+    config: a YAML file overriding the pipeline config (``overrides``: dotted keys on top);
+    ``sequence`` (a Sequence) skips opening one from ``seq_id``/``root``.
+    """
+    from hybrid_vo.config import load_config, save_config
+    from hybrid_vo.odometry.config import PipelineConfig
+
+    out = Path(out)
+    cfg = load_config(PipelineConfig, config, overrides)  # refused here, before any work
+    cfg.run.progress = progress
+    if "fused" not in methods:  # the streams alone: no graph to build (nor to note)
+        cfg.fusion.streams, cfg.fusion.mode = (), "batch"
+    seq = sequence if sequence is not None else _open(seq_id, root, camera, frames, size)
+    from hybrid_vo.datasets.checks import check_sequence
+
+    check_sequence(seq)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "config.yaml")
+    notes: list[str] = []
+    results: dict[str, dict] = {}
+    traj: dict[str, np.ndarray] = {}
+    pipe = _run_streams(seq, cfg, methods, out, traj, results, notes)
+    for m in ("baseline", "stereo"):
+        if m in methods:
+            _run_baseline(m, seq, progress, traj, results, notes)
+    gt = seq.poses
+    path_len = None if gt is None else _path_length(gt)
+    short = False
+    for m, P in traj.items():
+        results[m].update(evaluate(gt, P))
+        short |= gt is not None and results[m].get("segments") == 0
+    if pipe is not None and gt is not None:
+        _stream_nees(pipe, gt, results)
+    if short:
+        msg = (f"the run is {path_len:.1f} m long, shorter than KITTI's shortest 100 m segment: "
+               "no t_rel / r_rel; drift over the run and per-frame errors are reported instead")
+        log.info(f"hybrid-vo: {msg}")
+        notes.append(msg)
+    if gt is None:
+        notes.append("no ground truth: errors not computed")
+    _write_poses(seq, traj, out, tum)
+    n = len(seq)
+    summary = {"sequence": seq.name, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
+               "source": seq.source, "camera": int(seq.camera), "size": list(seq.size), "n_frames": n,
+               "path_length_m": path_len, "short_run": short, "config": "config.yaml",
+               "methods": {m: clean_json(r) for m, r in results.items()}, "notes": notes}
+    if pipe is not None:
+        summary["stage_ms"] = pipe.stage_ms
+        summary["depth_source"] = pipe.depth_source
+    if plots and traj:
+        summary["plots"] = make_plots(traj, gt, out, seq.name, notes)
+    tmp = out / ".summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(out / "summary.json")
+    return summary
+
+
+def _open(seq_id, root, camera, frames, size):
+    from hybrid_vo.datasets.factory import open_sequence, resolve_root
+
+    path, _ = resolve_root(root)
+    if path is None and frames is None:
+        frames = (0, DEFAULT_SYNTH_FRAMES)
+        log.info(f"hybrid-vo: synthetic world: running frames 0..{DEFAULT_SYNTH_FRAMES - 1} "
+                 "(choose others with --frames A:B)")
+    return open_sequence(seq_id, root=root, camera=camera, frames=frames, size=size)
+
+
+def _run_streams(seq, cfg, methods, out: Path, traj: dict, results: dict, notes: list):
+    """The pipeline's streams that ``methods`` need (PnP and L-VO for "fused")."""
+    from hybrid_vo.pipeline import run_pipeline
+
+    want = tuple(s for s in ("pnp", "lvo") if s in methods or "fused" in methods)
+    if not want:
+        return None
+    pipe = run_pipeline(seq, cfg, out_dir=out / "_state", streams=want)
+    notes += pipe.notes
+    for m in ("pnp", "lvo", "fused"):
+        if m in methods:
+            if m in pipe.trajectories:
+                traj[m] = pipe.trajectories[m]
+                results[m] = {"fps": pipe.fps.get(m)}
+            else:
+                results[m] = {"skipped": "stream not available (see notes)"}
+    return pipe
+
+
+def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes: list) -> None:
+    """The fixed-height monocular baseline ("baseline") or stereo PnP ("stereo"); a sequence
+    without a right camera skips the stereo one with a note."""
+    if m == "baseline":
+        from baselines.mono_fixed_height import run_mono_fixed_height as run
+    else:
+        from baselines.stereo_pnp import run_stereo_pnp as run
+    t0 = time.perf_counter()
+    try:
+        ret = run(seq, progress=progress)
+    except InputError as exc:
+        if m != "stereo":
+            raise
+        msg = f"stereo: {exc}; skipped"
+        log.warning(f"hybrid-vo: {msg}")
+        notes.append(msg)
+        results[m] = {"skipped": msg}
+        return
+    wall = time.perf_counter() - t0
+    P = np.asarray(ret[0] if isinstance(ret, tuple) else ret, dtype=float)
+    if seq.poses is not None:
+        P = seq.poses[0] @ np.linalg.inv(P[0]) @ P  # start where the ground truth starts
+    traj[m] = P
+    results[m] = {"fps": (len(seq) - 1) / wall if wall > 0 else None}
+
+
+def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
+    """NEES of each stream's accepted pairs with its fusion-time covariance, and statuses."""
+    from hybrid_vo.fusion.nees import nees
+    from hybrid_vo.fusion.streams import scale_cov
+    from hybrid_vo.geometry.se3 import relative_poses
+
+    rel_gt = relative_poses(gt)
+    for s in ("pnp", "lvo"):
+        if s in results and s in pipe.trajectories:
+            ok = pipe.streams.ok[s]
+            C = scale_cov(pipe.streams.cov[s][ok], pipe.cov_scales.get(s, (1.0, 1.0)))  # as fused
+            v = nees(pipe.streams.T[s][ok], C, rel_gt[ok]) if ok.any() else np.zeros(0)
+            results[s]["nees"] = float(np.mean(v)) if v.size else None
+            # the mean is ruled by a few gross failures (which the robust kernel handles);
+            # the median of a calibrated 6-dof NEES is 5.35 (chi2(6))
+            results[s]["nees_median"] = float(np.median(v)) if v.size else None
+            results[s]["ok_pairs"] = int(ok.sum())
+            st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
+            results[s]["status_counts"] = {str(a): int(b) for a, b in zip(st, cnt)}
+
+
+def _write_poses(seq, traj: dict, out: Path, tum: bool) -> None:
+    """OUT/<method>/NN.txt (and .tum) per method, and the ground truth of the frames run as
+    OUT/gt/NN.txt, for `hybrid-vo eval --gt` or evo beside the methods' files."""
+    from hybrid_vo.datasets.poses import write_kitti_poses, write_tum_poses
+
+    times = seq.times if seq.times is not None else 0.1 * np.asarray(seq.frame_ids, dtype=float)
+    files = dict(traj)
+    if seq.poses is not None:
+        files["gt"] = seq.poses
+    for m, P in files.items():
+        write_kitti_poses(out / m / f"{seq.name}.txt", P)
+        if tum:
+            write_tum_poses(out / m / f"{seq.name}.tum", times, P)
+
+
+def _path_length(gt: np.ndarray) -> float:
+    from hybrid_vo.eval.trajectory_metrics import path_length
+
+    return path_length(gt)
+
+
+def evaluate(gt, est) -> dict:
+    """KITTI t_rel / r_rel / segments, ATE (SE(3)-aligned, m), drift and per-frame errors."""
+    if gt is None:
+        return {"t_rel": None, "r_rel": None, "segments": 0, "ate": None}
+    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+    from hybrid_vo.eval.trajectory_metrics import ate, per_frame_errors
+
+    k = kitti_odometry_errors(gt, est)
+    pf = per_frame_errors(gt, est)
+    drift = {key: pf.pop(key) for key in ("drift_t_m", "drift_t_pct", "drift_r_deg")}
+    drift["r_deg_per_100m"] = (100.0 * drift["drift_r_deg"] / pf["path_length_m"]
+                               if pf["path_length_m"] > 0 else None)
+    return {"t_rel": k.t_rel, "r_rel": k.r_rel, "segments": int(k.segments),
+            "ate": float(ate(gt, est, align="se3").rmse), "drift": drift, "per_frame": pf,
+            "n_frames": int(len(est))}
+
+
+def make_plots(traj: dict, gt, out: Path, name: str, notes: list) -> list[str]:
+    """Bird's-eye trajectories and (with ground truth ``gt``) errors vs length/speed
+    (hybrid_vo.eval.plots); returns the PNG paths relative to ``out``."""
+    from hybrid_vo.eval import plots
+    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+
+    paths = []
+    p = out / f"trajectories_{name}.png"
+    try:
+        plots.plot_trajectories(traj, gt, p)
+        paths.append(p.name)
+    except Exception as exc:  # noqa: BLE001 - a plot must not lose the results
+        notes.append(f"trajectory plot failed: {type(exc).__name__}: {exc}")
+    if gt is None:  # no errors to plot; the trajectories above still are
+        return paths
+    p = out / f"errors_{name}.png"
+    try:
+        errs = {m: kitti_odometry_errors(gt, P) for m, P in traj.items()}
+        if any(e.segments for e in errs.values()):
+            plots.plot_errors_vs_length_speed(errs, p)
+            paths.append(p.name)
+    except Exception as exc:  # noqa: BLE001
+        notes.append(f"error plot failed: {type(exc).__name__}: {exc}")
+    return paths
+
+
+def clean_json(d):
+    """JSON-safe: NaN/inf -> None, numpy scalars -> Python."""
+    if isinstance(d, dict):
+        return {k: clean_json(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [clean_json(v) for v in d]
+    if isinstance(d, (np.floating, float)):
+        return None if not math.isfinite(float(d)) else float(d)
+    if isinstance(d, np.integer):
+        return int(d)
+    return d
+
+
+def format_table(summary: dict) -> str:
+    """Table-I style: t_rel %, r_rel deg/100 m, ATE m, frames/s per method (drift and
+    per-frame errors for runs shorter than 100 m), with a footnote for the columns shown."""
+    f = lambda v, p=2: "-" if v is None else f"{v:.{p}f}"  # noqa: E731
+    short = bool(summary.get("short_run"))
+    lines = [f"sequence {summary['sequence']} ({summary['source']}, camera {summary['camera']}, "
+             f"frames {summary['frames'][0]}-{summary['frames'][1]}, "
+             f"{f(summary.get('path_length_m'), 1)} m)"]
+    if short:
+        lines.append(f"{'method':<10}{'drift %':>9}{'drift deg':>10}{'ATE m':>8}{'t_err m/fr':>11}"
+                     f"{'scale %':>9}{'r_err deg':>10}{'fps':>7}{'NEES':>7}")
+    else:
+        lines.append(f"{'method':<10}{'t_rel %':>9}{'r_rel':>8}{'ATE m':>8}{'seg':>5}{'scale %':>9}"
+                     f"{'fps':>7}{'NEES':>7}")
+    for m, r in summary["methods"].items():
+        if "skipped" in r:
+            lines.append(f"{m:<10}  skipped: {r['skipped']}")
+            continue
+        pf = r.get("per_frame") or {}
+        dr = r.get("drift") or {}
+        if short:
+            lines.append(f"{m:<10}{f(dr.get('drift_t_pct')):>9}{f(dr.get('drift_r_deg')):>10}"
+                         f"{f(r.get('ate')):>8}{f(pf.get('trans_err_m'), 3):>11}"
+                         f"{f(pf.get('scale_err_pct'), 1):>9}{f(pf.get('rot_err_deg'), 3):>10}"
+                         f"{f(r.get('fps'), 1):>7}{f(r.get('nees'), 1):>7}")
+        else:
+            lines.append(f"{m:<10}{f(r.get('t_rel')):>9}{f(r.get('r_rel')):>8}{f(r.get('ate')):>8}"
+                         f"{r.get('segments', 0):>5}{f(pf.get('scale_err_pct'), 1):>9}"
+                         f"{f(r.get('fps'), 1):>7}{f(r.get('nees'), 1):>7}")
+    nees = "NEES: mean over the stream's accepted pairs (6 = calibrated)"
+    if short:
+        lines.append("drift: end-point error over the run (% of its length, deg); t_err: mean "
+                     "translation error per frame pair (m); scale: mean | |t_est| / |t_gt| - 1 | "
+                     f"per pair (%); {nees}")
+    else:
+        lines.append(f"t_rel in %, r_rel in deg/100 m (KITTI devkit); scale: mean | |t_est| / "
+                     f"|t_gt| - 1 | per pair (%); {nees}")
+    for n_ in summary.get("notes", []):
+        lines.append(f"note: {n_}")
+    return "\n".join(lines)

@@ -1,0 +1,96 @@
+"""Metric depth per frame of a sequence, from the configured source: the one policy the
+pipeline, ``hybrid-vo map`` and the L-VO data cache share.
+
+Sources: "learned" (the depth network), "sgbm" (stereo, needs a right camera), "gt" (the
+dataset's depth: synthetic worlds, projected velodyne) and "auto" (learned, else SGBM, else
+ground truth). A learned source whose weights do not load falls back to SGBM when
+``fallback="sgbm"`` and the sequence has a right camera (said in the notes), else it is an
+InputError naming what is missing.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+log = logging.getLogger(__name__)
+SOURCES = ("learned", "sgbm", "gt", "auto")
+
+
+class DepthSource:
+    """``depth(i, image=None)`` -> (H, W) float32 metric depth of frame i at the working size,
+    0 = invalid. ``kind`` says which source runs ("learned", "sgbm" or "gt").
+
+    seq: a :class:`~hybrid_vo.datasets.base.Sequence`; source: one of SOURCES; weights:
+    learned depth checkpoint (None or "" = the shipped one); fallback: "sgbm" | "none";
+    learned_max_depth: learned depth at or beyond this (m) is set invalid (the network
+    saturates near its range end on sky); notes: a list the fallbacks are appended to.
+    """
+
+    def __init__(self, seq, source: str = "learned", weights=None, fallback: str = "sgbm",
+                 learned_max_depth: float = float("inf"), notes: list | None = None,
+                 predictor=None):
+        if source not in SOURCES:
+            raise InputError(f"depth source must be one of {', '.join(SOURCES)}, got {source!r}")
+        self.seq = seq
+        self.learned_max_depth = float(learned_max_depth)
+        self._pred = predictor
+        self.kind = source
+        if source in ("learned", "auto") and predictor is None:
+            try:
+                from hybrid_vo.frontend.depth import load_depth_predictor
+
+                self._pred = load_depth_predictor(str(weights) if weights else None)
+                self.kind = "learned"
+            except (ImportError, InputError, FileNotFoundError) as exc:
+                why = f"learned depth model not available ({type(exc).__name__}: {exc})"
+                if source == "auto":
+                    self.kind = "sgbm" if seq.stereo is not None else "gt"
+                    self._fell_back(f"{why}; using {self.kind} depth", notes)
+                elif fallback == "sgbm" and seq.stereo is not None:
+                    self.kind = "sgbm"
+                    self._fell_back(f"{why}; falling back to stereo SGBM depth", notes)
+                else:
+                    raise InputError(f"{why}, and sequence {seq.name} camera {seq.camera} has no "
+                                     "right images for the SGBM fallback (depth source gt works "
+                                     "for synthetic worlds)") from None
+        elif source == "learned":
+            self.kind = "learned"
+        if self.kind == "sgbm" and seq.stereo is None:
+            raise InputError(f"depth source sgbm: sequence {seq.name} camera {seq.camera} has no "
+                             "right images")
+        if self.kind == "gt" and seq.depth(0) is None:
+            raise InputError(f"depth source gt: sequence {seq.name} ({seq.source}) has no "
+                             "ground-truth depth (depth_N/ or velodyne); use sgbm or learned")
+
+    @classmethod
+    def from_config(cls, seq, cfg, notes: list | None = None) -> "DepthSource":
+        """From a :class:`~hybrid_vo.odometry.config.DepthConfig`."""
+        return cls(seq, cfg.source, cfg.weights, cfg.fallback, cfg.learned_max_depth, notes)
+
+    @staticmethod
+    def _fell_back(msg: str, notes: list | None) -> None:
+        log.warning(f"hybrid-vo: {msg}")
+        if notes is not None:
+            notes.append(msg)
+
+    def __call__(self, i: int, image: np.ndarray | None = None) -> np.ndarray:
+        """Depth of frame i; ``image`` is frame i's image when the caller has read it."""
+        seq = self.seq
+        if self.kind == "gt":
+            d = seq.depth(i)
+            if d is None:
+                raise InputError(f"sequence {seq.name} frame {int(seq.frame_ids[i])} has no "
+                                 "ground-truth depth")
+            return np.asarray(d, dtype=np.float32)
+        img = seq.image(i) if image is None else image
+        if self.kind == "learned":
+            d = np.asarray(self._pred.predict(img, seq.intrinsics), dtype=np.float32)
+            if np.isfinite(self.learned_max_depth):
+                d[~(d < self.learned_max_depth)] = 0.0
+            return d
+        from hybrid_vo.frontend.stereo import sgbm_depth
+
+        return sgbm_depth(img, seq.right_image(i), seq.intrinsics, seq.stereo.baseline)

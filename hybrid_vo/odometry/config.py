@@ -1,0 +1,116 @@
+"""The pipeline's typed config groups (defaults here; a YAML overrides them through
+:func:`hybrid_vo.config.load_config`, which checks every value when it loads).
+
+    cfg = load_config(PipelineConfig, "my.yaml", overrides={"fusion.mode": "isam2"})
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from hybrid_vo.config import field
+from hybrid_vo.geometry.pnp import PnPConfig
+
+STREAMS = ("pnp", "lvo")
+
+
+@dataclass
+class FlowConfig:
+    name: Literal["dis", "learned"] = "dis"
+    preset: Literal["ultrafast", "fast", "medium"] = "fast"  # DIS preset
+    backward: bool = True          # also compute k+1 -> k flow for the forward-backward check
+
+
+@dataclass
+class DepthConfig:
+    source: Literal["learned", "sgbm", "gt"] = "learned"   # gt: ground truth, diagnostics
+    weights: str = field("", path="file")  # learned depth checkpoint; "" = the shipped one
+    fallback: Literal["sgbm", "none"] = "sgbm"  # when the learned model is missing
+    # learned depth beyond this is treated as invalid: the network saturates near its range
+    # end (100 m) on sky and distant facades, and such points made PnP see no translation
+    learned_max_depth: float = field(50.0, gt=0.0)
+    # relative std of the per-frame common depth-scale error, by source (the PnP covariance's
+    # depth term); learned: std of the per-frame scale ratio of the essential-mode PnP stream
+    # on synthetic training worlds 00 and 02 (0.110, 0.066; 300 frames each)
+    scale_sigma_learned: float = field(0.09, ge=0.0)
+    scale_sigma_sgbm: float = field(0.03, ge=0.0)
+    scale_sigma_gt: float = field(0.005, ge=0.0)
+
+
+@dataclass
+class LVOConfig:
+    enabled: bool = True
+    weights: str = field("", path="file")  # "" = shipped lvo_<variant>.pt
+    variant: Literal["3d", "2d"] = "3d"
+
+
+@dataclass
+class FusionConfig:
+    streams: tuple[Literal["pnp", "lvo"], ...] = ("pnp", "lvo")
+    robust: Literal["none", "huber", "cauchy"] = "huber"
+    mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
+    fallback_sigma_rot: float = field(0.05, gt=0.0)   # rad, constant-velocity factor where no stream measured
+    fallback_sigma_trans: float = field(1.0, gt=0.0)  # m
+    # (rotation, translation) variance multipliers applied when a stream enters the graph
+    # (and in its reported NEES). pnp: -1 = by depth source and PnP mode: 1 for the essential
+    # and auto modes (PnPConfig.essential_cov_scale_* are calibrated with learned depth) and
+    # for SGBM/gt depth (PnPConfig.cov_scale_* are calibrated with SGBM depth); the pure PnP
+    # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
+    # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
+    pnp_cov_scale: tuple[float, float] = field((-1.0, -1.0), gt=0.0, allow=(-1.0,))
+    # lvo: chosen with lvo_align below by tools/sweep_fusion.py on the eight synthetic
+    # training worlds 00, 01, 02, 08, 09, 11, 12, 13 (learned depth, 300 frames each; rot
+    # {1, 3, 10} x trans {3, 10, 30, 100} x lvo_align {none, scale, scale_rotation}):
+    # fused 3.18 / 0.91 against PnP alone 3.36 / 1.56, L-VO alone 12.93 / 11.04 and the
+    # former unaligned (1, 10) 3.24 / 1.03 (t_rel % / r_rel deg/100 m, means over the
+    # worlds). Those worlds cannot tell alignment from none (the best unaligned, (10, 10):
+    # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
+    # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
+    lvo_cov_scale: tuple[float, float] = field((10.0, 30.0), gt=0.0)
+    # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
+    # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
+    # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
+    # PnP stream over the previous lvo_align_window pairs (causal, so online and batch
+    # agree; hybrid_vo.fusion.bias), before L-VO enters the graph; "none" keeps L-VO as is
+    lvo_align: Literal["none", "scale", "scale_rotation"] = "scale_rotation"
+    lvo_align_window: int = field(50, ge=1)
+    # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
+    # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
+    # stride-2 flows: stride-2 scale ratio 0.86 / 0.96 against 0.92 / 1.00 at stride 1 on
+    # synthetic 00 / 02). -1 = by depth source: learned LEARNED_SKIP_TRANS_SCALE (the sweep
+    # above: 100 of {1, 3, 10, 100}), SGBM/gt 1 (calibrated by PipelineConfig.skip_cov_scale).
+    skip_trans_scale: float = field(-1.0, gt=0.0, allow=(-1.0,))
+
+
+@dataclass
+class RunConfig:
+    checkpoint_every: int = field(25, ge=1)
+    progress: bool = True
+    # torch intra-op threads for the networks while the pipeline runs (restored after it;
+    # 0 = leave torch's setting): on a small shared CPU, 2+ threads oversubscribe and made
+    # depth inference 20x slower than 1 thread
+    torch_threads: int = field(1, ge=0)
+    # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
+    # L-VO) instead of after them, and read the frame after next on a reader thread; the same
+    # results, the wall time per pair drops from the sum of the stages towards the longer of
+    # the two (tools/bench_pipeline.py --serial)
+    parallel: bool = True
+
+
+@dataclass
+class PipelineConfig:
+    flow: FlowConfig = field(default_factory=FlowConfig)
+    depth: DepthConfig = field(default_factory=DepthConfig)
+    pnp: PnPConfig = field(default_factory=PnPConfig)
+    lvo: LVOConfig = field(default_factory=LVOConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    # extra PnP factors k -> k+s for each stride s here (e.g. [2]): one more flow pair and PnP
+    # per stride and frame; longer baselines halve the per-metre rotation noise of the graph
+    # (their translation weight: FusionConfig.skip_trans_scale)
+    skip_strides: tuple[int, ...] = field((2,), ge=2)
+    # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
+    # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
+    # calibrated with the PnP scales above: ratio of the stride-2 to the stride-1 median NEES
+    # (synthetic 00+02, learned depth, auto mode: rot 1.50, trans 1.94)
+    skip_cov_scale: float = field(1.7, gt=0.0)

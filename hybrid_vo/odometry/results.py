@@ -1,0 +1,157 @@
+"""What the odometry produces: per-pair stream results (resumable on disk) and the run's result.
+
+Every stream stores, per frame pair k (frames k, k+1), T_rel (camera k+1 in camera k), a 6x6
+covariance in the frame of camera k (rotation first, ../shared/DESIGN.md), an ok flag and a
+status string. A stride-s PnP stream (:func:`skip_stream`) holds frames i -> i + s at entry i.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+from hybrid_vo.odometry.config import STREAMS
+
+# Named stages timed per pair (seconds). skip: the stride-s PnP factors (their flow + PnP).
+STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "fusion")
+
+
+def skip_stream(s: int) -> str:
+    """Name of the PnP stream over stride ``s`` (entry i holds frames i -> i + s)."""
+    return f"pnp_s{int(s)}"
+
+
+def skip_stride(name: str) -> int | None:
+    """The stride of a skip stream's name (:func:`skip_stream`), None for other streams."""
+    return int(name[5:]) if name.startswith("pnp_s") else None
+
+
+@dataclass
+class StreamResults:
+    """Per-pair results of every stream for pairs 0..n_pairs-1 (pair k = frames k, k+1).
+
+    T: {stream: (M, 4, 4)}, cov: {stream: (M, 6, 6)} (frame of camera k), ok: {stream: (M,)
+    bool}, status: {stream: (M,) str}; times: (M, len(STAGES)) seconds per stage; wall: (M,)
+    seconds per pair end to end (less than the stages' sum where they ran in parallel, plus
+    batch fusion's share; the checkpoint writes every ``run.checkpoint_every`` pairs are not
+    in it); done: pairs filled.
+    """
+
+    n_pairs: int
+    T: dict = field(default_factory=dict)
+    cov: dict = field(default_factory=dict)
+    ok: dict = field(default_factory=dict)
+    status: dict = field(default_factory=dict)
+    times: np.ndarray | None = None
+    wall: np.ndarray | None = None
+    done: int = 0
+
+    @classmethod
+    def empty(cls, n_pairs: int, names=STREAMS) -> "StreamResults":
+        r = cls(n_pairs)
+        for s in names:
+            r.T[s] = np.tile(np.eye(4), (n_pairs, 1, 1))
+            r.cov[s] = np.tile(np.eye(6), (n_pairs, 1, 1))
+            r.ok[s] = np.zeros(n_pairs, bool)
+            r.status[s] = np.array(["not_run"] * n_pairs, dtype=object)
+        r.times = np.full((n_pairs, len(STAGES)), np.nan)
+        r.wall = np.full(n_pairs, np.nan)
+        return r
+
+    def set(self, stream: str, k: int, T: np.ndarray, cov: np.ndarray, ok: bool, status: str) -> None:
+        """Store one measurement of ``stream`` at entry ``k``."""
+        self.T[stream][k], self.cov[stream][k] = T, cov
+        self.ok[stream][k], self.status[stream][k] = ok, status
+
+    def save(self, path: Path, meta: dict) -> None:
+        """Atomic write (temporary file + rename)."""
+        arrays = {"done": np.array(self.done), "times": self.times, "wall": self.wall,
+                  "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T))}
+        for s in self.T:
+            arrays[f"{s}_T"] = self.T[s]
+            arrays[f"{s}_cov"] = self.cov[s]
+            arrays[f"{s}_ok"] = self.ok[s]
+            arrays[f"{s}_status"] = np.array([str(x) for x in self.status[s]])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path, meta: dict) -> "StreamResults":
+        """The checkpoint at ``path``; InputError when it is unreadable or of another run
+        (``meta`` differs: the keys that differ are named)."""
+        try:
+            z = np.load(path, allow_pickle=False)
+            old = json.loads(str(z["meta"]))
+        except Exception as exc:  # noqa: BLE001 - a broken checkpoint is bad input
+            raise InputError(f"unreadable checkpoint ({type(exc).__name__}); delete it to start over",
+                             path) from None
+        if old != meta:
+            diff = sorted(k for k in set(old) | set(meta) if old.get(k) != meta.get(k))
+            raise InputError(f"checkpoint is of another run (differs in {', '.join(diff)}); "
+                             "delete it or choose another --out", path)
+        r = cls(int(meta["n_pairs"]))
+        for s in [str(x) for x in z["names"]]:
+            r.T[s] = z[f"{s}_T"]
+            r.cov[s] = z[f"{s}_cov"]
+            r.ok[s] = z[f"{s}_ok"]
+            r.status[s] = z[f"{s}_status"].astype(object)
+        r.times = z["times"]
+        r.wall = z["wall"] if "wall" in z.files else np.full(r.n_pairs, np.nan)  # older checkpoints
+        r.done = int(z["done"])
+        return r
+
+
+@dataclass
+class PipelineResult:
+    """Outputs of :func:`hybrid_vo.pipeline.run_pipeline`.
+
+    trajectories: {"pnp", "lvo", "fused": (N, 4, 4)} T_world_cam (streams that ran);
+    streams: per-pair :class:`StreamResults`; stage_ms: {stage: median ms per pair};
+    fps: {method: frames/s}, a single stream's from the stages it needs, the fused one's from
+    the measured wall time per pair (:func:`method_fps`); marginals: (N, 6, 6) of the
+    fused poses (GTSAM local tangent) or None; notes: what fell back and why.
+    """
+
+    trajectories: dict
+    streams: StreamResults
+    stage_ms: dict
+    fps: dict
+    marginals: np.ndarray | None
+    notes: list
+    depth_source: str
+    fused_fallbacks: int = 0
+    cov_scales: dict = field(default_factory=dict)  # fusion-time multipliers per stream
+
+
+def stage_medians_ms(times: np.ndarray) -> dict:
+    """{stage: median ms per pair} of a (M, len(STAGES)) seconds table (0 where never timed)."""
+    return {st: float(np.nanmedian(times[:, i]) * 1e3) if np.any(np.isfinite(times[:, i])) else 0.0
+            for i, st in enumerate(STAGES)}
+
+
+def method_fps(times: np.ndarray, streams: list[str], fused: bool, wall: np.ndarray | None = None) -> dict:
+    """Frames per second of each method: a single stream's from the median per-pair time of
+    the stages it uses (as if run alone); the fused one's from the median measured wall time
+    per pair (``wall``, (M,) s) where it is known, else from the sum of all stages."""
+    col = {s: i for i, s in enumerate(STAGES)}
+
+    def fps(stages):
+        t = np.nansum(times[:, [col[s] for s in stages]], axis=1)
+        t = t[np.isfinite(t) & (t > 0)]
+        return float(1.0 / np.median(t)) if t.size else float("nan")
+
+    out = {}
+    for s in streams:
+        out[s] = fps(["read", "flow", "depth", s])
+    if fused:
+        w = np.asarray(wall if wall is not None else [], float)
+        w = w[np.isfinite(w) & (w > 0)]
+        out["fused"] = (float(1.0 / np.median(w)) if w.size
+                        else fps(["read", "flow", "depth", *streams, "skip", "fusion"]))
+    return out

@@ -1,0 +1,129 @@
+"""One odometry step: a frame pair (k, k+1) -> each stream's relative pose and covariance.
+
+:class:`OdometryStep` owns the front end (flow, depth) and the estimators (PnP/RANSAC on the
+flow and the learned depth, its stride-s skip factors, L-VO) built from the config, and writes
+pair k's measurements into a :class:`~hybrid_vo.odometry.results.StreamResults`. It knows
+nothing of reading frames, threads, checkpoints or fusion: the runner
+(:mod:`hybrid_vo.pipeline`) does those. :meth:`geometry` (OpenCV/NumPy) and :meth:`lvo_pair`
+(torch) touch disjoint entries, so the runner may run them side by side.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_vo.odometry.config import STREAMS, PipelineConfig
+from hybrid_vo.odometry.results import skip_stream
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Frame:
+    """A frame of the sequence: its index in the clip, image (H, W, 3) uint8, metric depth
+    (H, W) float32 m (None until computed)."""
+
+    index: int
+    image: np.ndarray
+    depth: np.ndarray | None = None
+
+
+def inverse_depth(d: np.ndarray) -> np.ndarray:
+    """(H, W) 1 / depth, 0 where the depth is invalid (the association layer's input)."""
+    out = np.zeros_like(d, dtype=np.float32)
+    ok = np.isfinite(d) & (d > 0)
+    out[ok] = 1.0 / d[ok]
+    return out
+
+
+def load_lvo(cfg, notes: list):
+    """The L-VO predictor of an LVOConfig, or None (with a note) when it is disabled or not
+    shipped."""
+    from hybrid_vo.errors import InputError
+
+    if not cfg.enabled:
+        return None
+    try:
+        from hybrid_vo.lvo.predictor import load_lvo_predictor
+
+        return load_lvo_predictor(cfg.weights or None, variant=cfg.variant)
+    except (ImportError, InputError, FileNotFoundError) as exc:
+        msg = f"L-VO not available ({type(exc).__name__}: {exc}); the lvo stream is skipped"
+        log.warning(f"hybrid-vo: {msg}")
+        notes.append(msg)
+        return None
+
+
+class OdometryStep:
+    """The per-pair estimators of ``streams`` ("pnp", "lvo") over sequence ``seq``.
+
+    After construction: ``cfg`` is the config as run (PnP's depth-scale sigma set by the
+    depth source), ``depth`` the :class:`~hybrid_vo.frontend.depth_source.DepthSource`,
+    ``lvo`` the predictor or None, ``strides`` the skip strides, ``names`` the stream names
+    of the results, ``active`` the streams that run.
+    """
+
+    def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None):
+        from hybrid_vo.frontend.depth_source import DepthSource
+        from hybrid_vo.frontend.flow import make_flow_estimator
+        from hybrid_vo.fusion.streams import stream_cov_scales
+
+        notes = [] if notes is None else notes
+        self.seq = seq
+        flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}
+        self.flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
+        self.depth = DepthSource.from_config(seq, cfg.depth, notes)
+        sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
+                 "gt": cfg.depth.scale_sigma_gt}[self.depth.kind]
+        self.cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=sigma))
+        self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
+        self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
+        self.run_pnp = "pnp" in streams
+        self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
+        self.names = STREAMS + tuple(skip_stream(s) for s in self.strides)
+        self.active = [s for s in STREAMS if (s == "pnp" and self.run_pnp) or (s == "lvo" and self.lvo)]
+
+    def flow(self, img_a: np.ndarray, img_b: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Flow a -> b (H, W, 2) px, and b -> a for the forward-backward check (None when
+        flow.backward is off)."""
+        fw = self.flow_est(img_a, img_b)
+        return fw, (self.flow_est(img_b, img_a) if self.cfg.flow.backward else None)
+
+    def geometry(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving,
+                 past: dict[int, Frame]) -> tuple[float, float]:
+        """The PnP estimate of pair k and the skip factors i -> k+1 (``past``: {stride: frame
+        i}); writes only those entries of ``res``. Returns their seconds (pnp, skip)."""
+        from hybrid_vo.frontend.flow import to_grey
+        from hybrid_vo.geometry.pnp import estimate_relative_pose
+
+        t0 = time.perf_counter()
+        grey_k1 = to_grey(fk1.image)
+        intr, pcfg = self.seq.intrinsics, self.cfg.pnp
+        if self.run_pnp:
+            p = estimate_relative_pose(flow, fk.depth, intr, flow_bw=flow_bw, moving_mask=moving,
+                                       cfg=pcfg, grey_k=to_grey(fk.image), grey_k1=grey_k1)
+            res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
+        t1 = time.perf_counter()
+        for stride, fi in past.items():
+            f_s, b_s = self.flow(fi.image, fk1.image)
+            p = estimate_relative_pose(f_s, fi.depth, intr, flow_bw=b_s, cfg=pcfg,
+                                       grey_k=to_grey(fi.image), grey_k1=grey_k1)
+            res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
+                    p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
+        return t1 - t0, time.perf_counter() - t1
+
+    def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
+        """L-VO's estimate of pair k from the flow and both inverse depths. The predictor
+        gives GTSAM's local tangent; streams store the frame of camera k."""
+        from hybrid_vo.fusion.pose_graph import cov_local_to_first
+
+        T, cov = self.lvo.predict(flow, inverse_depth(depth_k), inverse_depth(depth_k1))
+        ok = bool(np.all(np.isfinite(T)) and np.all(np.isfinite(cov)))
+        if ok:
+            res.set("lvo", k, T, cov_local_to_first(T, cov), True, "ok")
+        else:
+            res.set("lvo", k, np.eye(4), np.eye(6), False, "non_finite")
