@@ -209,11 +209,12 @@ def main() -> int:
         sid, _, at = item.partition("@")  # "05" (every --synth-sizes) or "05@640x192"
         jobs += [(sid, at)] if at else [(sid, z) for z in args.synth_sizes.split(",") if z]
     for sid, ssize_txt in jobs:
-        from hybrid_vo.synth.export import ensure_synthetic_sequence
+        from hybrid_vo.datasets.factory import open_synthetic_sequence
 
-        root = ensure_synthetic_sequence(sid, size=parse_size(ssize_txt),
-                                         n_frames=args.synth_frames, cache_dir=synth_cache)
-        seq = KittiOdometry(root, sid, camera=2, size=None, source="synthetic")
+        # at the render size (its full resolution)
+        seq = open_synthetic_sequence(sid, frames=(0, args.synth_frames), size=parse_size(ssize_txt),
+                                      cache_dir=synth_cache, reason=None)
+        root = seq.root
         # the paper's VISO2-M values, then the synthetic camera's own (1.65 m, level)
         for method, kw in (("mono", {}), ("mono", SYNTH_CAMERA), ("stereo", {})):
             tag = "_h{height}_p{pitch}".format(**kw) if kw else ""

@@ -35,18 +35,19 @@ TEST_SPLIT = "03,04,05,06,07,10"
 
 
 def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.synth.export import ensure_synthetic_sequence
+    """Frames 0..frames-1 of the cached synthetic world (seq, seed)."""
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
 
-    root = ensure_synthetic_sequence(seq, size=size, n_frames=frames, seed=seed)
-    return KittiOdometry(root, seq, camera=2, size=size, source="synthetic")
+    return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
 
 
 def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> dict:
     from hybrid_vo.config import load_config
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.geometry.se3 import invert
-    from hybrid_vo.pipeline import PipelineConfig, run_pipeline, skip_stream
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.results import skip_stream
+    from hybrid_vo.pipeline import run_pipeline
 
     cfg = load_config(PipelineConfig, config, overrides={"pnp.cov_scale_rot": 1.0,
                                                          "pnp.cov_scale_trans": 1.0,
@@ -102,7 +103,7 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> di
 
 
 def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path) -> dict:
-    from hybrid_vo.cli.compare import run_compare
+    from hybrid_vo.eval.compare import run_compare
 
     rows = {}
     for s in seqs:
@@ -120,7 +121,7 @@ KITTI_CLIPS = (("01", 0, (0, 51)), ("00", 2, None), ("02", 2, None), ("08", 2, N
 
 
 def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -> tuple[str, dict]:
-    from hybrid_vo.cli.compare import run_compare
+    from hybrid_vo.eval.compare import run_compare
     from hybrid_vo.datasets.kitti import KittiOdometry
 
     f = lambda v, p=3: "-" if v is None else f"{v:.{p}f}"

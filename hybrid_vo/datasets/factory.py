@@ -2,7 +2,8 @@
 
 The root is resolved as ../shared/DESIGN.md says: ``root`` (``--root``), else
 ``$HYBRID_VO_KITTI``, else ``data/kitti`` (in the working directory, then in the repository)
-when present, else the built-in synthetic world (generated once and cached; said on stderr).
+when present, else the built-in synthetic world (rendered on demand and cached; said on
+stderr): :func:`open_synthetic_sequence`, the one opener of synthetic worlds.
 """
 from __future__ import annotations
 
@@ -87,18 +88,32 @@ def raw_date_dir(root: Path, seq: str) -> Path | None:
 
 def open_synthetic_sequence(seq: str | int, camera: int = 2,
                             frames: tuple[int | None, int | None] | None = None,
-                            size: tuple[int, int] | None = (320, 96),
-                            reason: str = "synthetic world requested") -> Sequence:
-    """Sequence ``seq`` of the cached synthetic world (source "synthetic"), rendered on first
-    use with enough frames to cover ``frames`` (the sequence's default length otherwise); said
-    on stderr. For tools that need ground truth whatever $HYBRID_VO_KITTI says."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.synth.export import ensure_synthetic_sequence
+                            size: tuple[int, int] | None = (320, 96), seed: int = 0,
+                            reason: str | None = "synthetic world requested", *,
+                            trajectory=None, moving_cars: int = 0, cache_dir=None,
+                            progress: bool = True) -> Sequence:
+    """Frames ``frames`` = (a, b) of the cached synthetic world of ``seq`` (source
+    "synthetic"), the one way every tool opens a synthetic world.
 
-    seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq)
-    n_frames = None if frames is None or frames[1] is None else int(frames[1])
-    synth_size = size if size is not None else (320, 96)
-    synth_root = Path(ensure_synthetic_sequence(seq, size=synth_size, n_frames=n_frames))
-    print(f"{reason}: using the synthetic world for sequence {seq} at {synth_root}",
-          file=sys.stderr, flush=True)
-    return KittiOdometry(synth_root, seq, camera=camera, frames=frames, size=size, source="synthetic")
+    The world and its trajectory depend on (seq, seed, size, trajectory, moving_cars) only,
+    never on the clip: (a, b) selects frames a..b-1 of it (a default 0, b the id's default
+    length, or the whole ``trajectory``), rendered on first use into the world's one cache
+    folder and reused by every other clip (hybrid_vo.synth.export.ensure_synthetic_sequence).
+    size: render and working (width, height), None = 320x96 at full resolution.
+    trajectory: None (the generated drive of (seq, seed)), a KITTI pose file or an (M,4,4)
+    camera-0 array the world follows. moving_cars: per 1000 frames. cache_dir: the cache
+    root (default $HYBRID_VO_CACHE/synth). reason: said on stderr with the folder (None: silent).
+    For tools that need ground truth whatever $HYBRID_VO_KITTI says.
+    """
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.synth.export import GENERATED, ensure_synthetic_sequence
+
+    seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq).strip()
+    synth_size = tuple(size) if size is not None else (320, 96)
+    synth_root, clip = ensure_synthetic_sequence(
+        seq, size=synth_size, frames=frames, seed=seed, cache_dir=cache_dir, moving_cars=moving_cars,
+        trajectory=GENERATED if trajectory is None else trajectory, progress=progress)
+    if reason:
+        print(f"{reason}: using the synthetic world for sequence {seq} at {synth_root}",
+              file=sys.stderr, flush=True)
+    return KittiOdometry(synth_root, seq, camera=camera, frames=clip, size=size, source="synthetic")

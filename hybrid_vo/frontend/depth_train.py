@@ -164,13 +164,12 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
 
 
 def open_synthetic(seq: str, size, n_frames: int, seed: int, cache: str | Path | None = None):
-    """A cached synthetic world (hybrid_vo.synth) as a Sequence with depth and flow."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.synth.export import ensure_synthetic_sequence
+    """Frames 0..n_frames-1 of the cached synthetic world (seq, seed) as a Sequence with depth
+    and flow (hybrid_vo.datasets.factory.open_synthetic_sequence)."""
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
 
-    root = ensure_synthetic_sequence(seq, size=tuple(size), n_frames=n_frames, seed=seed,
-                                     cache_dir=Path(cache) if cache else None)
-    return KittiOdometry(root, seq, camera=2, size=tuple(size), source="synthetic")
+    return open_synthetic_sequence(seq, frames=(0, int(n_frames)), size=tuple(size), seed=seed, reason=None,
+                                   cache_dir=Path(cache) if cache else None)
 
 
 def _down(x, s: int):

@@ -131,15 +131,17 @@ def default_world_dir() -> Path:
 
 def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int = 0,
                     world_dir: str | Path | None = None, progress: bool = True):
-    """A synthetic world for ``seq`` opened as :class:`~hybrid_vo.datasets.kitti.KittiOdometry`.
+    """A synthetic world for ``seq`` opened as :class:`~hybrid_vo.datasets.kitti.KittiOdometry`
+    (hybrid_vo.datasets.factory.open_synthetic_sequence; world_dir: its cache root, default
+    the common synthetic cache).
 
     With the real KITTI pose file of ``seq`` (../shared/data/kitti/poses) the world follows
     frames ``offset .. offset + n_frames - 1`` of the real trajectory (rebased to start at the
-    identity); without it, the synth generator's KITTI-like trajectory is used.
+    identity; that window is the world, opened whole); without it, frames 0..n_frames-1 (the
+    id's default length when None) of the synth generator's KITTI-like drive of (seq, seed).
     """
-    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
     from hybrid_vo.datasets.poses import read_kitti_poses
-    from hybrid_vo.synth.export import ensure_synthetic_sequence, export_sequence
 
     size = (int(size[0]), int(size[1]))
     traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
@@ -148,20 +150,10 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
         n = len(poses) - offset if not n_frames else int(n_frames)
         if offset < 0 or offset + n > len(poses):
             raise InputError(f"frames {offset}..{offset + n - 1} are beyond the {len(poses)} poses", traj)
-        root = Path(world_dir or default_world_dir()) / f"{seq}_kitti{offset}_n{n}_s{seed}_{size[0]}x{size[1]}"
-        if not _world_complete(root, seq, n):  # a complete export is reused as it is
-            export_sequence(seq, root, n_frames=n, size=size, seed=seed,
-                            trajectory=poses[offset:offset + n], progress=progress)
-    else:
-        root = Path(ensure_synthetic_sequence(seq, size=size, n_frames=n_frames, seed=seed))
-    return KittiOdometry(root, seq, camera=2, size=size, source="synthetic")
-
-
-def _world_complete(root: Path, seq: str, n: int) -> bool:
-    d = root / "sequences" / seq
-    count = lambda sub, ext: len(list((d / sub).glob(f"*{ext}"))) if (d / sub).is_dir() else 0
-    return (count("image_2", ".png") == n and count("depth_2", ".png") == n
-            and count("flow_2", ".npy") == n - 1 and (root / "poses" / f"{seq}.txt").is_file())
+        return open_synthetic_sequence(seq, size=size, seed=seed, trajectory=poses[offset:offset + n],
+                                       cache_dir=world_dir, progress=progress, reason=None)
+    return open_synthetic_sequence(seq, frames=(0, int(n_frames)) if n_frames else None, size=size, seed=seed,
+                                   cache_dir=world_dir, progress=progress, reason=None)
 
 
 def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:

@@ -15,12 +15,20 @@ Layout written under ROOT::
                                          world has moving cars
     sequences/NN/flow_3/%06d.npy         flow of the right camera, only on request (right_flow)
     sequences/NN/world.json              what world this is (seed, size, frames, trajectory)
+    sequences/NN/world_poses.txt         the camera-0 trajectory the world is built along, when
+                                         it is longer than poses/NN.txt (a clip of the world)
+
+A world is the streets laid along one whole trajectory: the generated drive of (id, seed)
+(WORLD_FRAMES frames, hybrid_vo.synth.trajectory) or the whole trajectory given. A folder holds
+the clip 0..N-1 of it (export_sequence, ``n_frames`` = N) or, in the cache, the whole world
+with its frames rendered on demand (ensure_synthetic_sequence), so a frame is the same
+whatever clip asked for it.
 
 Cameras 2 and 3 sit where KITTI's do relative to camera 0 (x offsets from KITTI's P2, P3 of
 sequence 00; no y/z offsets), so poses/NN.txt are camera-0 poses exactly as in KITTI and a
 reader must conjugate them to camera 2. Every file is written atomically; frames whose files
 all exist are kept, so an interrupted export resumes. A folder holding another world
-(other seed, size, frame count, trajectory or moving cars) is refused with InputError.
+(other version, seed, size, frame count, trajectory or moving cars) is refused with InputError.
 """
 from __future__ import annotations
 
@@ -34,7 +42,9 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 7  # bump whenever the rendered world changes (cache folders are per version)
+VERSION = 8  # bump whenever the rendered world changes (cache folders are per version)
+# 8: the world is laid along the whole trajectory (the 5000-frame generated drive), a clip is a
+#    slice of it; moving_cars is a density (per 1000 frames)
 ENV_KITTI = "HYBRID_VO_KITTI"
 ENV_CACHE = "HYBRID_VO_CACHE"
 
@@ -78,18 +88,17 @@ def _read_poses(path: Path) -> np.ndarray:
     return read_kitti_poses(path)
 
 
-def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=None):
-    """Camera-0 poses (N,4,4) rebased so the first is the identity, and a description.
+def world_trajectory(seq: str, seed: int, trajectory=None):
+    """Camera-0 poses (M,4,4) the world of ``seq`` is built along, rebased so the first is
+    the identity, and a description {"source", "path", "sha256"}.
 
-    trajectory: a KITTI pose file, an (N,4,4) array, "generated" (always generate), or None:
-    $HYBRID_VO_KITTI/poses/NN.txt when present, else a generated KITTI-like trajectory
-    (default length per id 00-21; other ids need n_frames).
+    trajectory: a KITTI pose file, an (M,4,4) array, "generated" (always generate), or None:
+    $HYBRID_VO_KITTI/poses/NN.txt when present, else generated. A given trajectory is used
+    whole; the generated one is the drive of (seq, seed), WORLD_FRAMES long.
     """
     from hybrid_vo.geometry.se3 import invert
-    from hybrid_vo.synth.trajectory import default_length, generate_trajectory
+    from hybrid_vo.synth.trajectory import drive
 
-    if n_frames is not None and int(n_frames) < 2:
-        raise InputError(f"--frames must be at least 2, got {n_frames}")
     poses, source, path = None, None, None
     if isinstance(trajectory, np.ndarray):
         poses, source = np.asarray(trajectory, float), "array"
@@ -111,21 +120,47 @@ def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=Non
         if err.max() > 1e-2 or np.any(np.linalg.det(R) <= 0):
             k = int(np.argmax((err > 1e-2) | (np.linalg.det(R) <= 0)))
             raise InputError(f"pose {k} of the trajectory is not a rigid transform", path)
-        if n_frames is not None:
-            if n_frames > len(poses):
-                raise InputError(f"the trajectory has {len(poses)} poses but {n_frames} frames were asked for",
-                                 path)
-            poses = poses[:n_frames]
         poses = invert(poses[0]) @ poses
     else:
-        n = n_frames if n_frames is not None else default_length(seq)
-        if n is None:
+        poses, source = drive(seq, seed), GENERATED
+    desc = {"source": source, "path": None if path is None else str(path), "sha256": _digest(poses)}
+    return poses, desc
+
+
+def _digest(poses: np.ndarray) -> str:
+    return hashlib.sha256(np.round(poses[:, :3, :], 6).tobytes()).hexdigest()[:16]
+
+
+def clip_length(seq: str, n_frames: int | None, world_poses: np.ndarray, desc: dict, path=None) -> int:
+    """Frames N of the clip 0..N-1 of a world: ``n_frames``, else the whole given trajectory,
+    else the default length of a generated id (00-21); InputError when out of range."""
+    from hybrid_vo.synth.trajectory import default_length
+
+    n_world = len(world_poses)
+    if n_frames is None:
+        n_frames = n_world if desc["source"] != GENERATED else default_length(seq)
+        if n_frames is None:
             raise InputError(f"sequence {seq} has no ground truth to follow (not 00-21, no --trajectory, "
                              f"no ${ENV_KITTI}/poses/{seq}.txt): give --frames N for a generated trajectory")
-        poses, source = generate_trajectory(seq, int(n), seed), GENERATED
-    digest = hashlib.sha256(np.round(poses[:, :3, :], 6).tobytes()).hexdigest()[:16]
-    desc = {"source": source, "path": None if path is None else str(path), "sha256": digest}
-    return poses, desc
+    n_frames = int(n_frames)
+    if n_frames < 2:
+        raise InputError(f"--frames must be at least 2, got {n_frames}")
+    if n_frames > n_world:
+        what = "trajectory" if desc["source"] != GENERATED else "generated drive"
+        raise InputError(f"the {what} has {n_world} poses but {n_frames} frames were asked for",
+                         desc.get("path") or path)
+    return n_frames
+
+
+def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=None):
+    """Camera-0 poses (N,4,4) of the clip 0..N-1 of the world of ``seq`` (first = identity)
+    and the description of the world's trajectory (see :func:`world_trajectory`).
+
+    n_frames: N (default: the whole given trajectory, else the id's default length for a
+    generated one; other ids need n_frames).
+    """
+    poses, desc = world_trajectory(seq, seed, trajectory)
+    return poses[:clip_length(seq, n_frames, poses, desc)].copy(), desc
 
 
 def _calib_text(size) -> str:
@@ -156,29 +191,28 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def _identity(seq, size, seed, n_frames, moving_cars, traj_desc, supersample=1) -> dict:
+def _identity(seq, size, seed, n_frames, moving_cars, traj_desc, supersample, n_world) -> dict:
     return {"format": FORMAT, "version": VERSION, "sequence": seq, "seed": int(seed),
-            "size": [int(size[0]), int(size[1])], "frames": int(n_frames),
+            "size": [int(size[0]), int(size[1])], "frames": int(n_frames), "world_frames": int(n_world),
             "moving_cars": int(moving_cars), "trajectory_sha256": traj_desc["sha256"],
             "supersample": int(supersample)}
 
 
-_IDENTITY_DEFAULTS = {"supersample": 1}  # keys added after version 3 shipped
-
-
 def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
-    """Refuse a folder that holds another world; write world.json for a new one."""
+    """Refuse a folder that holds another world (or one of another renderer version); write
+    world.json for a new one."""
     wj = seq_dir / "world.json"
     if wj.is_file():
         try:
             old = json.loads(wj.read_text())
         except (OSError, ValueError):
             raise InputError("unreadable world.json: not a folder this exporter wrote", wj) from None
-        old_ident = {k: old.get(k, _IDENTITY_DEFAULTS.get(k)) for k in ident}
+        old_ident = {k: old.get(k) for k in ident}
         if old_ident != ident:
             diff = ", ".join(f"{k} {old_ident[k]} (asked {ident[k]})" for k in ident if old_ident[k] != ident[k])
-            raise InputError(f"holds another synthetic world: {diff}; use another --out or the same options",
-                             wj)
+            raise InputError(f"holds another synthetic world: {diff}; use another --out or the same options"
+                             + (" (an older renderer: delete the folder to render it afresh)"
+                                if old_ident["version"] != ident["version"] else ""), wj)
         return
     if seq_dir.is_dir() and any((seq_dir / d).is_dir() and any((seq_dir / d).iterdir())
                                 for d in ("image_2", "image_3")):
@@ -188,51 +222,82 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
                                  "frame_rate_hz": 10.0}, indent=2) + "\n")
 
 
+def world_car_count(moving_cars: int, n_world: int) -> int:
+    """Cars of a world of ``n_world`` frames for a density of ``moving_cars`` per 1000 frames
+    (at least one when asked for any)."""
+    return int(np.ceil(int(moving_cars) * int(n_world) / 1000.0)) if moving_cars > 0 else 0
+
+
 def export_sequence(seq: str, out_root, n_frames: int | None = None, size=(320, 96), seed: int = 0,
                     trajectory=None, moving_cars: int = 0, progress: bool = True,
                     frames: range | None = None, workers: int | None = None, supersample: int = 1,
                     right_flow: bool = False) -> Path:
-    """Render and write sequence ``seq`` of a synthetic world under ``out_root``.
+    """Render and write the clip 0..N-1 of the synthetic world of ``seq`` under ``out_root``.
 
     seq: two-digit id (seeds the generated trajectory and the world together with ``seed``).
-    n_frames: frame count (default: the whole trajectory file, or the per-id default length).
-    size: (W, H) of the images. trajectory: see :func:`resolve_trajectory`.
-    moving_cars: number of cars driving on the other lanes. frames: optionally render only
-    this range of frame indices (the rest may be rendered later). workers: processes
-    (default: $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs). supersample: s x s colour
-    rays per pixel (anti-aliased edges, s^2 times the shading cost; depth/flow stay exact at
-    pixel centres). right_flow: also write flow_3 (the right camera's flow, k -> k+1).
+    n_frames: N (default: the whole trajectory file, or the per-id default length); the
+    world itself is laid along the whole trajectory (:func:`world_trajectory`), so frame k
+    is the same for every N. size: (W, H) of the images. trajectory: see
+    :func:`world_trajectory`. moving_cars: cars driving on the other lanes, per 1000 frames
+    of the world's trajectory. frames: optionally render only this range of frame indices
+    (the rest may be rendered later). workers: processes (default:
+    $HYBRID_VO_SYNTH_WORKERS, else up to 2 for big jobs). supersample: s x s colour rays per
+    pixel (anti-aliased edges, s^2 times the shading cost; depth/flow stay exact at pixel
+    centres). right_flow: also write flow_3 (the right camera's flow, k -> k+1).
     Returns out_root (Path).
     """
+    world_poses, desc = world_trajectory(_seq_id(seq), seed, trajectory)
+    n = clip_length(_seq_id(seq), n_frames, world_poses, desc)
+    todo = frames if frames is not None else range(n)
+    return _export(seq, out_root, world_poses, desc, n, todo, size=size, seed=seed, moving_cars=moving_cars,
+                   progress=progress, workers=workers, supersample=supersample, right_flow=right_flow)
+
+
+def _seq_id(seq) -> str:
+    return f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq).strip()
+
+
+def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, progress, workers,
+            supersample, right_flow) -> Path:
+    """Write the layout of frames 0..n-1 of the world along ``world_poses`` and render the
+    frames of ``todo`` that are not all on disk yet."""
     from hybrid_vo.datasets.poses import write_kitti_poses
 
-    seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
+    seq = _seq_id(seq)
     size = (int(size[0]), int(size[1]))
     if size[0] < 16 or size[1] < 16:
         raise InputError(f"image size {size[0]}x{size[1]} is too small (16x16 at least)")
+    if int(supersample) < 1 or int(supersample) > 4:
+        raise InputError(f"supersample must be 1..4, got {supersample}")
+    if moving_cars < 0:
+        raise InputError(f"moving_cars must be >= 0, got {moving_cars}")
     out_root = Path(out_root)
     if out_root.exists() and not out_root.is_dir():
         raise InputError("output path exists and is not a folder", out_root)
-    poses0, desc = resolve_trajectory(seq, n_frames, seed, trajectory)
-    n = len(poses0)
     seq_dir = out_root / "sequences" / seq
-    if int(supersample) < 1 or int(supersample) > 4:
-        raise InputError(f"supersample must be 1..4, got {supersample}")
-    ident = _identity(seq, size, seed, n, moving_cars, desc, supersample)
+    ident = _identity(seq, size, seed, n, moving_cars, desc, supersample, len(world_poses))
     seq_dir.mkdir(parents=True, exist_ok=True)
     _check_world(seq_dir, ident, desc)
 
-    _atomic_text(seq_dir / "calib.txt", _calib_text(size))
-    _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
+    # the layout is written once (same world, same content) and atomically
+    if not (seq_dir / "calib.txt").is_file():
+        _atomic_text(seq_dir / "calib.txt", _calib_text(size))
+    if not (seq_dir / "times.txt").is_file():
+        _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
+    if n < len(world_poses) and not (seq_dir / "world_poses.txt").is_file():
+        write_kitti_poses(seq_dir / "world_poses.txt", world_poses)
     pose_file = out_root / "poses" / f"{seq}.txt"
-    pose_file.parent.mkdir(parents=True, exist_ok=True)
-    write_kitti_poses(pose_file, poses0)
+    if not pose_file.is_file():
+        pose_file.parent.mkdir(parents=True, exist_ok=True)
+        write_kitti_poses(pose_file, world_poses[:n])
 
     writer = _FrameWriter(seq_dir, n, moving_cars > 0, right_flow)
-    todo = [k for k in (frames if frames is not None else range(n)) if 0 <= k < n and not writer.done(k)]
+    todo = [k for k in todo if 0 <= k < n and not writer.done(k)]
     if not todo:
         return out_root
-    job = dict(seq=seq, poses0=poses0, size=size, seed=seed, moving_cars=moving_cars, seq_dir=seq_dir,
+    cars = world_car_count(moving_cars, len(world_poses))
+    job = dict(seq=seq, poses0=world_poses, n=n, size=size, seed=seed, cars=cars, seq_dir=seq_dir,
+               world_key=(seq, int(seed), cars, desc["sha256"], len(world_poses)),
                supersample=int(supersample), right_flow=bool(right_flow))
     n_workers = _worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
     bar = None
@@ -307,6 +372,7 @@ class _FrameWriter:
 
 
 _STATE: dict = {}
+_LAST_WORLD: dict = {}  # (seq, seed, cars, trajectory sha256, frames) -> World, the last one built
 
 
 def _storable(depth: np.ndarray) -> np.ndarray:
@@ -322,11 +388,15 @@ def _worker_init(job: dict) -> None:
     from hybrid_vo.synth.render import Renderer
     from hybrid_vo.synth.world import build_world
 
-    world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["moving_cars"], seq=job["seq"])
+    key = job["world_key"]
+    world = _LAST_WORLD.get(key)
+    if world is None:
+        world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["cars"], seq=job["seq"])
+        _LAST_WORLD.clear()  # one world kept per process, for the next clip of it
+        _LAST_WORLD[key] = world
     _STATE.clear()
     _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"]), supersample=job["supersample"]),
-                  writer=_FrameWriter(job["seq_dir"], len(job["poses0"]), job["moving_cars"] > 0,
-                                      job["right_flow"]))
+                  writer=_FrameWriter(job["seq_dir"], job["n"], job["cars"] > 0, job["right_flow"]))
 
 
 def _worker_render(frames: list) -> int:
@@ -334,7 +404,7 @@ def _worker_render(frames: list) -> int:
     from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
 
     poses0, renderer, writer = _STATE["job"]["poses0"], _STATE["renderer"], _STATE["writer"]
-    n = len(poses0)
+    n = writer.n  # frames of the folder: frame n-1 has no flow even where the world goes on
     T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
     for k in frames:
         f = writer.files(k)
@@ -362,20 +432,49 @@ def default_cache_dir() -> Path:
     return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "synth"
 
 
-def ensure_synthetic_sequence(seq: str, size=(320, 96), n_frames: int | None = None, seed: int = 0,
-                              cache_dir=None, moving_cars: int = 0) -> Path:
-    """Root of a cached synthetic world holding sequence ``seq`` (generated trajectory),
-    rendering it on first use (resumes an interrupted one). Cache folder:
-    ``<cache>/v<VERSION>/<seq>_<W>x<H>_s<seed>_n<frames>[_m<cars>]`` (a new renderer version
-    renders afresh instead of mixing with an old one)."""
-    from hybrid_vo.synth.trajectory import default_length
+def ensure_synthetic_sequence(seq: str, size=(320, 96), frames: tuple[int | None, int | None] | None = None,
+                              seed: int = 0, cache_dir=None, moving_cars: int = 0, trajectory=GENERATED,
+                              supersample: int = 1, progress: bool = True) -> tuple[Path, tuple[int, int]]:
+    """(root, (a, b)): the cached synthetic world of ``seq`` with frames a..b-1 on disk.
 
-    seq = f"{int(seq):02d}" if str(seq).isdigit() else str(seq)
-    n = n_frames if n_frames is not None else default_length(seq)
-    if n is None:
-        raise InputError(f"sequence {seq} has no default length for the synthetic world: give a frame count")
+    One cache folder per world: ``<cache>/v<VERSION>/<seq>_<W>x<H>_s<seed>[_m<cars>][_x<ss>]
+    [_t<sha>]`` (``_t``: the sha256 of a given trajectory, none for the generated drive). It
+    holds the whole world's layout (poses/NN.txt and times.txt of every frame of the
+    trajectory) and only the frames some clip asked for, rendered on demand; frames already
+    there are reused, whichever clip rendered them. frames: (a, b), either end None
+    (a = 0; b = the id's default length for the generated drive, the whole trajectory for a
+    given one); a..b-1 must lie in the world. trajectory: see :func:`world_trajectory`
+    (default: the generated drive, whatever $HYBRID_VO_KITTI says). A new renderer version
+    renders into a new folder, never mixing with an old one.
+    """
+    seq = _seq_id(seq)
+    world_poses, desc = world_trajectory(seq, seed, trajectory)
+    a, b = clip_bounds(seq, frames, world_poses, desc)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    name = f"{seq}_{int(size[0])}x{int(size[1])}_s{int(seed)}_n{int(n)}" + (f"_m{moving_cars}" if moving_cars else "")
+    name = (f"{seq}_{int(size[0])}x{int(size[1])}_s{int(seed)}" + (f"_m{int(moving_cars)}" if moving_cars else "")
+            + (f"_x{int(supersample)}" if int(supersample) != 1 else "")
+            + (f"_t{desc['sha256']}" if desc["source"] != GENERATED else ""))
     root = cache / f"v{VERSION}" / name
-    return export_sequence(seq, root, n_frames=int(n), size=size, seed=seed, trajectory=GENERATED,
-                           moving_cars=moving_cars)
+    _export(seq, root, world_poses, desc, len(world_poses), range(a, b), size=size, seed=seed,
+            moving_cars=moving_cars, progress=progress, workers=None, supersample=supersample,
+            right_flow=False)
+    return root, (a, b)
+
+
+def clip_bounds(seq: str, frames, world_poses: np.ndarray, desc: dict) -> tuple[int, int]:
+    """(a, b) of the clip ``frames`` = (a, b) (either None) of a world (see
+    :func:`ensure_synthetic_sequence`); InputError when empty or outside the world."""
+    n_world = len(world_poses)
+    a, b = (None, None) if frames is None else frames
+    default_end = b is None
+    a = 0 if a is None else int(a)
+    b = clip_length(seq, None, world_poses, desc) if default_end else int(b)
+    if a < 0 or b > n_world:
+        what = "trajectory" if desc["source"] != GENERATED else "generated drive"
+        raise InputError(f"--frames {a}:{b} lies outside the synthetic world of sequence {seq} "
+                         f"(its {what} has frames 0:{n_world})", desc.get("path"))
+    if b - a < 2:
+        raise InputError(f"--frames {a}:{b} of the synthetic world of sequence {seq} holds fewer than "
+                         f"2 frames" + (f" ({b} is the sequence's default length: give an end, A:B)"
+                                        if default_end else ""))
+    return a, b

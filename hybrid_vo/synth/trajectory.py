@@ -8,9 +8,14 @@ limits (forward/backward pass over arc length), so it is smooth and physically p
 Poses are T_world_cam0 (4x4) in KITTI's convention: camera x right, y down, z forward; the
 world is the first camera (the first pose is the identity) and the ground lies ~1.65 m below
 the camera (+y).
+
+Every generated trajectory is a prefix of one drive per (sequence id, seed), WORLD_FRAMES long:
+``generate_trajectory(seq, n, seed)`` is its first n frames, whatever n, so a short clip and a
+long one of the same sequence share their first frames exactly.
 """
 from __future__ import annotations
 
+import functools
 import zlib
 
 import numpy as np
@@ -23,6 +28,7 @@ MAX_SPEED_MPS = 15.0
 ACCEL_MPS2 = 1.5
 DECEL_MPS2 = 2.5
 _DS = 0.1  # arc-length step of the planner (m)
+WORLD_FRAMES = 5000  # frames of every generated drive: 500 s, more than KITTI's longest sequence (19: 4981)
 
 
 def sequence_rng(seq: str, seed: int, salt: str = "") -> np.random.Generator:
@@ -78,16 +84,31 @@ def _plan_segments(rng: np.random.Generator, min_length_m: float):
 
 
 def generate_trajectory(seq: str, n_frames: int, seed: int = 0) -> np.ndarray:
-    """(n_frames, 4, 4) KITTI-like T_world_cam0 poses, deterministic in (seq, seed)."""
+    """(n_frames, 4, 4) KITTI-like T_world_cam0 poses: the first n_frames of the drive of
+    (seq, seed) (see :func:`drive`), 1 <= n_frames <= WORLD_FRAMES."""
     if n_frames < 1:
         raise ValueError("n_frames must be >= 1")
+    if n_frames > WORLD_FRAMES:
+        raise ValueError(f"a generated drive has {WORLD_FRAMES} frames, {n_frames} were asked for")
+    return drive(seq, seed)[:int(n_frames)].copy()
+
+
+def drive(seq: str, seed: int = 0) -> np.ndarray:
+    """(WORLD_FRAMES, 4, 4) T_world_cam0 poses of the one generated drive of (seq, seed),
+    deterministic; the first pose is the identity. Read-only (cached): copy before changing."""
+    return _drive(str(seq), int(seed))
+
+
+@functools.lru_cache(maxsize=4)
+def _drive(seq: str, seed: int) -> np.ndarray:
     rng = sequence_rng(seq, seed, "trajectory")
     # Enough road for the worst case (average speed >= ~3 m/s) plus look-ahead.
-    need_m = n_frames / FRAME_RATE_HZ * MAX_SPEED_MPS * 0.6 + 200.0
+    need_m = WORLD_FRAMES / FRAME_RATE_HZ * MAX_SPEED_MPS * 0.6 + 200.0
     while True:
         lengths, curv, vmax, stops = _plan_segments(rng, need_m)
-        poses = _simulate(rng, lengths, curv, vmax, stops, n_frames)
+        poses = _simulate(rng, lengths, curv, vmax, stops, WORLD_FRAMES)
         if poses is not None:
+            poses.setflags(write=False)
             return poses
         need_m *= 2.0
 

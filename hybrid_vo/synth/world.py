@@ -43,21 +43,25 @@ class MeshParts:
     verts: list = field(default_factory=list)
     uvs: list = field(default_factory=list)
     tris: list = field(default_factory=list)
-    mats: list = field(default_factory=list)
-    albedo: list = field(default_factory=list)
-    objrand: list = field(default_factory=list)
+    mats: list = field(default_factory=list)     # per add: a scalar or (nt,) (expanded by finish)
+    albedo: list = field(default_factory=list)   # per add: (3,) or (nt, 3)
+    objrand: list = field(default_factory=list)  # per add: a scalar or (nt,)
+    counts: list = field(default_factory=list)   # triangles per add
     n_verts: int = 0
 
     def add(self, V, UV, F, mat, albedo, objrand):
+        """Vertices V (n,3), uv (n,2), triangles F (nt,3) indexing V, and their material,
+        albedo and object random number: one for all, or one per triangle."""
         V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
         F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
         self.verts.append(V)
         self.uvs.append(np.asarray(UV, dtype=np.float64).reshape(-1, 2))
         self.tris.append(F + self.n_verts)
-        nt = len(F)
-        self.mats.append(np.broadcast_to(np.asarray(mat, dtype=np.uint8), (nt,)).copy())
-        self.albedo.append(np.broadcast_to(np.asarray(albedo, dtype=np.float32), (nt, 3)).copy())
-        self.objrand.append(np.broadcast_to(np.asarray(objrand, dtype=np.float32), (nt,)).copy())
+        self.counts.append(len(F))
+        # arrays are copied (a caller may change its own later), scalars kept as they are
+        self.mats.append(mat.copy() if isinstance(mat, np.ndarray) else mat)
+        self.albedo.append(albedo.copy() if isinstance(albedo, np.ndarray) else albedo)
+        self.objrand.append(objrand.copy() if isinstance(objrand, np.ndarray) else objrand)
         self.n_verts += len(V)
 
     def quad_strip(self, P0, P1, UV0, UV1, mat, albedo, objrand):
@@ -153,8 +157,20 @@ class MeshParts:
             return Mesh(z.astype(np.float32), np.zeros((0, 2), np.float32), np.zeros((0, 3), np.int32),
                         np.zeros(0, np.uint8), np.zeros((0, 3), np.float32), np.zeros(0, np.float32))
         return Mesh(np.concatenate(self.verts).astype(np.float64), np.concatenate(self.uvs).astype(np.float32),
-                    np.concatenate(self.tris).astype(np.int32), np.concatenate(self.mats),
-                    np.concatenate(self.albedo), np.concatenate(self.objrand))
+                    np.concatenate(self.tris).astype(np.int32), _expand(self.mats, self.counts, np.uint8, ()),
+                    _expand(self.albedo, self.counts, np.float32, (3,)),
+                    _expand(self.objrand, self.counts, np.float32, ()))
+
+
+def _expand(values: list, counts: list, dtype, tail: tuple) -> np.ndarray:
+    """(sum(counts),) + tail array of dtype: entry i (one value or one per triangle) over its
+    counts[i] triangles."""
+    out = np.empty((int(sum(counts)),) + tail, dtype=dtype)
+    o = 0
+    for v, n in zip(values, counts):
+        out[o:o + n] = v
+        o += n
+    return out
 
 
 @dataclass
@@ -619,10 +635,7 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
                 if ok and occ.free(pts):
                     occ.take(pts)
                     V = mesh.vertices @ T[:3, :3].T + T[:3, 3]
-                    parts.add(V, mesh.uv, mesh.triangles, 0, 0, 0)
-                    parts.mats[-1] = mesh.material.copy()
-                    parts.albedo[-1] = mesh.albedo.copy()
-                    parts.objrand[-1] = mesh.objrand.copy()
+                    parts.add(V, mesh.uv, mesh.triangles, mesh.material, mesh.albedo, mesh.objrand)
                 s += L + rng.uniform(0.6, 3.0)
 
     cars = []

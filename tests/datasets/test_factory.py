@@ -48,16 +48,18 @@ def test_env_then_data_kitti(no_defaults, monkeypatch):
 def test_synthetic_fallback(no_defaults, monkeypatch, capsys):
     calls = []
 
-    def fake_ensure(seq, size=(320, 96), n_frames=None, seed=0, cache_dir=None):
-        calls.append((seq, size, n_frames))
-        return make_kitti(no_defaults / "cache" / seq, seq=seq, extras=True)
+    def fake_ensure(seq, size=(320, 96), frames=None, seed=0, cache_dir=None, moving_cars=0,
+                    trajectory="generated", progress=True):
+        calls.append((seq, size, frames))
+        return make_kitti(no_defaults / "cache" / seq, seq=seq, extras=True), frames
 
     mod = types.ModuleType("hybrid_vo.synth.export")
     mod.ensure_synthetic_sequence = fake_ensure
+    mod.GENERATED = "generated"
     monkeypatch.setitem(sys.modules, "hybrid_vo.synth.export", mod)
     s = open_sequence("07", frames=(2, 8), size=(40, 24))
     assert s.source == "synthetic" and s.name == "07" and len(s) == 6
-    assert calls == [("07", (40, 24), 8)]
+    assert calls == [("07", (40, 24), (2, 8))]  # the clip asked for, not a frame count
     assert "synthetic" in capsys.readouterr().err
     assert s.depth(0).shape == (24, 40) and s.flow(0).shape == (24, 40, 2)
     # root_only: $HYBRID_VO_KITTI does not count, an explicit root still does

@@ -240,9 +240,12 @@ def test_cache_and_cli(tmp_path, monkeypatch, capsys):
     from hybrid_vo.cli import main
 
     monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
-    root = ensure_synthetic_sequence("04", size=(64, 32), n_frames=3, cache_dir=tmp_path / "cache")
-    assert root.name == "04_64x32_s0_n3" and (root / "sequences/04/image_2/000002.png").is_file()
-    assert ensure_synthetic_sequence("04", size=(64, 32), n_frames=3, cache_dir=tmp_path / "cache") == root
+    root, clip = ensure_synthetic_sequence("04", size=(64, 32), frames=(0, 3), cache_dir=tmp_path / "cache",
+                                           progress=False)
+    assert root.name == "04_64x32_s0" and root.parent.name == "v8" and clip == (0, 3)
+    assert (root / "sequences/04/image_2/000002.png").is_file()
+    assert ensure_synthetic_sequence("04", size=(64, 32), frames=(1, 3), cache_dir=tmp_path / "cache",
+                                     progress=False) == (root, (1, 3))
 
     with pytest.raises(SystemExit) as exc:
         main(["synth", "--seq", "42", "--out", str(tmp_path / "x")])
