@@ -1,0 +1,568 @@
+"""The road plane as a metric scale cue: camera height over the fitted plane height.
+
+Pure maths (numpy + OpenCV), no I/O. Per frame pair the caller lifts road points into the
+camera frame of frame k in some unknown unit (a two-view triangulation with |t| = 1, or the
+learned depth), this module fits the road plane robustly and returns the factor that makes the
+unit metric::
+
+    scale = camera_height_m / fitted_height
+
+- Two-view input (:func:`points_from_two_view`): the unit is |t| = 1, so ``scale`` is the
+  metric length of the pair's translation, independent of the learned depth.
+- Depth input (:func:`points_from_depth`): ``scale`` is the factor by which to multiply the
+  learned depth of frame k.
+
+Steps (:class:`RoadTracker.step` runs them per pair):
+
+1. Road candidates: pixels of the image region where the prior plane lies ahead
+   (:func:`road_region`: below the horizon, within ``lateral_ratio`` heights sideways and
+   ``min_depth_ratio``..``depth_ratio`` heights ahead), moving-object pixels removed; in 3D the
+   points below the camera in the same scale-free box (:func:`select_road_points`).
+2. :func:`fit_road_plane`: 3-point RANSAC restricted to normals within ``max_tilt_deg`` of the
+   tracked normal (a road, not a wall or a car's back), inliers within ``inlier_rel`` of the
+   height (kerbs at 12 cm are 7 % of 1.65 m), then Huber-weighted least squares of
+   y' = c + a x' + b z' in the frame of the prior normal; the covariance of c gives the
+   height's variance. Failure: "too_few_points" (too few candidates), "occluded" (the road is
+   a small part of the region: few inliers, a small inlier fraction or a small covered part of
+   the region's grid), "not_planar" (the near and the far halves of the road bend by more than
+   ``max_bend_deg``: a crest, a sag, a ramp).
+3. :class:`RoadTracker`: the normal (camera pitch and roll over the road) is tracked over the
+   pairs, a fit whose normal jumps by more than ``max_normal_jump_deg`` from the tracked one is
+   flagged "normal_jump" and ignored (a run of ``relock_frames`` agreeing jumps re-locks);
+   optionally (depth input, whose unit is steady) the log height is tracked as well
+   ("height_jump"). With ``height_from="tracked_normal"`` (default) the pair's height is the
+   Huber location of the inliers' distances along the tracked normal, so one pair's noisy
+   tilt (1 degree moves a height extrapolated from 15 m ahead by 15 %) does not reach the scale.
+
+Camera frame as in DESIGN.md: x right, y down, z forward; the road normal points down (+y).
+Pitch follows VISO2's convention (negative = nose down): n = (0, cos(-pitch), sin(-pitch)).
+
+Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (DESIGN.md; the
+paper ran VISO2-M with 1.7 m, pitch -0.03 rad); synthetic worlds 1.65 m (their world.json's
+``camera_height_m``) and pitch 0 (the camera follows the road's slope). See :data:`DATASET_DEFAULTS`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from hybrid_vo.geometry.camera import Intrinsics, backproject
+
+Status = Literal["ok", "too_few_points", "occluded", "not_planar", "normal_jump", "height_jump"]
+
+# (camera_height_m, pitch_rad) per data source (Sequence.source), see the module docstring
+DATASET_DEFAULTS = {"kitti": (1.65, -0.03), "kitti_raw": (1.65, -0.03), "synthetic": (1.65, 0.0)}
+
+
+@dataclass
+class RoadConfig:
+    """Settings of the road-plane scale cue. Ratios are relative to the camera's height above
+    the road in the units of the points, so every threshold is scale free."""
+
+    camera_height_m: float = 1.65          # metric camera height above the road (> 0)
+    pitch_rad: float = -0.03               # prior pitch, VISO2 convention (negative = down), |.| < 0.3
+    # road region (image and 3D): |x| < lateral_ratio h, min_depth_ratio h < z < depth_ratio h
+    lateral_ratio: float = 2.5
+    min_depth_ratio: float = 1.5
+    depth_ratio: float = 12.0
+    max_tilt_deg: float = 3.0              # RANSAC normals within this of the tracked normal (0..15)
+    inlier_rel: float = 0.03               # inlier distance, fraction of the height (0.005..0.2)
+    huber_rel: float = 0.015               # Huber kernel of the refinement, fraction of the height
+    ransac_iters: int = 200
+    seed: int = 0
+    min_points: int = 30                   # fewer candidates: "too_few_points"
+    min_inliers: int = 20                  # fewer inliers: "occluded"
+    min_inlier_fraction: float = 0.25      # inliers / candidates below this: "occluded" (0..1)
+    min_coverage: float = 0.3              # covered fraction of the region's grid cells (0..1)
+    grid: tuple[int, int] = (6, 3)         # cells along u, v of the road region for coverage
+    max_bend_deg: float = 1.5              # near vs far half slope difference: "not_planar"
+    bend_band_rel: float = 0.15            # points within this of the plane enter the bend test
+    height_from: Literal["tracked_normal", "plane"] = "tracked_normal"
+    # tracker: gain of the normal (and log height) filter (0..1; the first fits are averaged
+    # with gain 1/n until it reaches this), gates, re-lock after this many agreeing jumps
+    tracker_gain: float = 0.2
+    max_normal_jump_deg: float = 1.0
+    max_height_jump: float = 0.15          # |log(h / tracked h)| above this: "height_jump"
+    relock_frames: int = 3
+    normal_prior_std_deg: float = 1.0      # std of the prior normal before any fit
+    min_parallax_deg: float = 0.05         # two-view points with less parallax are dropped
+    dense_stride: int = 2                  # pixel stride of the dense road points / matches
+
+
+@dataclass(frozen=True)
+class RoadPlane:
+    """A fitted road plane n . X = height (n unit, pointing down) in the units of the points.
+
+    inliers: (N,) bool over the input points; var_height: variance of ``height`` from the fit
+    (units^2); residual_std: robust std of the inliers' distances; coverage: covered fraction
+    of the region cells (NaN without cells); bend_deg: slope difference of the near and far
+    halves (NaN when not tested); ok / status: see the module docstring."""
+
+    normal: np.ndarray
+    height: float
+    var_height: float
+    inliers: np.ndarray
+    n_candidates: int
+    residual_std: float
+    coverage: float
+    bend_deg: float
+    ok: bool
+    status: str
+
+    @property
+    def n_inliers(self) -> int:
+        return int(np.count_nonzero(self.inliers))
+
+
+@dataclass(frozen=True)
+class RoadScale:
+    """The road cue of one pair: ``scale`` = camera_height_m / height (NaN unless ok), its
+    variance ``var``, the normal (3,) and height (input units) used, and the fit's figures."""
+
+    scale: float
+    var: float
+    ok: bool
+    status: str
+    normal: np.ndarray
+    height: float
+    n_inliers: int
+    coverage: float = float("nan")
+    bend_deg: float = float("nan")
+
+    @property
+    def rel_std(self) -> float:
+        """Relative standard deviation of the scale."""
+        return float(np.sqrt(self.var) / self.scale) if self.ok and self.scale > 0 else float("inf")
+
+
+def normal_from_pitch(pitch: float, roll: float = 0.0) -> np.ndarray:
+    """(3,) unit road normal pointing down in the camera frame for a camera pitched by
+    ``pitch`` (VISO2 convention, negative = nose down) and rolled by ``roll`` (rad)."""
+    n = np.array([0.0, np.cos(-pitch), np.sin(-pitch)])
+    c, s = np.cos(roll), np.sin(roll)
+    return np.array([c * n[0] - s * n[1], s * n[0] + c * n[1], n[2]])
+
+
+def pitch_of(normal: np.ndarray) -> float:
+    """Pitch (VISO2 convention) of a downward road normal: -atan2(n_z, n_y)."""
+    return float(-np.arctan2(normal[2], normal[1]))
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two unit vectors in degrees."""
+    return float(np.degrees(np.arccos(np.clip(float(np.dot(a, b)), -1.0, 1.0))))
+
+
+def check_config(cfg: RoadConfig) -> None:
+    """ValueError naming the first setting out of its range."""
+    checks = [("camera_height_m", cfg.camera_height_m > 0), ("pitch_rad", abs(cfg.pitch_rad) < 0.3),
+              ("lateral_ratio", cfg.lateral_ratio > 0),
+              ("depth_ratio", cfg.depth_ratio > cfg.min_depth_ratio >= 0),
+              ("max_tilt_deg", 0 <= cfg.max_tilt_deg <= 15), ("inlier_rel", 0.005 <= cfg.inlier_rel <= 0.2),
+              ("huber_rel", cfg.huber_rel > 0), ("ransac_iters", cfg.ransac_iters >= 1),
+              ("min_points", cfg.min_points >= 3), ("min_inliers", cfg.min_inliers >= 3),
+              ("min_inlier_fraction", 0 <= cfg.min_inlier_fraction <= 1),
+              ("min_coverage", 0 <= cfg.min_coverage <= 1),
+              ("grid", len(cfg.grid) == 2 and min(cfg.grid) >= 1),
+              ("height_from", cfg.height_from in ("tracked_normal", "plane")),
+              ("tracker_gain", 0 < cfg.tracker_gain <= 1), ("relock_frames", cfg.relock_frames >= 1),
+              ("dense_stride", cfg.dense_stride >= 1)]
+    for name, good in checks:
+        if not good:
+            raise ValueError(f"RoadConfig.{name} out of range: {getattr(cfg, name)!r}")
+
+
+# ----------------------------------------------------------------------------- selection
+
+def select_road_points(X: np.ndarray, normal: np.ndarray, lateral_ratio: float = 3.0,
+                       depth_ratio: float = 25.0, min_depth_ratio: float = 0.0) -> np.ndarray:
+    """(N,) bool: finite points X (N, 3) in front of and below the camera along ``normal``
+    inside the scale-free road box |x| < lateral_ratio d, min_depth_ratio d < z < depth_ratio d
+    (d = X . normal, each point's height below the camera)."""
+    X = np.asarray(X, float).reshape(-1, 3)
+    d = X @ np.asarray(normal, float)
+    finite = np.all(np.isfinite(X), axis=1)
+    with np.errstate(invalid="ignore"):
+        return (finite & (X[:, 2] > 0) & (d > 0) & (np.abs(X[:, 0]) < lateral_ratio * d)
+                & (X[:, 2] < depth_ratio * d) & (X[:, 2] > min_depth_ratio * d))
+
+
+@dataclass(frozen=True)
+class RoadRegion:
+    """The image region where the prior road plane lies inside the road box.
+
+    mask: (H, W) bool; cell: (H, W) int grid-cell id of each region pixel (-1 outside);
+    n_cells: number of cells holding region pixels."""
+
+    mask: np.ndarray
+    cell: np.ndarray
+    n_cells: int
+
+    def cells_of(self, uv: np.ndarray) -> np.ndarray:
+        """(N,) cell ids of pixels uv (N, 2) (rounded; -1 outside the region or the image)."""
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        H, W = self.mask.shape
+        u = np.rint(uv[:, 0]).astype(np.int64)
+        v = np.rint(uv[:, 1]).astype(np.int64)
+        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        out = np.full(len(uv), -1, np.int64)
+        out[inside] = self.cell[v[inside], u[inside]]
+        return out
+
+
+def road_region(intr: Intrinsics, cfg: RoadConfig, normal: np.ndarray | None = None) -> RoadRegion:
+    """Pixels whose ray meets the plane ``normal`` . X = 1 (prior pitch when None) inside the
+    road box of ``cfg`` (scale free: the height cancels), with a grid of ``cfg.grid`` cells
+    over the region's bounding box."""
+    n = normal_from_pitch(cfg.pitch_rad) if normal is None else np.asarray(normal, float)
+    rays = backproject(np.ones((intr.height, intr.width)), intr)            # (H, W, 3), z = 1
+    nr = rays @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = 1.0 / nr                                                      # distance for h = 1
+        mask = ((nr > 0) & (lam * np.abs(rays[..., 0]) < cfg.lateral_ratio)
+                & (lam < cfg.depth_ratio) & (lam > cfg.min_depth_ratio))
+    cell = np.full(mask.shape, -1, np.int64)
+    if not mask.any():
+        return RoadRegion(mask, cell, 0)
+    vs, us = np.nonzero(mask)
+    gu, gv = cfg.grid
+    cu = np.minimum(((us - us.min()) * gu) // max(us.max() - us.min() + 1, 1), gu - 1)
+    cv = np.minimum(((vs - vs.min()) * gv) // max(vs.max() - vs.min() + 1, 1), gv - 1)
+    ids = cu + gu * cv
+    # cells with only a sliver of region pixels are not counted (a corner of the trapezoid)
+    counts = np.bincount(ids, minlength=gu * gv)
+    big = counts >= 0.25 * counts.max()
+    remap = np.full(gu * gv, -1, np.int64)
+    remap[big] = np.arange(int(big.sum()))
+    cell[vs, us] = remap[ids]
+    return RoadRegion(mask, cell, int(big.sum()))
+
+
+def points_from_depth(depth: np.ndarray, intr: Intrinsics, region: RoadRegion, stride: int = 2,
+                      moving_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Road-region pixels of a depth map (H, W) (0 / NaN invalid), every ``stride`` pixels,
+    lifted to camera points: (X (N, 3) in the depth's units, uv (N, 2) pixels)."""
+    depth = np.asarray(depth, float)
+    if depth.shape != region.mask.shape:
+        raise ValueError(f"depth {depth.shape} does not match the road region {region.mask.shape}")
+    keep = region.mask & np.isfinite(depth) & (depth > 0)
+    if moving_mask is not None:
+        keep &= ~np.asarray(moving_mask, bool)
+    sub = np.zeros_like(keep)
+    o = stride // 2
+    sub[o::stride, o::stride] = True
+    vs, us = np.nonzero(keep & sub)
+    uv = np.stack([us, vs], axis=-1).astype(float)
+    return backproject(depth[vs, us], intr, uv), uv
+
+
+def points_from_two_view(uv_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
+                         intr: Intrinsics, region: RoadRegion | None = None,
+                         min_parallax_deg: float = 0.05
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triangulate matches uv_k -> uv_k1 ((N, 2) px) with the essential motion X_1 = R X_0 + t
+    (|t| = 1, :func:`hybrid_vo.geometry.two_view.essential_step`), keeping points in front of
+    both cameras with at least ``min_parallax_deg`` parallax (and in ``region`` when given).
+
+    Returns (X (M, 3) in units of |t|, uv (M, 2) pixels of frame k, weights (M,)): the weight
+    is the parallax squared (normalised to mean 1), since a road point's height error from
+    triangulation goes as 1 / parallax."""
+    from hybrid_vo.geometry.two_view import triangulate
+
+    uv_k = np.asarray(uv_k, float).reshape(-1, 2)
+    uv_k1 = np.asarray(uv_k1, float).reshape(-1, 2)
+    t = np.asarray(t_unit, float).reshape(3)
+    t = t / np.linalg.norm(t)
+    if region is not None and len(uv_k):
+        inr = region.cells_of(uv_k) >= 0
+        uv_k, uv_k1 = uv_k[inr], uv_k1[inr]
+    if len(uv_k) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0)
+    X, par = triangulate(uv_k, uv_k1, intr.K, R, t)
+    X1 = X @ np.asarray(R, float).T + t
+    ok = np.all(np.isfinite(X), axis=1) & (X[:, 2] > 0) & (X1[:, 2] > 0) & (par >= min_parallax_deg)
+    w = par[ok] ** 2
+    w = w / w.mean() if len(w) else w
+    return X[ok], uv_k[ok], np.clip(w, 0.05, 20.0)
+
+
+def dense_road_matches(flow: np.ndarray, region: RoadRegion, flow_bw: np.ndarray | None = None,
+                       stride: int = 2, fb_thresh: float = 1.0,
+                       moving_mask: np.ndarray | None = None):
+    """Every ``stride``-th road-region pixel with its flow target, forward-backward checked
+    (:func:`hybrid_vo.geometry.correspondences.select_correspondences` with the region as its
+    valid set): a :class:`~hybrid_vo.geometry.correspondences.Correspondences`."""
+    from hybrid_vo.geometry.correspondences import select_correspondences
+
+    fake_depth = np.where(region.mask, 10.0, 0.0).astype(np.float32)
+    return select_correspondences(flow, fake_depth, flow_bw=flow_bw, moving_mask=moving_mask,
+                                  grid=(1, 1), per_cell=10**9, fb_thresh=fb_thresh, min_depth=1.0,
+                                  max_depth=60.0, stride=stride)
+
+
+# ----------------------------------------------------------------------------- fitting
+
+def _basis(n0: np.ndarray) -> np.ndarray:
+    """(3, 3) rows e_x, n0, e_z: an orthonormal frame whose second axis is the normal."""
+    ex = np.array([1.0, 0.0, 0.0]) - n0[0] * n0
+    ex /= np.linalg.norm(ex)
+    ez = np.cross(ex, n0)
+    if ez[2] < 0:
+        ez = -ez
+    return np.stack([ex, n0, ez])
+
+
+def _huber_lsq(A: np.ndarray, y: np.ndarray, w: np.ndarray, k: float, iters: int = 6
+               ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """Huber-weighted least squares y ~ A p with prior weights w: (p, (A^T W A)^-1 scaled by the
+    residual variance (the covariance of p), robust residual std, final weights)."""
+    ww = w.copy()
+    p = np.linalg.lstsq(A * np.sqrt(ww)[:, None], y * np.sqrt(ww), rcond=None)[0]
+    for _ in range(iters):
+        r = y - A @ p
+        hub = np.where(np.abs(r) <= k, 1.0, k / np.maximum(np.abs(r), 1e-12))
+        ww = w * hub
+        p = np.linalg.lstsq(A * np.sqrt(ww)[:, None], y * np.sqrt(ww), rcond=None)[0]
+    r = y - A @ p
+    m = A.shape[1]
+    sigma2 = float(np.sum(ww * r * r) / max(np.sum(ww) * (len(y) - m) / max(len(y), 1), 1e-12))
+    try:
+        cov = np.linalg.inv(A.T @ (A * ww[:, None])) * sigma2
+    except np.linalg.LinAlgError:
+        cov = np.full((m, m), np.inf)
+    return p, cov, float(np.sqrt(sigma2)), ww
+
+
+def _plane_from_coef(p: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, float]:
+    """Plane y' = c + a x' + b z' in the frame B -> (unit normal in the camera frame, height)."""
+    c, a, b = p
+    nrm = np.sqrt(1.0 + a * a + b * b)
+    n = np.array([-a, 1.0, -b]) @ B / nrm
+    return n, float(c / nrm)
+
+
+def robust_height(X: np.ndarray, normal: np.ndarray, weights: np.ndarray | None, huber: float
+                  ) -> tuple[float, float, float]:
+    """Huber location of the distances X . normal: (height, variance of it, residual std)."""
+    d = np.asarray(X, float) @ normal
+    w = np.ones(len(d)) if weights is None else np.asarray(weights, float)
+    p, cov, std, _ = _huber_lsq(np.ones((len(d), 1)), d, w, huber * float(np.median(d)))
+    return float(p[0]), float(cov[0, 0]), std
+
+
+def fit_road_plane(X: np.ndarray, prior_normal: np.ndarray | None = None,
+                   cfg: RoadConfig | None = None, weights: np.ndarray | None = None,
+                   cells: np.ndarray | None = None, n_cells: int = 0) -> RoadPlane:
+    """Robust road plane through camera-frame points X (N, 3), any unit.
+
+    prior_normal: (3,) downward unit normal the plane must stay within ``cfg.max_tilt_deg`` of
+    (the configured pitch when None); weights: (N,) relative inverse variances of the points'
+    heights (None: equal); cells, n_cells: (N,) region-cell id of each point (-1 none) and the
+    region's cell count, for the coverage test (skipped when None). See the module docstring.
+    """
+    cfg = cfg or RoadConfig()
+    n0 = normal_from_pitch(cfg.pitch_rad) if prior_normal is None else np.asarray(prior_normal, float)
+    n0 = n0 / np.linalg.norm(n0)
+    X = np.asarray(X, float).reshape(-1, 3)
+    w_all = np.ones(len(X)) if weights is None else np.asarray(weights, float).reshape(-1)
+    if len(w_all) != len(X):
+        raise ValueError(f"weights {w_all.shape} do not match {len(X)} points")
+    plane = _fit_once(X, n0, cfg, w_all, cells, n_cells)
+    if np.isfinite(plane.height) and plane.n_inliers and angle_deg(plane.normal, n0) > 0.25:
+        # the road box was cut along the prior normal: select and fit again along the fitted one
+        again = _fit_once(X, plane.normal, cfg, w_all, cells, n_cells)
+        if again.n_inliers >= plane.n_inliers:
+            return again
+    return plane
+
+
+def _fit_once(X: np.ndarray, n0: np.ndarray, cfg: RoadConfig, w_all: np.ndarray,
+              cells: np.ndarray | None, n_cells: int) -> RoadPlane:
+    """One selection and fit of :func:`fit_road_plane` around the normal n0."""
+    N = len(X)
+    cand = select_road_points(X, n0, cfg.lateral_ratio, cfg.depth_ratio, cfg.min_depth_ratio)
+    cand &= np.isfinite(w_all) & (w_all > 0)
+    idx = np.flatnonzero(cand)
+    none = np.zeros(N, bool)
+
+    def fail(status, n=n0, h=float("nan"), inl=none, std=float("nan"), cov=float("nan"), bend=float("nan")):
+        return RoadPlane(n, h, float("nan"), inl, int(len(idx)), std, cov, bend, False, status)
+
+    if len(idx) < cfg.min_points:
+        return fail("too_few_points")
+    P, w = X[idx], w_all[idx]
+    M = len(P)
+    # RANSAC over 3-point planes near the prior normal, scored by the weight of their inliers
+    rng = np.random.default_rng(cfg.seed)
+    s = rng.integers(0, M, size=(cfg.ransac_iters, 3))
+    A, Bp, C = P[s[:, 0]], P[s[:, 1]], P[s[:, 2]]
+    nh = np.cross(Bp - A, C - A)
+    nn = np.linalg.norm(nh, axis=1)
+    good = nn > 1e-12
+    nh = nh[good] / nn[good, None]
+    nh *= np.sign(nh @ n0)[:, None]
+    hh = np.sum(nh * A[good], axis=1)
+    keep = (nh @ n0 >= np.cos(np.radians(cfg.max_tilt_deg))) & (hh > 0)
+    nh, hh = nh[keep], hh[keep]
+    d0 = P @ n0
+    nh = np.vstack([n0[None], nh])                                     # the prior plane too
+    hh = np.r_[np.median(d0), hh]
+    res = np.abs(P @ nh.T - hh[None])                                   # (M, hyp)
+    score = (w[:, None] * (res < cfg.inlier_rel * hh[None])).sum(axis=0)
+    best = int(np.argmax(score))
+    n_b, h_b = nh[best], float(hh[best])
+    inl = res[:, best] < cfg.inlier_rel * h_b
+    # refinement: Huber least squares of y' = c + a x' + b z' on the inliers, re-scored
+    B = _basis(n0)
+    Q = P @ B.T
+    cov = None
+    for _ in range(3):
+        if inl.sum() < max(cfg.min_inliers, 3):
+            break
+        Am = np.column_stack([np.ones(int(inl.sum())), Q[inl, 0], Q[inl, 2]])
+        p, cov_p, std, _ = _huber_lsq(Am, Q[inl, 1], w[inl], cfg.huber_rel * h_b)
+        n_r, h_r = _plane_from_coef(p, B)
+        if not (h_r > 0 and n_r @ n0 >= np.cos(np.radians(cfg.max_tilt_deg))):
+            break
+        n_b, h_b, cov = n_r, h_r, cov_p
+        new = np.abs(P @ n_b - h_b) < cfg.inlier_rel * h_b
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    inliers = none.copy()
+    inliers[idx[inl]] = True
+    n_in = int(inl.sum())
+    r_in = P[inl] @ n_b - h_b
+    std = float(1.4826 * np.median(np.abs(r_in))) if n_in else float("nan")
+    if cov is None:  # no refinement: the height's variance from the inliers' spread
+        var_h = std**2 / max(n_in, 1)
+    else:
+        var_h = float(cov[0, 0])
+    coverage = float("nan")
+    if cells is not None and n_cells > 0:
+        c = np.asarray(cells).reshape(-1)[idx[inl]]
+        coverage = len(np.unique(c[c >= 0])) / n_cells
+    if (n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * M
+            or (np.isfinite(coverage) and coverage < cfg.min_coverage)):
+        return fail("occluded", n_b, h_b, inliers, std, coverage)
+    # planarity: the slope of the near and the far half of the road band, fitted apart
+    band = np.abs(P @ n_b - h_b) < cfg.bend_band_rel * h_b
+    bend = float("nan")
+    if band.sum() >= 2 * cfg.min_inliers:
+        Bn = _basis(n_b)
+        Qb = P[band] @ Bn.T
+        zmed = np.median(Qb[:, 2])
+        slopes = []
+        for half in (Qb[:, 2] <= zmed, Qb[:, 2] > zmed):
+            Am = np.column_stack([np.ones(int(half.sum())), Qb[half, 0], Qb[half, 2]])
+            p, _, _, _ = _huber_lsq(Am, Qb[half, 1], w[band][half], cfg.huber_rel * h_b)
+            slopes.append(np.degrees(np.arctan(p[2])))
+        bend = abs(slopes[1] - slopes[0])
+        if bend > cfg.max_bend_deg:
+            return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, False, "not_planar")
+    return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, True, "ok")
+
+
+# ----------------------------------------------------------------------------- tracking
+
+@dataclass
+class RoadTracker:
+    """Tracks the road normal (camera pitch and roll) and, with ``track_height``, the log
+    height in the points' unit over the pairs of one input, and turns each pair's points into
+    a :class:`RoadScale`. One tracker per input (two-view points change unit every pair, so
+    only their normal is tracked; the learned depth's unit is steady enough to track both)."""
+
+    cfg: RoadConfig = field(default_factory=RoadConfig)
+    track_height: bool = False
+    normal: np.ndarray | None = None       # tracked normal (3,), prior pitch until a fit
+    var_normal: float = 0.0                # rad^2, variance of the tracked normal per axis
+    log_height: float | None = None
+    n_accepted: int = 0
+    _pending: list = field(default_factory=list)
+    _pending_h: list = field(default_factory=list)
+
+    def __post_init__(self):
+        check_config(self.cfg)
+        if self.normal is None:
+            self.normal = normal_from_pitch(self.cfg.pitch_rad)
+            self.var_normal = np.radians(self.cfg.normal_prior_std_deg) ** 2
+        self._dev2 = self.var_normal
+
+    @property
+    def pitch(self) -> float:
+        return pitch_of(self.normal)
+
+    def _gain(self) -> float:
+        return max(self.cfg.tracker_gain, 1.0 / (self.n_accepted + 1))
+
+    def step(self, X: np.ndarray, weights: np.ndarray | None = None,
+             cells: np.ndarray | None = None, n_cells: int = 0) -> RoadScale:
+        """Fit the road of one pair's points X (N, 3) (weights, cells: see
+        :func:`fit_road_plane`), gate it against the tracked state, update the state and
+        return the pair's :class:`RoadScale`."""
+        cfg = self.cfg
+        plane = fit_road_plane(X, self.normal, cfg, weights, cells, n_cells)
+        nan = float("nan")
+
+        def flagged(status, h=nan):
+            return RoadScale(nan, nan, False, status, plane.normal, h, plane.n_inliers,
+                             plane.coverage, plane.bend_deg)
+
+        if not plane.ok:
+            return flagged(plane.status, plane.height)
+        jump = angle_deg(plane.normal, self.normal)
+        if self.n_accepted > 0 and jump > cfg.max_normal_jump_deg:
+            self._pending.append(plane.normal)
+            pend = self._pending[-cfg.relock_frames:]
+            agree = len(pend) >= cfg.relock_frames and all(
+                angle_deg(a, pend[-1]) <= cfg.max_normal_jump_deg for a in pend)
+            if not agree:
+                return flagged("normal_jump", plane.height)
+            m = np.mean(pend, axis=0)
+            self.normal, self.n_accepted, self.log_height = m / np.linalg.norm(m), 0, None
+        self._pending.clear()
+        g = self._gain()
+        n_new = (1.0 - g) * self.normal + g * plane.normal
+        n_new /= np.linalg.norm(n_new)
+        dev = np.radians(angle_deg(plane.normal, self.normal))
+        dev2 = dev**2 if self.n_accepted == 0 else (1 - g) * self._dev2 + g * dev**2
+        # variance of the tracked normal: the fits' spread (per axis, half of the squared
+        # angle) averaged over about (2 - g) / g fits
+        var_n = max(0.5 * dev2 * g / (2.0 - g), np.radians(0.05) ** 2)
+        Xi = np.asarray(X, float)[plane.inliers]
+        w = None if weights is None else np.asarray(weights, float)[plane.inliers]
+        if cfg.height_from == "tracked_normal":
+            h, var_h, _ = robust_height(Xi, n_new, w, cfg.huber_rel)
+            # the normal's uncertainty tilts the plane about the camera: lever = distance ahead
+            lever = float(np.median(Xi @ _basis(n_new)[2]))
+            var_h += lever**2 * var_n
+        else:
+            h, var_h = plane.height, plane.var_height
+        if not h > 0:
+            return flagged("too_few_points", h)
+        log_h = self.log_height
+        if self.track_height:
+            lh = float(np.log(h))
+            if log_h is not None and abs(lh - log_h) > cfg.max_height_jump:
+                self._pending_h.append(lh)
+                pend = self._pending_h[-cfg.relock_frames:]
+                if len(pend) < cfg.relock_frames or np.ptp(pend) > cfg.max_height_jump:
+                    return flagged("height_jump", h)
+                log_h = float(np.mean(pend))   # the unit moved for good: re-lock
+            self._pending_h.clear()
+            log_h = lh if log_h is None else (1 - g) * log_h + g * lh
+        # commit the state only for an accepted pair
+        self.normal, self._dev2, self.var_normal, self.log_height = n_new, dev2, var_n, log_h
+        self.n_accepted += 1
+        scale = cfg.camera_height_m / h
+        var = scale**2 * var_h / h**2
+        return RoadScale(float(scale), float(var), True, "ok", self.normal.copy(), float(h),
+                         plane.n_inliers, plane.coverage, plane.bend_deg)
+
+
+__all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "DATASET_DEFAULTS",
+           "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
+           "points_from_two_view", "dense_road_matches", "fit_road_plane", "robust_height",
+           "check_config"]

@@ -1,0 +1,201 @@
+"""The road-plane scale cue (hybrid_vo.geometry.road): plane fit, failure flags, tracker."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_vo.geometry.camera import Intrinsics, backproject, project
+from hybrid_vo.geometry.road import (RoadConfig, RoadTracker, angle_deg, check_config,
+                                     dense_road_matches, fit_road_plane, normal_from_pitch, pitch_of,
+                                     points_from_depth, points_from_two_view, road_region)
+from hybrid_vo.geometry.se3 import so3_exp
+
+H_CAM = 1.65
+INTR = Intrinsics(185.0, 183.0, 160.0, 47.0, 320, 96)   # KITTI's camera at 320x96
+
+
+def road_points(rng, n, normal, height=H_CAM, noise=0.01, z=(3.0, 18.0), half_width=3.5):
+    """n points on the plane normal . X = height, spread over the road ahead, noisy."""
+    ex = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    ex /= np.linalg.norm(ex)
+    fwd = np.cross(ex, normal)
+    fwd *= np.sign(fwd[2])
+    P = (height * normal + np.outer(rng.uniform(-half_width, half_width, n), ex)
+         + np.outer(rng.uniform(*z, n), fwd))
+    return P + rng.normal(0.0, noise, P.shape)
+
+
+def clutter(rng):
+    """A wall on the right, a car box ahead (back face and roof) and points of a kerb top."""
+    wall = np.column_stack([np.full(120, 4.0), rng.uniform(-2.0, 1.6, 120), rng.uniform(4, 16, 120)])
+    back = np.column_stack([rng.uniform(-0.9, 0.9, 80), rng.uniform(0.2, 1.3, 80), np.full(80, 9.0)])
+    roof = np.column_stack([rng.uniform(-0.9, 0.9, 40), np.full(40, 0.2), rng.uniform(9, 13, 40)])
+    kerb = np.column_stack([np.full(40, -3.8), np.full(40, H_CAM - 0.12), rng.uniform(4, 15, 40)])
+    return np.vstack([wall, back, roof, kerb])
+
+
+def plane_depth(normal, height=H_CAM, intr=INTR):
+    """(H, W) depth of the plane normal . X = height (0 where the ray misses it)."""
+    rays = backproject(np.ones((intr.height, intr.width)), intr)
+    nr = rays @ normal
+    with np.errstate(divide="ignore"):
+        return np.where(nr > 1e-6, height / nr, 0.0)
+
+
+@pytest.mark.parametrize("unit", [0.2, 1.0, 7.0])
+@pytest.mark.parametrize("pitch", [0.0, -0.03, 0.02])
+def test_fit_recovers_the_plane_among_walls_cars_kerbs_and_noise(unit, pitch):
+    rng = np.random.default_rng(3)
+    n_true = normal_from_pitch(pitch, roll=0.004)
+    road = road_points(rng, 400, n_true)
+    X = np.vstack([road, clutter(rng)]) * unit
+    # the prior is the configured pitch of another camera: 1 degree off
+    cfg = RoadConfig(pitch_rad=pitch + np.radians(1.0))
+    plane = fit_road_plane(X, None, cfg)
+    assert plane.ok and plane.status == "ok"
+    assert plane.height == pytest.approx(H_CAM * unit, rel=0.005)
+    assert angle_deg(plane.normal, n_true) < 0.1
+    assert plane.inliers[:400].mean() > 0.97 and plane.inliers[400:].mean() < 0.05
+    # the fit's standard deviation matches the noise: 1 cm on 400 points spread over 15 m
+    assert 0.0005 < np.sqrt(plane.var_height) / unit < 0.005
+
+
+def test_fit_without_road_points_fails():
+    X = np.column_stack([np.zeros(50), -np.ones(50), np.linspace(5, 20, 50)])  # above the camera
+    plane = fit_road_plane(X, None, RoadConfig())
+    assert not plane.ok and plane.status == "too_few_points"
+
+
+def test_occluded_road_a_box_filling_the_lower_image():
+    cfg = RoadConfig(pitch_rad=0.0)
+    n = normal_from_pitch(0.0)
+    depth = plane_depth(n)
+    region = road_region(INTR, cfg)
+    X, uv = points_from_depth(depth, INTR, region)
+    clear = fit_road_plane(X, n, cfg, cells=region.cells_of(uv), n_cells=region.n_cells)
+    assert clear.ok and clear.height == pytest.approx(H_CAM, rel=1e-3) and clear.coverage == 1.0
+    # a van's back 4 m ahead fills the image below row 52 and most of the road region
+    box = depth.copy()
+    box[52:, 40:280] = 4.0
+    X, uv = points_from_depth(box, INTR, region)
+    occ = fit_road_plane(X, n, cfg, cells=region.cells_of(uv), n_cells=region.n_cells)
+    assert not occ.ok and occ.status == "occluded"
+    tr = RoadTracker(cfg, track_height=True)
+    assert tr.step(X, None, region.cells_of(uv), region.n_cells).status == "occluded"
+
+
+def test_crest_is_not_planar_and_flat_road_is():
+    rng = np.random.default_rng(5)
+    n = normal_from_pitch(0.0)
+    cfg = RoadConfig(pitch_rad=0.0)
+    road = road_points(rng, 600, n, noise=0.005)
+    assert fit_road_plane(road, n, cfg).ok
+    # a crest 9 m ahead: beyond it the road falls away by 3 degrees (y grows: down)
+    crest = road.copy()
+    beyond = crest[:, 2] > 9.0
+    crest[beyond, 1] += np.tan(np.radians(3.0)) * (crest[beyond, 2] - 9.0)
+    plane = fit_road_plane(crest, n, cfg)
+    assert not plane.ok and plane.status == "not_planar" and plane.bend_deg > cfg.max_bend_deg
+
+
+def test_tracker_ignores_one_bad_frame_and_relocks_on_a_lasting_change():
+    rng = np.random.default_rng(7)
+    cfg = RoadConfig(pitch_rad=-0.03)
+    n_true = normal_from_pitch(-0.02)
+    tr = RoadTracker(cfg)
+    for _ in range(6):
+        rs = tr.step(road_points(rng, 300, n_true) * 0.5)
+        assert rs.ok and rs.scale == pytest.approx(2.0, rel=0.01)
+    assert angle_deg(tr.normal, n_true) < 0.1
+    before = tr.normal.copy()
+    # one frame with a plane tilted by 2.5 degrees (a bump, a car body's pitch under braking)
+    bad = tr.step(road_points(rng, 300, normal_from_pitch(-0.02 + np.radians(2.5))) * 0.5)
+    assert not bad.ok and bad.status == "normal_jump"
+    np.testing.assert_allclose(tr.normal, before)
+    rs = tr.step(road_points(rng, 300, n_true) * 0.5)
+    assert rs.ok and rs.scale == pytest.approx(2.0, rel=0.01)
+    # a lasting pitch change (the camera re-mounted): accepted after relock_frames fits
+    n_new = normal_from_pitch(-0.02 + np.radians(2.0))
+    st = [tr.step(road_points(rng, 300, n_new)).status for _ in range(cfg.relock_frames + 1)]
+    assert st[: cfg.relock_frames - 1] == ["normal_jump"] * (cfg.relock_frames - 1)
+    assert st[-1] == "ok" and abs(tr.pitch - pitch_of(n_new)) < np.radians(0.2)
+
+
+def test_tracker_height_jump_in_a_steady_unit():
+    rng = np.random.default_rng(8)
+    n = normal_from_pitch(0.0)
+    tr = RoadTracker(RoadConfig(pitch_rad=0.0), track_height=True)
+    for _ in range(4):
+        assert tr.step(road_points(rng, 300, n) * 1.2).ok
+    bad = tr.step(road_points(rng, 300, n) * 1.6)     # one depth map 33 % long
+    assert bad.status == "height_jump" and not bad.ok
+    good = tr.step(road_points(rng, 300, n) * 1.2)
+    assert good.ok and good.scale == pytest.approx(1 / 1.2, rel=0.01)
+
+
+def test_tracked_normal_keeps_a_noisy_tilt_out_of_the_height():
+    """Noisy points (triangulation-like, 8 cm) tilt each pair's free fit; the height along the
+    tracked normal spreads less over the pairs than the free plane's height."""
+    rng = np.random.default_rng(9)
+    n = normal_from_pitch(0.0)
+    cfg = RoadConfig(pitch_rad=0.0, inlier_rel=0.15, min_inlier_fraction=0.1)
+    tr = RoadTracker(cfg)
+    tracked, free = [], []
+    for _ in range(40):
+        P = road_points(rng, 80, n, noise=0.08)
+        free.append(fit_road_plane(P, tr.normal, cfg).height)
+        rs = tr.step(P)
+        if rs.ok:
+            tracked.append(rs.height)
+    assert len(tracked) >= 30
+    assert np.std(tracked[10:]) < 0.7 * np.std(free[10:])
+    assert np.median(tracked) == pytest.approx(H_CAM, rel=0.01)
+
+
+def test_two_view_points_give_the_metric_translation_length():
+    rng = np.random.default_rng(11)
+    n = normal_from_pitch(-0.01)
+    road = road_points(rng, 500, n, noise=0.0, z=(5.0, 20.0), half_width=3.0)
+    R = so3_exp(np.array([0.001, 0.01, -0.002]))       # X_1 = R X_0 + t
+    t_metric = np.array([0.05, -0.02, 1.1])
+    uv0, z0 = project(road, INTR)
+    uv1, z1 = project(road @ R.T + t_metric, INTR)
+    cfg = RoadConfig(pitch_rad=0.0)
+    region = road_region(INTR, cfg)
+    X, uv, w = points_from_two_view(uv0, uv1, R, t_metric / np.linalg.norm(t_metric), INTR, region)
+    assert len(X) > 200 and np.all(region.cells_of(uv) >= 0)
+    rs = RoadTracker(cfg).step(X, w, region.cells_of(uv), region.n_cells)
+    assert rs.ok and rs.scale == pytest.approx(np.linalg.norm(t_metric), rel=1e-3)
+
+
+def test_dense_road_matches_use_only_the_region_and_the_fb_check():
+    cfg = RoadConfig(pitch_rad=0.0)
+    region = road_region(INTR, cfg)
+    flow = np.zeros((96, 320, 2), np.float32)
+    flow[..., 1] = 2.0
+    bw = -flow.copy()
+    bw[60:, :160] = 0.0                     # the backward flow disagrees on the lower left
+    c = dense_road_matches(flow, region, flow_bw=bw, stride=2)
+    assert len(c) > 100
+    assert np.all(region.mask[c.uv_k[:, 1].astype(int), c.uv_k[:, 0].astype(int)])
+    assert not np.any((c.uv_k[:, 1] >= 62) & (c.uv_k[:, 0] < 158))
+    np.testing.assert_allclose(c.uv_k1 - c.uv_k, np.tile([0.0, 2.0], (len(c), 1)))
+
+
+def test_road_region_lies_below_the_horizon():
+    cfg = RoadConfig(pitch_rad=0.0)
+    region = road_region(INTR, cfg)
+    rows = np.nonzero(region.mask.any(axis=1))[0]
+    # the horizon of a level camera is row cy = 47; z < 12 h starts f / 12 = 15 rows below it
+    assert rows.min() >= 47 + 183.0 / cfg.depth_ratio - 1 and rows.max() == 95
+    assert region.n_cells >= 12 and region.cell[~region.mask].max() == -1
+
+
+@pytest.mark.parametrize("key,value", [("camera_height_m", 0.0), ("inlier_rel", 0.5),
+                                       ("height_from", "mean"), ("tracker_gain", 0.0),
+                                       ("depth_ratio", 1.0)])
+def test_bad_settings_are_refused(key, value):
+    with pytest.raises(ValueError, match=key):
+        check_config(RoadConfig(**{key: value}))
+    with pytest.raises(ValueError, match=key):
+        RoadTracker(RoadConfig(**{key: value}))

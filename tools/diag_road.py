@@ -1,0 +1,238 @@
+#!/usr/bin/env python
+"""How good the road-plane scale cue (hybrid_vo.geometry.road) is on real and synthetic frames.
+
+Per pair k -> k+1 at 320x96: DIS flow (fast preset, forward and backward), the learned depth of
+frame k (shipped weights), the PnP stream (``PnPConfig`` defaults: essential mode, LK-refined
+correspondences) for the rotation and translation direction. The road cue then reads
+
+- ``tv_sparse``: the two-view triangulation (|t| = 1) of the pipeline's own correspondences
+  that fall in the road region; scale error = s / |t_true| - 1;
+- ``tv_dense``: the same with every 2nd road-region pixel's DIS flow (forward-backward checked);
+- ``tv_dense_klt``: those dense targets refined by Lucas-Kanade;
+- ``depth``: the learned depth's road-region pixels; factor error = f / f_true - 1 with
+  f_true = |t_true| / |t_PnP| (PnP's scale comes from the learned depth) and, on synthetic
+  worlds, also against the ground-truth depth (``depth_vs_gt``: f_true = median of gt / learned
+  over the road pixels).
+
+Each input has its own :class:`RoadTracker`. Printed per clip and pooled: pairs, flagged rate,
+median / 90th percentile |error| over the pairs not flagged, the same over the flagged pairs
+(their plane's raw scale), the share under 5 % and 10 %, median z = error / predicted std, and
+the status counts. Moving pairs only (|t_true| > 0.2 m). Writes OUT/diag_road.json.
+
+    python tools/diag_road.py                                   # the real KITTI clips
+    python tools/diag_road.py --synthetic 00,02,08 --frames 100 # training worlds only
+    python tools/diag_road.py --set height_from=plane          # a RoadConfig override
+
+Real clips (../shared/data/kitti): 01 frames 0-50 grey (camera 0), 02 / 08 / 09 frames 0-9
+colour (camera 2). Not 00: its images do not match its poses.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+KITTI = "/work/shared/data/kitti"
+CLIPS = {"01": (0, (0, 51)), "02": (2, (0, 10)), "08": (2, (0, 10)), "09": (2, (0, 10))}
+INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "depth", "depth_vs_gt")
+# the PnP stream's own length error |t_PnP| / |t_true| - 1, for reference (``pnp`` row)
+
+
+def run_clip(seq, cfg, cfg_tv=None) -> dict:
+    """{input: list of per-pair records} on one sequence (cfg_tv: the two-view inputs' config)."""
+    import numpy as np
+
+    from hybrid_vo.frontend.depth import load_depth_predictor
+    from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
+    from hybrid_vo.geometry.correspondences import refine_with_klt, select_correspondences
+    from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
+    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, points_from_depth,
+                                         points_from_two_view, road_region)
+    from hybrid_vo.geometry.se3 import relative_poses
+
+    intr = seq.intrinsics
+    flow_est = make_flow_estimator("dis", preset="fast")
+    depth_pred = load_depth_predictor(None)
+    pcfg = PnPConfig()
+    region = road_region(intr, cfg)
+    cfg_tv = cfg_tv or cfg
+    trackers = {k: RoadTracker(cfg, track_height=True) if k.startswith("depth") else RoadTracker(cfg_tv)
+                for k in INPUTS}
+    t_true = np.linalg.norm(relative_poses(seq.poses)[:, :3, 3], axis=1)
+    out = {k: [] for k in INPUTS + ("pnp",)}
+    img = seq.image(0)
+    depth = np.asarray(depth_pred.predict(img, intr), np.float64)
+    for k in range(len(seq) - 1):
+        img1 = seq.image(k + 1)
+        g0, g1 = to_grey(img), to_grey(img1)
+        fw, bw = flow_est(img, img1), flow_est(img1, img)
+        moving = seq.moving_mask(k)
+        p = estimate_relative_pose(fw, depth, intr, flow_bw=bw, moving_mask=moving, cfg=pcfg,
+                                   grey_k=g0, grey_k1=g1)
+        base = {"k": k, "t_true": float(t_true[k]), "pnp_ok": bool(p.ok), "pnp_status": p.status,
+                "t_pnp": float(np.linalg.norm(p.T_rel[:3, 3]))}
+        out["pnp"].append({**base, "ok": bool(p.ok), "status": p.status, "err": base["t_pnp"] / t_true[k] - 1,
+                           "rel_std": float("nan")})
+        if p.ok and base["t_pnp"] > 1e-6:
+            R = p.T_rel[:3, :3].T
+            t = -R @ p.T_rel[:3, 3]
+            t /= np.linalg.norm(t)
+            corr = select_correspondences(fw, depth, flow_bw=bw, moving_mask=moving, grid=pcfg.grid,
+                                          per_cell=pcfg.per_cell, fb_thresh=pcfg.fb_thresh_px,
+                                          min_depth=pcfg.min_depth, max_depth=pcfg.max_depth,
+                                          keep_no_depth=True)
+            corr = refine_with_klt(corr, g0, g1, win=pcfg.klt_win, levels=pcfg.klt_levels,
+                                   fb_px=pcfg.klt_fb_px, symmetric=pcfg.klt_symmetric)
+            dense = dense_road_matches(fw, region, flow_bw=bw, stride=cfg.dense_stride, moving_mask=moving)
+            dense_klt = refine_with_klt(dense, g0, g1, win=pcfg.klt_win, levels=pcfg.klt_levels,
+                                        fb_px=1.0, symmetric=pcfg.klt_symmetric)
+            for name, c in (("tv_sparse", corr), ("tv_dense", dense), ("tv_dense_klt", dense_klt)):
+                X, uv, w = points_from_two_view(c.uv_k, c.uv_k1, R, t, intr, region, cfg_tv.min_parallax_deg)
+                rs = trackers[name].step(X, w, region.cells_of(uv), region.n_cells)
+                out[name].append({**base, **record(rs, cfg_tv, truth=t_true[k], n_points=len(X))})
+        Xd, uvd = points_from_depth(depth, intr, region, cfg.dense_stride, moving)
+        gt_depth = seq.depth(k)
+        for name in ("depth", "depth_vs_gt"):
+            if name == "depth_vs_gt" and gt_depth is None:
+                continue
+            rs = trackers[name].step(Xd, None, region.cells_of(uvd), region.n_cells)
+            if name == "depth":
+                truth = t_true[k] / base["t_pnp"] if p.ok and base["t_pnp"] > 1e-6 else float("nan")
+            else:
+                m = region.mask & (gt_depth > 0) & (depth > 0)
+                truth = float(np.median(gt_depth[m] / depth[m])) if m.any() else float("nan")
+            out[name].append({**base, **record(rs, cfg, truth=truth, n_points=len(Xd))})
+        img = img1
+        depth = np.asarray(depth_pred.predict(img, intr), np.float64)
+    return out
+
+
+def record(rs, cfg, truth: float, n_points: int) -> dict:
+    """One pair's figures: its scale (raw from the plane when flagged), error against truth."""
+    import numpy as np
+
+    raw = cfg.camera_height_m / rs.height if np.isfinite(rs.height) and rs.height > 0 else float("nan")
+    s = rs.scale if rs.ok else raw
+    err = s / truth - 1.0 if np.isfinite(truth) and truth > 0 else float("nan")
+    return {"ok": bool(rs.ok), "status": rs.status, "scale": float(s), "truth": float(truth),
+            "err": float(err), "rel_std": float(rs.rel_std) if rs.ok else float("nan"),
+            "n_points": int(n_points), "n_inliers": int(rs.n_inliers),
+            "coverage": float(rs.coverage), "bend_deg": float(rs.bend_deg),
+            "pitch": float(-np.arctan2(rs.normal[2], rs.normal[1]))}
+
+
+def summarise(recs: list[dict]) -> dict:
+    import numpy as np
+
+    recs = [r for r in recs if r["t_true"] > 0.2]
+    if not recs:
+        return {"pairs": 0}
+    ok = np.array([r["ok"] for r in recs])
+    err = np.abs(np.array([r["err"] for r in recs]))
+    z = np.array([r["err"] / r["rel_std"] if r["ok"] else np.nan for r in recs])
+    statuses: dict = {}
+    for r in recs:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+
+    def stats(e):
+        e = e[np.isfinite(e)]
+        if not len(e):
+            return {"n": 0}
+        return {"n": int(len(e)), "median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
+                "max": float(e.max()), "under_5": float(np.mean(e < 0.05)), "under_10": float(np.mean(e < 0.10))}
+
+    return {"pairs": len(recs), "flagged": float(1 - ok.mean()), "ok": stats(err[ok]),
+            "flagged_raw": stats(err[~ok]), "all_raw": stats(err),
+            "median_abs_z": float(np.nanmedian(np.abs(z))) if ok.any() else float("nan"),
+            "status": statuses}
+
+
+def fmt(name: str, s: dict) -> str:
+    if not s.get("pairs"):
+        return f"{name:>14s}  no moving pairs"
+    o, f = s["ok"], s["flagged_raw"]
+    okp = (f"{o['median']*100:5.1f} {o['p90']*100:5.1f} {o['max']*100:5.1f} {o['under_5']*100:4.0f} "
+           f"{o['under_10']*100:4.0f}") if o.get("n") else "    -     -     -    -    -"
+    flp = f"{f['median']*100:5.1f} {f['p90']*100:5.1f}" if f.get("n") else "    -     -"
+    return (f"{name:>14s} {s['pairs']:4d} {s['flagged']*100:5.0f}%  {okp}   {flp}  {s['median_abs_z']:5.2f}  "
+            + " ".join(f"{k}:{v}" for k, v in sorted(s["status"].items())))
+
+
+HEADER = (f"{'input':>14s} {'pair':>4s} {'flag':>6s}  {'med':>5s} {'p90':>5s} {'max':>5s} {'<5%':>4s} "
+          f"{'<10%':>4s}   {'fmed':>5s} {'fp90':>5s}  {'|z|':>5s}  statuses   (|error| %, ok pairs; f: flagged, raw)")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--kitti", default=KITTI, help="KITTI odometry root ('' to skip the real clips)")
+    ap.add_argument("--clips", default=",".join(CLIPS), help="real clips to run")
+    ap.add_argument("--synthetic", default="", help="synthetic worlds, e.g. 00,02,08 (training only)")
+    ap.add_argument("--frames", type=int, default=100, help="frames per synthetic world")
+    ap.add_argument("--set", action="append", default=[], help="RoadConfig override key=value")
+    ap.add_argument("--set-tv", action="append", default=[],
+                    help="RoadConfig override of the two-view inputs only, key=value")
+    ap.add_argument("--out", default="runs/diag_road")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+    import yaml
+
+    from hybrid_vo.config import from_dict
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig
+
+    def parse(kvs):
+        return {kv.split("=", 1)[0]: yaml.safe_load(kv.split("=", 1)[1]) for kv in kvs}
+
+    over, over_tv = parse(args.set), parse(args.set_tv)
+    results: dict = {}
+    jobs = []
+    if args.kitti:
+        for q in [c for c in args.clips.split(",") if c]:
+            cam, fr = CLIPS[q]
+            jobs.append((f"kitti_{q}", lambda q=q, cam=cam, fr=fr: open_sequence(q, root=args.kitti, camera=cam,
+                                                                               frames=fr, size=(320, 96))))
+    for q in [c for c in args.synthetic.split(",") if c]:
+        if q in ("03", "04", "05", "06", "07", "10"):
+            raise SystemExit(f"synthetic world {q} is a test world: not for tuning")
+        jobs.append((f"synth_{q}", lambda q=q: open_sequence(q, root=None, camera=2, frames=(0, args.frames),
+                                                              size=(320, 96), root_only=True)))
+    pooled: dict = {k: [] for k in INPUTS + ("pnp",)}
+    for name, opener in jobs:
+        seq = opener()
+        h, pitch = DATASET_DEFAULTS[seq.source]
+        cfg = from_dict(RoadConfig, {"camera_height_m": h, "pitch_rad": pitch, **over})
+        cfg_tv = from_dict(RoadConfig, {**dataclasses.asdict(cfg), **over_tv})
+        recs = run_clip(seq, cfg, cfg_tv)
+        results[name] = {"config": dataclasses.asdict(cfg), "config_two_view": dataclasses.asdict(cfg_tv),
+                         "pairs": recs,
+                         "summary": {k: summarise(v) for k, v in recs.items() if v}}
+        print(f"\n{name} ({len(seq)} frames, camera {seq.camera}, h {cfg.camera_height_m} m, "
+              f"pitch {cfg.pitch_rad} rad)\n{HEADER}")
+        for k, v in recs.items():
+            if v:
+                print(fmt(k, results[name]["summary"][k]))
+                pooled[k] += [dict(r, clip=name) for r in v]
+        pit = [r["pitch"] for r in recs["depth"] if r["ok"]]
+        if pit:
+            print(f"{'':>14s} tracked pitch (depth input) last {pit[-1]:+.4f} rad, median {np.median(pit):+.4f}")
+    for group, pref in (("kitti", "kitti_"), ("synthetic", "synth_")):
+        recs = {k: [r for r in v if r["clip"].startswith(pref)] for k, v in pooled.items()}
+        if any(recs.values()):
+            print(f"\npooled {group}\n{HEADER}")
+            results[f"pooled_{group}"] = {k: summarise(v) for k, v in recs.items() if v}
+            for k, s in results[f"pooled_{group}"].items():
+                print(fmt(k, s))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "diag_road.json").write_text(json.dumps(results, indent=1))
+    print(f"\nwrote {out / 'diag_road.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
