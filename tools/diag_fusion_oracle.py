@@ -20,7 +20,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tools.report_hybrid import TEST_SPLIT  # noqa: E402
+from hybrid_vo.datasets.splits import PAPER_TEST  # noqa: E402
+
+TEST_SPLIT = ",".join(PAPER_TEST)
 
 
 def world(q: str, frames: int, out: Path, block: int) -> dict:

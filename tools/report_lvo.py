@@ -28,6 +28,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from hybrid_vo.datasets.splits import PAPER_TEST  # noqa: E402
 
 PAPER = {  # Table I of the paper (real KITTI, 320x92): (t_rel %, r_rel deg/100 m)
     "2d": {"03": (3.35, 1.62), "04": (4.15, 2.53), "05": (2.49, 1.19), "06": (3.19, 1.54),
@@ -141,7 +142,7 @@ def time_inference(pred, ps, n: int = 30) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seqs", default="03,04,05,06,07,10")
+    ap.add_argument("--seqs", default=",".join(PAPER_TEST))
     ap.add_argument("--frames", type=int, default=400, help="frames per test sequence (from the start)")
     ap.add_argument("--depth", default="gt", choices=["gt", "predicted"])
     ap.add_argument("--flow", default="dis", choices=["dis", "learned", "gt"],

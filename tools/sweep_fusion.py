@@ -113,15 +113,15 @@ def main(argv=None) -> int:
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
     seqs = [s.strip() for s in a.seqs.split(",") if s.strip()]
-    from tools.report_hybrid import TEST_SPLIT
-
-    leaked = sorted(set(seqs) & set(TEST_SPLIT.split(",")))
-    if leaked and not a.allow_test_split:
-        print(f"sweep_fusion: error: {', '.join(leaked)} belong to the test split "
-              f"({TEST_SPLIT}), which reports the fusion and must not choose it "
-              "(--allow-test-split to diagnose anyway)", file=sys.stderr)
-        return 2
+    from hybrid_vo.datasets.splits import refuse_test_split
     from hybrid_vo.errors import InputError
+
+    if not a.allow_test_split:
+        try:
+            refuse_test_split(seqs, "choosing the fusion settings (--allow-test-split to diagnose anyway)")
+        except InputError as exc:
+            print(f"sweep_fusion: error: {exc}", file=sys.stderr)
+            return 2
 
     grids = {"pnp_rot": floats(a.pnp_rot), "pnp_trans": floats(a.pnp_trans),
              "skip_trans": floats(a.skip_trans), "lvo_rot": floats(a.lvo_rot),

@@ -27,9 +27,8 @@ import numpy as np
 
 from hybrid_vo.errors import InputError
 
-PAPER_TRAIN = ("00", "02", "08", "09")
-PAPER_TEST = ("03", "04", "05", "06", "07", "10")
-FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))
+from hybrid_vo.datasets.splits import FULL_TRAIN, PAPER_TEST, PAPER_TRAIN  # noqa: E402
+
 SPLITS = {"paper": (PAPER_TRAIN, PAPER_TEST), "full": (FULL_TRAIN, ())}
 CACHE_VERSION = 1
 

@@ -137,8 +137,9 @@ def test_unknown_alignment_mode_is_refused():
         align_lvo(r, dataclasses.replace(FusionConfig(), lvo_align="median"), 10)
 
 
-def test_sweep_refuses_the_test_split(capsys):
-    from tools.sweep_fusion import main
+def test_the_test_split_is_refused_for_tuning():
+    from hybrid_vo.datasets.splits import FUSION_TUNING, refuse_test_split
 
-    assert main(["--seqs", "00,05"]) == 2
-    assert "05 belong to the test split" in capsys.readouterr().err
+    refuse_test_split(FUSION_TUNING)  # the worlds the fusion settings were chosen on
+    with pytest.raises(InputError, match="05 belong to the test split"):
+        refuse_test_split(["00", "05"])

@@ -1,0 +1,33 @@
+"""The sequence splits, defined once: the paper's KITTI protocol (train 00, 02, 08, 09; test
+03-07 and 10) and the synthetic training worlds the fusion settings were chosen on. The same
+ids name the synthetic worlds, so the test split's worlds are never trained or tuned on."""
+from __future__ import annotations
+
+from hybrid_vo.errors import InputError
+
+PAPER_TRAIN = ("00", "02", "08", "09")
+PAPER_TEST = ("03", "04", "05", "06", "07", "10")
+FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))          # KITTI odometry 00-10 (with poses)
+# synthetic worlds tools/sweep_fusion.py chose the fusion's variance multipliers on
+FUSION_TUNING = ("00", "01", "02", "08", "09", "11", "12", "13")
+
+
+def parse_seqs(text: str) -> list[str]:
+    """'3, 05,10' -> ['03', '05', '10']."""
+    out = []
+    for s in (text or "").split(","):
+        s = s.strip()
+        if s:
+            if not s.isdigit():
+                raise InputError(f"sequence ids must be numbers like 05, got {s!r}")
+            out.append(f"{int(s):02d}")
+    return out
+
+
+def refuse_test_split(seqs, what: str = "tuning") -> None:
+    """InputError when any of ``seqs`` belongs to the paper's test split (which reports the
+    results and so must never choose a setting or train a model)."""
+    leaked = sorted(set(seqs) & set(PAPER_TEST))
+    if leaked:
+        raise InputError(f"{', '.join(leaked)} belong to the test split ({','.join(PAPER_TEST)}), "
+                         f"which reports the results and must not be used for {what}")
