@@ -29,10 +29,11 @@ def main(argv=None) -> int:
                     "or a comma list of ids")
     ap.add_argument("--seeds", default="0,1,2", help="comma list of world seeds")
     ap.add_argument("--size", default="320x96")
-    ap.add_argument("--frames", type=int, default=None, help="cap per sequence (first N frames)")
+    ap.add_argument("--frames", type=int, default=None, help="cap per sequence (its first N frames; the "
+                    "world is laid along the whole trajectory)")
     ap.add_argument("--poses", type=Path, default=None, help="folder of KITTI pose files NN.txt to follow")
     ap.add_argument("--generated", action="store_true", help="ignore KITTI poses: generated trajectories only")
-    ap.add_argument("--moving-cars", type=int, default=0)
+    ap.add_argument("--moving-cars", type=int, default=0, help="cars on the other lanes per 1000 frames")
     ap.add_argument("--supersample", type=int, default=1, help="s x s colour rays per pixel (anti-aliasing)")
     args = ap.parse_args(argv)
     try:

@@ -37,8 +37,8 @@ def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96
                      supersample: int = 1) -> list[Path]:
     """Render ``sequences`` x ``seeds`` under ``root`` (resumable); returns the seed roots.
 
-    n_frames caps each sequence (first n frames; default: the whole KITTI trajectory, or the
-    generated default length). pose_dir: folder of KITTI pose files NN.txt to follow (None:
+    n_frames caps each sequence (its first n frames; default: the whole KITTI trajectory, or the
+    generated default length); the world is laid along the whole trajectory either way. pose_dir: folder of KITTI pose files NN.txt to follow (None:
     generated trajectories for every id); a sequence missing there is generated.
     supersample: s x s colour rays per pixel (see export_sequence).
     """

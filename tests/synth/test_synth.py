@@ -107,11 +107,38 @@ def test_flow_is_exact_for_static_pixels_and_warps_moving_ones(scene):
     assert np.abs(grid + left.flow - uv_inf)[sky].max() < 1e-3
 
 
-def test_depth_agrees_between_left_and_right_views(scene):
+def _written_calib(tmp_path, size):
+    """The calib.txt the exporter writes at ``size``, read back."""
+    from hybrid_vo.datasets.calib import read_odometry_calib
+    from hybrid_vo.synth.export import _calib_text
+
+    (tmp_path / "calib.txt").write_text(_calib_text(size))
+    return read_odometry_calib(tmp_path / "calib.txt")
+
+
+def _measured_baseline(left, right, intr) -> float:
+    """Stereo baseline (m) measured from the rendered views: the x shift of the left view's
+    points that best maps them onto the right view's depth (median relative depth error)."""
+    X = backproject(left.depth, intr)
+
+    def err(b):
+        uv, z = project(X + np.array([-b, 0.0, 0.0]), intr)
+        z_right = cv2.remap(right.depth, uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32),
+                            cv2.INTER_LINEAR)
+        ok = (uv[..., 0] >= 0) & (uv[..., 0] <= intr.width - 1) & (left.depth > 0) & (left.depth < 30)
+        return np.median(np.abs(z_right - z)[ok] / z[ok])
+
+    bs = np.arange(0.30, 0.80, 0.001)
+    return float(bs[int(np.argmin([err(b) for b in bs]))])
+
+
+def test_depth_agrees_between_left_and_right_views(scene, tmp_path):
     poses, world, intr, _ = scene
     left, right, _ = _frames(scene, 20)
+    # the baseline the rendered pair shows is the one calib.txt says
+    calib = _written_calib(tmp_path, (intr.width, intr.height))
+    assert abs(_measured_baseline(left, right, intr) - calib.baseline(2, 3)) < 0.003
     T_r_l = invert(T3) @ T2  # left camera in the right camera frame
-    assert abs(-T_r_l[0, 3] - 0.532) < 0.002
     uv, z = project(backproject(left.depth, intr) @ T_r_l[:3, :3].T + T_r_l[:3, 3], intr)
     z_right = cv2.remap(right.depth, uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32),
                         cv2.INTER_NEAREST)
@@ -130,7 +157,7 @@ def test_depth_agrees_between_left_and_right_views(scene):
     assert agree_bad.mean() < (rel[sel] < 0.01).mean() - 0.2
 
 
-def test_sgbm_recovers_depth_on_textured_pixels(scene):
+def test_sgbm_recovers_depth_on_textured_pixels(scene, tmp_path):
     poses, world, intr, _ = scene
     left, right, _ = _frames(scene, 20)
     gl = cv2.cvtColor(left.rgb, cv2.COLOR_RGB2GRAY)
@@ -139,7 +166,7 @@ def test_sgbm_recovers_depth_on_textured_pixels(scene):
                                  uniquenessRatio=5, speckleWindowSize=50, speckleRange=2,
                                  mode=cv2.STEREO_SGBM_MODE_HH)
     disp = sgbm.compute(gl, gr).astype(np.float32) / 16.0
-    baseline = 0.532
+    baseline = _written_calib(tmp_path, (intr.width, intr.height)).baseline(2, 3)
     est = np.where(disp > 0.5, intr.fx * baseline / np.maximum(disp, 1e-6), 0)
     textured = cv2.Laplacian(gl.astype(np.float32), cv2.CV_32F, ksize=3)
     textured = np.abs(textured) > 2.0
@@ -165,7 +192,8 @@ def test_camera_height_and_trajectory_are_kitti_like():
     # deterministic per (seq, seed), different for another seed or id
     assert np.array_equal(poses, generate_trajectory("07", 800, seed=3))
     assert not np.allclose(poses[-1], generate_trajectory("07", 800, seed=4)[-1])
-    assert default_length("07") == default_length("07") and 500 <= default_length("07") <= 1200
+    lengths = [default_length(f"{i:02d}") for i in range(22)]
+    assert all(500 <= n <= 1200 and n % 100 == 0 for n in lengths) and len(set(lengths)) > 3
     assert default_length("22") is None
     # the road is 1.65 m below the camera: rendered depth of a road pixel matches the plane
     world = build_world(poses[:40], seed=3, seq="07")
@@ -175,6 +203,22 @@ def test_camera_height_and_trajectory_are_kitti_like():
     col = int(round(intr.cx))
     z_plane = intr.fy * CAMERA_HEIGHT_M / (v - intr.cy)
     assert abs(view.depth[v, col] - z_plane) < 0.05 * z_plane
+
+
+def test_cameras_sit_where_kittis_do(kitti_root, tmp_path):
+    """calib.txt of a synthetic world against the real KITTI 00 calib.txt: at full size the
+    intrinsics, the x offsets of P0..P3 (fx t_x; KITTI's small y/z terms are not modelled)
+    and the stereo baseline."""
+    from hybrid_vo.datasets.calib import read_odometry_calib
+
+    real = read_odometry_calib(kitti_root / "sequences" / "00" / "calib.txt")
+    ours = _written_calib(tmp_path, (1241, 376))
+    for c in (0, 1, 2, 3):
+        assert np.allclose(ours.K(c), real.K(c), atol=1e-6), c
+        assert abs(ours.P[c][0, 3] - real.P[c][0, 3]) < 1e-6, c
+        # the renderer places camera c at the offset its calib.txt gives
+        assert np.allclose(T_cam0_cam(c), ours.T_cam0_cam(c), atol=1e-9), c
+    assert abs(ours.baseline(2, 3) - real.baseline(2, 3)) < 1e-6
 
 
 def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
@@ -187,6 +231,11 @@ def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
     assert np.allclose(written, invert(gt[0]) @ gt, atol=1e-6)
     meta = json.loads((out / "sequences" / "00" / "world.json").read_text())
     assert meta["trajectory"]["source"] == "file" and meta["frames"] == 30
+    # the world is laid along the whole file, which the folder keeps beside its 30-frame clip
+    whole = read_kitti_poses(kitti_root / "poses" / "00.txt")
+    assert meta["world_frames"] == len(whole) > 30
+    assert np.allclose(read_kitti_poses(out / "sequences" / "00" / "world_poses.txt"), invert(whole[0]) @ whole,
+                       atol=1e-6)
 
 
 def test_export_layout_resume_refusal_and_determinism(tmp_path):
@@ -205,8 +254,7 @@ def test_export_layout_resume_refusal_and_determinism(tmp_path):
     d0 = read_depth_png(sd / "depth_2" / "000000.png")
     assert d0.max() > 1.0 and d0.max() < 255.99  # beyond the PNG range is invalid, never clipped
     calib = read_odometry_calib(sd / "calib.txt")
-    assert abs(calib.baseline(2, 3) - 0.532) < 0.002
-    assert np.allclose(calib.T_cam0_cam(2), T2, atol=1e-9)
+    assert np.allclose(calib.T_cam0_cam(2), T2, atol=1e-9)  # the renderer's camera is the calib's
     intr = kitti_intrinsics((64, 32))
     assert np.allclose(calib.K(2), intr.K)
     assert len(read_kitti_poses(root / "poses" / "05.txt")) == 4
