@@ -300,6 +300,8 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
                world_key=(seq, int(seed), cars, desc["sha256"], len(world_poses)),
                supersample=int(supersample), right_flow=bool(right_flow))
     n_workers = _worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
+    if n_workers <= 1:
+        _worker_init(job)  # the world is built before the progress bar starts
     bar = None
     if progress:
         from tqdm import tqdm
@@ -307,7 +309,6 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
         bar = tqdm(total=len(todo), desc=f"synth {seq} {size[0]}x{size[1]}", unit="frame", leave=False)
     try:
         if n_workers <= 1:
-            _worker_init(job)
             for k in todo:
                 _worker_render([k])
                 if bar is not None:
