@@ -38,15 +38,19 @@ from hybrid_vo.odometry.results import (STAGES, PipelineResult, StreamResults, m
 from hybrid_vo.odometry.step import Frame, OdometryStep
 
 log = logging.getLogger(__name__)
-STATE_VERSION = 7  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 8  # bump when the per-frame computation changes: old checkpoints are refused
+
+
+ALL_STREAMS = ("pnp", "lvo", "road")
 
 
 def run_pipeline(seq, cfg: PipelineConfig | None = None, out_dir: str | Path | None = None,
-                 streams: tuple[str, ...] = STREAMS) -> PipelineResult:
+                 streams: tuple[str, ...] = ALL_STREAMS) -> PipelineResult:
     """Run the front end and the streams over ``seq``, fuse, and return all trajectories.
 
-    streams: which streams to compute ("pnp", "lvo"); out_dir: where the resumable
-    checkpoint ``streams.npz`` lives (None = no checkpoint).
+    streams: which streams to compute ("pnp", "lvo", "road"; the road stream needs PnP's
+    motion, so it runs PnP too); out_dir: where the resumable checkpoint ``streams.npz``
+    lives (None = no checkpoint).
     """
     return OdometryPipeline(seq, cfg, out_dir, streams).run()
 
@@ -55,7 +59,7 @@ class OdometryPipeline:
     """Reads frames, runs the step per pair, checkpoints, times named stages, fuses."""
 
     def __init__(self, seq, cfg: PipelineConfig | None = None, out_dir: str | Path | None = None,
-                 streams: tuple[str, ...] = STREAMS):
+                 streams: tuple[str, ...] = ALL_STREAMS):
         from hybrid_vo.config import validate
 
         self.seq = seq
@@ -72,6 +76,7 @@ class OdometryPipeline:
             step = OdometryStep(self.seq, self.cfg, self.streams, self.notes)
             meta = run_meta(self.seq, step)
             res = self._open(step, meta)
+            step.restore(res)
             fusion = self._online_fusion(step, res)
             self._loop(step, res, fusion, meta)
         return self._finish(step, res, fusion)
@@ -166,9 +171,10 @@ class OdometryPipeline:
         if step.lvo is not None:
             step.lvo_pair(res, k, flow, fk.depth, fk1.depth)
         sw.lap("lvo")
-        t_pnp, t_skip = fut.result() if fut is not None else t_geo
+        t_pnp, t_skip, t_road = fut.result() if fut is not None else t_geo
         sw.add("pnp", t_pnp)
         sw.add("skip", t_skip)
+        sw.add("road", t_road)
         if step.strides:
             history[k], history[k + 1] = fk, fk1
             for old in [f for f in history if f < k + 2 - max(step.strides)]:
@@ -378,6 +384,7 @@ def run_meta(seq, step: OdometryStep) -> dict:
     front = {"flow": dataclasses.asdict(cfg.flow), "depth": dataclasses.asdict(cfg.depth),
              "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
              "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on,
+             "road": dataclasses.asdict(cfg.road) if step.road_tracker is not None else None,
              "weights": _weights_digests(cfg, depth_kind, lvo_on),
              "skip_strides": [int(x) for x in cfg.skip_strides],
              "skip_cov_scale": cfg.skip_cov_scale}

@@ -31,7 +31,7 @@ def street():
 def test_pipeline_tracks_the_street_and_detects_the_stop(street):
     r = run_pipeline(street, _cfg())
     P = r.trajectories["fused"]
-    assert P.shape == (24, 4, 4) and set(r.trajectories) == {"pnp", "fused"}
+    assert P.shape == (24, 4, 4) and set(r.trajectories) == {"pnp", "road", "fused"}
     e = per_frame_errors(street.poses, P)
     assert e["scale_err_pct"] < 3.0 and e["rot_err_deg"] < 0.3 and e["drift_t_pct"] < 3.0
     st = r.streams.status["pnp"]
@@ -226,7 +226,7 @@ def test_lvo_stream_runs_and_is_fused(tmp_path):
     cfg.skip_strides = ()
     seq = StreetSequence(6)
     r = run_pipeline(seq, cfg)
-    assert set(r.trajectories) == {"pnp", "lvo", "fused"}
+    assert set(r.trajectories) == {"pnp", "lvo", "road", "fused"}
     assert r.streams.ok["lvo"].all()
     C = r.streams.cov["lvo"]
     assert np.all(np.linalg.eigvalsh(C) > 0)
@@ -274,7 +274,7 @@ def test_parallel_geometry_gives_the_serial_results(tmp_path):
         cfg.run.parallel = parallel
         out[parallel] = run_pipeline(seq, cfg)
     a, b = out[False].streams, out[True].streams
-    assert set(a.T) == set(b.T) == {"pnp", "lvo", "pnp_s2"}
+    assert set(a.T) == set(b.T) == {"pnp", "lvo", "road", "pnp_s2"}
     for s in a.T:
         np.testing.assert_array_equal(a.T[s], b.T[s])
         np.testing.assert_array_equal(a.cov[s], b.cov[s])

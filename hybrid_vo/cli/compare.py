@@ -10,7 +10,7 @@ import typer
 from hybrid_vo.cli.app import app
 from hybrid_vo.cli.common import CameraOption, FramesOption, RootOption, SeqOption, SizeOption
 
-METHODS_HELP = "comma list of baseline, pnp, lvo, fused, stereo"
+METHODS_HELP = "comma list of baseline, pnp, lvo, road, fused, stereo"
 
 
 @app.command()
@@ -20,7 +20,7 @@ def compare(
     camera: CameraOption = 2,
     frames: FramesOption = None,
     size: SizeOption = "320x96",
-    methods: str = typer.Option("baseline,pnp,lvo,fused", "--methods", help=METHODS_HELP),
+    methods: str = typer.Option("baseline,pnp,lvo,road,fused", "--methods", help=METHODS_HELP),
     out: Path = typer.Option(Path("runs/compare"), "--out", help="output folder"),
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding the pipeline config (OUT/config.yaml of a run repeats it)"),
     tum: bool = typer.Option(False, "--tum", help="also write TUM pose files"),

@@ -21,8 +21,9 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 log = logging.getLogger(__name__)
-METHODS = ("baseline", "pnp", "lvo", "fused", "stereo")
-DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
+METHODS = ("baseline", "pnp", "lvo", "road", "fused", "stereo")
+DEFAULT_METHODS = ("baseline", "pnp", "lvo", "road", "fused")
+STREAM_METHODS = ("pnp", "lvo", "road")
 # Frames of the synthetic world when no KITTI data is given and no clip is: long enough for
 # KITTI's 100 m segments at the generated speeds, short enough that world generation and all
 # methods finish in well under 5 minutes on a 2-core CPU.
@@ -115,12 +116,12 @@ def _run_streams(seq, cfg, methods, out: Path, traj: dict, results: dict, notes:
     """The pipeline's streams that ``methods`` need (PnP and L-VO for "fused")."""
     from hybrid_vo.pipeline import run_pipeline
 
-    want = tuple(s for s in ("pnp", "lvo") if s in methods or "fused" in methods)
+    want = tuple(s for s in STREAM_METHODS if s in methods or "fused" in methods)
     if not want:
         return None
     pipe = run_pipeline(seq, cfg, out_dir=out / "_state", streams=want)
     notes += pipe.notes
-    for m in ("pnp", "lvo", "fused"):
+    for m in (*STREAM_METHODS, "fused"):
         if m in methods:
             if m in pipe.trajectories:
                 traj[m] = pipe.trajectories[m]
@@ -157,20 +158,23 @@ def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes:
 
 
 def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
-    """NEES of each stream's accepted pairs with its fusion-time covariance, and statuses."""
+    """NEES of each stream's accepted pairs with its fusion-time covariance, and statuses
+    (the road stream's of its length alone: 1 dof, calibrated mean 1, median 0.455)."""
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.fusion.streams import scale_cov
     from hybrid_vo.geometry.se3 import relative_poses
+    from hybrid_vo.odometry.road_stream import length_nees
 
     rel_gt = relative_poses(gt)
-    for s in ("pnp", "lvo"):
+    for s in STREAM_METHODS:
         if s in results and s in pipe.trajectories:
             ok = pipe.streams.ok[s]
             C = scale_cov(pipe.streams.cov[s][ok], pipe.cov_scales.get(s, (1.0, 1.0)))  # as fused
-            v = nees(pipe.streams.T[s][ok], C, rel_gt[ok]) if ok.any() else np.zeros(0)
+            f = length_nees if s == "road" else nees
+            v = f(pipe.streams.T[s][ok], C, rel_gt[ok]) if ok.any() else np.zeros(0)
             results[s]["nees"] = float(np.mean(v)) if v.size else None
             # the mean is ruled by a few gross failures (which the robust kernel handles);
-            # the median of a calibrated 6-dof NEES is 5.35 (chi2(6))
+            # the median of a calibrated 6-dof NEES is 5.35 (chi2(6)), 1-dof 0.455
             results[s]["nees_median"] = float(np.median(v)) if v.size else None
             results[s]["ok_pairs"] = int(ok.sum())
             st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
@@ -283,7 +287,7 @@ def format_table(summary: dict) -> str:
             lines.append(f"{m:<10}{f(r.get('t_rel')):>9}{f(r.get('r_rel')):>8}{f(r.get('ate')):>8}"
                          f"{r.get('segments', 0):>5}{f(pf.get('scale_err_pct'), 1):>9}"
                          f"{f(r.get('fps'), 1):>7}{f(r.get('nees'), 1):>7}")
-    nees = "NEES: mean over the stream's accepted pairs (6 = calibrated)"
+    nees = "NEES: mean over the stream's accepted pairs (6 = calibrated; road: its length, 1)"
     if short:
         lines.append("drift: end-point error over the run (% of its length, deg); t_err: mean "
                      "translation error per frame pair (m); scale: mean | |t_est| / |t_gt| - 1 | "

@@ -42,7 +42,8 @@ def stream_cov_scales(cfg, depth_kind: str, pnp_method: str = "auto") -> dict:
     if skip_t <= 0:
         skip_t = LEARNED_SKIP_TRANS_SCALE if depth_kind == "learned" else 1.0
     return {"pnp": pnp, "pnp_skip": (pnp[0], pnp[1] * skip_t),
-            "lvo": tuple(float(x) for x in cfg.lvo_cov_scale)}
+            "lvo": tuple(float(x) for x in cfg.lvo_cov_scale),
+            "road": tuple(float(x) for x in cfg.road_cov_scale)}
 
 
 def scale_cov(cov: np.ndarray, scale) -> np.ndarray:

@@ -6,12 +6,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Optional
 
 from hybrid_vo.config import field
 from hybrid_vo.geometry.pnp import PnPConfig
+from hybrid_vo.geometry.road import RoadConfig
 
-STREAMS = ("pnp", "lvo")
+STREAMS = ("pnp", "lvo")          # the streams every run stores (the road stream when enabled)
 
 
 @dataclass
@@ -45,8 +46,29 @@ class LVOConfig:
 
 
 @dataclass
+class RoadStreamConfig:
+    """The road stream (hybrid_vo.odometry.road_stream): the translation's metric length from
+    the camera height over the road plane, triangulated with the PnP stream's motion."""
+
+    enabled: bool = True
+    # metric camera height above the road; -1 = the data source's (KITTI 1.65 m, synthetic
+    # worlds their own 1.65 m: hybrid_vo.geometry.road.DATASET_DEFAULTS)
+    camera_height_m: float = field(-1.0, gt=0.0, allow=(-1.0,))
+    # prior camera pitch (rad, negative = nose down); None = the data source's (KITTI -0.03)
+    pitch_rad: Optional[float] = None
+    min_rel_std: float = field(0.02, gt=0.0)   # floor of the length's relative std
+    loose_sigma_rot: float = field(1.0, gt=0.0)   # rad: the factor says nothing of rotation
+    loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
+    min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not triangulate
+    max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
+    fit: RoadConfig = field(default_factory=RoadConfig)  # plane fit and tracker (height/pitch set above)
+
+
+@dataclass
 class FusionConfig:
-    streams: tuple[Literal["pnp", "lvo"], ...] = ("pnp", "lvo")
+    # "road" enters the graph only when listed here: it is computed (and shown as its own
+    # method by compare) with road.enabled, but not yet calibrated to be fused by default
+    streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo")
     robust: Literal["none", "huber", "cauchy"] = "huber"
     mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
     fallback_sigma_rot: float = field(0.05, gt=0.0)   # rad, constant-velocity factor where no stream measured
@@ -67,6 +89,9 @@ class FusionConfig:
     # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
     # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
     lvo_cov_scale: tuple[float, float] = field((10.0, 30.0), gt=0.0)
+    # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
+    # direction are loose by construction, so only the translation one matters)
+    road_cov_scale: tuple[float, float] = field((1.0, 1.0), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
     # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
@@ -104,6 +129,7 @@ class PipelineConfig:
     pnp: PnPConfig = field(default_factory=PnPConfig)
     lvo: LVOConfig = field(default_factory=LVOConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    road: RoadStreamConfig = field(default_factory=RoadStreamConfig)
     run: RunConfig = field(default_factory=RunConfig)
     # extra PnP factors k -> k+s for each stride s here (e.g. [2]): one more flow pair and PnP
     # per stride and frame; longer baselines halve the per-metre rotation noise of the graph

@@ -17,7 +17,9 @@ from hybrid_vo.errors import InputError
 from hybrid_vo.odometry.config import STREAMS
 
 # Named stages timed per pair (seconds). skip: the stride-s PnP factors (their flow + PnP).
-STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "fusion")
+STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "road", "fusion")
+# the stages each stream needs (frames/s of a method run alone)
+STREAM_STAGES = {"pnp": ("pnp",), "lvo": ("lvo",), "road": ("pnp", "road")}
 
 
 def skip_stream(s: int) -> str:
@@ -49,6 +51,7 @@ class StreamResults:
     times: np.ndarray | None = None
     wall: np.ndarray | None = None
     done: int = 0
+    state: dict = field(default_factory=dict)  # JSON-able estimator state as of ``done`` (the road tracker)
 
     @classmethod
     def empty(cls, n_pairs: int, names=STREAMS) -> "StreamResults":
@@ -70,7 +73,8 @@ class StreamResults:
     def save(self, path: Path, meta: dict) -> None:
         """Atomic write (temporary file + rename)."""
         arrays = {"done": np.array(self.done), "times": self.times, "wall": self.wall,
-                  "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T))}
+                  "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T)),
+                  "state": np.array(json.dumps(self.state))}
         for s in self.T:
             arrays[f"{s}_T"] = self.T[s]
             arrays[f"{s}_cov"] = self.cov[s]
@@ -104,6 +108,7 @@ class StreamResults:
         r.times = z["times"]
         r.wall = z["wall"] if "wall" in z.files else np.full(r.n_pairs, np.nan)  # older checkpoints
         r.done = int(z["done"])
+        r.state = json.loads(str(z["state"])) if "state" in z.files else {}
         return r
 
 
@@ -148,10 +153,10 @@ def method_fps(times: np.ndarray, streams: list[str], fused: bool, wall: np.ndar
 
     out = {}
     for s in streams:
-        out[s] = fps(["read", "flow", "depth", s])
+        out[s] = fps(["read", "flow", "depth", *STREAM_STAGES.get(s, (s,))])
     if fused:
         w = np.asarray(wall if wall is not None else [], float)
         w = w[np.isfinite(w) & (w > 0)]
         out["fused"] = (float(1.0 / np.median(w)) if w.size
-                        else fps(["read", "flow", "depth", *streams, "skip", "fusion"]))
+                        else fps(list(STAGES)))
     return out

@@ -82,10 +82,20 @@ class OdometryStep:
         self.cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=sigma))
         self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
         self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
-        self.run_pnp = "pnp" in streams
+        self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
+        self.road_tracker = self.road_region = None
+        if "road" in streams and cfg.road.enabled:
+            from hybrid_vo.geometry.road import RoadTracker, road_region
+            from hybrid_vo.odometry.road_stream import road_camera
+
+            h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad)
+            fit = dataclasses.replace(cfg.road.fit, camera_height_m=h, pitch_rad=pitch)
+            self.road_tracker, self.road_region = RoadTracker(fit), road_region(seq.intrinsics, fit)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
-        self.names = STREAMS + tuple(skip_stream(s) for s in self.strides)
-        self.active = [s for s in STREAMS if (s == "pnp" and self.run_pnp) or (s == "lvo" and self.lvo)]
+        road = ("road",) if self.road_tracker is not None else ()
+        self.names = STREAMS + road + tuple(skip_stream(s) for s in self.strides)
+        on = {"pnp": self.run_pnp, "lvo": self.lvo is not None, "road": bool(road)}
+        self.active = [s for s in ("pnp", "lvo", "road") if on[s]]
 
     def flow(self, img_a: np.ndarray, img_b: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Flow a -> b (H, W, 2) px, and b -> a for the forward-backward check (None when
@@ -94,9 +104,10 @@ class OdometryStep:
         return fw, (self.flow_est(img_b, img_a) if self.cfg.flow.backward else None)
 
     def geometry(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving,
-                 past: dict[int, Frame]) -> tuple[float, float]:
-        """The PnP estimate of pair k and the skip factors i -> k+1 (``past``: {stride: frame
-        i}); writes only those entries of ``res``. Returns their seconds (pnp, skip)."""
+                 past: dict[int, Frame]) -> tuple[float, float, float]:
+        """The PnP estimate of pair k, the road stream's on it, and the skip factors i -> k+1
+        (``past``: {stride: frame i}); writes only those entries of ``res`` (and the road
+        tracker's state). Returns their seconds (pnp, skip, road)."""
         from hybrid_vo.frontend.flow import to_grey
         from hybrid_vo.geometry.pnp import estimate_relative_pose
 
@@ -107,14 +118,34 @@ class OdometryStep:
             p = estimate_relative_pose(flow, fk.depth, intr, flow_bw=flow_bw, moving_mask=moving,
                                        cfg=pcfg, grey_k=to_grey(fk.image), grey_k1=grey_k1)
             res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
+        t_road = time.perf_counter()
+        if self.road_tracker is not None:
+            self.road_pair(res, k, flow, flow_bw, moving, p)
         t1 = time.perf_counter()
+        t_road = t1 - t_road
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
             p = estimate_relative_pose(f_s, fi.depth, intr, flow_bw=b_s, cfg=pcfg,
                                        grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
-        return t1 - t0, time.perf_counter() - t1
+        return t1 - t0 - t_road, time.perf_counter() - t1, t_road
+
+    def road_pair(self, res, k: int, flow, flow_bw, moving, pnp) -> None:
+        """The road stream's measurement of pair k on the PnP result ``pnp``."""
+        from hybrid_vo.odometry.road_stream import road_measurement, tracker_state
+
+        m = road_measurement(self.road_tracker, self.road_region, self.seq.intrinsics, flow, flow_bw,
+                             moving, pnp.T_rel, pnp.ok, pnp.status, self.cfg.road)
+        res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
+        res.state["road_tracker"] = tracker_state(self.road_tracker)
+
+    def restore(self, res) -> None:
+        """Estimator state of a resumed run (the road tracker as of the last pair done)."""
+        if self.road_tracker is not None and "road_tracker" in res.state:
+            from hybrid_vo.odometry.road_stream import restore_tracker
+
+            restore_tracker(self.road_tracker, res.state["road_tracker"])
 
     def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
         """L-VO's estimate of pair k from the flow and both inverse depths. The predictor

@@ -1,0 +1,131 @@
+"""The road stream: the metric length of each pair's translation from the camera height.
+
+Per pair k -> k+1 the PnP stream's motion gives the rotation and the translation direction;
+the road region's dense flow matches are triangulated with that motion at unit baseline
+(:func:`~hybrid_vo.geometry.road.points_from_two_view`), the road plane is fitted and tracked
+(:class:`~hybrid_vo.geometry.road.RoadTracker`), and scale = camera height / fitted height is
+the metric length of the translation, independent of the learned depth.
+
+The factor's form: a relative pose (R_pnp, t_hat * scale) whose 6x6 covariance (frame of
+camera k) is tight along the translation direction (the road's length variance) and loose in
+every other direction (``loose_sigma_rot`` rad, ``loose_sigma_perp`` m). Its information
+is then, to first order, that of the translation's length alone: the rotation and the
+direction it shares with the PnP stream (the same essential matrix) are not counted twice. It
+is chosen over a custom length factor because it is one more BetweenFactorPose3: batch and
+iSAM2 fusion, robust kernels, marginals and NEES work unchanged.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RoadMeasurement:
+    """T_rel (4, 4), cov (6, 6) (rotation first, frame of camera k), ok, status, and the cue's
+    figures: scale (m, the translation's length), rel_std, n_inliers."""
+
+    T_rel: np.ndarray
+    cov: np.ndarray
+    ok: bool
+    status: str
+    scale: float = float("nan")
+    rel_std: float = float("inf")
+    n_inliers: int = 0
+
+
+def road_camera(source: str, camera_height_m: float, pitch_rad: float | None) -> tuple[float, float]:
+    """(camera height m, prior pitch rad) for a data source: the configured values, or the
+    source's defaults (:data:`hybrid_vo.geometry.road.DATASET_DEFAULTS`) where they are
+    left automatic (height <= 0, pitch None)."""
+    from hybrid_vo.geometry.road import DATASET_DEFAULTS
+
+    h0, p0 = DATASET_DEFAULTS.get(source, DATASET_DEFAULTS["kitti"])
+    return (camera_height_m if camera_height_m > 0 else h0), (p0 if pitch_rad is None else pitch_rad)
+
+
+def length_covariance(T_rel: np.ndarray, var_length: float, sigma_rot: float, sigma_perp: float) -> np.ndarray:
+    """(6, 6) covariance, rotation first, frame of camera k: ``var_length`` (m^2) along the
+    translation direction, ``sigma_perp`` (m) across it and ``sigma_rot`` (rad) on rotation."""
+    t = T_rel[:3, 3]
+    u = t / max(np.linalg.norm(t), 1e-12)
+    C = np.zeros((6, 6))
+    C[:3, :3] = np.eye(3) * sigma_rot**2
+    C[3:, 3:] = var_length * np.outer(u, u) + sigma_perp**2 * (np.eye(3) - np.outer(u, u))
+    return C
+
+
+def road_measurement(tracker, region, intr, flow: np.ndarray, flow_bw, moving, T_pnp: np.ndarray,
+                     pnp_ok: bool, pnp_status: str, cfg) -> RoadMeasurement:
+    """The road stream's measurement of one pair from the flow and the PnP stream's motion.
+
+    tracker: the run's :class:`~hybrid_vo.geometry.road.RoadTracker` (two-view input, normal
+    tracked); region: its :class:`~hybrid_vo.geometry.road.RoadRegion`; cfg: RoadStreamConfig.
+    Pairs PnP failed on, standstills and pairs too short for a triangulation give ok False."""
+    from hybrid_vo.geometry.road import dense_road_matches, points_from_two_view
+
+    eye = np.eye(4)
+    if not pnp_ok:
+        return RoadMeasurement(eye, np.eye(6), False, "no_motion_estimate")
+    if pnp_status == "stationary":
+        return RoadMeasurement(eye, np.eye(6), False, "standstill")
+    t = T_pnp[:3, 3]
+    if np.linalg.norm(t) < cfg.min_pnp_translation:
+        return RoadMeasurement(eye, np.eye(6), False, "too_short")
+    m = dense_road_matches(flow, region, flow_bw=flow_bw, stride=tracker.cfg.dense_stride,
+                           moving_mask=moving)
+    R_rel = T_pnp[:3, :3]
+    R, t_unit = R_rel.T, -R_rel.T @ (t / np.linalg.norm(t))  # X_k1 = R X_k + t (two_view's form)
+    X, uv, w = points_from_two_view(m.uv_k, m.uv_k1, R, t_unit, intr, region,
+                                    tracker.cfg.min_parallax_deg)
+    rs = tracker.step(X, w, region.cells_of(uv), region.n_cells)
+    if not rs.ok:
+        return RoadMeasurement(eye, np.eye(6), False, rs.status, n_inliers=rs.n_inliers)
+    rel = max(rs.rel_std, cfg.min_rel_std)
+    T = T_pnp.copy()
+    T[:3, 3] = t / np.linalg.norm(t) * rs.scale
+    var_len = (rel * rs.scale) ** 2
+    cov = length_covariance(T, var_len, cfg.loose_sigma_rot, cfg.loose_sigma_perp)
+    ok = bool(np.isfinite(rs.scale) and math.isfinite(var_len) and rs.scale <= cfg.max_length)
+    return RoadMeasurement(T, cov, ok, "ok" if ok else "implausible", rs.scale, rel, rs.n_inliers)
+
+
+_TRACKER_FIELDS = ("normal", "var_normal", "log_height", "n_accepted", "_pending", "_pending_h", "_dev2")
+
+
+def tracker_state(tracker) -> dict:
+    """JSON-able state of a RoadTracker (saved with the checkpoint, so a resumed run goes on
+    exactly as an uninterrupted one)."""
+    def js(v):
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        if isinstance(v, list):
+            return [js(x) for x in v]
+        return None if v is None else float(v) if not isinstance(v, int) else v
+    return {f: js(getattr(tracker, f)) for f in _TRACKER_FIELDS}
+
+
+def restore_tracker(tracker, state: dict) -> None:
+    """Put a :func:`tracker_state` back into ``tracker``."""
+    for f in _TRACKER_FIELDS:
+        v = state[f]
+        if f == "normal":
+            v = np.asarray(v, float)
+        elif f in ("_pending",):
+            v = [np.asarray(x, float) for x in v]
+        elif f == "n_accepted":
+            v = int(v)
+        setattr(tracker, f, v)
+
+
+def length_nees(T_est: np.ndarray, cov: np.ndarray, T_gt: np.ndarray) -> np.ndarray:
+    """(M,) NEES of the translation length alone (1 dof: mean 1, median 0.455 when
+    calibrated) of (M, 4, 4) estimates with (M, 6, 6) length covariances
+    (:func:`length_covariance`) against the truth."""
+    t = T_est[:, :3, 3]
+    n = np.linalg.norm(t, axis=1)
+    u = t / np.maximum(n, 1e-12)[:, None]
+    var = np.einsum("mi,mij,mj->m", u, cov[:, 3:, 3:], u)
+    return (n - np.linalg.norm(T_gt[:, :3, 3], axis=1)) ** 2 / var
