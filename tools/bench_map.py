@@ -65,7 +65,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from hybrid_vo.cli.common import parse_frames, parse_size
-    from hybrid_vo.cli.map import depth_source, resolve_poses
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.mapping.poses import resolve_poses
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.mapping.map_builder import MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
     source = seq.source
     poses = resolve_poses("gt", seq)
-    depth_of = depth_source(args.depth, seq, None)
+    depth_of = DepthSource(seq, args.depth, fallback="none")
     frames = [(depth_of(i), seq.image(i), poses[i]) for i in range(len(seq))]
     cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth), occupancy=OccupancyConfig(resolution=args.resolution),
                     tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth))

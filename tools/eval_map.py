@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     est_poses = gt_poses
     pose_error = None
     if args.poses:
-        from hybrid_vo.cli.map import resolve_poses
+        from hybrid_vo.mapping.poses import resolve_poses
 
         est_poses = resolve_poses(args.poses, seq)
         # anchor the estimate at the first ground-truth pose (no fitting): the map of the

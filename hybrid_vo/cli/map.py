@@ -40,10 +40,12 @@ def map_command(
     from hybrid_vo.cli.common import note, parse_frames, parse_seq, parse_size
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.errors import InputError
+    from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.mapping.io import write_mesh_ply, write_octree, write_ply
     from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
     from hybrid_vo.mapping.points import DepthFilter
+    from hybrid_vo.mapping.poses import resolve_poses
     from hybrid_vo.mapping.preview import save_preview
     from hybrid_vo.mapping.tsdf import TSDFConfig
 
@@ -59,9 +61,10 @@ def map_command(
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     n = len(sequence)
     T_world = resolve_poses(poses, sequence, Path(out) / "pipeline")
-    if depth == "auto":
-        depth = auto_depth_kind(sequence, depth_weights)
-    depth_of = depth_source(depth, sequence, depth_weights)
+    # learned depth as the network gives it (the map's own --max-depth filters it); auto:
+    # learned, else SGBM, else ground truth (said on stderr)
+    depth_of = DepthSource(sequence, depth, depth_weights, fallback="none")
+    depth = depth_of.kind
     if depth == "gt" and np.mean(depth_of(0) > 0) < 0.3:
         # sparse ground truth (projected velodyne): no blur to remove, and eroding would
         # delete every isolated pixel
@@ -107,92 +110,3 @@ def map_command(
     last = builder.stats[-1]
     note(f"map: {len(occ_pts)} occupied voxels, {len(pts)} surface points; RSS {last.rss / 2**20:.0f} MiB, "
          f"octree {last.occupancy_bytes / 2**20:.1f} MiB, TSDF {last.tsdf_bytes / 2**20:.1f} MiB")
-
-
-def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None):
-    """(N, 4, 4) T_world_cam for the frames of ``sequence`` from 'gt', 'fused' (runs the
-    pipeline, resumable in ``pipeline_dir``) or a KITTI pose file."""
-    import numpy as np
-
-    from hybrid_vo.cli.common import note
-    from hybrid_vo.errors import InputError
-
-    n = len(sequence)
-    if spec == "gt":
-        P = sequence.poses
-        if P is None:
-            raise InputError(f"sequence {sequence.name} has no ground-truth poses; pass --poses fused "
-                             "(this toolkit's odometry) or --poses FILE")
-        return np.asarray(P, float)
-    if spec == "fused":
-        try:
-            from hybrid_vo.pipeline import run_pipeline
-        except ImportError as exc:
-            raise InputError("--poses fused needs hybrid_vo.pipeline; pass a trajectory file "
-                             "(`hybrid-vo compare` writes DIR/fused/NN.txt) as --poses FILE") from exc
-        note(f"map: estimating the fused trajectory of {n} frames (L-VO + PnP in GTSAM)")
-        result = run_pipeline(sequence, None, out_dir=pipeline_dir)
-        P = np.asarray(result.trajectories["fused"], float)
-        if P.shape != (n, 4, 4):
-            raise InputError(f"the pipeline returned {P.shape[0]} fused poses for {n} frames")
-        return P
-    from hybrid_vo.datasets.poses import read_kitti_poses
-
-    path = Path(spec)
-    P = read_kitti_poses(path)
-    ids = np.asarray(sequence.frame_ids)
-    if len(P) == n:
-        return P
-    if len(P) > ids[-1]:
-        note(f"map: {path} has {len(P)} poses: taking those of source frames {ids[0]}..{ids[-1]}")
-        return P[ids]
-    raise InputError(f"pose file has {len(P)} poses, but {n} frames (source frames {ids[0]}..{ids[-1]}) "
-                     "are mapped", path)
-
-
-def auto_depth_kind(sequence, weights: Path | None) -> str:
-    """'learned' when the depth network loads, else 'sgbm' with a right camera, else 'gt'."""
-    from hybrid_vo.cli.common import note
-    from hybrid_vo.errors import InputError
-
-    try:
-        from hybrid_vo.frontend.depth import load_depth_predictor
-
-        load_depth_predictor(None if weights is None else str(weights))
-        return "learned"
-    except (ImportError, InputError) as exc:
-        kind = "sgbm" if sequence.stereo is not None else "gt"
-        note(f"map: learned depth not available ({exc}); using --depth {kind}")
-        return kind
-
-
-def depth_source(kind: str, sequence, weights: Path | None):
-    """A function i -> (H, W) metric depth of frame i at the working size."""
-    from hybrid_vo.errors import InputError
-
-    if kind == "gt":
-        if sequence.depth(0) is None:
-            raise InputError(f"sequence {sequence.name} ({sequence.source}) has no ground-truth depth "
-                             "(depth_N/ or velodyne); use --depth sgbm or learned")
-
-        def gt(i):
-            d = sequence.depth(i)
-            if d is None:
-                raise InputError(f"frame {int(sequence.frame_ids[i])} has no ground-truth depth")
-            return d
-        return gt
-    if kind == "sgbm":
-        rig = sequence.stereo
-        if rig is None:
-            raise InputError(f"sequence {sequence.name} has no right camera for --depth sgbm")
-        from hybrid_vo.frontend.stereo import sgbm_depth
-
-        return lambda i: sgbm_depth(sequence.image(i), sequence.right_image(i), sequence.intrinsics,
-                                    rig.baseline)
-    try:
-        from hybrid_vo.frontend.depth import load_depth_predictor
-    except ImportError as exc:
-        raise InputError("--depth learned needs hybrid_vo.frontend.depth, which is not available "
-                         "yet; use --depth gt or sgbm") from exc
-    predictor = load_depth_predictor(None if weights is None else str(weights))
-    return lambda i: predictor.predict(sequence.image(i), sequence.intrinsics)
