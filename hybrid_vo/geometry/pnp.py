@@ -76,6 +76,7 @@ class PnPConfig:
     ransac_iters: int = 200
     ransac_confidence: float = 0.999
     refine: str = "lm"                     # "lm" | "sqpnp" | "none"
+    refit_rounds: int = 4                  # re-score all points and refit on the new inliers, at most this often
     klt_refine: bool = True                # refine chosen flow targets with LK (needs images)
     klt_fb_px: float = 0.3                 # LK forward-backward limit
     klt_win: int = 7                       # LK window (px); small: the road shears patches
@@ -183,6 +184,16 @@ def _check_inliers(inl: np.ndarray, n: int, cells: np.ndarray | None, cfg: PnPCo
     return None
 
 
+def _refine(obj: np.ndarray, img: np.ndarray, K: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
+            how: str) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV pose (rvec, tvec) of points obj (N,1,3) at pixels img (N,1,2) refined from the
+    given one: Levenberg-Marquardt on the reprojection error ("lm") or SQPnP ("sqpnp")."""
+    if how == "sqpnp":
+        _, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
+        return rvec, tvec
+    return cv2.solvePnPRefineLM(obj, img, K, None, rvec.copy(), tvec.copy())
+
+
 def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
               cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
     """Pose of camera k+1 from 3D points of camera k (N,3) and their pixels in k+1 (N,2).
@@ -205,16 +216,22 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
         return failed("failed", n_points=n)
     if not ok or inl is None or len(inl) < 4:
         return failed("too_few_inliers", n_points=n, n_inliers=0 if inl is None else len(inl))
-    inl = inl.ravel()
+    inl = np.sort(inl.ravel())
+    if cfg.refine not in ("lm", "sqpnp", "none"):
+        raise ValueError(f"PnPConfig.refine must be lm, sqpnp or none, got {cfg.refine!r}")
     if cfg.refine != "none":
-        if cfg.refine == "sqpnp":
-            _, rvec, tvec = cv2.solvePnP(obj[inl], img[inl], K, None, flags=cv2.SOLVEPNP_SQPNP)
-        else:
-            rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
-        # re-score all points at the refined pose (refinement may add or drop inliers)
-        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
-        res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
-        inl = np.flatnonzero(res_all < cfg.ransac_px)
+        # Refine on the inliers; then, refit_rounds times, re-score every point at the refined
+        # pose and refit on the new set until it stops changing. Either way the pose, the
+        # inlier set and the covariance built on it describe one least-squares estimate.
+        rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
+        for _ in range(cfg.refit_rounds):
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+            res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
+            new = np.flatnonzero(res_all < cfg.ransac_px)
+            if len(new) < 4 or np.array_equal(new, inl):
+                break
+            inl = new
+            rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
     n_in = len(inl)
     bad = _check_inliers(inl, n, cells, cfg)
     if bad is not None:

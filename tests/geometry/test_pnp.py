@@ -122,25 +122,96 @@ def test_moving_mask_and_invalid_depth_are_never_selected():
     assert corr.cells >= 40 and len(corr) <= corr.cells * 6
 
 
-@pytest.mark.parametrize("method, max_nees", [("pnp", 13.0), ("essential", 20.0)])
-def test_covariance_is_calibrated_under_pixel_noise(method, max_nees):
-    """Monte Carlo NEES of the (frame-of-camera-k) covariance is near 6 with Gaussian flow noise
-    and exact depth (depth-scale term off). Ranking pixels by local consistency makes the
-    chosen errors slightly correlated, so the raw covariance is up to ~2-3x over-confident; the
-    stream's cov_scale_* settings calibrate that on data."""
+def scattered_scene(rng: np.random.Generator, T_rel: np.ndarray, n: int = 335, depth=(4.0, 60.0),
+                    intr: Intrinsics = INTR) -> tuple[np.ndarray, np.ndarray]:
+    """n points of camera k (N, 3) at pixels uniform over the image and depths uniform in
+    ``depth`` (m), kept where they stay in view of camera k+1 under T_rel (k+1 in k), with
+    their exact pixels (N, 2) in k+1: issue 14's 335-point PnP scene."""
+    Ti = invert(T_rel)
+    X, uv = np.zeros((0, 3)), np.zeros((0, 2))
+    while len(X) < n:
+        pix = rng.uniform([0, 0], [intr.width, intr.height], (4 * n, 2))
+        P = backproject(rng.uniform(*depth, 4 * n), intr, pix)
+        P1 = P @ Ti[:3, :3].T + Ti[:3, 3]
+        uv1, _ = project(P1, intr)
+        vis = (P1[:, 2] > 0.5) & np.all((uv1 >= 0) & (uv1 < [intr.width, intr.height]), axis=1)
+        X, uv = np.vstack([X, P[vis]]), np.vstack([uv, uv1[vis]])
+    return X[:n], uv[:n]
+
+
+def trimmed_nees_factor(a: float) -> float:
+    """Mean-NEES factor of a least-squares fit on the points whose 2-D residual is below
+    a * sigma (re-scored at the fit until the set settles), against sigma^2 (J^T J)^-1 on that
+    set: A P / B^2 with P = 1 - e^(-a^2/2) the kept share, A = E[x^2; kept] / sigma^2 and
+    B = P - (a^2/2) e^(-a^2/2) the expected slope of the clipped residual (points crossing the
+    threshold as the pose moves). 1.24 at a = 0.7 / 0.3 px."""
+    q = np.exp(-a * a / 2)
+    P, A, B = 1 - q, 0.5 * (2 - (a * a + 2) * q), 1 - q - 0.5 * a * a * q
+    return A * P / B**2
+
+
+TURN = pose_from_xyz_euler(np.array([0.1, -0.02, 1.0]), np.array([0.05, 0.3, 0.08]))  # 17 deg yaw
+
+
+def test_pnp_refits_on_final_inliers_and_covariance_describes_that_fit():
+    """Issue 14 item 4: 335 points at 4-60 m, 0.3 px noise, default threshold, a 17 degree
+    turn. The pose must be the least-squares fit of the final inliers (one LM on RANSAC's set,
+    re-scored: translation RMS 0.020 m, raw NEES 26; one refit: 0.009 m, 10.8; converged:
+    0.0064 m, 7.9) and the raw covariance must be in camera k's axes (R^T instead of R: NEES
+    in the hundreds). The mean NEES of 150 trials (std sqrt(12/150) = 0.28 for a calibrated
+    one) is held within 1.2 of 6 times the hard threshold's factor (7.4, see
+    trimmed_nees_factor: the 0.7 px gate at 0.3 px noise truncates the residuals)."""
+    rng = np.random.default_rng(0)
+    X, uv1 = scattered_scene(rng, TURN)
+    cfg = PnPConfig(cov_scale_rot=1.0, cov_scale_trans=1.0, depth_scale_sigma=0.0)   # raw, default ransac_px
+    assert cfg.ransac_px == 0.7 and cfg.min_pixel_sigma == 0.3
+    rng = np.random.default_rng(1)
+    nees, t2 = [], []
+    for _ in range(150):
+        res = solve_pnp(X, uv1 + rng.normal(0, 0.3, uv1.shape), INTR, cfg)
+        assert res.ok
+        e = np.r_[so3_log(TURN[:3, :3] @ res.T_rel[:3, :3].T), TURN[:3, 3] - res.T_rel[:3, 3]]
+        nees.append(e @ np.linalg.solve(res.cov, e))
+        t2.append(e[3:] @ e[3:])
+    expected = 6.0 * trimmed_nees_factor(0.7 / 0.3)
+    assert np.sqrt(np.mean(t2)) < 0.0075, np.sqrt(np.mean(t2))
+    assert abs(np.mean(nees) - expected) < 1.2, (np.mean(nees), expected)
+
+
+def test_pnp_refit_rounds_zero_keeps_ransac_set():
+    """refit_rounds=0: the LM fit of RANSAC's own set, and its inlier count is that set's."""
+    rng = np.random.default_rng(2)
+    X, uv1 = scattered_scene(rng, TURN)
+    noisy = uv1 + rng.normal(0, 0.3, uv1.shape)
+    r0 = solve_pnp(X, noisy, INTR, PnPConfig(refit_rounds=0))
+    r4 = solve_pnp(X, noisy, INTR, PnPConfig())
+    assert r0.ok and r4.ok and r4.n_inliers > r0.n_inliers
+    with pytest.raises(ValueError, match="refine"):
+        solve_pnp(X, noisy, INTR, PnPConfig(refine="bogus"))
+
+
+@pytest.mark.parametrize("method, med_range", [("pnp", (5.35, 9.6)), ("essential", (4.0, 8.0))])
+def test_covariance_is_calibrated_under_pixel_noise(method, med_range):
+    """Monte Carlo NEES of the raw (frame-of-camera-k) covariance with Gaussian flow noise,
+    exact depth (depth-scale term off) and the default RANSAC thresholds: the median of 100
+    trials is near chi2(6)'s 5.35 (measured: pnp 7.8, essential 5.8). Ranking pixels by local
+    consistency makes the chosen errors slightly correlated, so the raw covariance is somewhat
+    over-confident; the stream's cov_scale_* settings calibrate that on data. (The frame and
+    refit checks are in test_pnp_refits_on_final_inliers_and_covariance_describes_that_fit,
+    whose motion turns enough for a frame error to show.)"""
     rng = np.random.default_rng(1)
     depth = street_depth()
     flow0 = exact_flow(depth, MOTION)
-    cfg = PnPConfig(method=method, depth_scale_sigma=0.0, min_pixel_sigma=0.05, ransac_px=2.0,
-                    essential_px=2.0, cov_scale_rot=1.0, cov_scale_trans=1.0)  # the raw covariance
+    cfg = PnPConfig(method=method, depth_scale_sigma=0.0, min_pixel_sigma=0.05, cov_scale_rot=1.0,
+                    cov_scale_trans=1.0, essential_cov_scale_rot=1.0, essential_cov_scale_trans=1.0)
     nees = []
-    for _ in range(40):
-        flow = flow0 + rng.normal(0, 0.4, flow0.shape).astype(np.float32)
+    for _ in range(100):
+        flow = flow0 + rng.normal(0, 0.2, flow0.shape).astype(np.float32)
         res = estimate_relative_pose(flow, depth, INTR, cfg=cfg)
         assert res.ok and res.extras["method"] == method
         e = np.r_[so3_log(MOTION[:3, :3] @ res.T_rel[:3, :3].T), MOTION[:3, 3] - res.T_rel[:3, 3]]
         nees.append(e @ np.linalg.solve(res.cov, e))
-    assert 3.0 < np.mean(nees) < max_nees, np.mean(nees)
+    assert med_range[0] < np.median(nees) < med_range[1], np.median(nees)
 
 
 def _smooth_depth_error(depth, amp=0.25, seed=4):
