@@ -7,9 +7,10 @@ Per frame pair (reference k, current i):
 2. Five-point essential matrix in RANSAC and pose recovery (``cv2.findEssentialMat``,
    ``cv2.recoverPose``) -> rotation and a unit translation (:func:`essential_step`).
 3. The inliers are triangulated in camera k with that unit baseline; the points below the
-   camera in the road region are fitted by a plane in RANSAC whose normal must stay close to
-   the prior ground normal given by the pitch; the metric scale is ``height / h`` where h is
-   the distance of camera k from that plane (:func:`ground_plane_height`). VISO2-M used height
+   camera in the road region give the distance h of camera k from the road along the prior
+   ground normal given by the pitch (VISO2-M's kernel-density mode; a RANSAC plane within a
+   tilt of the prior on request), with the road module :mod:`hybrid_vo.geometry.road`; the
+   metric scale is ``height / h`` (:func:`ground_plane_height`). VISO2-M used height
    1.7 m and pitch -0.03 rad on KITTI, the values the paper gave it.
 
 Near-stationary frames (median feature motion below a threshold) keep the reference frame and
@@ -34,6 +35,7 @@ import numpy as np
 from baselines.common import (TrackingParams, detect_features, median_flow, to_grey,
                               track_features)
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry import road
 from hybrid_vo.geometry.two_view import essential_step, relative_from_essential, triangulate
 
 # Frame status values reported in info["status"].
@@ -82,50 +84,28 @@ class GroundParams:
 
 def ground_normal_prior(pitch: float) -> np.ndarray:
     """Unit normal of the road pointing down, in camera coordinates (x right, y down, z
-    forward), for a camera pitched by ``pitch`` (VISO2: n = (0, cos(-pitch), sin(-pitch)))."""
-    return np.array([0.0, np.cos(-pitch), np.sin(-pitch)])
+    forward), for a camera pitched by ``pitch`` (VISO2: n = (0, cos(-pitch), sin(-pitch)));
+    :func:`hybrid_vo.geometry.road.normal_from_pitch`."""
+    return road.normal_from_pitch(pitch)
 
 
 def select_road_points(X: np.ndarray, normal: np.ndarray, params: GroundParams = GroundParams()
                        ) -> np.ndarray:
     """(N,) bool: points in front of and below the camera, inside the road region
-    (|x| and z bounded relative to the height below the camera, so it is scale free)."""
-    X = np.asarray(X, float)
-    d = X @ normal
-    finite = np.all(np.isfinite(X), axis=1)
-    with np.errstate(invalid="ignore"):
-        return (finite & (X[:, 2] > 0) & (d > 0) & (np.abs(X[:, 0]) < params.lateral_ratio * d)
-                & (X[:, 2] < params.depth_ratio * d))
+    (:func:`hybrid_vo.geometry.road.select_road_points` with this baseline's box)."""
+    return road.select_road_points(X, normal, params.lateral_ratio, params.depth_ratio)
 
 
-def fit_plane_lsq(X: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares plane through (N>=3, 3) points: unit normal n and offset h with
-    n @ x = h for points on it, n oriented so that h >= 0."""
-    c = X.mean(axis=0)
-    _, _, Vt = np.linalg.svd(X - c, full_matrices=False)
-    n = Vt[-1]
-    h = float(n @ c)
-    if h < 0:
-        n, h = -n, -h
-    return n, h
-
-
-def ground_height_mode(d: np.ndarray, weights: np.ndarray | None = None,
-                       sigma_rel: float = 0.03) -> tuple[float, np.ndarray]:
-    """VISO2-M's height estimate: the mode of the heights below the camera ``d`` (N,) along a
-    fixed normal, by a Gaussian kernel density of width ``sigma_rel`` times the median height,
-    refined by the weighted mean of the heights within two kernel widths of the mode.
-
-    Returns (height, band (N,) bool of the points used).
-    """
-    d = np.asarray(d, float)
-    w = np.ones_like(d) if weights is None else np.asarray(weights, float)
-    sigma = sigma_rel * float(np.median(d))
-    diff = d[:, None] - d[None, :]
-    density = (np.exp(-0.5 * (diff / sigma) ** 2) * w[None, :]).sum(axis=1)
-    mode = float(d[int(np.argmax(density))])
-    band = np.abs(d - mode) < 2.0 * sigma
-    return float(np.sum(w[band] * d[band]) / np.sum(w[band])), band
+def road_config(pitch: float, params: GroundParams) -> road.RoadConfig:
+    """The :class:`hybrid_vo.geometry.road.RoadConfig` of this baseline's tilted-plane fit:
+    its box, tilt, inlier band and RANSAC, without the pipeline's occlusion, coverage and
+    planarity flags (VISO2-M has none)."""
+    return road.RoadConfig(pitch_rad=pitch, lateral_ratio=params.lateral_ratio, min_depth_ratio=0.0,
+                           depth_ratio=params.depth_ratio, max_tilt_deg=params.max_tilt_deg,
+                           inlier_rel=params.inlier_rel, huber_rel=params.inlier_rel,
+                           ransac_iters=params.iterations, seed=params.seed,
+                           min_points=params.min_points, min_inliers=params.min_points,
+                           min_inlier_fraction=0.0, min_coverage=0.0, max_bend_deg=90.0)
 
 
 def ground_plane_height(X: np.ndarray, pitch: float = -0.03,
@@ -134,13 +114,13 @@ def ground_plane_height(X: np.ndarray, pitch: float = -0.03,
     """Distance of the camera (the origin of X) from the road plane, in X's units.
 
     X: (N, 3) triangulated points in the camera frame (any scale); weights (N,) optional
-    (e.g. the triangulation parallax). The road candidates (:func:`select_road_points`) are
-    fitted in RANSAC by planes whose downward normal lies within ``max_tilt_deg`` of the
-    pitch prior, inliers within ``inlier_rel`` times the plane's distance, refined by least
-    squares on the inliers. With ``max_tilt_deg == 0`` the normal is the prior itself and the
-    height is VISO2-M's kernel-density mode (:func:`ground_height_mode`). A tilt of the normal
-    by 1 degree moves the height extrapolated from road points 15 m ahead by 15 %, so the
-    default keeps the prior normal, as VISO2-M does.
+    (e.g. the triangulation parallax). With ``max_tilt_deg == 0`` (default) the normal is the
+    pitch prior and the height is VISO2-M's kernel-density mode of the road candidates
+    (:func:`select_road_points`, :func:`hybrid_vo.geometry.road.height_mode`). A tilt of the
+    normal by 1 degree moves the height extrapolated from road points 15 m ahead by 15 %, so
+    the default keeps the prior normal, as VISO2-M does. With ``max_tilt_deg > 0`` the plane
+    is :func:`hybrid_vo.geometry.road.fit_road_plane` (RANSAC among normals within the tilt of
+    the prior, Huber refinement).
 
     Returns None with too few candidates or inliers, else a dict with ``height`` (float),
     ``normal`` (3,), ``inliers`` (N,) bool and ``candidates`` (int).
@@ -151,50 +131,19 @@ def ground_plane_height(X: np.ndarray, pitch: float = -0.03,
     idx = np.flatnonzero(cand)
     if len(idx) < params.min_points:
         return None
-    P = X[idx]
+    if params.max_tilt_deg > 0:
+        plane = road.fit_road_plane(X, prior, road_config(pitch, params), weights=weights)
+        if not plane.ok:
+            return None
+        return {"height": float(plane.height), "normal": plane.normal, "inliers": plane.inliers,
+                "candidates": int(plane.n_candidates)}
     wP = None if weights is None else np.asarray(weights, float)[idx]
-    d = P @ prior
-    h0, band = ground_height_mode(d, wP, params.inlier_rel)
-    best_n, best_h, best_mask = prior, h0, band
-    if params.max_tilt_deg > 0 and len(P) >= 3:
-        cos_tilt = np.cos(np.radians(params.max_tilt_deg))
-        rng = np.random.default_rng(params.seed)
-
-        def inliers_of(n, h):
-            return np.abs(P @ n - h) < params.inlier_rel * h
-
-        best_count = int(inliers_of(prior, h0).sum())
-        for _ in range(params.iterations):
-            a, b, c3 = P[rng.choice(len(P), 3, replace=False)]
-            n = np.cross(b - a, c3 - a)
-            nn = np.linalg.norm(n)
-            if nn < 1e-12:
-                continue
-            n = n / nn
-            if n @ prior < 0:
-                n = -n
-            h = float(n @ a)
-            if n @ prior < cos_tilt or h <= 0:
-                continue
-            m = inliers_of(n, h)
-            if m.sum() > best_count:
-                best_n, best_h, best_count, best_mask = n, h, int(m.sum()), m
-        for _ in range(2):  # least-squares refinement on the inliers, within the tilt bound
-            n_ls, h_ls = fit_plane_lsq(P[best_mask])
-            if n_ls @ prior < 0:
-                n_ls, h_ls = -n_ls, -h_ls
-            if n_ls @ prior < cos_tilt or h_ls <= 0:
-                break
-            m = inliers_of(n_ls, h_ls)
-            if m.sum() < params.min_points:
-                break
-            best_n, best_h, best_mask = n_ls, h_ls, m
-    if best_mask.sum() < params.min_points:
+    h0, band = road.height_mode(X[idx] @ prior, wP, params.inlier_rel)
+    if band.sum() < params.min_points:
         return None
     inliers = np.zeros(len(X), bool)
-    inliers[idx[best_mask]] = True
-    return {"height": float(best_h), "normal": best_n, "inliers": inliers,
-            "candidates": int(len(idx))}
+    inliers[idx[band]] = True
+    return {"height": float(h0), "normal": prior, "inliers": inliers, "candidates": int(len(idx))}
 
 
 def check_sequence_images(seq, i: int, img: np.ndarray) -> None:

@@ -9,10 +9,13 @@ correspondences) for the rotation and translation direction. The road cue then r
   that fall in the road region; scale error = s / |t_true| - 1;
 - ``tv_dense``: the same with every 2nd road-region pixel's DIS flow (forward-backward checked);
 - ``tv_dense_klt``: those dense targets refined by Lucas-Kanade;
+- ``tv_homog``: the plane sweep / Gauss-Newton of the road homography between the two images
+  (:func:`fit_road_homography`) with the PnP motion and the normal tracked on the learned
+  depth; ``tv_homog_prior``: the same with the configured pitch as the normal;
 - ``depth``: the learned depth's road-region pixels; factor error = f / f_true - 1 with
   f_true = |t_true| / |t_PnP| (PnP's scale comes from the learned depth) and, on synthetic
   worlds, also against the ground-truth depth (``depth_vs_gt``: f_true = median of gt / learned
-  over the road pixels).
+  over the road pixels; ``depth_vs_gt_all``: over every pixel with ground truth 1-60 m).
 
 Each input has its own :class:`RoadTracker`. Printed per clip and pooled: pairs, flagged rate,
 median / 90th percentile |error| over the pairs not flagged, the same over the flagged pairs
@@ -38,7 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 KITTI = "/work/shared/data/kitti"
 CLIPS = {"01": (0, (0, 51)), "02": (2, (0, 10)), "08": (2, (0, 10)), "09": (2, (0, 10))}
-INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "depth", "depth_vs_gt")
+INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "tv_homog", "tv_homog_prior", "depth", "depth_vs_gt",
+          "depth_vs_gt_all")
 # the PnP stream's own length error |t_PnP| / |t_true| - 1, for reference (``pnp`` row)
 
 
@@ -50,7 +54,7 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.correspondences import refine_with_klt, select_correspondences
     from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
-    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, points_from_depth,
+    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, fit_road_homography, points_from_depth,
                                          points_from_two_view, road_region)
     from hybrid_vo.geometry.se3 import relative_poses
 
@@ -90,20 +94,26 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
             dense = dense_road_matches(fw, region, flow_bw=bw, stride=cfg.dense_stride, moving_mask=moving)
             dense_klt = refine_with_klt(dense, g0, g1, win=pcfg.klt_win, levels=pcfg.klt_levels,
                                         fb_px=1.0, symmetric=pcfg.klt_symmetric)
+            for name, nrm in (("tv_homog", trackers["depth"].normal), ("tv_homog_prior", None)):
+                plane = fit_road_homography(img, img1, R, t, intr, region, nrm, cfg_tv, moving)
+                rs = trackers[name].update(plane, gate_normal=False)
+                out[name].append({**base, **record(rs, cfg_tv, truth=t_true[k], n_points=plane.n_candidates)})
             for name, c in (("tv_sparse", corr), ("tv_dense", dense), ("tv_dense_klt", dense_klt)):
                 X, uv, w = points_from_two_view(c.uv_k, c.uv_k1, R, t, intr, region, cfg_tv.min_parallax_deg)
                 rs = trackers[name].step(X, w, region.cells_of(uv), region.n_cells)
                 out[name].append({**base, **record(rs, cfg_tv, truth=t_true[k], n_points=len(X))})
         Xd, uvd = points_from_depth(depth, intr, region, cfg.dense_stride, moving)
         gt_depth = seq.depth(k)
-        for name in ("depth", "depth_vs_gt"):
-            if name == "depth_vs_gt" and gt_depth is None:
+        for name in ("depth", "depth_vs_gt", "depth_vs_gt_all"):
+            if name != "depth" and gt_depth is None:
                 continue
             rs = trackers[name].step(Xd, None, region.cells_of(uvd), region.n_cells)
             if name == "depth":
                 truth = t_true[k] / base["t_pnp"] if p.ok and base["t_pnp"] > 1e-6 else float("nan")
             else:
-                m = region.mask & (gt_depth > 0) & (depth > 0)
+                m = (gt_depth > 1.0) & (gt_depth < 60.0) & (depth > 0)
+                if name == "depth_vs_gt":
+                    m &= region.mask
                 truth = float(np.median(gt_depth[m] / depth[m])) if m.any() else float("nan")
             out[name].append({**base, **record(rs, cfg, truth=truth, n_points=len(Xd))})
         img = img1

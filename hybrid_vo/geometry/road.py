@@ -46,11 +46,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import cv2
 import numpy as np
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject
 
-Status = Literal["ok", "too_few_points", "occluded", "not_planar", "normal_jump", "height_jump"]
+Status = Literal["ok", "too_few_points", "occluded", "not_planar", "ambiguous", "normal_jump",
+                 "height_jump"]
 
 # (camera_height_m, pitch_rad) per data source (Sequence.source), see the module docstring
 DATASET_DEFAULTS = {"kitti": (1.65, -0.03), "kitti_raw": (1.65, -0.03), "synthetic": (1.65, 0.0)}
@@ -87,8 +89,27 @@ class RoadConfig:
     max_height_jump: float = 0.15          # |log(h / tracked h)| above this: "height_jump"
     relock_frames: int = 3
     normal_prior_std_deg: float = 1.0      # std of the prior normal before any fit
+    # floor on the scale's relative std: the model errors the fit's variance does not see
+    # (flow and motion errors, camber, a kerb in the band); measured in docs/road.md
+    min_rel_std: float = 0.03
     min_parallax_deg: float = 0.05         # two-view points with less parallax are dropped
     dense_stride: int = 2                  # pixel stride of the dense road points / matches
+    # plane sweep of fit_road_homography: metric step lengths (m) swept, coarse log grid size,
+    # fine grid size over +-1.5 coarse steps, pitch offsets swept (+- deg, count; 1: none),
+    # truncation of the photometric error (grey levels), pre-blur (px), pixels per
+    # independent residual (the variance's correlation factor), near / far disagreement on
+    # log s above which the road is "not_planar"
+    homography_s_range: tuple[float, float] = (0.02, 5.0)
+    homography_coarse: int = 64
+    homography_fine: int = 13
+    homography_pitch_deg: float = 0.6
+    homography_pitch_steps: int = 5
+    homography_tau: float = 20.0
+    homography_blur_px: float = 0.7
+    homography_pixel_corr: float = 4.0
+    homography_iters: int = 10
+    homography_free_normal: bool = False   # also fit the normal per pair (ill posed at 320x96)
+    max_split_rel: float = 0.08
 
 
 @dataclass(frozen=True)
@@ -168,7 +189,9 @@ def check_config(cfg: RoadConfig) -> None:
               ("grid", len(cfg.grid) == 2 and min(cfg.grid) >= 1),
               ("height_from", cfg.height_from in ("tracked_normal", "plane")),
               ("tracker_gain", 0 < cfg.tracker_gain <= 1), ("relock_frames", cfg.relock_frames >= 1),
-              ("dense_stride", cfg.dense_stride >= 1)]
+              ("dense_stride", cfg.dense_stride >= 1), ("min_rel_std", cfg.min_rel_std >= 0),
+              ("homography_s_range", 0 < cfg.homography_s_range[0] < cfg.homography_s_range[1]),
+              ("homography_coarse", cfg.homography_coarse >= 8), ("homography_tau", cfg.homography_tau > 0)]
     for name, good in checks:
         if not good:
             raise ValueError(f"RoadConfig.{name} out of range: {getattr(cfg, name)!r}")
@@ -352,6 +375,23 @@ def robust_height(X: np.ndarray, normal: np.ndarray, weights: np.ndarray | None,
     return float(p[0]), float(cov[0, 0]), std
 
 
+def height_mode(d: np.ndarray, weights: np.ndarray | None = None,
+                sigma_rel: float = 0.03) -> tuple[float, np.ndarray]:
+    """VISO2-M's height along a fixed normal: the mode of the heights below the camera ``d``
+    (N,) by a Gaussian kernel density of width ``sigma_rel`` times their median, refined by the
+    weighted mean of the heights within two kernel widths of the mode.
+
+    Returns (height, band (N,) bool of the points used)."""
+    d = np.asarray(d, float)
+    w = np.ones_like(d) if weights is None else np.asarray(weights, float)
+    sigma = sigma_rel * float(np.median(d))
+    diff = d[:, None] - d[None, :]
+    density = (np.exp(-0.5 * (diff / sigma) ** 2) * w[None, :]).sum(axis=1)
+    mode = float(d[int(np.argmax(density))])
+    band = np.abs(d - mode) < 2.0 * sigma
+    return float(np.sum(w[band] * d[band]) / np.sum(w[band])), band
+
+
 def fit_road_plane(X: np.ndarray, prior_normal: np.ndarray | None = None,
                    cfg: RoadConfig | None = None, weights: np.ndarray | None = None,
                    cells: np.ndarray | None = None, n_cells: int = 0) -> RoadPlane:
@@ -465,6 +505,168 @@ def _fit_once(X: np.ndarray, n0: np.ndarray, cfg: RoadConfig, w_all: np.ndarray,
     return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, True, "ok")
 
 
+# ----------------------------------------------------------------------------- homography
+
+def plane_homography(K: np.ndarray, R: np.ndarray, t: np.ndarray, normal: np.ndarray,
+                     height: float) -> np.ndarray:
+    """(3, 3) homography x_{k+1} ~ H x_k of the plane normal . X = height of camera k under the
+    motion X_1 = R X_0 + t: H = K (R + t n^T / height) K^-1."""
+    return K @ (np.asarray(R, float) + np.outer(t, normal) / height) @ np.linalg.inv(K)
+
+
+def _warp_costs(g0, g1, K, R, t_unit, normal, cam_h, scales, mask, tau, halves):
+    """Mean truncated squared photometric error over ``mask`` of g1 warped into frame k by the
+    plane homography at each metric length in ``scales``: (costs (S,), per-half costs (S, 2),
+    valid counts (S,), inlier masks list)."""
+    H_img, W_img = g0.shape
+    costs, half_costs, counts, inl = [], [], [], []
+    for s in scales:
+        Hm = plane_homography(K, R, s * t_unit, normal, cam_h)
+        warped = cv2.warpPerspective(g1, Hm, (W_img, H_img), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        r2 = (warped - g0) ** 2
+        valid = mask & np.isfinite(r2)
+        c = np.minimum(np.where(valid, r2, 0.0), tau * tau)
+        n = max(int(valid.sum()), 1)
+        costs.append(float(c[valid].sum()) / n)
+        half_costs.append([float(c[valid & hm].sum()) / max(int((valid & hm).sum()), 1) for hm in halves])
+        counts.append(int(valid.sum()))
+        inl.append(valid & (r2 < tau * tau))
+    return np.array(costs), np.array(half_costs), np.array(counts), inl
+
+
+def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
+                        intr: Intrinsics, region: RoadRegion, normal: np.ndarray | None = None,
+                        cfg: RoadConfig | None = None, moving_mask: np.ndarray | None = None
+                        ) -> RoadPlane:
+    """The road plane from the images themselves: the metric translation length s for which
+    the road's homography H = K (R + s t_unit n^T / camera_height_m) K^-1 best maps frame k+1
+    onto frame k over the road region (plane sweep: a coarse log grid of s, then a fine grid
+    of s and pitch around the best, a parabola through the minimum). Independent of the
+    learned depth and of the dense flow's bias on the poorly textured road.
+
+    img_k, img_k1: (H, W) or (H, W, 3) uint8; R, t_unit: the essential motion X_1 = R X_0 + t
+    (|t_unit| = 1); normal: tracked road normal (prior pitch when None). Returns a
+    :class:`RoadPlane` in units of |t| = 1 (height = camera_height_m / s; its var_height from
+    the cost's curvature), with ``inliers`` empty and ``n_candidates`` / ``n_inliers`` counted in
+    pixels. Status: "too_few_points" (few region pixels), "occluded" (few pixels agree at the
+    optimum, or few cells covered), "ambiguous" (no minimum inside the sweep: the road is
+    textureless or the motion too small), "not_planar" (the near and far halves of the region
+    disagree on s by more than ``max_split_rel``)."""
+    cfg = cfg or RoadConfig()
+    n0 = normal_from_pitch(cfg.pitch_rad) if normal is None else np.asarray(normal, float)
+    K = intr.K
+    t = np.asarray(t_unit, float).reshape(3)
+    t = t / np.linalg.norm(t)
+
+    def grey(im):
+        im = np.asarray(im)
+        if im.ndim == 3:
+            im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
+        return cv2.GaussianBlur(im.astype(np.float32), (0, 0), cfg.homography_blur_px)
+
+    g0, g1 = grey(img_k), grey(img_k1)
+    mask = region.mask.copy()
+    if moving_mask is not None:
+        mask &= ~np.asarray(moving_mask, bool)
+    nan = float("nan")
+    n_pix = int(mask.sum())
+
+    def result(status, n=n0, h=nan, var=nan, n_in=0, cov=nan, split=nan, ok=False):
+        inl = np.ones(n_in, bool)  # pixel count only
+        return RoadPlane(n, h, var, inl, n_pix, nan, cov, split, ok, status)
+
+    if n_pix < cfg.min_points:
+        return result("too_few_points")
+    vs = np.nonzero(mask)[0]
+    vmed = np.median(vs)
+    rows = np.arange(mask.shape[0])[:, None]
+    halves = (mask & (rows > vmed), mask & (rows <= vmed))             # near, far
+    tau = cfg.homography_tau
+    coarse = np.exp(np.linspace(np.log(cfg.homography_s_range[0]), np.log(cfg.homography_s_range[1]),
+                                cfg.homography_coarse))
+    c, _, cnt, _ = _warp_costs(g0, g1, K, R, t, n0, cfg.camera_height_m, coarse, mask, tau, halves)
+    c = np.where(cnt >= cfg.min_points, c, np.inf)
+    i = int(np.argmin(c))
+    if not np.isfinite(c[i]) or i == 0 or i == len(c) - 1:
+        return result("ambiguous")
+    # Gauss-Newton on m = s n / camera_height (H = K (R + t m^T) K^-1): length and normal
+    # together, Huber-weighted photometric residuals, from the sweep's best length
+    cam_h = cfg.camera_height_m
+    m = coarse[i] * n0 / cam_h
+    Hh, Ww = g0.shape
+    vv, uu = np.nonzero(mask)
+    xt = np.linalg.solve(K, np.stack([uu, vv, np.ones_like(uu)]).astype(float)).T     # (P, 3)
+    gx1 = cv2.Sobel(g1, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy1 = cv2.Sobel(g1, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    Kt = K @ t
+    Rx = xt @ (K @ R).T                                                            # K R x~, (P, 3)
+    g0v = g0[vv, uu]
+    cov_m = None
+    for _ in range(cfg.homography_iters):
+        kp = Rx + np.outer(xt @ m, Kt)                                             # K p, (P, 3)
+        front = kp[:, 2] > 1e-6
+        q = kp[:, :2] / np.where(front, kp[:, 2], 1.0)[:, None]
+        mx = q[:, 0].astype(np.float32).reshape(1, -1)
+        my = q[:, 1].astype(np.float32).reshape(1, -1)
+        samp = [cv2.remap(im, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=np.nan).ravel() for im in (g1, gx1, gy1)]
+        r = samp[0] - g0v
+        valid = front & np.isfinite(r)
+        if valid.sum() < cfg.min_points:
+            return result("too_few_points")
+        c = kp[valid, 2]
+        dq = np.stack([(Kt[0] - q[valid, 0] * Kt[2]) / c, (Kt[1] - q[valid, 1] * Kt[2]) / c], axis=1)
+        alpha = samp[1][valid] * dq[:, 0] + samp[2][valid] * dq[:, 1]
+        J = alpha[:, None] * xt[valid]                                             # dr / dm
+        rv = r[valid]
+        w = np.where(np.abs(rv) <= tau, 1.0, tau / np.maximum(np.abs(rv), 1e-9))
+        if not cfg.homography_free_normal:   # the length only, along the given normal
+            J = (alpha[:, None] * xt[valid]) @ n0[:, None]
+        A = J.T @ (J * w[:, None])
+        try:
+            dm = -np.linalg.solve(A, J.T @ (w * rv))
+        except np.linalg.LinAlgError:
+            return result("ambiguous")
+        m = m + (dm if cfg.homography_free_normal else dm[0] * n0)
+        sigma2 = float(np.sum(w * rv * rv) / max(np.sum(w) - 3, 1.0))
+        cov_m = sigma2 * cfg.homography_pixel_corr * np.linalg.inv(A)
+        if not cfg.homography_free_normal:
+            cov_m = cov_m[0, 0] * np.outer(n0, n0)
+        if np.linalg.norm(dm) < 1e-4 * np.linalg.norm(m):
+            break
+    s_star = float(np.linalg.norm(m) * cam_h)
+    n_b = m / np.linalg.norm(m)
+    if n_b @ n0 < np.cos(np.radians(cfg.max_tilt_deg)) or not np.isfinite(s_star):
+        return result("ambiguous", n0)
+    h = cam_h / s_star
+    mh = m / np.linalg.norm(m)
+    var_h = h * h * float(mh @ cov_m @ mh) / float(m @ m)                         # var of log s
+    inl_all = np.zeros(mask.shape, bool)
+    inl_all[vv[valid], uu[valid]] = np.abs(rv) < tau
+    halves_r = [np.flatnonzero(valid)[hm[vv[valid], uu[valid]]] for hm in halves]
+    s_half = []
+    for idx in halves_r:   # the length each half of the region asks for, normal fixed
+        sel = np.isin(np.flatnonzero(valid), idx)
+        Jm = (alpha[sel, None] * xt[valid][sel]) @ mh
+        ww = w[sel]
+        den = float(np.sum(ww * Jm * Jm))
+        s_half.append(np.linalg.norm(m) - float(np.sum(ww * Jm * rv[sel])) / den if den > 0 else np.nan)
+    split = float(abs(np.log(s_half[0] / s_half[1]))) if np.all(np.array(s_half) > 0) else float("inf")
+    inl_mask = inl_all
+    n_in = int(inl_mask.sum())
+    coverage = nan
+    if region.n_cells > 0:
+        cc = region.cell[inl_mask]
+        coverage = len(np.unique(cc[cc >= 0])) / region.n_cells
+    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * n_pix \
+            or (np.isfinite(coverage) and coverage < cfg.min_coverage):
+        return result("occluded", n_b, h, var_h, n_in, coverage)
+    if split > cfg.max_split_rel:
+        return result("not_planar", n_b, h, var_h, n_in, coverage, split)
+    return result("ok", n_b, h, var_h, n_in, coverage, split, ok=True)
+
+
 # ----------------------------------------------------------------------------- tracking
 
 @dataclass
@@ -502,8 +704,17 @@ class RoadTracker:
         """Fit the road of one pair's points X (N, 3) (weights, cells: see
         :func:`fit_road_plane`), gate it against the tracked state, update the state and
         return the pair's :class:`RoadScale`."""
+        plane = fit_road_plane(X, self.normal, self.cfg, weights, cells, n_cells)
+        return self.update(plane, X, weights)
+
+    def update(self, plane: RoadPlane, X: np.ndarray | None = None,
+               weights: np.ndarray | None = None, gate_normal: bool = True) -> RoadScale:
+        """Gate a fitted plane against the tracked state, update the state and return the
+        pair's :class:`RoadScale`. Without the points X the plane's own height is used
+        (:func:`fit_road_homography`'s planes carry no points). ``gate_normal=False``: the
+        plane's normal was given, not fitted (the homography along another tracker's normal):
+        it is taken as it is, without the jump gate."""
         cfg = self.cfg
-        plane = fit_road_plane(X, self.normal, cfg, weights, cells, n_cells)
         nan = float("nan")
 
         def flagged(status, h=nan):
@@ -512,6 +723,8 @@ class RoadTracker:
 
         if not plane.ok:
             return flagged(plane.status, plane.height)
+        if not gate_normal:
+            self.normal = np.asarray(plane.normal, float).copy()
         jump = angle_deg(plane.normal, self.normal)
         if self.n_accepted > 0 and jump > cfg.max_normal_jump_deg:
             self._pending.append(plane.normal)
@@ -531,9 +744,10 @@ class RoadTracker:
         # variance of the tracked normal: the fits' spread (per axis, half of the squared
         # angle) averaged over about (2 - g) / g fits
         var_n = max(0.5 * dev2 * g / (2.0 - g), np.radians(0.05) ** 2)
-        Xi = np.asarray(X, float)[plane.inliers]
-        w = None if weights is None else np.asarray(weights, float)[plane.inliers]
-        if cfg.height_from == "tracked_normal":
+        if X is not None:
+            Xi = np.asarray(X, float)[plane.inliers]
+            w = None if weights is None else np.asarray(weights, float)[plane.inliers]
+        if cfg.height_from == "tracked_normal" and X is not None:
             h, var_h, _ = robust_height(Xi, n_new, w, cfg.huber_rel)
             # the normal's uncertainty tilts the plane about the camera: lever = distance ahead
             lever = float(np.median(Xi @ _basis(n_new)[2]))
@@ -557,12 +771,13 @@ class RoadTracker:
         self.normal, self._dev2, self.var_normal, self.log_height = n_new, dev2, var_n, log_h
         self.n_accepted += 1
         scale = cfg.camera_height_m / h
-        var = scale**2 * var_h / h**2
+        var = max(scale**2 * var_h / h**2, (cfg.min_rel_std * scale) ** 2)
         return RoadScale(float(scale), float(var), True, "ok", self.normal.copy(), float(h),
                          plane.n_inliers, plane.coverage, plane.bend_deg)
 
 
 __all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "DATASET_DEFAULTS",
            "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
-           "points_from_two_view", "dense_road_matches", "fit_road_plane", "robust_height",
+           "points_from_two_view", "dense_road_matches", "fit_road_plane", "height_mode", "fit_road_homography",
+           "plane_homography", "robust_height",
            "check_config"]

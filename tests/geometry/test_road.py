@@ -6,7 +6,8 @@ import pytest
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.road import (RoadConfig, RoadTracker, angle_deg, check_config,
-                                     dense_road_matches, fit_road_plane, normal_from_pitch, pitch_of,
+                                     dense_road_matches, fit_road_homography, fit_road_plane,
+                                     normal_from_pitch, pitch_of,
                                      points_from_depth, points_from_two_view, road_region)
 from hybrid_vo.geometry.se3 import so3_exp
 
@@ -199,3 +200,82 @@ def test_bad_settings_are_refused(key, value):
         check_config(RoadConfig(**{key: value}))
     with pytest.raises(ValueError, match=key):
         RoadTracker(RoadConfig(**{key: value}))
+
+
+def _texture(a, b):
+    """Smooth value noise on plane coordinates (metres), fixed seed."""
+    from scipy.ndimage import map_coordinates
+
+    rng = np.random.default_rng(0)
+    out = np.zeros_like(a)
+    for cell, amp in ((0.12, 0.5), (0.4, 0.3), (1.5, 0.2)):
+        grid = rng.random((256, 256))
+        out += amp * map_coordinates(grid, [a / cell, b / cell], order=1, mode="grid-wrap")
+    return out
+
+
+def render_road(T_world_cam, n_world=np.array([0.0, 1.0, 0.0]), h=H_CAM, box_z=None, ss=2):
+    """(H, W) uint8 view of a textured road n . X = h (world = camera 0) and, with box_z, a
+    textured wall z = box_z (a van's back) across the lower image."""
+    w, hh = INTR.width, INTR.height
+    off = (np.arange(ss) + 0.5) / ss - 0.5
+    U, V = np.meshgrid((np.arange(w)[:, None] + off).ravel(), (np.arange(hh)[:, None] + off).ravel())
+    rays = np.stack([(U - INTR.cx) / INTR.fx, (V - INTR.cy) / INTR.fy, np.ones_like(U)], -1)
+    d = rays @ T_world_cam[:3, :3].T
+    c = T_world_cam[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = (h - c @ n_world) / (d @ n_world)
+    lam = np.where(lam > 0, lam, np.inf)
+    P = c + d * np.where(np.isfinite(lam), lam, 0.0)[..., None]
+    val = np.where(np.isfinite(lam), _texture(P[..., 0] + 50.0, P[..., 2] + 50.0), 0.3)
+    if box_z is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lb = (box_z - c[2]) / d[..., 2]
+        Pb = c + d * lb[..., None]
+        hit = (lb > 0) & (lb < lam) & (np.abs(Pb[..., 0]) < 1.2) & (Pb[..., 1] > -0.5)
+        val = np.where(hit, _texture(Pb[..., 0] + 90.0, Pb[..., 1] + 90.0), val)
+    val = val.reshape(hh, ss, w, ss).mean(axis=(1, 3))
+    return np.clip(30 + 200 * val, 0, 255).astype(np.uint8)
+
+
+def _pose(R, t):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+@pytest.mark.parametrize("step", [0.4, 1.0])
+def test_homography_recovers_the_metric_step(step):
+    pitch = -0.02
+    n = normal_from_pitch(pitch)
+    # camera 0 pitched: its world road normal is n (camera frame of frame 0 = world)
+    T0 = np.eye(4)
+    R_rel = so3_exp(np.array([0.0, 0.01, 0.0]))          # turning slightly
+    T1 = _pose(R_rel, np.array([0.02, 0.0, step]))          # camera 1 in camera 0
+    img0 = render_road(T0, n)
+    img1 = render_road(T1, n)
+    R = R_rel.T                                             # X_1 = R X_0 + t
+    t = -R_rel.T @ T1[:3, 3]
+    cfg = RoadConfig(pitch_rad=pitch)
+    region = road_region(INTR, cfg)
+    plane = fit_road_homography(img0, img1, R, t / np.linalg.norm(t), INTR, region, n, cfg)
+    assert plane.ok, plane.status
+    s = cfg.camera_height_m / plane.height
+    assert s == pytest.approx(np.linalg.norm(t), rel=0.01)
+    rs = RoadTracker(cfg).update(plane, gate_normal=False)
+    assert rs.ok and rs.scale == pytest.approx(np.linalg.norm(t), rel=0.01)
+    assert rs.rel_std >= cfg.min_rel_std
+
+
+def test_homography_flags_a_van_filling_the_lower_image():
+    n = normal_from_pitch(0.0)
+    T1 = _pose(np.eye(3), np.array([0.0, 0.0, 0.8]))
+    img0 = render_road(np.eye(4), n, box_z=5.0)
+    img1 = render_road(T1, n, box_z=5.8)        # the van drives as fast: it stays 5 m ahead
+    cfg = RoadConfig(pitch_rad=0.0)
+    region = road_region(INTR, cfg)
+    clear = fit_road_homography(render_road(np.eye(4), n), render_road(T1, n), np.eye(3),
+                                np.array([0.0, 0.0, -1.0]), INTR, region, n, cfg)
+    assert clear.ok and cfg.camera_height_m / clear.height == pytest.approx(0.8, rel=0.01)
+    plane = fit_road_homography(img0, img1, np.eye(3), np.array([0.0, 0.0, -1.0]), INTR, region, n, cfg)
+    assert not plane.ok and plane.status in ("occluded", "not_planar", "ambiguous")
