@@ -17,27 +17,86 @@ def _tmp(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
 
 
+def _ot_header_end(data: bytes) -> int:
+    """Offset just after the 'data' line of an OctoMap .ot stream."""
+    i = data.find(b"\ndata\n")
+    if i < 0:
+        raise InputError("OctoMap wrote a tree stream without a 'data' line")
+    return i + len(b"\ndata\n")
+
+
+def color_ot_to_octree_ot(data: bytes) -> bytes:
+    """Turn a ``ColorOcTree`` .ot stream into the ``OcTree`` .ot stream of the same tree (same
+    nodes and log-odds, no colours), which every OctoMap reader opens.
+
+    Both streams list the nodes in the same depth-first order, one record per node: the
+    log-odds (float32) then, for a ColorOcTree, the colour (3 bytes), then one byte flagging
+    which children follow. Dropping the 3 colour bytes of every record is the conversion."""
+    head_end = _ot_header_end(data)
+    header = data[:head_end].decode("ascii", "replace").splitlines()
+    fields = dict(line.split(" ", 1) for line in header if " " in line and not line.startswith("#"))
+    if fields.get("id") != "ColorOcTree":
+        raise InputError(f"expected a ColorOcTree stream, got id {fields.get('id')!r}")
+    n = int(fields["size"])
+    body = np.frombuffer(data, np.uint8, offset=head_end)
+    if len(body) != 8 * n:
+        raise InputError(f"ColorOcTree stream holds {len(body)} bytes for {n} nodes (expected {8 * n})")
+    rec = body.reshape(n, 8)[:, [0, 1, 2, 3, 7]]
+    out_header = "".join(f"{line}\n" for line in header).replace("id ColorOcTree", "id OcTree")
+    return out_header.encode("ascii") + rec.tobytes()
+
+
+def _plain_octree(tree, scratch: Path):
+    """A ``pyoctomap.OcTree`` holding the nodes of ``tree`` (an OcTree or ColorOcTree), read
+    back from ``scratch`` (.ot) and given the same sensor model and occupancy threshold
+    (a tree read from a file has OctoMap's defaults: threshold 0.5)."""
+    import pyoctomap
+
+    if hasattr(tree, "integrateNodeColor"):          # ColorOcTree: drop the colours
+        data = tree.write()
+        if not data:
+            raise InputError("could not serialise the octree", scratch)
+        scratch.write_bytes(color_ot_to_octree_ot(data))
+    elif not tree.write(str(scratch)):
+        raise InputError("could not write the octree", scratch)
+    copy = pyoctomap.OcTree(float(tree.getResolution())).read(str(scratch))
+    if copy is None:
+        raise InputError("could not read back the octree", scratch)
+    copy.setProbHit(tree.getProbHit())
+    copy.setProbMiss(tree.getProbMiss())
+    copy.setClampingThresMin(tree.getClampingThresMin())
+    copy.setClampingThresMax(tree.getClampingThresMax())
+    copy.setOccupancyThres(tree.getOccupancyThres())
+    return copy
+
+
 def write_octree(tree, path: str | Path) -> Path:
-    """Write a ``pyoctomap.OcTree`` to ``path``: '.ot' keeps the log-odds of every node,
-    '.bt' is OctoMap's compact binary (occupied/free only). The live tree is not changed
-    (OctoMap's writeBinary converts to maximum likelihood in place, so .bt is written from a
-    copy read back from a temporary .ot)."""
+    """Write a ``pyoctomap.OcTree`` or ``ColorOcTree`` to ``path`` as an ``OcTree`` file: '.ot'
+    keeps the log-odds of every node, '.bt' is OctoMap's compact binary (occupied/free only:
+    a leaf is occupied when its probability exceeds the tree's occupancy threshold, the one
+    the map reports). The live tree is not changed (OctoMap's writeBinary converts to maximum
+    likelihood in place, so .bt is written from a copy with the same thresholds)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp(path)
-    if path.suffix == ".ot":
-        ok = tree.write(str(tmp))
-    elif path.suffix == ".bt":
-        scratch = _tmp(path.with_suffix(".ot"))
-        try:
-            if not tree.write(str(scratch)):
-                raise InputError("could not write the octree", scratch)
-            copy = tree.read(str(scratch))
-            ok = copy is not None and copy.writeBinary(str(tmp))
-        finally:
-            scratch.unlink(missing_ok=True)
-    else:
+    if path.suffix not in (".ot", ".bt"):
         raise InputError("octree files end in .bt or .ot", path)
+    scratch = _tmp(path.with_name(path.stem + "_scratch.ot"))
+    try:
+        if path.suffix == ".ot":
+            if hasattr(tree, "integrateNodeColor"):
+                data = tree.write()
+                if not data:
+                    raise InputError("could not serialise the octree", path)
+                tmp.write_bytes(color_ot_to_octree_ot(data))
+                ok = True
+            else:
+                ok = tree.write(str(tmp))
+        else:
+            copy = _plain_octree(tree, scratch)
+            ok = copy.writeBinary(str(tmp))
+    finally:
+        scratch.unlink(missing_ok=True)
     if not ok:
         tmp.unlink(missing_ok=True)
         raise InputError("could not write the octree", path)
@@ -58,6 +117,9 @@ def read_octree(path: str | Path):
             raise InputError("unreadable OctoMap .bt file", path)
         return tree
     if path.suffix == ".ot":
+        head = path.read_bytes()[:400]
+        if b"\nid OcTree\n" not in head:
+            raise InputError("not an OctoMap OcTree .ot file (id OcTree)", path)
         tree = pyoctomap.OcTree(0.1).read(str(path))
         if tree is None:
             raise InputError("unreadable OctoMap .ot file", path)

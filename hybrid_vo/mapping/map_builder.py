@@ -12,9 +12,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 from hybrid_vo.mapping.occupancy import OccupancyConfig, OccupancyMap
-from hybrid_vo.mapping.points import DepthFilter, frame_points, valid_depth_mask, voxel_downsample
+from hybrid_vo.mapping.points import DepthFilter, frame_points, valid_depth_mask
 from hybrid_vo.mapping.tsdf import TSDFConfig, TSDFMap
 
 
@@ -31,9 +32,10 @@ def rss_bytes() -> int:
 
 @dataclass(frozen=True)
 class MapConfig:
-    """What to build and how. raw_voxel: voxel (m) of the accumulated single-view cloud,
-    re-downsampled every ``raw_compact_every`` frames so it stays bounded; color_gc_every:
-    frames between dropping colours of voxels that became free."""
+    """What to build and how. raw_voxel: voxel (m) of the accumulated single-view cloud (the
+    mean of the points in each voxel), merged every ``raw_compact_every`` frames so it stays
+    bounded; stats_every: frames between measurements of the maps' own memory and the octree's
+    leaves (each is a pass over the whole tree; 1 = every frame)."""
 
     filter: DepthFilter = field(default_factory=DepthFilter)
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
@@ -43,12 +45,21 @@ class MapConfig:
     keep_raw: bool = True
     raw_voxel: float = 0.05
     raw_compact_every: int = 20
-    color_gc_every: int = 100
+    stats_every: int = 25
+
+    def __post_init__(self):
+        if self.raw_voxel <= 0:
+            raise InputError(f"raw_voxel must be positive metres, got {self.raw_voxel}")
+        if self.stats_every < 1 or self.raw_compact_every < 1:
+            raise InputError(f"stats_every and raw_compact_every must be >= 1 frames, got "
+                             f"{self.stats_every}, {self.raw_compact_every}")
 
 
 @dataclass
 class FrameStats:
-    """Per-frame cost: points inserted, seconds per stage, memory after the frame (bytes)."""
+    """Per-frame cost: points inserted, seconds per stage, process RSS after the frame (bytes).
+    occupancy_bytes, tsdf_bytes, octree_leaves: the latest measurement, taken after frame
+    ``measured_at`` (every ``MapConfig.stats_every`` frames, and again when the map is read)."""
 
     index: int
     n_points: int
@@ -59,6 +70,7 @@ class FrameStats:
     occupancy_bytes: int
     tsdf_bytes: int
     octree_leaves: int
+    measured_at: int = -1
 
 
 class MapBuilder:
@@ -68,8 +80,9 @@ class MapBuilder:
         self.cfg = cfg
         self.occupancy = OccupancyMap(cfg.occupancy) if cfg.use_occupancy else None
         self.tsdf = TSDFMap(cfg.tsdf) if cfg.use_tsdf else None
-        self._raw_pts: list[np.ndarray] = []
-        self._raw_cols: list[np.ndarray] = []
+        self._raw = _VoxelMeans(cfg.raw_voxel)
+        self._raw_pending: list[tuple[np.ndarray, np.ndarray]] = []
+        self._mem = (0, 0, 0, -1)          # occupancy bytes, TSDF bytes, leaves, frame measured
         self.stats: list[FrameStats] = []
         self.poses: list[np.ndarray] = []
 
@@ -81,8 +94,6 @@ class MapBuilder:
         t1 = time.perf_counter()
         if self.occupancy is not None:
             self.occupancy.insert_scan(fp.points, fp.origin, fp.colors)
-            if self.cfg.color_gc_every and (len(self.stats) + 1) % self.cfg.color_gc_every == 0:
-                self.occupancy.forget_free_colors()
         t2 = time.perf_counter()
         if self.tsdf is not None:
             # the TSDF sees the same trusted pixels (without the subsampling stride: it
@@ -94,33 +105,48 @@ class MapBuilder:
             self.tsdf.integrate(depth, intr, T_world_cam, rgb, valid=mask)
         t3 = time.perf_counter()
         if self.cfg.keep_raw:
-            self._raw_pts.append(fp.points)
-            self._raw_cols.append(fp.colors)
-            if len(self._raw_pts) >= self.cfg.raw_compact_every:
+            self._raw_pending.append((fp.points, fp.colors))
+            if len(self._raw_pending) >= self.cfg.raw_compact_every:
                 self._compact_raw()
         self.poses.append(np.asarray(T_world_cam, float))
-        st = FrameStats(len(self.stats), len(fp.points), t1 - t0, t2 - t1, t3 - t2, rss_bytes(),
-                        self.occupancy.memory_bytes() if self.occupancy else 0,
-                        self.tsdf.memory_bytes() if self.tsdf else 0,
-                        self.occupancy.num_leaves() if self.occupancy else 0)
+        index = len(self.stats)
+        if (index + 1) % self.cfg.stats_every == 0 or index == 0:
+            self._measure(index)
+        occ_b, tsdf_b, leaves, at = self._mem
+        st = FrameStats(index, len(fp.points), t1 - t0, t2 - t1, t3 - t2, rss_bytes(), occ_b, tsdf_b, leaves, at)
         self.stats.append(st)
         return st
 
+    def _measure(self, index: int) -> None:
+        self._mem = (self.occupancy.memory_bytes() if self.occupancy else 0,
+                     self.tsdf.memory_bytes() if self.tsdf else 0,
+                     self.occupancy.num_leaves() if self.occupancy else 0, index)
+
+    def _refresh_last_stats(self) -> None:
+        """Measure the maps' memory after the last frame (if not done yet) into its stats."""
+        if self.stats and self._mem[3] != len(self.stats) - 1:
+            self._measure(len(self.stats) - 1)
+            occ_b, tsdf_b, leaves, at = self._mem
+            self.stats[-1] = replace(self.stats[-1], occupancy_bytes=occ_b, tsdf_bytes=tsdf_b,
+                                     octree_leaves=leaves, measured_at=at)
+
     def _compact_raw(self) -> None:
-        pts = np.concatenate(self._raw_pts) if self._raw_pts else np.zeros((0, 3))
-        cols = np.concatenate(self._raw_cols) if self._raw_cols else np.zeros((0, 3), np.uint8)
-        pts, cols = voxel_downsample(pts, cols, self.cfg.raw_voxel)
-        self._raw_pts, self._raw_cols = [pts], [cols]
+        if self._raw_pending:
+            self._raw.add(np.concatenate([p for p, _ in self._raw_pending]),
+                          np.concatenate([c for _, c in self._raw_pending]))
+            self._raw_pending = []
 
     def raw_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """All frames' filtered back-projected points, unfused (voxel-averaged at raw_voxel)."""
+        """All frames' filtered back-projected points, unfused: the mean point and colour of
+        each ``raw_voxel`` voxel."""
         self._compact_raw()
-        return self._raw_pts[0], self._raw_cols[0]
+        return self._raw.means()
 
     def occupancy_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres and colours of the occupied OctoMap voxels."""
         if self.occupancy is None:
             return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+        self._refresh_last_stats()
         c, col, _ = self.occupancy.occupied_voxels()
         return c, col
 
@@ -129,5 +155,44 @@ class MapBuilder:
         """TSDF surface points and colours (after statistical outlier removal)."""
         if self.tsdf is None:
             return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+        self._refresh_last_stats()
         return self.tsdf.extract_points(min_weight, remove_outliers)
 
+
+
+class _VoxelMeans:
+    """Running sums of points and colours per cubic voxel of edge ``voxel`` metres (sorted
+    int64 voxel ids beside (M, 7) float64 sums: x, y, z, r, g, b, count)."""
+
+    def __init__(self, voxel: float):
+        self.voxel = float(voxel)
+        self._ids = np.zeros(0, np.int64)
+        self._sums = np.zeros((0, 7))
+
+    def _voxel_ids(self, points: np.ndarray) -> np.ndarray:
+        k = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)   # 21 bits per axis
+        if k.size and (k.min() < 0 or k.max() >= 1 << 21):
+            raise InputError(f"raw cloud: points beyond {self.voxel * (1 << 20):.0f} m of the origin")
+        return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
+
+    def add(self, points: np.ndarray, colors: np.ndarray) -> None:
+        """Add (N, 3) points (metres) and their (N, 3) uint8 colours."""
+        if len(points) == 0:
+            return
+        new_ids, inv = np.unique(self._voxel_ids(points), return_inverse=True)
+        inv = inv.ravel()
+        vals = np.column_stack([points, np.asarray(colors, float), np.ones(len(points))])
+        sums = np.stack([np.bincount(inv, vals[:, j], len(new_ids)) for j in range(7)], -1)
+        pos = np.searchsorted(self._ids, new_ids)
+        found = pos < len(self._ids)
+        found[found] = self._ids[pos[found]] == new_ids[found]
+        self._sums[pos[found]] += sums[found]
+        self._ids = np.insert(self._ids, pos[~found], new_ids[~found])
+        self._sums = np.insert(self._sums, pos[~found], sums[~found], axis=0)
+
+    def means(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) mean points and (M, 3) uint8 mean colours, one per voxel."""
+        n = self._sums[:, 6:7]
+        if len(n) == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+        return self._sums[:, :3] / n, np.clip(np.round(self._sums[:, 3:6] / n), 0, 255).astype(np.uint8)

@@ -3,6 +3,7 @@ bounded raw cloud, preview image."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
 from hybrid_vo.mapping.metrics import map_quality
@@ -99,15 +100,58 @@ def test_raw_cloud_stays_bounded_by_its_voxel():
     assert len(pts) == len(occupied)          # one point per 0.5 m voxel, whatever the frame count
 
 
-def test_preview_png_is_written(tmp_path):
+def test_splat_draws_known_geometry_where_it_projects_and_background_elsewhere():
+    from hybrid_vo.geometry.camera import Intrinsics
+    from hybrid_vo.mapping.preview import splat
+
+    intr = Intrinsics(100.0, 100.0, 49.5, 29.5, 100, 60)
+    g = np.arange(-1.0, 1.0, 0.01)
+    X, Y = np.meshgrid(g, g)
+    far = np.stack([X.ravel(), Y.ravel(), np.full(X.size, 10.0)], -1)      # 2 m square at 10 m
+    near = far[(far[:, 0] > 0) & (far[:, 1] > 0)] * [0.5, 0.5, 0.5]         # in front, lower right
+    pts = np.vstack([far, near])
+    cols = np.vstack([np.tile([255, 0, 0], (len(far), 1)), np.tile([0, 0, 255], (len(near), 1))]).astype(np.uint8)
+    img = splat(pts, cols, np.eye(4), intr, point_px=1, background=(255, 255, 255))
+    red, blue = (img == [255, 0, 0]).all(-1), (img == [0, 0, 255]).all(-1)
+    white = (img == [255, 255, 255]).all(-1)
+    # the square spans u, v = c +- 100 * 1 / 10 = +- 10 px; the near quarter covers its lower right
+    assert red[21:29, 41:49].all() and blue[31:39, 51:59].all()
+    assert not red[30:40, 50:60].any()                                    # hidden behind blue
+    assert white[:18].all() and white[42:].all() and white[:, :38].all() and white[:, 62:].all()
+
+
+def test_top_view_puts_heights_in_the_cells_of_the_points():
+    from hybrid_vo.mapping.preview import top_view
+
+    g = np.arange(0.0, 2.0, 0.05) + 0.01
+    X, Z = np.meshgrid(g, g)
+    low = np.stack([X.ravel(), np.full(X.size, 1.5), Z.ravel()], -1)         # ground, height -1.5
+    post = np.array([[0.52, -2.0, 0.52]])                                   # height 2 at (0.5, 0.5)
+    pts = np.vstack([low, post])
+    grid, ext = top_view(pts, 0.5, -pts[:, 1], bounds=(-1.0, 3.0, -1.0, 3.0))
+    assert grid.shape == (8, 8) and ext == (-1.0, 3.0, -1.0, 3.0)
+    # row 0 = largest z: z in (0, 2) -> rows 2..5, x in (0, 2) -> cols 2..5
+    assert np.isfinite(grid[2:6, 2:6]).all() and np.isnan(grid[:2]).all() and np.isnan(grid[:, 6:]).all()
+    assert grid[4, 3] == pytest.approx(2.0)                                  # the highest point wins
+    assert np.allclose(np.delete(grid[2:6, 2:6].ravel(), 2 * 4 + 1), -1.5)
+
+
+def test_preview_png_shows_the_map_points(tmp_path):
+    """The preview of a blue wall has blue pixels (perspective panel); the same preview
+    without map points has none."""
     from hybrid_vo.mapping.preview import save_preview
 
     import cv2
 
     poses = forward_poses(3)
-    b = build(poses, render_depth, MapConfig(use_occupancy=False, use_tsdf=False))
-    pts, cols = b.raw_points()
-    p = save_preview(tmp_path / "preview.png", pts, cols, poses)
-    img = cv2.imread(str(p))
-    assert img is not None and img.shape[0] > 300 and img.shape[1] > 800
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20   # not blank
+    g = np.arange(-4.0, 4.0, 0.05)
+    X, Y = np.meshgrid(g, np.arange(-3.0, 1.5, 0.05))
+    wall = np.stack([X.ravel(), Y.ravel(), np.full(X.size, 15.0)], -1)
+    blue = np.tile([0, 0, 255], (len(wall), 1)).astype(np.uint8)
+    counts = []
+    for pts, cols in ((wall, blue), (np.zeros((0, 3)), np.zeros((0, 3), np.uint8))):
+        p = save_preview(tmp_path / f"preview{len(pts)}.png", pts, cols, poses)
+        img = cv2.imread(str(p))[..., ::-1].astype(int)
+        assert img.shape[0] > 300 and img.shape[1] > 800
+        counts.append(int(((np.abs(img - [0, 0, 255]) <= 8).all(-1)).sum()))
+    assert counts[0] > 20000 and counts[1] == 0

@@ -1,6 +1,7 @@
 """``hybrid-vo map`` end to end on a tiny KITTI-layout copy of the analytic scene, and its errors."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -12,6 +13,7 @@ from hybrid_vo.datasets.depth_io import write_depth_png
 from hybrid_vo.datasets.poses import write_kitti_poses
 from hybrid_vo.mapping.io import read_octree, read_ply
 from hybrid_vo.mapping.metrics import nearest_distances
+from bt_reader import read_bt_counts
 from map_scene import INTR, forward_poses, render_depth, surface_samples
 
 N = 4
@@ -58,6 +60,12 @@ def test_map_command_writes_octree_ply_and_preview(tmp_path):
         assert (out / name).is_file(), name
     tree = read_octree(out / "map.bt")
     assert tree.getResolution() == pytest.approx(0.25) and tree.getNumLeafNodes() > 100
+    # issue 14.1: map.bt, occupied.ply and map_stats.json report the same occupied voxels
+    # (threshold 0.9: voxels seen by 2 of the 4 frames are above 0.5 but not occupied)
+    stats = json.loads((out / "map_stats.json").read_text())
+    occ, _ = read_ply(out / "occupied.ply")
+    assert stats["occupied_voxels"] == len(occ) > 50
+    assert read_bt_counts(out / "map.bt")["occupied"] == len(occ)
     pts, cols = read_ply(out / "map.ply")
     assert len(pts) > 500 and cols is not None
     assert np.median(nearest_distances(pts, surface_samples(0.05))) < 0.05

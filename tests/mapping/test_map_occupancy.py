@@ -1,6 +1,8 @@
 """OctoMap occupancy fusion: beam model, multi-view confirmation, outlier removal, files."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -123,16 +125,102 @@ def test_pruned_coarse_leaves_expand_to_their_voxels(tmp_path):
     np.testing.assert_allclose(np.sort(after, 0), np.sort(before, 0), atol=1e-6)
 
 
-def test_colours_of_carved_voxels_are_forgotten():
+def test_voxels_keep_the_colour_of_their_points_and_carved_ones_leave_the_map():
     m = OccupancyMap(CFG)
     floater = np.array([[0.05, 0.05, 3.05]])
-    m.insert_scan(np.vstack([wall(5.05), floater]), np.zeros(3), colors=np.full((101, 3), 90, np.uint8))
+    left = wall(5.05)[:, 0] < 0
+    cols = np.where(left[:, None], [200, 10, 10], [10, 10, 200]).astype(np.uint8)
+    m.insert_scan(np.vstack([wall(5.05), floater]), np.zeros(3), colors=np.vstack([cols, [[0, 255, 0]]]))
     for _ in range(5):
-        m.insert_scan(wall(5.05), np.zeros(3), colors=np.full((100, 3), 90, np.uint8))
-    assert len(m._color_sum) == 101
-    assert m.forget_free_colors() == 1 and len(m._color_sum) == 100
-    _, cols, _ = m.occupied_voxels()
-    assert (cols == 90).all()
+        m.insert_scan(wall(5.05), np.zeros(3), colors=cols)
+    centres, got, _ = m.occupied_voxels()
+    assert len(centres) == 100 and np.min(np.linalg.norm(centres - floater, axis=1)) > 1.0
+    red = centres[:, 0] < 0
+    assert (got[red] == [200, 10, 10]).all() and (got[~red] == [10, 10, 200]).all()
+
+
+def _scans(rng, n=6):
+    """Scans of a wall and a floor from moving origins, with noise: voxels of every occupancy."""
+    g = np.arange(-1.0, 1.0, 0.05)
+    X, Y = np.meshgrid(g, g)
+    out = []
+    for k in range(n):
+        w = np.stack([X.ravel(), Y.ravel(), np.full(X.size, 4.0)], -1) + rng.normal(0, 0.08, (X.size, 3))
+        f = np.stack([X.ravel() * 2, np.full(X.size, 1.0), 2 + Y.ravel() * 1.5], -1)
+        out.append((np.vstack([w, f]), np.array([0.03 * k, 0.0, 0.1 * k])))
+    return out
+
+
+def test_lazy_insertion_with_periodic_pruning_equals_octomaps_online_update():
+    """The speed-ups (lazy insertion, pruning every few scans) change nothing: with one ray per
+    point the leaves equal those of a plain OcTree updated online; one ray per end voxel moves
+    only a few voxels."""
+    from hybrid_vo.mapping.occupancy import configure_octree
+
+    scans = _scans(np.random.default_rng(0))
+    ref = configure_octree(CFG)
+    for pts, org in scans:
+        ref.insertPointCloud(np.ascontiguousarray(pts), org, -1.0, False, False)
+    r = OccupancyMap(CFG)
+    r.tree = ref
+    k_ref, p_ref = r.leaves()
+    occ_ref = set(map(tuple, r.leaves(CFG.occupancy_threshold)[0]))
+    for disc in (False, True):
+        m = OccupancyMap(replace(CFG, discretize=disc, prune_every=4))
+        for pts, org in scans:
+            m.insert_scan(pts, org)
+        k, p = m.leaves()
+        if not disc:
+            o1, o2 = np.lexsort(k_ref.T), np.lexsort(k.T)
+            np.testing.assert_array_equal(k[o2], k_ref[o1])
+            np.testing.assert_allclose(p[o2], p_ref[o1], atol=1e-6)
+        else:
+            occ = set(map(tuple, m.leaves(CFG.occupancy_threshold)[0]))
+            assert len(occ ^ occ_ref) < 0.05 * len(occ_ref)
+    assert len(occ_ref) > 100
+
+
+def test_bt_file_holds_the_reported_occupied_voxels_under_an_independent_reader(tmp_path):
+    """Issue 14.1: .bt is maximum likelihood, so a reader counts a voxel occupied exactly when
+    the map's threshold (0.9 here, not OctoMap's default 0.5) says so."""
+    from bt_reader import read_bt_counts
+
+    cfg = OccupancyConfig(resolution=0.1, occupancy_threshold=0.9)
+    m = OccupancyMap(cfg)
+    for _ in range(3):                               # P = 0.927: occupied
+        m.insert_scan(wall(4.05), np.zeros(3))
+    for _ in range(2):                               # P = 0.845: above 0.5, below 0.9
+        m.insert_scan(wall(5.05) + [2.0, 0, 0], np.zeros(3))
+    for pts, org in _scans(np.random.default_rng(1)):
+        m.insert_scan(pts + [0, 0, 10], org)
+    centres, _, probs = m.occupied_voxels()
+    assert len(centres) > 100 and np.any((m.leaves()[1] > 0.5) & (m.leaves()[1] <= 0.9))
+    bt = write_octree(m.tree, tmp_path / "map.bt")
+    got = read_bt_counts(bt)
+    assert got["res"] == pytest.approx(0.1)
+    assert got["occupied"] == len(centres)
+    # and pyoctomap, loading the file afresh, reads the same voxels
+    r = OccupancyMap(cfg)
+    r.tree = read_octree(bt)
+    np.testing.assert_allclose(np.sort(r.occupied_voxels()[0], 0), np.sort(centres, 0), atol=1e-6)
+
+
+def test_ot_file_of_the_colour_tree_is_a_plain_octree_with_the_same_log_odds(tmp_path):
+    m = OccupancyMap(CFG)
+    for pts, org in _scans(np.random.default_rng(2)):
+        m.insert_scan(pts, org, colors=np.full((len(pts), 3), 70, np.uint8))
+    k0, p0 = m.leaves()
+    ot = write_octree(m.tree, tmp_path / "map.ot")
+    assert b"\nid OcTree\n" in ot.read_bytes()[:300]
+    r = OccupancyMap(CFG)
+    r.tree = read_octree(ot)
+    k1, p1 = r.leaves()
+    o0, o1 = np.lexsort(k0.T), np.lexsort(k1.T)
+    np.testing.assert_array_equal(k1[o1], k0[o0])
+    np.testing.assert_allclose(p1[o1], p0[o0], atol=1e-6)
+    (tmp_path / "color.ot").write_bytes(m.tree.write())       # a ColorOcTree file is refused
+    with pytest.raises(InputError):
+        read_octree(tmp_path / "color.ot")
 
 
 def test_ply_round_trip_including_an_empty_cloud(tmp_path):
