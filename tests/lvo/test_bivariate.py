@@ -116,3 +116,44 @@ def test_calibration_gives_nominal_nees():
     assert 5.0 < m < 7.0
     uncal = np.stack([pose_covariance(heads[i], e_pred[i], T_est[i, :3, :3], Calibration()) for i in range(500)])
     assert nees(T_est[:500], uncal, T_gt[:500]).mean() > 20
+
+
+def _whitened(cov_model, samples):
+    """Sample covariance of samples (N, 6) whitened by the model covariance: ~I if they agree."""
+    L = np.linalg.cholesky(cov_model)
+    W = np.linalg.solve(L, np.cov(samples.T))
+    return np.linalg.solve(L, W.T)
+
+
+def test_pose_covariance_matches_sampled_poses_in_gtsam_local_tangent():
+    """Monte Carlo at a large rotation (34 deg yaw, 17 deg roll-about-z, 11 deg pitch) with an
+    anisotropic, correlated Sigma_xz: draw the Euler angles and the frame-k translation from the
+    model the covariance states, express each sampled pose as T_est * Exp(xi) (GTSAM Logmap)
+    and compare the sample covariance of xi with pose_covariance. A translation block rotated
+    the wrong way (R S R^T), or rotation in the first frame, fails by far more than the 5 %
+    allowed (whitened sample covariance within 0.05 of I; sampling error ~0.02 at n = 20000)."""
+    import gtsam
+
+    rng = np.random.default_rng(7)
+    e = np.array([0.3, 0.6, 0.2])                     # (e_z, e_y, e_x) rad
+    head = np.array([0.3, 0.9, np.log(0.02), np.log(0.08), 0.8, -0.05])
+    calib = Calibration(var_y=0.005 ** 2, var_euler=(4e-6, 2.5e-5, 1e-6), sxz_scale=1.0)
+    R = euler_zyx_to_matrix(e)
+    T_est = pose_from_xyz_euler(np.array([head[0], head[5], head[1]]), e)
+    cov = pose_covariance(head, e, R, calib)
+    n = 20000
+    de = rng.standard_normal((n, 3)) * np.sqrt(calib.var_euler)
+    S_t = np.zeros((3, 3))
+    S_t[np.ix_([0, 2], [0, 2])] = xz_covariance(head)
+    S_t[1, 1] = calib.var_y
+    dt = rng.standard_normal((n, 3)) @ np.linalg.cholesky(S_t).T   # frame-k translation errors
+    xi = np.empty((n, 6))
+    inv_est = np.linalg.inv(T_est)
+    for i in range(n):
+        T = pose_from_xyz_euler(T_est[:3, 3] + dt[i], e + de[i])
+        xi[i] = gtsam.Pose3.Logmap(gtsam.Pose3(inv_est @ T))
+    np.testing.assert_allclose(_whitened(cov, xi), np.eye(6), atol=0.05)
+    # the wrong frames are told apart by this test
+    wrong = cov.copy()
+    wrong[3:, 3:] = R @ S_t @ R.T
+    assert np.abs(_whitened(wrong, xi) - np.eye(6)).max() > 0.5
