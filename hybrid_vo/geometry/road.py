@@ -776,7 +776,56 @@ class RoadTracker:
                          plane.n_inliers, plane.coverage, plane.bend_deg)
 
 
-__all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "DATASET_DEFAULTS",
+def essential_motion(T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """DESIGN's T_rel (camera k+1 in camera k, 4x4) -> (R, t_unit) of X_1 = R X_0 + t with
+    |t_unit| = 1, the form :func:`points_from_two_view` and :func:`fit_road_homography` take."""
+    R = np.asarray(T_rel, float)[:3, :3].T
+    t = -R @ np.asarray(T_rel, float)[:3, 3]
+    n = np.linalg.norm(t)
+    if not n > 0:
+        raise ValueError("T_rel has no translation: no direction to scale")
+    return R, t / n
+
+
+@dataclass
+class RoadStream:
+    """Both road cues of a sequence, one call per pair (the pipeline's road stream).
+
+    ``pair`` returns (two_view, depth): ``two_view.scale`` is the metric length of the pair's
+    translation from the road homography along the normal tracked on the learned depth
+    (independent of the depth's scale); ``depth.scale`` is the factor by which to multiply the
+    learned depth of frame k. Either is flagged (ok False, status) on its own."""
+
+    intr: Intrinsics
+    cfg: RoadConfig = field(default_factory=RoadConfig)
+
+    def __post_init__(self):
+        check_config(self.cfg)
+        self.region = road_region(self.intr, self.cfg)
+        self.depth_tracker = RoadTracker(self.cfg, track_height=True)
+        self.two_view_tracker = RoadTracker(self.cfg)
+
+    def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
+             T_rel: np.ndarray | None, moving_mask: np.ndarray | None = None
+             ) -> tuple[RoadScale | None, RoadScale | None]:
+        """img_k, img_k1: (H, W[, 3]) uint8; depth_k: (H, W) learned depth of frame k (None:
+        no depth cue); T_rel: the pair's motion estimate (camera k+1 in camera k; only its
+        rotation and direction are used; None or no translation: no two-view cue)."""
+        rd = None
+        if depth_k is not None:
+            X, uv = points_from_depth(depth_k, self.intr, self.region, self.cfg.dense_stride, moving_mask)
+            rd = self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
+        rt = None
+        if T_rel is not None and np.linalg.norm(np.asarray(T_rel)[:3, 3]) > 0:
+            R, t = essential_motion(T_rel)
+            plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
+                                        self.depth_tracker.normal, self.cfg, moving_mask)
+            rt = self.two_view_tracker.update(plane, gate_normal=False)
+        return rt, rd
+
+
+__all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadStream",
+           "DATASET_DEFAULTS", "essential_motion",
            "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
            "points_from_two_view", "dense_road_matches", "fit_road_plane", "height_mode", "fit_road_homography",
            "plane_homography", "robust_height",

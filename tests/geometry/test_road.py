@@ -279,3 +279,24 @@ def test_homography_flags_a_van_filling_the_lower_image():
     assert clear.ok and cfg.camera_height_m / clear.height == pytest.approx(0.8, rel=0.01)
     plane = fit_road_homography(img0, img1, np.eye(3), np.array([0.0, 0.0, -1.0]), INTR, region, n, cfg)
     assert not plane.ok and plane.status in ("occluded", "not_planar", "ambiguous")
+
+
+def test_road_stream_gives_both_cues_of_a_pair():
+    from hybrid_vo.geometry.road import RoadStream, essential_motion
+
+    n = normal_from_pitch(0.0)
+    T1 = _pose(so3_exp(np.array([0.0, 0.005, 0.0])), np.array([0.0, 0.0, 0.9]))
+    img0, img1 = render_road(np.eye(4), n), render_road(T1, n)
+    R, t = essential_motion(T1)
+    np.testing.assert_allclose(np.linalg.norm(t), 1.0)
+    # camera 1 centre (T1[:3, 3] in camera 0) is the origin of camera 1: R c + |c| t = 0
+    np.testing.assert_allclose(R @ T1[:3, 3] + np.linalg.norm(T1[:3, 3]) * t, 0.0, atol=1e-12)
+    stream = RoadStream(INTR, RoadConfig(pitch_rad=0.0))
+    depth = plane_depth(n) * 1.3                        # learned depth 30 % long
+    rt, rd = stream.pair(img0, img1, depth, T1)
+    assert rd.ok and rd.scale == pytest.approx(1 / 1.3, rel=0.005)
+    assert rt.ok and rt.scale == pytest.approx(0.9, rel=0.01)
+    rt, rd = stream.pair(img0, img1, None, None)
+    assert rt is None and rd is None
+    with pytest.raises(ValueError, match="translation"):
+        essential_motion(np.eye(4))
