@@ -53,8 +53,14 @@ def test_table_and_plot(files, capsys):
     code, out, err = run(["eval", "--gt", str(files / "gt.txt"), "--est", str(files / "est.txt"),
                           "--plot", str(png)], capsys)
     assert code == 0 and "t_rel [%]" in out and "2.00" in out and "ATE (se3)" in out
-    assert png.stat().st_size > 1000 and (files / "plots" / "traj_errors.png").stat().st_size > 1000
     assert png.read_bytes()[:4] == b"\x89PNG"
+    import matplotlib.colors as mcolors
+    import matplotlib.image as mimage
+
+    blue = np.asarray(mcolors.to_rgb("tab:blue"))      # the first method's colour
+    for f in (png, files / "plots" / "traj_errors.png"):
+        img = mimage.imread(str(f))[..., :3]
+        assert np.mean(np.all(np.abs(img - blue) < 0.06, axis=-1)) > 5e-4, f   # the estimate is drawn
 
 
 def test_short_run_has_null_metric_and_tum_input(tmp_path, capsys):
