@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hybrid_vo.frontend.flow import to_grey  # noqa: F401 (the one grey conversion; baselines import it from here)
+
 
 @dataclass(frozen=True)
 class TrackingParams:
@@ -42,16 +44,6 @@ class TrackingParams:
             fb_thresh_px=max(0.5, self.fb_thresh_px * min(1.0, 2 * s)),
             reference_width=width,
         )
-
-
-def to_grey(img: np.ndarray) -> np.ndarray:
-    """(H, W, 3) RGB or (H, W) uint8 -> (H, W) uint8 grey."""
-    img = np.asarray(img)
-    if img.ndim == 2:
-        return img if img.dtype == np.uint8 else np.clip(img, 0, 255).astype(np.uint8)
-    if img.ndim == 3 and img.shape[2] == 3:
-        return cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
-    raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {img.shape}")
 
 
 def bucket_points(pts: np.ndarray, size: tuple[int, int], grid: tuple[int, int],
