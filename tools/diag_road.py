@@ -11,7 +11,9 @@ correspondences) for the rotation and translation direction. The road cue then r
 - ``tv_dense_klt``: those dense targets refined by Lucas-Kanade;
 - ``tv_homog``: the plane sweep / Gauss-Newton of the road homography between the two images
   (:func:`fit_road_homography`) with the PnP motion and the normal tracked on the learned
-  depth; ``tv_homog_prior``: the same with the configured pitch as the normal;
+  depth; ``tv_homog_gated``: the same planes through :func:`two_view_tracker` (the metric step
+  gated against the tracked speed, as :class:`RoadStream` runs it); ``tv_homog_prior``: the
+  same with the configured pitch as the normal;
 - ``depth``: the learned depth's road-region pixels; factor error = f / f_true - 1 with
   f_true = |t_true| / |t_PnP| (PnP's scale comes from the learned depth) and, on synthetic
   worlds, also against the ground-truth depth (``depth_vs_gt``: f_true = median of gt / learned
@@ -41,7 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 KITTI = "/work/shared/data/kitti"
 CLIPS = {"01": (0, (0, 51)), "02": (2, (0, 10)), "08": (2, (0, 10)), "09": (2, (0, 10))}
-INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "tv_homog", "tv_homog_prior", "depth", "depth_vs_gt",
+INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "tv_homog", "tv_homog_gated", "tv_homog_prior", "depth",
+          "depth_vs_gt",
           "depth_vs_gt_all")
 # the PnP stream's own length error |t_PnP| / |t_true| - 1, for reference (``pnp`` row)
 
@@ -54,7 +57,8 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.correspondences import refine_with_klt, select_correspondences
     from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
-    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, fit_road_homography, points_from_depth,
+    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, fit_road_homography, fit_road_plane,
+                                         points_from_depth, two_view_tracker,
                                          points_from_two_view, road_region)
     from hybrid_vo.geometry.se3 import relative_poses
 
@@ -66,6 +70,7 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
     cfg_tv = cfg_tv or cfg
     trackers = {k: RoadTracker(cfg, track_height=True) if k.startswith("depth") else RoadTracker(cfg_tv)
                 for k in INPUTS}
+    trackers["tv_homog_gated"] = two_view_tracker(cfg_tv)
     t_true = np.linalg.norm(relative_poses(seq.poses)[:, :3, 3], axis=1)
     out = {k: [] for k in INPUTS + ("pnp",)}
     img = seq.image(0)
@@ -98,12 +103,21 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
                 plane = fit_road_homography(img, img1, R, t, intr, region, nrm, cfg_tv, moving)
                 rs = trackers[name].update(plane, gate_normal=False)
                 out[name].append({**base, **record(rs, cfg_tv, truth=t_true[k], n_points=plane.n_candidates)})
+                if name == "tv_homog":   # the same plane through RoadStream's step-gated tracker
+                    rs = trackers["tv_homog_gated"].update(plane, gate_normal=False)
+                    out["tv_homog_gated"].append({**base, **record(rs, cfg_tv, truth=t_true[k],
+                                                                   n_points=plane.n_candidates)})
             for name, c in (("tv_sparse", corr), ("tv_dense", dense), ("tv_dense_klt", dense_klt)):
                 X, uv, w = points_from_two_view(c.uv_k, c.uv_k1, R, t, intr, region, cfg_tv.min_parallax_deg)
                 rs = trackers[name].step(X, w, region.cells_of(uv), region.n_cells)
                 out[name].append({**base, **record(rs, cfg_tv, truth=t_true[k], n_points=len(X))})
         Xd, uvd = points_from_depth(depth, intr, region, cfg.dense_stride, moving)
         gt_depth = seq.depth(k)
+        if gt_depth is not None:   # how planar the true road is: the ground-truth depth's fit
+            Xg, uvg = points_from_depth(gt_depth, intr, region, cfg.dense_stride, moving)
+            gp = fit_road_plane(Xg, None, dataclasses.replace(cfg, max_bend_deg=90.0))
+            base["gt_bend_deg"] = float(gp.bend_deg)
+            base["gt_height"] = float(gp.height)
         for name in ("depth", "depth_vs_gt", "depth_vs_gt_all"):
             if name != "depth" and gt_depth is None:
                 continue

@@ -7,10 +7,19 @@ unit metric::
 
     scale = camera_height_m / fitted_height
 
-- Two-view input (:func:`points_from_two_view`): the unit is |t| = 1, so ``scale`` is the
-  metric length of the pair's translation, independent of the learned depth.
+- Two-view input: the unit is |t| = 1, so ``scale`` is the metric length of the pair's
+  translation, independent of the learned depth. Two ways: triangulated road matches
+  (:func:`points_from_two_view` of the pipeline's correspondences or of
+  :func:`dense_road_matches`), or the road homography between the two images
+  (:func:`fit_road_homography`: a photometric plane sweep and Gauss-Newton along a given
+  normal). At 320x96 the dense flow on the road is too biased for triangulation (DIS reads the
+  road's 5-10 px motion 20-60 % wrong on the synthetic worlds), so the homography is the one
+  to use (docs/road.md).
 - Depth input (:func:`points_from_depth`): ``scale`` is the factor by which to multiply the
   learned depth of frame k.
+
+:class:`RoadStream` runs both per pair as the pipeline's road stream (the homography along the
+normal tracked on the learned depth, its metric step gated against the tracked speed).
 
 Steps (:class:`RoadTracker.step` runs them per pair):
 
@@ -43,7 +52,7 @@ paper ran VISO2-M with 1.7 m, pitch -0.03 rad); synthetic worlds 1.65 m (their w
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
@@ -87,6 +96,9 @@ class RoadConfig:
     tracker_gain: float = 0.2
     max_normal_jump_deg: float = 1.0
     max_height_jump: float = 0.15          # |log(h / tracked h)| above this: "height_jump"
+    # the two-view cue's height is camera_height / step: tracking it gates the metric step
+    # against the speed (a car changes its step by < 1 % a frame at 10 Hz), threshold in log
+    max_step_jump: float = 0.15
     relock_frames: int = 3
     normal_prior_std_deg: float = 1.0      # std of the prior normal before any fit
     # floor on the scale's relative std: the model errors the fit's variance does not see
@@ -776,6 +788,12 @@ class RoadTracker:
                          plane.n_inliers, plane.coverage, plane.bend_deg)
 
 
+def two_view_tracker(cfg: RoadConfig) -> RoadTracker:
+    """The tracker of a two-view cue: its height (camera height over the metric step) is
+    tracked and gated with ``max_step_jump`` ("height_jump": the step left the speed)."""
+    return RoadTracker(replace(cfg, max_height_jump=cfg.max_step_jump), track_height=True)
+
+
 def essential_motion(T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """DESIGN's T_rel (camera k+1 in camera k, 4x4) -> (R, t_unit) of X_1 = R X_0 + t with
     |t_unit| = 1, the form :func:`points_from_two_view` and :func:`fit_road_homography` take."""
@@ -803,7 +821,7 @@ class RoadStream:
         check_config(self.cfg)
         self.region = road_region(self.intr, self.cfg)
         self.depth_tracker = RoadTracker(self.cfg, track_height=True)
-        self.two_view_tracker = RoadTracker(self.cfg)
+        self.two_view_tracker = two_view_tracker(self.cfg)
 
     def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
              T_rel: np.ndarray | None, moving_mask: np.ndarray | None = None
@@ -825,7 +843,7 @@ class RoadStream:
 
 
 __all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadStream",
-           "DATASET_DEFAULTS", "essential_motion",
+           "DATASET_DEFAULTS", "essential_motion", "two_view_tracker",
            "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
            "points_from_two_view", "dense_road_matches", "fit_road_plane", "height_mode", "fit_road_homography",
            "plane_homography", "robust_height",

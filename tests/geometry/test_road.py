@@ -300,3 +300,21 @@ def test_road_stream_gives_both_cues_of_a_pair():
     assert rt is None and rd is None
     with pytest.raises(ValueError, match="translation"):
         essential_motion(np.eye(4))
+
+
+def test_two_view_tracker_gates_a_step_that_leaves_the_speed():
+    from hybrid_vo.geometry.road import RoadPlane, two_view_tracker
+
+    cfg = RoadConfig(pitch_rad=0.0)
+    tr = two_view_tracker(cfg)
+    n = normal_from_pitch(0.0)
+
+    def plane(step):   # a homography plane in units of |t| = 1: height = camera height / step
+        return RoadPlane(n, H_CAM / step, 1e-6, np.ones(100, bool), 100, np.nan, 1.0, 0.0, True, "ok")
+
+    for step in (1.0, 1.01, 1.02, 1.02):
+        assert tr.update(plane(step), gate_normal=False).ok
+    bad = tr.update(plane(1.4), gate_normal=False)            # 40 % longer than the speed
+    assert not bad.ok and bad.status == "height_jump"
+    good = tr.update(plane(1.03), gate_normal=False)
+    assert good.ok and good.scale == pytest.approx(1.03)
