@@ -1,4 +1,7 @@
-"""``hybrid-vo eval``: score an estimated trajectory against ground truth."""
+"""``hybrid-vo eval``: score a trajectory against ground truth (``--gt --est``), or the depth
+network (``eval depth``) or the flow backends (``eval flow``). The work:
+:mod:`hybrid_vo.eval.trajectory_eval`, :mod:`hybrid_vo.eval.depth_eval`,
+:mod:`hybrid_vo.eval.flow_eval`."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,30 +10,23 @@ from typing import Optional
 import typer
 
 from hybrid_vo.cli.app import app
+from hybrid_vo.cli.common import FramesOption, RootOption, SeqOption
+
+eval_app = typer.Typer(invoke_without_command=True, rich_markup_mode=None, no_args_is_help=False)
+app.add_typer(eval_app, name="eval")
+SYNTH_TEST = "05:2000:60,07:2001:60"  # test worlds SEQ:SEED:FRAMES, disjoint from the training seeds
+SynthOption = typer.Option(SYNTH_TEST, "--synth", help="synthetic test worlds SEQ:SEED:FRAMES, comma "
+                           "separated ('' = none)")
+CacheOption = typer.Option(None, "--synth-cache", help="cache of the synthetic worlds (default $HYBRID_VO_CACHE/synth)")
+ThreadsOption = typer.Option(1, "--threads", help="torch threads")
 
 
-def _read_trajectory(path: Path):
-    """KITTI (12/16 values per line) or TUM (8 values, '#' comments) pose file -> (N, 4, 4)."""
-    from hybrid_vo.datasets.poses import read_kitti_poses, read_tum_poses
-    from hybrid_vo.errors import InputError
-
-    if not path.is_file():
-        raise InputError("pose file not found", path)
-    try:
-        head = path.read_bytes()[:65536].decode("utf-8", errors="replace")
-    except OSError as exc:
-        raise InputError(f"cannot read pose file ({exc.strerror})", path) from None
-    first = next((ln.split() for ln in head.splitlines() if ln.strip() and not ln.lstrip().startswith("#")), [])
-    if len(first) == 8:
-        return read_tum_poses(path)[1]
-    return read_kitti_poses(path)
-
-
-@app.command("eval")
+@eval_app.callback()
 def eval_command(
-    gt: Path = typer.Option(..., "--gt", help="Ground-truth poses (KITTI format, or TUM), or a folder "
-                            "of NN.txt files (with --est a folder: every sequence in both is scored)."),
-    est: Path = typer.Option(..., "--est", help="Estimated poses, one per ground-truth frame (or a folder)."),
+    ctx: typer.Context,
+    gt: Optional[Path] = typer.Option(None, "--gt", help="Ground-truth poses (KITTI format, or TUM), or a folder "
+                                      "of NN.txt files (with --est a folder: every sequence in both is scored)."),
+    est: Optional[Path] = typer.Option(None, "--est", help="Estimated poses, one per ground-truth frame (or a folder)."),
     align: str = typer.Option("se3", "--align", help="Alignment for ATE: none, scale, se3 or sim3. "
                               "t_rel/r_rel are the devkit's, always on the unaligned estimate."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
@@ -40,122 +36,93 @@ def eval_command(
                                         "(and the errors vs length/speed next to it, *_errors.png)."),
 ):
     """KITTI odometry metric (t_rel %, r_rel deg/100 m, exactly as the devkit), ATE, RPE,
-    per-step scale error and end-point drift.
+    per-step scale error and end-point drift of --est against --gt; or a subcommand: depth
+    (the depth network's metrics), flow (the flow backends' EPE and photometric error).
 
     Frame k of --est is frame k of --gt. Runs shorter than 100 m have no KITTI segments (t_rel and r_rel are null): read the end-point drift for those.
     """
+    if ctx.invoked_subcommand is not None:
+        return
     import json
-    import math
 
-    from hybrid_vo.errors import InputError
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.eval.trajectory_metrics import ALIGNMENTS, ate, drift, path_length, rpe, scale_errors
+    from hybrid_vo.cli.common import parse_frames
+    from hybrid_vo.eval import trajectory_eval as te
 
-    if align not in ALIGNMENTS:
-        raise InputError(f"--align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
+    if gt is None or est is None:
+        raise typer.BadParameter("--gt and --est are both required (or a subcommand: depth, flow)",
+                                 param_hint="--gt/--est")
     if gt.is_dir() or est.is_dir():
-        _eval_folders(gt, est, align, as_json)
+        res = te.evaluate_folders(gt, est, align)
+        typer.echo(json.dumps(res) if as_json else te.format_folders(res))
         return
-    P_gt = _read_trajectory(gt)
-    P_est = _read_trajectory(est)
-    if frames is not None:
-        from hybrid_vo.cli.common import parse_frames
-
-        a, b = parse_frames(frames)
-        a = 0 if a is None else a
-        b = len(P_gt) if b is None else b
-        if b > len(P_gt):
-            raise InputError(f"--frames {frames}: the ground truth has only {len(P_gt)} poses", gt)
-        P_gt = P_gt[a:b]
-    if len(P_gt) != len(P_est):
-        raise InputError(f"{len(P_est)} poses but the ground truth {gt} has {len(P_gt)} "
-                         f"(one estimated pose per ground-truth frame)", est)
-    k = kitti_odometry_errors(P_gt, P_est)
-    a = ate(P_gt, P_est, align=align)
-    result = {
-        "t_rel": k.t_rel, "r_rel": k.r_rel, "segments": int(k.segments),
-        "ate": a.rmse, "align": align, "ate_detail": a.to_dict(),
-        "rpe": rpe(P_gt, P_est).to_dict(), "drift": drift(P_gt, P_est).to_dict(),
-        "scale_error": scale_errors(P_gt, P_est).to_dict(),
-        "frames": int(len(P_gt)), "path_length_m": path_length(P_gt),
-        "by_length": [{"length_m": b[0], "t_rel": b[1], "r_rel": b[2], "segments": b[3]} for b in k.by_length()],
-        "by_speed": [{"speed_kmh": 3.6 * b[0], "t_rel": b[1], "r_rel": b[2], "segments": b[3]} for b in k.by_speed()],
-        "gt": str(gt), "est": str(est),
-    }
-    if plot is not None:
-        from hybrid_vo.eval import plots
-
-        result["plots"] = [str(plots.plot_trajectories({est.stem: P_est}, P_gt, plot, title=est.name))]
-        if k.segments:
-            ep = plot.with_name(plot.stem + "_errors.png")
-            result["plots"].append(str(plots.plot_errors_vs_length_speed({est.stem: k}, ep, title=est.name)))
-
-    def clean(v):
-        if isinstance(v, dict):
-            return {key: clean(x) for key, x in v.items()}
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        return v
-
-    result = clean(result)
-    if as_json:
-        typer.echo(json.dumps(result))
-        return
-    f = lambda v, p=3: "-" if v is None else f"{v:.{p}f}"
-    d, r, s = result["drift"], result["rpe"], result["scale_error"]
-    rows = [
-        ("frames", f"{result['frames']}  ({f(result['path_length_m'], 1)} m of ground truth)"),
-        ("KITTI segments", str(result["segments"]) + ("" if result["segments"] else "  (run shorter than 100 m)")),
-        ("t_rel [%]", f(result["t_rel"], 4)),
-        ("r_rel [deg/100 m]", f(result["r_rel"], 4)),
-        (f"ATE ({align}) [m]", f"rmse {f(a.rmse)}  mean {f(a.mean)}  max {f(a.max)}"
-                               + (f"  scale {a.scale:.4f}" if align in ("scale", "sim3") else "")),
-        ("RPE per frame", f"{f(r['trans_rmse_m'], 4)} m, {f(r['rot_rmse_deg'], 4)} deg (rmse)"),
-        ("scale error [%]", f"mean |.| {f(s['mean_abs_pct'], 2)}  median {f(s['median_pct'], 2)}"),
-        ("end-point drift", f"{f(d['trans_m'])} m ({f(d['trans_pct'], 2)} % of path), {f(d['rot_deg'])} deg"),
-    ]
-    width = max(len(n) for n, _ in rows)
-    for name, value in rows:
-        typer.echo(f"{name:<{width}}  {value}")
-    for p in result.get("plots", []):
-        typer.echo(f"{'plot':<{width}}  {p}")
+    res = te.evaluate_files(gt, est, align, frames=parse_frames(frames), plot=plot)
+    typer.echo(json.dumps(res) if as_json else te.format_result(res))
 
 
-def _eval_folders(gt_dir: Path, est_dir: Path, align: str, as_json: bool) -> None:
-    """Score every sequence NN.txt found in both folders: per sequence, pooled over all
-    segments (the devkit's statistics) and the mean of the per-sequence values (papers' tables)."""
+@eval_app.command("depth")
+def eval_depth_command(
+    weights: Optional[Path] = typer.Option(None, "--weights", help="depth checkpoint (default: the shipped weights)"),
+    root: RootOption = None,
+    seq: SeqOption = "00",
+    frames: FramesOption = "0:10",
+    synth: str = SynthOption,
+    synth_cache: Optional[Path] = CacheOption,
+    no_sgbm: bool = typer.Option(False, "--no-sgbm", help="skip the SGBM reference rows"),
+    threads: int = ThreadsOption,
+    out: Path = typer.Option(Path("runs/eval_depth"), "--out", help="output folder"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as JSON instead of a table"),
+) -> None:
+    """Depth metrics (AbsRel, SqRel, RMSE, RMSE log, delta < 1.25^k; metric and median-scaled;
+    by ground-truth depth band) of the learned network and SGBM: KITTI frames with velodyne
+    scans (camera 2, full resolution, Garg crop) and synthetic test worlds (exact depth,
+    320x96). Writes OUT/eval_depth.json and OUT/eval_depth.png."""
     import json
 
-    from hybrid_vo.errors import InputError
-    from hybrid_vo.eval.kitti_metric import evaluate_sequences
-    from hybrid_vo.eval.trajectory_metrics import ate
+    import torch
 
-    for p in (gt_dir, est_dir):
-        if not p.is_dir():
-            raise InputError("--gt and --est must both be files or both be folders", p)
-    names = sorted(p.stem for p in est_dir.glob("*.txt") if (gt_dir / p.name).is_file())
-    if not names:
-        raise InputError(f"no NN.txt in this folder has a ground-truth file of the same name in {gt_dir}", est_dir)
-    runs = {}
-    for n in names:
-        P_gt, P_est = _read_trajectory(gt_dir / f"{n}.txt"), _read_trajectory(est_dir / f"{n}.txt")
-        if len(P_gt) != len(P_est):
-            raise InputError(f"{len(P_est)} poses but the ground truth has {len(P_gt)}", est_dir / f"{n}.txt")
-        runs[n] = (P_gt, P_est)
-    res = evaluate_sequences(runs)
-    per = {n: {**e.to_dict(), "ate": ate(*runs[n], align=align).rmse, "frames": len(runs[n][0])}
-           for n, e in res.per_sequence.items()}
-    out = {"t_rel": res.pooled.t_rel, "r_rel": res.pooled.r_rel, "segments": res.pooled.segments,
-           "t_rel_mean_of_sequences": res.t_rel_mean, "r_rel_mean_of_sequences": res.r_rel_mean,
-           "align": align, "sequences": per}
-    if as_json:
-        typer.echo(json.dumps(out))
-        return
-    f = lambda v, p=4: "-" if v is None else f"{v:.{p}f}"
-    typer.echo(f"{'sequence':<10}{'frames':>8}{'segments':>10}{'t_rel %':>10}{'r_rel':>10}{'ATE m':>10}")
-    for n, r in per.items():
-        typer.echo(f"{n:<10}{r['frames']:>8}{r['segments']:>10}{f(r['t_rel']):>10}{f(r['r_rel']):>10}{f(r['ate'], 3):>10}")
-    typer.echo(f"{'pooled':<10}{'':>8}{out['segments']:>10}{f(out['t_rel']):>10}{f(out['r_rel']):>10}")
-    typer.echo(f"{'mean':<10}{'':>8}{'':>10}{f(out['t_rel_mean_of_sequences']):>10}{f(out['r_rel_mean_of_sequences']):>10}")
+    from hybrid_vo.cli.common import note, parse_frames, parse_seq
+    from hybrid_vo.datasets.factory import resolve_root
+    from hybrid_vo.eval.depth_eval import format_depth_report, parse_worlds, run_depth_eval
+
+    torch.set_num_threads(max(1, threads))
+    kroot, _ = resolve_root(root)
+    rep = run_depth_eval(out, weights=weights, root=kroot, seq=parse_seq(seq), frames=parse_frames(frames),
+                         worlds=parse_worlds(synth), cache=synth_cache, sgbm=not no_sgbm, log=note)
+    typer.echo(json.dumps(rep) if as_json else format_depth_report(rep))
+    note(f"eval depth: wrote {out / 'eval_depth.json'} and {out / 'eval_depth.png'}")
+
+
+@eval_app.command("flow")
+def eval_flow_command(
+    weights: Optional[Path] = typer.Option(None, "--weights", help="learned flow checkpoint (default: the shipped weights)"),
+    synth: str = SynthOption,
+    synth_cache: Optional[Path] = CacheOption,
+    root: RootOption = None,
+    real: str = typer.Option("00/2,09/2", "--real", help="real KITTI clips SEQ/CAMERA, comma separated ('' = none)"),
+    backends: str = typer.Option("dis_fast,dis_medium,learned", "--backends", help="comma list of dis_fast, dis_medium, learned"),
+    fb_thresh: float = typer.Option(1.0, "--fb-thresh", help="forward-backward check threshold (px)"),
+    threads: int = ThreadsOption,
+    out: Path = typer.Option(Path("runs/eval_flow"), "--out", help="output folder"),
+    as_json: bool = typer.Option(False, "--json", help="print the report as JSON instead of a table"),
+) -> None:
+    """Flow EPE and KITTI outlier rate against the exact flow of synthetic test worlds (320x96),
+    with forward-backward coverage, and the photometric warp error on real KITTI pairs, per
+    backend. Writes OUT/eval_flow.json and OUT/eval_flow.png."""
+    import json
+
+    import torch
+
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.datasets.factory import resolve_root
+    from hybrid_vo.eval.depth_eval import parse_worlds
+    from hybrid_vo.eval.flow_eval import format_flow_report, parse_real, run_flow_eval
+
+    torch.set_num_threads(max(1, threads))
+    if fb_thresh <= 0:
+        raise typer.BadParameter(f"must be > 0, got {fb_thresh}", param_hint="--fb-thresh")
+    names = [b.strip() for b in backends.split(",") if b.strip()]
+    kroot, _ = resolve_root(root)
+    rep = run_flow_eval(out, weights=weights, worlds=parse_worlds(synth), cache=synth_cache, root=kroot,
+                        real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note)
+    typer.echo(json.dumps(rep) if as_json else format_flow_report(rep))
+    note(f"eval flow: wrote {out / 'eval_flow.json'} and {out / 'eval_flow.png'}")

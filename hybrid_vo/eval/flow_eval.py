@@ -1,0 +1,207 @@
+"""Evaluation of optical flow backends: OpenCV DIS presets and the learned network
+(``hybrid-vo eval flow``).
+
+- Synthetic test worlds (SEQ:SEED:FRAMES, not used in training) at 320x96: end-point error
+  (EPE, px) and KITTI outlier rate against the exact flow; the EPE on the pixels that pass
+  the forward-backward check and that check's coverage; median seconds per pair.
+- Real KITTI pairs ("SEQ/CAMERA", 320x96): the photometric warp error mean |img1 -
+  img2(x + flow)| in grey levels (0-255) over pixels whose target lies inside the image and
+  over forward-backward-consistent pixels; zero flow as the floor to beat.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+SIZE = (320, 96)
+
+
+def synth_pairs(worlds, cache=None) -> list[tuple]:
+    """(img1, img2, exact flow (H, W, 2)) of every consecutive pair of the synthetic worlds
+    [(seq, seed, frames)]."""
+    from hybrid_vo.eval.depth_eval import open_world
+
+    out = []
+    for seq, seed, n in worlds:
+        s = open_world(seq, seed, n, cache, SIZE)
+        imgs = [s.image(i) for i in range(len(s))]
+        for i in range(len(s) - 1):
+            f = s.flow(i)
+            if f is not None:
+                out.append((imgs[i], imgs[i + 1], f))
+    return out
+
+
+def parse_real(text: str | None) -> list[tuple[str, int]]:
+    """'00/2,09/2' -> [('00', 2), ('09', 2)] (KITTI odometry sequence / camera)."""
+    out = []
+    for e in [e.strip() for e in (text or "").split(",") if e.strip()]:
+        seq, _, cam = e.partition("/")
+        if not (seq.isdigit() and cam.isdigit()):
+            raise InputError(f"--real: {e!r} must look like SEQ/CAMERA, e.g. 00/2")
+        out.append((f"{int(seq):02d}", int(cam)))
+    return out
+
+
+def real_pairs(root: Path, entries) -> list[tuple]:
+    """(img1, img2) of every consecutive pair of the KITTI clips [(seq, camera)] at 320x96."""
+    from hybrid_vo.datasets.kitti import KittiOdometry
+
+    out = []
+    for seq, cam in entries:
+        s = KittiOdometry(root, seq, camera=cam, size=SIZE)
+        imgs = [s.image(i) for i in range(len(s))]
+        out += [(imgs[i], imgs[i + 1]) for i in range(len(s) - 1)]
+    return out
+
+
+def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
+    """{"synthetic": {...}, "real_kitti": {...}} of one flow estimator ``est(img1, img2)``."""
+    from hybrid_vo.eval.depth_metrics import flow_errors
+    from hybrid_vo.frontend.flow import forward_backward_mask, to_grey, warp_backward
+
+    r = {}
+    epe, epe_fb, cov, outl, t = [], [], [], [], []
+    for i1, i2, gt in synth:
+        t0 = time.perf_counter()
+        fw = est(i1, i2)
+        t.append(time.perf_counter() - t0)
+        m = forward_backward_mask(fw, est(i2, i1), fb_thresh)
+        e = flow_errors(fw, gt)
+        epe.append(e["epe"])
+        outl.append(e["outliers"])
+        ef = flow_errors(fw, gt, mask=m)
+        if ef["n"]:
+            epe_fb.append(ef["epe"])
+        cov.append(float(m.mean()))
+    if synth:
+        r["synthetic"] = {"epe": float(np.mean(epe)), "outliers": float(np.mean(outl)),
+                          "epe_fb_consistent": float(np.mean(epe_fb)) if epe_fb else None,
+                          "fb_coverage": float(np.mean(cov)), "pairs": len(synth),
+                          "seconds_per_pair": float(np.median(t))}
+    ph, ph_fb, cov = [], [], []
+    for i1, i2 in real:
+        fw = est(i1, i2)
+        m = forward_backward_mask(fw, est(i2, i1), fb_thresh)
+        g1 = to_grey(i1).astype(np.float32)
+        w2, inside = warp_backward(to_grey(i2).astype(np.float32), fw)
+        err = np.abs(w2[..., 0] - g1)
+        ph.append(float(err[inside].mean()))
+        if m.any():
+            ph_fb.append(float(err[m].mean()))
+        cov.append(float(m.mean()))
+    if real:
+        r["real_kitti"] = {"photometric_l1": float(np.mean(ph)),
+                           "photometric_l1_fb_consistent": float(np.mean(ph_fb)) if ph_fb else None,
+                           "fb_coverage": float(np.mean(cov)), "pairs": len(real)}
+    return r
+
+
+def make_backends(names, weights=None, log=None) -> dict:
+    """{name: estimator} for 'dis_fast', 'dis_medium', 'learned' (the learned one is left out,
+    said through ``log``, when its weights cannot be loaded)."""
+    from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
+
+    out = {}
+    for n in names:
+        if n in ("dis_fast", "dis_medium"):
+            out[n] = DISFlow(n.split("_", 1)[1])
+        elif n == "learned":
+            if weights is not None and not Path(weights).is_file():
+                raise InputError("flow weights not found", weights)
+            try:
+                out[n] = LearnedFlow(weights)
+            except InputError as exc:
+                if log is not None:
+                    log(f"learned flow not evaluated: {exc}")
+        else:
+            raise InputError(f"--backends: unknown backend {n!r}; choose from dis_fast, dis_medium, learned")
+    return out
+
+
+def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | None = None,
+                  real=(), fb_thresh: float = 1.0, backends=("dis_fast", "dis_medium", "learned"),
+                  figure: bool = True, log=None) -> dict:
+    """Score each backend on the synthetic ``worlds`` and the real KITTI clips ``real`` under
+    ``root`` (when present). Writes OUT/eval_flow.json (and OUT/eval_flow.png); returns the
+    report."""
+    est = make_backends(backends, weights, log)
+    synth = synth_pairs(worlds, cache) if worlds else []
+    pairs = []
+    if real and root is not None and (Path(root) / "sequences").is_dir():
+        pairs = real_pairs(Path(root), real)
+    elif real and log is not None:
+        log(f"no KITTI odometry root{' at ' + str(root) if root else ''}: no real-data rows")
+    if not synth and not pairs:
+        raise InputError("nothing to evaluate: no --synth world and no real KITTI pair")
+    res = {name: score_backend(e, synth, pairs, fb_thresh) for name, e in est.items()}
+    if pairs:
+        zero = [float(np.abs(to_grey_f(i2) - to_grey_f(i1)).mean()) for i1, i2 in pairs]
+        res["zero_flow"] = {"real_kitti": {"photometric_l1": float(np.mean(zero)), "pairs": len(pairs)}}
+    report = {"synthetic_worlds": [f"{s}:{seed}:{n}" for s, seed, n in worlds],
+              "real": [f"{s}/{c}" for s, c in real], "fb_thresh": fb_thresh,
+              "weights": str(weights or "shipped"), "results": res}
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "eval_flow.json").write_text(json.dumps(report, indent=2))
+    if figure:
+        _figure(est, synth, out / "eval_flow.png")
+    return report
+
+
+def to_grey_f(img: np.ndarray) -> np.ndarray:
+    """Grey image as float32 grey levels 0-255."""
+    from hybrid_vo.frontend.flow import to_grey
+
+    return to_grey(img).astype(np.float32)
+
+
+def format_flow_report(report: dict) -> str:
+    """The text table of a :func:`run_flow_eval` report (one row per backend)."""
+    lines = [f"{'backend':12s} {'EPE':>7s} {'outl%':>7s} {'EPE_fb':>7s} {'fbcov':>6s} {'photo':>7s} {'ph_fb':>7s} {'ms':>6s}"]
+    for name, r in report["results"].items():
+        s, k = r.get("synthetic", {}), r.get("real_kitti", {})
+        f = lambda v, fmt="7.3f": (f"{v:{fmt}}" if isinstance(v, float) else f"{'-':>7s}")  # noqa: E731
+        lines.append(
+            f"{name:12s} {f(s.get('epe'))} {f(100 * s['outliers'] if 'outliers' in s else None, '7.2f')} "
+            f"{f(s.get('epe_fb_consistent'))} {f(s.get('fb_coverage'), '6.2f')} {f(k.get('photometric_l1'))} "
+            f"{f(k.get('photometric_l1_fb_consistent'))} "
+            f"{f(1e3 * s['seconds_per_pair'] if 'seconds_per_pair' in s else None, '6.1f')}")
+    return "\n".join(lines)
+
+
+def _figure(backends, synth, path: Path) -> None:
+    """Image, exact flow and each backend's flow (HSV colour wheel) of the middle pair."""
+    if not synth:
+        return
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def colour(f, vmax):
+        mag, ang = cv2.cartToPolar(f[..., 0].astype(np.float32), f[..., 1].astype(np.float32))
+        hsv = np.zeros(f.shape[:2] + (3,), np.uint8)
+        hsv[..., 0] = (ang * 90 / np.pi).astype(np.uint8)
+        hsv[..., 1] = 255
+        hsv[..., 2] = np.clip(mag / vmax * 255, 0, 255).astype(np.uint8)
+        return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+    i1, i2, gt = synth[len(synth) // 2]
+    vmax = float(np.percentile(np.linalg.norm(gt, axis=2), 99)) + 1e-3
+    panels = [("image 1", i1), ("exact flow", colour(gt, vmax))] + \
+             [(n, colour(e(i1, i2), vmax)) for n, e in backends.items()]
+    fig, ax = plt.subplots(len(panels), 1, figsize=(6, 1.9 * len(panels)))
+    for a_, (t, im) in zip(ax, panels):
+        a_.imshow(im)
+        a_.set_title(t, fontsize=8)
+        a_.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
