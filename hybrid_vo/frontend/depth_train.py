@@ -43,7 +43,8 @@ class DepthNetConfig:
 @dataclass
 class DepthDataConfig:
     """Sources. Sequence entries are "SEQ/CAMERA" of KITTI odometry (left camera; its right
-    neighbour is used for stereo). Empty roots mean ``$HYBRID_VO_SHARED_DATA`` or
+    neighbour is used for stereo), or "SEQ/CAMERA/A:B" for source frames A..B-1 of it (a
+    clip, e.g. to keep a held-out tail out of training). Empty roots mean ``$HYBRID_VO_SHARED_DATA`` or
     ``../shared/data`` next to the repository (kitti/ and kitti_raw/)."""
 
     kitti_root: str = ""
@@ -84,16 +85,44 @@ class DepthTrainConfig:
     ckpt_every: int = 1
     log_every: int = 10
     device: str = "cpu"
+    # start from these weights (a depth checkpoint, e.g. the shipped
+    # hybrid_vo/weights/depth_kitti_320x96.pt) instead of random ones: fine-tuning; its
+    # architecture must be ``net``'s ("" = from scratch)
+    init_weights: str = ""
     net: DepthNetConfig = field(default_factory=DepthNetConfig)
     data: DepthDataConfig = field(default_factory=DepthDataConfig)
 
 
-def _parse_entry(entry: str) -> tuple[str, int]:
+def parse_entry(entry: str) -> tuple[str, int, tuple[int | None, int | None] | None]:
+    """"SEQ/CAMERA" or "SEQ/CAMERA/A:B" -> (seq, camera, frames (A, B) or None)."""
+    parts = str(entry).split("/")
     try:
-        seq, cam = str(entry).split("/")
-        return f"{int(seq):02d}", int(cam)
+        if len(parts) not in (2, 3):
+            raise ValueError
+        frames = None
+        if len(parts) == 3:
+            a, b = parts[2].split(":")
+            frames = (int(a) if a.strip() else None, int(b) if b.strip() else None)
+        return f"{int(parts[0]):02d}", int(parts[1]), frames
     except ValueError:
-        raise InputError(f"depth config: sequence entries look like '01/0' (SEQ/CAMERA), got {entry!r}") from None
+        raise InputError(f"training config: sequence entries look like '01/0' (SEQ/CAMERA) or "
+                         f"'01/0/0:40' (frames 0..39), got {entry!r}") from None
+
+
+def _parse_entry(entry: str) -> tuple[str, int]:
+    """"SEQ/CAMERA" -> (seq, camera); a frame range is refused here (see :func:`parse_entry`)."""
+    seq, cam, frames = parse_entry(entry)
+    if frames is not None:
+        raise InputError(f"training config: {entry!r}: a frame range is not supported here")
+    return seq, cam
+
+
+def open_entry(root: Path, entry: str, size):
+    """The KITTI odometry Sequence an entry names, at ``size``."""
+    from hybrid_vo.datasets.kitti import KittiOdometry
+
+    seq, cam, frames = parse_entry(entry)
+    return KittiOdometry(root, seq, camera=cam, frames=frames, size=tuple(size) if size else None)
 
 
 def _kitti_root(cfg: DepthDataConfig) -> Path:
@@ -115,7 +144,6 @@ def _open_raw(root: Path, drive: str, size):
 def build_datasets(cfg: DepthTrainConfig, log=print):
     """(train MixedDepthDataset, val dict) from the config; missing optional sources are
     reported and skipped, a listed KITTI sequence that is missing is an InputError."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
     from hybrid_vo.frontend.depth_data import (MixedDepthDataset, ModeDataset, mono_samples,
                                                stereo_samples, synth_samples)
 
@@ -127,9 +155,11 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
     stereo, synth, mono = [], [], []
     if cfg.w_stereo > 0 or cfg.w_sgbm > 0:
         for e in d.stereo:
-            seq, cam = _parse_entry(e)
-            s = KittiOdometry(root, seq, camera=cam, size=size)
-            t = KittiOdometry(root, seq, camera=cam, size=hi) if cfg.w_sgbm > 0 else None
+            s = open_entry(root, e, size)
+            if s.stereo is None:
+                log(f"depth data: {e}: no right camera images; skipped for stereo training")
+                continue
+            t = open_entry(root, e, hi) if cfg.w_sgbm > 0 else None
             stereo += stereo_samples(s, f0, teacher=t)
         for drive in d.raw_drives:
             s = _open_raw(_raw_root(d), drive, size)
@@ -137,8 +167,11 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
             stereo += stereo_samples(s, f0, step=d.raw_step, teacher=t)
     if cfg.w_mono > 0:
         for e in d.mono:
-            seq, cam = _parse_entry(e)
-            mono += mono_samples(KittiOdometry(root, seq, camera=cam, size=size))
+            s = open_entry(root, e, size)
+            if s.poses is None:
+                log(f"depth data: {e}: no ground-truth poses; skipped for monocular training")
+                continue
+            mono += mono_samples(s)
     synth_val = []
     if cfg.w_synth > 0 and d.synth_seqs:
         for k, sq in enumerate(d.synth_seqs):
@@ -150,9 +183,11 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
         synth_val = synth_samples(s, f0, step=2)
     val_stereo = []
     for e in d.val:
-        seq, cam = _parse_entry(e)
-        s = KittiOdometry(root, seq, camera=cam, size=size)
-        val_stereo += stereo_samples(s, f0, teacher=KittiOdometry(root, seq, camera=cam, size=hi))
+        s = open_entry(root, e, size)
+        if s.stereo is None:
+            log(f"depth data: {e}: no right camera images; not used for validation")
+            continue
+        val_stereo += stereo_samples(s, f0, teacher=open_entry(root, e, hi))
     modes = {}
     w = {"stereo": max(cfg.w_stereo, cfg.w_sgbm), "synth": cfg.w_synth, "mono": cfg.w_mono}
     for kind, samples in (("stereo", stereo), ("synth", synth), ("mono", mono)):
@@ -318,6 +353,11 @@ def train_depth(cfg: DepthTrainConfig, out_dir: str | Path, resume: bool = False
     log(f"depth data ready in {time.monotonic() - t0:.0f} s: {len(train_ds)} mixed items")
     net = DepthNet(**dataclasses.asdict(cfg.net))
     arch = net.arch()
+    if cfg.init_weights and not resume:
+        from hybrid_vo.training.checkpoint import load_checkpoint
+
+        load_checkpoint(cfg.init_weights, expected_arch=arch, model=net)
+        log(f"depth: fine-tuning from {cfg.init_weights}")
     model = wrap_model(net, ctx)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(cfg.epochs * 0.75)], gamma=0.2)

@@ -45,6 +45,9 @@ class FlowTrainConfig:
     ckpt_every: int = 1
     log_every: int = 10
     device: str = "cpu"
+    # start from these weights (a flow checkpoint, e.g. the shipped
+    # hybrid_vo/weights/flow_synth_320x96.pt): fine-tuning ("" = from scratch)
+    init_weights: str = ""
     net: FlowNetConfig = field(default_factory=FlowNetConfig)
 
 
@@ -181,8 +184,7 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     import torch
 
     from hybrid_vo.config import save_config
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.frontend.depth_train import _parse_entry, _shared_data
+    from hybrid_vo.frontend.depth_train import _shared_data, open_entry
     from hybrid_vo.frontend.flow_net import FlowNet
     from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
                                     seed_everything, wrap_model)
@@ -200,14 +202,18 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     real = []
     if cfg.w_photo > 0:
         root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
-        for e in cfg.real_pairs:
-            seq, cam = _parse_entry(e)
-            real += real_pairs(KittiOdometry(root, seq, camera=cam, size=size))
+        for e in cfg.real_pairs:   # "SEQ/CAMERA" or "SEQ/CAMERA/A:B"
+            real += real_pairs(open_entry(root, e, size))
     log(f"flow data: {len(synth)} synthetic pairs, {len(real)} real pairs, {len(val)} val pairs "
         f"({time.monotonic() - t0:.0f} s)")
     ds = FlowDataset(synth, real, grey_prob=cfg.grey_prob)
     net = FlowNet(**dataclasses.asdict(cfg.net))
     arch = net.arch()
+    if cfg.init_weights and not resume:
+        from hybrid_vo.training.checkpoint import load_checkpoint
+
+        load_checkpoint(cfg.init_weights, expected_arch=arch, model=net)
+        log(f"flow: fine-tuning from {cfg.init_weights}")
     model = wrap_model(net, ctx)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(cfg.epochs * 0.75)], gamma=0.2)

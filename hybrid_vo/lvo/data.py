@@ -67,13 +67,15 @@ def motion_labels(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class DepthSource:
-    """Callable (seq, i) -> metric depth (H, W) float32 at the working size, 0 = invalid."""
+    """Callable (seq, i) -> metric depth (H, W) float32 at the working size, 0 = invalid.
+    ``weights``: the depth checkpoint of "predicted" ("" or None = the shipped one)."""
 
-    def __init__(self, kind: str, predictor=None):
+    def __init__(self, kind: str, predictor=None, weights: str | Path | None = None):
         if kind not in ("gt", "sgbm", "predicted"):
             raise InputError(f"depth source must be gt, sgbm or predicted, got {kind!r}")
         self.kind = kind
         self._pred = predictor
+        self.weights = Path(weights) if weights else None
 
     def __call__(self, seq, i: int) -> np.ndarray:
         if self.kind == "gt":
@@ -91,21 +93,23 @@ class DepthSource:
         if self._pred is None:
             from hybrid_vo.frontend.depth import load_depth_predictor
 
-            self._pred = load_depth_predictor()
+            self._pred = load_depth_predictor(self.weights)
         return self._pred.predict(seq.image(i), seq.intrinsics)
 
 
-def depth_tag(depth: str) -> str:
-    """Name of a depth source for cache file names: ``predicted`` carries the shipped depth
-    weights' digest, so new weights never reuse old caches."""
+def depth_tag(depth: str, weights: str | Path | None = None) -> str:
+    """Name of a depth source for cache file names: ``predicted`` carries the digest of the
+    depth weights (``weights``, default the shipped ones), so new weights never reuse old
+    caches."""
     if depth != "predicted":
         return depth
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
     from hybrid_vo.training.checkpoint import file_digest
 
-    digest = file_digest(DEFAULT_WEIGHTS)
+    path = Path(weights) if weights else DEFAULT_WEIGHTS
+    digest = file_digest(path)
     if not digest:
-        raise InputError("depth weights not found (train them with tools/train_depth.sh)", DEFAULT_WEIGHTS)
+        raise InputError("depth weights not found (train them with tools/train_depth.sh)", path)
     return "predicted-" + digest
 
 
@@ -128,7 +132,13 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
     from tqdm import tqdm
 
     path = Path(path)
-    meta = _meta(seq, flow, depth_tag(depth) if depth_source is None else depth, extra_meta)
+    if depth_source is None:
+        tag = depth_tag(depth)
+    elif depth_source.kind == "predicted" and depth_source.weights is not None:
+        tag = depth_tag(depth, depth_source.weights)   # the digest of the weights it runs
+    else:
+        tag = depth
+    meta = _meta(seq, flow, tag, extra_meta)
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:

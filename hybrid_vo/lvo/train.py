@@ -63,8 +63,13 @@ class LVONetConfig:
 class LVODataConfig:
     """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: ``synth_windows``
     per sequence, each ``synth_frames`` frames of the real KITTI trajectory (windows spread
-    over it, one world seed each) when its pose file is available. Real KITTI clips in
-    ../shared/data/kitti are added with SGBM stereo depth (``real_kitti``)."""
+    over it, one world seed each) when its pose file is available; ``synth_windows: 0`` trains
+    on real data only. Real KITTI clips in ``kitti_root`` (default ../shared/data/kitti) are
+    added (``real_kitti``): the split's sequences with SGBM stereo depth, or with
+    ``real_seqs`` the entries listed ("SEQ/CAMERA" or "SEQ/CAMERA/A:B", any KITTI root) with
+    ``real_depth`` (sgbm, or predicted: the depth network ``depth_weights``, "" = shipped) and
+    ``real_flow`` (dis or learned); ``real_val`` entries validate (and calibrate) instead of
+    the last ``val_fraction`` of the synthetic worlds."""
 
     split: str = "paper"
     synth_windows: int = 3            # worlds per training sequence (windows of its trajectory)
@@ -77,6 +82,11 @@ class LVODataConfig:
     depth: str = "gt"
     cache_dir: str = ""
     size: list = field(default_factory=lambda: [320, 96])
+    real_seqs: list = field(default_factory=list)
+    real_val: list = field(default_factory=list)
+    real_depth: str = "sgbm"
+    real_flow: str = "dis"
+    depth_weights: str = ""
 
 
 @dataclass
@@ -108,6 +118,10 @@ class LVOTrainConfig:
     device: str = "cpu"
     ckpt_every: int = 1
     log_every: int = 10
+    max_steps: int = 0                # 0 = no limit; otherwise stop after this many optimiser steps
+    # start from these weights (an L-VO checkpoint such as the shipped lvo_3d.pt, of the same
+    # architecture) instead of random ones: fine-tuning ("" = from scratch)
+    init_weights: str = ""
     net: LVONetConfig = field(default_factory=LVONetConfig)
     data: LVODataConfig = field(default_factory=LVODataConfig)
     aug: LVOAugConfig = field(default_factory=LVOAugConfig)
@@ -214,6 +228,41 @@ def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
     return out
 
 
+def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progress: bool = True):
+    """Cached pair sets of the KITTI entries ("SEQ/CAMERA" or "SEQ/CAMERA/A:B") of
+    ``cfg.kitti_root`` with ``cfg.real_flow`` flow and ``cfg.real_depth`` depth (the pipeline's
+    own front end with ``predicted``). A sequence without poses (or, for SGBM depth, without
+    a right camera) cannot be trained on: it is skipped and said so."""
+    from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.lvo.data import DepthSource, build_pair_cache, depth_tag, load_pair_cache
+
+    if cfg.real_depth not in ("sgbm", "predicted"):
+        raise InputError(f"lvo: data.real_depth must be sgbm or predicted, got {cfg.real_depth!r}")
+    root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+    src = DepthSource(cfg.real_depth, weights=cfg.depth_weights or None)
+    tag = depth_tag(cfg.real_depth, cfg.depth_weights or None)
+    out = []
+    for e in entries:
+        s = open_entry(root, e, cfg.size)
+        if s.poses is None:
+            log(f"lvo data: {e}: no ground-truth poses ({root / 'poses' / (s.name + '.txt')}): "
+                "it cannot be trained on for L-VO; skipped")
+            continue
+        if cfg.real_depth == "sgbm" and s.stereo is None:
+            log(f"lvo data: {e}: no right camera for SGBM depth; skipped")
+            continue
+        if len(s) < 2:
+            log(f"lvo data: {e}: {len(s)} frame(s), no pair; skipped")
+            continue
+        a, b = int(s.frame_ids[0]), int(s.frame_ids[-1])
+        path = cache / (f"kitti_{s.name}_c{s.camera}_f{a}-{b}_{cfg.real_flow}_{tag}_"
+                        f"{cfg.size[0]}x{cfg.size[1]}.npz")
+        build_pair_cache(s, path, flow=cfg.real_flow, depth=cfg.real_depth, depth_source=src,
+                         extra_meta={"camera": s.camera, "root": str(root)}, progress=progress)
+        out.append(load_pair_cache(path))
+    return out
+
+
 def build_datasets(cfg: LVOTrainConfig, log=print):
     """(train PairDataset, val PairDataset, description) from the config."""
     from hybrid_vo.lvo.data import SPLITS, PairDataset, split_train_val
@@ -224,7 +273,7 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     train_seqs, _ = SPLITS[d.split]
     cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
     train_parts, val_parts, desc = [], [], []
-    for seq in train_seqs:
+    for seq in (train_seqs if d.synth_windows > 0 else ()):
         for w, off in enumerate(window_offsets(seq, d.synth_windows, d.synth_frames)):
             seed = d.synth_seed + w
             ps = cache_synthetic(seq, seed, d, cache, off)
@@ -233,10 +282,21 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
             val_parts.append(va)
             desc.append(f"synthetic {seq} frames {off}+{len(ps) + 1} seed {seed}: "
                         f"{len(tr)} train + {len(va)} val pairs")
-    if d.real_kitti:
+    if d.real_kitti and d.real_seqs:
+        for ps in real_entry_sets(d, d.real_seqs, cache, log):
+            train_parts.append(ps)
+            desc.append(f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
+                        f"{ps.meta['frames'][1]} ({ps.meta['flow']} flow, {ps.meta['depth']} depth): "
+                        f"{len(ps)} train pairs")
+    elif d.real_kitti:
         for ps in real_kitti_sets(d, train_seqs, cache, log):
             train_parts.append(ps)
             desc.append(f"real KITTI {ps.name} ({ps.meta['source']}, SGBM depth): {len(ps)} pairs")
+    if d.real_val:
+        for ps in real_entry_sets(d, d.real_val, cache, log):
+            val_parts.append(ps)
+            desc.append(f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
+                        f"{ps.meta['frames'][1]}: {len(ps)} val pairs")
     for line in desc:
         log("lvo data: " + line)
     return PairDataset(train_parts), PairDataset(val_parts), desc
@@ -509,7 +569,14 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     if len(train_ds) == 0:
         raise InputError("lvo: no training pairs (check the split and data sources)")
     net0 = LVONet(arch)
-    if not resume:
+    if cfg.init_weights and not resume:
+        from hybrid_vo.lvo.predictor import lvo_arch_dict
+        from hybrid_vo.training.checkpoint import load_checkpoint
+
+        load_checkpoint(cfg.init_weights, expected_arch=lvo_arch_dict(arch), model=net0)
+        if ctx.is_main:
+            log(f"lvo: fine-tuning from {cfg.init_weights}")
+    elif not resume:
         init_output_biases(net0, train_ds)
     if cfg.bf16:
         net0.conv_bf16 = True
@@ -563,6 +630,7 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
               val_key="loss", scheduler=sched, resume=resume, ckpt_every=cfg.ckpt_every,
               log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
+              max_steps=cfg.max_steps if cfg.max_steps > 0 else None,
               grad_clip=cfg.grad_clip or None, desc=f"lvo-{arch.variant}")
     summary = {}
     if ctx.is_main:
