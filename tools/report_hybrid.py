@@ -42,63 +42,12 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
 
 
 def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> dict:
-    from hybrid_vo.config import load_config
-    from hybrid_vo.fusion.nees import nees
-    from hybrid_vo.geometry.se3 import invert
-    from hybrid_vo.odometry.config import PipelineConfig
-    from hybrid_vo.odometry.results import skip_stream
-    from hybrid_vo.pipeline import run_pipeline
+    """hybrid_vo.eval.calibrate.run_calibration (``hybrid-vo calibrate``), printed as before."""
+    from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 
-    cfg = load_config(PipelineConfig, config, overrides={"pnp.cov_scale_rot": 1.0,
-                                                         "pnp.cov_scale_trans": 1.0,
-                                                         "pnp.essential_cov_scale_rot": 1.0,
-                                                         "pnp.essential_cov_scale_trans": 1.0,
-                                                         "skip_cov_scale": 1.0,
-                                                         "lvo.enabled": False})
-    strides = [1] + sorted({int(x) for x in cfg.skip_strides if int(x) >= 2})
-    acc = {s: {"rot": [], "trans": []} for s in strides}
-    depth_kind = None
-    for q in seqs:
-        seq = open_world(q, frames)
-        r = run_pipeline(seq, cfg, out_dir=out / f"calib_{q}", streams=("pnp",))
-        depth_kind = r.depth_source
-        st = r.streams
-        P = seq.poses
-        for s in strides:
-            name = "pnp" if s == 1 else skip_stream(s)
-            n = len(P) - s
-            rel = np.stack([invert(P[i]) @ P[i + s] for i in range(n)])
-            sel = st.status[name][:n].astype(str) == "ok"
-            T, C = st.T[name][:n][sel], st.cov[name][:n][sel]
-            acc[s]["rot"].append(nees(T, C, rel[sel], dims=slice(0, 3)))
-            acc[s]["trans"].append(nees(T, C, rel[sel], dims=slice(3, 6)))
-            print(f"{q} stride {s}: {sel.sum()} pairs, mean NEES rot {acc[s]['rot'][-1].mean():.2f}, "
-                  f"trans {acc[s]['trans'][-1].mean():.2f} (depth: {depth_kind})", file=sys.stderr)
-    m = {s: {k: float(np.concatenate(v).mean()) for k, v in d.items()} for s, d in acc.items()}
-    med = {s: {k: float(np.median(np.concatenate(v))) for k, v in d.items()} for s, d in acc.items()}
-    # NEES scales inversely with the variance. With SGBM depth the errors are near Gaussian:
-    # multiplier = mean NEES / dof (3 per block). With learned depth a few gross failures
-    # (left to the robust kernel) rule the mean: multiplier = median NEES / 2.366 (chi2(3)
-    # median). The depth-scale term is added after the multiplier.
-    robust = depth_kind == "learned"
-    src = med if robust else m
-    dof = 2.366 if robust else 3.0
-    keys = ("essential_cov_scale_rot", "essential_cov_scale_trans") if cfg.pnp.method != "pnp" \
-        else ("cov_scale_rot", "cov_scale_trans")
-    res = {keys[0]: src[1]["rot"] / dof, keys[1]: src[1]["trans"] / dof,
-           "statistic": "median" if robust else "mean", "pnp_method": cfg.pnp.method,
-           "pairs_per_stride": {s: int(sum(len(x) for x in acc[s]["rot"])) for s in strides},
-           "mean_nees_unscaled": m, "median_nees_unscaled": med, "sequences": seqs, "frames": frames,
-           "depth_source": depth_kind}
-    if len(strides) > 1:
-        s2 = strides[1]
-        res["skip_cov_scale"] = 0.5 * (src[s2]["rot"] / src[1]["rot"] + src[s2]["trans"] / src[1]["trans"])
+    res = run_calibration(seqs, frames, config, out, log=lambda m: print(m, file=sys.stderr, flush=True))
     print(json.dumps(res, indent=2))
-    print(f"pnp:\n  {keys[0]}: {res[keys[0]]:.3g}\n  {keys[1]}: {res[keys[1]]:.3g}")
-    if "skip_cov_scale" in res:
-        print(f"skip_cov_scale: {res['skip_cov_scale']:.3g}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "calibration.json").write_text(json.dumps(res, indent=2))
+    print(calibration_yaml(res))
     return res
 
 

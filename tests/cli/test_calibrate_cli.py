@@ -1,0 +1,46 @@
+"""``hybrid-vo calibrate``: PnP covariance multipliers on a short synthetic world (exit 0,
+calibration.json, YAML for --config), bad input exit 2."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hybrid_vo.cli import main
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(argv)
+    out = capsys.readouterr()
+    return ei.value.code or 0, out.out, out.err
+
+
+def test_calibrate_short_world_with_gt_depth(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HYBRID_VO_CACHE", str(tmp_path / "cache"))
+    cfg = tmp_path / "gt.yaml"
+    cfg.write_text("depth:\n  source: gt\nrun:\n  progress: false\n")
+    code, out, err = run(["calibrate", "--seqs", "5", "--frames", "16", "--config", str(cfg),
+                          "--out", str(tmp_path / "cal"), "--json"], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    assert res == json.loads((tmp_path / "cal" / "calibration.json").read_text())
+    assert res["depth_source"] == "gt" and res["statistic"] == "mean" and res["sequences"] == ["05"]
+    assert res["pairs_per_stride"]["1"] > 5
+    # the multiplier is the pooled mean block NEES over 3 (gt depth: no robust median)
+    assert res["pnp.essential_cov_scale_rot"] == pytest.approx(res["mean_nees_unscaled"]["1"]["rot"] / 3)
+    assert res["pnp.essential_cov_scale_trans"] == pytest.approx(res["mean_nees_unscaled"]["1"]["trans"] / 3)
+    assert "skip_cov_scale" in res and "05 stride 1:" in err
+    code, out, _ = run(["calibrate", "--seqs", "5", "--frames", "16", "--config", str(cfg),
+                        "--out", str(tmp_path / "cal")], capsys)
+    import yaml
+
+    y = yaml.safe_load(out)
+    assert code == 0 and y["pnp"]["essential_cov_scale_rot"] == pytest.approx(res["pnp.essential_cov_scale_rot"], rel=1e-2)
+
+
+@pytest.mark.parametrize("args, needle", [(["--seqs", "x1"], "--seq"), (["--frames", "2"], "--frames"),
+                                          (["--config", "/nonexistent/c.yaml"], "c.yaml")])
+def test_calibrate_bad_input_exit_2(tmp_path, capsys, args, needle):
+    code, _, err = run(["calibrate", "--out", str(tmp_path / "o"), *args], capsys)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
