@@ -49,12 +49,23 @@ def estimate_stages(opt, budget, plan: dict, device: str) -> dict:
     limit is capped by it."""
     import torch
 
-    from hybrid_vo.frontend.depth_train import open_entry
-    from hybrid_vo.reproduce.runner import depth_config, lvo_config
-
     W, H = opt.size
     root = Path(opt.root)
     est: dict[str, float] = {}
+    threads = torch.get_num_threads()
+    try:
+        return _estimate(opt, budget, plan, device, W, H, root, est)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _estimate(opt, budget, plan, device, W, H, root, est):
+    import torch
+
+    from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.reproduce.runner import depth_config, lvo_config
+
+    torch.set_num_threads(1)     # as the pipeline runs the networks (RunConfig.torch_threads)
     # front end per frame (flow + depth inference), on a real frame of the first training clip
     first = plan["flow_fit"][0] if plan["flow_fit"] else None
     per_frame = 0.05
@@ -82,6 +93,7 @@ def estimate_stages(opt, budget, plan: dict, device: str) -> dict:
         def depth_step():
             sum(o.mean() for o in net(x)).backward()
 
+        torch.set_num_threads(max(1, cfg.threads))   # as training runs
         step = _time(depth_step)
         steps = _steps(n_depth, cfg.batch_size, cfg.epochs, cfg.max_steps)
         t = steps * step * (2.5 if cfg.w_stereo > 0 else 1.0)   # stereo losses: ~1.5 x the net
@@ -110,6 +122,7 @@ def estimate_stages(opt, budget, plan: dict, device: str) -> dict:
             tr, rot = net(f_in, d_in)
             (tr.square().mean() + rot.square().mean()).backward()
 
+        torch.set_num_threads(max(1, cfg.threads))
         step = _time(lvo_step)
         steps = _steps(n_pairs, cfg.batch_size, cfg.epochs, cfg.max_steps)
         t = steps * step
