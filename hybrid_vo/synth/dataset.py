@@ -27,6 +27,38 @@ def default_pose_dir() -> Path | None:
     return None
 
 
+def parse_split(text: str) -> tuple[str, ...]:
+    """'train' / 'test' / 'all' (the paper's split) or '5,07' -> two-digit sequence ids."""
+    t = (text or "").strip()
+    if t in SPLITS:
+        return SPLITS[t]
+    ids = [s.strip() for s in t.split(",") if s.strip()]
+    if not ids or not all(s.isdigit() and len(s) <= 2 for s in ids):
+        raise InputError(f"--split must be train, test, all or a comma list of sequence ids like 05,07, got {text!r}")
+    return tuple(dict.fromkeys(f"{int(s):02d}" for s in ids))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0,1,2' -> [0, 1, 2] (non-negative world seeds, once each)."""
+    try:
+        seeds = list(dict.fromkeys(int(s) for s in (text or "").split(",") if s.strip()))
+    except ValueError:
+        raise InputError(f"--seeds must be a comma list of integers like 0,1,2, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise InputError(f"--seeds must list one or more seeds >= 0, got {text!r}")
+    return seeds
+
+
+def resolve_pose_dir(poses=None) -> Path | None:
+    """The folder of KITTI pose files a set follows: ``poses`` (which must exist), else
+    :func:`default_pose_dir` ($HYBRID_VO_KITTI/poses), else None (generated trajectories)."""
+    if poses is not None:
+        if not Path(poses).is_dir():
+            raise InputError("--poses folder not found", poses)
+        return Path(poses)
+    return default_pose_dir()
+
+
 def seed_root(root, seed: int) -> Path:
     """KITTI-layout root of one seed of a dataset."""
     return Path(root) / f"seed_{int(seed)}"
