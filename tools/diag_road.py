@@ -190,6 +190,39 @@ HEADER = (f"{'input':>14s} {'pair':>4s} {'flag':>6s}  {'med':>5s} {'p90':>5s} {'
           f"{'<10%':>4s}   {'fmed':>5s} {'fp90':>5s}  {'|z|':>5s}  statuses   (|error| %, ok pairs; f: flagged, raw)")
 
 
+def bend_report(results: dict, limit_deg: float = 1.0) -> int:
+    """Synthetic worlds: the |error| of each input on pairs whose true road (the ground-truth
+    depth's fit) bends by more / less than ``limit_deg`` between its near and far halves, over
+    the pairs not flagged and over all pairs (the flagged ones at their raw scale)."""
+    import numpy as np
+
+    print(f"pairs by the true road bend (> {limit_deg} deg: not planar), |error| median / p90 %")
+    print(f"{'input':>16s} {'bend':>6s} {'pairs':>5s} {'flagged':>7s} {'ok med':>6s} {'ok p90':>6s} "
+          f"{'all med':>7s} {'all p90':>7s}")
+    for inp in INPUTS:
+        rows = {"planar": [], "bent": []}
+        for clip, res in results.items():
+            if not clip.startswith("synth_") or inp not in res.get("pairs", {}):
+                continue
+            bend = {r["k"]: r.get("gt_bend_deg", np.nan) for r in res["pairs"]["depth"]}
+            for r in res["pairs"][inp]:
+                b = bend.get(r["k"], np.nan)
+                if r["t_true"] > 0.2 and np.isfinite(b):
+                    rows["bent" if b > limit_deg else "planar"].append((r["ok"], abs(r["err"])))
+        for key, v in rows.items():
+            if not v:
+                continue
+            ok = np.array([a for a, _ in v])
+            e = np.array([b for _, b in v])
+
+            def q(x, p):
+                x = x[np.isfinite(x)]
+                return f"{np.percentile(x, p) * 100:6.1f}" if len(x) else "     -"
+            print(f"{inp:>16s} {key:>6s} {len(v):5d} {100 * (1 - ok.mean()):6.0f}% {q(e[ok], 50)} {q(e[ok], 90)} "
+                  f" {q(e, 50)}  {q(e, 90)}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kitti", default=KITTI, help="KITTI odometry root ('' to skip the real clips)")
@@ -200,7 +233,11 @@ def main(argv=None) -> int:
     ap.add_argument("--set-tv", action="append", default=[],
                     help="RoadConfig override of the two-view inputs only, key=value")
     ap.add_argument("--out", default="runs/diag_road")
+    ap.add_argument("--bend-report", default="",
+                    help="print the error split by the true road bend from an earlier OUT/diag_road.json")
     args = ap.parse_args(argv)
+    if args.bend_report:
+        return bend_report(json.loads(Path(args.bend_report).read_text()))
 
     import numpy as np
     import yaml

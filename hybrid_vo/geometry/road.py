@@ -12,9 +12,9 @@ unit metric::
   (:func:`points_from_two_view` of the pipeline's correspondences or of
   :func:`dense_road_matches`), or the road homography between the two images
   (:func:`fit_road_homography`: a photometric plane sweep and Gauss-Newton along a given
-  normal). At 320x96 the dense flow on the road is too biased for triangulation (DIS reads the
-  road's 5-10 px motion 20-60 % wrong on the synthetic worlds), so the homography is the one
-  to use (docs/road.md).
+  normal). At 320x96 the dense flow on the road is too poor for triangulation (DIS misread a
+  5-6 px road motion by 1-3.5 px on synthetic pairs), so the homography is the one to use
+  (figures in docs/road.md).
 - Depth input (:func:`points_from_depth`): ``scale`` is the factor by which to multiply the
   learned depth of frame k.
 
@@ -606,7 +606,6 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     # together, Huber-weighted photometric residuals, from the sweep's best length
     cam_h = cfg.camera_height_m
     m = coarse[i] * n0 / cam_h
-    Hh, Ww = g0.shape
     vv, uu = np.nonzero(mask)
     xt = np.linalg.solve(K, np.stack([uu, vv, np.ones_like(uu)]).astype(float)).T     # (P, 3)
     gx1 = cv2.Sobel(g1, cv2.CV_32F, 1, 0, ksize=3) / 8.0
@@ -685,8 +684,9 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
 class RoadTracker:
     """Tracks the road normal (camera pitch and roll) and, with ``track_height``, the log
     height in the points' unit over the pairs of one input, and turns each pair's points into
-    a :class:`RoadScale`. One tracker per input (two-view points change unit every pair, so
-    only their normal is tracked; the learned depth's unit is steady enough to track both)."""
+    a :class:`RoadScale`. One tracker per input: the learned depth's unit is steady enough to
+    track its height; a two-view cue's height is camera height / metric step, so tracking it
+    gates the step against the speed (:func:`two_view_tracker`)."""
 
     cfg: RoadConfig = field(default_factory=RoadConfig)
     track_height: bool = False
