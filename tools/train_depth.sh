@@ -1,17 +1,16 @@
 #!/usr/bin/env bash
-# Reproduces the shipped depth weights hybrid_vo/weights/depth_kitti_320x96.pt on a CPU:
-#   all four modes (stereo self-supervision on KITTI odometry 01/02/08 + raw drive 0001,
-#   SGBM teacher, synthetic exact depth, monocular video with gt poses), validation on 09,
-#   KITTI 00 held out for tools/eval_depth.py. Wall-time limited (TIME_MIN minutes).
-# Usage: tools/train_depth.sh [OUT_DIR] [TIME_MIN]
+# Reproduces the shipped depth weights hybrid_vo/weights/depth_kitti_320x96.pt on a CPU: the
+# recipe hybrid_vo/recipes/depth_kitti_320x96.yaml (what it trains on is said there), with
+# the wall-time limit TIME_MIN minutes and the synthetic cache $SYNTH_CACHE on top, then
+# exports the best checkpoint into hybrid_vo/weights/.
+# Usage: tools/train_depth.sh [OUT_DIR] [TIME_MIN]      (RESUME=1 continues OUT_DIR)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/depth_main}
 TIME_MIN=${2:-30}
 PY=${PY:-.venv/bin/python}
-nice -n 10 .venv/bin/hybrid-vo train depth --out "$OUT" \
-  --set time_limit_min="$TIME_MIN" --set epochs=100 --set threads=2 --set batch_size=3 \
-  --set crop_width=192 --set data.synth_cache="${SYNTH_CACHE:-runs/synth_cache}" --set w_stereo=1.0 --set w_sgbm=1.0 --set w_synth=1.0 --set w_mono=0.5 \
+nice -n 10 .venv/bin/hybrid-vo train depth --config hybrid_vo/recipes/depth_kitti_320x96.yaml --out "$OUT" \
+  --set time_limit_min="$TIME_MIN" --set data.synth_cache="${SYNTH_CACHE:-runs/synth_cache}" \
   ${RESUME:+--resume}
 "$PY" - "$OUT" <<'PYEOF'
 import sys

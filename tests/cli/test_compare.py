@@ -3,17 +3,14 @@ short-run reporting, and bad input (exit 2)."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_pipeline_scene import StreetSequence  # tests/ is on sys.path (pyproject: pythonpath)
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from test_pipeline_scene import StreetSequence  # noqa: E402
-
-from hybrid_vo.eval.compare import format_table, parse_methods, run_compare  # noqa: E402
-from hybrid_vo.errors import InputError  # noqa: E402
+from hybrid_vo.eval.compare import format_table, parse_methods, run_compare
+from hybrid_vo.errors import InputError
 
 
 def _gt_yaml(tmp_path) -> Path:

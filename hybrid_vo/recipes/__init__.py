@@ -1,0 +1,27 @@
+"""Training recipes shipped with the package: the YAML configs that produced the shipped
+weights (``hybrid-vo train depth|flow --config``; tools/train_depth.sh and train_flow.sh run
+them with the wall-time limit and cache folder on top as ``--set``).
+
+- ``depth_kitti_320x96.yaml``: hybrid_vo/weights/depth_kitti_320x96.pt (DepthTrainConfig)
+- ``flow_synth_320x96.yaml``: hybrid_vo/weights/flow_synth_320x96.pt (FlowTrainConfig)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from hybrid_vo.errors import InputError
+
+RECIPES_DIR = Path(__file__).resolve().parent
+
+
+def recipe_names() -> list[str]:
+    """The shipped recipes' names (file stems), sorted."""
+    return sorted(p.stem for p in RECIPES_DIR.glob("*.yaml"))
+
+
+def recipe_path(name: str) -> Path:
+    """Path of the shipped recipe ``name`` (with or without .yaml)."""
+    p = RECIPES_DIR / (name if name.endswith(".yaml") else f"{name}.yaml")
+    if not p.is_file():
+        raise InputError(f"no shipped recipe {name!r}; there are {', '.join(recipe_names())}")
+    return p

@@ -1,0 +1,46 @@
+"""The shipped training recipes (hybrid_vo/recipes/*.yaml) load as checked configs with the
+values of the runs that produced the shipped weights; a recipe with a misspelt key is refused
+by ``hybrid-vo train`` with exit 2 naming the key."""
+from __future__ import annotations
+
+import pytest
+
+from hybrid_vo.config import load_config
+from hybrid_vo.errors import InputError
+from hybrid_vo.recipes import recipe_names, recipe_path
+
+
+def test_depth_recipe_is_the_shipped_run():
+    from hybrid_vo.frontend.depth_train import DepthTrainConfig
+
+    cfg = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96"))
+    assert (cfg.epochs, cfg.batch_size, cfg.crop_width, cfg.threads, cfg.time_limit_min) == (100, 3, 192, 2, 30)
+    assert (cfg.w_stereo, cfg.w_sgbm, cfg.w_synth, cfg.w_mono) == (1.0, 1.0, 1.0, 0.5)
+    assert cfg.data.synth_cache == "runs/synth_cache"
+    assert cfg.seed == DepthTrainConfig().seed  # untouched keys keep their defaults
+
+
+def test_flow_recipe_is_the_shipped_run():
+    from hybrid_vo.frontend.flow_train import FlowTrainConfig
+
+    cfg = load_config(FlowTrainConfig, recipe_path("flow_synth_320x96.yaml"),
+                      {"time_limit_min": 5})  # the script's --set on top
+    assert (cfg.epochs, cfg.batch_size, cfg.threads, cfg.w_photo, cfg.time_limit_min) == (40, 4, 1, 0.1, 5)
+
+
+def test_recipe_names_and_unknown_name():
+    assert recipe_names() == ["depth_kitti_320x96", "flow_synth_320x96"]
+    with pytest.raises(InputError, match="depth_kitti_320x96"):
+        recipe_path("depth_v9")
+
+
+def test_train_refuses_a_recipe_with_a_misspelt_key(tmp_path, capsys):
+    from hybrid_vo.cli import main
+
+    bad = tmp_path / "r.yaml"
+    bad.write_text(recipe_path("depth_kitti_320x96").read_text().replace("crop_width", "crop_widht"))
+    with pytest.raises(SystemExit) as ei:
+        main(["train", "depth", "--config", str(bad), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert ei.value.code == 2 and "crop_widht" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
