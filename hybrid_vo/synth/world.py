@@ -387,19 +387,113 @@ def _car_mesh(rng: np.random.Generator, objrand: float) -> tuple[Mesh, float, fl
 
 
 def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq: str = "00") -> World:
-    """Procedural world along T_world_cam0 poses (N,4,4), deterministic in (poses, seed)."""
+    """Procedural world along T_world_cam0 poses (N,4,4), deterministic in (poses, seed).
+
+    The steps draw from one random stream in a fixed order (style, crossings, ground colours,
+    districts, then per side buildings, poles, trees, hedges and fences, parked cars, and last
+    the moving cars), so each step's draws depend on all before it."""
     from scipy.spatial import cKDTree
 
     rng = sequence_rng(seq, seed, "world")
     style = _style(rng)
     cl = make_centreline(poses_cam0[:, :3, 3])
-    M = len(cl.s)
     tree = cKDTree(cl.c[:, [0, 2]])
     left_edge, right_edge = road_edges(style)
-    pw = style.pavement_width
-    w_clear = max(-left_edge, right_edge) + pw
+    ext_r, ext_l = _lateral_extents(cl, tree, max(-left_edge, right_edge) + style.pavement_width)
+    street = _Street(cl=cl, style=style, parts=MeshParts(), tree=tree,
+                     gnd=cl.c + CAMERA_HEIGHT_M * cl.d,  # road surface under the camera path
+                     left_edge=left_edge, right_edge=right_edge, ext_l=ext_l, ext_r=ext_r)
+    style.crossings = _crossings(cl, rng)
+    _road_surfaces(street, rng)
+    _catcher_ground(street)
+    _terrain(street.parts, street.gnd, tree)
+    street.district_at = _districts(rng, cl.s[0], cl.s[-1])
+    for side in (+1, -1):
+        _buildings(street, rng, side)
+        _poles(street, rng, side)
+        _trees(street, rng, side)
+        _hedges_and_fences(street, rng, side)
+        if style.parking > 0:
+            _parked_cars(street, rng, side)
+    cars = _moving_cars(rng, poses_cam0, cl, style, moving_cars)
+    return World(static=street.parts.finish(), cars=cars, centreline=cl, style=style, seed=seed)
 
-    # lateral extent per sample and side: stop where another part of the path is closer
+
+@dataclass
+class _Street:
+    """What the steps of :func:`build_world` share: the centreline (M samples), the road surface
+    under it gnd (M,3) m, the kerb offsets (left < 0 < right, m), the lateral extents (M,) m per
+    side beyond which another part of the path is closer, the mesh being built, the 2D tree of
+    the path (x, z) and the footprints already taken."""
+
+    cl: Centreline
+    style: WorldStyle
+    parts: MeshParts
+    tree: object
+    gnd: np.ndarray
+    left_edge: float
+    right_edge: float
+    ext_l: np.ndarray
+    ext_r: np.ndarray
+    occ: _Occupancy = field(default_factory=_Occupancy)
+    district_at: object = None  # arc length (m) -> "town" | "residential" | "open"
+
+    @property
+    def M(self) -> int:
+        return len(self.cl.s)
+
+    @property
+    def pw(self) -> float:
+        """Pavement width (m)."""
+        return self.style.pavement_width
+
+    def edge(self, side: int) -> float:
+        """Distance (m) of the kerb on ``side`` (+1 right, -1 left) from the camera path."""
+        return self.right_edge if side > 0 else -self.left_edge
+
+    def place(self, T, sx, sz, need) -> bool:
+        """Take the footprint sx x sz (m, local x and z of the pose T (4,4)) when all of it is at
+        least ``need`` m from the path and clear of the objects placed so far."""
+        pts = _footprint_points(T, sx, sz)
+        d, _ = self.tree.query(pts)
+        if bool(np.all(d >= need)) and self.occ.free(pts):
+            self.occ.take(pts)
+            return True
+        return False
+
+    def ribbon(self, l0, l1, h0, h1, mat, albedo, objrand=0.0):
+        """Ribbon between lateral offsets l0 < l1 (m, arrays (M,) or scalars, clipped to the
+        extents) at heights h0, h1 (m, or functions of the offset) above the road; uv is
+        (lateral offset, arc length) in metres. Only the runs where it is wider than 1 mm."""
+        cl, M = self.cl, self.M
+        l0 = np.clip(np.broadcast_to(l0, (M,)), -self.ext_l, self.ext_r)
+        l1 = np.clip(np.broadcast_to(l1, (M,)), -self.ext_l, self.ext_r)
+        ok = (l1 - l0) > 1e-3
+        h0 = h0(l0) if callable(h0) else h0
+        h1 = h1(l1) if callable(h1) else h1
+        P0 = self.gnd + l0[:, None] * cl.r - np.reshape(h0, (-1, 1)) * cl.d
+        P1 = self.gnd + l1[:, None] * cl.r - np.reshape(h1, (-1, 1)) * cl.d
+        UV0 = np.stack([l0, cl.s], 1)
+        UV1 = np.stack([l1, cl.s], 1)
+        for run in _runs(ok):
+            self.parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], mat, albedo, objrand)
+
+
+def _runs(mask: np.ndarray) -> list:
+    """Index arrays of the runs of consecutive True samples in mask (M,), at least 2 long."""
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    return [run for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if len(run) >= 2]
+
+
+def _lateral_extents(cl: Centreline, tree, w_clear: float) -> tuple[np.ndarray, np.ndarray]:
+    """(ext_r, ext_l) (M,) m: how far the ground reaches to the right and left of each sample
+    before another part of the path is closer (within w_clear m, the road and pavement) or the
+    inside of a tight turn folds over."""
+    from scipy.ndimage import minimum_filter1d
+
+    M = len(cl.s)
     steps = np.arange(0.5, 40.01, 0.5)
     ext = {}
     for side in (+1, -1):
@@ -410,72 +504,36 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
         bad = (dist < np.minimum(w_clear, steps[None, :] - 0.5)) | inner
         first = np.where(bad.any(1), bad.argmax(1), len(steps))
         e = np.where(first > 0, steps[np.maximum(first - 1, 0)], 0.25)
-        from scipy.ndimage import minimum_filter1d
         ext[side] = minimum_filter1d(e, 3)
-    ext_r, ext_l = ext[+1], ext[-1]
+    return ext[+1], ext[-1]
 
-    parts = MeshParts()
-    gnd = cl.c + CAMERA_HEIGHT_M * cl.d  # road surface under the camera path
-    # zebra crossings: before some junction turns and now and then on straights
+
+def _crossings(cl: Centreline, rng: np.random.Generator) -> np.ndarray:
+    """Sorted arc lengths (m) of zebra crossings: 12 m before half the junction turns, and one
+    per ~400 m anywhere."""
     turn_start = np.flatnonzero((np.abs(cl.kappa[1:]) > 1 / 40) & (np.abs(cl.kappa[:-1]) <= 1 / 40))
     cross = [cl.s[i] - 12.0 for i in turn_start if rng.random() < 0.5]
     cross += list(rng.uniform(cl.s[0], cl.s[-1], size=int((cl.s[-1] - cl.s[0]) / 400.0) + 1))
-    style.crossings = np.sort(np.asarray(cross, dtype=float))
+    return np.sort(np.asarray(cross, dtype=float))
 
-    def ribbon(l0, l1, h0, h1, mat, albedo, objrand=0.0, uv_mode="lateral"):
-        """Ribbon between lateral offsets l0 < l1 (arrays (M,) or scalars, clipped to the
-        extents) at heights h0, h1 above the road."""
-        l0 = np.clip(np.broadcast_to(l0, (M,)), -ext_l, ext_r)
-        l1 = np.clip(np.broadcast_to(l1, (M,)), -ext_l, ext_r)
-        ok = (l1 - l0) > 1e-3
-        h0 = h0(l0) if callable(h0) else h0
-        h1 = h1(l1) if callable(h1) else h1
-        P0 = gnd + l0[:, None] * cl.r - np.reshape(h0, (-1, 1)) * cl.d
-        P1 = gnd + l1[:, None] * cl.r - np.reshape(h1, (-1, 1)) * cl.d
-        if uv_mode == "lateral":
-            UV0 = np.stack([l0, cl.s], 1)
-            UV1 = np.stack([l1, cl.s], 1)
-        else:  # vertical face: (arc length, height)
-            UV0 = np.stack([cl.s, np.full(M, h0)], 1)
-            UV1 = np.stack([cl.s, np.full(M, h1)], 1)
-        # split into runs where the ribbon exists
-        idx = np.flatnonzero(ok)
-        if len(idx) == 0:
-            return
-        breaks = np.flatnonzero(np.diff(idx) > 1)
-        for run in np.split(idx, breaks + 1):
-            if len(run) >= 2:
-                parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], mat, albedo, objrand)
 
-    a = style.asphalt
-    ribbon(left_edge, right_edge, 0.0, 0.0, ROAD, (a, a, a * 1.05))
+def _road_surfaces(street: _Street, rng: np.random.Generator) -> None:
+    """The road between the kerbs, and on each side the kerb face, the pavement, a flat grass
+    verge (VERGE_FLAT_M) and beyond it grass falling away (VERGE_SLOPE) out to 40 m."""
+    a = street.style.asphalt
+    street.ribbon(street.left_edge, street.right_edge, 0.0, 0.0, ROAD, (a, a, a * 1.05))
     kerb_col = (0.45, 0.45, 0.43)
     pave_col = np.array([0.42, 0.4, 0.37]) * rng.uniform(0.8, 1.15)
     grass_col = np.array([0.16, 0.25, 0.08]) * rng.uniform(0.8, 1.2)
+    pw = street.pw
     for side in (+1, -1):
-        edge = right_edge if side > 0 else -left_edge
-        e = ext_r if side > 0 else ext_l
-        has = e >= edge  # the kerb exists where the road reaches it
-        lat = side * edge * np.ones(M)
-        kerb_l = np.where(has, lat, np.nan)
-        # vertical kerb face (a ribbon in height), only where the road reaches the kerb
-        P0 = gnd + kerb_l[:, None] * cl.r
-        P1 = P0 - KERB_HEIGHT_M * cl.d
-        UV0 = np.stack([cl.s, np.zeros(M)], 1)
-        UV1 = np.stack([cl.s, np.full(M, KERB_HEIGHT_M)], 1)
-        idx = np.flatnonzero(has)
-        if len(idx):
-            for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
-                if len(run) >= 2:
-                    if side > 0:
-                        parts.quad_strip(P1[run], P0[run], UV1[run], UV0[run], KERB, kerb_col, 0.0)
-                    else:
-                        parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], KERB, kerb_col, 0.0)
+        edge = street.edge(side)
+        _kerb_face(street, side, kerb_col)
         lo, hi = (edge, edge + pw) if side > 0 else (-(edge + pw), -edge)
-        ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, PAVEMENT, pave_col)
+        street.ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, PAVEMENT, pave_col)
         flat = edge + pw + VERGE_FLAT_M
         lo, hi = (edge + pw, flat) if side > 0 else (-flat, -(edge + pw))
-        ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, GRASS, grass_col)
+        street.ribbon(lo, hi, KERB_HEIGHT_M, KERB_HEIGHT_M, GRASS, grass_col)
         # beyond, the verge falls away gently, so ground of another street at another height
         # (KITTI trajectories climb) looks like an embankment rather than a floating slab
 
@@ -483,28 +541,44 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
             return KERB_HEIGHT_M - VERGE_SLOPE * np.maximum(np.abs(lat) - flat, 0.0)
 
         lo, hi = (flat, 40.0) if side > 0 else (-40.0, -flat)
-        ribbon(lo, hi, fall, fall, GRASS, grass_col)
-    # catcher ground just below everything, never clipped (fills seams and crossings)
+        street.ribbon(lo, hi, fall, fall, GRASS, grass_col)
+
+
+def _kerb_face(street: _Street, side: int, colour) -> None:
+    """Vertical kerb face (KERB_HEIGHT_M high, uv = (arc length, height) m) on ``side``, only
+    where the road reaches the kerb (the lateral extent is at least the kerb offset)."""
+    cl, M = street.cl, street.M
+    edge = street.edge(side)
+    has = (street.ext_r if side > 0 else street.ext_l) >= edge
+    kerb_l = np.where(has, side * edge * np.ones(M), np.nan)
+    P0 = street.gnd + kerb_l[:, None] * cl.r
+    P1 = P0 - KERB_HEIGHT_M * cl.d
+    UV0 = np.stack([cl.s, np.zeros(M)], 1)
+    UV1 = np.stack([cl.s, np.full(M, KERB_HEIGHT_M)], 1)
+    for run in _runs(has):
+        if side > 0:
+            street.parts.quad_strip(P1[run], P0[run], UV1[run], UV0[run], KERB, colour, 0.0)
+        else:
+            street.parts.quad_strip(P0[run], P1[run], UV0[run], UV1[run], KERB, colour, 0.0)
+
+
+def _catcher_ground(street: _Street) -> None:
+    """Ground 4 cm below the road out to 12 m each side, then sloping down to 30 m, never
+    clipped: it fills seams and crossings so that no ray escapes between ribbons."""
+    cl, M, gnd = street.cl, street.M, street.gnd
+    a = street.style.asphalt
     inner, outer = 12.0, 30.0
     drop = 0.04 + VERGE_SLOPE * (outer - inner)
     for l0, l1, d0, d1 in ((-outer, -inner, drop, 0.04), (-inner, inner, 0.04, 0.04), (inner, outer, 0.04, drop)):
         P0 = gnd + l0 * cl.r + d0 * cl.d
         P1 = gnd + l1 * cl.r + d1 * cl.d
-        parts.quad_strip(P0, P1, np.stack([np.full(M, l0), cl.s], 1), np.stack([np.full(M, l1), cl.s], 1),
-                         GROUND, (a * 1.1, a * 1.05, a), 0.0)
+        street.parts.quad_strip(P0, P1, np.stack([np.full(M, l0), cl.s], 1), np.stack([np.full(M, l1), cl.s], 1),
+                                GROUND, (a * 1.1, a * 1.05, a), 0.0)
 
-    _terrain(parts, gnd, tree)
 
-    occ = _Occupancy()
-    ground_tree = tree
-
-    def clear_of_path(T, sx, sz, need):
-        pts = _footprint_points(T, sx, sz)
-        d, _ = ground_tree.query(pts)
-        return bool(np.all(d >= need)), pts
-
-    s_min, s_max = cl.s[0], cl.s[-1]
-    # districts every ~150-300 m: dense town, residential, open road
+def _districts(rng: np.random.Generator, s_min: float, s_max: float):
+    """District of each stretch of ~150-300 m from s_min to s_max (arc length, m): returns
+    district_at(s) -> "town" | "residential" | "open" (dense town twice as likely as open)."""
     district_edges = [s_min]
     while district_edges[-1] < s_max:
         district_edges.append(district_edges[-1] + rng.uniform(150.0, 300.0))
@@ -513,148 +587,177 @@ def build_world(poses_cam0: np.ndarray, seed: int = 0, moving_cars: int = 0, seq
     def district_at(s):
         return district[min(np.searchsorted(district_edges, s, side="right") - 1, len(district) - 1)]
 
-    for side in (+1, -1):
-        edge = right_edge if side > 0 else -left_edge
-        # buildings
-        s = s_min + rng.uniform(0, 5)
-        while s < s_max:
-            kind = district_at(s)
-            if kind == "town":
-                frontage, gap = rng.uniform(8, 28), rng.uniform(0.0, 3.0) * (rng.random() < 0.5)
-                setback, height, depth = rng.uniform(0.0, 2.0), rng.uniform(7, 22), rng.uniform(10, 16)
-            elif kind == "residential":
-                frontage, gap = rng.uniform(7, 14), rng.uniform(3, 10)
-                setback, height, depth = rng.uniform(3.0, 9.0), rng.uniform(4.5, 9), rng.uniform(7, 11)
-            else:
-                frontage, gap = rng.uniform(8, 20), rng.uniform(30, 90)
-                setback, height, depth = rng.uniform(8, 25), rng.uniform(4, 10), rng.uniform(8, 15)
-            sc = s + frontage / 2
-            lat = side * (edge + pw + setback + depth / 2)
-            if sc < s_max:
-                T = cl.frame_at(sc, lat)
-                fp_ok, pts = clear_of_path(T, depth, frontage, edge + pw - 0.2)  # x lateral, z along
-                if fp_ok and occ.free(pts):
-                    occ.take(pts)
-                    T2 = T.copy()
-                    T2[:3, 3] += 3.0 * T[:3, 1]  # sink 3 m to sit on slopes
-                    hue = rng.random()
-                    base = _facade_colour(rng)
-                    parts.box(T2, (depth, height + 3.0, frontage), FACADE, base, hue,
-                              mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False,
-                              v0=-3.0)
-                    if kind != "town" and rng.random() < 0.7:  # pitched roof, ridge along the street
-                        Tr = T.copy()
-                        Tr[:3, 3] += -height * T[:3, 1]
-                        parts.gable_roof(Tr, depth + 0.6, frontage + 0.6, rng.uniform(2.0, 4.0),
-                                         _roof_colour(rng), rng.random())
-            s += frontage + gap
-        # poles (street lights, signs) on the pavement near the kerb
-        s = s_min + rng.uniform(0, 20)
-        while s < s_max:
-            lat = side * (edge + 0.5)
-            T = cl.frame_at(s, lat, KERB_HEIGHT_M)
-            ok, pts = clear_of_path(T, 0.3, 0.3, edge + 0.2)
-            if ok and occ.free(pts):
-                occ.take(pts)
-                hgt = rng.uniform(5.0, 8.0)
-                parts.box(T, (0.16, hgt, 0.16), POLE, (0.35, 0.36, 0.38), rng.random())
-                if rng.random() < 0.4:  # sign panel
-                    Tp = T.copy()
-                    Tp[:3, 3] += -2.2 * T[:3, 1] + side * -0.1 * T[:3, 0]
-                    Tp[:3, :3] = T[:3, :3]
-                    parts.box(Tp, (0.7, 0.7, 0.04), SIGN, _sign_colour(rng), rng.random())
-            s += rng.uniform(18.0, 40.0)
-        # trees on the pavement / verge
-        s = s_min + rng.uniform(0, 10)
-        while s < s_max:
-            kind = district_at(s)
-            if kind == "town" and rng.random() < 0.5:
-                s += rng.uniform(10, 30)
-                continue
-            lat = side * (edge + pw * rng.uniform(0.55, 0.9) + (rng.uniform(0, 6) if kind == "open" else 0))
-            T = cl.frame_at(s, lat, KERB_HEIGHT_M)
-            ok, pts = clear_of_path(T, 0.5, 0.5, edge + 0.5)
-            if ok and occ.free(pts):
-                occ.take(pts)
-                green = np.array([0.1, 0.22, 0.05]) * rng.uniform(0.7, 1.3, size=3)
-                if kind != "town" and rng.random() < 0.3:  # conifer
-                    trunk_h = rng.uniform(0.6, 1.2)
-                    parts.box(T, (0.25, trunk_h + 0.5, 0.25), TRUNK, (0.2, 0.13, 0.07), rng.random())
-                    Tc = T.copy()
-                    Tc[:3, 3] += -trunk_h * T[:3, 1]
-                    parts.cone(Tc, rng.uniform(1.0, 2.0), rng.uniform(4.0, 9.0), FOLIAGE, green * 0.7, rng.random())
-                else:
-                    trunk_h = rng.uniform(1.8, 3.0)
-                    parts.box(T, (0.3, trunk_h + 0.5, 0.3), TRUNK, (0.2, 0.13, 0.07), rng.random())
-                    r = rng.uniform(1.2, 2.6)
-                    ctr = T[:3, 3] + (-(trunk_h + r * 0.8)) * T[:3, 1]
-                    parts.ellipsoid(ctr, (r, r * rng.uniform(0.8, 1.3), r), FOLIAGE, green, rng.random())
-            s += rng.uniform(6.0, 18.0)
-        # hedges and fences along the back of the pavement (residential and open districts)
-        s = s_min + rng.uniform(0, 10)
-        while s < s_max:
-            kind = district_at(s)
-            length = rng.uniform(4.0, 20.0)
-            if kind == "town" or rng.random() < 0.4:
-                s += length + rng.uniform(2, 15)
-                continue
-            lat = side * (edge + pw + 0.4)
-            T = cl.frame_at(s + length / 2, lat, KERB_HEIGHT_M)
-            ok, pts = clear_of_path(T, 0.7, length, edge + pw - 0.1)
-            if ok and occ.free(pts):
-                occ.take(pts)
-                if rng.random() < 0.6:
-                    parts.box(T, (0.7, rng.uniform(0.7, 1.6), length), FOLIAGE,
-                              np.array([0.08, 0.18, 0.04]) * rng.uniform(0.7, 1.3, size=3), rng.random())
-                else:  # fence: posts and two rails
-                    col = np.array([0.45, 0.35, 0.25]) * rng.uniform(0.6, 1.3)
-                    hgt = rng.uniform(0.8, 1.3)
-                    for z in np.arange(-length / 2, length / 2 + 1e-6, 2.0):
-                        Tp = T.copy()
-                        Tp[:3, 3] += z * T[:3, 2]
-                        parts.box(Tp, (0.08, hgt, 0.08), POLE, col, rng.random())
-                    for y in (0.35 * hgt, 0.85 * hgt):
-                        Tr = T.copy()
-                        Tr[:3, 3] += -y * T[:3, 1]
-                        parts.box(Tr, (0.04, 0.1, length), POLE, col, rng.random())
-            s += length + rng.uniform(2, 15)
-        # parked cars in the parking strip
-        if style.parking > 0:
-            s = s_min + rng.uniform(0, 10)
-            while s < s_max:
-                if rng.random() < 0.25:
-                    s += rng.uniform(5, 25)
-                    continue
-                mesh, L, W = _car_mesh(rng, rng.random())
-                lat = side * (edge - 0.3 - style.parking / 2)
-                T = cl.frame_at(s, lat)
-                if rng.random() < 0.5 and side < 0:  # some park facing the other way
-                    T[:3, 0] *= -1
-                    T[:3, 2] *= -1
-                ok, pts = clear_of_path(T, W, L, 1.6 + W / 2)
-                if ok and occ.free(pts):
-                    occ.take(pts)
-                    V = mesh.vertices @ T[:3, :3].T + T[:3, 3]
-                    parts.add(V, mesh.uv, mesh.triangles, mesh.material, mesh.albedo, mesh.objrand)
-                s += L + rng.uniform(0.6, 3.0)
+    return district_at
 
+
+def _building_shape(rng: np.random.Generator, kind: str) -> tuple:
+    """(frontage, gap to the next, setback from the pavement, height, depth), metres, of a
+    building in a district of ``kind``."""
+    if kind == "town":
+        frontage, gap = rng.uniform(8, 28), rng.uniform(0.0, 3.0) * (rng.random() < 0.5)
+        setback, height, depth = rng.uniform(0.0, 2.0), rng.uniform(7, 22), rng.uniform(10, 16)
+    elif kind == "residential":
+        frontage, gap = rng.uniform(7, 14), rng.uniform(3, 10)
+        setback, height, depth = rng.uniform(3.0, 9.0), rng.uniform(4.5, 9), rng.uniform(7, 11)
+    else:
+        frontage, gap = rng.uniform(8, 20), rng.uniform(30, 90)
+        setback, height, depth = rng.uniform(8, 25), rng.uniform(4, 10), rng.uniform(8, 15)
+    return frontage, gap, setback, height, depth
+
+
+def _buildings(street: _Street, rng: np.random.Generator, side: int) -> None:
+    """Building blocks along ``side`` behind the pavement: a box sunk 3 m into the ground (to sit
+    on slopes), outside town mostly with a pitched roof whose ridge runs along the street."""
+    cl, parts = street.cl, street.parts
+    edge, pw = street.edge(side), street.pw
+    s_max = cl.s[-1]
+    s = cl.s[0] + rng.uniform(0, 5)
+    while s < s_max:
+        kind = street.district_at(s)
+        frontage, gap, setback, height, depth = _building_shape(rng, kind)
+        sc = s + frontage / 2
+        lat = side * (edge + pw + setback + depth / 2)
+        if sc < s_max:
+            T = cl.frame_at(sc, lat)
+            if street.place(T, depth, frontage, edge + pw - 0.2):  # x lateral, z along
+                T2 = T.copy()
+                T2[:3, 3] += 3.0 * T[:3, 1]  # sink 3 m to sit on slopes
+                hue = rng.random()
+                base = _facade_colour(rng)
+                parts.box(T2, (depth, height + 3.0, frontage), FACADE, base, hue,
+                          mats_per_face=[FACADE, FACADE, FACADE, FACADE, ROOF, ROOF], bottom=False, v0=-3.0)
+                if kind != "town" and rng.random() < 0.7:  # pitched roof, ridge along the street
+                    Tr = T.copy()
+                    Tr[:3, 3] += -height * T[:3, 1]
+                    parts.gable_roof(Tr, depth + 0.6, frontage + 0.6, rng.uniform(2.0, 4.0),
+                                     _roof_colour(rng), rng.random())
+        s += frontage + gap
+
+
+def _poles(street: _Street, rng: np.random.Generator, side: int) -> None:
+    """Street-light poles (5-8 m) every 18-40 m on the pavement 0.5 m from the kerb, some with
+    a 0.7 m sign panel at 2.2 m."""
+    cl, parts = street.cl, street.parts
+    edge = street.edge(side)
+    s = cl.s[0] + rng.uniform(0, 20)
+    while s < cl.s[-1]:
+        T = cl.frame_at(s, side * (edge + 0.5), KERB_HEIGHT_M)
+        if street.place(T, 0.3, 0.3, edge + 0.2):
+            hgt = rng.uniform(5.0, 8.0)
+            parts.box(T, (0.16, hgt, 0.16), POLE, (0.35, 0.36, 0.38), rng.random())
+            if rng.random() < 0.4:  # sign panel
+                Tp = T.copy()
+                Tp[:3, 3] += -2.2 * T[:3, 1] + side * -0.1 * T[:3, 0]
+                Tp[:3, :3] = T[:3, :3]
+                parts.box(Tp, (0.7, 0.7, 0.04), SIGN, _sign_colour(rng), rng.random())
+        s += rng.uniform(18.0, 40.0)
+
+
+def _trees(street: _Street, rng: np.random.Generator, side: int) -> None:
+    """Trees every 6-18 m on the pavement (in the open also up to 6 m further out), half of
+    them left out in town: a trunk with an ellipsoid crown, or outside town now and then a
+    conifer (trunk and cone)."""
+    cl, parts = street.cl, street.parts
+    edge, pw = street.edge(side), street.pw
+    s = cl.s[0] + rng.uniform(0, 10)
+    while s < cl.s[-1]:
+        kind = street.district_at(s)
+        if kind == "town" and rng.random() < 0.5:
+            s += rng.uniform(10, 30)
+            continue
+        lat = side * (edge + pw * rng.uniform(0.55, 0.9) + (rng.uniform(0, 6) if kind == "open" else 0))
+        T = cl.frame_at(s, lat, KERB_HEIGHT_M)
+        if street.place(T, 0.5, 0.5, edge + 0.5):
+            green = np.array([0.1, 0.22, 0.05]) * rng.uniform(0.7, 1.3, size=3)
+            if kind != "town" and rng.random() < 0.3:  # conifer
+                trunk_h = rng.uniform(0.6, 1.2)
+                parts.box(T, (0.25, trunk_h + 0.5, 0.25), TRUNK, (0.2, 0.13, 0.07), rng.random())
+                Tc = T.copy()
+                Tc[:3, 3] += -trunk_h * T[:3, 1]
+                parts.cone(Tc, rng.uniform(1.0, 2.0), rng.uniform(4.0, 9.0), FOLIAGE, green * 0.7, rng.random())
+            else:
+                trunk_h = rng.uniform(1.8, 3.0)
+                parts.box(T, (0.3, trunk_h + 0.5, 0.3), TRUNK, (0.2, 0.13, 0.07), rng.random())
+                r = rng.uniform(1.2, 2.6)
+                ctr = T[:3, 3] + (-(trunk_h + r * 0.8)) * T[:3, 1]
+                parts.ellipsoid(ctr, (r, r * rng.uniform(0.8, 1.3), r), FOLIAGE, green, rng.random())
+        s += rng.uniform(6.0, 18.0)
+
+
+def _hedges_and_fences(street: _Street, rng: np.random.Generator, side: int) -> None:
+    """Hedges (0.7-1.6 m high) or wooden fences (posts every 2 m, two rails) 4-20 m long along
+    the back of the pavement, in residential and open districts only."""
+    cl, parts = street.cl, street.parts
+    edge, pw = street.edge(side), street.pw
+    s = cl.s[0] + rng.uniform(0, 10)
+    while s < cl.s[-1]:
+        kind = street.district_at(s)
+        length = rng.uniform(4.0, 20.0)
+        if kind == "town" or rng.random() < 0.4:
+            s += length + rng.uniform(2, 15)
+            continue
+        T = cl.frame_at(s + length / 2, side * (edge + pw + 0.4), KERB_HEIGHT_M)
+        if street.place(T, 0.7, length, edge + pw - 0.1):
+            if rng.random() < 0.6:
+                parts.box(T, (0.7, rng.uniform(0.7, 1.6), length), FOLIAGE,
+                          np.array([0.08, 0.18, 0.04]) * rng.uniform(0.7, 1.3, size=3), rng.random())
+            else:  # fence: posts and two rails
+                col = np.array([0.45, 0.35, 0.25]) * rng.uniform(0.6, 1.3)
+                hgt = rng.uniform(0.8, 1.3)
+                for z in np.arange(-length / 2, length / 2 + 1e-6, 2.0):
+                    Tp = T.copy()
+                    Tp[:3, 3] += z * T[:3, 2]
+                    parts.box(Tp, (0.08, hgt, 0.08), POLE, col, rng.random())
+                for y in (0.35 * hgt, 0.85 * hgt):
+                    Tr = T.copy()
+                    Tr[:3, 3] += -y * T[:3, 1]
+                    parts.box(Tr, (0.04, 0.1, length), POLE, col, rng.random())
+        s += length + rng.uniform(2, 15)
+
+
+def _parked_cars(street: _Street, rng: np.random.Generator, side: int) -> None:
+    """Cars in the parking strip of ``side`` with gaps of 0.6-3 m (a quarter of the places
+    empty); on the left some face the other way."""
+    cl, parts = street.cl, street.parts
+    edge = street.edge(side)
+    s = cl.s[0] + rng.uniform(0, 10)
+    while s < cl.s[-1]:
+        if rng.random() < 0.25:
+            s += rng.uniform(5, 25)
+            continue
+        mesh, L, W = _car_mesh(rng, rng.random())
+        T = cl.frame_at(s, side * (edge - 0.3 - street.style.parking / 2))
+        if rng.random() < 0.5 and side < 0:  # some park facing the other way
+            T[:3, 0] *= -1
+            T[:3, 2] *= -1
+        if street.place(T, W, L, 1.6 + W / 2):
+            V = mesh.vertices @ T[:3, :3].T + T[:3, 3]
+            parts.add(V, mesh.uv, mesh.triangles, mesh.material, mesh.albedo, mesh.objrand)
+        s += L + rng.uniform(0.6, 3.0)
+
+
+def _moving_cars(rng: np.random.Generator, poses_cam0: np.ndarray, cl: Centreline, style: WorldStyle,
+                 n_cars: int) -> list:
+    """``n_cars`` MovingCar on the lanes left of the camera's (oncoming on two-lane roads and on
+    the far half of four), 6-13 m/s, each passing the camera at a random time of the drive."""
     cars = []
-    if moving_cars > 0:
-        t_end = len(poses_cam0) / FRAME_RATE_HZ
-        cam_s = _camera_arclength(poses_cam0, cl)
-        lanes_other = [-(j * style.lane_width) for j in range(1, style.n_lanes)]
-        for _ in range(int(moving_cars)):
-            mesh, L, W = _car_mesh(rng, rng.random())
-            lateral = float(rng.choice(lanes_other))
-            direction = -1 if (style.n_lanes == 2 or lateral <= -style.n_lanes / 2 * style.lane_width) else 1
-            speed = float(rng.uniform(6.0, 13.0))
-            t_pass = rng.uniform(0, t_end)
-            s_pass = np.interp(t_pass, np.arange(len(cam_s)) / FRAME_RATE_HZ, cam_s)
-            if direction > 0:
-                s_pass += rng.uniform(8.0, 30.0)
-            s0 = s_pass - direction * speed * t_pass
-            cars.append(MovingCar(mesh, lateral, direction, speed, float(s0)))
-    return World(static=parts.finish(), cars=cars, centreline=cl, style=style, seed=seed)
+    if n_cars <= 0:
+        return cars
+    t_end = len(poses_cam0) / FRAME_RATE_HZ
+    cam_s = _camera_arclength(poses_cam0, cl)
+    lanes_other = [-(j * style.lane_width) for j in range(1, style.n_lanes)]
+    for _ in range(int(n_cars)):
+        mesh, L, W = _car_mesh(rng, rng.random())
+        lateral = float(rng.choice(lanes_other))
+        direction = -1 if (style.n_lanes == 2 or lateral <= -style.n_lanes / 2 * style.lane_width) else 1
+        speed = float(rng.uniform(6.0, 13.0))
+        t_pass = rng.uniform(0, t_end)
+        s_pass = np.interp(t_pass, np.arange(len(cam_s)) / FRAME_RATE_HZ, cam_s)
+        if direction > 0:
+            s_pass += rng.uniform(8.0, 30.0)
+        s0 = s_pass - direction * speed * t_pass
+        cars.append(MovingCar(mesh, lateral, direction, speed, float(s0)))
+    return cars
 
 
 def _terrain(parts: MeshParts, gnd: np.ndarray, tree, step: float = 4.0, reach: float = 90.0) -> None:
