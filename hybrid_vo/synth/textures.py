@@ -9,6 +9,8 @@ filtering), which keeps the images free of aliasing at 320x96 without supersampl
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from hybrid_vo.synth import world as W
@@ -105,6 +107,21 @@ def _mortar(x, period, width, footprint):
     return 1.0 - _periodic_coverage(x + width / 2, period, 1.0 - width / period, footprint)
 
 
+class _Points(NamedTuple):
+    """Surface points of one material: uv coordinates u, v (N,) and world coordinates x, y, z
+    (N,) in metres, pixel footprint fp (N,) metres, object albedo base (N,3) linear, per-object
+    random numbers orand (N,)."""
+
+    u: np.ndarray
+    v: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    fp: np.ndarray
+    base: np.ndarray
+    orand: np.ndarray
+
+
 class Shader:
     """Colour of surface points from their material attributes, plus sky and lighting."""
 
@@ -124,96 +141,134 @@ class Shader:
         """Linear albedo (N,3) of N surface points.
 
         mat (N,) material ids, uv (N,2) metres, X (N,3) world points, footprint (N,) metres
-        per pixel, base (N,3) object albedo, objrand (N,) per-object random numbers.
+        per pixel, base (N,3) object albedo, objrand (N,) per-object random numbers. Each
+        material's texture (the ``_TEXTURES`` table) colours its points; others keep ``base``.
         """
         out = base.astype(np.float32).copy()
-        nz = self.noise
         for m in np.unique(mat):
+            texture = _TEXTURES.get(int(m))
+            if texture is None:
+                continue
             sel = np.flatnonzero(mat == m)
-            u, v = uv[sel, 0], uv[sel, 1]
-            fp = footprint[sel]
-            b = out[sel]
-            orand = objrand[sel]
-            if m in (W.ROAD, W.GROUND):
-                gx, gz = X[sel, 0], X[sel, 2]
-                grain = nz.fbm(gx, gz, fp, 0.3, 5, 0.8)
-                patch = nz.fbm(gx, gz, fp, 6.0, 3, 0.6, salt=3)
-                col = b * np.clip(1.0 + 0.25 * grain + 0.12 * patch, 0.3, 2.0)[:, None]
-                # cracks and tar seams: the zero set of a noise field, in some regions only
-                cn = nz.fbm(gx, gz, fp, 1.5, 2, 0.4, salt=13)
-                width = 0.05 + 0.5 * np.minimum(fp, 0.3)  # a filtered line stays ~a pixel wide
-                crack = np.clip(1.0 - np.abs(cn) / width, 0.0, 1.0) * (0.05 / width)
-                crack *= np.clip(2.0 * patch, 0.0, 1.0) * np.clip(0.25 / fp - 1.0, 0.0, 1.0)
-                col = col * (1.0 - 0.75 * crack)[:, None]
-                if m == W.ROAD:
-                    cov = np.zeros(len(sel), np.float32)
-                    for lat, hw, dashed in self.marks:
-                        c = _line_coverage(u - lat, hw, fp)
-                        if dashed:
-                            c = c * _periodic_coverage(v, 9.0, 1.0 / 3.0, fp)
-                        cov = np.maximum(cov, c)
-                    if len(self.style.crossings):  # zebra stripes 4 m long across the road
-                        j = np.clip(np.searchsorted(self.style.crossings, v) - 1, 0, None)
-                        ds = v - self.style.crossings[j]
-                        along = _line_coverage(ds - 2.0, 2.0, fp)
-                        stripes = _periodic_coverage(u, 1.0, 0.5, fp)
-                        cov = np.maximum(cov, along * stripes)
-                    wear = np.clip(0.85 + 0.15 * grain, 0.5, 1.0)
-                    col = col * (1 - cov)[:, None] + (0.7 * wear * cov)[:, None]
-                out[sel] = col
-            elif m == W.KERB:
-                n = nz.fbm(u, v, fp, 0.2, 3)
-                joint = _mortar(u, 1.0, 0.02, fp)
-                out[sel] = b * ((1.0 + 0.15 * n) * (1 - 0.5 * joint))[:, None]
-            elif m == W.PAVEMENT:
-                slab = 0.5
-                iu, iv = np.floor(u / slab), np.floor(v / slab)
-                var = _hash01(iu, iv) - 0.5
-                fade = np.clip(slab / fp / 3.0 - 1.0, 0.0, 1.0)
-                n = nz.fbm(u, v, fp, 0.25, 4, 0.6)
-                joint = np.maximum(_mortar(u, slab, 0.015, fp), _mortar(v, slab, 0.015, fp))
-                f = (1.0 + 0.3 * var * fade + 0.2 * n) * (1 - 0.45 * joint)
-                out[sel] = b * f[:, None]
-            elif m == W.GRASS:
-                gx, gz = X[sel, 0], X[sel, 2]
-                n = nz.fbm(gx, gz, fp, 0.4, 5, 0.7, salt=5)
-                lo = nz.fbm(gx, gz, fp, 4.0, 2, salt=6)
-                dry = np.clip(0.5 + 0.4 * lo, 0, 1)[:, None]
-                col = b * (1 - dry) + np.array([0.3, 0.26, 0.12], np.float32) * dry
-                out[sel] = col * np.clip(1.0 + 0.4 * n, 0.3, 2.0)[:, None]
-            elif m == W.FACADE:
-                out[sel] = self._facade(u, v, fp, b, orand)
-            elif m == W.ROOF:  # tiles: rows of 0.3 m, staggered 0.25 m tiles
-                n = nz.fbm(u, v, fp, 0.3, 3)
-                row = np.floor(v / 0.3)
-                joint = np.maximum(_mortar(v, 0.3, 0.03, fp), _mortar(u + 0.125 * np.mod(row, 2), 0.25, 0.02, fp))
-                var = (_hash01(np.floor((u + 0.125 * np.mod(row, 2)) / 0.25), row) - 0.5) * \
-                    np.clip(0.25 / fp / 2.0 - 1.0, 0.0, 1.0)
-                out[sel] = b * ((1.0 + 0.15 * n + 0.2 * var) * (1 - 0.4 * joint))[:, None]
-            elif m in (W.POLE, W.TYRE):
-                n = nz.fbm(u * 0.2, v, fp, 0.3, 3, salt=orand)
-                out[sel] = b * (1.0 + 0.2 * n)[:, None]
-            elif m == W.TRUNK:
-                n = nz.fbm(u, v * 0.25, fp, 0.08, 3, salt=orand)
-                out[sel] = b * (1.0 + 0.4 * n)[:, None]
-            elif m == W.FOLIAGE:
-                x, y, z = X[sel, 0], X[sel, 1], X[sel, 2]
-                n = 0.5 * (nz.fbm(x + 0.6 * z, y, fp, 0.35, 4, 0.7, salt=8)
-                           + nz.fbm(z - 0.6 * x, y, fp, 0.35, 4, 0.7, salt=9))
-                out[sel] = b * np.clip(1.0 + 0.6 * n, 0.2, 2.0)[:, None]
-            elif m == W.CAR_BODY:
-                n = nz.fbm(u, v, fp, 0.3, 2, salt=orand)
-                out[sel] = b * (1.0 + 0.06 * n)[:, None]
-            elif m == W.CAR_GLASS:
-                n = nz.fbm(u, v, fp, 0.6, 2, salt=orand)
-                g = np.clip(0.04 + 0.04 * v + 0.012 * n, 0.02, 0.15)
-                out[sel] = np.stack([g, g * 1.05, g * 1.15], 1)
-            elif m == W.SIGN:
-                border = 1.0 - _periodic_coverage(u - 0.06, 0.7, 0.58 / 0.7, fp) * \
-                    _periodic_coverage(v - 0.06, 0.7, 0.58 / 0.7, fp)
-                col = b * (1 - border)[:, None] + 0.8 * border[:, None]
-                out[sel] = col
+            p = _Points(u=uv[sel, 0], v=uv[sel, 1], x=X[sel, 0], y=X[sel, 1], z=X[sel, 2], fp=footprint[sel],
+                        base=out[sel], orand=objrand[sel])
+            out[sel] = texture(self, p, m)
         return out
+
+    def _asphalt(self, p: "_Points", m) -> np.ndarray:
+        """Road and catcher ground, textured in world x/z: grain, patches, cracks and tar
+        seams; on the road also the lane markings and zebra crossings."""
+        nz = self.noise
+        gx, gz, fp = p.x, p.z, p.fp
+        grain = nz.fbm(gx, gz, fp, 0.3, 5, 0.8)
+        patch = nz.fbm(gx, gz, fp, 6.0, 3, 0.6, salt=3)
+        col = p.base * np.clip(1.0 + 0.25 * grain + 0.12 * patch, 0.3, 2.0)[:, None]
+        # cracks and tar seams: the zero set of a noise field, in some regions only
+        cn = nz.fbm(gx, gz, fp, 1.5, 2, 0.4, salt=13)
+        width = 0.05 + 0.5 * np.minimum(fp, 0.3)  # a filtered line stays ~a pixel wide
+        crack = np.clip(1.0 - np.abs(cn) / width, 0.0, 1.0) * (0.05 / width)
+        crack *= np.clip(2.0 * patch, 0.0, 1.0) * np.clip(0.25 / fp - 1.0, 0.0, 1.0)
+        col = col * (1.0 - 0.75 * crack)[:, None]
+        if m == W.ROAD:
+            cov = self._marking_coverage(p.u, p.v, fp)
+            wear = np.clip(0.85 + 0.15 * grain, 0.5, 1.0)
+            col = col * (1 - cov)[:, None] + (0.7 * wear * cov)[:, None]
+        return col
+
+    def _marking_coverage(self, u, v, fp) -> np.ndarray:
+        """(N,) share of each road point's footprint covered by paint: lane lines (dashed
+        ones 3 m of every 9 m) and zebra stripes 4 m long across the road; u lateral, v arc
+        length, fp footprint, all metres."""
+        cov = np.zeros(len(u), np.float32)
+        for lat, hw, dashed in self.marks:
+            c = _line_coverage(u - lat, hw, fp)
+            if dashed:
+                c = c * _periodic_coverage(v, 9.0, 1.0 / 3.0, fp)
+            cov = np.maximum(cov, c)
+        if len(self.style.crossings):
+            j = np.clip(np.searchsorted(self.style.crossings, v) - 1, 0, None)
+            ds = v - self.style.crossings[j]
+            along = _line_coverage(ds - 2.0, 2.0, fp)
+            stripes = _periodic_coverage(u, 1.0, 0.5, fp)
+            cov = np.maximum(cov, along * stripes)
+        return cov
+
+    def _kerb(self, p: "_Points", m) -> np.ndarray:
+        """Kerb stones 1 m long with joints."""
+        n = self.noise.fbm(p.u, p.v, p.fp, 0.2, 3)
+        joint = _mortar(p.u, 1.0, 0.02, p.fp)
+        return p.base * ((1.0 + 0.15 * n) * (1 - 0.5 * joint))[:, None]
+
+    def _pavement(self, p: "_Points", m) -> np.ndarray:
+        """Slabs of 0.5 m, each its own shade (faded out where smaller than 3 pixels)."""
+        u, v, fp = p.u, p.v, p.fp
+        slab = 0.5
+        iu, iv = np.floor(u / slab), np.floor(v / slab)
+        var = _hash01(iu, iv) - 0.5
+        fade = np.clip(slab / fp / 3.0 - 1.0, 0.0, 1.0)
+        n = self.noise.fbm(u, v, fp, 0.25, 4, 0.6)
+        joint = np.maximum(_mortar(u, slab, 0.015, fp), _mortar(v, slab, 0.015, fp))
+        f = (1.0 + 0.3 * var * fade + 0.2 * n) * (1 - 0.45 * joint)
+        return p.base * f[:, None]
+
+    def _grass(self, p: "_Points", m) -> np.ndarray:
+        """Grass in world x/z, with dry patches."""
+        nz = self.noise
+        gx, gz = p.x, p.z
+        n = nz.fbm(gx, gz, p.fp, 0.4, 5, 0.7, salt=5)
+        lo = nz.fbm(gx, gz, p.fp, 4.0, 2, salt=6)
+        dry = np.clip(0.5 + 0.4 * lo, 0, 1)[:, None]
+        col = p.base * (1 - dry) + np.array([0.3, 0.26, 0.12], np.float32) * dry
+        return col * np.clip(1.0 + 0.4 * n, 0.3, 2.0)[:, None]
+
+    def _facade_points(self, p: "_Points", m) -> np.ndarray:
+        """Facades: see :meth:`_facade`."""
+        return self._facade(p.u, p.v, p.fp, p.base, p.orand)
+
+    def _roof(self, p: "_Points", m) -> np.ndarray:
+        """Tiles: rows of 0.3 m, staggered 0.25 m tiles."""
+        u, v, fp = p.u, p.v, p.fp
+        n = self.noise.fbm(u, v, fp, 0.3, 3)
+        row = np.floor(v / 0.3)
+        joint = np.maximum(_mortar(v, 0.3, 0.03, fp), _mortar(u + 0.125 * np.mod(row, 2), 0.25, 0.02, fp))
+        var = (_hash01(np.floor((u + 0.125 * np.mod(row, 2)) / 0.25), row) - 0.5) * \
+            np.clip(0.25 / fp / 2.0 - 1.0, 0.0, 1.0)
+        return p.base * ((1.0 + 0.15 * n + 0.2 * var) * (1 - 0.4 * joint))[:, None]
+
+    def _metal(self, p: "_Points", m) -> np.ndarray:
+        """Poles and tyres: faint streaks along v."""
+        n = self.noise.fbm(p.u * 0.2, p.v, p.fp, 0.3, 3, salt=p.orand)
+        return p.base * (1.0 + 0.2 * n)[:, None]
+
+    def _trunk(self, p: "_Points", m) -> np.ndarray:
+        """Bark: noise stretched along the trunk."""
+        n = self.noise.fbm(p.u, p.v * 0.25, p.fp, 0.08, 3, salt=p.orand)
+        return p.base * (1.0 + 0.4 * n)[:, None]
+
+    def _foliage(self, p: "_Points", m) -> np.ndarray:
+        """Leaves: two noise fields in world coordinates (no seams on the crowns' uv)."""
+        nz = self.noise
+        x, y, z = p.x, p.y, p.z
+        n = 0.5 * (nz.fbm(x + 0.6 * z, y, p.fp, 0.35, 4, 0.7, salt=8)
+                   + nz.fbm(z - 0.6 * x, y, p.fp, 0.35, 4, 0.7, salt=9))
+        return p.base * np.clip(1.0 + 0.6 * n, 0.2, 2.0)[:, None]
+
+    def _car_body(self, p: "_Points", m) -> np.ndarray:
+        """Paint with a hint of noise."""
+        n = self.noise.fbm(p.u, p.v, p.fp, 0.3, 2, salt=p.orand)
+        return p.base * (1.0 + 0.06 * n)[:, None]
+
+    def _car_glass(self, p: "_Points", m) -> np.ndarray:
+        """Dark bluish glass, lighter towards the top."""
+        n = self.noise.fbm(p.u, p.v, p.fp, 0.6, 2, salt=p.orand)
+        g = np.clip(0.04 + 0.04 * p.v + 0.012 * n, 0.02, 0.15)
+        return np.stack([g, g * 1.05, g * 1.15], 1)
+
+    def _sign(self, p: "_Points", m) -> np.ndarray:
+        """Sign panel 0.7 m with a light border 0.06 m wide."""
+        border = 1.0 - _periodic_coverage(p.u - 0.06, 0.7, 0.58 / 0.7, p.fp) * \
+            _periodic_coverage(p.v - 0.06, 0.7, 0.58 / 0.7, p.fp)
+        return p.base * (1 - border)[:, None] + 0.8 * border[:, None]
 
     def _facade(self, u, v, fp, base, orand):
         """Walls with bricks or plaster, floors of windows with per-window variation."""
@@ -287,6 +342,14 @@ class Shader:
         cl = self.noise.fbm(cu * 20.0, cv * 20.0, np.full(len(d), 1e-4, np.float32), 8.0, 3, salt=11)
         cloud = np.clip(0.5 * cl, 0, 1)[:, None] * np.clip(up * 4, 0, 1)[:, None]
         return (col * (1 - cloud) + 0.95 * cloud).astype(np.float32)
+
+
+# material id -> Shader method (points of that material, material id) -> linear albedo (N,3)
+_TEXTURES = {W.ROAD: Shader._asphalt, W.GROUND: Shader._asphalt, W.KERB: Shader._kerb,
+             W.PAVEMENT: Shader._pavement, W.GRASS: Shader._grass, W.FACADE: Shader._facade_points,
+             W.ROOF: Shader._roof, W.POLE: Shader._metal, W.TYRE: Shader._metal, W.TRUNK: Shader._trunk,
+             W.FOLIAGE: Shader._foliage, W.CAR_BODY: Shader._car_body, W.CAR_GLASS: Shader._car_glass,
+             W.SIGN: Shader._sign}
 
 
 _SRGB_LUT = (np.linspace(0.0, 1.0, 4096) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)
