@@ -264,7 +264,7 @@ def test_homography_recovers_the_metric_step(step):
     assert s == pytest.approx(np.linalg.norm(t), rel=0.01)
     rs = RoadTracker(cfg).update(plane, gate_normal=False)
     assert rs.ok and rs.scale == pytest.approx(np.linalg.norm(t), rel=0.01)
-    assert rs.rel_std >= cfg.min_rel_std
+    assert rs.rel_std >= cfg.min_rel_std - 1e-9
 
 
 def test_homography_flags_a_van_filling_the_lower_image():

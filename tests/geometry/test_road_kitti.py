@@ -1,0 +1,46 @@
+"""The road cue on the real KITTI clips of ../shared/data (skipped when absent).
+
+Measured with this test's loop at 320x96 (RoadStream, PnPConfig defaults): the step-gated
+road homography reads the metric step 1.6 % (02, 9 of 9 pairs not flagged) and 0.7 % (08, 6 of
+9) off in the median; the learned depth's road factor times the PnP step 10.2 % (8 of 9) and
+6.8 % (9 of 9); tools/diag_road.py's figures are in docs/road.md. The tolerances leave a
+margin over those figures.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.mark.parametrize("seq_id", ["02", "08"])
+def test_road_stream_on_kitti_colour_clips(kitti_root, seq_id):
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.frontend.depth import load_depth_predictor
+    from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
+    from hybrid_vo.geometry.pnp import estimate_relative_pose
+    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, RoadStream
+    from hybrid_vo.geometry.se3 import relative_poses
+
+    seq = open_sequence(seq_id, root=kitti_root, camera=2, frames=(0, 10), size=(320, 96))
+    h, pitch = DATASET_DEFAULTS[seq.source]
+    road = RoadStream(seq.intrinsics, RoadConfig(camera_height_m=h, pitch_rad=pitch))
+    flow, depth_net = make_flow_estimator("dis", preset="fast"), load_depth_predictor(None)
+    t_true = np.linalg.norm(relative_poses(seq.poses)[:, :3, 3], axis=1)
+    step_err, depth_err = [], []
+    img = seq.image(0)
+    for k in range(len(seq) - 1):
+        img1 = seq.image(k + 1)
+        depth = depth_net.predict(img, seq.intrinsics)
+        fw, bw = flow(img, img1), flow(img1, img)
+        p = estimate_relative_pose(fw, depth, seq.intrinsics, flow_bw=bw, grey_k=to_grey(img),
+                                   grey_k1=to_grey(img1))
+        assert p.ok
+        tv, dp = road.pair(img, img1, depth, p.T_rel)
+        if tv.ok:
+            step_err.append(tv.scale / t_true[k] - 1)
+            assert tv.rel_std >= 0.03 - 1e-9          # the floor min_rel_std
+        if dp.ok:
+            depth_err.append(dp.scale * np.linalg.norm(p.T_rel[:3, 3]) / t_true[k] - 1)
+        img = img1
+    assert len(step_err) >= 5 and np.median(np.abs(step_err)) < 0.05
+    assert len(depth_err) >= 6 and np.median(np.abs(depth_err)) < 0.15
