@@ -46,11 +46,11 @@ def eval_command(
     import json
 
     from hybrid_vo.cli.common import parse_frames
+    from hybrid_vo.errors import InputError
     from hybrid_vo.eval import trajectory_eval as te
 
     if gt is None or est is None:
-        raise typer.BadParameter("--gt and --est are both required (or a subcommand: depth, flow)",
-                                 param_hint="--gt/--est")
+        raise InputError("eval needs --gt and --est (or a subcommand: depth, flow; see hybrid-vo eval --help)")
     if gt.is_dir() or est.is_dir():
         res = te.evaluate_folders(gt, est, align)
         typer.echo(json.dumps(res) if as_json else te.format_folders(res))
@@ -114,12 +114,13 @@ def eval_flow_command(
 
     from hybrid_vo.cli.common import note
     from hybrid_vo.datasets.factory import resolve_root
+    from hybrid_vo.errors import InputError
     from hybrid_vo.eval.depth_eval import parse_worlds
     from hybrid_vo.eval.flow_eval import format_flow_report, parse_real, run_flow_eval
 
     torch.set_num_threads(max(1, threads))
     if fb_thresh <= 0:
-        raise typer.BadParameter(f"must be > 0, got {fb_thresh}", param_hint="--fb-thresh")
+        raise InputError(f"--fb-thresh must be > 0 px, got {fb_thresh}")
     names = [b.strip() for b in backends.split(",") if b.strip()]
     kroot, _ = resolve_root(root)
     rep = run_flow_eval(out, weights=weights, worlds=parse_worlds(synth), cache=synth_cache, root=kroot,

@@ -1,0 +1,76 @@
+"""``hybrid-vo eval depth`` and ``hybrid-vo eval flow`` on a short synthetic world (and the
+real KITTI clips when present): exit 0, report files; bad input exit 2 with one line."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hybrid_vo.cli import main
+
+
+def run(argv, capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(argv)
+    out = capsys.readouterr()
+    return ei.value.code or 0, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("synth_cache")
+
+
+def test_eval_depth_synthetic(tmp_path, capsys, cache, monkeypatch):
+    monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
+    monkeypatch.chdir(tmp_path)  # no data/kitti here
+    code, out, err = run(["eval", "depth", "--synth", "05:2000:3", "--synth-cache", str(cache),
+                          "--out", str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    rep = json.loads((tmp_path / "o" / "eval_depth.json").read_text())
+    learned, sgbm = rep["results"]["synthetic_test/learned"], rep["results"]["synthetic_test/sgbm"]
+    assert learned["metric"]["images"] == 3 and 0 < learned["metric"]["abs_rel"] < 1
+    assert 0 < sgbm["coverage_of_gt"] <= 1
+    assert "synthetic_test/learned" in out and "no KITTI root" in err
+    assert (tmp_path / "o" / "eval_depth.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_eval_depth_kitti_velodyne(tmp_path, capsys, kitti_root):
+    code, out, err = run(["eval", "depth", "--root", str(kitti_root), "--seq", "0", "--frames", "0:2",
+                          "--synth", "", "--no-sgbm", "--out", str(tmp_path), "--json"], capsys)
+    assert code == 0, err
+    rep = json.loads(out)
+    assert list(rep["results"]) == ["kitti_00_velodyne/learned"]
+    assert rep["results"]["kitti_00_velodyne/learned"]["metric"]["images"] == 2
+
+
+def test_eval_flow_synthetic(tmp_path, capsys, cache):
+    code, out, err = run(["eval", "flow", "--synth", "05:2000:3", "--synth-cache", str(cache), "--real", "",
+                          "--backends", "dis_fast,learned", "--out", str(tmp_path), "--json"], capsys)
+    assert code == 0, err
+    res = json.loads(out)["results"]
+    assert set(res) == {"dis_fast", "learned"} and res["dis_fast"]["synthetic"]["pairs"] == 2
+    assert json.loads((tmp_path / "eval_flow.json").read_text())["results"] == res
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["depth", "--synth", "05:x"], "--synth"),
+    (["depth", "--root", "/nonexistent/kitti"], "/nonexistent/kitti"),
+    (["depth", "--weights", "/nonexistent/w.pt"], "/nonexistent/w.pt"),
+    (["depth", "--seq", "abc"], "--seq"),
+    (["flow", "--backends", "farneback"], "--backends"),
+    (["flow", "--real", "00"], "--real"),
+    (["flow", "--synth", "", "--real", ""], "nothing to evaluate"),
+    (["flow", "--fb-thresh", "0"], "--fb-thresh"),
+])
+def test_eval_depth_flow_bad_input_exit_2(tmp_path, capsys, monkeypatch, args, needle):
+    monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(["eval", *args, "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and needle in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_eval_without_gt_est_or_subcommand_exit_2(capsys):
+    code, _, err = run(["eval", "--gt", "a.txt"], capsys)
+    assert code == 2 and "--gt and --est" in err and len(err.strip().splitlines()) == 1
