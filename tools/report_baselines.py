@@ -30,7 +30,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 KITTI_CLIPS = [("01", 0, (0, 51)), ("00", 2, None), ("02", 2, None), ("08", 2, None),
                ("09", 2, None)]

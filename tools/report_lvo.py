@@ -20,15 +20,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.splits import PAPER_TEST
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from hybrid_vo.datasets.splits import PAPER_TEST  # noqa: E402
+SHARED = Path(os.environ.get("HYBRID_VO_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 PAPER = {  # Table I of the paper (real KITTI, 320x92): (t_rel %, r_rel deg/100 m)
     "2d": {"03": (3.35, 1.62), "04": (4.15, 2.53), "05": (2.49, 1.19), "06": (3.19, 1.54),
@@ -41,10 +43,10 @@ TEST_SEED = 100
 
 def test_pairs(seq: str, frames: int, depth: str, size, cache: Path, flow: str = "dis"):
     from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
-    from hybrid_vo.lvo.train import _shared_data, synthetic_world
+    from hybrid_vo.lvo.train import synthetic_world
     from hybrid_vo.synth.export import VERSION
 
-    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    traj = SHARED / "kitti" / "poses" / f"{seq}.txt"
     n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
     n = min(frames, n_all)
     path = cache / f"test_v{VERSION}_{seq}_s{TEST_SEED}_n{n}_{flow}_{depth_tag(depth)}_{size[0]}x{size[1]}.npz"
