@@ -68,7 +68,11 @@ def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera:
             if drives:
                 raise InputError(f"this is a KITTI raw root: name a drive with --seq (drives here: "
                                  f"{', '.join(drives)})", path)
-        return KittiOdometry(path, seq, camera=camera, frames=frames, size=size, source="kitti")
+        # a world `hybrid-vo synth` exported is synthetic (its own camera height and pitch),
+        # though it is read through the KITTI layout
+        exported = (path / "sequences" / seq / "world.json").is_file()
+        return KittiOdometry(path, seq, camera=camera, frames=frames, size=size,
+                             source="synthetic" if exported else "kitti")
     if re.fullmatch(RAW_DRIVE, seq):  # never a synthetic world under a real drive's name
         raise InputError(f"{seq} is a KITTI raw drive: give its root with --root RAW_ROOT "
                          f"(or ${ENV_ROOT}), or the date folder with --root RAW_ROOT/{seq[:10]}")

@@ -107,3 +107,14 @@ def test_parse_seq_takes_raw_drive_names_where_asked():
         parse_seq("2011_09_26_drive_0001_sync")
     with pytest.raises(InputError, match="or a KITTI raw drive"):
         parse_seq("drive_1", raw_drives=True)
+
+
+def test_an_exported_synthetic_world_opens_as_synthetic(tmp_path):
+    """A world `hybrid-vo synth` wrote, read back with --root, is source "synthetic" (its own
+    camera height and pitch for the road cue), not "kitti"."""
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.synth.export import export_sequence
+
+    export_sequence("42", tmp_path, n_frames=3, size=(64, 20), progress=False)
+    seq = open_sequence("42", root=tmp_path, camera=2, size=(64, 20))
+    assert seq.source == "synthetic" and len(seq) == 3
