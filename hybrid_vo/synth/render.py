@@ -205,43 +205,70 @@ class Renderer:
         cand: indices of rays that may hit moving cars; px_scale: pixel size factor of the
         texture filter footprint (1/s for sub-pixel rays); shade=False: geometry only
         (radiance None)."""
-        import open3d as o3d
-
-        intr = self.intr
         n = len(rays)
         dirs = rays[:, 3:]
-        rays_t = o3d.core.Tensor(rays)
-        ans = self.scene.cast_rays(rays_t, nthreads=self.nthreads)
-        t_hit = ans["t_hit"].numpy()
-        prim = ans["primitive_ids"].numpy()
-        bary = ans["primitive_uvs"].numpy()
-        nrm = ans["primitive_normals"].numpy()
-        car_of = None
-
-        if dyn is not None:
-            dscene, d_idx, d_uv, d_mat, d_alb, d_orand, d_poses = dyn
-            if len(cand):
-                a2 = dscene.cast_rays(o3d.core.Tensor(rays[cand]), nthreads=self.nthreads)
-                t2 = a2["t_hit"].numpy()
-                closer_c = t2 < t_hit[cand]  # inf < inf is False
-                if closer_c.any():
-                    sel = cand[closer_c]
-                    car_prim = np.zeros(n, np.uint32)
-                    car_prim[sel] = a2["primitive_ids"].numpy()[closer_c]
-                    t_hit = t_hit.copy()
-                    t_hit[sel] = t2[closer_c]
-                    bary = bary.copy()
-                    bary[sel] = a2["primitive_uvs"].numpy()[closer_c]
-                    nrm = nrm.copy()
-                    nrm[sel] = a2["primitive_normals"].numpy()[closer_c]
-                    car_of = np.full(n, -1, np.int32)
-                    car_of[sel] = d_idx[car_prim[sel]]
+        t_hit, prim, bary, nrm, car_of, car_prim = self._cast(rays, cand, dyn)
         hit = np.isfinite(t_hit)
         ids = np.flatnonzero(hit)
         th = t_hit[ids]
         X = rays[ids, :3] + dirs[ids] * th[:, None]  # world hit points
         if not shade:
             return t_hit, car_of, ids, X, None
+        uv, mat, base, orand = self._surface(ids, prim, bary, car_of, car_prim, dyn)
+        d_hit = dirs[ids]
+        inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d_hit, d_hit))
+        nh = nrm[ids]
+        cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
+        fp = th * np.float32(px_scale / self.intr.fx) / np.maximum(cosang, 0.12)
+        alb = self.shader.albedo(mat, uv, X, fp, base, orand)
+        # normals towards the viewer, then cast shadows of the static scene (sun rays)
+        facing = np.einsum("ij,ij->i", nh, d_hit) > 0
+        nf = np.where(facing[:, None], -nh, nh).astype(np.float32)
+        sun_visible = self._sun_visibility(X, nf) if self.shadows else None
+        radiance = np.empty((n, 3), np.float32)
+        radiance[ids] = self.shader.shade(alb, nf, sun_visible)
+        sky = np.flatnonzero(~hit)
+        if len(sky):
+            radiance[sky] = self.shader.sky(dirs[sky])
+        return t_hit, car_of, ids, X, radiance
+
+    def _cast(self, rays, cand, dyn):
+        """Rays (n,6) cast into the static scene, and the candidates ``cand`` also into the car
+        scene of ``dyn`` (the nearer hit wins). Returns t_hit (n,) (inf = sky), static primitive
+        ids (n,), barycentric uv (n,2), normals (n,3), and, when some ray hits a car, the car
+        index per ray (n,) int32 (-1: not a car) and car primitive ids (n,) uint32 (else None)."""
+        import open3d as o3d
+
+        ans = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.nthreads)
+        t_hit = ans["t_hit"].numpy()
+        prim = ans["primitive_ids"].numpy()
+        bary = ans["primitive_uvs"].numpy()
+        nrm = ans["primitive_normals"].numpy()
+        car_of = car_prim = None
+        if dyn is None or not len(cand):
+            return t_hit, prim, bary, nrm, car_of, car_prim
+        n = len(rays)
+        a2 = dyn[0].cast_rays(o3d.core.Tensor(rays[cand]), nthreads=self.nthreads)
+        t2 = a2["t_hit"].numpy()
+        closer_c = t2 < t_hit[cand]  # inf < inf is False
+        if closer_c.any():
+            sel = cand[closer_c]
+            car_prim = np.zeros(n, np.uint32)
+            car_prim[sel] = a2["primitive_ids"].numpy()[closer_c]
+            t_hit = t_hit.copy()
+            t_hit[sel] = t2[closer_c]
+            bary = bary.copy()
+            bary[sel] = a2["primitive_uvs"].numpy()[closer_c]
+            nrm = nrm.copy()
+            nrm[sel] = a2["primitive_normals"].numpy()[closer_c]
+            car_of = np.full(n, -1, np.int32)
+            car_of[sel] = dyn[1][car_prim[sel]]
+        return t_hit, prim, bary, nrm, car_of, car_prim
+
+    def _surface(self, ids, prim, bary, car_of, car_prim, dyn):
+        """Texture attributes at the hit rays ``ids`` (k,) (see :meth:`_cast` for the rest):
+        uv (k,2) metres interpolated with the barycentrics, material (k,) uint8, base albedo
+        (k,3) float32 and object random number (k,) float32, from the static mesh or the car."""
         m = self.static
         b1 = bary[ids, 0][:, None]
         b2 = bary[ids, 1][:, None]
@@ -252,51 +279,39 @@ class Renderer:
 
         if car_of is None:
             tri = prim[ids]
-            uv = interp(self._uv_tri[tri])
-            mat, base, orand = m.material[tri], m.albedo[tri], m.objrand[tri]
-        else:
-            on_car = car_of[ids] >= 0
-            st = ~on_car
-            tri_s = prim[ids[st]]
-            tri_c = car_prim[ids[on_car]]
-            U = np.empty((len(ids), 3, 2), np.float32)
-            U[st] = self._uv_tri[tri_s]
-            U[on_car] = d_uv[tri_c]
-            uv = interp(U)
-            mat = np.empty(len(ids), np.uint8)
-            base = np.empty((len(ids), 3), np.float32)
-            orand = np.empty(len(ids), np.float32)
-            mat[st], mat[on_car] = m.material[tri_s], d_mat[tri_c]
-            base[st], base[on_car] = m.albedo[tri_s], d_alb[tri_c]
-            orand[st], orand[on_car] = m.objrand[tri_s], d_orand[tri_c]
+            return interp(self._uv_tri[tri]), m.material[tri], m.albedo[tri], m.objrand[tri]
+        _, _, d_uv, d_mat, d_alb, d_orand, _ = dyn
+        on_car = car_of[ids] >= 0
+        st = ~on_car
+        tri_s = prim[ids[st]]
+        tri_c = car_prim[ids[on_car]]
+        U = np.empty((len(ids), 3, 2), np.float32)
+        U[st] = self._uv_tri[tri_s]
+        U[on_car] = d_uv[tri_c]
+        mat = np.empty(len(ids), np.uint8)
+        base = np.empty((len(ids), 3), np.float32)
+        orand = np.empty(len(ids), np.float32)
+        mat[st], mat[on_car] = m.material[tri_s], d_mat[tri_c]
+        base[st], base[on_car] = m.albedo[tri_s], d_alb[tri_c]
+        orand[st], orand[on_car] = m.objrand[tri_s], d_orand[tri_c]
+        return interp(U), mat, base, orand
 
-        d_hit = dirs[ids]
-        inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d_hit, d_hit))
-        nh = nrm[ids]
-        cosang = np.abs(np.einsum("ij,ij->i", nh, d_hit)) * inv_len
-        fp = th * np.float32(px_scale / intr.fx) / np.maximum(cosang, 0.12)
-        alb = self.shader.albedo(mat, uv, X, fp, base, orand)
-        # normals towards the viewer, then cast shadows of the static scene (sun rays)
-        facing = np.einsum("ij,ij->i", nh, d_hit) > 0
-        nf = np.where(facing[:, None], -nh, nh).astype(np.float32)
-        sun_visible = None
-        if self.shadows:
-            sun = self.world.style.sun_dir.astype(np.float32)
-            lit = np.flatnonzero(nf @ sun > 0)
-            sun_visible = np.zeros(len(ids), np.float32)
-            if len(lit):
-                srays = np.empty((len(lit), 6), np.float32)
-                srays[:, :3] = X[lit] + 0.02 * nf[lit]
-                srays[:, 3:] = sun
-                occl = self.scene.test_occlusions(o3d.core.Tensor(srays), tnear=0.0, tfar=500.0,
-                                                  nthreads=self.nthreads).numpy()
-                sun_visible[lit] = ~occl
-        radiance = np.empty((n, 3), np.float32)
-        radiance[ids] = self.shader.shade(alb, nf, sun_visible)
-        sky = np.flatnonzero(~hit)
-        if len(sky):
-            radiance[sky] = self.shader.sky(dirs[sky])
-        return t_hit, car_of, ids, X, radiance
+    def _sun_visibility(self, X, nf) -> np.ndarray:
+        """(k,) float32: 1 where the hit point X (k,3) sees the sun past the static scene, 0 in a
+        cast shadow or facing away (normals nf (k,3) turned towards the viewer)."""
+        import open3d as o3d
+
+        sun = self.world.style.sun_dir.astype(np.float32)
+        lit = np.flatnonzero(nf @ sun > 0)
+        sun_visible = np.zeros(len(X), np.float32)
+        if len(lit):
+            srays = np.empty((len(lit), 6), np.float32)
+            srays[:, :3] = X[lit] + 0.02 * nf[lit]
+            srays[:, 3:] = sun
+            occl = self.scene.test_occlusions(o3d.core.Tensor(srays), tnear=0.0, tfar=500.0,
+                                              nthreads=self.nthreads).numpy()
+            sun_visible[lit] = ~occl
+        return sun_visible
 
     def _flow(self, i, npx, T_next, ids, X, car_of, dyn, t, t_next, dirs, hit):
         """Flow of view i's pixels to the camera at T_next (see module doc)."""
