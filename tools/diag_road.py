@@ -84,8 +84,8 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
                                    grey_k=g0, grey_k1=g1)
         base = {"k": k, "t_true": float(t_true[k]), "pnp_ok": bool(p.ok), "pnp_status": p.status,
                 "t_pnp": float(np.linalg.norm(p.T_rel[:3, 3]))}
-        out["pnp"].append({**base, "ok": bool(p.ok), "status": p.status, "err": base["t_pnp"] / t_true[k] - 1,
-                           "rel_std": float("nan")})
+        err_pnp = base["t_pnp"] / t_true[k] - 1 if t_true[k] > 0 else float("nan")
+        out["pnp"].append({**base, "ok": bool(p.ok), "status": p.status, "err": err_pnp, "rel_std": float("nan")})
         if p.ok and base["t_pnp"] > 1e-6:
             R = p.T_rel[:3, :3].T
             t = -R @ p.T_rel[:3, 3]
@@ -171,7 +171,7 @@ def summarise(recs: list[dict]) -> dict:
 
     return {"pairs": len(recs), "flagged": float(1 - ok.mean()), "ok": stats(err[ok]),
             "flagged_raw": stats(err[~ok]), "all_raw": stats(err),
-            "median_abs_z": float(np.nanmedian(np.abs(z))) if ok.any() else float("nan"),
+            "median_abs_z": float(np.nanmedian(np.abs(z))) if np.isfinite(z).any() else float("nan"),
             "status": statuses}
 
 

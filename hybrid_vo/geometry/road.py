@@ -128,7 +128,8 @@ class RoadConfig:
 class RoadPlane:
     """A fitted road plane n . X = height (n unit, pointing down) in the units of the points.
 
-    inliers: (N,) bool over the input points; var_height: variance of ``height`` from the fit
+    inliers: (N,) bool over the input points (:func:`fit_road_homography`: all True, one per
+    agreeing pixel, so ``n_inliers`` counts pixels); var_height: variance of ``height`` from the fit
     (units^2); residual_std: robust std of the inliers' distances; coverage: covered fraction
     of the region cells (NaN without cells); bend_deg: slope difference of the near and far
     halves (NaN when not tested); ok / status: see the module docstring."""
