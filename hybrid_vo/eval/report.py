@@ -113,8 +113,11 @@ def aggregate(summaries: list[dict], labels: list[str], methods=None, metrics=DE
     if len(summaries) != len(labels):
         raise ValueError("one label per summary")
     metrics = list(metrics)
-    if methods is None:
-        methods = list(dict.fromkeys(m for s in summaries for m in s["methods"]))
+    if methods is None:  # compare's order (baseline, pnp, lvo, road, fused, stereo), then others
+        from hybrid_vo.eval.compare import METHODS as ORDER
+
+        found = list(dict.fromkeys(m for s in summaries for m in s["methods"]))
+        methods = sorted(found, key=lambda m: (ORDER.index(m) if m in ORDER else len(ORDER), found.index(m)))
     methods = list(methods)
     rows, checks = [], {}
     for s, lab in zip(summaries, labels):
@@ -220,6 +223,11 @@ def plot_report(agg: dict, path: Path) -> Path:
                 v = [r["values"][m][k] for r in agg["rows"]] + [agg["mean"][m][k]]
                 ax.bar(x + (j - (n_m - 1) / 2) * width, [np.nan if a is None else a for a in v], width,
                        color=COLOURS[j % len(COLOURS)], label=m)
+            if not any(agg["runs_with_value"][m][k] for m in agg["methods"]):
+                ax.text(0.5, 0.5, "no values" + (" (runs shorter than 100 m)" if k in ("t_rel", "r_rel") else ""),
+                        transform=ax.transAxes, ha="center", va="center", color="grey")
+                ax.set_yticks([])
+            ax.set_xlim(-0.5, len(groups) - 0.5)
             ax.set_ylabel(METRICS[k][1])
             ax.set_xticks(x)
             ax.set_xticklabels(groups, rotation=30 if len(groups) > 6 else 0, fontsize=8)

@@ -39,7 +39,9 @@ def test_each_world_checked_means_and_median_of_medians():
     assert agg["mean"]["pnp"]["nees"] == pytest.approx(504.0)  # ruled by the gross failure
     assert agg["mean"]["pnp"]["nees_median"] == pytest.approx(5.0)
     assert agg["mean"]["stereo"]["t_rel"] is None and agg["runs_with_value"]["stereo"]["t_rel"] == 0
-    assert agg["methods"] == ["pnp", "lvo", "fused", "stereo"]
+    assert agg["methods"] == ["pnp", "lvo", "fused", "stereo"]  # compare's order
+    assert aggregate([{"sequence": "1", "methods": {"x": {}, "fused": {}, "baseline": {}}}], ["r"])["methods"] \
+        == ["baseline", "fused", "x"]
     text = format_markdown(agg)
     assert "| 03 | 03 | 300 | 3.00 | 9.00 | 3.20 | - |" in text
     assert "**2.35**" in text  # fused has the best mean t_rel
