@@ -66,6 +66,44 @@ class FitResult:
     wall_s: float = 0.0
 
 
+@dataclass
+class _FitState:
+    """What a checkpoint carries on between runs: the first epoch of this run, optimiser steps
+    done, one history entry per epoch, the best validation value so far, the wall seconds of
+    earlier runs; t0 is time.monotonic() when this run's training started."""
+
+    start_epoch: int = 0
+    step: int = 0
+    history: list = field(default_factory=list)
+    best: float = math.inf
+    wall_before: float = 0.0
+    t0: float = 0.0
+
+    def wall_s(self) -> float:
+        """Wall seconds of training, earlier runs included."""
+        return self.wall_before + time.monotonic() - self.t0
+
+    def extra(self, scheduler) -> dict:
+        """The checkpoint's ``extra`` dict (read back by :func:`_resume_state`)."""
+        return {"step": self.step, "history": self.history, "best": self.best, "wall_s": self.wall_s(),
+                "scheduler": scheduler.state_dict() if scheduler is not None else None}
+
+
+def _resume_state(out: Path, arch: dict, model, optimizer, scheduler) -> _FitState:
+    """Load ``out/last.pt`` into model, optimizer and scheduler and return the state to go on
+    from (InputError when there is none, or it is of another architecture)."""
+    last = latest_checkpoint(out)
+    if last is None:
+        raise InputError("--resume: no last.pt to resume from", out)
+    ck = load_checkpoint(last, expected_arch=arch, model=model, optimizer=optimizer)
+    extra = ck.get("extra", {})
+    if scheduler is not None and extra.get("scheduler") is not None:
+        scheduler.load_state_dict(extra["scheduler"])
+    return _FitState(start_epoch=int(ck["epoch"]) + 1, step=int(extra.get("step", 0)),
+                     history=list(extra.get("history", [])), best=float(extra.get("best", math.inf)),
+                     wall_before=float(extra.get("wall_s", 0.0)))
+
+
 def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_dir: str | Path,
         arch: dict, config: Any = None, ctx: DistContext | None = None,
         val_fn: Callable | None = None, val_key: str = "loss", scheduler=None, resume: bool = False,
@@ -78,92 +116,93 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
     a checkpoint of another architecture is refused (InputError). A non-finite loss stops
     training with InputError rather than writing NaN weights.
     """
-    import torch
     from tqdm import tqdm
 
     ctx = ctx or DistContext()
     out = Path(out_dir)
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
-    start_epoch, step, history, best = 0, 0, [], math.inf
-    wall_before = 0.0
-    if resume:
-        last = latest_checkpoint(out)
-        if last is None:
-            raise InputError("--resume: no last.pt to resume from", out)
-        ck = load_checkpoint(last, expected_arch=arch, model=model, optimizer=optimizer)
-        extra = ck.get("extra", {})
-        start_epoch = int(ck["epoch"]) + 1
-        step = int(extra.get("step", 0))
-        history = list(extra.get("history", []))
-        best = float(extra.get("best", math.inf))
-        wall_before = float(extra.get("wall_s", 0.0))
-        if scheduler is not None and extra.get("scheduler") is not None:
-            scheduler.load_state_dict(extra["scheduler"])
+    state = _resume_state(out, arch, model, optimizer, scheduler) if resume else _FitState()
     log = LossLog(out / "losses.csv") if ctx.is_main else None
-    t0 = time.monotonic()
+    state.t0 = time.monotonic()
     stopped_by_time = False
-
-    def extra_state():
-        return {"step": step, "history": history, "best": best,
-                "wall_s": wall_before + time.monotonic() - t0,
-                "scheduler": scheduler.state_dict() if scheduler is not None else None}
-
-    epoch = start_epoch - 1
-    for epoch in range(start_epoch, epochs):
+    epoch = state.start_epoch - 1
+    for epoch in range(state.start_epoch, epochs):
         model.train()
         set_epoch(train_loader, epoch)
-        sums: dict[str, float] = {}
-        n = 0
         bar = tqdm(train_loader, desc=f"{desc} {epoch + 1}/{epochs}", leave=False,
                    disable=not (progress and ctx.is_main), dynamic_ncols=True)
-        for batch in bar:
-            loss, logs = step_fn(model, batch)
-            if not torch.isfinite(loss):
-                raise InputError(f"non-finite training loss at epoch {epoch}, step {step}", out)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if grad_clip:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
-            optimizer.step()
-            step += 1
-            n += 1
-            row = {"loss": float(loss.detach()), **{k: float(v) for k, v in logs.items()}}
-            for k, v in row.items():
-                sums[k] = sums.get(k, 0.0) + v
-            if ctx.is_main:
-                bar.set_postfix(loss=f"{row['loss']:.4f}")
-                if step % log_every == 0 or step == 1:
-                    log.write({"epoch": epoch, "step": step, **row})
-            if max_steps is not None and step >= max_steps:
-                break
-            if time_limit_s is not None and time.monotonic() - t0 > time_limit_s:
-                stopped_by_time = True
-                break
+        sums, n, stopped_by_time = _train_epoch(bar, model, optimizer, step_fn, state, epoch, ctx, log, out,
+                                                grad_clip, log_every, max_steps, time_limit_s)
         if scheduler is not None:
             scheduler.step()
-        entry = {"epoch": epoch, "step": step,
-                 **{f"train_{k}": all_reduce_mean(v / max(n, 1), ctx) for k, v in sums.items()}}
-        if val_fn is not None and ctx.is_main:
-            m = unwrap(model)
-            m.eval()
-            with torch.no_grad():
-                metrics = val_fn(m)
-            m.train()
-            entry.update({f"val_{k}": float(v) for k, v in metrics.items()})
-        entry["wall_s"] = wall_before + time.monotonic() - t0
-        history.append(entry)
-        done = (max_steps is not None and step >= max_steps) or stopped_by_time or epoch == epochs - 1
+        entry = _epoch_entry(epoch, state, sums, n, ctx, model, val_fn)
+        state.history.append(entry)
+        done = (max_steps is not None and state.step >= max_steps) or stopped_by_time or epoch == epochs - 1
         if ctx.is_main:
             vk = f"val_{val_key}"
-            if vk in entry and entry[vk] < best:
-                best = entry[vk]
-                save_checkpoint(out / "best.pt", model, optimizer, epoch, config, arch, extra_state())
+            if vk in entry and entry[vk] < state.best:
+                state.best = entry[vk]
+                save_checkpoint(out / "best.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
             if (epoch + 1) % max(1, ckpt_every) == 0 or done:
-                save_checkpoint(out / "last.pt", model, optimizer, epoch, config, arch, extra_state())
-            write_json_atomic(out / "history.json", history)
+                save_checkpoint(out / "last.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
+            write_json_atomic(out / "history.json", state.history)
         barrier(ctx)
         if done:
             break
-    return FitResult(epochs_done=epoch + 1, steps_done=step, history=history,
-                     stopped_by_time=stopped_by_time, wall_s=wall_before + time.monotonic() - t0)
+    return FitResult(epochs_done=epoch + 1, steps_done=state.step, history=state.history,
+                     stopped_by_time=stopped_by_time, wall_s=state.wall_s())
+
+
+def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epoch: int, ctx: DistContext,
+                 log: LossLog | None, out: Path, grad_clip: float | None, log_every: int,
+                 max_steps: int | None, time_limit_s: float | None) -> tuple[dict, int, bool]:
+    """One epoch of optimiser steps over the batches of ``bar`` (state.step counts them; rank 0
+    logs every ``log_every`` steps and the first). Stops early at max_steps or when this run
+    is past time_limit_s (s). Returns (sums of the step logs, batches, stopped by time)."""
+    import torch
+
+    sums: dict[str, float] = {}
+    n = 0
+    for batch in bar:
+        loss, logs = step_fn(model, batch)
+        if not torch.isfinite(loss):
+            raise InputError(f"non-finite training loss at epoch {epoch}, step {state.step}", out)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if grad_clip:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        optimizer.step()
+        state.step += 1
+        n += 1
+        row = {"loss": float(loss.detach()), **{k: float(v) for k, v in logs.items()}}
+        for k, v in row.items():
+            sums[k] = sums.get(k, 0.0) + v
+        if ctx.is_main:
+            bar.set_postfix(loss=f"{row['loss']:.4f}")
+            if state.step % log_every == 0 or state.step == 1:
+                log.write({"epoch": epoch, "step": state.step, **row})
+        if max_steps is not None and state.step >= max_steps:
+            break
+        if time_limit_s is not None and time.monotonic() - state.t0 > time_limit_s:
+            return sums, n, True
+    return sums, n, False
+
+
+def _epoch_entry(epoch: int, state: _FitState, sums: dict, n: int, ctx: DistContext, model,
+                 val_fn: Callable | None) -> dict:
+    """The epoch's history entry: the mean training logs (over ranks), the validation metrics
+    of val_fn on rank 0 (unwrapped model, eval mode, no grad) and the wall seconds so far."""
+    import torch
+
+    entry = {"epoch": epoch, "step": state.step,
+             **{f"train_{k}": all_reduce_mean(v / max(n, 1), ctx) for k, v in sums.items()}}
+    if val_fn is not None and ctx.is_main:
+        m = unwrap(model)
+        m.eval()
+        with torch.no_grad():
+            metrics = val_fn(m)
+        m.train()
+        entry.update({f"val_{k}": float(v) for k, v in metrics.items()})
+    entry["wall_s"] = state.wall_s()
+    return entry
