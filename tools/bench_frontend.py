@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def _time(fn, repeats: int, warmup: int = 3) -> dict:
@@ -48,9 +47,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(a.threads)
     cv2.setNumThreads(a.threads)
     w, h = (int(x) for x in a.size.lower().split("x"))
-    from hybrid_vo.frontend.depth_train import _shared_data
+    from hybrid_vo.datasets.shared import shared_data_dir
 
-    root = _shared_data() / "kitti"
+    root = shared_data_dir() / "kitti"
     try:
         from hybrid_vo.datasets.kitti import KittiOdometry
 

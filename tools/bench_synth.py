@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def bench_render(size, frames: int, runs: int, seq: str = "05", moving_cars: int = 5) -> dict:

@@ -18,7 +18,6 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hybrid_vo.datasets.splits import PAPER_TEST  # noqa: E402
 
@@ -33,11 +32,11 @@ def world(q: str, frames: int, out: Path, block: int) -> dict:
     from hybrid_vo.fusion.streams import dead_reckon, fuse
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.pipeline import run_pipeline
-    from tools.report_hybrid import open_world
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
 
     cfg = PipelineConfig()
     cfg.run.progress = False
-    seq = open_world(q, frames)
+    seq = open_synthetic_sequence(q, frames=(0, frames), reason=None)
     gt = seq.poses
     r = run_pipeline(seq, cfg, out_dir=out / q)
     st = r.streams

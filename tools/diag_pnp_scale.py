@@ -20,7 +20,6 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 VARIANTS = ("learned+dis", "gt+dis", "learned+gtflow", "gt+gtflow")
 
@@ -34,11 +33,11 @@ def ratios(q: str, frames: int) -> dict:
     from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.odometry.config import PipelineConfig
-    from tools.report_hybrid import open_world
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
 
     cfg = PipelineConfig()
     pcfg = dataclasses.replace(cfg.pnp, depth_scale_sigma=cfg.depth.scale_sigma_learned)
-    seq = open_world(q, frames)
+    seq = open_synthetic_sequence(q, frames=(0, frames), reason=None)
     learned = DepthSource.from_config(seq, cfg.depth)
     dis = make_flow_estimator("dis", preset=cfg.flow.preset)
     t_true = np.linalg.norm(relative_poses(seq.poses)[:, :3, 3], axis=1)

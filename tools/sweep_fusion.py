@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def floats(text: str) -> list[float]:
@@ -40,13 +39,13 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     from hybrid_vo.fusion.streams import fuse, stream_cov_scales
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.pipeline import run_pipeline
-    from tools.report_hybrid import open_world
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
 
     cfg = load_config(PipelineConfig, config)
     cfg.run.progress = False
     runs = []
     for q in seqs:
-        seq = open_world(q, frames)
+        seq = open_synthetic_sequence(q, frames=(0, frames), reason=None)
         r = run_pipeline(seq, cfg, out_dir=out / q)
         runs.append((q, seq.poses, r))
         print(f"{q}: streams ready (depth {r.depth_source})", file=sys.stderr)
