@@ -112,12 +112,10 @@ def world_surface_samples(root: Path, seq, spacing: float, radius: float,
 
 
 def build(seq, poses: np.ndarray, depth_of, cfg: MapConfig, desc: str) -> tuple[MapBuilder, float]:
-    from tqdm import tqdm
+    from hybrid_vo.mapping.build import fuse_sequence
 
-    b = MapBuilder(cfg)
     t0 = time.perf_counter()
-    for i in tqdm(range(len(seq)), desc=desc, unit="frame", file=sys.stderr):
-        b.add_frame(depth_of(i), seq.intrinsics, poses[i], seq.image(i))
+    b = fuse_sequence(seq, poses, depth_of, cfg, desc=desc)
     return b, time.perf_counter() - t0
 
 
@@ -212,7 +210,7 @@ def main(argv=None) -> int:
               f"last {drift[-1]:.3f} m", file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth),
+    cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth), keep_raw=True,
                     occupancy=OccupancyConfig(resolution=args.resolution, prob_hit=args.prob_hit,
                                               prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold),
                     tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth, min_weight=args.min_views,

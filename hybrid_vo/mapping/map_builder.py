@@ -32,9 +32,10 @@ def rss_bytes() -> int:
 
 @dataclass(frozen=True)
 class MapConfig:
-    """What to build and how. raw_voxel: voxel (m) of the accumulated single-view cloud (the
-    mean of the points in each voxel), merged every ``raw_compact_every`` frames so it stays
-    bounded; stats_every: frames between measurements of the maps' own memory and the octree's
+    """What to build and how. keep_raw: also keep the unfused cloud of all frames (the
+    baseline tools/eval_map.py compares against; ``hybrid-vo map`` writes no such cloud, so
+    it is off by default); raw_voxel: its voxel (m; the mean of the points in each voxel),
+    merged every ``raw_compact_every`` frames; stats_every: frames between measurements of the maps' own memory and the octree's
     leaves (each is a pass over the whole tree; 1 = every frame)."""
 
     filter: DepthFilter = field(default_factory=DepthFilter)
@@ -42,7 +43,7 @@ class MapConfig:
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
     use_occupancy: bool = True
     use_tsdf: bool = True
-    keep_raw: bool = True
+    keep_raw: bool = False
     raw_voxel: float = 0.05
     raw_compact_every: int = 20
     stats_every: int = 25
@@ -161,13 +162,14 @@ class MapBuilder:
 
 
 class _VoxelMeans:
-    """Running sums of points and colours per cubic voxel of edge ``voxel`` metres (sorted
-    int64 voxel ids beside (M, 7) float64 sums: x, y, z, r, g, b, count)."""
+    """Mean point, mean colour and point count per cubic voxel of edge ``voxel`` metres:
+    sorted int64 voxel ids beside an (M, 7) float64 table (x, y, z, r, g, b, count). The means
+    stay in float64 so that each lies in its own voxel."""
 
     def __init__(self, voxel: float):
         self.voxel = float(voxel)
         self._ids = np.zeros(0, np.int64)
-        self._sums = np.zeros((0, 7))
+        self._tab = np.zeros((0, 7))
 
     def _voxel_ids(self, points: np.ndarray) -> np.ndarray:
         k = np.floor(points / self.voxel).astype(np.int64) + (1 << 20)   # 21 bits per axis
@@ -181,18 +183,23 @@ class _VoxelMeans:
             return
         new_ids, inv = np.unique(self._voxel_ids(points), return_inverse=True)
         inv = inv.ravel()
-        vals = np.column_stack([points, np.asarray(colors, float), np.ones(len(points))])
-        sums = np.stack([np.bincount(inv, vals[:, j], len(new_ids)) for j in range(7)], -1)
+        vals = np.column_stack([points, np.asarray(colors, float)])
+        n = np.bincount(inv, minlength=len(new_ids)).astype(np.float64)
+        sums = np.stack([np.bincount(inv, vals[:, j], len(new_ids)) for j in range(6)], -1)
         pos = np.searchsorted(self._ids, new_ids)
         found = pos < len(self._ids)
         found[found] = self._ids[pos[found]] == new_ids[found]
-        self._sums[pos[found]] += sums[found]
+        old = self._tab[pos[found]]
+        tot = old[:, 6:7] + n[found, None]
+        self._tab[pos[found], :6] = (old[:, :6] * old[:, 6:7] + sums[found]) / tot
+        self._tab[pos[found], 6] = tot[:, 0]
+        fresh = np.column_stack([sums[~found] / n[~found, None], n[~found]])
         self._ids = np.insert(self._ids, pos[~found], new_ids[~found])
-        self._sums = np.insert(self._sums, pos[~found], sums[~found], axis=0)
+        self._tab = np.insert(self._tab, pos[~found], fresh, axis=0)
 
     def means(self) -> tuple[np.ndarray, np.ndarray]:
         """(M, 3) mean points and (M, 3) uint8 mean colours, one per voxel."""
-        n = self._sums[:, 6:7]
-        if len(n) == 0:
+        if len(self._tab) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
-        return self._sums[:, :3] / n, np.clip(np.round(self._sums[:, 3:6] / n), 0, 255).astype(np.uint8)
+        return (self._tab[:, :3].copy(),
+                np.clip(np.round(self._tab[:, 3:6]), 0, 255).astype(np.uint8))

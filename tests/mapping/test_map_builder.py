@@ -15,7 +15,8 @@ from map_scene import INTR, forward_poses, render_depth, surface_samples
 # two views confirm a voxel (the defaults ask for three): the test sequences are short
 CFG = MapConfig(filter=DepthFilter(max_depth=30.0),
                 occupancy=OccupancyConfig(resolution=0.2, occupancy_threshold=0.75),
-                tsdf=TSDFConfig(voxel_size=0.1, initial_blocks=500, min_weight=2.0), raw_voxel=0.02)
+                tsdf=TSDFConfig(voxel_size=0.1, initial_blocks=500, min_weight=2.0), keep_raw=True,
+                raw_voxel=0.02)
 
 
 def corrupt(depth: np.ndarray, rng: np.random.Generator, n_blobs: int = 6, size: int = 8) -> np.ndarray:
@@ -89,7 +90,7 @@ def test_multi_view_fusion_removes_outliers_of_noisy_depth():
 
 
 def test_raw_cloud_stays_bounded_by_its_voxel():
-    cfg = MapConfig(use_occupancy=False, use_tsdf=False, raw_voxel=0.5, raw_compact_every=2)
+    cfg = MapConfig(use_occupancy=False, use_tsdf=False, keep_raw=True, raw_voxel=0.5, raw_compact_every=2)
     b = MapBuilder(cfg)
     T = forward_poses(1)[0]
     d = render_depth(T)
@@ -98,6 +99,11 @@ def test_raw_cloud_stays_bounded_by_its_voxel():
     pts, _ = b.raw_points()
     occupied = np.unique(np.floor(pts / 0.5), axis=0)
     assert len(pts) == len(occupied)          # one point per 0.5 m voxel, whatever the frame count
+    # the mean of every point that fell in the voxel, over all frames and merges
+    from hybrid_vo.mapping.points import frame_points, voxel_downsample
+
+    ref, _ = voxel_downsample(frame_points(d, INTR, T, filt=cfg.filter).points, None, 0.5)
+    np.testing.assert_allclose(pts[np.lexsort(np.floor(pts / 0.5).T)], ref[np.lexsort(np.floor(ref / 0.5).T)], atol=1e-9)
 
 
 def test_splat_draws_known_geometry_where_it_projects_and_background_elsewhere():
