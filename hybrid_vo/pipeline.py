@@ -384,7 +384,7 @@ def run_meta(seq, step: OdometryStep) -> dict:
     front = {"flow": dataclasses.asdict(cfg.flow), "depth": dataclasses.asdict(cfg.depth),
              "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
              "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on,
-             "road": dataclasses.asdict(cfg.road) if step.road_tracker is not None else None,
+             "road": dataclasses.asdict(cfg.road) if step.road is not None else None,
              "weights": _weights_digests(cfg, depth_kind, lvo_on),
              "skip_strides": [int(x) for x in cfg.skip_strides],
              "skip_cov_scale": cfg.skip_cov_scale}

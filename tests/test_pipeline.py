@@ -292,7 +292,7 @@ class _BadDepthAt(StreetSequence):
 def test_an_error_on_the_geometry_thread_reaches_the_caller(tmp_path, caplog):
     cfg = _cfg()
     cfg.run.parallel = True
-    with pytest.raises(ValueError, match="does not match intrinsics"):
+    with pytest.raises(ValueError, match="does not match"):  # the road region or the intrinsics
         run_pipeline(_BadDepthAt(8), cfg, out_dir=tmp_path)
     assert int(np.load(tmp_path / "streams.npz")["done"]) == 4  # pairs 0-3 kept
     assert "stopped (ValueError) with 4 of 7 pairs done" in caplog.text
@@ -353,3 +353,40 @@ def test_read_ahead_still_books_the_decode_time_as_read():
     cfg.run.parallel = True
     r = run_pipeline(_SlowReads(6), cfg)
     assert r.stage_ms["read"] >= 19.0  # the reader thread's 20 ms per frame, not the wait
+
+
+def test_road_stream_reads_the_street_and_skips_the_stop(street):
+    """The camera height over the street's road plane gives each moving pair's length to 2 %;
+    the standstill pairs are flagged, never a scale."""
+    from hybrid_vo.geometry.se3 import relative_poses
+
+    cfg = _cfg()
+    cfg.fusion.streams = ("pnp", "road")
+    r = run_pipeline(street, cfg)
+    st = r.streams
+    ng = np.linalg.norm(relative_poses(street.poses)[:, :3, 3], axis=1)
+    moving = ng > 0.2
+    assert st.ok["road"][moving].mean() > 0.7
+    n = np.linalg.norm(st.T["road"][:, :3, 3], axis=1)
+    ok = st.ok["road"] & moving
+    assert np.max(np.abs(n[ok] / ng[ok] - 1)) < 0.02
+    assert set(st.status["road"][~moving]) <= {"standstill", "too_short"} and not st.ok["road"][~moving].any()
+    assert "road" in r.trajectories and r.fps["road"] > 0
+    assert per_frame_errors(street.poses, r.trajectories["fused"])["scale_err_pct"] < 3.0
+
+
+def test_road_stream_resumes_exactly(tmp_path):
+    """The road trackers' state travels with the checkpoint: a resumed run's road stream and
+    depth factors are the uninterrupted run's."""
+    cfg = _cfg()
+    cfg.run.checkpoint_every = 4
+    ref = run_pipeline(StreetSequence(16), cfg)
+    seq = _Interrupting(16, stop_at=10)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(seq, cfg, out_dir=tmp_path)
+    seq.stop_at = None
+    res = run_pipeline(seq, cfg, out_dir=tmp_path)
+    for f in ("T", "cov", "ok"):
+        np.testing.assert_array_equal(getattr(res.streams, f)["road"], getattr(ref.streams, f)["road"])
+    np.testing.assert_array_equal(res.streams.aux["road_depth_factor"], ref.streams.aux["road_depth_factor"])
+    assert ref.streams.ok["road"][10:].any()  # the resumed part measured something

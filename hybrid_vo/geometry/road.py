@@ -830,17 +830,30 @@ class RoadStream:
         """img_k, img_k1: (H, W[, 3]) uint8; depth_k: (H, W) learned depth of frame k (None:
         no depth cue); T_rel: the pair's motion estimate (camera k+1 in camera k; only its
         rotation and direction are used; None or no translation: no two-view cue)."""
-        rd = None
-        if depth_k is not None:
-            X, uv = points_from_depth(depth_k, self.intr, self.region, self.cfg.dense_stride, moving_mask)
-            rd = self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
-        rt = None
-        if T_rel is not None and np.linalg.norm(np.asarray(T_rel)[:3, 3]) > 0:
-            R, t = essential_motion(T_rel)
-            plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
-                                        self.depth_tracker.normal, self.cfg, moving_mask)
-            rt = self.two_view_tracker.update(plane, gate_normal=False)
-        return rt, rd
+        rd = None if depth_k is None else self.depth_cue(depth_k, moving_mask)
+        return self.step_cue(img_k, img_k1, T_rel, moving_mask), rd
+
+    def depth_cue(self, depth_k: np.ndarray, moving_mask: np.ndarray | None = None) -> RoadScale:
+        """The learned depth's road plane of frame k (tracks the normal and the log height)."""
+        X, uv = points_from_depth(depth_k, self.intr, self.region, self.cfg.dense_stride, moving_mask)
+        return self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
+
+    def depth_factor(self) -> float:
+        """The factor that makes the learned depth metric by the tracked road height (1 until
+        the tracker has accepted a frame): camera height / tracked height in depth units."""
+        lh = self.depth_tracker.log_height
+        return 1.0 if lh is None else float(self.cfg.camera_height_m / np.exp(lh))
+
+    def step_cue(self, img_k: np.ndarray, img_k1: np.ndarray, T_rel: np.ndarray | None,
+                 moving_mask: np.ndarray | None = None) -> RoadScale | None:
+        """The metric step of the pair from the road homography along the tracked normal (None
+        without a translation direction)."""
+        if T_rel is None or not np.linalg.norm(np.asarray(T_rel)[:3, 3]) > 0:
+            return None
+        R, t = essential_motion(T_rel)
+        plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
+                                    self.depth_tracker.normal, self.cfg, moving_mask)
+        return self.two_view_tracker.update(plane, gate_normal=False)
 
 
 __all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadStream",

@@ -56,11 +56,16 @@ class RoadStreamConfig:
     camera_height_m: float = field(-1.0, gt=0.0, allow=(-1.0,))
     # prior camera pitch (rad, negative = nose down); None = the data source's (KITTI -0.03)
     pitch_rad: Optional[float] = None
-    min_rel_std: float = field(0.02, gt=0.0)   # floor of the length's relative std
+    min_rel_std: float = field(0.03, gt=0.0)   # floor of the length's relative std (model errors the fit does not see: docs/road.md)
     loose_sigma_rot: float = field(1.0, gt=0.0)   # rad: the factor says nothing of rotation
     loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
-    min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not triangulate
+    min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not move the road enough
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
+    # multiply the learned depth of each frame by the road's factor (camera height over the
+    # tracked road height in the depth's units) before PnP takes its scale from it (and the
+    # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
+    # L-VO keeps the raw depth it was trained on (lvo/data.py caches raw predicted depth)
+    rescale_depth: bool = True
     fit: RoadConfig = field(default_factory=RoadConfig)  # plane fit and tracker (height/pitch set above)
 
 

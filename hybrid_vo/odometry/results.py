@@ -51,7 +51,8 @@ class StreamResults:
     times: np.ndarray | None = None
     wall: np.ndarray | None = None
     done: int = 0
-    state: dict = field(default_factory=dict)  # JSON-able estimator state as of ``done`` (the road tracker)
+    state: dict = field(default_factory=dict)  # JSON-able estimator state as of ``done`` (the road trackers)
+    aux: dict = field(default_factory=dict)    # {name: (M,) float} per-pair figures (the road's depth factor)
 
     @classmethod
     def empty(cls, n_pairs: int, names=STREAMS) -> "StreamResults":
@@ -74,7 +75,9 @@ class StreamResults:
         """Atomic write (temporary file + rename)."""
         arrays = {"done": np.array(self.done), "times": self.times, "wall": self.wall,
                   "meta": np.array(json.dumps(meta)), "names": np.array(list(self.T)),
-                  "state": np.array(json.dumps(self.state))}
+                  "state": np.array(json.dumps(self.state)), "aux_names": np.array(list(self.aux), dtype=str)}
+        for a in self.aux:
+            arrays[f"aux_{a}"] = self.aux[a]
         for s in self.T:
             arrays[f"{s}_T"] = self.T[s]
             arrays[f"{s}_cov"] = self.cov[s]
@@ -109,6 +112,8 @@ class StreamResults:
         r.wall = z["wall"] if "wall" in z.files else np.full(r.n_pairs, np.nan)  # older checkpoints
         r.done = int(z["done"])
         r.state = json.loads(str(z["state"])) if "state" in z.files else {}
+        if "aux_names" in z.files:
+            r.aux = {str(a): z[f"aux_{a}"] for a in z["aux_names"]}
         return r
 
 

@@ -1,10 +1,11 @@
 """The road stream: the metric length of each pair's translation from the camera height.
 
 Per pair k -> k+1 the PnP stream's motion gives the rotation and the translation direction;
-the road region's dense flow matches are triangulated with that motion at unit baseline
-(:func:`~hybrid_vo.geometry.road.points_from_two_view`), the road plane is fitted and tracked
-(:class:`~hybrid_vo.geometry.road.RoadTracker`), and scale = camera height / fitted height is
-the metric length of the translation, independent of the learned depth.
+the road homography between the two images along the road normal tracked on the depth
+(:class:`~hybrid_vo.geometry.road.RoadStream`: a sweep of the metric step, then Gauss-Newton,
+gated against the tracked speed) gives the metric length of the translation from the camera
+height, independent of the learned depth's scale. (Triangulating the road's flow at 320x96
+does not work: DIS misreads the road's 5-6 px motion by 1-3.5 px; docs/road.md.)
 
 The factor's form: a relative pose (R_pnp, t_hat * scale) whose 6x6 covariance (frame of
 camera k) is tight along the translation direction (the road's length variance) and loose in
@@ -57,39 +58,33 @@ def length_covariance(T_rel: np.ndarray, var_length: float, sigma_rot: float, si
     return C
 
 
-def road_measurement(tracker, region, intr, flow: np.ndarray, flow_bw, moving, T_pnp: np.ndarray,
+def road_measurement(road, img_k: np.ndarray, img_k1: np.ndarray, moving, T_pnp: np.ndarray,
                      pnp_ok: bool, pnp_status: str, cfg) -> RoadMeasurement:
-    """The road stream's measurement of one pair from the flow and the PnP stream's motion.
+    """The road stream's measurement of one pair.
 
-    tracker: the run's :class:`~hybrid_vo.geometry.road.RoadTracker` (two-view input, normal
-    tracked); region: its :class:`~hybrid_vo.geometry.road.RoadRegion`; cfg: RoadStreamConfig.
-    Pairs PnP failed on, standstills and pairs too short for a triangulation give ok False."""
-    from hybrid_vo.geometry.road import dense_road_matches, points_from_two_view
-
+    road: the run's :class:`~hybrid_vo.geometry.road.RoadStream` (the road homography between
+    the two images along the normal tracked on the depth, with PnP's rotation and
+    direction); cfg: RoadStreamConfig. Pairs PnP failed on, standstills and pairs too short
+    to see the road move give ok False."""
     eye = np.eye(4)
+    t = T_pnp[:3, 3]
     if not pnp_ok:
         return RoadMeasurement(eye, np.eye(6), False, "no_motion_estimate")
     if pnp_status == "stationary":
         return RoadMeasurement(eye, np.eye(6), False, "standstill")
-    t = T_pnp[:3, 3]
     if np.linalg.norm(t) < cfg.min_pnp_translation:
         return RoadMeasurement(eye, np.eye(6), False, "too_short")
-    m = dense_road_matches(flow, region, flow_bw=flow_bw, stride=tracker.cfg.dense_stride,
-                           moving_mask=moving)
-    R_rel = T_pnp[:3, :3]
-    R, t_unit = R_rel.T, -R_rel.T @ (t / np.linalg.norm(t))  # X_k1 = R X_k + t (two_view's form)
-    X, uv, w = points_from_two_view(m.uv_k, m.uv_k1, R, t_unit, intr, region,
-                                    tracker.cfg.min_parallax_deg)
-    rs = tracker.step(X, w, region.cells_of(uv), region.n_cells)
-    if not rs.ok:
-        return RoadMeasurement(eye, np.eye(6), False, rs.status, n_inliers=rs.n_inliers)
-    rel = max(rs.rel_std, cfg.min_rel_std)
+    rt = road.step_cue(img_k, img_k1, T_pnp, moving)
+    if rt is None or not rt.ok:
+        return RoadMeasurement(eye, np.eye(6), False, "no_road" if rt is None else rt.status,
+                               n_inliers=0 if rt is None else rt.n_inliers)
+    rel = max(rt.rel_std, cfg.min_rel_std)
     T = T_pnp.copy()
-    T[:3, 3] = t / np.linalg.norm(t) * rs.scale
-    var_len = (rel * rs.scale) ** 2
+    T[:3, 3] = t / np.linalg.norm(t) * rt.scale
+    var_len = (rel * rt.scale) ** 2
     cov = length_covariance(T, var_len, cfg.loose_sigma_rot, cfg.loose_sigma_perp)
-    ok = bool(np.isfinite(rs.scale) and math.isfinite(var_len) and rs.scale <= cfg.max_length)
-    return RoadMeasurement(T, cov, ok, "ok" if ok else "implausible", rs.scale, rel, rs.n_inliers)
+    ok = bool(np.isfinite(rt.scale) and math.isfinite(var_len) and rt.scale <= cfg.max_length)
+    return RoadMeasurement(T, cov, ok, "ok" if ok else "implausible", rt.scale, rel, rt.n_inliers)
 
 
 _TRACKER_FIELDS = ("normal", "var_normal", "log_height", "n_accepted", "_pending", "_pending_h", "_dev2")

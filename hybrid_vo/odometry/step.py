@@ -30,6 +30,11 @@ class Frame:
     index: int
     image: np.ndarray
     depth: np.ndarray | None = None
+    road_factor: float | None = None   # the road's depth factor of this frame (None: not yet)
+
+    def metric_depth(self) -> np.ndarray:
+        """The depth times its road factor (as computed when no factor applies)."""
+        return self.depth if not self.road_factor or self.road_factor == 1.0 else self.depth * np.float32(self.road_factor)
 
 
 def inverse_depth(d: np.ndarray) -> np.ndarray:
@@ -83,16 +88,16 @@ class OdometryStep:
         self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
         self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
         self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
-        self.road_tracker = self.road_region = None
+        self.road = None
         if "road" in streams and cfg.road.enabled:
-            from hybrid_vo.geometry.road import RoadTracker, road_region
+            from hybrid_vo.geometry.road import RoadStream
             from hybrid_vo.odometry.road_stream import road_camera
 
             h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad)
             fit = dataclasses.replace(cfg.road.fit, camera_height_m=h, pitch_rad=pitch)
-            self.road_tracker, self.road_region = RoadTracker(fit), road_region(seq.intrinsics, fit)
+            self.road = RoadStream(seq.intrinsics, fit)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
-        road = ("road",) if self.road_tracker is not None else ()
+        road = ("road",) if self.road is not None else ()
         self.names = STREAMS + road + tuple(skip_stream(s) for s in self.strides)
         on = {"pnp": self.run_pnp, "lvo": self.lvo is not None, "road": bool(road)}
         self.active = [s for s in ("pnp", "lvo", "road") if on[s]]
@@ -112,40 +117,30 @@ class OdometryStep:
         from hybrid_vo.geometry.pnp import estimate_relative_pose
 
         t0 = time.perf_counter()
+        t_road = 0.0
+        if self.road is not None:  # frame k's depth factor, before PnP takes its scale from it
+            self.road_depth(res, k, fk, moving)
+            t_road = time.perf_counter() - t0
         grey_k1 = to_grey(fk1.image)
         intr, pcfg = self.seq.intrinsics, self.cfg.pnp
         if self.run_pnp:
-            p = estimate_relative_pose(flow, fk.depth, intr, flow_bw=flow_bw, moving_mask=moving,
+            p = estimate_relative_pose(flow, fk.metric_depth(), intr, flow_bw=flow_bw, moving_mask=moving,
                                        cfg=pcfg, grey_k=to_grey(fk.image), grey_k1=grey_k1)
             res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
-        t_road = time.perf_counter()
-        if self.road_tracker is not None:
-            self.road_pair(res, k, flow, flow_bw, moving, p)
+        t_r = time.perf_counter()
+        if self.road is not None:
+            self.road_pair(res, k, fk, fk1, moving, p)
         t1 = time.perf_counter()
-        t_road = t1 - t_road
+        t_road += t1 - t_r
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
-            p = estimate_relative_pose(f_s, fi.depth, intr, flow_bw=b_s, cfg=pcfg,
+            if self.road is not None and fi.road_factor is None:  # read again after a resume
+                fi.road_factor = float(res.aux["depth_factor"][fi.index])
+            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=pcfg,
                                        grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
         return t1 - t0 - t_road, time.perf_counter() - t1, t_road
-
-    def road_pair(self, res, k: int, flow, flow_bw, moving, pnp) -> None:
-        """The road stream's measurement of pair k on the PnP result ``pnp``."""
-        from hybrid_vo.odometry.road_stream import road_measurement, tracker_state
-
-        m = road_measurement(self.road_tracker, self.road_region, self.seq.intrinsics, flow, flow_bw,
-                             moving, pnp.T_rel, pnp.ok, pnp.status, self.cfg.road)
-        res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
-        res.state["road_tracker"] = tracker_state(self.road_tracker)
-
-    def restore(self, res) -> None:
-        """Estimator state of a resumed run (the road tracker as of the last pair done)."""
-        if self.road_tracker is not None and "road_tracker" in res.state:
-            from hybrid_vo.odometry.road_stream import restore_tracker
-
-            restore_tracker(self.road_tracker, res.state["road_tracker"])
 
     def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
         """L-VO's estimate of pair k from the flow and both inverse depths. The predictor
@@ -158,3 +153,34 @@ class OdometryStep:
             res.set("lvo", k, T, cov_local_to_first(T, cov), True, "ok")
         else:
             res.set("lvo", k, np.eye(4), np.eye(6), False, "non_finite")
+
+    def road_depth(self, res, k: int, fk: Frame, moving) -> None:
+        """Frame k's road depth factor (road.rescale_depth with learned depth; else 1): the
+        learned depth's road plane is fitted and tracked, and the tracked height gives the
+        factor (the last tracked one where this frame's road is flagged, 1 before any)."""
+        for name in ("depth_factor", "road_depth_factor"):  # as applied; as tracked
+            if name not in res.aux:
+                res.aux[name] = np.ones(res.n_pairs + 1)
+        self.road.depth_cue(fk.depth, moving)
+        rescale = self.cfg.road.rescale_depth and self.depth.kind == "learned"
+        res.aux["road_depth_factor"][k] = self.road.depth_factor()
+        fk.road_factor = float(res.aux["road_depth_factor"][k]) if rescale else 1.0
+        res.aux["depth_factor"][k] = fk.road_factor
+
+    def road_pair(self, res, k: int, fk: Frame, fk1: Frame, moving, pnp) -> None:
+        """The road stream's measurement of pair k on the PnP result ``pnp``."""
+        from hybrid_vo.odometry.road_stream import road_measurement, tracker_state
+
+        m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
+                             pnp.status, self.cfg.road)
+        res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
+        res.state["road"] = {"depth": tracker_state(self.road.depth_tracker),
+                             "two_view": tracker_state(self.road.two_view_tracker)}
+
+    def restore(self, res) -> None:
+        """Estimator state of a resumed run (the road trackers as of the last pair done)."""
+        if self.road is not None and "road" in res.state:
+            from hybrid_vo.odometry.road_stream import restore_tracker
+
+            restore_tracker(self.road.depth_tracker, res.state["road"]["depth"])
+            restore_tracker(self.road.two_view_tracker, res.state["road"]["two_view"])
