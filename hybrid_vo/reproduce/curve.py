@@ -1,0 +1,132 @@
+"""Learning curves on the real clips of ../shared/data: what more real data buys.
+
+depth: the depth network trained from scratch (stereo self-supervision + SGBM teacher, a fixed
+number of steps) on 20, 50, 100 and all real stereo pairs, KITTI 00 left out; AbsRel against
+KITTI 00's velodyne (frames 0-9, camera 2, full resolution; metric and median-scaled).
+lvo: the shipped L-VO fine-tuned (fixed steps) on 0, 9, 18, 27 real pairs of 02, 08, 09 with the
+pipeline's DIS flow and shipped depth; per-pair error on clip 01 (frames 0-50, grey camera 0),
+which no L-VO here was trained on.
+
+    python -m hybrid_vo.reproduce.curve depth --steps 250 --out runs/curve
+    python -m hybrid_vo.reproduce.curve lvo --steps 40 --out runs/curve
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.frontend.depth_train import _shared_data
+
+RAW = "2011_09_26/2011_09_26_drive_0001_sync"
+# nested subsets of the real stereo pairs (00 excluded): (stereo entries, raw step or 0)
+DEPTH_SUBSETS = {
+    20: (["02/2", "08/2"], 0),
+    50: (["02/2", "08/2", "09/2", "01/0/0:20"], 0),
+    100: (["02/2", "08/2", "09/2", "01/2", "01/0/0:51"], 12),    # 91 + 9 raw frames
+    199: (["02/2", "08/2", "09/2", "01/2", "01/0/0:51"], 1),     # all: 91 + 108 raw frames
+}
+
+
+def eval_depth_00(weights: str | Path | None) -> dict:
+    """AbsRel (metric and median-scaled) of the depth network against KITTI 00's velodyne."""
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.eval.depth_metrics import depth_errors
+    from hybrid_vo.frontend.depth import load_depth_predictor
+
+    seq = KittiOdometry(_shared_data() / "kitti", "00", camera=2, size=None)
+    pred = load_depth_predictor(weights)
+    P, G = [], []
+    for i in range(len(seq)):
+        P.append(pred.predict(seq.image(i), seq.intrinsics))
+        G.append(seq.velodyne_depth(i, full_resolution=True))
+    P, G = np.stack(P), np.stack(G)
+    m = depth_errors(P, G)
+    ms = depth_errors(P, G, median_scaling=True)
+    return {"abs_rel": m["abs_rel"], "a1": m["a1"], "abs_rel_median_scaled": ms["abs_rel"], "n": m["n"]}
+
+
+def depth_curve(steps: int, out: Path, counts) -> list[dict]:
+    from hybrid_vo.config import load_config
+    from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
+
+    rows = [{"pairs": "shipped", **eval_depth_00(None)}]
+    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    for n in counts:
+        entries, raw_step = DEPTH_SUBSETS[n]
+        cfg = load_config(DepthTrainConfig, None, {
+            "epochs": 1000, "max_steps": steps, "batch_size": 4, "threads": 2, "w_synth": 0.0, "w_mono": 0.0,
+            "w_stereo": 1.0, "w_sgbm": 1.0, "data.stereo": entries, "data.raw_drives": [RAW] if raw_step else [],
+            "data.raw_step": max(1, raw_step), "data.val": [], "log_every": 50})
+        run = out / f"depth_{n}"
+        t0 = time.monotonic()
+        train_depth(cfg, run, progress=False)
+        wall = time.monotonic() - t0
+        rows.append({"pairs": n, "steps": steps, "wall_s": wall, **eval_depth_00(run / "last.pt")})
+        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
+def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
+    from hybrid_vo.lvo.data import PairDataset
+    from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_checkpoint
+    from hybrid_vo.lvo.train import load_train_config, predict_dataset, real_entry_sets, train_lvo
+
+    cache = out / "lvo_cache"
+    base = {"data.kitti_root": str(_shared_data() / "kitti"), "data.real_depth": "predicted",
+            "data.cache_dir": str(cache)}
+    test_cfg = load_train_config(None, base)
+    test = PairDataset(real_entry_sets(test_cfg.data, ["01/0/0:51"], cache, progress=False))
+
+    def per_pair(model) -> dict:
+        trans, rot, t, e = predict_dataset(model, test)
+        t_pred = np.stack([trans[:, 0], trans[:, 5], trans[:, 1]], 1)
+        err = np.linalg.norm(t_pred - t, axis=1)
+        return {"trans_err_m": float(err.mean()),
+                "trans_err_pct": float(100 * np.mean(err / np.maximum(np.linalg.norm(t, axis=1), 1e-6))),
+                "rot_err_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((rot - e) ** 2, 1)))))}
+
+    net, _, _ = load_lvo_checkpoint(SHIPPED["3d"])
+    rows = [{"pairs": 0, **per_pair(net)}]
+    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    pools = {9: ["02/2"], 18: ["02/2", "08/2"], 27: ["02/2", "08/2", "09/2"]}
+    for n in counts:
+        cfg = load_train_config(None, {**base, "epochs": 1000, "max_steps": steps, "batch_size": 9,
+                                       "data.synth_windows": 0, "data.real_seqs": pools[n],
+                                       "init_weights": str(SHIPPED["3d"]), "sigma_warmup_steps": 0,
+                                       "log_every": 50})
+        run = out / f"lvo_{n}"
+        t0 = time.monotonic()
+        train_lvo(cfg, run, log=lambda *a: None)
+        wall = time.monotonic() - t0
+        net, _, _ = load_lvo_checkpoint(run / "lvo_3d.pt")
+        rows.append({"pairs": n, "steps": steps, "wall_s": wall, **per_pair(net)})
+        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=["depth", "lvo"])
+    ap.add_argument("--steps", type=int, default=250)
+    ap.add_argument("--counts", default="")
+    ap.add_argument("--out", type=Path, default=Path("runs/curve"))
+    a = ap.parse_args(argv)
+    if a.what == "depth":
+        counts = [int(x) for x in a.counts.split(",")] if a.counts else sorted(DEPTH_SUBSETS)
+        rows = depth_curve(a.steps, a.out, counts)
+    else:
+        counts = [int(x) for x in a.counts.split(",")] if a.counts else [9, 18, 27]
+        rows = lvo_curve(a.steps, a.out, counts)
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / f"{a.what}_curve.json").write_text(json.dumps(rows, indent=2))
+    print(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
