@@ -527,25 +527,24 @@ def plane_homography(K: np.ndarray, R: np.ndarray, t: np.ndarray, normal: np.nda
     return K @ (np.asarray(R, float) + np.outer(t, normal) / height) @ np.linalg.inv(K)
 
 
-def _warp_costs(g0, g1, K, R, t_unit, normal, cam_h, scales, mask, tau, halves):
+def _warp_costs(g0, g1, K, R, t_unit, normal, cam_h, scales, mask, tau):
     """Mean truncated squared photometric error over ``mask`` of g1 warped into frame k by the
-    plane homography at each metric length in ``scales``: (costs (S,), per-half costs (S, 2),
-    valid counts (S,), inlier masks list)."""
-    H_img, W_img = g0.shape
-    costs, half_costs, counts, inl = [], [], [], []
-    for s in scales:
-        Hm = plane_homography(K, R, s * t_unit, normal, cam_h)
-        warped = cv2.warpPerspective(g1, Hm, (W_img, H_img), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+    plane homography at each metric length in ``scales``: (costs (S,), valid counts (S,)).
+    Only the mask's bounding box is warped (cv2.warpPerspective, inverse map)."""
+    vs, us = np.nonzero(mask)
+    v0, v1, u0, u1 = int(vs.min()), int(vs.max()) + 1, int(us.min()), int(us.max()) + 1
+    shift = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])  # box pixel -> image pixel
+    m, ref = mask[v0:v1, u0:u1], g0[v0:v1, u0:u1][mask[v0:v1, u0:u1]]
+    costs, counts = np.empty(len(scales)), np.empty(len(scales), int)
+    for j, s in enumerate(scales):
+        Hm = plane_homography(K, R, s * t_unit, normal, cam_h) @ shift
+        warped = cv2.warpPerspective(g1, Hm, (u1 - u0, v1 - v0), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                      borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-        r2 = (warped - g0) ** 2
-        valid = mask & np.isfinite(r2)
-        c = np.minimum(np.where(valid, r2, 0.0), tau * tau)
-        n = max(int(valid.sum()), 1)
-        costs.append(float(c[valid].sum()) / n)
-        half_costs.append([float(c[valid & hm].sum()) / max(int((valid & hm).sum()), 1) for hm in halves])
-        counts.append(int(valid.sum()))
-        inl.append(valid & (r2 < tau * tau))
-    return np.array(costs), np.array(half_costs), np.array(counts), inl
+        r2 = (warped[m] - ref) ** 2
+        ok = np.isfinite(r2)
+        counts[j] = n = int(ok.sum())
+        costs[j] = float(np.minimum(r2[ok], tau * tau).sum()) / max(n, 1)
+    return costs, counts
 
 
 def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
@@ -566,6 +565,8 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     optimum, or few cells covered), "ambiguous" (no minimum inside the sweep: the road is
     textureless or the motion too small), "not_planar" (the near and far halves of the region
     disagree on s by more than ``max_split_rel``)."""
+    from hybrid_vo.geometry.correspondences import sample_bilinear
+
     cfg = cfg or RoadConfig()
     n0 = normal_from_pitch(cfg.pitch_rad) if normal is None else np.asarray(normal, float)
     K = intr.K
@@ -598,7 +599,7 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     tau = cfg.homography_tau
     coarse = np.exp(np.linspace(np.log(cfg.homography_s_range[0]), np.log(cfg.homography_s_range[1]),
                                 cfg.homography_coarse))
-    c, _, cnt, _ = _warp_costs(g0, g1, K, R, t, n0, cfg.camera_height_m, coarse, mask, tau, halves)
+    c, cnt = _warp_costs(g0, g1, K, R, t, n0, cfg.camera_height_m, coarse, mask, tau)
     c = np.where(cnt >= cfg.min_points, c, np.inf)
     i = int(np.argmin(c))
     if not np.isfinite(c[i]) or i == 0 or i == len(c) - 1:
@@ -619,10 +620,9 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
         kp = Rx + np.outer(xt @ m, Kt)                                             # K p, (P, 3)
         front = kp[:, 2] > 1e-6
         q = kp[:, :2] / np.where(front, kp[:, 2], 1.0)[:, None]
-        mx = q[:, 0].astype(np.float32).reshape(1, -1)
-        my = q[:, 1].astype(np.float32).reshape(1, -1)
-        samp = [cv2.remap(im, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=np.nan).ravel() for im in (g1, gx1, gy1)]
+        # any number of region pixels (a 1 x P remap map fails past 32767: full size)
+        samp = [sample_bilinear(im, q[:, 0], q[:, 1], border=cv2.BORDER_CONSTANT,
+                                border_value=np.nan)[:, 0] for im in (g1, gx1, gy1)]
         r = samp[0] - g0v
         valid = front & np.isfinite(r)
         if valid.sum() < cfg.min_points:
