@@ -373,7 +373,7 @@ def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict
     if cfg.flow.name == "learned":
         from hybrid_vo.frontend.flow_net import DEFAULT_FLOW_WEIGHTS
 
-        out["flow"] = file_digest(DEFAULT_FLOW_WEIGHTS)
+        out["flow"] = file_digest(cfg.flow.weights or DEFAULT_FLOW_WEIGHTS)
     return out
 
 

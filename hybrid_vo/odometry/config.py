@@ -20,6 +20,7 @@ class FlowConfig:
     name: Literal["dis", "learned"] = "dis"
     preset: Literal["ultrafast", "fast", "medium"] = "fast"  # DIS preset
     backward: bool = True          # also compute k+1 -> k flow for the forward-backward check
+    weights: str = field("", path="file")  # learned flow checkpoint; "" = the shipped one
 
 
 @dataclass

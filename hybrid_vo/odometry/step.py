@@ -79,7 +79,8 @@ class OdometryStep:
 
         notes = [] if notes is None else notes
         self.seq = seq
-        flow_kwargs = {"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {}
+        flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis"
+                       else {"path": cfg.flow.weights or None})
         self.flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
         self.depth = DepthSource.from_config(seq, cfg.depth, notes)
         sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,

@@ -271,8 +271,7 @@ def stage_flow(opt, budget, plan, out: Path, device, n_gpus) -> dict:
     _card(out / "weights" / "flow.md", "learned flow (reproduce)",
           [f"Data: photometric loss on the pairs of {', '.join(plan['flow_fit'])} under {opt.root}.",
            f"Schedule: budget {budget.name}: {hist[-1]['epoch'] + 1} epochs, {hist[-1]['step']} steps.",
-           "The pipeline's flow.name: learned loads the shipped flow weights (FlowConfig has no "
-           "weights path yet); L-VO's pairs use the same estimator."], {})
+           "config.yaml runs it (flow.name: learned, flow.weights: this file)."], {})
     return {"flow": "learned", "trained": True, "weights": "weights/flow.pt"}
 
 
@@ -308,6 +307,8 @@ def base_config(opt: Options, out: Path):
 
     over = {"depth.weights": str((out / "weights" / "depth.pt").resolve()),
             "lvo.weights": str((out / "weights" / "lvo_3d.pt").resolve()), "flow.name": opt.flow}
+    if opt.flow == "learned" and (out / "weights" / "flow.pt").is_file():
+        over["flow.weights"] = str((out / "weights" / "flow.pt").resolve())
     over.update(_flat(opt.recipe.get("pipeline", {})))
     return load_config(PipelineConfig, None, over)
 
