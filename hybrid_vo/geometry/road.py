@@ -433,21 +433,46 @@ def fit_road_plane(X: np.ndarray, prior_normal: np.ndarray | None = None,
 
 def _fit_once(X: np.ndarray, n0: np.ndarray, cfg: RoadConfig, w_all: np.ndarray,
               cells: np.ndarray | None, n_cells: int) -> RoadPlane:
-    """One selection and fit of :func:`fit_road_plane` around the normal n0."""
-    N = len(X)
+    """One selection and fit of :func:`fit_road_plane` around the normal n0: the candidates,
+    RANSAC, the Huber refinement, then the occlusion and planarity checks."""
     cand = select_road_points(X, n0, cfg.lateral_ratio, cfg.depth_ratio, cfg.min_depth_ratio)
     cand &= np.isfinite(w_all) & (w_all > 0)
     idx = np.flatnonzero(cand)
-    none = np.zeros(N, bool)
-
-    def fail(status, n=n0, h=float("nan"), inl=none, std=float("nan"), cov=float("nan"), bend=float("nan")):
-        return RoadPlane(n, h, float("nan"), inl, int(len(idx)), std, cov, bend, False, status)
-
+    none = np.zeros(len(X), bool)
+    nan = float("nan")
     if len(idx) < cfg.min_points:
-        return fail("too_few_points")
+        return RoadPlane(n0, nan, nan, none, int(len(idx)), nan, nan, nan, False, "too_few_points")
     P, w = X[idx], w_all[idx]
     M = len(P)
-    # RANSAC over 3-point planes near the prior normal, scored by the weight of their inliers
+    n_b, h_b, inl = _ransac_plane(P, w, n0, cfg)
+    n_b, h_b, inl, cov = _refine_plane(P, w, n0, n_b, h_b, inl, cfg)
+    inliers = none.copy()
+    inliers[idx[inl]] = True
+    n_in = int(inl.sum())
+    r_in = P[inl] @ n_b - h_b
+    std = float(1.4826 * np.median(np.abs(r_in))) if n_in else nan
+    if cov is None:  # no refinement: the height's variance from the inliers' spread
+        var_h = std**2 / max(n_in, 1)
+    else:
+        var_h = float(cov[0, 0])
+    coverage = nan
+    if cells is not None and n_cells > 0:
+        c = np.asarray(cells).reshape(-1)[idx[inl]]
+        coverage = len(np.unique(c[c >= 0])) / n_cells
+    if (n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * M
+            or (np.isfinite(coverage) and coverage < cfg.min_coverage)):
+        return RoadPlane(n_b, h_b, nan, inliers, M, std, coverage, nan, False, "occluded")
+    bend = _bend_deg(P, w, n_b, h_b, cfg)
+    if bend > cfg.max_bend_deg:
+        return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, False, "not_planar")
+    return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, True, "ok")
+
+
+def _ransac_plane(P: np.ndarray, w: np.ndarray, n0: np.ndarray, cfg: RoadConfig
+                  ) -> tuple[np.ndarray, float, np.ndarray]:
+    """RANSAC over 3-point planes of P (M, 3) near the prior normal n0 (and the prior plane
+    itself), scored by the weight w (M,) of their inliers: (normal, height, inliers (M,))."""
+    M = len(P)
     rng = np.random.default_rng(cfg.seed)
     s = rng.integers(0, M, size=(cfg.ransac_iters, 3))
     A, Bp, C = P[s[:, 0]], P[s[:, 1]], P[s[:, 2]]
@@ -466,8 +491,14 @@ def _fit_once(X: np.ndarray, n0: np.ndarray, cfg: RoadConfig, w_all: np.ndarray,
     score = (w[:, None] * (res < cfg.inlier_rel * hh[None])).sum(axis=0)
     best = int(np.argmax(score))
     n_b, h_b = nh[best], float(hh[best])
-    inl = res[:, best] < cfg.inlier_rel * h_b
-    # refinement: Huber least squares of y' = c + a x' + b z' on the inliers, re-scored
+    return n_b, h_b, res[:, best] < cfg.inlier_rel * h_b
+
+
+def _refine_plane(P: np.ndarray, w: np.ndarray, n0: np.ndarray, n_b: np.ndarray, h_b: float,
+                  inl: np.ndarray, cfg: RoadConfig):
+    """Huber least squares of y' = c + a x' + b z' (frame of n0) on the inliers, re-scored up
+    to 3 times: (normal, height, inliers (M,), covariance (3, 3) of (c, a, b) or None when no
+    refinement was kept)."""
     B = _basis(n0)
     Q = P @ B.T
     cov = None
@@ -484,38 +515,23 @@ def _fit_once(X: np.ndarray, n0: np.ndarray, cfg: RoadConfig, w_all: np.ndarray,
         if np.array_equal(new, inl):
             break
         inl = new
-    inliers = none.copy()
-    inliers[idx[inl]] = True
-    n_in = int(inl.sum())
-    r_in = P[inl] @ n_b - h_b
-    std = float(1.4826 * np.median(np.abs(r_in))) if n_in else float("nan")
-    if cov is None:  # no refinement: the height's variance from the inliers' spread
-        var_h = std**2 / max(n_in, 1)
-    else:
-        var_h = float(cov[0, 0])
-    coverage = float("nan")
-    if cells is not None and n_cells > 0:
-        c = np.asarray(cells).reshape(-1)[idx[inl]]
-        coverage = len(np.unique(c[c >= 0])) / n_cells
-    if (n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * M
-            or (np.isfinite(coverage) and coverage < cfg.min_coverage)):
-        return fail("occluded", n_b, h_b, inliers, std, coverage)
-    # planarity: the slope of the near and the far half of the road band, fitted apart
+    return n_b, h_b, inl, cov
+
+
+def _bend_deg(P: np.ndarray, w: np.ndarray, n_b: np.ndarray, h_b: float, cfg: RoadConfig) -> float:
+    """Planarity: the slope difference (deg) of the near and the far half of the road band
+    (points within ``bend_band_rel`` of the plane), fitted apart; NaN with too few points."""
     band = np.abs(P @ n_b - h_b) < cfg.bend_band_rel * h_b
-    bend = float("nan")
-    if band.sum() >= 2 * cfg.min_inliers:
-        Bn = _basis(n_b)
-        Qb = P[band] @ Bn.T
-        zmed = np.median(Qb[:, 2])
-        slopes = []
-        for half in (Qb[:, 2] <= zmed, Qb[:, 2] > zmed):
-            Am = np.column_stack([np.ones(int(half.sum())), Qb[half, 0], Qb[half, 2]])
-            p, _, _, _ = _huber_lsq(Am, Qb[half, 1], w[band][half], cfg.huber_rel * h_b)
-            slopes.append(np.degrees(np.arctan(p[2])))
-        bend = abs(slopes[1] - slopes[0])
-        if bend > cfg.max_bend_deg:
-            return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, False, "not_planar")
-    return RoadPlane(n_b, h_b, var_h, inliers, M, std, coverage, bend, True, "ok")
+    if band.sum() < 2 * cfg.min_inliers:
+        return float("nan")
+    Qb = P[band] @ _basis(n_b).T
+    zmed = np.median(Qb[:, 2])
+    slopes = []
+    for half in (Qb[:, 2] <= zmed, Qb[:, 2] > zmed):
+        Am = np.column_stack([np.ones(int(half.sum())), Qb[half, 0], Qb[half, 2]])
+        p, _, _, _ = _huber_lsq(Am, Qb[half, 1], w[band][half], cfg.huber_rel * h_b)
+        slopes.append(np.degrees(np.arctan(p[2])))
+    return abs(slopes[1] - slopes[0])
 
 
 # ----------------------------------------------------------------------------- homography
@@ -553,9 +569,9 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
                         ) -> RoadPlane:
     """The road plane from the images themselves: the metric translation length s for which
     the road's homography H = K (R + s t_unit n^T / camera_height_m) K^-1 best maps frame k+1
-    onto frame k over the road region (plane sweep: a coarse log grid of s, then a fine grid
-    of s and pitch around the best, a parabola through the minimum). Independent of the
-    learned depth and of the dense flow's bias on the poorly textured road.
+    onto frame k over the road region (plane sweep: a coarse log grid of s, then Gauss-Newton
+    on the photometric residuals from the best one). Independent of the learned depth and of
+    the dense flow's bias on the poorly textured road.
 
     img_k, img_k1: (H, W) or (H, W, 3) uint8; R, t_unit: the essential motion X_1 = R X_0 + t
     (|t_unit| = 1); normal: tracked road normal (prior pitch when None). Returns a
@@ -565,21 +581,11 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     optimum, or few cells covered), "ambiguous" (no minimum inside the sweep: the road is
     textureless or the motion too small), "not_planar" (the near and far halves of the region
     disagree on s by more than ``max_split_rel``)."""
-    from hybrid_vo.geometry.correspondences import sample_bilinear
-
     cfg = cfg or RoadConfig()
     n0 = normal_from_pitch(cfg.pitch_rad) if normal is None else np.asarray(normal, float)
-    K = intr.K
     t = np.asarray(t_unit, float).reshape(3)
     t = t / np.linalg.norm(t)
-
-    def grey(im):
-        im = np.asarray(im)
-        if im.ndim == 3:
-            im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
-        return cv2.GaussianBlur(im.astype(np.float32), (0, 0), cfg.homography_blur_px)
-
-    g0, g1 = grey(img_k), grey(img_k1)
+    g0, g1 = _blurred_grey(img_k, cfg.homography_blur_px), _blurred_grey(img_k1, cfg.homography_blur_px)
     mask = region.mask.copy()
     if moving_mask is not None:
         mask &= ~np.asarray(moving_mask, bool)
@@ -592,22 +598,85 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
 
     if n_pix < cfg.min_points:
         return result("too_few_points")
-    vs = np.nonzero(mask)[0]
-    vmed = np.median(vs)
-    rows = np.arange(mask.shape[0])[:, None]
-    halves = (mask & (rows > vmed), mask & (rows <= vmed))             # near, far
-    tau = cfg.homography_tau
+    s0 = _sweep_length(g0, g1, intr.K, R, t, n0, mask, cfg)
+    if s0 is None:
+        return result("ambiguous")
+    fit = _homography_gauss_newton(g0, g1, intr.K, R, t, n0, mask, s0, cfg)
+    if isinstance(fit, str):
+        return result(fit)
+    m, cam_h = fit.m, cfg.camera_height_m
+    s_star = float(np.linalg.norm(m) * cam_h)
+    n_b = m / np.linalg.norm(m)
+    if n_b @ n0 < np.cos(np.radians(cfg.max_tilt_deg)) or not np.isfinite(s_star):
+        return result("ambiguous", n0)
+    h = cam_h / s_star
+    mh = m / np.linalg.norm(m)
+    var_h = h * h * float(mh @ fit.cov_m @ mh) / float(m @ m)                     # var of log s
+    split = _half_split(fit, mask)
+    inl_mask = np.zeros(mask.shape, bool)
+    inl_mask[fit.vv[fit.valid], fit.uu[fit.valid]] = np.abs(fit.rv) < cfg.homography_tau
+    n_in = int(inl_mask.sum())
+    coverage = nan
+    if region.n_cells > 0:
+        cc = region.cell[inl_mask]
+        coverage = len(np.unique(cc[cc >= 0])) / region.n_cells
+    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * n_pix \
+            or (np.isfinite(coverage) and coverage < cfg.min_coverage):
+        return result("occluded", n_b, h, var_h, n_in, coverage)
+    if split > cfg.max_split_rel:
+        return result("not_planar", n_b, h, var_h, n_in, coverage, split)
+    return result("ok", n_b, h, var_h, n_in, coverage, split, ok=True)
+
+
+def _blurred_grey(im: np.ndarray, blur_px: float) -> np.ndarray:
+    """(H, W[, 3]) uint8 -> (H, W) float32 grey, Gaussian-blurred by ``blur_px``."""
+    im = np.asarray(im)
+    if im.ndim == 3:
+        im = cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)
+    return cv2.GaussianBlur(im.astype(np.float32), (0, 0), blur_px)
+
+
+def _sweep_length(g0, g1, K, R, t, n0, mask, cfg: RoadConfig) -> float | None:
+    """The plane sweep: the metric length (m) of the coarse log grid with the least truncated
+    photometric cost over ``mask`` (lengths seeing fewer than ``min_points`` pixels are out);
+    None when the minimum is on the grid's edge or nowhere (no minimum inside the sweep)."""
     coarse = np.exp(np.linspace(np.log(cfg.homography_s_range[0]), np.log(cfg.homography_s_range[1]),
                                 cfg.homography_coarse))
-    c, cnt = _warp_costs(g0, g1, K, R, t, n0, cfg.camera_height_m, coarse, mask, tau)
+    c, cnt = _warp_costs(g0, g1, K, R, t, n0, cfg.camera_height_m, coarse, mask, cfg.homography_tau)
     c = np.where(cnt >= cfg.min_points, c, np.inf)
     i = int(np.argmin(c))
     if not np.isfinite(c[i]) or i == 0 or i == len(c) - 1:
-        return result("ambiguous")
-    # Gauss-Newton on m = s n / camera_height (H = K (R + t m^T) K^-1): length and normal
-    # together, Huber-weighted photometric residuals, from the sweep's best length
-    cam_h = cfg.camera_height_m
-    m = coarse[i] * n0 / cam_h
+        return None
+    return coarse[i]
+
+
+@dataclass
+class _HomographyFit:
+    """The Gauss-Newton state of :func:`fit_road_homography` at its last iteration: m = s n /
+    camera_height (3,) and its covariance (3, 3); the region pixels vv, uu (P,), their rays xt
+    (P, 3), which are valid (P,) bool; for the valid ones the residuals rv, Huber weights w and
+    alpha = grad I . dq/ds."""
+
+    m: np.ndarray
+    cov_m: np.ndarray
+    vv: np.ndarray
+    uu: np.ndarray
+    xt: np.ndarray
+    valid: np.ndarray
+    rv: np.ndarray
+    w: np.ndarray
+    alpha: np.ndarray
+
+
+def _homography_gauss_newton(g0, g1, K, R, t, n0, mask, s0: float, cfg: RoadConfig):
+    """Gauss-Newton on m = s n / camera_height (H = K (R + t m^T) K^-1) from the length s0
+    along n0, Huber-weighted photometric residuals over ``mask``; the length only unless
+    ``homography_free_normal``. Returns a :class:`_HomographyFit`, or the status
+    ("too_few_points", "ambiguous") that ends the fit."""
+    from hybrid_vo.geometry.correspondences import sample_bilinear
+
+    tau = cfg.homography_tau
+    m = s0 * n0 / cfg.camera_height_m
     vv, uu = np.nonzero(mask)
     xt = np.linalg.solve(K, np.stack([uu, vv, np.ones_like(uu)]).astype(float)).T     # (P, 3)
     gx1 = cv2.Sobel(g1, cv2.CV_32F, 1, 0, ksize=3) / 8.0
@@ -626,7 +695,7 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
         r = samp[0] - g0v
         valid = front & np.isfinite(r)
         if valid.sum() < cfg.min_points:
-            return result("too_few_points")
+            return "too_few_points"
         c = kp[valid, 2]
         dq = np.stack([(Kt[0] - q[valid, 0] * Kt[2]) / c, (Kt[1] - q[valid, 1] * Kt[2]) / c], axis=1)
         alpha = samp[1][valid] * dq[:, 0] + samp[2][valid] * dq[:, 1]
@@ -639,7 +708,7 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
         try:
             dm = -np.linalg.solve(A, J.T @ (w * rv))
         except np.linalg.LinAlgError:
-            return result("ambiguous")
+            return "ambiguous"
         m = m + (dm if cfg.homography_free_normal else dm[0] * n0)
         sigma2 = float(np.sum(w * rv * rv) / max(np.sum(w) - 3, 1.0))
         cov_m = sigma2 * cfg.homography_pixel_corr * np.linalg.inv(A)
@@ -647,36 +716,27 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
             cov_m = cov_m[0, 0] * np.outer(n0, n0)
         if np.linalg.norm(dm) < 1e-4 * np.linalg.norm(m):
             break
-    s_star = float(np.linalg.norm(m) * cam_h)
-    n_b = m / np.linalg.norm(m)
-    if n_b @ n0 < np.cos(np.radians(cfg.max_tilt_deg)) or not np.isfinite(s_star):
-        return result("ambiguous", n0)
-    h = cam_h / s_star
-    mh = m / np.linalg.norm(m)
-    var_h = h * h * float(mh @ cov_m @ mh) / float(m @ m)                         # var of log s
-    inl_all = np.zeros(mask.shape, bool)
-    inl_all[vv[valid], uu[valid]] = np.abs(rv) < tau
-    halves_r = [np.flatnonzero(valid)[hm[vv[valid], uu[valid]]] for hm in halves]
+    return _HomographyFit(m, cov_m, vv, uu, xt, valid, rv, w, alpha)
+
+
+def _half_split(fit: _HomographyFit, mask: np.ndarray) -> float:
+    """Planarity of the homography fit: |log(s_near / s_far)| of the lengths the near and the
+    far half of the region (rows below / above the median row of ``mask``) each ask for, one
+    Gauss-Newton step from the joint fit with the normal fixed; inf when one is not positive."""
+    vmed = np.median(np.nonzero(mask)[0])
+    rows = np.arange(mask.shape[0])[:, None]
+    halves = (mask & (rows > vmed), mask & (rows <= vmed))             # near, far
+    vv, uu, valid = fit.vv, fit.uu, fit.valid
+    mh = fit.m / np.linalg.norm(fit.m)
     s_half = []
-    for idx in halves_r:   # the length each half of the region asks for, normal fixed
+    for hm in halves:   # the length each half of the region asks for, normal fixed
+        idx = np.flatnonzero(valid)[hm[vv[valid], uu[valid]]]
         sel = np.isin(np.flatnonzero(valid), idx)
-        Jm = (alpha[sel, None] * xt[valid][sel]) @ mh
-        ww = w[sel]
+        Jm = (fit.alpha[sel, None] * fit.xt[valid][sel]) @ mh
+        ww = fit.w[sel]
         den = float(np.sum(ww * Jm * Jm))
-        s_half.append(np.linalg.norm(m) - float(np.sum(ww * Jm * rv[sel])) / den if den > 0 else np.nan)
-    split = float(abs(np.log(s_half[0] / s_half[1]))) if np.all(np.array(s_half) > 0) else float("inf")
-    inl_mask = inl_all
-    n_in = int(inl_mask.sum())
-    coverage = nan
-    if region.n_cells > 0:
-        cc = region.cell[inl_mask]
-        coverage = len(np.unique(cc[cc >= 0])) / region.n_cells
-    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * n_pix \
-            or (np.isfinite(coverage) and coverage < cfg.min_coverage):
-        return result("occluded", n_b, h, var_h, n_in, coverage)
-    if split > cfg.max_split_rel:
-        return result("not_planar", n_b, h, var_h, n_in, coverage, split)
-    return result("ok", n_b, h, var_h, n_in, coverage, split, ok=True)
+        s_half.append(np.linalg.norm(fit.m) - float(np.sum(ww * Jm * fit.rv[sel])) / den if den > 0 else np.nan)
+    return float(abs(np.log(s_half[0] / s_half[1]))) if np.all(np.array(s_half) > 0) else float("inf")
 
 
 # ----------------------------------------------------------------------------- tracking
