@@ -548,16 +548,12 @@ def init_output_biases(net, ds) -> None:
 def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, log=print,
               ship_to: str | Path | None = None) -> dict:
     """Build data, train, calibrate; writes ``out_dir/lvo_<variant>.pt`` (+ last/best.pt,
-    losses.csv, history.json, summary.json). Returns the summary dict."""
+    losses.csv, history.json, summary.json). Returns the summary dict (empty off rank 0)."""
     import torch
 
-    from hybrid_vo.lvo.bivariate import LossWeights, calibrate, lvo_loss
-    from hybrid_vo.lvo.network import LVONet
-    from hybrid_vo.lvo.predictor import lvo_arch_dict, save_lvo_checkpoint
-    from hybrid_vo.training.checkpoint import unwrap
-    from hybrid_vo.training.distributed import (cleanup_distributed, init_distributed, make_loader,
-                                                wrap_model)
-    from hybrid_vo.training.loop import fit, write_json_atomic
+    from hybrid_vo.lvo.predictor import lvo_arch_dict
+    from hybrid_vo.training.distributed import cleanup_distributed, init_distributed, make_loader
+    from hybrid_vo.training.loop import fit
     from hybrid_vo.training.seeding import seed_everything
 
     out = Path(out_dir)
@@ -568,6 +564,41 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     train_ds, val_ds, desc = build_datasets(cfg, log if ctx.is_main else (lambda *_: None))
     if len(train_ds) == 0:
         raise InputError("lvo: no training pairs (check the split and data sources)")
+    model = _build_model(cfg, arch, train_ds, resume, ctx, log)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
+                           weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
+    W, H = arch.input_size
+    if tuple(train_ds[0]["flow"].shape[-2:]) != (H, W):
+        raise InputError(f"lvo: cached pairs are {train_ds[0]['flow'].shape[-1]}x"
+                         f"{train_ds[0]['flow'].shape[-2]}, the network takes {W}x{H}")
+    train_assoc = AssociatedPairs(train_ds, progress=ctx.is_main)
+    loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
+    step_fn, val_fn = _objective(cfg, val_ds, ctx, _resumed_step(out) if resume else 0)
+    t0 = time.time()
+    res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
+              config=dataclasses.asdict(cfg), ctx=ctx, val_fn=val_fn if len(val_ds) else None,
+              val_key="loss", scheduler=sched, resume=resume, ckpt_every=cfg.ckpt_every,
+              log_every=cfg.log_every,
+              time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
+              max_steps=cfg.max_steps if cfg.max_steps > 0 else None,
+              grad_clip=cfg.grad_clip or None, desc=f"lvo-{arch.variant}")
+    summary = {}
+    if ctx.is_main:
+        summary = _calibrate_and_export(cfg, model, train_ds, val_ds, desc, res, t0,
+                                        out, ship_to, ctx, log)
+    cleanup_distributed()
+    return summary
+
+
+def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):
+    """The (DDP-wrapped) network: fine-tuned from ``cfg.init_weights``, else (not resuming)
+    with the output biases at the training means; bf16 convolutions in channels_last."""
+    import torch
+
+    from hybrid_vo.lvo.network import LVONet
+    from hybrid_vo.training.distributed import wrap_model
+
     net0 = LVONet(arch)
     if cfg.init_weights and not resume:
         from hybrid_vo.lvo.predictor import lvo_arch_dict
@@ -581,26 +612,28 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     if cfg.bf16:
         net0.conv_bf16 = True
         net0 = net0.to(memory_format=torch.channels_last)
-    model = wrap_model(net0, ctx)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
-                           weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
-    W, H = arch.input_size
-    if tuple(train_ds[0]["flow"].shape[-2:]) != (H, W):
-        raise InputError(f"lvo: cached pairs are {train_ds[0]['flow'].shape[-1]}x"
-                         f"{train_ds[0]['flow'].shape[-2]}, the network takes {W}x{H}")
-    train_assoc = AssociatedPairs(train_ds, progress=ctx.is_main)
-    loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
+    return wrap_model(net0, ctx)
+
+
+def _resumed_step(out: Path) -> int:
+    """The optimiser step the latest checkpoint in ``out`` was written at (0: none)."""
+    from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
+
+    last = latest_checkpoint(out)
+    return 0 if last is None else int((read_checkpoint(last).get("extra") or {}).get("step", 0))
+
+
+def _objective(cfg: LVOTrainConfig, val_ds, ctx, step: int):
+    """(step_fn, val_fn) of :func:`hybrid_vo.training.loop.fit`: the augmented L-VO loss of an
+    associated batch (the sigma floor follows the step count, from ``step``) and the
+    validation numbers with their loss."""
+    import torch
+
+    from hybrid_vo.lvo.bivariate import LossWeights, lvo_loss
+
     weights = LossWeights(cfg.lambda_y, cfg.lambda_rot, 0.0)
     gen = torch.Generator().manual_seed(cfg.seed + 7919 * ctx.rank)
-
-    counter = {"step": 0}
-    if resume:
-        from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
-
-        last = latest_checkpoint(out)
-        if last is not None:
-            counter["step"] = int((read_checkpoint(last).get("extra") or {}).get("step", 0))
+    counter = {"step": step}
 
     def step_fn(m, batch):
         b = augment_associated(batch, cfg.aug, gen)
@@ -624,40 +657,45 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
         mm["loss"] = mm["nll"] + lw.lambda_y * mm["rmse_y"] ** 2 + lw.lambda_rot * mm["rmse_rot_deg"] ** 2
         return mm
 
-    t0 = time.time()
-    res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
-              config=dataclasses.asdict(cfg), ctx=ctx, val_fn=val_fn if len(val_ds) else None,
-              val_key="loss", scheduler=sched, resume=resume, ckpt_every=cfg.ckpt_every,
-              log_every=cfg.log_every,
-              time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
-              max_steps=cfg.max_steps if cfg.max_steps > 0 else None,
-              grad_clip=cfg.grad_clip or None, desc=f"lvo-{arch.variant}")
-    summary = {}
-    if ctx.is_main:
-        net = unwrap(model)
-        net.conv_bf16 = False
-        net = net.to(memory_format=torch.contiguous_format)
-        calib_src = val_ds if len(val_ds) else train_ds
-        pred = predict_dataset(net, calib_src, device=ctx.device)
-        cal = calibrate(*pred)
-        metrics = val_metrics(*pred, calib=cal)
-        summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
-                   "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
-                   "train_pairs": len(train_ds), "val_pairs": len(val_ds), "data": desc,
-                   "wall_s": time.time() - t0, "calibration": cal.to_dict(), "val": metrics,
-                   "config": dataclasses.asdict(cfg)}
-        final = out / f"lvo_{arch.variant}.pt"
-        save_lvo_checkpoint(final, net, cal, meta=summary, config=dataclasses.asdict(cfg),
+    return step_fn, val_fn
+
+
+def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, res, t0: float,
+                          out: Path, ship_to, ctx, log) -> dict:
+    """Calibrate the covariance on the validation pairs (the training pairs without any),
+    write ``out/lvo_<variant>.pt`` (and an int8 copy into ``ship_to``) and summary.json (its
+    wall_s: seconds since ``t0``, the start of the fit); returns the summary."""
+    import torch
+
+    from hybrid_vo.lvo.bivariate import calibrate
+    from hybrid_vo.lvo.predictor import save_lvo_checkpoint
+    from hybrid_vo.training.checkpoint import unwrap
+    from hybrid_vo.training.loop import write_json_atomic
+
+    net = unwrap(model)
+    arch = net.arch
+    net.conv_bf16 = False
+    net = net.to(memory_format=torch.contiguous_format)
+    calib_src = val_ds if len(val_ds) else train_ds
+    pred = predict_dataset(net, calib_src, device=ctx.device)
+    cal = calibrate(*pred)
+    metrics = val_metrics(*pred, calib=cal)
+    summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
+               "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
+               "train_pairs": len(train_ds), "val_pairs": len(val_ds), "data": desc,
+               "wall_s": time.time() - t0, "calibration": cal.to_dict(), "val": metrics,
+               "config": dataclasses.asdict(cfg)}
+    final = out / f"lvo_{arch.variant}.pt"
+    save_lvo_checkpoint(final, net, cal, meta=summary, config=dataclasses.asdict(cfg),
+                        epoch=res.epochs_done)
+    if ship_to is not None:
+        save_lvo_checkpoint(Path(ship_to) / f"lvo_{arch.variant}.pt", net, cal,
+                            meta=summary, config=dataclasses.asdict(cfg), quantize="int8",
                             epoch=res.epochs_done)
-        if ship_to is not None:
-            save_lvo_checkpoint(Path(ship_to) / f"lvo_{arch.variant}.pt", net, cal,
-                                meta=summary, config=dataclasses.asdict(cfg), quantize="int8",
-                                epoch=res.epochs_done)
-        write_json_atomic(out / "summary.json", summary)
-        log(f"lvo-{arch.variant}: {res.epochs_done} epochs, {res.steps_done} steps, "
-            f"val NLL {metrics['nll']:.3f}, rmse x/z {metrics['rmse_x']:.3f}/{metrics['rmse_z']:.3f} m, "
-            f"rot {metrics['rmse_rot_deg']:.3f} deg, NEES6 {metrics['nees6_mean']:.2f} -> {final}")
-    cleanup_distributed()
+    write_json_atomic(out / "summary.json", summary)
+    log(f"lvo-{arch.variant}: {res.epochs_done} epochs, {res.steps_done} steps, "
+        f"val NLL {metrics['nll']:.3f}, rmse x/z {metrics['rmse_x']:.3f}/{metrics['rmse_z']:.3f} m, "
+        f"rot {metrics['rmse_rot_deg']:.3f} deg, NEES6 {metrics['nees6_mean']:.2f} -> {final}")
     return summary
 
 
