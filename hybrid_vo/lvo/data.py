@@ -11,8 +11,9 @@ For each sequence a cache file ``<cache_dir>/<name>.npz`` holds, at the working 
 Files are written atomically (temporary file + rename) and an existing file with the same
 meta is reused, so an interrupted caching run resumes where it stopped (per sequence).
 
-Depth sources: "gt" (the sequence's ground-truth depth, e.g. the synthetic depth_2/),
-"sgbm" (OpenCV SGBM on the stereo pair), "predicted" (the shipped monocular depth network).
+Depth sources (the package's one policy, :class:`hybrid_vo.frontend.depth_source.DepthSource`):
+"gt" (the sequence's ground-truth depth, e.g. the synthetic depth_2/), "sgbm" (OpenCV SGBM on
+the stereo pair), "predicted" (its "learned": the monocular depth network, no fallback).
 Flow sources: "dis" (OpenCV DIS, :class:`hybrid_vo.frontend.flow.DISFlow`), "learned" (the
 shipped flow network) or "gt".
 """
@@ -66,35 +67,20 @@ def motion_labels(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rel[:, :3, 3].copy(), matrix_to_euler_zyx(rel[:, :3, :3])
 
 
-class DepthSource:
-    """Callable (seq, i) -> metric depth (H, W) float32 at the working size, 0 = invalid.
-    ``weights``: the depth checkpoint of "predicted" ("" or None = the shipped one)."""
+# L-VO depth kind -> the source of :class:`hybrid_vo.frontend.depth_source.DepthSource`
+DEPTH_KINDS = {"gt": "gt", "sgbm": "sgbm", "predicted": "learned"}
 
-    def __init__(self, kind: str, predictor=None, weights: str | Path | None = None):
-        if kind not in ("gt", "sgbm", "predicted"):
-            raise InputError(f"depth source must be gt, sgbm or predicted, got {kind!r}")
-        self.kind = kind
-        self._pred = predictor
-        self.weights = Path(weights) if weights else None
 
-    def __call__(self, seq, i: int) -> np.ndarray:
-        if self.kind == "gt":
-            d = seq.depth(i)
-            if d is None:
-                raise InputError(f"sequence {seq.name} has no ground-truth depth for frame {i}")
-            return d
-        if self.kind == "sgbm":
-            from hybrid_vo.frontend.stereo import sgbm_depth
+def pair_depth_source(seq, depth: str, weights: str | Path | None = None):
+    """The package's :class:`~hybrid_vo.frontend.depth_source.DepthSource` of ``seq`` for an
+    L-VO depth kind ("gt", "sgbm" or "predicted": the learned network with ``weights``, "" or
+    None = the shipped ones, no range cut and no fallback): ``src(i)`` -> (H, W) metric depth."""
+    if depth not in DEPTH_KINDS:
+        raise InputError(f"depth source must be gt, sgbm or predicted, got {depth!r}")
+    from hybrid_vo.frontend.depth_source import DepthSource
 
-            right = seq.right_image(i)
-            if right is None or seq.stereo is None:
-                raise InputError(f"sequence {seq.name} has no right image for SGBM depth")
-            return sgbm_depth(seq.image(i), right, seq.intrinsics, seq.stereo.baseline)
-        if self._pred is None:
-            from hybrid_vo.frontend.depth import load_depth_predictor
-
-            self._pred = load_depth_predictor(self.weights)
-        return self._pred.predict(seq.image(i), seq.intrinsics)
+    return DepthSource(seq, DEPTH_KINDS[depth], weights or None, fallback="none",
+                       learned_max_depth=float("inf"))
 
 
 def depth_tag(depth: str, weights: str | Path | None = None) -> str:
@@ -122,22 +108,19 @@ def _meta(seq, flow: str, depth: str, extra: dict | None) -> dict:
 
 
 def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt",
-                     depth_source: DepthSource | None = None, extra_meta: dict | None = None,
-                     progress: bool = True) -> Path:
+                     depth_weights: str | Path | None = None, extra_meta: dict | None = None,
+                     progress: bool = True, meta_depth: str | None = None) -> Path:
     """Compute flow, inverse depth and labels for every pair of ``seq`` into ``path``.
 
-    An existing file with the same meta is kept (resume). Raises InputError when the
-    sequence has no poses or fewer than two frames.
+    depth: "gt", "sgbm" or "predicted" (:func:`pair_depth_source`, with ``depth_weights``);
+    meta_depth: the depth tag the meta records (default :func:`depth_tag` of depth and
+    weights). An existing file with the same meta is kept (resume). Raises InputError when
+    the sequence has no poses or fewer than two frames.
     """
     from tqdm import tqdm
 
     path = Path(path)
-    if depth_source is None:
-        tag = depth_tag(depth)
-    elif depth_source.kind == "predicted" and depth_source.weights is not None:
-        tag = depth_tag(depth, depth_source.weights)   # the digest of the weights it runs
-    else:
-        tag = depth
+    tag = depth_tag(depth, depth_weights) if meta_depth is None else meta_depth
     meta = _meta(seq, flow, tag, extra_meta)
     if path.is_file():
         try:
@@ -156,14 +139,14 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
         est = make_flow_estimator(flow)
     elif flow != "gt":
         raise InputError(f"flow source must be dis, learned or gt, got {flow!r}")
-    dsrc = depth_source or DepthSource(depth)
+    dsrc = pair_depth_source(seq, depth, depth_weights)
     W, H = seq.size
     n = len(seq)
     flows = np.zeros((n - 1, H, W, 2), np.float16)
     invd = np.zeros((n, H, W), np.float32)
     prev = seq.image(0)
     for i in tqdm(range(n), desc=f"cache {seq.name}", disable=not progress, leave=False):
-        invd[i] = inverse_depth(dsrc(seq, i))
+        invd[i] = inverse_depth(dsrc(i))
         if i + 1 < n:
             if flow != "gt":
                 nxt = seq.image(i + 1)

@@ -38,13 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.shared import shared_data_dir
 from hybrid_vo.errors import InputError
 
-_REPO = Path(__file__).resolve().parents[2]
-
-
-def _shared_data() -> Path:
-    return Path(os.environ.get("HYBRID_VO_SHARED_DATA", _REPO.parent / "shared" / "data"))
 
 
 def default_cache_dir() -> Path:
@@ -158,7 +154,7 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
     from hybrid_vo.datasets.poses import read_kitti_poses
 
     size = (int(size[0]), int(size[1]))
-    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     if traj.is_file():
         poses = read_kitti_poses(traj)
         n = len(poses) - offset if not n_frames else int(n_frames)
@@ -172,7 +168,7 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
 
 def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
     """``n_windows`` start frames spread evenly over the real trajectory of ``seq``."""
-    traj = _shared_data() / "kitti" / "poses" / f"{seq}.txt"
+    traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     if not traj.is_file() or n_windows <= 1 or not n_frames:
         return [0] * max(1, n_windows)
     total = sum(1 for line in traj.read_text().splitlines() if line.strip())
@@ -207,7 +203,7 @@ def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
     from hybrid_vo.datasets.kitti import KittiOdometry
     from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
 
-    root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+    root = Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
     if not (root / "sequences").is_dir():
         log(f"lvo data: no real KITTI clips at {root}; training on synthetic data only")
         return []
@@ -234,13 +230,15 @@ def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progres
     own front end with ``predicted``). A sequence without poses (or, for SGBM depth, without
     a right camera) cannot be trained on: it is skipped and said so."""
     from hybrid_vo.frontend.depth_train import open_entry
-    from hybrid_vo.lvo.data import DepthSource, build_pair_cache, depth_tag, load_pair_cache
+    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
 
     if cfg.real_depth not in ("sgbm", "predicted"):
         raise InputError(f"lvo: data.real_depth must be sgbm or predicted, got {cfg.real_depth!r}")
-    root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
-    src = DepthSource(cfg.real_depth, weights=cfg.depth_weights or None)
+    root = Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
     tag = depth_tag(cfg.real_depth, cfg.depth_weights or None)
+    # the meta keeps the tag these caches always had: the bare source name unless other
+    # weights than the shipped ones run (the file name carries the digest either way)
+    meta_tag = tag if cfg.depth_weights else cfg.real_depth
     out = []
     for e in entries:
         s = open_entry(root, e, cfg.size)
@@ -257,7 +255,8 @@ def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progres
         a, b = int(s.frame_ids[0]), int(s.frame_ids[-1])
         path = cache / (f"kitti_{s.name}_c{s.camera}_f{a}-{b}_{cfg.real_flow}_{tag}_"
                         f"{cfg.size[0]}x{cfg.size[1]}.npz")
-        build_pair_cache(s, path, flow=cfg.real_flow, depth=cfg.real_depth, depth_source=src,
+        build_pair_cache(s, path, flow=cfg.real_flow, depth=cfg.real_depth,
+                         depth_weights=cfg.depth_weights or None, meta_depth=meta_tag,
                          extra_meta={"camera": s.camera, "root": str(root)}, progress=progress)
         out.append(load_pair_cache(path))
     return out

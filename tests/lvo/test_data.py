@@ -83,3 +83,18 @@ def test_exact_flow_overflow_is_clipped(tmp_path):
     ps = load_pair_cache(build_pair_cache(Huge(), tmp_path / "h.npz", flow="gt", progress=False))
     assert np.all(np.isfinite(ps.flow.astype(np.float32)))
     assert ps.flow[0, 0, 0, 0] == pytest.approx(4 * 32) and ps.flow[0, 0, 0, 1] == 0
+
+
+def test_pair_depth_is_the_package_depth_source(tmp_path):
+    """The cache reads depth through hybrid_vo.frontend.depth_source.DepthSource (one policy)."""
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.lvo.data import pair_depth_source
+
+    s = TinySeq()
+    src = pair_depth_source(s, "gt")
+    assert isinstance(src, DepthSource) and src.kind == "gt"
+    np.testing.assert_array_equal(src(3), s.depth(3))
+    with pytest.raises(InputError, match="gt, sgbm or predicted"):
+        build_pair_cache(s, tmp_path / "z.npz", flow="gt", depth="bogus", progress=False)
+    with pytest.raises(InputError, match="sgbm"):   # TinySeq has no right camera
+        build_pair_cache(s, tmp_path / "z.npz", flow="gt", depth="sgbm", progress=False)
