@@ -1,13 +1,13 @@
 """Shared fixtures: the real KITTI development data (skipped when absent), slow-test flag."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("HYBRID_VO_SHARED_DATA", REPO.parent / "shared" / "data"))
+from hybrid_vo.datasets.shared import shared_data_dir
+
+SHARED_DATA = shared_data_dir()
 
 
 def pytest_addoption(parser):

@@ -20,17 +20,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.shared import shared_data_dir
 from hybrid_vo.datasets.splits import PAPER_TEST
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("HYBRID_VO_SHARED_DATA", REPO.parent / "shared" / "data"))
+SHARED = shared_data_dir()
 
 PAPER = {  # Table I of the paper (real KITTI, 320x92): (t_rel %, r_rel deg/100 m)
     "2d": {"03": (3.35, 1.62), "04": (4.15, 2.53), "05": (2.49, 1.19), "06": (3.19, 1.54),

@@ -16,18 +16,16 @@ Run: ``hybrid-vo train depth [--config YAML] [--out DIR] [--resume]`` or, multi-
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hybrid_vo.datasets.shared import shared_data_dir
 from hybrid_vo.errors import InputError
 
-_REPO = Path(__file__).resolve().parents[2]
-
-
-def _shared_data() -> Path:
-    return Path(os.environ.get("HYBRID_VO_SHARED_DATA", _REPO.parent / "shared" / "data"))
+# the one locator of the development data; the old private name stays for
+# hybrid_vo/frontend/flow_train.py, which imports it
+_shared_data = shared_data_dir
 
 
 @dataclass
@@ -126,11 +124,11 @@ def open_entry(root: Path, entry: str, size):
 
 
 def _kitti_root(cfg: DepthDataConfig) -> Path:
-    return Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+    return Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
 
 
 def _raw_root(cfg: DepthDataConfig) -> Path:
-    return Path(cfg.kitti_raw_root) if cfg.kitti_raw_root else _shared_data() / "kitti_raw"
+    return Path(cfg.kitti_raw_root) if cfg.kitti_raw_root else shared_data_dir() / "kitti_raw"
 
 
 def _open_raw(root: Path, drive: str, size):

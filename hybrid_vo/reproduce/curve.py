@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.frontend.depth_train import _shared_data
+from hybrid_vo.datasets.shared import shared_data_dir
 
 RAW = "2011_09_26/2011_09_26_drive_0001_sync"
 # nested subsets of the real stereo pairs (00 excluded): (stereo entries, raw step or 0)
@@ -38,7 +38,7 @@ def eval_depth_00(weights: str | Path | None) -> dict:
     from hybrid_vo.eval.depth_metrics import depth_errors
     from hybrid_vo.frontend.depth import load_depth_predictor
 
-    seq = KittiOdometry(_shared_data() / "kitti", "00", camera=2, size=None)
+    seq = KittiOdometry(shared_data_dir() / "kitti", "00", camera=2, size=None)
     pred = load_depth_predictor(weights)
     P, G = [], []
     for i in range(len(seq)):
@@ -77,7 +77,7 @@ def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
     from hybrid_vo.lvo.train import load_train_config, predict_dataset, real_entry_sets, train_lvo
 
     cache = out / "lvo_cache"
-    base = {"data.kitti_root": str(_shared_data() / "kitti"), "data.real_depth": "predicted",
+    base = {"data.kitti_root": str(shared_data_dir() / "kitti"), "data.real_depth": "predicted",
             "data.cache_dir": str(cache)}
     test_cfg = load_train_config(None, base)
     test = PairDataset(real_entry_sets(test_cfg.data, ["01/0/0:51"], cache, progress=False))
