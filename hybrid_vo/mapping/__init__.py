@@ -7,6 +7,10 @@
 - :mod:`.tsdf`: Open3D VoxelBlockGrid TSDF fusion, marching-cubes surface, statistical outlier
   removal.
 - :mod:`.map_builder`: the per-frame loop feeding both, with per-frame time and memory.
+- :mod:`.poses`: the camera poses a map is built along (ground truth, the fused odometry or a
+  KITTI pose file).
+- :mod:`.build`: one sequence's map built and written to a folder (what ``hybrid-vo map`` runs:
+  poses, depth source, fusion, the output files).
 - :mod:`.metrics`: accuracy / completeness against reference surface samples.
 - :mod:`.preview`: bird's-eye and perspective preview PNGs (numpy z-buffer splatting).
 - :mod:`.io`: .bt / .ot octree files and PLY point clouds / meshes (atomic writes).

@@ -149,12 +149,23 @@ def write_ply(path: str | Path, points: np.ndarray, colors: np.ndarray | None = 
     return path
 
 
+_EMPTY_MESH_PLY = ("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
+                   "property double z\nelement face 0\nproperty list uchar int vertex_indices\n"
+                   "end_header\n")
+
+
 def write_mesh_ply(path: str | Path, mesh) -> Path:
-    """Write an ``open3d.geometry.TriangleMesh`` (vertex colours kept)."""
+    """Write an ``open3d.geometry.TriangleMesh`` (vertex colours kept); an empty mesh (a
+    short or sparse clip whose TSDF has no surface) is written as a valid empty PLY."""
     import open3d as o3d
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if len(mesh.vertices) == 0:  # Open3D refuses to write an empty mesh
+        tmp = _tmp(path)
+        tmp.write_text(_EMPTY_MESH_PLY)
+        os.replace(tmp, path)
+        return path
     if mesh.has_vertex_colors():  # TSDF colour averages can overshoot [0, 1] by rounding
         mesh.vertex_colors = o3d.utility.Vector3dVector(np.clip(np.asarray(mesh.vertex_colors), 0.0, 1.0))
     tmp = _tmp(path)
