@@ -62,6 +62,10 @@ class RoadStreamConfig:
     loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
     min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not move the road enough
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
+    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"):
+    # 0.3 (35 %) passes the learned depth's own scale errors once the depth is rescaled by
+    # the road, and stops a homography locked on a wrong minimum
+    max_log_disagreement: float = field(0.3, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
     # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.

@@ -78,6 +78,11 @@ def road_measurement(road, img_k: np.ndarray, img_k1: np.ndarray, moving, T_pnp:
     if rt is None or not rt.ok:
         return RoadMeasurement(eye, np.eye(6), False, "no_road" if rt is None else rt.status,
                                n_inliers=0 if rt is None else rt.n_inliers)
+    # the road's step against PnP's (whose depth the other road cue rescaled): a step far from
+    # it is the homography locked on a wrong minimum (a repeated texture, a crest), which the
+    # speed gate alone let through for 37 pairs at 1.74x on synthetic training world 02
+    if abs(math.log(rt.scale / np.linalg.norm(t))) > cfg.max_log_disagreement:
+        return RoadMeasurement(eye, np.eye(6), False, "disagrees_with_pnp", rt.scale, n_inliers=rt.n_inliers)
     rel = max(rt.rel_std, cfg.min_rel_std)
     T = T_pnp.copy()
     T[:3, 3] = t / np.linalg.norm(t) * rt.scale
