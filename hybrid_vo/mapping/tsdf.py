@@ -102,6 +102,10 @@ class TSDFMap:
             d[~valid] = 0.0
         col = np.full(d.shape + (3,), 160, np.uint8) if rgb is None else np.asarray(rgb)[..., :3]
         d, col, intr0 = remove_skew(d, col, intr)
+        if not np.any((d > 0) & (d <= self.cfg.depth_max)):
+            # nothing to integrate (Open3D raises "No block is touched"); the frame still counts
+            self.n_frames += 1
+            return
         K = o3c.Tensor(intr0.K, o3c.float64)
         extrinsic = o3c.Tensor(np.linalg.inv(np.asarray(T_world_cam, float)), o3c.float64)
         dimg = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(d)))

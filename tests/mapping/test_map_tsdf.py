@@ -61,3 +61,13 @@ def test_statistical_outlier_filter_removes_isolated_points():
     far = rng.uniform(5, 10, (10, 3))
     pts, cols = statistical_outlier_filter(np.vstack([plane, far]), np.zeros((len(plane) + 10, 3)), 10, 2.0)
     assert len(pts) >= len(plane) - 5 and nearest_distances(far, pts).min() > 1.0
+
+
+def test_a_frame_without_valid_depth_is_skipped_not_an_error():
+    """A frame whose depth is all invalid (sky, a blank sensor frame) integrates nothing;
+    Open3D's "No block is touched" must not stop the map."""
+    poses = forward_poses(3)
+    tsdf = TSDFMap(TSDFConfig(voxel_size=0.2))
+    tsdf.integrate(np.zeros((INTR.height, INTR.width), np.float32), INTR, poses[0])
+    tsdf.integrate(render_depth(poses[1]), INTR, poses[1])
+    assert tsdf.n_frames == 2 and len(tsdf.extract_mesh(1.0).vertices) > 0
