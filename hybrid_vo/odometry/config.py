@@ -62,10 +62,12 @@ class RoadStreamConfig:
     loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
     min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not move the road enough
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
-    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"):
-    # 0.3 (35 %) passes the learned depth's own scale errors once the depth is rescaled by
-    # the road, and stops a homography locked on a wrong minimum
-    max_log_disagreement: float = field(0.3, gt=0.0)
+    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"),
+    # PnP on the road-rescaled depth: a homography locked on a wrong minimum. Chosen on the
+    # synthetic training worlds 00, 02, 08 (offline over saved streams, /work/notes/gate_sweep.py;
+    # fused t_rel mean 2.24 / 1.99 / 1.95 / 2.01 % at 0.3 / 0.2 / 0.15 / 0.1, 2.47 without the
+    # road): 0.2 (22 %), the looser of the two best
+    max_log_disagreement: float = field(0.2, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
     # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
@@ -76,9 +78,10 @@ class RoadStreamConfig:
 
 @dataclass
 class FusionConfig:
-    # "road" enters the graph only when listed here: it is computed (and shown as its own
-    # method by compare) with road.enabled, but not yet calibrated to be fused by default
-    streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo")
+    # road: the camera-height length factor (road.enabled computes it). With it the synthetic
+    # training worlds 00, 02, 08 read fused t_rel 1.22 / 3.48 / 1.27 % against 1.39 / 2.50 /
+    # 3.51 without it (road-rescaled depth in both; tools/report_hybrid.py --seqs 00,02,08)
+    streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo", "road")
     robust: Literal["none", "huber", "cauchy"] = "huber"
     mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
     fallback_sigma_rot: float = field(0.05, gt=0.0)   # rad, constant-velocity factor where no stream measured
@@ -99,7 +102,8 @@ class FusionConfig:
     # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
     # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
     lvo_cov_scale: tuple[float, float] = field((10.0, 30.0), gt=0.0)
-    # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
+    # road: (rot, trans) multipliers of the road stream's length covariance (x4 on the translation
+    # did not help on the training worlds: 2.03 against 1.99 mean t_rel; its rotation and
     # direction are loose by construction, so only the translation one matters)
     road_cov_scale: tuple[float, float] = field((1.0, 1.0), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
