@@ -10,20 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybrid_vo.cli import main
+from cli_helpers import run
 from hybrid_vo.datasets.poses import write_kitti_poses, write_tum_poses
 from hybrid_vo.geometry.se3 import make_pose
 
 
 def straight(n, step):
     return np.stack([make_pose(np.eye(3), [0.0, 0.0, step * k]) for k in range(n)])
-
-
-def run(argv, capsys):
-    with pytest.raises(SystemExit) as ei:
-        main(argv)
-    out = capsys.readouterr()
-    return ei.value.code or 0, out.out, out.err
 
 
 @pytest.fixture()

@@ -6,14 +6,7 @@ import json
 
 import pytest
 
-from hybrid_vo.cli import main
-
-
-def run(argv, capsys):
-    with pytest.raises(SystemExit) as ei:
-        main(argv)
-    out = capsys.readouterr()
-    return ei.value.code or 0, out.out, out.err
+from cli_helpers import run
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,7 @@ import json
 
 import pytest
 
-from hybrid_vo.cli import main
-
-
-def run(argv, capsys):
-    with pytest.raises(SystemExit) as ei:
-        main(argv)
-    out = capsys.readouterr()
-    return ei.value.code or 0, out.out, out.err
+from cli_helpers import run
 
 
 def test_split_renders_each_seed_root_and_manifest(tmp_path, capsys, monkeypatch):
