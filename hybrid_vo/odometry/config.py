@@ -125,9 +125,9 @@ class FusionConfig:
 class RunConfig:
     checkpoint_every: int = field(25, ge=1)
     progress: bool = True
-    # torch intra-op threads for the networks while the pipeline runs (restored after it;
-    # 0 = leave torch's setting): on a small shared CPU, 2+ threads oversubscribe and made
-    # depth inference 20x slower than 1 thread
+    # torch intra-op and BLAS threads while the pipeline runs (restored after it; 0 = leave
+    # them): on a small shared CPU, 2+ threads oversubscribe (torch: depth inference 20x
+    # slower; BLAS beside the networks: 14 against 21 frames/s on synthetic 05)
     torch_threads: int = field(1, ge=0)
     # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
     # L-VO) instead of after them, and read the frame after next on a reader thread; the same
