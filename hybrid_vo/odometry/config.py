@@ -64,10 +64,12 @@ class RoadStreamConfig:
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
     # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"),
     # PnP on the road-rescaled depth: a homography locked on a wrong minimum. Chosen on the
-    # synthetic training worlds 00, 02, 08 (offline over saved streams, /work/notes/gate_sweep.py;
-    # fused t_rel mean 2.24 / 1.99 / 1.95 / 2.01 % at 0.3 / 0.2 / 0.15 / 0.1, 2.47 without the
-    # road): 0.2 (22 %), the looser of the two best
-    max_log_disagreement: float = field(0.2, gt=0.0)
+    # development data, offline over saved streams (exact: the gate acts after the trackers):
+    # synthetic training worlds 00, 02, 08, fused t_rel mean 2.24 / 2.06 / 1.99 / 1.95 % at
+    # 0.3 / 0.25 / 0.2 / 0.15 (2.47 without the road); the real dev clips 01, 02, 08, 09,
+    # pooled per-pair scale error 7.89 / 7.89 / 8.34 / 8.34 % (a tight gate drops the road
+    # where PnP itself is off). 0.25 (28 %) serves both
+    max_log_disagreement: float = field(0.25, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
     # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
@@ -79,8 +81,9 @@ class RoadStreamConfig:
 @dataclass
 class FusionConfig:
     # road: the camera-height length factor (road.enabled computes it). With it the synthetic
-    # training worlds 00, 02, 08 read fused t_rel 1.22 / 3.48 / 1.27 % against 1.39 / 2.50 /
-    # 3.51 without it (road-rescaled depth in both; tools/report_hybrid.py --seqs 00,02,08)
+    # training worlds 00, 02, 08 read fused t_rel 1.28 / 3.62 / 1.27 % against 1.39 / 2.50 /
+    # 3.51 without it (road-rescaled depth in both; tools/report_hybrid.py --seqs 00,02,08),
+    # and the real dev clips' pooled per-pair scale error 7.9 % against 9.4 %
     streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo", "road")
     robust: Literal["none", "huber", "cauchy"] = "huber"
     mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
