@@ -38,7 +38,9 @@ import dataclasses
 import json
 from pathlib import Path
 
-KITTI = "/work/shared/data/kitti"
+from hybrid_vo.datasets.shared import shared_data_dir
+
+KITTI = str(shared_data_dir() / "kitti")
 CLIPS = {"01": (0, (0, 51)), "02": (2, (0, 10)), "08": (2, (0, 10)), "09": (2, (0, 10))}
 INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "tv_homog", "tv_homog_gated", "tv_homog_prior", "depth",
           "depth_vs_gt",

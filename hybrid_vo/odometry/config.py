@@ -64,7 +64,8 @@ class RoadStreamConfig:
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
     # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"),
     # PnP on the road-rescaled depth: a homography locked on a wrong minimum. Chosen on the
-    # development data, offline over saved streams (exact: the gate acts after the trackers):
+    # development data, offline over saved streams (tools/sweep_road_gate.py, exact: the gate
+    # acts after the trackers):
     # synthetic training worlds 00, 02, 08, fused t_rel mean 2.24 / 2.06 / 1.99 / 1.95 % at
     # 0.3 / 0.25 / 0.2 / 0.15 (2.47 without the road); the real dev clips 01, 02, 08, 09,
     # pooled per-pair scale error 7.89 / 7.89 / 8.34 / 8.34 % (a tight gate drops the road
