@@ -222,12 +222,15 @@ class OdometryPipeline:
         from hybrid_vo.fusion.streams import dead_reckon, fuse
 
         traj: dict[str, np.ndarray] = {}
-        for s in step.active:
-            traj[s], n_fb = dead_reckon(res.T[s], res.ok[s], self.T0)
+        for s in step.active:  # a standstill the road skipped is no motion, not the last one
+            still = (res.status[s] == "standstill") & ~res.ok[s]
+            traj[s], n_fb = dead_reckon(res.T[s], res.ok[s], self.T0, still)
             if n_fb:
-                counts = {st: int(np.sum(res.status[s] == st)) for st in set(res.status[s][~res.ok[s]])}
+                failed = ~res.ok[s] & ~still
+                counts = {st: int(np.sum(res.status[s][failed] == st)) for st in set(res.status[s][failed])}
                 self.notes.append(f"{s}: {n_fb} of {self.n_pairs} pairs failed {counts}; "
-                                  "constant velocity used there")
+                                  "constant velocity used there"
+                                  + (f" ({int(still.sum())} standstills held still)" if still.any() else ""))
         fused = self._fused_streams(step)
         marg, n_fb = None, 0
         if fused:

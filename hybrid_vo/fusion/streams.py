@@ -71,15 +71,19 @@ def robust_kernel(cfg) -> str | None:
 
 
 # -- one stream alone ------------------------------------------------------------------------
-def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+def dead_reckon(T: np.ndarray, ok: np.ndarray, T0: np.ndarray | None = None,
+                still: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Chain one stream's relative poses; a failed pair repeats the last good motion
-    (constant velocity; identity before the first). Returns (poses, number of fallbacks)."""
+    (constant velocity; identity before the first), a pair in ``still`` (M,) bool (a
+    standstill the stream skipped) is the identity. Returns (poses, number of fallbacks)."""
     rel = np.array(T, dtype=float)
     last = np.eye(4)
     n_fb = 0
     for k in range(len(rel)):
         if ok[k]:
             last = rel[k]
+        elif still is not None and still[k]:
+            rel[k] = np.eye(4)
         else:
             rel[k] = last
             n_fb += 1

@@ -63,3 +63,15 @@ def test_length_nees_is_chi2_1_for_calibrated_lengths():
     v = length_nees(T, cov, T_gt)
     assert abs(np.mean(v) - 1.0) < 0.08 and abs(np.median(v) - 0.455) < 0.05
     assert np.mean(length_nees(T, cov / 4, T_gt)) > 3.5  # over-confident lengths show
+
+
+def test_dead_reckoning_holds_still_where_the_stream_skipped_a_standstill():
+    from hybrid_vo.fusion.streams import dead_reckon
+
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[0, 2, 3] = T[3, 2, 3] = 1.0
+    ok = np.array([True, False, False, True])
+    P, n_fb = dead_reckon(T, ok, still=np.array([False, True, False, False]))
+    steps = np.linalg.norm(np.diff(P[:, :3, 3], axis=0), axis=1)
+    np.testing.assert_allclose(steps, [1.0, 0.0, 1.0, 1.0])  # still: none; failed: the last motion
+    assert n_fb == 1
