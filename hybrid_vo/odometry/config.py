@@ -106,10 +106,12 @@ class FusionConfig:
     # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
     # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
     lvo_cov_scale: tuple[float, float] = field((10.0, 30.0), gt=0.0)
-    # road: (rot, trans) multipliers of the road stream's length covariance (x4 on the translation
-    # did not help on the training worlds: 2.03 against 1.99 mean t_rel; its rotation and
-    # direction are loose by construction, so only the translation one matters)
-    road_cov_scale: tuple[float, float] = field((1.0, 1.0), gt=0.0)
+    # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
+    # direction are loose by construction, so only the translation one matters): 2.3 = median
+    # length NEES / the chi2(1) median (1.042 / 0.455 over 408 accepted pairs of the synthetic
+    # training worlds 00, 02, 08; real dev clips 1.124 over 54). Fused: training worlds mean
+    # t_rel 2.06 % either way, real dev clips pooled 7.82 % against 7.89 % at 1
+    road_cov_scale: tuple[float, float] = field((1.0, 2.3), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
     # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
