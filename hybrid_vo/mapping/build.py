@@ -78,8 +78,9 @@ def write_map(builder: MapBuilder, out: Path, sequence, T_world: np.ndarray, *, 
     if len(occ_pts) == 0:
         log.info(f"map: no voxel reached the occupancy threshold {occ_cfg.occupancy_threshold} ({n} frames; "
                  "one frame gives P = 0.7 per hit): occupied.ply is empty, lower --occ-threshold for short clips")
-    write_octree(builder.occupancy.tree, out / "map.ot")
-    write_octree(builder.occupancy.tree, out / "map.bt")
+    tree = builder.occupancy.export_tree()        # the whole map, finalised tiles included
+    write_octree(tree, out / "map.ot")
+    write_octree(tree, out / "map.bt")
     write_ply(out / "occupied.ply", occ_pts, occ_cols)
     views = min(float(min_views), float(n))
     write_mesh_ply(out / "mesh.ply", builder.tsdf.extract_mesh(views))

@@ -52,6 +52,11 @@ class OccupancyConfig:
     limit (the depth filter's range limit then bounds the rays).
     discretize: one ray per end voxel of a scan (the mean of its points) instead of one per
     point. prune_every: scans between prunings of the tree (0: only before queries/writes).
+    window: keep only the tiles near the camera in the live tree (sliding window, see
+    :class:`OccupancyMap`); tile_depth: OctoMap depth of a tile (edge resolution * 2^(16 -
+    tile_depth): 25.6 m at 0.2 m and depth 9); window_margin (m): a tile is finalised when it
+    lies farther than the longest ray so far plus this margin from the camera, and reloaded
+    when a camera comes within the longest ray plus half of it.
     """
 
     resolution: float = 0.2
@@ -63,6 +68,9 @@ class OccupancyConfig:
     max_range: float = -1.0
     discretize: bool = True
     prune_every: int = 10
+    window: bool = True
+    tile_depth: int = 9
+    window_margin: float = 10.0
 
     def __post_init__(self):
         if self.resolution <= 0:
@@ -74,6 +82,9 @@ class OccupancyConfig:
                              f"{self.clamp_min}, {self.occupancy_threshold}, {self.clamp_max}")
         if self.prune_every < 0:
             raise InputError(f"prune_every must be >= 0 scans, got {self.prune_every}")
+        if not (1 <= self.tile_depth <= 16) or self.window_margin <= 0:
+            raise InputError(f"need 1 <= tile_depth <= 16 and window_margin > 0 m, got {self.tile_depth}, "
+                             f"{self.window_margin}")
 
 
 def configure_octree(cfg: OccupancyConfig, color: bool = False):
@@ -126,13 +137,41 @@ def discretize_scan(points: np.ndarray, colors: np.ndarray | None, resolution: f
     return mean, col
 
 
+def expand_leaves(lower: np.ndarray, depth: np.ndarray, to_depth: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Leaves given by their lowest key (N, 3) and depth (N,) split into nodes at depth
+    ``to_depth`` (coarser leaves only; finer ones are kept). Returns the lowest keys (M, 3) and
+    the index (M,) of the leaf each comes from, in leaf order (x slowest within a leaf)."""
+    d = depth.astype(np.int64)
+    n = np.where(d < to_depth, 1 << np.maximum(to_depth - d, 0), 1)      # nodes per axis
+    step = 1 << np.maximum(16 - np.maximum(d, to_depth), 0)              # keys per node
+    counts = n ** 3
+    src = np.repeat(np.arange(len(d)), counts)
+    start = np.cumsum(counts) - counts
+    t = np.arange(counts.sum()) - start[src]
+    nn = n[src]
+    ijk = np.stack([t // (nn * nn), (t // nn) % nn, t % nn], -1)
+    return lower[src] + ijk * step[src, None], src
+
+
 class OccupancyMap:
     """An OctoMap occupancy tree fed one scan (frame) at a time, with a colour per voxel.
 
     Memory: the tree is pruned every ``cfg.prune_every`` scans (children with equal values
     collapse into their parent), so large free or occupied regions are held by coarse nodes.
-    ``tree`` (synchronised: pruned, inner nodes up to date) is a ``pyoctomap.ColorOcTree``; an
-    ``OcTree`` read from a file may be assigned to it for queries.
+    ``tree`` (synchronised: pruned, inner nodes up to date) is the live ``pyoctomap.ColorOcTree``;
+    an ``OcTree`` read from a file may be assigned to it for queries.
+
+    Sliding window (``cfg.window``, issue 14.7): the world is cut into cubic tiles (the octree
+    nodes at ``cfg.tile_depth``, 25.6 m at 0.2 m). At every pruning, the tiles farther from the
+    camera than the longest ray so far plus ``window_margin`` (no ray of a later scan from near
+    here can reach them) are *finalised*: their leaves (keys, depth, log-odds, colour; 14 bytes
+    a leaf against OctoMap's ~40 bytes a node) move to a table and the live tree is rebuilt
+    without them, so the live tree, and the cost of inserting into it, stay bounded. A tile is
+    *reloaded* exactly (its leaves back into the live tree) when a camera comes within the
+    longest ray plus half the margin, so a revisit updates the same log-odds as one tree would.
+    A clip whose tiles all stay near the camera is never cut, and its tree and outputs are
+    OctoMap's own. :meth:`leaves`, :meth:`occupied_voxels`, :meth:`export_tree` and
+    :meth:`occupancy_at` cover finalised and live tiles; ``tree`` only the live ones.
     """
 
     def __init__(self, cfg: OccupancyConfig = OccupancyConfig()):
@@ -140,10 +179,18 @@ class OccupancyMap:
         self._tree = configure_octree(cfg, color=True)
         self._dirty = False
         self.n_scans = 0
+        self._reach = 0.0                      # longest ray so far (m)
+        self._origin = None                    # latest sensor origin
+        self._live_lo = None                   # key bounding box of everything inserted live
+        self._live_hi = None
+        self._final: dict[tuple, tuple] = {}   # tile -> (lower keys uint16, depth, log-odds, colours)
+        self._export = None                    # cached whole-map OcTree (None: stale)
+        self.n_finalised = 0                   # tiles finalised so far (a reloaded one counts again)
+        self.n_reloaded = 0
 
     @property
     def tree(self):
-        """The OctoMap tree, pruned and with its inner nodes up to date."""
+        """The live OctoMap tree (the tiles near the camera), pruned, inner nodes up to date."""
         self.sync()
         return self._tree
 
@@ -151,6 +198,8 @@ class OccupancyMap:
     def tree(self, tree) -> None:
         self._tree = tree
         self._dirty = False
+        self._final = {}
+        self._export = None
 
     def sync(self) -> None:
         """Prune the tree and refresh its inner nodes if scans went in since the last time."""
@@ -169,6 +218,132 @@ class OccupancyMap:
         """(N, 3) voxel centres of OctoMap keys."""
         return (np.asarray(keys, float) - _KEY_OFFSET + 0.5) * self._tree.getResolution()
 
+    # --- sliding window ------------------------------------------------------------------
+    @property
+    def _tile_shift(self) -> int:
+        return 16 - self.cfg.tile_depth
+
+    def _tile_distance(self, tiles: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """(T,) distance (m) from ``origin`` to the cubes of tiles (T, 3) (tile coordinates)."""
+        res = self.cfg.resolution
+        edge = res * (1 << self._tile_shift)
+        lo = (tiles.astype(float) * (1 << self._tile_shift) - _KEY_OFFSET) * res
+        gap = np.maximum(np.maximum(lo - origin, origin - (lo + edge)), 0.0)
+        return np.linalg.norm(gap, axis=1)
+
+    def _rebuild(self, leaves) -> None:
+        """Replace the live tree by a ColorOcTree holding exactly ``leaves`` (octree_stream.Leaves)."""
+        import os
+        import tempfile
+
+        import pyoctomap
+
+        from hybrid_vo.mapping.octree_stream import encode_ot
+
+        data = encode_ot(leaves, self.cfg.resolution, color=True)
+        fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_window_")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            tree = pyoctomap.ColorOcTree(float(self.cfg.resolution)).read(path)
+        finally:
+            os.unlink(path)
+        if tree is None:
+            raise InputError("could not rebuild the live octree from its window", path)
+        copy_sensor_model(self.cfg, tree)
+        self._tree = tree
+        self._dirty = False
+
+    def _live_leaves(self):
+        from hybrid_vo.mapping.octree_stream import decode_ot, empty_leaves
+
+        self.sync()
+        if self._tree.size() == 0:
+            return empty_leaves(True)
+        return decode_ot(self._tree.write())
+
+    def _tile_split(self, L):
+        """Live leaves split to at least tile depth -> (Leaves, (N, 3) tile of each)."""
+        from hybrid_vo.mapping.octree_stream import Leaves
+
+        td = self.cfg.tile_depth
+        coarse = L.depth < td
+        if coarse.any():
+            lower, src = expand_leaves(L.lower_corner(), L.depth, td)
+            dep = np.maximum(L.depth[src], td).astype(np.int8)
+            half = (1 << (16 - dep.astype(np.int64))) >> 1
+            L = Leaves(lower + half[:, None], dep, L.logodds[src], L.colors[src])
+        return L, L.lower_corner() >> self._tile_shift
+
+    def _finalise_far_tiles(self) -> None:
+        """Move the tiles beyond the window out of the live tree."""
+        from hybrid_vo.mapping.octree_stream import Leaves
+
+        if self._live_lo is None:
+            return
+        limit = self._reach + self.cfg.window_margin
+        sh = self._tile_shift
+        # cheap test first: could any live tile be beyond the window?
+        lo, hi = self._live_lo >> sh, self._live_hi >> sh
+        corners = np.stack(np.meshgrid(*[[lo[i], hi[i]] for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+        span = np.max(np.linalg.norm((corners.astype(float) * (1 << sh) - _KEY_OFFSET) * self.cfg.resolution
+                                     - self._origin, axis=1)) + self.cfg.resolution * (1 << sh) * 1.8
+        if span <= limit:
+            return
+        L, tiles = self._tile_split(self._live_leaves())
+        if len(L) == 0:
+            return
+        packed = pack_keys(tiles)
+        uniq, inv = np.unique(packed, return_inverse=True)
+        far_tile = self._tile_distance(unpack_keys(uniq), self._origin) > limit
+        if not far_tile.any():
+            return
+        far = far_tile[inv.ravel()]
+        inv = inv.ravel()
+        for t in np.flatnonzero(far_tile):
+            sel = inv == t
+            key = tuple(int(v) for v in unpack_keys(uniq[t:t + 1])[0])
+            part = L.take(sel)
+            self._final[key] = (part.lower_corner().astype(np.uint16), part.depth.copy(),
+                                part.logodds.copy(), part.colors.copy())
+            self.n_finalised += 1
+        kept = L.take(~far)
+        self._rebuild(kept)
+        klo = kept.lower_corner()
+        self._live_lo = klo.min(0) if len(kept) else None
+        self._live_hi = klo.max(0) if len(kept) else None
+
+    def _final_leaves(self, tiles=None):
+        """Finalised leaves (all, or of the given tile keys) as octree_stream.Leaves."""
+        from hybrid_vo.mapping.octree_stream import Leaves, empty_leaves
+
+        keys = sorted(self._final) if tiles is None else tiles
+        parts = []
+        for t in keys:
+            lower, dep, lo, col = self._final[t]
+            half = (1 << (16 - dep.astype(np.int64))) >> 1
+            parts.append(Leaves(lower.astype(np.int64) + half[:, None], dep, lo, col))
+        return Leaves.concat(parts, True) if parts else empty_leaves(True)
+
+    def _reload_near_tiles(self, origin: np.ndarray) -> None:
+        """Put finalised tiles a ray from ``origin`` could reach back into the live tree."""
+        from hybrid_vo.mapping.octree_stream import Leaves
+
+        tiles = list(self._final)
+        d = self._tile_distance(np.array(tiles, np.int64), origin)
+        near = [t for t, dist in zip(tiles, d) if dist <= self._reach + 0.5 * self.cfg.window_margin]
+        if not near:
+            return
+        back = self._final_leaves(near)
+        for t in near:
+            del self._final[t]
+        self.n_reloaded += len(near)
+        allL = Leaves.concat([self._live_leaves(), back], True)
+        self._rebuild(allL)
+        lo = allL.lower_corner()
+        self._live_lo = lo.min(0) if self._live_lo is None else np.minimum(self._live_lo, lo.min(0))
+        self._live_hi = lo.max(0) if self._live_hi is None else np.maximum(self._live_hi, lo.max(0))
+
     # --- updates -----------------------------------------------------------------------
     def insert_scan(self, points: np.ndarray, origin: np.ndarray, colors: np.ndarray | None = None) -> int:
         """Integrate one scan: rays from ``origin`` (3,) to each of ``points`` (N, 3) metres,
@@ -181,6 +356,12 @@ class OccupancyMap:
         if colors is not None and len(colors) != len(pts):
             raise InputError(f"occupancy scan has {len(pts)} points but {len(colors)} colours")
         if len(pts):
+            reach = float(np.sqrt(np.max(np.sum((pts - org) ** 2, axis=1))))
+            if self.cfg.max_range > 0:
+                reach = min(reach, float(self.cfg.max_range))
+            self._reach = max(self._reach, reach)
+            if self.cfg.window and self._final:
+                self._reload_near_tiles(org)
             cols = np.full((len(pts), 3), 160.0) if colors is None else np.asarray(colors, float).reshape(-1, 3)
             if self.cfg.discretize:
                 pts, cols = discretize_scan(pts, cols, self.cfg.resolution)
@@ -189,53 +370,88 @@ class OccupancyMap:
             self._tree.insertPointCloud(pts, org, float(self.cfg.max_range), True, False,
                                         colors=np.ascontiguousarray(cols / 255.0))
             self._dirty = True
+            self._export = None
+            k = self.keys_of(np.vstack([pts.min(0), pts.max(0), org]))
+            self._live_lo = k.min(0) if self._live_lo is None else np.minimum(self._live_lo, k.min(0))
+            self._live_hi = k.max(0) if self._live_hi is None else np.maximum(self._live_hi, k.max(0))
+        self._origin = org
         self.n_scans += 1
         if self.cfg.prune_every and self.n_scans % self.cfg.prune_every == 0:
             self.sync()
+            if self.cfg.window:
+                self._finalise_far_tiles()
         return len(points)
 
     # --- queries -----------------------------------------------------------------------
+    def all_leaves(self):
+        """Every leaf of the map, finalised tiles (by tile) then the live tree (iterator order):
+        ``octree_stream.Leaves`` with colours."""
+        from hybrid_vo.mapping.octree_stream import Leaves
+
+        live = self._live_leaves()
+        if not self._final:
+            return live
+        return Leaves.concat([self._final_leaves(), live], True)
+
+    def export_tree(self):
+        """The whole map as one tree: the live ``ColorOcTree`` when no tile was finalised,
+        else a ``pyoctomap.OcTree`` built from every leaf (same log-odds and sensor model)."""
+        if not self._final:
+            return self.tree
+        if self._export is None:
+            import os
+            import tempfile
+
+            import pyoctomap
+
+            from hybrid_vo.mapping.octree_stream import encode_ot
+
+            data = encode_ot(self.all_leaves(), self.cfg.resolution, color=False)
+            fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_export_")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                tree = pyoctomap.OcTree(float(self.cfg.resolution)).read(path)
+            finally:
+                os.unlink(path)
+            if tree is None:
+                raise InputError("could not assemble the octree of the whole map", path)
+            copy_sensor_model(self.cfg, tree)
+            self._export = tree
+        return self._export
+
     def occupancy_at(self, points: np.ndarray) -> np.ndarray:
         """(N,) occupancy probability of the leaves holding ``points``; NaN where unknown."""
         self.sync()
+        tree = self.export_tree()
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.full(len(pts), np.nan)
         for i, p in enumerate(pts):
-            node = self._tree.search(np.ascontiguousarray(p))
+            node = tree.search(np.ascontiguousarray(p))
             if node is not None:
                 out[i] = node.getOccupancy()
         return out
 
     def leaves(self, min_prob: float | None = None, with_colors: bool = False):
         """Leaves at full resolution: (M, 3) int64 keys and (M,) occupancy probabilities
-        (and (M, 3) uint8 colours when ``with_colors``; grey for a tree without colours), only
-        those with P > ``min_prob`` when given. Pruned (coarse) leaves are expanded into their
-        finest voxels."""
-        self.sync()
-        tree = self._tree
-        res = tree.getResolution()
-        colored = with_colors and hasattr(tree, "integrateNodeColor")
-        keys, probs, cols = [], [], []
-        for it in tree.begin_leafs():
-            p = it.current_node.getOccupancy()
-            if min_prob is not None and p <= min_prob:
-                continue
-            c = np.asarray(it.getCoordinate(), dtype=float)
-            n = int(round(it.getSize() / res))
-            if n <= 1:
-                k = np.floor(c / res).astype(np.int64)[None] + _KEY_OFFSET
-            else:
-                lo = np.floor((c - 0.5 * n * res) / res + 0.5).astype(np.int64) + _KEY_OFFSET
-                k = lo + np.stack(np.meshgrid(*(np.arange(n),) * 3, indexing="ij"), -1).reshape(-1, 3)
-            keys.append(k)
-            probs.append(np.full(len(k), p))
-            if with_colors:
-                cols.append(np.tile(np.asarray(it.getColor() if colored else (160, 160, 160), np.uint8), (len(k), 1)))
-        if not keys:
-            empty = (np.zeros((0, 3), np.int64), np.zeros(0))
-            return empty + (np.zeros((0, 3), np.uint8),) if with_colors else empty
-        out = (np.concatenate(keys), np.concatenate(probs))
-        return out + (np.concatenate(cols),) if with_colors else out
+        (and (M, 3) uint8 colours when ``with_colors``), only those with P > ``min_prob`` when
+        given. Pruned (coarse) leaves are expanded into their finest voxels. Decoded from the
+        tree's own stream with numpy (:mod:`.octree_stream`), not a per-leaf loop."""
+        from hybrid_vo.mapping.octree_stream import decode_ot
+
+        if self._final or hasattr(self._tree, "integrateNodeColor"):
+            L = self.all_leaves()
+        else:                                   # an OcTree assigned to ``tree``
+            L = decode_ot(self._tree.write())
+        p = 1.0 - 1.0 / (1.0 + np.exp(L.logodds.astype(np.float64)))
+        sel = np.ones(len(L), bool) if min_prob is None else p > min_prob
+        L = L.take(sel)
+        p = p[sel]
+        keys, src = expand_leaves(L.lower_corner(), L.depth)
+        if not with_colors:
+            return keys, p[src]
+        cols = np.full((len(L), 3), 160, np.uint8) if L.colors is None else L.colors
+        return keys, p[src], cols[src]
 
     def occupied_voxels(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Occupied voxels (P > threshold) at full resolution: centres (M, 3) metres, colours
@@ -244,9 +460,11 @@ class OccupancyMap:
         return self.centers_of(k), cols, pr
 
     def memory_bytes(self) -> int:
-        """Bytes held by the octree (OctoMap's estimate; a pass over the whole tree)."""
-        return int(self.tree.memoryUsage())
+        """Bytes held by the octree (OctoMap's estimate of the live tree; a pass over it) plus
+        the finalised tiles' tables."""
+        fin = sum(sum(a.nbytes for a in v) for v in self._final.values())
+        return int(self.tree.memoryUsage()) + fin
 
     def num_leaves(self) -> int:
-        """Leaves of the (pruned) tree (a pass over the whole tree)."""
-        return int(self.tree.getNumLeafNodes())
+        """Leaves of the (pruned) live tree plus those of the finalised tiles."""
+        return int(self.tree.getNumLeafNodes()) + sum(len(v[1]) for v in self._final.values())
