@@ -66,7 +66,10 @@ def run_fusion(kind: str, frames: list, intr, cfg) -> dict:
     n_tsdf = len(b.tsdf_points()[0]) if kind in ("map", "tsdf") else 0
     t_extract = time.perf_counter() - t0
     s = np.asarray(secs)
-    return {"frames": len(s), "frames_per_s": len(s) / wall, "cpu_s_per_frame": cpu / len(s),
+    occ = b.occupancy
+    window = {"tiles_finalised": getattr(occ, "n_finalised", 0), "tiles_reloaded": getattr(occ, "n_reloaded", 0),
+              "live_tree_nodes": int(occ.tree.size())} if occ is not None else {}
+    return {**window, "frames": len(s), "frames_per_s": len(s) / wall, "cpu_s_per_frame": cpu / len(s),
             "s_per_frame_median": float(np.median(s)), "s_per_frame_p90": float(np.percentile(s, 90)),
             "s_per_frame_mean": float(s.mean()), "map_mib_last": float(mem[-1]) / 2**20,
             "rss_mib_start": rss0 / 2**20, "rss_mib_last": rss[-1] / 2**20, "rss_mib_peak": peak_rss_mib(),
@@ -132,7 +135,8 @@ def main(argv=None) -> int:
               f"CPU {1000 * r['cpu_s_per_frame']:.1f} ms/frame), map {r['map_mib_last']:.1f} MiB, "
               f"RSS {r['rss_mib_start']:.0f} -> {r['rss_mib_last']:.0f} MiB (peak {r['rss_mib_peak']:.0f}), "
               f"extraction {r['extract_s']:.2f} s, {r['occupied_voxels']} occupied voxels, "
-              f"{r['tsdf_points']} TSDF points", flush=True)
+              f"{r['tsdf_points']} TSDF points; octree tiles finalised {r.get('tiles_finalised', '-')}, "
+              f"reloaded {r.get('tiles_reloaded', '-')}, live tree {r.get('live_tree_nodes', '-')} nodes", flush=True)
     summary = {"sequence": args.seq, "source": source, "size": list(size), "depth": args.depth,
                "hybrid_vo": str(Path(hybrid_vo.__file__).parent), "config": vars(args), "results": res}
     tmp = out / ".bench_map.json.tmp"

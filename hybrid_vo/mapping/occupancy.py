@@ -181,8 +181,7 @@ class OccupancyMap:
         self.n_scans = 0
         self._reach = 0.0                      # longest ray so far (m)
         self._origin = None                    # latest sensor origin
-        self._live_lo = None                   # key bounding box of everything inserted live
-        self._live_hi = None
+        self._live_tiles: set[tuple] = set()   # tiles scans touched since they were last cut
         self._final: dict[tuple, tuple] = {}   # tile -> (lower keys uint16, depth, log-odds, colours)
         self._export = None                    # cached whole-map OcTree (None: stale)
         self.n_finalised = 0                   # tiles finalised so far (a reloaded one counts again)
@@ -199,6 +198,7 @@ class OccupancyMap:
         self._tree = tree
         self._dirty = False
         self._final = {}
+        self._live_tiles = set()
         self._export = None
 
     def sync(self) -> None:
@@ -262,56 +262,58 @@ class OccupancyMap:
             return empty_leaves(True)
         return decode_ot(self._tree.write())
 
-    def _tile_split(self, L):
-        """Live leaves split to at least tile depth -> (Leaves, (N, 3) tile of each)."""
-        from hybrid_vo.mapping.octree_stream import Leaves
-
-        td = self.cfg.tile_depth
-        coarse = L.depth < td
-        if coarse.any():
-            lower, src = expand_leaves(L.lower_corner(), L.depth, td)
-            dep = np.maximum(L.depth[src], td).astype(np.int8)
-            half = (1 << (16 - dep.astype(np.int64))) >> 1
-            L = Leaves(lower + half[:, None], dep, L.logodds[src], L.colors[src])
-        return L, L.lower_corner() >> self._tile_shift
-
     def _finalise_far_tiles(self) -> None:
-        """Move the tiles beyond the window out of the live tree."""
-        from hybrid_vo.mapping.octree_stream import Leaves
+        """Move the tiles beyond the window out of the live tree. Checked on the tiles that
+        scans touched (their bounding boxes); the tree is cut only when a tile lies a whole
+        tile edge beyond the window, and then every tile beyond it goes, so cuts are rare."""
+        import os
+        import tempfile
 
-        if self._live_lo is None:
+        import pyoctomap
+
+        from hybrid_vo.mapping.octree_stream import cut_subtrees
+
+        if not self._live_tiles:
             return
         limit = self._reach + self.cfg.window_margin
-        sh = self._tile_shift
-        # cheap test first: could any live tile be beyond the window?
-        lo, hi = self._live_lo >> sh, self._live_hi >> sh
-        corners = np.stack(np.meshgrid(*[[lo[i], hi[i]] for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
-        span = np.max(np.linalg.norm((corners.astype(float) * (1 << sh) - _KEY_OFFSET) * self.cfg.resolution
-                                     - self._origin, axis=1)) + self.cfg.resolution * (1 << sh) * 1.8
-        if span <= limit:
+        edge = self.cfg.resolution * (1 << self._tile_shift)
+        tiles = np.array(sorted(self._live_tiles), np.int64)
+        dist = self._tile_distance(tiles, self._origin)
+        if not np.any(dist > limit + edge):
             return
-        L, tiles = self._tile_split(self._live_leaves())
-        if len(L) == 0:
-            return
-        packed = pack_keys(tiles)
-        uniq, inv = np.unique(packed, return_inverse=True)
-        far_tile = self._tile_distance(unpack_keys(uniq), self._origin) > limit
-        if not far_tile.any():
-            return
-        far = far_tile[inv.ravel()]
-        inv = inv.ravel()
-        for t in np.flatnonzero(far_tile):
-            sel = inv == t
-            key = tuple(int(v) for v in unpack_keys(uniq[t:t + 1])[0])
-            part = L.take(sel)
-            self._final[key] = (part.lower_corner().astype(np.uint16), part.depth.copy(),
-                                part.logodds.copy(), part.colors.copy())
+        self.sync()
+        half = (1 << self._tile_shift) >> 1
+
+        def far(keys):
+            return self._tile_distance((keys - half) >> self._tile_shift, self._origin) > limit
+
+        data, cut = cut_subtrees(self._tree.write(), self.cfg.tile_depth, far)
+        for key, part in cut:
+            t = tuple(int(v) for v in (key - half) >> self._tile_shift)
+            self._final[t] = (part.lower_corner().astype(np.uint16), part.depth.copy(),
+                              part.logodds.copy(), part.colors.copy())
             self.n_finalised += 1
-        kept = L.take(~far)
-        self._rebuild(kept)
-        klo = kept.lower_corner()
-        self._live_lo = klo.min(0) if len(kept) else None
-        self._live_hi = klo.max(0) if len(kept) else None
+        self._live_tiles = {t for t, dd in zip(map(tuple, tiles.tolist()), dist) if dd <= limit}
+        if not cut:
+            return
+        fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_window_")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            tree = pyoctomap.ColorOcTree(float(self.cfg.resolution)).read(path)
+        finally:
+            os.unlink(path)
+        if tree is None:
+            raise InputError("could not rebuild the live octree from its window", path)
+        copy_sensor_model(self.cfg, tree)
+        self._tree = tree
+        self._dirty = True                     # inner nodes above the cut are stale
+
+    def _touch_tiles(self, lo_key: np.ndarray, hi_key: np.ndarray) -> None:
+        """Record the tiles of the key box [lo_key, hi_key] as live."""
+        lo, hi = lo_key >> self._tile_shift, hi_key >> self._tile_shift
+        g = np.stack(np.meshgrid(*[np.arange(lo[i], hi[i] + 1) for i in range(3)], indexing="ij"), -1)
+        self._live_tiles.update(map(tuple, g.reshape(-1, 3).tolist()))
 
     def _final_leaves(self, tiles=None):
         """Finalised leaves (all, or of the given tile keys) as octree_stream.Leaves."""
@@ -338,11 +340,8 @@ class OccupancyMap:
         for t in near:
             del self._final[t]
         self.n_reloaded += len(near)
-        allL = Leaves.concat([self._live_leaves(), back], True)
-        self._rebuild(allL)
-        lo = allL.lower_corner()
-        self._live_lo = lo.min(0) if self._live_lo is None else np.minimum(self._live_lo, lo.min(0))
-        self._live_hi = lo.max(0) if self._live_hi is None else np.maximum(self._live_hi, lo.max(0))
+        self._rebuild(Leaves.concat([self._live_leaves(), back], True))
+        self._live_tiles.update(near)
 
     # --- updates -----------------------------------------------------------------------
     def insert_scan(self, points: np.ndarray, origin: np.ndarray, colors: np.ndarray | None = None) -> int:
@@ -372,8 +371,7 @@ class OccupancyMap:
             self._dirty = True
             self._export = None
             k = self.keys_of(np.vstack([pts.min(0), pts.max(0), org]))
-            self._live_lo = k.min(0) if self._live_lo is None else np.minimum(self._live_lo, k.min(0))
-            self._live_hi = k.max(0) if self._live_hi is None else np.maximum(self._live_hi, k.max(0))
+            self._touch_tiles(k.min(0), k.max(0))
         self._origin = org
         self.n_scans += 1
         if self.cfg.prune_every and self.n_scans % self.cfg.prune_every == 0:

@@ -85,65 +85,131 @@ def split_ot(data: bytes) -> tuple[list[str], int, bool, np.ndarray]:
     return header, int(fields["size"]), kind == "ColorOcTree", np.frombuffer(data, np.uint8, offset=head_end)
 
 
-def decode_ot(data: bytes) -> Leaves:
-    """All leaves of an ``.ot`` stream (``tree.write()``), in OctoMap's leaf-iterator order."""
-    _, n, color, body = split_ot(data)
+def _records(data: bytes) -> tuple[list[str], bool, np.ndarray]:
+    header, n, color, body = split_ot(data)
     rec = 8 if color else 5
-    if n == 0:
-        return empty_leaves(color)
     if len(body) != rec * n:
         raise InputError(f"octree stream holds {len(body)} bytes for {n} nodes of {rec} bytes")
-    b = body.reshape(n, rec)
-    val = np.ascontiguousarray(b[:, :4]).view("<f4").ravel()
-    ch = b[:, rec - 1].astype(np.int64)
-    cnt = _POPCOUNT[ch]
+    return header, color, body.reshape(n, rec)
+
+
+def subtree_ends(children: np.ndarray) -> np.ndarray:
+    """(n,) index of the last record of each record's subtree, from the child-flag bytes (n,)
+    of a pre-order stream."""
+    n = len(children)
+    cnt = _POPCOUNT[children.astype(np.int64)]
     P = np.concatenate([[0], np.cumsum(cnt - 1)])
-    # end[i]: last record of the subtree of record i
     idx = np.arange(n, dtype=np.int64)
     lo = int(P.min()) - 1
     keyed = (P[1:] - lo) * n + idx                     # (value, position) of every j
     order = np.argsort(keyed, kind="stable")
-    sorted_keyed = keyed[order]
-    pos = np.searchsorted(sorted_keyed, (P[:-1] - 1 - lo) * n + idx)
+    pos = np.searchsorted(keyed[order], (P[:-1] - 1 - lo) * n + idx)
     if np.any(pos >= n):
         raise InputError("truncated octree stream (a subtree does not end)")
     end = order[pos]
     if np.any(P[end + 1] != P[:-1] - 1):
         raise InputError("inconsistent octree stream")
+    return end
 
-    out_i, out_k, out_d = [], [], []
-    cur = np.zeros(1, np.int64)
-    keys = np.full((1, 3), _ROOT_KEY, np.int64)
-    for d in range(TREE_DEPTH + 1):
+
+def _walk(ch: np.ndarray, end: np.ndarray, start: int, key: np.ndarray, depth0: int, stop_depth: int):
+    """Breadth-first walk of the subtree at record ``start`` (key (3,), depth ``depth0``) down to
+    ``stop_depth``: yields (depth, records, keys, parent records, child bit) per depth."""
+    cur = np.array([start], np.int64)
+    keys = np.asarray(key, np.int64).reshape(1, 3)
+    par_rec = np.full(1, -1, np.int64)
+    bits = np.full(1, -1, np.int64)
+    cnt = _POPCOUNT[ch]
+    for d in range(depth0, TREE_DEPTH + 1):
         if len(cur) == 0:
-            break
-        leaf = cnt[cur] == 0
-        out_i.append(cur[leaf]); out_k.append(keys[leaf]); out_d.append(np.full(leaf.sum(), d, np.int8))
-        par, pkeys = cur[~leaf], keys[~leaf]
+            return
+        yield d, cur, keys, par_rec, bits
+        if d == stop_depth:
+            return
+        inner = cnt[cur] > 0
+        par, pkeys = cur[inner], keys[inner]
         if len(par) and d == TREE_DEPTH:
             raise InputError("octree stream deeper than 16 levels")
         nxt = par + 1
         off = _ROOT_KEY >> (d + 1)
-        ci, ck = [], []
+        ci, ck, cp, cb = [], [], [], []
         for bit in range(8):
             has = (ch[par] >> bit) & 1 == 1
             c = nxt[has]
-            ci.append(c)
             k = pkeys[has].copy()
             for ax in range(3):
                 if bit >> ax & 1:
                     k[:, ax] += off
                 else:
                     k[:, ax] -= off + (1 if off == 0 else 0)
-            ck.append(k)
+            ci.append(c); ck.append(k); cp.append(par[has]); cb.append(np.full(len(c), bit))
             nxt[has] = end[c] + 1
-        cur = np.concatenate(ci) if ci else np.zeros(0, np.int64)
-        keys = np.concatenate(ck) if ck else np.zeros((0, 3), np.int64)
+        cur, keys = np.concatenate(ci), np.concatenate(ck)
+        par_rec, bits = np.concatenate(cp), np.concatenate(cb)
+
+
+def _decode_subtree(b: np.ndarray, color: bool, end: np.ndarray, start: int = 0,
+                    key=(_ROOT_KEY,) * 3, depth0: int = 0) -> Leaves:
+    ch = b[:, -1].astype(np.int64)
+    cnt = _POPCOUNT[ch]
+    out_i, out_k, out_d = [], [], []
+    for d, cur, keys, _, _ in _walk(ch, end, start, np.asarray(key), depth0, TREE_DEPTH):
+        leaf = cnt[cur] == 0
+        out_i.append(cur[leaf]); out_k.append(keys[leaf]); out_d.append(np.full(leaf.sum(), d, np.int8))
     ii = np.concatenate(out_i)
     srt = np.argsort(ii, kind="stable")
     ii = ii[srt]
-    return Leaves(np.concatenate(out_k)[srt], np.concatenate(out_d)[srt], val[ii].astype(np.float32),
+    val = np.ascontiguousarray(b[ii, :4]).view("<f4").ravel()
+    return Leaves(np.concatenate(out_k)[srt], np.concatenate(out_d)[srt], val.astype(np.float32),
                   b[ii, 4:7].copy() if color else None)
+
+
+def decode_ot(data: bytes) -> Leaves:
+    """All leaves of an ``.ot`` stream (``tree.write()``), in OctoMap's leaf-iterator order."""
+    _, color, b = _records(data)
+    if len(b) == 0:
+        return empty_leaves(color)
+    return _decode_subtree(b, color, subtree_ends(b[:, -1]))
+
+
+def cut_subtrees(data: bytes, depth: int, far) -> tuple[bytes, list[tuple[np.ndarray, Leaves]]]:
+    """Cut out of an ``.ot`` stream the subtrees at ``depth`` whose node key (3,) makes
+    ``far(keys (T, 3)) -> (T,) bool`` true, without decoding the rest. Returns the stream of
+    the remaining tree (ancestors left without children dropped; inner values are stale until
+    OctoMap's ``updateInnerOccupancy``) and, per cut subtree, its node key and leaves."""
+    header, color, b = _records(data)
+    if len(b) == 0:
+        return data, []
+    ch = b[:, -1].astype(np.int64)
+    end = subtree_ends(ch)
+    levels = list(_walk(ch, end, 0, np.full(3, _ROOT_KEY), 0, depth))
+    d, cur, keys, par, bits = levels[-1]
+    if d != depth:
+        return data, []
+    sel = np.asarray(far(keys), bool)
+    if not sel.any():
+        return data, []
+    cut = [(keys[i], _decode_subtree(b, color, end, int(cur[i]), keys[i], depth)) for i in np.flatnonzero(sel)]
+    drop = np.zeros(len(b) + 1, np.int64)
+    np.add.at(drop, cur[sel], 1)
+    np.add.at(drop, end[cur[sel]] + 1, -1)
+    keep = np.cumsum(drop)[:-1] == 0
+    newch = ch.copy()
+    # clear the child bits of the cut nodes; an ancestor left without children goes too
+    gone_rec, gone_par, gone_bit = cur[sel], par[sel], bits[sel]
+    for lvl in range(len(levels) - 1, 0, -1):
+        np.bitwise_and.at(newch, gone_par, ~(1 << gone_bit))
+        _, pcur, _, ppar, pbits = levels[lvl - 1]
+        empty = (newch[pcur] == 0) & (ch[pcur] != 0)
+        keep[pcur[empty]] = False
+        gone_par, gone_bit = ppar[empty], pbits[empty]
+        if not empty.any() or lvl == 1:
+            break
+    out = b[keep].copy()
+    out[:, -1] = newch[keep].astype(np.uint8)
+    head = "".join(f"{line}\n" for line in header)
+    head = "\n".join(f"size {len(out)}" if line.startswith("size ") else line for line in header) + "\n"
+    return head.encode("ascii") + out.tobytes(), cut
 
 
 def _morton_prefix(keys: np.ndarray, depth: np.ndarray) -> np.ndarray:
