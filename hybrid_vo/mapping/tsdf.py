@@ -30,7 +30,9 @@ class TSDFConfig:
     zero-mean depth noise (F 0.77 -> 0.87) but hurts the biased errors of the shipped depth
     network (accuracy 0.20 -> 0.13), so the default stays at 4), depth_min/depth_max (m, integration range), min_weight (frames a voxel needs at
     extraction), outlier_neighbors / outlier_std (statistical outlier removal; 0 neighbours
-    disables it)."""
+    disables it). window: every ``window_every`` frames, blocks farther from the camera than
+    the longest integration ray so far plus ``window_margin`` (m) are finalised (see
+    :class:`TSDFMap`)."""
 
     voxel_size: float = 0.15
     block_resolution: int = 8
@@ -41,8 +43,14 @@ class TSDFConfig:
     initial_blocks: int = 4000
     outlier_neighbors: int = 20
     outlier_std: float = 2.0
+    window: bool = True
+    window_margin: float = 10.0
+    window_every: int = 10
 
     def __post_init__(self):
+        if self.window_margin <= 0 or self.window_every < 1:
+            raise InputError(f"TSDF window needs window_margin > 0 m and window_every >= 1 frames, got "
+                             f"{self.window_margin}, {self.window_every}")
         if self.voxel_size <= 0 or self.trunc_voxels <= 0 or self.depth_max <= self.depth_min:
             raise InputError(f"bad TSDF parameters: voxel {self.voxel_size} m, truncation {self.trunc_voxels} "
                              f"voxels, range {self.depth_min}..{self.depth_max} m")
@@ -71,7 +79,18 @@ def remove_skew(depth: np.ndarray, rgb: np.ndarray | None, intr: Intrinsics
 
 
 class TSDFMap:
-    """A growing TSDF of a sequence (CPU, Open3D tensor API)."""
+    """The TSDF of a sequence (CPU, Open3D tensor API).
+
+    Sliding window (``cfg.window``, issue 14.7): every ``window_every`` frames, once some block
+    lies more than the longest integration ray so far (depth times the widest pixel ray, plus
+    the truncation) plus two margins from the camera, every block beyond one margin is
+    finalised: the marching-cubes triangles touching it are cut out of the live grid's surface
+    and kept (float32 vertices and colours, int32 triangles), and the blocks are erased from
+    the hash map, whose slots are then reused, so the grid stops growing. No later frame can
+    reach a finalised block; a revisit starts new blocks there (the old surface stays, the
+    new one is added beside it). Triangles across the cut use the near side's voxels as they
+    were at the cut. A clip that never leaves the window is never cut and gives Open3D's mesh.
+    """
 
     def __init__(self, cfg: TSDFConfig = TSDFConfig()):
         import open3d as o3d
@@ -87,6 +106,9 @@ class TSDFMap:
             voxel_size=float(cfg.voxel_size), block_resolution=int(cfg.block_resolution),
             block_count=int(cfg.initial_blocks), device=self.device)
         self.n_frames = 0
+        self._reach = 0.0
+        self._pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []   # finalised surface
+        self.n_blocks_finalised = 0
 
     def integrate(self, depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
                   rgb: np.ndarray | None = None, valid: np.ndarray | None = None) -> None:
@@ -111,22 +133,103 @@ class TSDFMap:
         dimg = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(d)))
         cimg = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(col, dtype=np.float32) / 255.0))
         trunc = float(self.cfg.trunc_voxels)
-        blocks = self.grid.compute_unique_block_coordinates(
-            dimg, K, extrinsic, depth_scale=1.0, depth_max=float(self.cfg.depth_max),
-            trunc_voxel_multiplier=trunc)
+        try:
+            blocks = self.grid.compute_unique_block_coordinates(
+                dimg, K, extrinsic, depth_scale=1.0, depth_max=float(self.cfg.depth_max),
+                trunc_voxel_multiplier=trunc)
+        except RuntimeError as exc:        # Open3D samples the pixels: a few valid ones may touch none
+            if "No block is touched" not in str(exc):
+                raise
+            self.n_frames += 1
+            return
         self.grid.integrate(blocks, dimg, cimg, K, K, extrinsic, depth_scale=1.0,
                             depth_max=float(self.cfg.depth_max), trunc_voxel_multiplier=trunc)
         self.n_frames += 1
+        ok = (d > 0) & (d <= self.cfg.depth_max)
+        corners = np.array([[0, 0], [intr0.width, 0], [0, intr0.height], [intr0.width, intr0.height]], float)
+        widest = np.max(np.hypot(np.hypot((corners[:, 0] - intr0.cx) / intr0.fx,
+                                          (corners[:, 1] - intr0.cy) / intr0.fy), 1.0))
+        self._reach = max(self._reach, float(d[ok].max()) * widest + trunc * self.cfg.voxel_size)
+        if self.cfg.window and self.n_frames % self.cfg.window_every == 0:
+            self._finalise_far_blocks(np.asarray(T_world_cam, float)[:3, 3])
+
+    def _finalise_far_blocks(self, origin: np.ndarray) -> None:
+        """Cut the blocks beyond the window out of the grid, keeping their surface."""
+        o3c = self._o3c
+        hm = self.grid.hashmap()
+        idx = hm.active_buf_indices()
+        if len(idx) == 0:
+            return
+        keys = hm.key_tensor()[idx].numpy().astype(np.int64)           # (B, 3) block coordinates
+        edge = self.cfg.voxel_size * self.cfg.block_resolution
+        lo = keys * edge
+        dist = np.linalg.norm(np.maximum(np.maximum(lo - origin, origin - (lo + edge)), 0.0), axis=1)
+        limit = self._reach + self.cfg.window_margin
+        if not np.any(dist > limit + self.cfg.window_margin):
+            return
+        far = dist > limit
+        mesh = self.grid.extract_triangle_mesh(weight_threshold=self.cfg.min_weight - 0.5)
+        if "indices" in mesh.triangle and "positions" in mesh.vertex and len(mesh.triangle.indices):
+            v = mesh.vertex.positions.numpy()
+            c = mesh.vertex.colors.numpy() if "colors" in mesh.vertex else np.full(v.shape, 0.63, np.float32)
+            tri = mesh.triangle.indices.numpy()
+            # a triangle goes with the finalised surface when its marching cube may use a far
+            # voxel: a vertex within one voxel of a far block
+            vox = self.cfg.voxel_size
+            lo_b = np.floor((v - vox) / edge).astype(np.int64)
+            hi_b = np.floor((v + vox) / edge).astype(np.int64)
+            base = np.minimum(keys.min(0), lo_b.min(0)) - 1
+            span = np.maximum(keys.max(0), hi_b.max(0)) - base + 2
+
+            def pack(k):
+                k = k - base
+                return (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
+
+            far_ids = np.sort(pack(keys[far]))
+            vfar = np.zeros(len(v), bool)
+            for sx in (lo_b, hi_b):
+                for sy in (lo_b, hi_b):
+                    for sz in (lo_b, hi_b):
+                        k = np.stack([sx[:, 0], sy[:, 1], sz[:, 2]], -1)
+                        vfar |= np.isin(pack(k), far_ids, assume_unique=False)
+            tsel = vfar[tri].any(1)
+            if tsel.any():
+                t = tri[tsel]
+                used, inv = np.unique(t.ravel(), return_inverse=True)
+                self._pieces.append((v[used].astype(np.float32), c[used].astype(np.float32),
+                                     inv.reshape(-1, 3).astype(np.int32)))
+        # the hash map reuses an erased block's slot without clearing it: zero the voxels first
+        # (a fresh slot is zeroed at allocation), else a new block starts with stale weights
+        slots = idx[o3c.Tensor(np.flatnonzero(far).astype(np.int64))]
+        for vt in hm.value_tensors():
+            vt[slots] = 0
+        hm.erase(o3c.Tensor(keys[far].astype(np.int32)))
+        self.n_blocks_finalised += int(far.sum())
 
     def extract_mesh(self, min_weight: float | None = None):
         """Marching-cubes surface of voxels seen by >= ``min_weight`` frames, as a legacy
         ``open3d.geometry.TriangleMesh`` with vertex colours (may be empty)."""
+        o3d = self._o3d
         w = self.cfg.min_weight if min_weight is None else float(min_weight)
         if self.n_frames == 0:
-            return self._o3d.geometry.TriangleMesh()
+            return o3d.geometry.TriangleMesh()
+        if self._pieces and w != self.cfg.min_weight:
+            raise InputError(f"the TSDF window finalised surface at min_weight {self.cfg.min_weight}; "
+                             f"cannot extract at {w} (set TSDFConfig.window=False)")
         # Open3D keeps voxels with weight strictly above the threshold; weights count frames
-        mesh = self.grid.extract_triangle_mesh(weight_threshold=w - 0.5)
-        return mesh.to_legacy()
+        mesh = self.grid.extract_triangle_mesh(weight_threshold=w - 0.5).to_legacy() \
+            if self.grid.hashmap().size() else o3d.geometry.TriangleMesh()
+        if not self._pieces:
+            return mesh
+        vs = [p[0] for p in self._pieces] + [np.asarray(mesh.vertices, np.float32)]
+        cs = [p[1] for p in self._pieces] + [np.asarray(mesh.vertex_colors, np.float32).reshape(-1, 3)
+                                             if mesh.has_vertex_colors() else np.full((len(mesh.vertices), 3), 0.63, np.float32)]
+        off = np.cumsum([0] + [len(v) for v in vs[:-1]])
+        ts = [p[2] + o for p, o in zip(self._pieces, off)] + [np.asarray(mesh.triangles, np.int64) + off[-1]]
+        out = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.concatenate(vs).astype(np.float64)),
+                                        o3d.utility.Vector3iVector(np.concatenate(ts).astype(np.int32)))
+        out.vertex_colors = o3d.utility.Vector3dVector(np.concatenate(cs).astype(np.float64))
+        return out
 
     def extract_points(self, min_weight: float | None = None, remove_outliers: bool = True
                        ) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +251,7 @@ class TSDFMap:
     def memory_bytes(self) -> int:
         """Bytes of the allocated voxel blocks (tsdf + weight + colour, float32)."""
         cap = int(self.grid.hashmap().capacity())
-        return cap * self.cfg.block_resolution ** 3 * 5 * 4
+        return cap * self.cfg.block_resolution ** 3 * 5 * 4 + sum(a.nbytes for p in self._pieces for a in p)
 
 
 def statistical_outlier_filter(points: np.ndarray, colors: np.ndarray | None, neighbors: int = 20,

@@ -102,3 +102,29 @@ def test_ot_stream_decodes_like_the_leaf_iterator_and_encodes_back():
     np.testing.assert_array_equal(a[:, [0, 1, 2, 3, 7]], b[:, [0, 1, 2, 3, 7]])
     leafrec = np.asarray(a[:, 7] == 0)
     np.testing.assert_array_equal(a[leafrec], b[leafrec])
+
+
+def test_tsdf_window_keeps_the_surface_of_one_grid_with_a_bounded_grid():
+    from hybrid_vo.mapping.metrics import nearest_distances
+    from hybrid_vo.mapping.tsdf import TSDFConfig, TSDFMap
+    from map_scene import INTR, forward_poses, render_depth
+
+    cfg = TSDFConfig(voxel_size=0.1, min_weight=2.0, depth_max=12.0, initial_blocks=200,
+                     window_margin=1.0, window_every=2, outlier_neighbors=0)
+    maps = {w: TSDFMap(replace(cfg, window=w)) for w in (False, True)}
+    for T in forward_poses(60, step=0.5):      # 30 m down the street (and past its wall)
+        d = render_depth(T)
+        for m in maps.values():
+            m.integrate(d, INTR, T)
+    one, win = maps[False], maps[True]
+    assert win.n_blocks_finalised > 50 and win.num_blocks() < one.num_blocks()
+    a, _ = one.extract_points()
+    b, _ = win.extract_points()
+    assert len(a) > 1000
+    # the same surface: every point of one grid is in the windowed one and back (a few
+    # triangles at the cuts are duplicated); a stale re-used block would add far-off points
+    assert np.mean(nearest_distances(a, b) < 0.01) > 0.999
+    assert np.mean(nearest_distances(b, a) < 0.01) > 0.995
+    assert len(b) < 1.05 * len(a)
+    with pytest.raises(Exception, match="min_weight"):
+        win.extract_mesh(3.0)
