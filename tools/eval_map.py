@@ -98,15 +98,22 @@ def world_surface_samples(root: Path, seq, spacing: float, radius: float,
     map_T_w0 = np.linalg.inv(poses0[int(seq.frame_ids[0])] @ T_0c)
     V = mesh.vertices @ map_T_w0[:3, :3].T + map_T_w0[:3, 3]
     A, B, C = (V[mesh.triangles[:, j]] for j in range(3))
+    from scipy.spatial import cKDTree
+
+    centres = np.asarray(seq.poses)[:, :3, 3]
+    # only triangles that can hold a point within ``radius`` of a camera (the whole world of
+    # a long sequence holds ~10^9 samples): bounding sphere of each triangle
+    mid = (A + B + C) / 3.0
+    rad = np.max([np.linalg.norm(X - mid, axis=1) for X in (A, B, C)], axis=0)
+    dmid, _ = cKDTree(centres).query(mid, k=1)
+    near = dmid <= radius + rad
+    A, B, C = A[near], B[near], C[near]
     area = 0.5 * np.linalg.norm(np.cross(B - A, C - A), axis=1)
     counts = rng.poisson(area / spacing ** 2)
     idx = np.repeat(np.arange(len(area)), counts)
     r1, r2 = rng.random(len(idx)), rng.random(len(idx))
     s1 = np.sqrt(r1)
     pts = (1 - s1)[:, None] * A[idx] + (s1 * (1 - r2))[:, None] * B[idx] + (s1 * r2)[:, None] * C[idx]
-    from scipy.spatial import cKDTree
-
-    centres = np.asarray(seq.poses)[:, :3, 3]
     d, _ = cKDTree(centres).query(pts, k=1)
     return pts[d <= radius]
 
@@ -179,6 +186,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", default=None,
                     help="more fusion settings measured in the same run, e.g. "
                          "'two-views:occ=0.75,views=2;trunc8:trunc=8' (keys: occ, hit, miss, views, trunc)")
+    ap.add_argument("--no-window", action="store_true",
+                    help="one octree and one TSDF grid for the whole clip (no sliding window) to compare")
     ap.add_argument("--only", default=None, help="comma-separated substrings: run only matching conditions")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
@@ -212,9 +221,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth), keep_raw=True,
                     occupancy=OccupancyConfig(resolution=args.resolution, prob_hit=args.prob_hit,
-                                              prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold),
+                                              prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold,
+                                              window=not args.no_window),
                     tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth, min_weight=args.min_views,
-                                    trunc_voxels=args.trunc_voxels))
+                                    trunc_voxels=args.trunc_voxels, window=not args.no_window))
     seen = reference_surface(seq, gt_poses, args.max_depth)
     print(f"completeness reference: {len(seen)} ground-truth depth points from {len(seq)} frames", file=sys.stderr)
     surface = None

@@ -27,6 +27,8 @@ def map_command(
     stride: int = typer.Option(1, "--stride", help="use every n-th pixel for the occupancy rays"),
     min_views: float = typer.Option(3.0, "--min-views", help="TSDF voxels need this many frames"),
     occ_threshold: float = typer.Option(0.9, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
+    window: bool = typer.Option(True, "--window/--no-window", help="sliding window: finalise and free the octree tiles and TSDF blocks no ray can reach any more (bounded memory on long runs; docs/mapping.md)"),
+    window_margin: float = typer.Option(10.0, "--window-margin", help="metres beyond the longest ray before a tile or block is finalised"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""
@@ -41,6 +43,7 @@ def map_command(
     if depth not in ("auto", "learned", "gt", "sgbm"):
         raise InputError(f"--depth must be auto, learned, gt or sgbm, got {depth!r}")
     cfg = map_config(min_depth=min_depth, max_depth=max_depth, stride=stride, resolution=resolution,
-                     occ_threshold=occ_threshold, voxel=voxel, min_views=min_views)
+                     occ_threshold=occ_threshold, voxel=voxel, min_views=min_views, window=window,
+                     window_margin=window_margin)
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     map_sequence(sequence, out, cfg=cfg, depth=depth, depth_weights=depth_weights, poses=poses, seq_id=seq_id)

@@ -33,14 +33,17 @@ log = logging.getLogger(__name__)
 
 def map_config(*, min_depth: float = 0.5, max_depth: float = 40.0, stride: int = 1,
                resolution: float = 0.2, occ_threshold: float = 0.9, voxel: float = 0.15,
-               min_views: float = 3.0) -> MapConfig:
+               min_views: float = 3.0, window: bool = True, window_margin: float = 10.0) -> MapConfig:
     """MapConfig of the command's options: depth range (m) and pixel stride of the occupancy
     rays, OctoMap voxel edge (m) and occupancy threshold (probability), TSDF voxel edge (m) and
-    the frames a TSDF voxel needs (min_views)."""
+    the frames a TSDF voxel needs (min_views), the sliding window of both maps (window, and its
+    margin in metres beyond the longest ray)."""
     return MapConfig(
         filter=DepthFilter(min_depth=min_depth, max_depth=max_depth, stride=stride),
-        occupancy=OccupancyConfig(resolution=resolution, occupancy_threshold=occ_threshold),
-        tsdf=TSDFConfig(voxel_size=voxel, depth_min=min_depth, depth_max=max_depth, min_weight=min_views))
+        occupancy=OccupancyConfig(resolution=resolution, occupancy_threshold=occ_threshold, window=window,
+                                  window_margin=window_margin),
+        tsdf=TSDFConfig(voxel_size=voxel, depth_min=min_depth, depth_max=max_depth, min_weight=min_views,
+                        window=window, window_margin=window_margin))
 
 
 def for_sparse_depth(cfg: MapConfig) -> MapConfig:
