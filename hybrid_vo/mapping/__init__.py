@@ -4,8 +4,12 @@
   stride) and back-projection with the full intrinsics into the world frame.
 - :mod:`.occupancy`: probabilistic occupancy fusion with OctoMap (``pyoctomap``): log-odds beam
   model with free space along each ray, clamping, occupancy threshold.
+  Sliding window: octree tiles no ray can reach are finalised into a leaf table and reloaded
+  exactly on a revisit (bounded live tree).
+- :mod:`.octree_stream`: OctoMap ``.ot`` streams decoded to leaf arrays, encoded back and cut
+  into subtrees with numpy (extraction without a per-leaf loop; the window's cuts).
 - :mod:`.tsdf`: Open3D VoxelBlockGrid TSDF fusion, marching-cubes surface, statistical outlier
-  removal.
+  removal; sliding window (far blocks' surface kept, blocks freed).
 - :mod:`.map_builder`: the per-frame loop feeding both, with per-frame time and memory.
 - :mod:`.poses`: the camera poses a map is built along (ground truth, the fused odometry or a
   KITTI pose file).

@@ -71,6 +71,22 @@ def test_map_command_writes_octree_ply_and_preview(tmp_path):
     assert np.median(nearest_distances(pts, surface_samples(0.05))) < 0.05
 
 
+def test_map_command_without_window_writes_the_same_map(tmp_path):
+    """A 4-frame clip fits in one window: --no-window (one tree, one grid) gives the same files'
+    counts as the default."""
+    root = make_scene_kitti(tmp_path / "kitti")
+    counts = []
+    for flag in ("--window", "--no-window"):
+        out = tmp_path / flag.strip("-")
+        assert run("map", "--seq", "03", "--root", str(root), "--size", f"{INTR.width}x{INTR.height}",
+                   "--depth", "gt", "--poses", "gt", "--out", str(out), "--resolution", "0.25",
+                   "--voxel", "0.2", flag, "--window-margin", "5") == 0
+        stats = json.loads((out / "map_stats.json").read_text())
+        assert stats["config"]["occupancy"]["window"] == (flag == "--window") == stats["config"]["tsdf"]["window"]
+        counts.append((stats["occupied_voxels"], read_bt_counts(out / "map.bt")["occupied"], stats["tsdf_points"]))
+    assert counts[0] == counts[1] and counts[0][0] > 50
+
+
 def test_map_command_refuses_bad_input(tmp_path, capsys):
     root = make_scene_kitti(tmp_path / "kitti", depth=False)
     base = ("map", "--seq", "03", "--root", str(root), "--size", f"{INTR.width}x{INTR.height}",
