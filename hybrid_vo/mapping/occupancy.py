@@ -233,14 +233,18 @@ class OccupancyMap:
 
     def _rebuild(self, leaves) -> None:
         """Replace the live tree by a ColorOcTree holding exactly ``leaves`` (octree_stream.Leaves)."""
+        from hybrid_vo.mapping.octree_stream import encode_ot
+
+        self._load_live(encode_ot(leaves, self.cfg.resolution, color=True), dirty=False)
+
+    def _load_live(self, data: bytes, dirty: bool) -> None:
+        """Make the ColorOcTree ``.ot`` stream ``data`` the live tree (with the configured
+        sensor model); ``dirty``: its inner nodes need a refresh before they are read."""
         import os
         import tempfile
 
         import pyoctomap
 
-        from hybrid_vo.mapping.octree_stream import encode_ot
-
-        data = encode_ot(leaves, self.cfg.resolution, color=True)
         fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_window_")
         try:
             with os.fdopen(fd, "wb") as f:
@@ -252,7 +256,7 @@ class OccupancyMap:
             raise InputError("could not rebuild the live octree from its window", path)
         copy_sensor_model(self.cfg, tree)
         self._tree = tree
-        self._dirty = False
+        self._dirty = dirty
 
     def _live_leaves(self):
         from hybrid_vo.mapping.octree_stream import decode_ot, empty_leaves
@@ -266,11 +270,6 @@ class OccupancyMap:
         """Move the tiles beyond the window out of the live tree. Checked on the tiles that
         scans touched (their bounding boxes); the tree is cut only when a tile lies a whole
         tile edge beyond the window, and then every tile beyond it goes, so cuts are rare."""
-        import os
-        import tempfile
-
-        import pyoctomap
-
         from hybrid_vo.mapping.octree_stream import cut_subtrees
 
         if not self._live_tiles:
@@ -294,20 +293,8 @@ class OccupancyMap:
                               part.logodds.copy(), part.colors.copy())
             self.n_finalised += 1
         self._live_tiles = {t for t, dd in zip(map(tuple, tiles.tolist()), dist) if dd <= limit}
-        if not cut:
-            return
-        fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_window_")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            tree = pyoctomap.ColorOcTree(float(self.cfg.resolution)).read(path)
-        finally:
-            os.unlink(path)
-        if tree is None:
-            raise InputError("could not rebuild the live octree from its window", path)
-        copy_sensor_model(self.cfg, tree)
-        self._tree = tree
-        self._dirty = True                     # inner nodes above the cut are stale
+        if cut:
+            self._load_live(data, dirty=True)  # inner nodes above the cut are stale
 
     def _touch_tiles(self, lo_key: np.ndarray, hi_key: np.ndarray) -> None:
         """Record the tiles of the key box [lo_key, hi_key] as live."""
