@@ -325,7 +325,13 @@ def test_checkpoint_without_wall_times_still_loads(tmp_path):
 
 
 def test_fallback_motion_is_the_tightest_measurement_in_batch_and_online():
-    from hybrid_vo.fusion.streams import last_measured_motion, tightest_motion
+    from hybrid_vo.fusion.streams import StreamFusion, tightest_motion
+    from hybrid_vo.odometry.config import FusionConfig
+
+    def last_measured_motion(res, streams, n):  # where a resumed online run picks up
+        f = StreamFusion(FusionConfig(streams=streams, lvo_align="none"), {}, res.n_pairs)
+        f.add_pairs(res, n)
+        return f.last
 
     A, B = np.eye(4), np.eye(4)
     A[2, 3], B[2, 3] = 1.0, 2.0

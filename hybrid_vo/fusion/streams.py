@@ -97,16 +97,6 @@ def tightest_motion(measured: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
     return min(measured, key=lambda m: float(np.trace(m[1][3:, 3:])))[0]
 
 
-def last_measured_motion(res, streams, n_pairs: int) -> np.ndarray:
-    """:func:`tightest_motion` of the latest pair before ``n_pairs`` that one of ``streams``
-    measured (the identity when none did), as stored (L-VO not aligned)."""
-    for k in range(n_pairs - 1, -1, -1):
-        measured = [(res.T[s][k], res.cov[s][k]) for s in streams if s in res.ok and res.ok[s][k]]
-        if measured:
-            return tightest_motion(measured)
-    return np.eye(4)
-
-
 # -- L-VO's alignment to PnP ------------------------------------------------------------------
 def lvo_align_settings(cfg) -> dict | None:
     """The alignment settings (window, rotation) FusionConfig.lvo_align asks for, or None for
