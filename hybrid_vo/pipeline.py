@@ -161,6 +161,9 @@ class OdometryPipeline:
         past = self._past(k, step, history)
         moving = self.seq.moving_mask(k) if step.run_pnp else None
         sw.lap("depth")
+        if step.road is not None:  # frame k's road depth factor, before PnP and L-VO take it
+            step.road_depth(res, k, fk, moving)
+            sw.lap("road")
         job = (res, k, fk, fk1, flow, flow_bw, moving, past)
         fut = worker.submit(step.geometry, *job) if worker is not None else None
         t_geo = step.geometry(*job) if fut is None else None
@@ -169,7 +172,7 @@ class OdometryPipeline:
             fk1.depth = step.depth(k + 1, fk1.image)
         sw.lap("depth")
         if step.lvo is not None:
-            step.lvo_pair(res, k, flow, fk.depth, fk1.depth)
+            step.lvo_pair(res, k, flow, *step.lvo_depths(fk, fk1))
         sw.lap("lvo")
         t_pnp, t_skip, t_road = fut.result() if fut is not None else t_geo
         sw.add("pnp", t_pnp)

@@ -396,3 +396,18 @@ def test_road_stream_resumes_exactly(tmp_path):
         np.testing.assert_array_equal(getattr(res.streams, f)["road"], getattr(ref.streams, f)["road"])
     np.testing.assert_array_equal(res.streams.aux["road_depth_factor"], ref.streams.aux["road_depth_factor"])
     assert ref.streams.ok["road"][10:].any()  # the resumed part measured something
+
+
+def test_lvo_is_fed_the_depth_it_was_trained_on():
+    """A checkpoint trained on road-rescaled depth gets both depths of pair k times frame k's
+    road factor; one trained on raw depth gets the depth source's."""
+    from hybrid_vo.odometry.step import Frame, OdometryStep
+
+    d0, d1 = np.full((4, 6), 10.0, np.float32), np.full((4, 6), 12.0, np.float32)
+    fk, fk1 = Frame(0, None, d0, road_factor=0.8), Frame(1, None, d1)
+    step = types.SimpleNamespace(lvo=types.SimpleNamespace(depth_input="road"))
+    a, b = OdometryStep.lvo_depths(step, fk, fk1)
+    np.testing.assert_allclose(a, 8.0) and np.testing.assert_allclose(b, 9.6)
+    step.lvo.depth_input = "raw"
+    a, b = OdometryStep.lvo_depths(step, fk, fk1)
+    assert a is d0 and b is d1

@@ -36,7 +36,8 @@ CACHE_VERSION = 1
 
 @dataclass
 class PairSet:
-    """All pairs of one cached sequence (arrays as in the module docstring)."""
+    """All pairs of one cached sequence (arrays as in the module docstring); ``path``: the
+    cache file it was read from (None: built in memory)."""
 
     name: str
     flow: np.ndarray
@@ -44,6 +45,7 @@ class PairSet:
     t: np.ndarray
     euler: np.ndarray
     meta: dict
+    path: Path | None = None
 
     def __len__(self) -> int:
         return len(self.flow)
@@ -109,8 +111,10 @@ def _meta(seq, flow: str, depth: str, extra: dict | None) -> dict:
 
 def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt",
                      depth_weights: str | Path | None = None, extra_meta: dict | None = None,
-                     progress: bool = True, meta_depth: str | None = None) -> Path:
-    """Compute flow, inverse depth and labels for every pair of ``seq`` into ``path``.
+                     progress: bool = True, meta_depth: str | None = None, stride: int = 1) -> Path:
+    """Compute flow, inverse depth and labels for every pair of ``seq`` into ``path``; with
+    ``stride`` s > 1 the pairs are frames (0, s), (s, 2s), ... (a faster car, a lower frame
+    rate), and the file holds those frames only.
 
     depth: "gt", "sgbm" or "predicted" (:func:`pair_depth_source`, with ``depth_weights``);
     meta_depth: the depth tag the meta records (default :func:`depth_tag` of depth and
@@ -121,7 +125,7 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
 
     path = Path(path)
     tag = depth_tag(depth, depth_weights) if meta_depth is None else meta_depth
-    meta = _meta(seq, flow, tag, extra_meta)
+    meta = _meta(seq, flow, tag, {**(extra_meta or {}), **({"stride": int(stride)} if int(stride) != 1 else {})})
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -133,6 +137,11 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
         raise InputError(f"sequence {seq.name} has no ground-truth poses; L-VO training needs them")
     if len(seq) < 2:
         raise InputError(f"sequence {seq.name} has {len(seq)} frame(s); pairs need at least 2")
+    stride = int(stride)
+    if stride < 1 or stride >= len(seq):
+        raise InputError(f"sequence {seq.name}: pair stride {stride} needs 1 <= stride < {len(seq)} frames")
+    if stride != 1 and flow == "gt":
+        raise InputError("ground-truth flow exists for consecutive frames only; use flow dis with a stride")
     if flow in ("dis", "learned"):
         from hybrid_vo.frontend.flow import make_flow_estimator
 
@@ -141,15 +150,16 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
         raise InputError(f"flow source must be dis, learned or gt, got {flow!r}")
     dsrc = pair_depth_source(seq, depth, depth_weights)
     W, H = seq.size
-    n = len(seq)
+    frames = np.arange(0, len(seq), stride)
+    n = len(frames)
     flows = np.zeros((n - 1, H, W, 2), np.float16)
     invd = np.zeros((n, H, W), np.float32)
     prev = seq.image(0)
     for i in tqdm(range(n), desc=f"cache {seq.name}", disable=not progress, leave=False):
-        invd[i] = inverse_depth(dsrc(i))
+        invd[i] = inverse_depth(dsrc(int(frames[i]), prev if flow != "gt" else None))
         if i + 1 < n:
             if flow != "gt":
-                nxt = seq.image(i + 1)
+                nxt = seq.image(int(frames[i + 1]))
                 flows[i] = est(prev, nxt)
                 prev = nxt
             else:
@@ -160,7 +170,7 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
                 # clip to 4 image widths (nothing an estimator would report) and drop NaN
                 lim = 4.0 * max(W, H)
                 flows[i] = np.clip(np.nan_to_num(f, nan=0.0, posinf=lim, neginf=-lim), -lim, lim)
-    t, e = motion_labels(seq.poses)
+    t, e = motion_labels(np.asarray(seq.poses)[frames])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
     np.savez(tmp, flow=flows, inv_depth=invd, t=t, euler=e, meta=np.array(json.dumps(meta)))
@@ -175,7 +185,7 @@ def load_pair_cache(path: str | Path) -> PairSet:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            ps = PairSet(meta["sequence"], z["flow"], z["inv_depth"], z["t"], z["euler"], meta)
+            ps = PairSet(meta["sequence"], z["flow"], z["inv_depth"], z["t"], z["euler"], meta, path)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable pair cache ({exc})", path) from None
     if not (len(ps.flow) == len(ps.t) == len(ps.euler) == len(ps.inv_depth) - 1):
@@ -236,3 +246,102 @@ def split_train_val(ps: PairSet, val_fraction: float) -> tuple[PairView, PairVie
     n = len(ps)
     n_val = int(round(n * val_fraction)) if n >= 10 else 0
     return PairView(ps, np.arange(0, n - n_val)), PairView(ps, np.arange(n - n_val, n))
+
+
+# -- associated inputs on disk ---------------------------------------------------------------
+#
+# The association layer runs once per cached pair set and its output, (N-1, 4, H, W) float16
+# = (u, v, F_Z, D_k) (px, px, 1/m, 1/m), is written beside the pair cache as a .npy that
+# training memory-maps: a training run holds no pair in memory, and runs side by side share
+# the page cache. ``depth_input`` "road" first multiplies both depths of pair k by frame k's
+# road depth factor, as the pipeline feeds L-VO (hybrid_vo.odometry.road_stream).
+
+DEPTH_INPUTS = ("raw", "road")
+ASSOC_VERSION = 1
+
+
+def road_config_tag() -> str:
+    """8 hex digits of the pipeline's default road settings: a road-rescaled cache made with
+    other settings is never reused."""
+    import dataclasses
+    import hashlib
+
+    from hybrid_vo.odometry.config import RoadStreamConfig
+
+    blob = json.dumps(dataclasses.asdict(RoadStreamConfig()), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:8]
+
+
+def pair_depth_factors(ps: PairSet) -> np.ndarray:
+    """(N,) the road depth factor of each frame of ``ps`` (cached beside its file)."""
+    from hybrid_vo.geometry.camera import Intrinsics
+    from hybrid_vo.odometry.road_stream import road_depth_factors
+
+    side = None if ps.path is None else ps.path.with_name(f"{ps.path.stem}.road-{road_config_tag()}.npy")
+    if side is not None and side.is_file():
+        f = np.load(side)
+        if f.shape == (len(ps.inv_depth),):
+            return f
+    fx, fy, cx, cy = ps.meta["intrinsics"]
+    W, H = ps.meta["size"]
+    intr = Intrinsics(fx, fy, cx, cy, int(W), int(H))
+    f = road_depth_factors((np.where(d > 0, 1.0 / np.maximum(d, 1e-12), 0.0) for d in ps.inv_depth),
+                           intr, ps.meta.get("source", "synthetic"))
+    if side is not None:
+        tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp.npy")
+        np.save(tmp, f)
+        os.replace(tmp, side)
+    return f
+
+
+def associated_path(ps: PairSet, depth_input: str = "raw") -> Path:
+    if ps.path is None:
+        raise InputError(f"pair set {ps.name} has no cache file to write its association beside")
+    tag = "raw" if depth_input == "raw" else f"road-{road_config_tag()}"
+    return ps.path.with_name(f"{ps.path.stem}.assoc{ASSOC_VERSION}-{tag}.npy")
+
+
+def associated_inputs(ps: PairSet, depth_input: str = "raw", chunk: int = 64, to_disk: bool = True,
+                      progress: bool = False) -> np.ndarray:
+    """(N-1, 4, H, W) float16 (u, v, F_Z, D_k) of every pair of ``ps``: memory-mapped from
+    beside its cache file (computed and written atomically on first use) when ``to_disk``,
+    else in memory."""
+    if depth_input not in DEPTH_INPUTS:
+        raise InputError(f"lvo: depth input must be one of {', '.join(DEPTH_INPUTS)}, got {depth_input!r}")
+    n = len(ps)
+    H, W = ps.flow.shape[1:3]
+    path = associated_path(ps, depth_input) if to_disk else None
+    if path is not None and path.is_file():
+        try:
+            x = np.load(path, mmap_mode="r")
+            if x.shape == (n, 4, H, W) and x.dtype == np.float16:
+                return x
+        except (OSError, ValueError):
+            pass  # torn: rebuild
+    import torch
+    from tqdm import tqdm
+
+    from hybrid_vo.lvo.association import associate_3d_flow
+
+    factors = pair_depth_factors(ps) if depth_input == "road" else np.ones(n + 1)
+    tmp = None
+    if path is not None:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npy")
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(n, 4, H, W))
+    else:
+        out = np.empty((n, 4, H, W), np.float16)
+    with torch.no_grad():
+        for a in tqdm(range(0, n, chunk), desc=f"associate {ps.name}", disable=not progress, leave=False):
+            b = min(n, a + chunk)
+            f = torch.from_numpy(factors[a:b].astype(np.float32))[:, None, None, None]
+            flow = torch.from_numpy(ps.flow[a:b].astype(np.float32)).permute(0, 3, 1, 2)
+            dk = torch.from_numpy(ps.inv_depth[a:b][:, None]) / f
+            dk1 = torch.from_numpy(ps.inv_depth[a + 1:b + 1][:, None]) / f
+            r = associate_3d_flow(flow, dk, dk1)
+            out[a:b] = torch.cat([r.flow3d, dk], 1).half().numpy()
+    if tmp is not None:
+        out.flush()
+        del out
+        os.replace(tmp, path)
+        return np.load(path, mmap_mode="r")
+    return out

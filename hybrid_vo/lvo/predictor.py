@@ -75,7 +75,7 @@ class LVOPredictor:
     """
 
     def __init__(self, model: LVONet, calib: Calibration | None = None, mean: str = "closed",
-                 n_samples: int = 10000, device: str = "cpu", seed: int = 0):
+                 n_samples: int = 10000, device: str = "cpu", seed: int = 0, depth_input: str = "raw"):
         if mean not in ("closed", "sample"):
             raise InputError(f"mean must be 'closed' or 'sample', got {mean!r}")
         # channels-last convolutions: faster on CPU (oneDNN), the same numbers to float rounding
@@ -86,6 +86,8 @@ class LVOPredictor:
         self.n_samples = int(n_samples)
         self.device = device
         self.rng = np.random.default_rng(seed)
+        # the depth it was trained on: "raw" (the depth source's) or "road" (road-rescaled)
+        self.depth_input = depth_input
 
     # -- input checks ------------------------------------------------------------------
     @staticmethod
@@ -194,5 +196,6 @@ def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
         if variant not in SHIPPED:
             raise InputError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")
         path = SHIPPED[variant]
-    model, calib, _ = load_lvo_checkpoint(path, expect_arch)
-    return LVOPredictor(model, calib, **kwargs)
+    model, calib, ck = load_lvo_checkpoint(path, expect_arch)
+    depth_input = ((ck.get("config") or {}).get("data") or {}).get("depth_input", "raw")
+    return LVOPredictor(model, calib, depth_input=depth_input, **kwargs)

@@ -83,6 +83,18 @@ class LVODataConfig:
     real_depth: str = "sgbm"
     real_flow: str = "dis"
     depth_weights: str = ""
+    # the depth L-VO's association layer is fed: "raw" (the depth source's) or "road" (the
+    # learned depth times the road depth factor of frame k, as the pipeline feeds it then)
+    depth_input: str = "raw"
+    # worlds at scale (issue 17): the sequences whose real trajectories the synthetic worlds
+    # follow ([] = the split's training sequences), extra worlds on the generator's own drive
+    # of each of them (one per seed in generated_seeds, synth_frames frames), moving cars per
+    # 1000 frames, and pair strides (2 = every other frame: the speed of a car going twice as
+    # fast, or a 5 Hz camera; stride-s pairs start every s frames)
+    synth_seqs: list = field(default_factory=list)
+    generated_seeds: list = field(default_factory=list)
+    moving_cars: int = 0
+    pair_strides: list = field(default_factory=lambda: [1])
 
 
 @dataclass
@@ -91,6 +103,10 @@ class LVOAugConfig:
     flow_noise_px: float = 0.1
     depth_pixel_noise: float = 0.05   # std of log inverse depth, smooth field per frame
     depth_scale_noise: float = 0.03   # std of a per-pair global log scale
+    # std of a smooth log field shared by both frames (the learned depth's shape error, which
+    # moves with the scene) and of an extra global log scale per frame; see depth_log_noise
+    depth_common_field: float = 0.0
+    depth_frame_scale_noise: float = 0.0
 
 
 @dataclass
@@ -140,7 +156,8 @@ def default_world_dir() -> Path:
 
 
 def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int = 0,
-                    world_dir: str | Path | None = None, progress: bool = True):
+                    world_dir: str | Path | None = None, progress: bool = True,
+                    generated: bool = False, moving_cars: int = 0):
     """A synthetic world for ``seq`` opened as :class:`~hybrid_vo.datasets.kitti.KittiOdometry`
     (hybrid_vo.datasets.factory.open_synthetic_sequence; world_dir: its cache root, default
     the common synthetic cache).
@@ -148,53 +165,101 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
     With the real KITTI pose file of ``seq`` (../shared/data/kitti/poses) the world follows
     frames ``offset .. offset + n_frames - 1`` of the real trajectory (rebased to start at the
     identity; that window is the world, opened whole); without it, frames 0..n_frames-1 (the
-    id's default length when None) of the synth generator's KITTI-like drive of (seq, seed).
+    id's default length when None) of the synth generator's KITTI-like drive of (seq, seed),
+    which ``generated`` asks for whatever pose files exist. moving_cars: per 1000 frames.
     """
     from hybrid_vo.datasets.factory import open_synthetic_sequence
     from hybrid_vo.datasets.poses import read_kitti_poses
 
     size = (int(size[0]), int(size[1]))
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
-    if traj.is_file():
+    if traj.is_file() and not generated:
         poses = read_kitti_poses(traj)
         n = len(poses) - offset if not n_frames else int(n_frames)
         if offset < 0 or offset + n > len(poses):
             raise InputError(f"frames {offset}..{offset + n - 1} are beyond the {len(poses)} poses", traj)
         return open_synthetic_sequence(seq, size=size, seed=seed, trajectory=poses[offset:offset + n],
-                                       cache_dir=world_dir, progress=progress, reason=None)
+                                       cache_dir=world_dir, progress=progress, reason=None,
+                                       moving_cars=moving_cars)
     return open_synthetic_sequence(seq, frames=(0, int(n_frames)) if n_frames else None, size=size, seed=seed,
-                                   cache_dir=world_dir, progress=progress, reason=None)
+                                   cache_dir=world_dir, progress=progress, reason=None,
+                                   moving_cars=moving_cars)
 
 
-def window_offsets(seq: str, n_windows: int, n_frames: int) -> list[int]:
-    """``n_windows`` start frames spread evenly over the real trajectory of ``seq``."""
+def trajectory_grade(poses: np.ndarray, span: int = 10) -> np.ndarray:
+    """(N,) the trajectory's grade at each frame: |rise| / horizontal run over the next
+    ``span`` frames (camera y is down), 0 where the camera moves less than 1 m."""
+    t = np.asarray(poses)[:, :3, 3]
+    g = np.zeros(len(t))
+    if len(t) > span:
+        d = t[span:] - t[:-span]
+        run = np.linalg.norm(d[:, [0, 2]], axis=1)
+        g[:-span] = np.where(run > 1.0, np.abs(d[:, 1]) / np.maximum(run, 1e-9), 0.0)
+    return g
+
+
+def window_offsets(seq: str, n_windows: int, n_frames: int, max_grade: float = 0.15) -> list[int]:
+    """``n_windows`` start frames spread evenly over the real trajectory of ``seq``, over the
+    windows whose grade stays within ``max_grade`` (the synthetic world's road follows the
+    trajectory, but its terrain grid rises through the road on steeper climbs: the start of
+    KITTI 08 climbs 23 %, and a world along it shows a grass wall an arm's length ahead)."""
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
-    if not traj.is_file() or n_windows <= 1 or not n_frames:
+    if not traj.is_file() or not n_frames:
         return [0] * max(1, n_windows)
-    total = sum(1 for line in traj.read_text().splitlines() if line.strip())
-    last = max(0, total - n_frames)
-    return [int(round(x)) for x in np.linspace(0, last, n_windows)]
+    from hybrid_vo.datasets.poses import read_kitti_poses
+
+    steep = trajectory_grade(read_kitti_poses(traj)) > max_grade
+    last = max(0, len(steep) - n_frames)
+    clean = [a for a in range(last + 1) if not steep[a:a + n_frames].any()]
+    if not clean:
+        raise InputError(f"no {n_frames}-frame window of the trajectory stays within a {max_grade:.0%} grade", traj)
+    if n_windows <= 1:
+        return [clean[0]]
+    return [clean[int(round(x))] for x in np.linspace(0, len(clean) - 1, n_windows)]
 
 
 def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset: int = 0,
-                    progress=True):
-    """Pairs of one training world; an existing pair cache is used as it is (the world is
-    neither opened nor re-rendered). Its name holds the renderer version and, for predicted
-    depth, the depth weights' hash, so a new world or depth network makes a new cache."""
+                    progress=True, generated: bool = False, stride: int = 1):
+    """Pairs of one training world (stride-``stride`` pairs); an existing pair cache is used as
+    it is (the world is neither opened nor re-rendered). Its name holds the renderer version
+    and, for predicted depth, the depth weights' hash, so a new world or depth network makes a
+    new cache."""
     from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
     from hybrid_vo.synth.export import VERSION
 
     def name(n):
-        return (f"synth_v{VERSION}_{seq}_o{offset}_s{seed}_n{n}_{cfg.flow}_{depth_tag(cfg.depth)}_"
+        kind = "g" if generated else "o"
+        extra = (f"_m{cfg.moving_cars}" if cfg.moving_cars else "") + (f"_k{stride}" if stride != 1 else "")
+        return (f"synth_v{VERSION}_{seq}_{kind}{offset}_s{seed}_n{n}{extra}_{cfg.flow}_{depth_tag(cfg.depth)}_"
                 f"{cfg.size[0]}x{cfg.size[1]}.npz")
 
     if cfg.synth_frames and (cache / name(cfg.synth_frames)).is_file():
         return load_pair_cache(cache / name(cfg.synth_frames))
-    s = synthetic_world(seq, seed, cfg.size, cfg.synth_frames or None, offset, progress=progress)
+    s = synthetic_world(seq, seed, cfg.size, cfg.synth_frames or None, offset, progress=progress,
+                        generated=generated, moving_cars=cfg.moving_cars)
     path = cache / name(len(s))
-    build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth,
-                     extra_meta={"seed": seed, "offset": offset}, progress=progress)
+    build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth, stride=stride,
+                     extra_meta={"seed": seed, "offset": offset, "generated": generated,
+                                 "moving_cars": cfg.moving_cars, "stride": stride}, progress=progress)
     return load_pair_cache(path)
+
+
+def synthetic_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
+    """The training worlds of a data config: for each sequence of ``d.synth_seqs`` (default
+    ``train_seqs``) ``d.synth_windows`` windows of its real trajectory (seeds synth_seed + w)
+    and one world on its generated drive per seed of ``d.generated_seeds``; each with every
+    stride of ``d.pair_strides``. Items: {seq, seed, offset, generated, stride}."""
+    out = []
+    if d.synth_windows <= 0 and not d.generated_seeds:
+        return out
+    for seq in (list(d.synth_seqs) or list(train_seqs)):
+        worlds = [(d.synth_seed + w, off, False) for w, off in
+                  enumerate(window_offsets(seq, d.synth_windows, d.synth_frames))] if d.synth_windows > 0 else []
+        worlds += [(int(sd), 0, True) for sd in d.generated_seeds]
+        for seed, off, gen in worlds:
+            for k in d.pair_strides:
+                out.append({"seq": seq, "seed": seed, "offset": off, "generated": gen, "stride": int(k)})
+    return out
 
 
 def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
@@ -263,8 +328,12 @@ def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progres
 
 
 def build_datasets(cfg: LVOTrainConfig, log=print):
-    """(train PairDataset, val PairDataset, description) from the config."""
-    from hybrid_vo.lvo.data import SPLITS, PairDataset, split_train_val
+    """(train AssociatedPairs, val AssociatedPairs, description) from the config. Each pair set
+    is cached, associated (``data.depth_input``) into a memory map beside its cache file and
+    let go, so no pair is held in memory."""
+    from tqdm import tqdm
+
+    from hybrid_vo.lvo.data import SPLITS, associated_inputs, split_train_val
 
     d = cfg.data
     if d.split not in SPLITS:
@@ -272,33 +341,39 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     train_seqs, _ = SPLITS[d.split]
     cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
     train_parts, val_parts, desc = [], [], []
-    for seq in (train_seqs if d.synth_windows > 0 else ()):
-        for w, off in enumerate(window_offsets(seq, d.synth_windows, d.synth_frames)):
-            seed = d.synth_seed + w
-            ps = cache_synthetic(seq, seed, d, cache, off)
-            tr, va = split_train_val(ps, d.val_fraction)
-            train_parts.append(tr)
-            val_parts.append(va)
-            desc.append(f"synthetic {seq} frames {off}+{len(ps) + 1} seed {seed}: "
-                        f"{len(tr)} train + {len(va)} val pairs")
+
+    def add(ps, parts_idx, what):
+        x = associated_inputs(ps, d.depth_input)
+        for parts, idx in parts_idx:
+            parts.append(AssociatedPart.of(ps, idx, x))
+        desc.append(what)
+
+    worlds = synthetic_worlds(d, train_seqs)
+    for w in tqdm(worlds, desc="lvo worlds", disable=len(worlds) < 4):
+        ps = cache_synthetic(w["seq"], w["seed"], d, cache, w["offset"], generated=w["generated"],
+                             stride=w["stride"], progress=len(worlds) < 4)
+        tr, va = split_train_val(ps, d.val_fraction)
+        what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
+        add(ps, [(train_parts, tr.idx), (val_parts, va.idx)],
+            f"synthetic {w['seq']} {what} seed {w['seed']}"
+            f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {len(tr)} train + {len(va)} val pairs")
     if d.real_kitti and d.real_seqs:
         for ps in real_entry_sets(d, d.real_seqs, cache, log):
-            train_parts.append(ps)
-            desc.append(f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
-                        f"{ps.meta['frames'][1]} ({ps.meta['flow']} flow, {ps.meta['depth']} depth): "
-                        f"{len(ps)} train pairs")
+            add(ps, [(train_parts, np.arange(len(ps)))],
+                f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
+                f"{ps.meta['frames'][1]} ({ps.meta['flow']} flow, {ps.meta['depth']} depth): {len(ps)} train pairs")
     elif d.real_kitti:
         for ps in real_kitti_sets(d, train_seqs, cache, log):
-            train_parts.append(ps)
-            desc.append(f"real KITTI {ps.name} ({ps.meta['source']}, SGBM depth): {len(ps)} pairs")
+            add(ps, [(train_parts, np.arange(len(ps)))],
+                f"real KITTI {ps.name} ({ps.meta['source']}, SGBM depth): {len(ps)} pairs")
     if d.real_val:
         for ps in real_entry_sets(d, d.real_val, cache, log):
-            val_parts.append(ps)
-            desc.append(f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
-                        f"{ps.meta['frames'][1]}: {len(ps)} val pairs")
+            add(ps, [(val_parts, np.arange(len(ps)))],
+                f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
+                f"{ps.meta['frames'][1]}: {len(ps)} val pairs")
     for line in desc:
         log("lvo data: " + line)
-    return PairDataset(train_parts), PairDataset(val_parts), desc
+    return AssociatedPairs(train_parts), AssociatedPairs(val_parts), desc
 
 
 # -- augmentation (batch level, torch) ---------------------------------------------------
@@ -326,6 +401,33 @@ def mirror_depth_about_cx(d, cx):
     return torch.where(num[:, 1:] > 0.999, num[:, :1] / num[:, 1:].clamp_min(1e-6), torch.zeros_like(d))
 
 
+def depth_log_noise(B: int, H: int, W: int, aug: LVOAugConfig, gen=None):
+    """(n_k, n_k1), each (B, 1, H, W): the log errors the depth augmentation multiplies the
+    inverse depths of frames k and k+1 by (None: no depth noise). Shared by both frames: a
+    global scale (``depth_scale_noise``) and a smooth field (``depth_common_field``: the
+    learned depth's shape error, which follows the scene); per frame: a smooth field
+    (``depth_pixel_noise``) and a global scale (``depth_frame_scale_noise``). Smooth fields
+    are Gaussian on a 16 px grid, bilinearly upsampled."""
+    import torch
+    import torch.nn.functional as F
+
+    if not (aug.depth_pixel_noise > 0 or aug.depth_scale_noise > 0 or aug.depth_common_field > 0
+            or aug.depth_frame_scale_noise > 0):
+        return None
+
+    def field(std):
+        low = torch.randn(B, 1, max(2, H // 16), max(2, W // 16), generator=gen)
+        return std * F.interpolate(low, size=(H, W), mode="bilinear", align_corners=False)
+
+    g = aug.depth_scale_noise * torch.randn(B, 1, 1, 1, generator=gen)
+    if aug.depth_common_field > 0:
+        g = g + field(aug.depth_common_field)
+    n = [g + field(aug.depth_pixel_noise), g + field(aug.depth_pixel_noise)]
+    if aug.depth_frame_scale_noise > 0:
+        n = [x + aug.depth_frame_scale_noise * torch.randn(B, 1, 1, 1, generator=gen) for x in n]
+    return n[0], n[1]
+
+
 def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     """Label-consistent mirror + input noise (see the module docstring). Returns a new dict."""
     import torch
@@ -347,60 +449,72 @@ def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
         e[flip, 1] = -e[flip, 1]
     if aug.flow_noise_px > 0:
         flow = flow + aug.flow_noise_px * torch.randn(flow.shape, generator=gen)
-    if aug.depth_pixel_noise > 0 or aug.depth_scale_noise > 0:
-        g = aug.depth_scale_noise * torch.randn(B, 1, 1, 1, generator=gen)
-
-        def field():
-            low = torch.randn(B, 1, max(2, H // 16), max(2, W // 16), generator=gen)
-            return aug.depth_pixel_noise * F.interpolate(low, size=(H, W), mode="bilinear", align_corners=False)
-
-        dk = dk * torch.exp(g + field())
-        dk1 = dk1 * torch.exp(g + field())
+    noise = depth_log_noise(B, H, W, aug, gen)
+    if noise is not None:
+        dk = dk * torch.exp(noise[0])
+        dk1 = dk1 * torch.exp(noise[1])
     return {**batch, "flow": flow, "invd_k": dk, "invd_k1": dk1, "t": t, "euler": e}
 
 
 # -- associated pairs: the association layer run once, augmentation applied after it ----
 
+@dataclass
+class AssociatedPart:
+    """Pairs ``idx`` of one pair set's associated inputs ``x`` ((N, 4, H, W) float16, a
+    memory map or an array; :func:`hybrid_vo.lvo.data.associated_inputs`), their labels t,
+    euler (N, 3) and the principal point column cx (px)."""
+
+    x: np.ndarray
+    idx: np.ndarray
+    t: np.ndarray
+    euler: np.ndarray
+    cx: float
+
+    @classmethod
+    def of(cls, ps, idx, x) -> "AssociatedPart":
+        return cls(x, np.asarray(idx, np.int64), ps.t, ps.euler, float(ps.meta["intrinsics"][2]))
+
+
 class AssociatedPairs:
-    """The 3D flow of every pair computed once (float16, (N, 4, H, W) = u, v, F_Z, D_k),
-    so a training step skips the association; :func:`augment_associated` perturbs it.
+    """The 3D flow of every pair computed once (float16, (4, H, W) = u, v, F_Z, D_k per
+    pair), so a training step skips the association; :func:`augment_associated` perturbs it.
+    Built from :class:`AssociatedPart` s (memory-mapped: the pairs stay on disk) or, with
+    :meth:`from_dataset`, in memory from a :class:`~hybrid_vo.lvo.data.PairDataset`.
 
     Inverse-depth noise after association: with D_k' = D_k e^{n0}, D_{k+1}' = D_{k+1} e^{n1}
     and W = D_{k+1}(p + F_XY) = F_Z + D_k, F_Z' = W e^{n1} - D_k e^{n0}, exact for associated
     pixels when the smooth field n1 is read at p instead of p + F_XY (fields vary over ~16 px).
     """
 
-    def __init__(self, ds, chunk: int = 64, progress: bool = True):
-        import torch
-        from torch.utils.data import DataLoader
+    def __init__(self, parts: list[AssociatedPart]):
+        self.parts = [p for p in parts if len(p.idx)]
+        self._offsets = np.cumsum([0] + [len(p.idx) for p in self.parts])
+
+    @classmethod
+    def from_dataset(cls, ds, depth_input: str = "raw", to_disk: bool = False,
+                     progress: bool = True) -> "AssociatedPairs":
+        """The pairs of a PairDataset (``to_disk``: memory-mapped beside their cache files)."""
         from tqdm import tqdm
 
-        from hybrid_vo.lvo.association import associate_3d_flow
+        from hybrid_vo.lvo.data import associated_inputs
 
-        n = len(ds)
-        first = ds[0]
-        H, W = first["flow"].shape[-2:]
-        self.x = torch.empty((n, 4, H, W), dtype=torch.float16)
-        self.t = torch.empty((n, 3))
-        self.euler = torch.empty((n, 3))
-        self.cx = torch.empty(n)
-        self.fill = torch.empty(n)
-        i = 0
-        with torch.no_grad():
-            for b in tqdm(DataLoader(ds, batch_size=chunk, shuffle=False), desc="associate",
-                          disable=not progress, leave=False):
-                a = associate_3d_flow(b["flow"], b["invd_k"], b["invd_k1"])
-                k = len(b["flow"])
-                self.x[i:i + k] = torch.cat([a.flow3d, b["invd_k"]], 1).half()
-                self.t[i:i + k], self.euler[i:i + k], self.cx[i:i + k] = b["t"], b["euler"], b["cx"]
-                self.fill[i:i + k] = a.fill_fraction
-                i += k
+        parts = [AssociatedPart.of(v.ps, v.idx, associated_inputs(v.ps, depth_input, to_disk=to_disk))
+                 for v in tqdm(ds.parts, desc="associate", disable=not progress, leave=False)]
+        return cls(parts)
 
     def __len__(self) -> int:
-        return len(self.x)
+        return int(self._offsets[-1])
 
     def __getitem__(self, i: int) -> dict:
-        return {"x": self.x[i].float(), "t": self.t[i], "euler": self.euler[i], "cx": self.cx[i]}
+        import torch
+
+        j = int(np.searchsorted(self._offsets, int(i), side="right") - 1)
+        p = self.parts[j]
+        k = int(p.idx[int(i) - self._offsets[j]])
+        return {"x": torch.from_numpy(np.asarray(p.x[k], dtype=np.float32)),
+                "t": torch.from_numpy(p.t[k].astype(np.float32)),
+                "euler": torch.from_numpy(p.euler[k].astype(np.float32)),
+                "cx": torch.tensor(p.cx, dtype=torch.float32)}
 
 
 def augment_associated(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
@@ -421,15 +535,10 @@ def augment_associated(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
         e[flip, 1] = -e[flip, 1]
     if aug.flow_noise_px > 0:
         x[:, :2] += aug.flow_noise_px * torch.randn((B, 2, H, W), generator=gen)
-    if aug.depth_pixel_noise > 0 or aug.depth_scale_noise > 0:
-        g = aug.depth_scale_noise * torch.randn(B, 1, 1, 1, generator=gen)
-
-        def field():
-            low = torch.randn(B, 1, max(2, H // 16), max(2, W // 16), generator=gen)
-            return aug.depth_pixel_noise * F.interpolate(low, size=(H, W), mode="bilinear", align_corners=False)
-
+    noise = depth_log_noise(B, H, W, aug, gen)
+    if noise is not None:
         dk, fz = x[:, 3:4], x[:, 2:3]
-        s0, s1 = torch.exp(g + field()), torch.exp(g + field())
+        s0, s1 = torch.exp(noise[0]), torch.exp(noise[1])
         x[:, 2:3] = (fz + dk) * s1 - dk * s0
         x[:, 3:4] = dk * s0
     return {**batch, "x": x, "t": t, "euler": e}
@@ -480,7 +589,7 @@ def predict_dataset(model, ds, batch_size: int = 64, device="cpu"):
     model.eval()
     with torch.no_grad():
         for b in DataLoader(ds, batch_size=batch_size, shuffle=False):
-            tr, rot = forward_batch(model, b, device)
+            tr, rot = (forward_associated if "x" in b else forward_batch)(model, b, device)
             outs["trans"].append(tr.double().cpu().numpy())
             outs["rot"].append(np.deg2rad(rot.double().cpu().numpy()))
             outs["t"].append(b["t"].double().numpy())
@@ -536,8 +645,9 @@ def init_output_biases(net, ds) -> None:
     layers are initialised near zero, so the first predictions are these means)."""
     import torch
 
-    t = np.concatenate([p.ps.t[p.idx] for p in ds.parts]) if len(ds) else np.zeros((1, 3))
-    e = np.concatenate([p.ps.euler[p.idx] for p in ds.parts]) if len(ds) else np.zeros((1, 3))
+    labels = [(p.ps.t, p.ps.euler) if hasattr(p, "ps") else (p.t, p.euler) for p in ds.parts]
+    t = np.concatenate([a[p.idx] for (a, _), p in zip(labels, ds.parts)]) if len(ds) else np.zeros((1, 3))
+    e = np.concatenate([b[p.idx] for (_, b), p in zip(labels, ds.parts)]) if len(ds) else np.zeros((1, 3))
     with torch.no_grad():
         net.trans_head[-1].bias[1] = float(t[:, 2].mean())
         net.trans_head[-1].bias[5] = float(t[:, 1].mean())
@@ -563,15 +673,16 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     train_ds, val_ds, desc = build_datasets(cfg, log if ctx.is_main else (lambda *_: None))
     if len(train_ds) == 0:
         raise InputError("lvo: no training pairs (check the split and data sources)")
+    W, H = arch.input_size
+    first = train_ds[0]["x" if isinstance(train_ds, AssociatedPairs) else "flow"]
+    if tuple(first.shape[-2:]) != (H, W):
+        raise InputError(f"lvo: cached pairs are {first.shape[-1]}x{first.shape[-2]}, the network takes {W}x{H}")
     model = _build_model(cfg, arch, train_ds, resume, ctx, log)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
                            weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
-    W, H = arch.input_size
-    if tuple(train_ds[0]["flow"].shape[-2:]) != (H, W):
-        raise InputError(f"lvo: cached pairs are {train_ds[0]['flow'].shape[-1]}x"
-                         f"{train_ds[0]['flow'].shape[-2]}, the network takes {W}x{H}")
-    train_assoc = AssociatedPairs(train_ds, progress=ctx.is_main)
+    train_assoc = train_ds if isinstance(train_ds, AssociatedPairs) else \
+        AssociatedPairs.from_dataset(train_ds, cfg.data.depth_input, progress=ctx.is_main)
     loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
     step_fn, val_fn = _objective(cfg, val_ds, ctx, _resumed_step(out) if resume else 0)
     t0 = time.time()

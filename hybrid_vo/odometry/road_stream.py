@@ -47,6 +47,34 @@ def road_camera(source: str, camera_height_m: float, pitch_rad: float | None) ->
     return (camera_height_m if camera_height_m > 0 else h0), (p0 if pitch_rad is None else pitch_rad)
 
 
+def make_road_stream(intr, source: str, cfg):
+    """The :class:`~hybrid_vo.geometry.road.RoadStream` of a run: the fit settings of the
+    RoadStreamConfig ``cfg`` with the camera height and pitch of the data ``source``."""
+    import dataclasses
+
+    from hybrid_vo.geometry.road import RoadStream
+
+    h, pitch = road_camera(source, cfg.camera_height_m, cfg.pitch_rad)
+    return RoadStream(intr, dataclasses.replace(cfg.fit, camera_height_m=h, pitch_rad=pitch))
+
+
+def road_depth_factors(depths, intr, source: str, cfg=None) -> np.ndarray:
+    """(N,) the road depth factor a pipeline run applies to each of the frames ``depths``
+    (an iterable of (H, W) learned metric depth, 0 = invalid, in order): the learned depth's
+    road plane tracked frame by frame (no moving mask), 1 before the tracker accepts a frame.
+    cfg: RoadStreamConfig (default the pipeline's)."""
+    if cfg is None:
+        from hybrid_vo.odometry.config import RoadStreamConfig
+
+        cfg = RoadStreamConfig()
+    road = make_road_stream(intr, source, cfg)
+    out = []
+    for d in depths:
+        road.depth_cue(np.asarray(d, dtype=np.float32))
+        out.append(road.depth_factor())
+    return np.asarray(out, dtype=np.float64)
+
+
 def length_covariance(T_rel: np.ndarray, var_length: float, sigma_rot: float, sigma_perp: float) -> np.ndarray:
     """(6, 6) covariance, rotation first, frame of camera k: ``var_length`` (m^2) along the
     translation direction, ``sigma_perp`` (m) across it and ``sigma_rot`` (rad) on rotation."""

@@ -91,12 +91,9 @@ class OdometryStep:
         self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
         self.road = None
         if "road" in streams and cfg.road.enabled:
-            from hybrid_vo.geometry.road import RoadStream
-            from hybrid_vo.odometry.road_stream import road_camera
+            from hybrid_vo.odometry.road_stream import make_road_stream
 
-            h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad)
-            fit = dataclasses.replace(cfg.road.fit, camera_height_m=h, pitch_rad=pitch)
-            self.road = RoadStream(seq.intrinsics, fit)
+            self.road = make_road_stream(seq.intrinsics, seq.source, cfg.road)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
         road = ("road",) if self.road is not None else ()
         self.names = STREAMS + road + tuple(skip_stream(s) for s in self.strides)
@@ -119,7 +116,7 @@ class OdometryStep:
 
         t0 = time.perf_counter()
         t_road = 0.0
-        if self.road is not None:  # frame k's depth factor, before PnP takes its scale from it
+        if self.road is not None and fk.road_factor is None:  # the runner gives it first
             self.road_depth(res, k, fk, moving)
             t_road = time.perf_counter() - t0
         grey_k1 = to_grey(fk1.image)
@@ -142,6 +139,14 @@ class OdometryStep:
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
         return t1 - t0 - t_road, time.perf_counter() - t1, t_road
+
+    def lvo_depths(self, fk: Frame, fk1: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """The depths of pair k as L-VO was trained on them: the depth source's, or (a
+        checkpoint trained on road-rescaled depth) both times frame k's road factor."""
+        f = fk.road_factor
+        if getattr(self.lvo, "depth_input", "raw") == "road" and f and f != 1.0:
+            return fk.depth * np.float32(f), fk1.depth * np.float32(f)
+        return fk.depth, fk1.depth
 
     def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
         """L-VO's estimate of pair k from the flow and both inverse depths. The predictor

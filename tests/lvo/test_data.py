@@ -98,3 +98,57 @@ def test_pair_depth_is_the_package_depth_source(tmp_path):
         build_pair_cache(s, tmp_path / "z.npz", flow="gt", depth="bogus", progress=False)
     with pytest.raises(InputError, match="sgbm"):   # TinySeq has no right camera
         build_pair_cache(s, tmp_path / "z.npz", flow="gt", depth="sgbm", progress=False)
+
+
+def test_stride_pairs(tmp_path):
+    """Stride 2: pairs (0, 2), (2, 4), (4, 6) with their labels and those frames' depth."""
+    s = TinySeq(n=7)
+    ps = load_pair_cache(build_pair_cache(s, tmp_path / "k2.npz", flow="dis", depth="gt", stride=2,
+                                          progress=False))
+    assert len(ps) == 3 and ps.inv_depth.shape == (4, 16, 32) and ps.meta["stride"] == 2
+    np.testing.assert_allclose(ps.t[:, 2], 1.6)
+    np.testing.assert_allclose(ps.inv_depth[:, 5, 5], [1 / 10.0, 1 / 8.0, 1 / 6.0, 1 / 4.0], rtol=1e-6)
+    with pytest.raises(InputError, match="consecutive"):
+        build_pair_cache(s, tmp_path / "g.npz", flow="gt", depth="gt", stride=2, progress=False)
+    with pytest.raises(InputError, match="stride"):
+        build_pair_cache(s, tmp_path / "z.npz", flow="dis", depth="gt", stride=7, progress=False)
+
+
+def test_associated_inputs_on_disk_and_road_rescaled(tmp_path, monkeypatch):
+    """The association is written once beside the cache (memory-mapped, reused, the same as
+    in memory); the road input divides both inverse depths of pair k by frame k's factor."""
+    import hybrid_vo.lvo.data as D
+
+    ps = load_pair_cache(build_pair_cache(TinySeq(), tmp_path / "c.npz", flow="gt", depth="gt", progress=False))
+    x = D.associated_inputs(ps)
+    assert isinstance(x, np.memmap) and x.shape == (4, 4, 16, 32) and x.dtype == np.float16
+    path = D.associated_path(ps)
+    assert path.is_file() and path.parent == tmp_path and not list(tmp_path.glob(".*tmp*"))
+    np.testing.assert_array_equal(np.asarray(x), D.associated_inputs(ps, to_disk=False))
+    np.testing.assert_allclose(x[2, 3, 5, 5], 1 / 8.0, rtol=1e-3)           # D_k
+    np.testing.assert_allclose(x[2, 2, 5, 5], 1 / 7.0 - 1 / 8.0, rtol=2e-2)  # F_Z, flow ~1 px
+    mtime = path.stat().st_mtime_ns
+    D.associated_inputs(ps)
+    assert path.stat().st_mtime_ns == mtime  # reused
+    monkeypatch.setattr(D, "pair_depth_factors", lambda p: np.array([2.0, 4.0, 2.0, 1.0, 1.0]))
+    xr = D.associated_inputs(ps, "road")
+    assert D.associated_path(ps, "road") != path
+    np.testing.assert_allclose(xr[1, 3, 5, 5], (1 / 9.0) / 4.0, rtol=1e-3)
+    np.testing.assert_allclose(xr[1, 2, 5, 5], (1 / 8.0 - 1 / 9.0) / 4.0, rtol=3e-2)
+    with pytest.raises(InputError, match="depth input"):
+        D.associated_inputs(ps, "metric")
+
+
+def test_road_depth_factors_undo_a_long_depth():
+    """A flat road whose depth reads 30 % long: the factor converges to 1 / 1.3."""
+    from hybrid_vo.odometry.road_stream import road_depth_factors
+    from hybrid_vo.synth.export import kitti_intrinsics
+
+    intr = kitti_intrinsics((320, 96))
+    v = np.arange(96, dtype=np.float64)[:, None] * np.ones((1, 320))
+    with np.errstate(divide="ignore"):
+        z = np.where(v > intr.cy + 2, 1.65 * intr.fy / (v - intr.cy), 0.0)
+    depth = (1.3 * z).astype(np.float32)
+    f = road_depth_factors([depth] * 8, intr, "synthetic")
+    assert f.shape == (8,)
+    np.testing.assert_allclose(f[-1], 1 / 1.3, rtol=0.02)

@@ -114,7 +114,7 @@ def test_associated_augmentation_matches_raw_path():
     torch.manual_seed(0)
     intr, t, e, data = make_pairs(3, seed=5)
     ds = PairDataset(_pairset("a", intr, t, e, data))
-    ap = AssociatedPairs(ds, progress=False)
+    ap = AssociatedPairs.from_dataset(ds, progress=False)
     net = LVONet(LVOArch(width=0.125))
     raw = torch.utils.data.default_collate([ds[i] for i in range(3)])
     asc = torch.utils.data.default_collate([ap[i] for i in range(3)])

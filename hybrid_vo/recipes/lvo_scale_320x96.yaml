@@ -1,0 +1,36 @@
+# L-VO at scale (issue 17): the paper's regressor on ~20k+ pairs of 50 synthetic worlds.
+#   hybrid-vo train lvo --config hybrid_vo/recipes/lvo_scale_320x96.yaml --variant 3d --out out/train_lvo_scale_3d
+# Worlds: 6 windows x 420 frames of the real KITTI trajectories of 00, 01, 02, 08, 09 (seeds
+# 0-5) and 4 worlds on the generator's own drive of each (seeds 20-23), 5 moving cars per 1000
+# frames, stride-1 and stride-2 pairs; inputs as deployed (DIS flow, the shipped depth
+# network, road-rescaled). The test split's worlds (03-07, 10) are never used.
+epochs: 100
+batch_size: 16
+lr: 3.0e-4
+lr_decay: 0.9
+bf16: true
+threads: 1
+lambda_mean: 100.0
+data:
+  split: paper
+  real_kitti: false      # the real clips stay unseen: they measure L-VO on real streets
+  synth_seqs: ["00", "01", "02", "08", "09"]
+  synth_windows: 6
+  synth_frames: 420
+  generated_seeds: [20, 21, 22, 23]
+  moving_cars: 5
+  pair_strides: [1, 2]
+  flow: dis
+  depth: predicted
+  depth_input: road      # learned depth x road depth factor of frame k, as the pipeline feeds L-VO
+  val_fraction: 0.1
+# depth noise from tools/measure_depth_noise.py (learned depth against ground truth, after the
+# road factor): synthetic training worlds 00/08 frame log-scale spread 0.04-0.05, frame to
+# frame 0.013, smooth shape error 0.22; real KITTI 00 (velodyne) frame to frame 0.022, shape
+# 0.46. The cached synthetic inputs carry their own 0.22; the shared field adds the rest.
+aug:
+  flow_noise_px: 0.1
+  depth_scale_noise: 0.05
+  depth_common_field: 0.3
+  depth_pixel_noise: 0.05
+  depth_frame_scale_noise: 0.02
