@@ -163,6 +163,7 @@ def main(argv=None) -> int:
     from hybrid_vo.eval.kitti_metric import evaluate_sequences
     from hybrid_vo.geometry.se3 import accumulate, relative_poses
     from hybrid_vo.lvo.bivariate import nees
+    from hybrid_vo.lvo.data import pair_depth_factors
     from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_predictor
     from hybrid_vo.lvo.train import default_cache_dir
 
@@ -193,7 +194,10 @@ def main(argv=None) -> int:
             fl = ps.flow.astype(np.float32)
             if a.flow_noise > 0:
                 fl = fl + np.random.default_rng(2000 + si).normal(0, a.flow_noise, fl.shape).astype(np.float32)
-            p = pred.predict_batch(fl, invd[:-1], invd[1:])
+            # the depth as the pipeline feeds this model: a checkpoint trained on road-rescaled
+            # depth gets both depths of pair k times frame k's road factor
+            f = (pair_depth_factors(ps) if pred.depth_input == "road" else np.ones(len(invd)))[:-1, None, None]
+            p = pred.predict_batch(fl, invd[:-1] / f, invd[1:] / f)
             est = accumulate(p.T_rel)
             runs[s] = (gt, est)
             nees_all.append(nees(p.T_rel, p.cov, relative_poses(gt)))
@@ -210,11 +214,13 @@ def main(argv=None) -> int:
     train_files = sorted(cache.glob("synth_*.npz"))
     if train_files:
         from hybrid_vo.geometry.se3 import pose_from_xyz_euler
-        from hybrid_vo.lvo.data import load_pair_cache
 
-        tr = [load_pair_cache(f) for f in train_files]
-        t_mean = np.concatenate([p.t for p in tr]).mean(0)
-        e_mean = np.concatenate([p.euler for p in tr]).mean(0)
+        labels = []
+        for f in train_files:  # the labels only: a pair cache's arrays load one by one
+            with np.load(f, allow_pickle=False) as z:
+                labels.append((z["t"], z["euler"]))
+        t_mean = np.concatenate([t for t, _ in labels]).mean(0)
+        e_mean = np.concatenate([e for _, e in labels]).mean(0)
         step = pose_from_xyz_euler(t_mean, e_mean)
         runs = {s: (gt, accumulate(np.repeat(step[None], len(gt) - 1, 0))) for s, (_, gt) in data.items()}
         results["mean-motion"] = evaluate_sequences(runs)

@@ -95,6 +95,14 @@ class LVODataConfig:
     generated_seeds: list = field(default_factory=list)
     moving_cars: int = 0
     pair_strides: list = field(default_factory=lambda: [1])
+    # learning curves: train on at most this many pairs (0 = all), whole pair sets drawn in an
+    # order fixed by subset_seed (the last one cut), validation unchanged
+    max_train_pairs: int = 0
+    subset_seed: int = 0
+    # synthetic pairs where the camera is further than this (m) from its 1.65 m above the
+    # surface under it are dropped: where a generated drive returns to a place at another
+    # height, the terrain of the other pass rises through the road (hybrid_vo.synth.checks)
+    max_clearance_error: float = 0.15
 
 
 @dataclass
@@ -241,7 +249,32 @@ def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset
     build_pair_cache(s, path, flow=cfg.flow, depth=cfg.depth, stride=stride,
                      extra_meta={"seed": seed, "offset": offset, "generated": generated,
                                  "moving_cars": cfg.moving_cars, "stride": stride}, progress=progress)
-    return load_pair_cache(path)
+    ps = load_pair_cache(path)
+    world_clearance(ps, s)
+    return ps
+
+
+def world_clearance(ps, seq=None) -> np.ndarray:
+    """(N,) the camera's height above the surface under it in each cached frame of a synthetic
+    world (:func:`hybrid_vo.synth.checks.camera_clearance` of its ground-truth depth), cached
+    beside the pair file; ``seq``: the world (opened again from the cache when None)."""
+    from hybrid_vo.synth.checks import camera_clearance
+
+    side = ps.path.with_name(f"{ps.path.stem}.clearance.npy")
+    if side.is_file():
+        c = np.load(side)
+        if c.shape == (len(ps.inv_depth),):
+            return c
+    if seq is None:
+        m = ps.meta
+        seq = synthetic_world(m["sequence"], m["seed"], m["size"], m["n_frames"], m["offset"], progress=False,
+                              generated=m.get("generated", False), moving_cars=m.get("moving_cars", 0))
+    k = int(ps.meta.get("stride", 1))
+    c = np.array([camera_clearance(seq.depth(i), seq.intrinsics) for i in range(0, len(seq), k)])
+    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp.npy")
+    np.save(tmp, c)
+    os.replace(tmp, side)
+    return c
 
 
 def synthetic_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
@@ -353,10 +386,14 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
         ps = cache_synthetic(w["seq"], w["seed"], d, cache, w["offset"], generated=w["generated"],
                              stride=w["stride"], progress=len(worlds) < 4)
         tr, va = split_train_val(ps, d.val_fraction)
+        keep = clear_pairs(world_clearance(ps), d.max_clearance_error)
+        tr_idx, va_idx = tr.idx[keep[tr.idx]], va.idx[keep[va.idx]]
         what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
-        add(ps, [(train_parts, tr.idx), (val_parts, va.idx)],
+        dropped = len(tr.idx) + len(va.idx) - len(tr_idx) - len(va_idx)
+        add(ps, [(train_parts, tr_idx), (val_parts, va_idx)],
             f"synthetic {w['seq']} {what} seed {w['seed']}"
-            f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {len(tr)} train + {len(va)} val pairs")
+            f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {len(tr_idx)} train + {len(va_idx)} val pairs"
+            + (f" ({dropped} dropped: the camera is not at its height above the surface under it)" if dropped else ""))
     if d.real_kitti and d.real_seqs:
         for ps in real_entry_sets(d, d.real_seqs, cache, log):
             add(ps, [(train_parts, np.arange(len(ps)))],
@@ -371,9 +408,36 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
             add(ps, [(val_parts, np.arange(len(ps)))],
                 f"real KITTI {ps.name} camera {ps.meta['camera']} frames {ps.meta['frames'][0]}-"
                 f"{ps.meta['frames'][1]}: {len(ps)} val pairs")
+    if d.max_train_pairs > 0:
+        train_parts = subset_parts(train_parts, d.max_train_pairs, d.subset_seed)
+        desc.append(f"subset: {sum(len(p.idx) for p in train_parts)} training pairs of "
+                    f"{len(train_parts)} pair sets (max_train_pairs {d.max_train_pairs}, seed {d.subset_seed})")
     for line in desc:
         log("lvo data: " + line)
     return AssociatedPairs(train_parts), AssociatedPairs(val_parts), desc
+
+
+def clear_pairs(clearance: np.ndarray, max_error: float) -> np.ndarray:
+    """(N-1,) bool: pairs whose two frames both have the camera within ``max_error`` m of its
+    height above the surface under it (a world defect, or a car close ahead, otherwise)."""
+    from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M
+
+    ok = np.abs(np.asarray(clearance) - CAMERA_HEIGHT_M) <= max_error
+    return ok[:-1] & ok[1:]
+
+
+def subset_parts(parts: list, n: int, seed: int = 0) -> list:
+    """Whole parts in a seeded random order until ``n`` pairs (the last part cut to fit):
+    neighbouring frames stay together, so a smaller set is fewer scenes, not sparser ones."""
+    order = np.random.default_rng(seed).permutation(len(parts))
+    out, left = [], int(n)
+    for j in order:
+        if left <= 0:
+            break
+        p = parts[j]
+        out.append(p if len(p.idx) <= left else dataclasses.replace(p, idx=p.idx[:left]))
+        left -= len(out[-1].idx)
+    return out
 
 
 # -- augmentation (batch level, torch) ---------------------------------------------------

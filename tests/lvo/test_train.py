@@ -146,3 +146,14 @@ def test_sigma_floor_warmup():
     from hybrid_vo.lvo.bivariate import bivariate_nll
     gt = torch.tensor([[0.0, 0.0]])
     assert bivariate_nll(heads, gt, f[0]) > bivariate_nll(heads, gt)  # wider floor, wider sigma
+
+
+def test_subset_parts_takes_whole_sets_until_the_count():
+    from hybrid_vo.lvo.train import AssociatedPart, subset_parts
+
+    parts = [AssociatedPart(np.zeros((n, 4, 2, 2), np.float16), np.arange(n), np.zeros((n, 3)),
+                            np.zeros((n, 3)), 1.0) for n in (5, 7, 3, 9)]
+    sub = subset_parts(parts, 12, seed=1)
+    assert sum(len(p.idx) for p in sub) == 12
+    assert all(len(p.idx) == len(p.x) for p in sub[:-1])  # whole sets but the last
+    assert sum(len(p.idx) for p in subset_parts(parts, 100)) == 24  # all there are

@@ -1,0 +1,67 @@
+#!/usr/bin/env python
+"""The L-VO learning curve: test error against the number of training pairs.
+
+    .venv/bin/python tools/lvo_curve_table.py out/train_lvo_curve_{2000,5000,10000,0} \
+        [--reports out/report_lvo_curve_{2000,5000,10000,0}] [--out out/lvo_curve]
+
+Each run folder holds the summary.json of ``hybrid-vo train lvo`` (training pairs, steps,
+validation errors); its report is ``tools/report_lvo.py``'s report.json on the test split (by
+default out/report_lvo_curve_<N> for run folder ..._<N>). Writes OUT/curve.md, OUT/curve.json
+and OUT/curve.png (t_rel and r_rel against training pairs, log x).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--reports", nargs="*", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=Path("out/lvo_curve"))
+    a = ap.parse_args(argv)
+    reports = a.reports or [Path(str(r).replace("train_lvo_curve_", "report_lvo_curve_")) for r in a.runs]
+    if len(reports) != len(a.runs):
+        raise SystemExit("give one report folder per run folder")
+    rows = []
+    for run, rep in zip(a.runs, reports):
+        for f in (run / "summary.json", rep / "report.json"):
+            if not f.is_file():
+                raise SystemExit(f"{f}: missing (train the run / report it first)")
+        s = json.loads((run / "summary.json").read_text())
+        r = json.loads((rep / "report.json").read_text())["results"]["3d"]
+        rows.append({"run": str(run), "train_pairs": s["train_pairs"], "steps": s["steps"],
+                     "val_rmse_z": s["val"]["rmse_z"], "val_rmse_rot_deg": s["val"]["rmse_rot_deg"],
+                     "t_rel": r["mean_of_sequences"]["t_rel"], "r_rel": r["mean_of_sequences"]["r_rel"],
+                     "per_sequence": {k: v["t_rel"] for k, v in r["per_sequence"].items()}})
+    rows.sort(key=lambda x: x["train_pairs"])
+    a.out.mkdir(parents=True, exist_ok=True)
+    md = ["| training pairs | steps | val RMSE z (m) | val rot (deg) | test t_rel (%) | test r_rel (deg/100 m) |",
+          "|---|---|---|---|---|---|"]
+    md += [f"| {x['train_pairs']} | {x['steps']} | {x['val_rmse_z']:.3f} | {x['val_rmse_rot_deg']:.3f} | "
+           f"{x['t_rel']:.2f} | {x['r_rel']:.2f} |" for x in rows]
+    (a.out / "curve.md").write_text("\n".join(md) + "\n")
+    (a.out / "curve.json").write_text(json.dumps(rows, indent=2))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    n = [x["train_pairs"] for x in rows]
+    for axis, key, label in ((ax[0], "t_rel", "t_rel (%)"), (ax[1], "r_rel", "r_rel (deg/100 m)")):
+        axis.plot(n, [x[key] for x in rows], "o-")
+        axis.set_xscale("log")
+        axis.set_xlabel("training pairs")
+        axis.set_ylabel(f"test {label}")
+        axis.grid(True, alpha=0.3)
+    fig.suptitle(f"L-VO(3D) on the synthetic test split, {rows[0]['steps']} steps each")
+    fig.tight_layout()
+    fig.savefig(a.out / "curve.png", dpi=120)
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
