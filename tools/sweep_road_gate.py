@@ -52,6 +52,9 @@ def main(argv=None) -> int:
     ap.add_argument("--kitti-run", type=Path, help="report_hybrid --kitti output folder")
     ap.add_argument("--kitti-root", type=Path, default=None, help="KITTI root (default: the shared data)")
     ap.add_argument("--gates", default="0.15,0.2,0.25,0.3")
+    ap.add_argument("--score-frames", default="",
+                    help="SEQ:N,...: score only frames 0..N-1 of these worlds (the generated drive of 02 "
+                         "sinks the camera into the road from frame 190 on: hybrid_vo.synth.checks)")
     a = ap.parse_args(argv)
     from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
     from hybrid_vo.datasets.shared import shared_data_dir
@@ -67,13 +70,15 @@ def main(argv=None) -> int:
         print(f"sweep_road_gate: error: {exc}", file=sys.stderr)
         return 2
     gates = [float(g) for g in a.gates.split(",")]
+    limit = {k: int(v) for k, v in (x.split(":") for x in a.score_frames.split(",") if x.strip())}
     rows = {g: {"synthetic": [], "real": []} for g in gates}
     if a.synthetic:
         for s in seqs:
             res = _load(a.synthetic / s / "_state" / "streams.npz")
             gt = open_synthetic_sequence(s, frames=(0, a.frames), reason=None).poses
+            n = limit.get(s, len(gt))
             for g in gates:
-                rows[g]["synthetic"].append(kitti_odometry_errors(gt, _gated_fused(res, g, gt[0])).t_rel)
+                rows[g]["synthetic"].append(kitti_odometry_errors(gt[:n], _gated_fused(res, g, gt[0])[:n]).t_rel)
     if a.kitti_run:
         root = a.kitti_root or shared_data_dir() / "kitti"
         for s, (cam, fr) in CLIPS.items():

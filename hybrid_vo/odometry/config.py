@@ -65,12 +65,13 @@ class RoadStreamConfig:
     # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"),
     # PnP on the road-rescaled depth: a homography locked on a wrong minimum. Chosen on the
     # development data, offline over saved streams (tools/sweep_road_gate.py, exact: the gate
-    # acts after the trackers):
-    # synthetic training worlds 00, 02, 08, fused t_rel mean 2.24 / 2.06 / 1.99 / 1.95 % at
-    # 0.3 / 0.25 / 0.2 / 0.15 (2.47 without the road); the real dev clips 01, 02, 08, 09,
-    # pooled per-pair scale error 7.89 / 7.89 / 8.34 / 8.34 % (a tight gate drops the road
-    # where PnP itself is off). 0.25 (28 %) serves both
-    max_log_disagreement: float = field(0.25, gt=0.0)
+    # acts after the trackers): synthetic training worlds 00, 08 fused t_rel mean 1.38 / 1.40
+    # / 1.38 / 1.52 % at 0.3 / 0.25 / 0.2 / 0.15; the real dev clips 01, 02, 08, 09 pooled
+    # per-pair scale error 7.82 / 7.82 / 8.30 / 8.35 % (a tight gate drops the road where PnP
+    # itself is off). World 02 is left out: its generated drive sinks the camera into the
+    # road from frame 190 on (hybrid_vo.synth.checks), where the road's step rightly read
+    # 1.2-2.3x and a tight gate had looked needed. 0.3 (35 %), the loosest swept
+    max_log_disagreement: float = field(0.3, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
     # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
