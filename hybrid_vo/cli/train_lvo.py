@@ -28,6 +28,7 @@ def train_lvo_cmd(
     synth_frames: Optional[int] = typer.Option(None, "--synth-frames", help="frames per world"),
     time_limit: Optional[float] = typer.Option(None, "--time-limit", help="stop after this many minutes"),
     threads: Optional[int] = typer.Option(None, "--threads", help="torch CPU threads"),
+    device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda (a GPU)"),
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="stop after this many optimiser steps"),
     max_train_pairs: Optional[int] = typer.Option(None, "--max-train-pairs",
                                                   help="train on at most this many pairs (learning curves)"),
@@ -45,7 +46,7 @@ def train_lvo_cmd(
         "net.width": width, "data.depth": depth, "data.flow": flow, "lambda_mean": lambda_mean,
         "aug.flow_noise_px": flow_noise, "data.synth_windows": synth_windows,
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
-        "max_steps": max_steps, "data.max_train_pairs": max_train_pairs,
+        "max_steps": max_steps, "data.max_train_pairs": max_train_pairs, "device": device,
     }.items() if v is not None}
     cfg = load_train_config(config, over)
     if prepare_only:

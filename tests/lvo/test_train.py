@@ -157,3 +157,14 @@ def test_subset_parts_takes_whole_sets_until_the_count():
     assert sum(len(p.idx) for p in sub) == 12
     assert all(len(p.idx) == len(p.x) for p in sub[:-1])  # whole sets but the last
     assert sum(len(p.idx) for p in subset_parts(parts, 100)) == 24  # all there are
+
+
+def test_trajectory_grade_finds_the_steep_stretch():
+    from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+    from hybrid_vo.lvo.train import trajectory_grade
+
+    z = np.arange(60) * 1.0
+    y = np.where(np.arange(60) < 30, 0.0, -(np.arange(60) - 30) * 0.25)  # 25 % climb from frame 30
+    P = pose_from_xyz_euler(np.stack([np.zeros(60), y, z], 1), np.zeros((60, 3)))
+    g = trajectory_grade(P, span=10)
+    assert g[:20].max() < 1e-9 and abs(g[35] - 0.25) < 1e-9 and g[-10:].max() == 0.0
