@@ -153,6 +153,7 @@ def main(argv=None) -> int:
     ap.add_argument("--depth-noise", default="0.05,0.03", help="pixel,scale log-std added to gt depth")
     ap.add_argument("--mean", default="closed", choices=["closed", "sample"])
     ap.add_argument("--model", action="append", default=[], help="VARIANT=PATH (default: shipped)")
+    ap.add_argument("--variants", default="3d,2d", help="the variants to report")
     ap.add_argument("--out", default="out/report_lvo")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--prepare-only", action="store_true")
@@ -181,7 +182,8 @@ def main(argv=None) -> int:
     for m in a.model:
         k, _, v = m.partition("=")
         models[k] = Path(v)
-    models = {k: v for k, v in models.items() if Path(v).is_file()}
+    wanted = {v.strip() for v in a.variants.split(",") if v.strip()}
+    models = {k: v for k, v in models.items() if Path(v).is_file() and k in wanted}
     pix, sc = (float(x) for x in a.depth_noise.split(","))
     results, timing, nees_stats, meta = {}, {}, {}, {}
     runs_by_model = {}

@@ -18,6 +18,7 @@ def train_lvo_cmd(
     epochs: Optional[int] = typer.Option(None, "--epochs", help="epochs (full recipe: 100)"),
     batch_size: Optional[int] = typer.Option(None, "--batch-size", help="batch (paper: 100)"),
     lr: Optional[float] = typer.Option(None, "--lr", help="initial learning rate (paper: 1e-4)"),
+    lr_decay: Optional[float] = typer.Option(None, "--lr-decay", help="learning-rate factor per epoch (paper: 0.95)"),
     bf16: Optional[bool] = typer.Option(None, "--bf16/--no-bf16", help="bf16 autocast of the conv streams"),
     width: Optional[float] = typer.Option(None, "--width", help="channel multiplier (1.0 = paper)"),
     flow: Optional[str] = typer.Option(None, "--flow", help="flow of the synthetic worlds: dis or gt (exact)"),
@@ -34,6 +35,7 @@ def train_lvo_cmd(
                                                   help="train on at most this many pairs (learning curves)"),
     ship: bool = typer.Option(False, "--ship", help="also write int8 weights to hybrid_vo/weights/"),
     prepare_only: bool = typer.Option(False, "--prepare-only", help="only render worlds and cache pairs"),
+    ship_only: bool = typer.Option(False, "--ship-only", help="only write the int8 weights of the finished run in --out"),
 ) -> None:
     """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the
     real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
@@ -42,13 +44,18 @@ def train_lvo_cmd(
     from hybrid_vo.lvo.predictor import WEIGHTS_DIR
 
     over = {k: v for k, v in {
-        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "bf16": bf16,
+        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "lr_decay": lr_decay, "bf16": bf16,
         "net.width": width, "data.depth": depth, "data.flow": flow, "lambda_mean": lambda_mean,
         "aug.flow_noise_px": flow_noise, "data.synth_windows": synth_windows,
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
         "max_steps": max_steps, "data.max_train_pairs": max_train_pairs, "device": device,
     }.items() if v is not None}
     cfg = load_train_config(config, over)
+    if ship_only:
+        from hybrid_vo.lvo.train import ship_run
+
+        note(f"lvo: shipped {ship_run(out or f'out/train_lvo_{cfg.net.variant}', cfg.net.variant, WEIGHTS_DIR)}")
+        return
     if prepare_only:
         tr, va, _ = build_datasets(cfg, note)
         note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs")

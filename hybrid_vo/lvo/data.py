@@ -283,7 +283,7 @@ def pair_depth_factors(ps: PairSet) -> np.ndarray:
         if f.shape == (len(ps.inv_depth),):
             return f
     fx, fy, cx, cy = ps.meta["intrinsics"]
-    W, H = ps.meta["size"]
+    H, W = ps.inv_depth.shape[1:]
     intr = Intrinsics(fx, fy, cx, cy, int(W), int(H))
     f = road_depth_factors((np.where(d > 0, 1.0 / np.maximum(d, 1e-12), 0.0) for d in ps.inv_depth),
                            intr, ps.meta.get("source", "synthetic"))

@@ -873,6 +873,21 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     return summary
 
 
+def ship_run(out_dir: str | Path, variant: str, ship_to: str | Path) -> Path:
+    """Write the int8 copy of a finished run's ``out_dir/lvo_<variant>.pt`` into ``ship_to``
+    (what ``--ship`` does at the end of a run), with its calibration, meta and config."""
+    from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
+
+    src = Path(out_dir) / f"lvo_{variant}.pt"
+    if not src.is_file():
+        raise InputError("no finished L-VO run here (train it first)", src)
+    model, calib, ck = load_lvo_checkpoint(src)
+    dst = Path(ship_to) / f"lvo_{variant}.pt"
+    save_lvo_checkpoint(dst, model, calib, meta=(ck.get("extra") or {}).get("meta"), config=ck.get("config"),
+                        quantize="int8", epoch=int(ck.get("epoch", 0)))
+    return dst
+
+
 def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> LVOTrainConfig:
     from hybrid_vo.config import load_config
 

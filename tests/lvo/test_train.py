@@ -3,6 +3,8 @@ import json
 
 import numpy as np
 import pytest
+
+from hybrid_vo.errors import InputError
 import torch
 
 from hybrid_vo.geometry.se3 import euler_zyx_to_matrix, matrix_to_euler_zyx
@@ -92,6 +94,7 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setattr(T, "build_datasets", lambda cfg, log=print: (PairDataset(sets[:9]), PairDataset(sets[9:]), ["test"]))
     cfg = LVOTrainConfig(epochs=2, batch_size=4, threads=1, lr=1e-3, bf16=True, lambda_mean=100.0)
     cfg.net.width = 0.125
+    cfg.data.depth_input = "road"
     summ = T.train_lvo(cfg, tmp_path / "run", ship_to=tmp_path / "ship", log=lambda *a: None)
     assert summ["epochs_done"] == 2 and summ["val_pairs"] == 3
     assert (tmp_path / "run" / "last.pt").is_file()
@@ -100,6 +103,13 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     p = load_lvo_predictor(tmp_path / "ship" / "lvo_3d.pt")
     T_rel, cov = p.predict(*data[0])
     assert T_rel.shape == (4, 4) and np.all(np.linalg.eigvalsh(cov) > 0)
+    assert p.depth_input == "road"  # the pipeline feeds it road-rescaled depth
+    shipped = T.ship_run(tmp_path / "run", "3d", tmp_path / "ship2")
+    p2 = load_lvo_predictor(shipped)
+    assert p2.depth_input == "road"
+    np.testing.assert_allclose(p2.predict(*data[0])[0], T_rel, atol=2e-3)
+    with pytest.raises(InputError):
+        T.ship_run(tmp_path / "nothing", "3d", tmp_path / "ship2")
     # resume continues from last.pt to the new epoch count
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
