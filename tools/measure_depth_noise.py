@@ -8,10 +8,11 @@ factor) against the ground truth where both are valid (synthetic depth_2/, KITTI
   * shape: the std of log(d_pred / d_gt) - scale over the pixels, after a 16 px box filter
     (the smooth part, what ``aug.depth_pixel_noise`` models as a low-resolution field).
 
-    .venv/bin/python tools/measure_depth_noise.py --synth 00:0:120 08:1:120 \
+    .venv/bin/python tools/measure_depth_noise.py --synth 00:0:120 08:1:120:813 \
         --kitti ../shared/data/kitti:00/2 --out runs/depth_noise.json
 
-Synthetic entries SEQ:SEED:N are worlds along the real trajectory of SEQ (as L-VO trains on);
+Synthetic entries SEQ:SEED:N[:OFFSET] are worlds along frames OFFSET.. of the real trajectory
+of SEQ (as L-VO trains on; not 08 from 0, whose world is broken: hybrid_vo.lvo.train.window_offsets);
 KITTI entries ROOT:SEQ/CAMERA need ground-truth depth (velodyne).
 """
 from __future__ import annotations
@@ -69,7 +70,7 @@ def measure(seq, label: str) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--synth", nargs="*", default=["00:0:120", "08:1:120"])
+    ap.add_argument("--synth", nargs="*", default=["00:0:120", "08:1:120:813"])
     ap.add_argument("--kitti", nargs="*", default=[])
     ap.add_argument("--out", default="runs/depth_noise.json")
     a = ap.parse_args(argv)
@@ -78,8 +79,9 @@ def main(argv=None) -> None:
 
     res = {}
     for e in a.synth:
-        seq, seed, n = e.split(":")
-        res[f"synthetic {e}"] = measure(synthetic_world(seq, int(seed), (320, 96), int(n), 0, progress=False), e)
+        seq, seed, n, *off = e.split(":")
+        world = synthetic_world(seq, int(seed), (320, 96), int(n), int(off[0]) if off else 0, progress=False)
+        res[f"synthetic {e}"] = measure(world, e)
     for e in a.kitti:
         root, rest = e.rsplit(":", 1)
         seq, cam = rest.split("/")

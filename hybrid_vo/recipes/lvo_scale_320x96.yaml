@@ -25,9 +25,10 @@ data:
   depth_input: road      # learned depth x road depth factor of frame k, as the pipeline feeds L-VO
   val_fraction: 0.1
 # depth noise from tools/measure_depth_noise.py (learned depth against ground truth, after the
-# road factor): synthetic training worlds 00/08 frame log-scale spread 0.04-0.05, frame to
-# frame 0.013, smooth shape error 0.22; real KITTI 00 (velodyne) frame to frame 0.022, shape
-# 0.46. The cached synthetic inputs carry their own 0.22; the shared field adds the rest.
+# road factor): synthetic training worlds 00 / 08 frame log-scale spread 0.047 / 0.026, frame
+# to frame 0.013 / 0.011, smooth shape error 0.22 / 0.24; real KITTI 00 (velodyne, 10 frames)
+# 0.018, 0.022, 0.46. The cached synthetic inputs carry their own ~0.23 shape error; the
+# shared field (0.3) brings it to ~0.38 of the real 0.46 (part of that is velodyne edges).
 aug:
   flow_noise_px: 0.1
   depth_scale_noise: 0.05
