@@ -28,8 +28,19 @@ def test_flow_recipe_is_the_shipped_run():
     assert (cfg.epochs, cfg.batch_size, cfg.threads, cfg.w_photo, cfg.time_limit_min) == (40, 4, 1, 0.1, 5)
 
 
+def test_lvo_scale_recipe_loads_checked():
+    from hybrid_vo.lvo.train import LVOTrainConfig, synthetic_worlds
+
+    cfg = load_config(LVOTrainConfig, recipe_path("lvo_scale_320x96"))
+    assert (cfg.batch_size, cfg.bf16, cfg.threads, cfg.data.depth_input, cfg.data.real_kitti) == (16, True, 1, "road", False)
+    worlds = synthetic_worlds(cfg.data, [])
+    assert len({(w["seq"], w["seed"], w["generated"]) for w in worlds}) == 50  # 50 worlds, two strides each
+    assert not {w["seq"] for w in worlds} & {"03", "04", "05", "06", "07", "10"}  # never the test split
+    assert cfg.aug.depth_common_field == 0.3
+
+
 def test_recipe_names_and_unknown_name():
-    assert recipe_names() == ["depth_kitti_320x96", "flow_synth_320x96"]
+    assert recipe_names() == ["depth_kitti_320x96", "flow_synth_320x96", "lvo_scale_320x96"]
     with pytest.raises(InputError, match="depth_kitti_320x96"):
         recipe_path("depth_v9")
 
