@@ -272,26 +272,37 @@ def road_config_tag() -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:8]
 
 
+def side_array(ps: PairSet, suffix: str, compute) -> np.ndarray:
+    """(N,) a per-frame array of ``ps``, cached beside its pair file as ``<stem>.<suffix>.npy``
+    (written atomically; ``compute()`` again when it is missing or of another length; in memory
+    only when ``ps`` has no file)."""
+    side = None if ps.path is None else ps.path.with_name(f"{ps.path.stem}.{suffix}.npy")
+    if side is not None and side.is_file():
+        a = np.load(side)
+        if a.shape == (len(ps.inv_depth),):
+            return a
+    a = np.asarray(compute())
+    if side is not None:
+        tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp.npy")
+        np.save(tmp, a)
+        os.replace(tmp, side)
+    return a
+
+
 def pair_depth_factors(ps: PairSet) -> np.ndarray:
     """(N,) the road depth factor of each frame of ``ps`` (cached beside its file)."""
     from hybrid_vo.geometry.camera import Intrinsics
     from hybrid_vo.odometry.road_stream import road_depth_factors
 
-    side = None if ps.path is None else ps.path.with_name(f"{ps.path.stem}.road-{road_config_tag()}.npy")
-    if side is not None and side.is_file():
-        f = np.load(side)
-        if f.shape == (len(ps.inv_depth),):
-            return f
-    fx, fy, cx, cy = ps.meta["intrinsics"]
-    H, W = ps.inv_depth.shape[1:]
-    intr = Intrinsics(fx, fy, cx, cy, int(W), int(H))
-    f = road_depth_factors((np.where(d > 0, 1.0 / np.maximum(d, 1e-12), 0.0) for d in ps.inv_depth),
-                           intr, ps.meta.get("source", "synthetic"))
-    if side is not None:
-        tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp.npy")
-        np.save(tmp, f)
-        os.replace(tmp, side)
-    return f
+    def compute():
+        fx, fy, cx, cy = ps.meta["intrinsics"]
+        H, W = ps.inv_depth.shape[1:]
+        intr = Intrinsics(fx, fy, cx, cy, int(W), int(H))
+        # inverse_depth is its own inverse: 1/x of the valid values, 0 elsewhere
+        return road_depth_factors((inverse_depth(d) for d in ps.inv_depth), intr,
+                                  ps.meta.get("source", "synthetic"))
+
+    return side_array(ps, f"road-{road_config_tag()}", compute)
 
 
 def associated_path(ps: PairSet, depth_input: str = "raw") -> Path:

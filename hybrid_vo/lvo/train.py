@@ -258,23 +258,20 @@ def world_clearance(ps, seq=None) -> np.ndarray:
     """(N,) the camera's height above the surface under it in each cached frame of a synthetic
     world (:func:`hybrid_vo.synth.checks.camera_clearance` of its ground-truth depth), cached
     beside the pair file; ``seq``: the world (opened again from the cache when None)."""
+    from hybrid_vo.lvo.data import side_array
     from hybrid_vo.synth.checks import camera_clearance
 
-    side = ps.path.with_name(f"{ps.path.stem}.clearance.npy")
-    if side.is_file():
-        c = np.load(side)
-        if c.shape == (len(ps.inv_depth),):
-            return c
-    if seq is None:
-        m = ps.meta
-        seq = synthetic_world(m["sequence"], m["seed"], m["size"], m["n_frames"], m["offset"], progress=False,
-                              generated=m.get("generated", False), moving_cars=m.get("moving_cars", 0))
-    k = int(ps.meta.get("stride", 1))
-    c = np.array([camera_clearance(seq.depth(i), seq.intrinsics) for i in range(0, len(seq), k)])
-    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp.npy")
-    np.save(tmp, c)
-    os.replace(tmp, side)
-    return c
+    def compute():
+        world = seq
+        if world is None:
+            m = ps.meta
+            world = synthetic_world(m["sequence"], m["seed"], m["size"], m["n_frames"], m["offset"],
+                                    progress=False, generated=m.get("generated", False),
+                                    moving_cars=m.get("moving_cars", 0))
+        k = int(ps.meta.get("stride", 1))
+        return np.array([camera_clearance(world.depth(i), world.intrinsics) for i in range(0, len(world), k)])
+
+    return side_array(ps, "clearance", compute)
 
 
 def synthetic_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
