@@ -106,6 +106,26 @@ def copy_sensor_model(cfg: OccupancyConfig, tree) -> None:
     tree.setOccupancyThres(cfg.occupancy_threshold)
 
 
+def tree_from_stream(cls, data: bytes, cfg: OccupancyConfig, prefix: str, failure: str):
+    """A pyoctomap tree of class ``cls`` (OcTree, ColorOcTree) read from the ``.ot`` stream
+    ``data`` (pyoctomap reads files only: through a temporary file), with the sensor model of
+    ``cfg``; InputError ``failure`` when it does not read."""
+    import os
+    import tempfile
+
+    fd, path = tempfile.mkstemp(suffix=".ot", prefix=prefix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        tree = cls(float(cfg.resolution)).read(path)
+    finally:
+        os.unlink(path)
+    if tree is None:
+        raise InputError(failure, path)
+    copy_sensor_model(cfg, tree)
+    return tree
+
+
 def pack_keys(keys: np.ndarray) -> np.ndarray:
     """(N, 3) OctoMap keys (16 bits each) -> (N,) int64, one number per voxel."""
     k = np.asarray(keys).astype(np.int64)
@@ -240,22 +260,10 @@ class OccupancyMap:
     def _load_live(self, data: bytes, dirty: bool) -> None:
         """Make the ColorOcTree ``.ot`` stream ``data`` the live tree (with the configured
         sensor model); ``dirty``: its inner nodes need a refresh before they are read."""
-        import os
-        import tempfile
-
         import pyoctomap
 
-        fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_window_")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            tree = pyoctomap.ColorOcTree(float(self.cfg.resolution)).read(path)
-        finally:
-            os.unlink(path)
-        if tree is None:
-            raise InputError("could not rebuild the live octree from its window", path)
-        copy_sensor_model(self.cfg, tree)
-        self._tree = tree
+        self._tree = tree_from_stream(pyoctomap.ColorOcTree, data, self.cfg, "hvo_window_",
+                                      "could not rebuild the live octree from its window")
         self._dirty = dirty
 
     def _live_leaves(self):
@@ -384,25 +392,13 @@ class OccupancyMap:
         if not self._final:
             return self.tree
         if self._export is None:
-            import os
-            import tempfile
-
             import pyoctomap
 
             from hybrid_vo.mapping.octree_stream import encode_ot
 
             data = encode_ot(self.all_leaves(), self.cfg.resolution, color=False)
-            fd, path = tempfile.mkstemp(suffix=".ot", prefix="hvo_export_")
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(data)
-                tree = pyoctomap.OcTree(float(self.cfg.resolution)).read(path)
-            finally:
-                os.unlink(path)
-            if tree is None:
-                raise InputError("could not assemble the octree of the whole map", path)
-            copy_sensor_model(self.cfg, tree)
-            self._export = tree
+            self._export = tree_from_stream(pyoctomap.OcTree, data, self.cfg, "hvo_export_",
+                                            "could not assemble the octree of the whole map")
         return self._export
 
     def occupancy_at(self, points: np.ndarray) -> np.ndarray:
