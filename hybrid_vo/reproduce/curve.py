@@ -9,6 +9,10 @@ which no L-VO here was trained on.
 
     python -m hybrid_vo.reproduce.curve depth --steps 250 --out runs/curve
     python -m hybrid_vo.reproduce.curve lvo --steps 40 --out runs/curve
+
+Each point's row is written to OUT/<what>_curve.json as soon as it is measured (atomically), and
+a rerun with the same --steps skips the points already there (an interrupted curve loses at most
+the point in progress). OUT/<what>_curve.png plots the rows.
 """
 from __future__ import annotations
 
@@ -50,13 +54,63 @@ def eval_depth_00(weights: str | Path | None) -> dict:
     return {"abs_rel": m["abs_rel"], "a1": m["a1"], "abs_rel_median_scaled": ms["abs_rel"], "n": m["n"]}
 
 
+def run_points(path: Path, steps: int, points, measure) -> list[dict]:
+    """The curve's rows, one per point in ``points`` (keys of the "pairs" column), in order:
+    rows already in ``path`` (a JSON list) for the same ``steps`` are kept, the others are
+    ``measure(point)`` (a dict) and ``path`` is rewritten atomically after each."""
+    from hybrid_vo.training.loop import write_json_atomic
+
+    done = {}
+    if path.is_file():
+        for r in json.loads(path.read_text()):
+            if r.get("steps") == steps:
+                done[str(r["pairs"])] = r
+    rows = []
+    for p in points:
+        r = done.get(str(p))
+        if r is None:
+            r = {"pairs": p, "steps": steps, **measure(p)}
+            print(json.dumps(r), file=sys.stderr, flush=True)
+        rows.append(r)
+        write_json_atomic(path, rows)
+    return rows
+
+
+def plot_curve(rows: list[dict], what: str, path: Path) -> None:
+    """The learning curve's PNG: the error against the number of real training pairs (the
+    0-pair / shipped row as a dashed line)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = {"depth": [("abs_rel", "AbsRel (metric)"), ("abs_rel_median_scaled", "AbsRel (median-scaled)")],
+            "lvo": [("trans_err_pct", "translation error, % of the step")]}[what]
+    base = [r for r in rows if r["pairs"] in ("shipped", 0)]
+    pts = [r for r in rows if r["pairs"] not in ("shipped", 0)]
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for (k, label), c in zip(keys, ("C0", "C1")):
+        ax.plot([r["pairs"] for r in pts], [r[k] for r in pts], "o-", color=c, label=label)
+        for r in base:
+            ax.axhline(r[k], color=c, ls="--", lw=1, label=f"{label}, shipped")
+    ax.set_xlabel("real training pairs")
+    ax.set_ylabel("error")
+    steps = sorted({r.get("steps") for r in pts} - {None})
+    ax.set_title(f"{what}: {', '.join(map(str, steps))} steps a point")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def depth_curve(steps: int, out: Path, counts) -> list[dict]:
     from hybrid_vo.config import load_config
     from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
 
-    rows = [{"pairs": "shipped", **eval_depth_00(None)}]
-    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    for n in counts:
+    def measure(n):
+        if n == "shipped":
+            return eval_depth_00(None)
         entries, raw_step = DEPTH_SUBSETS[n]
         cfg = load_config(DepthTrainConfig, None, {
             "epochs": 1000, "max_steps": steps, "batch_size": 4, "threads": 2, "w_synth": 0.0, "w_mono": 0.0,
@@ -64,11 +118,10 @@ def depth_curve(steps: int, out: Path, counts) -> list[dict]:
             "data.raw_step": max(1, raw_step), "data.val": [], "log_every": 50})
         run = out / f"depth_{n}"
         t0 = time.monotonic()
-        train_depth(cfg, run, progress=False)
-        wall = time.monotonic() - t0
-        rows.append({"pairs": n, "steps": steps, "wall_s": wall, **eval_depth_00(run / "last.pt")})
-        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    return rows
+        train_depth(cfg, run, resume=(run / "last.pt").is_file(), progress=False)  # a point cut short goes on
+        return {"wall_s": time.monotonic() - t0, **eval_depth_00(run / "last.pt")}
+
+    return run_points(out / "depth_curve.json", steps, ["shipped", *counts], measure)
 
 
 def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
@@ -90,23 +143,22 @@ def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
                 "trans_err_pct": float(100 * np.mean(err / np.maximum(np.linalg.norm(t, axis=1), 1e-6))),
                 "rot_err_deg": float(np.rad2deg(np.sqrt(np.mean(np.sum((rot - e) ** 2, 1)))))}
 
-    net, _, _ = load_lvo_checkpoint(SHIPPED["3d"])
-    rows = [{"pairs": 0, **per_pair(net)}]
-    print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     pools = {9: ["02/2"], 18: ["02/2", "08/2"], 27: ["02/2", "08/2", "09/2"]}
-    for n in counts:
+
+    def measure(n):
+        if n == 0:
+            return per_pair(load_lvo_checkpoint(SHIPPED["3d"])[0])
         cfg = load_train_config(None, {**base, "epochs": 1000, "max_steps": steps, "batch_size": 9,
                                        "data.synth_windows": 0, "data.real_seqs": pools[n],
                                        "init_weights": str(SHIPPED["3d"]), "sigma_warmup_steps": 0,
                                        "log_every": 50})
         run = out / f"lvo_{n}"
         t0 = time.monotonic()
-        train_lvo(cfg, run, log=lambda *a: None)
+        train_lvo(cfg, run, resume=(run / "last.pt").is_file(), log=lambda *a: None)
         wall = time.monotonic() - t0
-        net, _, _ = load_lvo_checkpoint(run / "lvo_3d.pt")
-        rows.append({"pairs": n, "steps": steps, "wall_s": wall, **per_pair(net)})
-        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    return rows
+        return {"wall_s": wall, **per_pair(load_lvo_checkpoint(run / "lvo_3d.pt")[0])}
+
+    return run_points(out / "lvo_curve.json", steps, [0, *counts], measure)
 
 
 def main(argv=None) -> int:
@@ -116,14 +168,14 @@ def main(argv=None) -> int:
     ap.add_argument("--counts", default="")
     ap.add_argument("--out", type=Path, default=Path("runs/curve"))
     a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
     if a.what == "depth":
         counts = [int(x) for x in a.counts.split(",")] if a.counts else sorted(DEPTH_SUBSETS)
         rows = depth_curve(a.steps, a.out, counts)
     else:
         counts = [int(x) for x in a.counts.split(",")] if a.counts else [9, 18, 27]
         rows = lvo_curve(a.steps, a.out, counts)
-    a.out.mkdir(parents=True, exist_ok=True)
-    (a.out / f"{a.what}_curve.json").write_text(json.dumps(rows, indent=2))
+    plot_curve(rows, a.what, a.out / f"{a.what}_curve.png")
     print(json.dumps(rows, indent=2))
     return 0
 
