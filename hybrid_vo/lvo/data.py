@@ -178,14 +178,49 @@ def build_pair_cache(seq, path: str | Path, flow: str = "dis", depth: str = "gt"
     return path
 
 
+def npz_member_memmap(path: Path, name: str) -> np.ndarray | None:
+    """Read-only memory map of the array ``name`` of an uncompressed ``.npz`` (as
+    :func:`numpy.savez` writes it), or None where the member is compressed or not a plain
+    array (the caller then reads it whole)."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(f"{name}.npy")
+        if info.compress_type != zipfile.ZIP_STORED:
+            return None
+    with open(path, "rb") as f:
+        f.seek(info.header_offset)
+        local = f.read(30)
+        if local[:4] != b"PK\x03\x04":
+            return None
+        n_name, n_extra = struct.unpack("<HH", local[26:30])
+        f.seek(info.header_offset + 30 + n_name + n_extra)
+        version = np.lib.format.read_magic(f)
+        read_header = {(1, 0): np.lib.format.read_array_header_1_0,
+                       (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+        if read_header is None:
+            return None
+        shape, fortran, dtype = read_header(f)
+        if dtype.hasobject:
+            return None
+        offset = f.tell()
+    return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+
+
 def load_pair_cache(path: str | Path) -> PairSet:
+    """The :class:`PairSet` of a cache file; flow and inverse depth are read-only memory maps
+    (nothing is read until a pair is used: the associated inputs and side files usually make
+    them unneeded)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("pair cache not found", path)
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            ps = PairSet(meta["sequence"], z["flow"], z["inv_depth"], z["t"], z["euler"], meta, path)
+            big = {k: npz_member_memmap(path, k) for k in ("flow", "inv_depth")}
+            big = {k: z[k] if v is None else v for k, v in big.items()}
+            ps = PairSet(meta["sequence"], big["flow"], big["inv_depth"], z["t"], z["euler"], meta, path)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable pair cache ({exc})", path) from None
     if not (len(ps.flow) == len(ps.t) == len(ps.euler) == len(ps.inv_depth) - 1):

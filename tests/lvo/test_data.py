@@ -152,3 +152,25 @@ def test_road_depth_factors_undo_a_long_depth():
     f = road_depth_factors([depth] * 8, intr, "synthetic")
     assert f.shape == (8,)
     np.testing.assert_allclose(f[-1], 1 / 1.3, rtol=0.02)
+
+
+def test_pair_cache_large_arrays_are_memory_maps_equal_to_the_npz(tmp_path):
+    """flow and inverse depth come back as read-only memory maps of the uncompressed cache
+    (nothing read until used), equal to numpy's own read; a compressed npz is read whole."""
+    from hybrid_vo.lvo.data import npz_member_memmap
+
+    p = build_pair_cache(TinySeq(), tmp_path / "m.npz", flow="gt", depth="gt", progress=False)
+    ps = load_pair_cache(p)
+    with np.load(p) as z:
+        assert isinstance(ps.flow, np.memmap) and isinstance(ps.inv_depth, np.memmap)
+        np.testing.assert_array_equal(ps.flow, z["flow"])
+        np.testing.assert_array_equal(ps.inv_depth, z["inv_depth"])
+        arrays = {k: z[k] for k in z.files}
+    with pytest.raises(ValueError):
+        ps.flow[0, 0, 0, 0] = 1.0
+    c = tmp_path / "c.npz"
+    np.savez_compressed(c, **arrays)
+    assert npz_member_memmap(c, "flow") is None
+    pc = load_pair_cache(c)
+    assert not isinstance(pc.flow, np.memmap)
+    np.testing.assert_array_equal(pc.flow, ps.flow)
