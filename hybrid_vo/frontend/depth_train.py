@@ -81,6 +81,9 @@ class DepthTrainConfig:
     grey_prob: float = 0.5
     crop_width: int = 0               # >0: train on random full-height crops this wide (cheaper)
     ckpt_every: int = 1
+    # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes
+    # on inside it); 0: at epoch ends only
+    ckpt_every_steps: int = 500
     log_every: int = 10
     device: str = "cpu"
     # start from these weights (a depth checkpoint, e.g. the shipped
@@ -365,7 +368,8 @@ def train_depth(cfg: DepthTrainConfig, out_dir: str | Path, resume: bool = False
         save_config(cfg, out / "config.yaml")
     res = fit(model, opt, loader, make_step_fn(cfg), epochs=cfg.epochs, out_dir=out, arch=arch,
               config=cfg, ctx=ctx, val_fn=make_val_fn(val, cfg), val_key="loss", scheduler=sched,
-              resume=resume, ckpt_every=cfg.ckpt_every, log_every=cfg.log_every,
+              resume=resume, ckpt_every=cfg.ckpt_every,
+              ckpt_every_steps=cfg.ckpt_every_steps or None, log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
               max_steps=cfg.max_steps if cfg.max_steps > 0 else None, desc="depth", progress=progress)
     cleanup_distributed()

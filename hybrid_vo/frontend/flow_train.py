@@ -43,6 +43,9 @@ class FlowTrainConfig:
     kitti_root: str = ""
     size: list = field(default_factory=lambda: [320, 96])
     ckpt_every: int = 1
+    # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes
+    # on inside it); 0: at epoch ends only
+    ckpt_every_steps: int = 500
     log_every: int = 10
     device: str = "cpu"
     # start from these weights (a flow checkpoint, e.g. the shipped
@@ -224,7 +227,8 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
         save_config(cfg, out / "config.yaml")
     res = fit(model, opt, loader, make_step_fn(cfg), epochs=cfg.epochs, out_dir=out, arch=arch, config=cfg,
               ctx=ctx, val_fn=make_val_fn(val), val_key="epe", scheduler=sched, resume=resume,
-              ckpt_every=cfg.ckpt_every, log_every=cfg.log_every,
+              ckpt_every=cfg.ckpt_every,
+              ckpt_every_steps=cfg.ckpt_every_steps or None, log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
               max_steps=cfg.max_steps if cfg.max_steps > 0 else None, desc="flow", progress=progress, grad_clip=10.0)
     cleanup_distributed()

@@ -381,8 +381,8 @@ def associated_inputs(ps: PairSet, depth_input: str = "raw", chunk: int = 64, to
             b = min(n, a + chunk)
             f = torch.from_numpy(factors[a:b].astype(np.float32))[:, None, None, None]
             flow = torch.from_numpy(ps.flow[a:b].astype(np.float32)).permute(0, 3, 1, 2)
-            dk = torch.from_numpy(ps.inv_depth[a:b][:, None]) / f
-            dk1 = torch.from_numpy(ps.inv_depth[a + 1:b + 1][:, None]) / f
+            dk = torch.from_numpy(np.array(ps.inv_depth[a:b][:, None])) / f  # a copy: the cache is a read-only map
+            dk1 = torch.from_numpy(np.array(ps.inv_depth[a + 1:b + 1][:, None])) / f
             r = associate_3d_flow(flow, dk, dk1)
             out[a:b] = torch.cat([r.flow3d, dk], 1).half().numpy()
     if tmp is not None:

@@ -137,6 +137,9 @@ class LVOTrainConfig:
     threads: int = 2
     device: str = "cpu"
     ckpt_every: int = 1
+    # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes
+    # on inside it); 0: at epoch ends only
+    ckpt_every_steps: int = 500
     log_every: int = 10
     max_steps: int = 0                # 0 = no limit; otherwise stop after this many optimiser steps
     # start from these weights (an L-VO checkpoint such as the shipped lvo_3d.pt, of the same
@@ -750,6 +753,7 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
               config=dataclasses.asdict(cfg), ctx=ctx, val_fn=val_fn if len(val_ds) else None,
               val_key="loss", scheduler=sched, resume=resume, ckpt_every=cfg.ckpt_every,
+              ckpt_every_steps=cfg.ckpt_every_steps or None,
               log_every=cfg.log_every,
               time_limit_s=cfg.time_limit_min * 60 if cfg.time_limit_min > 0 else None,
               max_steps=cfg.max_steps if cfg.max_steps > 0 else None,

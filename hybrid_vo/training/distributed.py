@@ -72,22 +72,55 @@ def wrap_model(model, ctx: DistContext):
     return DDP(model)
 
 
+class EpochSampler:
+    """Indices 0..n-1 in an order that is a function of (seed, epoch) alone (shuffled, or in
+    order), so a resumed run sees each epoch in the order the uninterrupted run saw it.
+    :meth:`skip` drops the first indices of the next pass (resuming inside an epoch)."""
+
+    def __init__(self, n: int, seed: int = 0, shuffle: bool = True):
+        self.n, self.seed, self.shuffle = int(n), int(seed), bool(shuffle)
+        self.epoch = 0
+        self._skip = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def skip(self, k: int) -> None:
+        """The next pass starts at its k-th index."""
+        self._skip = max(0, min(int(k), self.n))
+
+    def __len__(self) -> int:
+        return self.n - self._skip
+
+    def __iter__(self):
+        import torch
+
+        if self.shuffle:
+            g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+            idx = torch.randperm(self.n, generator=g).tolist()
+        else:
+            idx = list(range(self.n))
+        start, self._skip = self._skip, 0
+        return iter(idx[start:])
+
+
 def make_loader(dataset, batch_size: int, ctx: DistContext, shuffle: bool = True, seed: int = 0,
                 num_workers: int = 0, drop_last: bool = True):
-    """A DataLoader; distributed runs get a DistributedSampler (call set_epoch via
-    :func:`set_epoch`)."""
+    """A DataLoader whose order per epoch depends on (seed, epoch) alone (call
+    :func:`set_epoch`): an :class:`EpochSampler` in one process, a DistributedSampler under
+    torchrun."""
     from torch.utils.data import DataLoader, DistributedSampler
 
     from hybrid_vo.training.seeding import make_generator, worker_init_fn
 
-    sampler = None
     if ctx.distributed:
         sampler = DistributedSampler(dataset, num_replicas=ctx.world_size, rank=ctx.rank,
                                      shuffle=shuffle, seed=seed, drop_last=drop_last)
+    else:
+        sampler = EpochSampler(len(dataset), seed=seed, shuffle=shuffle)
     bs = max(1, min(batch_size, len(dataset) // max(1, ctx.world_size))) if drop_last else batch_size
-    return DataLoader(dataset, batch_size=bs, shuffle=(shuffle and sampler is None),
-                      sampler=sampler, num_workers=num_workers, drop_last=drop_last,
-                      worker_init_fn=worker_init_fn, generator=make_generator(seed))
+    return DataLoader(dataset, batch_size=bs, sampler=sampler, num_workers=num_workers,
+                      drop_last=drop_last, worker_init_fn=worker_init_fn, generator=make_generator(seed))
 
 
 def set_epoch(loader, epoch: int) -> None:

@@ -6,7 +6,9 @@ where ``loss`` is a scalar tensor and ``logs`` a dict of floats, and optionally
 ``val_fn(model) -> dict`` of floats (run on rank 0 on the unwrapped model, no grad).
 
 Files written in ``out_dir``:
-    last.pt        checkpoint after each ``ckpt_every`` epochs and at the end (for --resume)
+    last.pt        checkpoint after each ``ckpt_every`` epochs, every ``ckpt_every_steps``
+                   optimiser steps inside an epoch (where the resumed run goes on inside that
+                   epoch, skipping its batches done) and at the end (for --resume)
     best.pt        checkpoint with the lowest ``val_key`` so far (when val_fn is given)
     losses.csv     one row per ``log_every`` steps: epoch, step, loss and step_fn's logs
     history.json   one entry per epoch: mean training logs, validation metrics, wall time
@@ -78,15 +80,19 @@ class _FitState:
     best: float = math.inf
     wall_before: float = 0.0
     t0: float = 0.0
+    # inside start_epoch: {"batches": done, "sums": their step-log sums} (a mid-epoch checkpoint)
+    partial: dict | None = None
 
     def wall_s(self) -> float:
         """Wall seconds of training, earlier runs included."""
         return self.wall_before + time.monotonic() - self.t0
 
-    def extra(self, scheduler) -> dict:
-        """The checkpoint's ``extra`` dict (read back by :func:`_resume_state`)."""
+    def extra(self, scheduler, partial: dict | None = None) -> dict:
+        """The checkpoint's ``extra`` dict (read back by :func:`_resume_state`); ``partial``:
+        the batches done in the epoch after the checkpoint's, and their log sums."""
         return {"step": self.step, "history": self.history, "best": self.best, "wall_s": self.wall_s(),
-                "scheduler": scheduler.state_dict() if scheduler is not None else None}
+                "scheduler": scheduler.state_dict() if scheduler is not None else None,
+                "partial": partial}
 
 
 def _resume_state(out: Path, arch: dict, model, optimizer, scheduler) -> _FitState:
@@ -101,7 +107,22 @@ def _resume_state(out: Path, arch: dict, model, optimizer, scheduler) -> _FitSta
         scheduler.load_state_dict(extra["scheduler"])
     return _FitState(start_epoch=int(ck["epoch"]) + 1, step=int(extra.get("step", 0)),
                      history=list(extra.get("history", [])), best=float(extra.get("best", math.inf)),
-                     wall_before=float(extra.get("wall_s", 0.0)))
+                     wall_before=float(extra.get("wall_s", 0.0)), partial=extra.get("partial"))
+
+
+def _skip_batches(loader, n: int):
+    """The loader's batches of this epoch from the n-th on: the sampler skips them where it
+    can (:class:`~hybrid_vo.training.distributed.EpochSampler`), else they are drawn and
+    dropped."""
+    import itertools
+
+    if n <= 0:
+        return loader
+    sampler = getattr(loader, "sampler", None)
+    if hasattr(sampler, "skip") and getattr(loader, "batch_size", None):
+        sampler.skip(n * loader.batch_size)
+        return loader
+    return itertools.islice(loader, n, None)
 
 
 def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_dir: str | Path,
@@ -109,12 +130,13 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
         val_fn: Callable | None = None, val_key: str = "loss", scheduler=None, resume: bool = False,
         ckpt_every: int = 1, log_every: int = 10, max_steps: int | None = None,
         time_limit_s: float | None = None, grad_clip: float | None = None,
-        desc: str = "train", progress: bool = True) -> FitResult:
+        desc: str = "train", progress: bool = True, ckpt_every_steps: int | None = None) -> FitResult:
     """Train ``model`` for ``epochs`` epochs (or until ``max_steps`` / ``time_limit_s``).
 
-    resume=True continues from ``out_dir/last.pt`` (model, optimiser, scheduler, epoch, step);
-    a checkpoint of another architecture is refused (InputError). A non-finite loss stops
-    training with InputError rather than writing NaN weights.
+    resume=True continues from ``out_dir/last.pt`` (model, optimiser, scheduler, epoch, step;
+    inside the epoch where a ``ckpt_every_steps`` checkpoint was written, with the batches it
+    had done skipped); a checkpoint of another architecture is refused (InputError). A
+    non-finite loss stops training with InputError rather than writing NaN weights.
     """
     from tqdm import tqdm
 
@@ -130,10 +152,22 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
     for epoch in range(state.start_epoch, epochs):
         model.train()
         set_epoch(train_loader, epoch)
-        bar = tqdm(train_loader, desc=f"{desc} {epoch + 1}/{epochs}", leave=False,
+        part = state.partial if epoch == state.start_epoch else None
+        state.partial = None
+        done_before = int(part["batches"]) if part else 0
+        total = len(train_loader) if hasattr(train_loader, "__len__") else None
+        bar = tqdm(_skip_batches(train_loader, done_before), desc=f"{desc} {epoch + 1}/{epochs}",
+                   leave=False, initial=done_before, total=total,
                    disable=not (progress and ctx.is_main), dynamic_ncols=True)
+        ckpt = None
+        if ckpt_every_steps and ctx.is_main:
+            def ckpt(n_done, sums_done, _epoch=epoch):
+                save_checkpoint(out / "last.pt", model, optimizer, _epoch - 1, config, arch,
+                                state.extra(scheduler, {"batches": n_done, "sums": sums_done}))
         sums, n, stopped_by_time = _train_epoch(bar, model, optimizer, step_fn, state, epoch, ctx, log, out,
-                                                grad_clip, log_every, max_steps, time_limit_s)
+                                                grad_clip, log_every, max_steps, time_limit_s,
+                                                sums=dict(part["sums"]) if part else None, n=done_before,
+                                                ckpt=ckpt, ckpt_every_steps=ckpt_every_steps)
         if scheduler is not None:
             scheduler.step()
         entry = _epoch_entry(epoch, state, sums, n, ctx, model, val_fn)
@@ -156,14 +190,16 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
 
 def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epoch: int, ctx: DistContext,
                  log: LossLog | None, out: Path, grad_clip: float | None, log_every: int,
-                 max_steps: int | None, time_limit_s: float | None) -> tuple[dict, int, bool]:
+                 max_steps: int | None, time_limit_s: float | None, sums: dict | None = None, n: int = 0,
+                 ckpt: Callable | None = None, ckpt_every_steps: int | None = None) -> tuple[dict, int, bool]:
     """One epoch of optimiser steps over the batches of ``bar`` (state.step counts them; rank 0
     logs every ``log_every`` steps and the first). Stops early at max_steps or when this run
-    is past time_limit_s (s). Returns (sums of the step logs, batches, stopped by time)."""
+    is past time_limit_s (s). ``sums`` / ``n``: the logs and batches of this epoch done
+    before a resume; ``ckpt(n, sums)`` writes a mid-epoch checkpoint every ``ckpt_every_steps``
+    steps. Returns (sums of the step logs, batches, stopped by time)."""
     import torch
 
-    sums: dict[str, float] = {}
-    n = 0
+    sums = {} if sums is None else sums
     for batch in bar:
         loss, logs = step_fn(model, batch)
         if not torch.isfinite(loss):
@@ -186,6 +222,8 @@ def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epo
             break
         if time_limit_s is not None and time.monotonic() - state.t0 > time_limit_s:
             return sums, n, True
+        if ckpt is not None and state.step % ckpt_every_steps == 0:
+            ckpt(n, dict(sums))
     return sums, n, False
 
 

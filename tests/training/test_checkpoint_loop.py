@@ -109,3 +109,61 @@ def test_fit_is_deterministic(tmp_path):
     b, _ = _train(tmp_path / "b", 2)
     for p, q in zip(a.parameters(), b.parameters()):
         assert torch.equal(p, q)
+
+
+def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2):
+    """make_loader's loader (order a function of seed and epoch), checkpoints every 2 steps;
+    ``stop_at``: raise KeyboardInterrupt at that step (an interrupted run)."""
+    from hybrid_vo.training import DistContext, make_loader
+
+    seed_everything(0)
+    m = _net()
+    opt = torch.optim.Adam(m.parameters(), lr=0.01)
+    loader = make_loader(_data(), 8, DistContext(), seed=3)
+    seen = []
+
+    def step(model, batch):
+        seen.append(batch[0][:, 0].tolist())
+        if stop_at is not None and len(seen) == stop_at:
+            raise KeyboardInterrupt
+        return _step(model, batch)
+
+    r = fit(m, opt, loader, step, epochs=epochs, out_dir=out, arch={"name": "mlp"}, resume=resume,
+            log_every=1, progress=False, ckpt_every_steps=ckpt_every_steps)
+    return m, r, seen
+
+
+def test_fit_resumes_inside_an_epoch_as_if_uninterrupted(tmp_path):
+    """Interrupted at step 7 (epoch 2 of 4 batches, the last checkpoint at step 6), the resumed
+    run trains on the batches the uninterrupted run saw, and ends with the same weights,
+    steps and history."""
+    ref, r_ref, seen_ref = _train_steps(tmp_path / "ref", 3)
+    with pytest.raises(KeyboardInterrupt):
+        _train_steps(tmp_path / "cut", 3, stop_at=7)
+    m, r, seen = _train_steps(tmp_path / "cut", 3, resume=True)
+    assert r.steps_done == r_ref.steps_done == 12
+    assert seen == seen_ref[6:]                       # epoch 2 goes on at its 3rd batch
+    for p, q in zip(m.parameters(), ref.parameters()):
+        assert torch.equal(p, q)
+    h, h_ref = (json.loads((tmp_path / d / "history.json").read_text()) for d in ("cut", "ref"))
+    assert [e["epoch"] for e in h] == [0, 1, 2]
+    for a, b in zip(h, h_ref):
+        assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-6)
+
+
+def test_epoch_sampler_order_depends_on_seed_and_epoch_only():
+    from hybrid_vo.training.distributed import EpochSampler
+
+    def order(epoch, seed=1):
+        s = EpochSampler(10, seed=seed)
+        s.set_epoch(epoch)
+        return list(s)
+
+    a = EpochSampler(10, seed=1)
+    list(a)                                            # a pass before does not matter
+    a.set_epoch(2)
+    assert list(a) == order(2) and sorted(order(2)) == list(range(10))
+    assert order(3) != order(2) and order(2, seed=2) != order(2)
+    a.skip(4)
+    assert len(a) == 6 and list(a) == order(2)[4:]
+    assert len(a) == 10 and list(a) == order(2)        # the skip holds for one pass
