@@ -192,7 +192,9 @@ def main(argv=None) -> int:
         meta[variant] = {"path": str(path), "arch": pred.arch.to_dict(), "calibration": pred.calib.to_dict()}
         runs, nees_all, fills = {}, [], []
         for si, (s, (ps, gt)) in enumerate(data.items()):
-            invd = perturb_depth(ps.inv_depth, pix, sc, seed=1000 + si)
+            # the noise model stands in for a learned depth's errors on exact depth only (the
+            # learned depth is reported as the pipeline gives it)
+            invd = perturb_depth(ps.inv_depth, pix, sc, seed=1000 + si) if a.depth == "gt" else ps.inv_depth
             fl = ps.flow.astype(np.float32)
             if a.flow_noise > 0:
                 fl = fl + np.random.default_rng(2000 + si).normal(0, a.flow_noise, fl.shape).astype(np.float32)
@@ -210,7 +212,9 @@ def main(argv=None) -> int:
         results[variant] = ev
         n6 = np.concatenate(nees_all)
         nees_stats[variant] = {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
-                               "dof": 6, "fill_fraction_mean": float(np.mean(fills))}
+                               "dof": 6, "fill_fraction_mean": float(np.mean(fills)),
+                               "per_sequence": {s: {"mean": float(np.mean(n)), "median": float(np.median(n))}
+                                                for s, n in zip(data, nees_all)}}
         timing[variant] = time_inference(pred, next(iter(data.values()))[0])
     # reference without any input: constant motion = mean T_rel of the training worlds
     train_files = sorted(cache.glob("synth_*.npz"))
@@ -261,12 +265,18 @@ def main(argv=None) -> int:
           "| model | mean NEES (6 dof, ideal 6) | median NEES | mean filled fraction |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {nees_stats[v]['nees6_mean']:.2f} | {nees_stats[v]['nees6_median']:.2f} | "
             f"{nees_stats[v]['fill_fraction_mean']:.3f} |" for v in nets], "",
+          "NEES per sequence, mean / median (6 dof, calibrated: 6 / 5.35):", "",
+          "| Seq. | " + " | ".join(f"L-VO({v.upper()})" for v in nets) + " |", "|---|" + "---|" * len(nets),
+          *[f"| {sq} | " + " | ".join(f"{nees_stats[v]['per_sequence'][sq]['mean']:.2f} / "
+                                      f"{nees_stats[v]['per_sequence'][sq]['median']:.2f}" for v in nets) + " |"
+            for sq in data], "",
           "| model | DIS flow (ms/pair) | association + network, closed mean (ms/pair) | "
           "with 10000-sample mean (ms/pair) |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {timing[v]['dis_flow_s'] * 1e3:.1f} | {timing[v]['lvo_closed_s'] * 1e3:.1f} | "
             f"{timing[v]['lvo_sample10000_s'] * 1e3:.1f} |" for v in nets], ""]
     (out / "report.md").write_text("\n".join(md))
-    rep = {"sequences": seqs, "frames": a.frames, "depth": a.depth, "depth_noise": [pix, sc],
+    rep = {"sequences": seqs, "frames": a.frames, "depth": a.depth,
+           "depth_noise": [pix, sc] if a.depth == "gt" else None,
            "flow": a.flow, "flow_noise_px": a.flow_noise,
            "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},
            "nees": nees_stats, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
