@@ -36,6 +36,9 @@ def train_lvo_cmd(
     ship: bool = typer.Option(False, "--ship", help="also write int8 weights to hybrid_vo/weights/"),
     prepare_only: bool = typer.Option(False, "--prepare-only", help="only render worlds and cache pairs"),
     ship_only: bool = typer.Option(False, "--ship-only", help="only write the int8 weights of the finished run in --out"),
+    recalibrate: Optional[str] = typer.Option(None, "--recalibrate",
+                                              help="mean or median: only calibrate the finished run in --out "
+                                                   "again on its validation pairs"),
 ) -> None:
     """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the
     real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
@@ -50,7 +53,15 @@ def train_lvo_cmd(
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,
         "max_steps": max_steps, "data.max_train_pairs": max_train_pairs, "device": device,
     }.items() if v is not None}
+    if recalibrate is not None:
+        over["calibration"] = recalibrate
     cfg = load_train_config(config, over)
+    if recalibrate is not None:
+        from hybrid_vo.lvo.train import recalibrate_run
+
+        recalibrate_run(cfg, out or f"out/train_lvo_{cfg.net.variant}", log=note)
+        if not ship_only:
+            return
     if ship_only:
         from hybrid_vo.lvo.train import ship_run
 

@@ -176,20 +176,34 @@ def pose_covariance(trans: np.ndarray, euler_rad: np.ndarray, R_rel: np.ndarray,
     return 0.5 * (cov + cov.T)
 
 
+# medians of chi2(1) and chi2(2): what a calibrated squared error / NEES has half the time
+CHI2_MEDIAN = {1: 0.454936, 2: 1.386294}
+
+
 def calibrate(trans: np.ndarray, euler_pred_rad: np.ndarray, t_gt: np.ndarray,
-              euler_gt_rad: np.ndarray, floor: float = 1e-10) -> Calibration:
+              euler_gt_rad: np.ndarray, floor: float = 1e-10, statistic: str = "mean") -> Calibration:
     """Calibration from validation predictions: (N, 6), (N, 3) vs (N, 3) t, (N, 3) Euler.
 
-    var_y and var_euler are the mean squared residuals; sxz_scale makes the mean 2-dof
-    NEES of (x, z) under the predicted Sigma_xz equal to 2.
+    statistic "mean": var_y and var_euler are the mean squared residuals and sxz_scale makes
+    the mean 2-dof NEES of (x, z) under the predicted Sigma_xz equal to 2. "median": the
+    medians are matched instead (median squared residual / the chi2(1) median, median NEES /
+    the chi2(2) median), so a few gross errors (which the fusion's robust kernel handles) do
+    not inflate every pair's covariance.
     """
+    if statistic not in ("mean", "median"):
+        raise ValueError(f"calibrate: statistic must be mean or median, got {statistic!r}")
     trans = np.asarray(trans, dtype=np.float64)
     r_y = trans[:, 5] - t_gt[:, 1]
     r_e = np.asarray(euler_pred_rad) - np.asarray(euler_gt_rad)
     nees_xz = xz_nees(trans, t_gt[:, [0, 2]])
-    return Calibration(var_y=max(float(np.mean(r_y ** 2)), floor),
-                       var_euler=tuple(max(float(v), floor) for v in np.mean(r_e ** 2, axis=0)),
-                       sxz_scale=max(float(np.mean(nees_xz)) / 2.0, 1e-6))
+    if statistic == "mean":
+        var_y, var_e, sxz = np.mean(r_y ** 2), np.mean(r_e ** 2, axis=0), np.mean(nees_xz) / 2.0
+    else:
+        var_y = np.median(r_y ** 2) / CHI2_MEDIAN[1]
+        var_e = np.median(r_e ** 2, axis=0) / CHI2_MEDIAN[1]
+        sxz = np.median(nees_xz) / CHI2_MEDIAN[2]
+    return Calibration(var_y=max(float(var_y), floor), var_euler=tuple(max(float(v), floor) for v in var_e),
+                       sxz_scale=max(float(sxz), 1e-6))
 
 
 def xz_nees(trans: np.ndarray, xz_gt: np.ndarray, scale: float = 1.0) -> np.ndarray:

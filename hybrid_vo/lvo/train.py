@@ -35,6 +35,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -136,6 +137,9 @@ class LVOTrainConfig:
     time_limit_min: float = 0.0
     threads: int = 2
     device: str = "cpu"
+    # the covariance calibration on the validation pairs (hybrid_vo.lvo.bivariate.calibrate):
+    # mean (squared residuals and NEES matched on average) or median
+    calibration: Literal["mean", "median"] = "mean"
     ckpt_every: int = 1
     # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes
     # on inside it); 0: at epoch ends only
@@ -853,7 +857,7 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     net = net.to(memory_format=torch.contiguous_format)
     calib_src = val_ds if len(val_ds) else train_ds
     pred = predict_dataset(net, calib_src, device=ctx.device)
-    cal = calibrate(*pred)
+    cal = calibrate(*pred, statistic=cfg.calibration)
     metrics = val_metrics(*pred, calib=cal)
     summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
                "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
@@ -887,6 +891,40 @@ def ship_run(out_dir: str | Path, variant: str, ship_to: str | Path) -> Path:
     save_lvo_checkpoint(dst, model, calib, meta=(ck.get("extra") or {}).get("meta"), config=ck.get("config"),
                         quantize="int8", epoch=int(ck.get("epoch", 0)))
     return dst
+
+
+def recalibrate_run(cfg: LVOTrainConfig, out_dir: str | Path, log=print) -> dict:
+    """Calibrate a finished run's ``out_dir/lvo_<variant>.pt`` again on the validation pairs of
+    ``cfg`` with ``cfg.calibration`` (the weights are not touched); rewrites the checkpoint and
+    summary.json (atomically) and returns {"before": ..., "after": ...} calibrations with
+    their validation NEES."""
+    from hybrid_vo.lvo.bivariate import calibrate
+    from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
+    from hybrid_vo.training.loop import write_json_atomic
+
+    out = Path(out_dir)
+    src = out / f"lvo_{cfg.net.variant}.pt"
+    if not src.is_file():
+        raise InputError("no finished L-VO run here (train it first)", src)
+    model, old, ck = load_lvo_checkpoint(src)
+    _, val_ds, _ = build_datasets(cfg, lambda *_: None)
+    if len(val_ds) == 0:
+        raise InputError("recalibrate: the config has no validation pairs", src)
+    pred = predict_dataset(model, val_ds, device=cfg.device)
+    cal = calibrate(*pred, statistic=cfg.calibration)
+    metrics = val_metrics(*pred, calib=cal)
+    meta = dict((ck.get("extra") or {}).get("meta") or {})
+    meta.update({"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics})
+    save_lvo_checkpoint(src, model, cal, meta=meta, config=ck.get("config"), epoch=int(ck.get("epoch", 0)))
+    if (out / "summary.json").is_file():
+        summary = json.loads((out / "summary.json").read_text())
+        summary.update({"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics})
+        write_json_atomic(out / "summary.json", summary)
+    before = {"calibration": old.to_dict(), **nees6(*pred, old)}
+    log(f"lvo-{cfg.net.variant}: recalibrated ({cfg.calibration}) on {len(val_ds)} validation pairs: "
+        f"NEES6 mean / median {before['nees6_mean']:.2f} / {before['nees6_median']:.2f} -> "
+        f"{metrics['nees6_mean']:.2f} / {metrics['nees6_median']:.2f} -> {src}")
+    return {"before": before, "after": {"calibration": cal.to_dict(), **metrics}}
 
 
 def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> LVOTrainConfig:

@@ -118,6 +118,35 @@ def test_calibration_gives_nominal_nees():
     assert nees(T_est[:500], uncal, T_gt[:500]).mean() > 20
 
 
+def test_median_calibration_agrees_on_gaussian_errors_and_ignores_gross_ones():
+    """On Gaussian errors both statistics find the same scales; 5 % gross errors inflate the
+    mean-matched variances many times and the median-matched ones by a few percent."""
+    rng = np.random.default_rng(7)
+    n = 4000
+    heads = _random_heads(n, seed=8)
+    heads[:, 2:4] = np.log([0.03, 0.1])
+    Sxz = xz_covariance(heads) * 4.0
+    xz_gt = heads[:, :2] + np.einsum("nij,nj->ni", np.linalg.cholesky(Sxz), rng.standard_normal((n, 2)))
+    y_gt = heads[:, 5] + rng.normal(0, 0.01, n)
+    e_pred = rng.normal(0, 0.01, (n, 3))
+    e_gt = e_pred + rng.normal(0, 1e-3, (n, 3))
+    t_gt = np.stack([xz_gt[:, 0], y_gt, xz_gt[:, 1]], axis=1)
+    mean, med = calibrate(heads, e_pred, t_gt, e_gt), calibrate(heads, e_pred, t_gt, e_gt, statistic="median")
+    assert med.sxz_scale == pytest.approx(mean.sxz_scale, rel=0.1) == pytest.approx(4.0, rel=0.1)
+    assert med.var_y == pytest.approx(1e-4, rel=0.1)
+    assert np.allclose(med.var_euler, 1e-6, rtol=0.15)
+    bad = rng.random(n) < 0.05
+    t_bad, e_bad = t_gt.copy(), e_gt.copy()
+    t_bad[bad] += rng.normal(0, 1.0, (bad.sum(), 3))
+    e_bad[bad] += rng.normal(0, 0.05, (bad.sum(), 3))
+    mean2, med2 = calibrate(heads, e_pred, t_bad, e_bad), calibrate(heads, e_pred, t_bad, e_bad, statistic="median")
+    assert mean2.var_y > 50 * med.var_y and mean2.sxz_scale > 5 * mean.sxz_scale
+    assert med2.var_y == pytest.approx(med.var_y, rel=0.2)
+    assert med2.sxz_scale == pytest.approx(med.sxz_scale, rel=0.2)
+    with pytest.raises(ValueError, match="statistic"):
+        calibrate(heads, e_pred, t_gt, e_gt, statistic="mode")
+
+
 def _whitened(cov_model, samples):
     """Sample covariance of samples (N, 6) whitened by the model covariance: ~I if they agree."""
     L = np.linalg.cholesky(cov_model)
