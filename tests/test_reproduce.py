@@ -173,3 +173,27 @@ def test_learning_curve_points_resume_and_plot(tmp_path):
     assert calls == ["shipped", 20]
     plot_curve(rows, "depth", tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_reproduce_trains_under_torchrun_with_several_devices(root, tmp_path, monkeypatch):
+    """With more than one device the training stages run under torchrun (here two gloo CPU
+    processes stand in for two GPUs) and the run completes with the same outputs."""
+    from hybrid_vo.reproduce import reproduce, runner
+
+    monkeypatch.setattr(runner, "_device", lambda: ("cpu", 2))
+    calls = []
+    real_run = runner.subprocess.run
+
+    def run(cmd, *a, **k):
+        calls.append(cmd)
+        return real_run(cmd, *a, **k)
+
+    monkeypatch.setattr(runner.subprocess, "run", run)
+    out = tmp_path / "out"
+    summary = reproduce(_opt(root), out)
+    launched = [c for c in calls if "torch.distributed.run" in c]
+    assert [c[c.index("train") + 1] for c in launched] == ["depth", "lvo"]
+    assert all("--nproc_per_node=2" in c for c in launched)
+    assert (out / "weights" / "depth.pt").is_file() and (out / "weights" / "lvo_3d.pt").is_file()
+    assert summary["test"]["09"]["methods"]["fused"]["n_frames"] == 10
