@@ -138,8 +138,11 @@ class LVOTrainConfig:
     threads: int = 2
     device: str = "cpu"
     # the covariance calibration on the validation pairs (hybrid_vo.lvo.bivariate.calibrate):
-    # mean (squared residuals and NEES matched on average) or median
-    calibration: Literal["mean", "median"] = "mean"
+    # median (squared residuals and NEES matched by their medians) or mean. The scale run's
+    # 24 000-step L-VO(3D) read 6-dof NEES 7.36 mean / 5.17 median on the unseen test worlds
+    # calibrated by the median (ideal 6 / 5.35), and 2.55 / 1.88 by the mean, whose
+    # validation variances a few gross errors inflate (docs/lvo.md)
+    calibration: Literal["mean", "median"] = "median"
     ckpt_every: int = 1
     # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes
     # on inside it); 0: at epoch ends only

@@ -110,20 +110,20 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     np.testing.assert_allclose(p2.predict(*data[0])[0], T_rel, atol=2e-3)
     with pytest.raises(InputError):
         T.ship_run(tmp_path / "nothing", "3d", tmp_path / "ship2")
-    # calibrate the finished run again, by the median: the weights stay, the calibration moves
-    cfg.calibration = "median"
+    # calibrate the finished run again, by the mean: the weights stay, the calibration moves
+    cfg.calibration = "mean"
     T0, cov0 = load_lvo_predictor(tmp_path / "run" / "lvo_3d.pt").predict(*data[0])
     rc = T.recalibrate_run(cfg, tmp_path / "run", log=lambda *a: None)
     assert rc["before"]["calibration"] == summ["calibration"] != rc["after"]["calibration"]
     p3 = load_lvo_predictor(tmp_path / "run" / "lvo_3d.pt")
     assert p3.calib.to_dict() == rc["after"]["calibration"]
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())["calibration_statistic"] == "median"
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["calibration_statistic"] == "mean"
     T_rel3, cov3 = p3.predict(*data[0])
     np.testing.assert_allclose(T_rel3, T0)
     assert not np.allclose(cov3, cov0)
     with pytest.raises(InputError):
         T.recalibrate_run(cfg, tmp_path / "nothing")
-    cfg.calibration = "mean"
+    cfg.calibration = "median"
     # resume continues from last.pt to the new epoch count
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
