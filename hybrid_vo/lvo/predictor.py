@@ -165,6 +165,23 @@ def save_lvo_checkpoint(path: str | Path, model: LVONet, calib: Calibration | No
                            extra, half=half, quantize=quantize)
 
 
+def flush_denormals(model) -> int:
+    """Set the model's subnormal float weights to zero (in place); returns how many there were.
+    Long training with weight decay leaves some (84 832 in the 24 000-step scale run), and
+    subnormal arithmetic made that float32 checkpoint's inference 1.4x slower on this CPU; the
+    values are below 1.2e-38, so the outputs do not change."""
+    import torch
+
+    n = 0
+    with torch.no_grad():
+        for t in model.state_dict().values():
+            if t.is_floating_point():
+                sub = (t.abs() < torch.finfo(t.dtype).tiny) & (t != 0)
+                n += int(sub.sum())
+                t[sub] = 0
+    return n
+
+
 def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
                         ) -> tuple[LVONet, Calibration, dict]:
     """Read an L-VO checkpoint -> (model, calibration, checkpoint dict). InputError when the
@@ -185,6 +202,7 @@ def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
         raise InputError(f"malformed L-VO architecture record ({exc})", path) from None
     model = LVONet(arch)
     load_checkpoint(path, expected_arch=found, model=model, ckpt=ck)
+    flush_denormals(model)
     cal = (ck.get("extra") or {}).get("calibration")
     return model, (Calibration.from_dict(cal) if cal else Calibration()), ck
 

@@ -97,3 +97,27 @@ def test_shipped_weights(variant):
     assert p.arch.input_size == (320, 96)
     T, cov = p.predict(*_inputs())
     assert np.all(np.isfinite(T)) and np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_subnormal_weights_are_flushed_on_loading(tmp_path):
+    """A checkpoint with subnormal weights (slow on CPUs) loads with them set to zero and the
+    same outputs."""
+    import torch
+
+    from hybrid_vo.lvo.network import LVOArch, LVONet
+    from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
+
+    net = LVONet(LVOArch(width=0.125, input_size=(64, 32)))
+    with torch.no_grad():
+        w = next(p for p in net.parameters() if p.dim() == 4)
+        w.view(-1)[:50] = 1e-40
+    save_lvo_checkpoint(tmp_path / "d.pt", net)
+    model, _, _ = load_lvo_checkpoint(tmp_path / "d.pt")
+    tiny = torch.finfo(torch.float32).tiny
+    assert all(int(((t.abs() < tiny) & (t != 0)).sum()) == 0 for t in model.state_dict().values()
+               if t.is_floating_point())
+    x = torch.randn(1, 2, 32, 64), torch.randn(1, 2, 32, 64)
+    net.eval(), model.eval()
+    with torch.no_grad():
+        for a, b in zip(net(*x), model(*x)):
+            torch.testing.assert_close(a, b)
