@@ -98,15 +98,14 @@ class FusionConfig:
     # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
     # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
     pnp_cov_scale: tuple[float, float] = field((-1.0, -1.0), gt=0.0, allow=(-1.0,))
-    # lvo: chosen with lvo_align below by tools/sweep_fusion.py on the eight synthetic
-    # training worlds 00, 01, 02, 08, 09, 11, 12, 13 (learned depth, 300 frames each; rot
-    # {1, 3, 10} x trans {3, 10, 30, 100} x lvo_align {none, scale, scale_rotation}):
-    # fused 3.18 / 0.91 against PnP alone 3.36 / 1.56, L-VO alone 12.93 / 11.04 and the
-    # former unaligned (1, 10) 3.24 / 1.03 (t_rel % / r_rel deg/100 m, means over the
-    # worlds). Those worlds cannot tell alignment from none (the best unaligned, (10, 10):
-    # 3.14 / 0.92, a total 0.04 lower); alignment is kept because unaligned weights only
-    # work where L-VO's scale happens to be right (tests/fusion/test_bias.py)
-    lvo_cov_scale: tuple[float, float] = field((10.0, 30.0), gt=0.0)
+    # lvo: chosen with lvo_align below by tools/sweep_fusion.py on the synthetic training
+    # worlds 00, 01, 08, 09 (300 frames; 02 left out for its sunk-camera stretch) with the
+    # shipped 24 000-step L-VO (median-calibrated): rot {1, 3, 10} x trans {3, 10, 30, 100} x
+    # lvo_align {none, scale, scale_rotation}; (1, 100) with "scale" read 1.31 % / 1.04
+    # deg/100 m against 1.35 / 1.14 for the former (10, 30) with "scale_rotation" (docs/lvo.md).
+    # Its rotation is worth its calibrated weight; its translation is trusted 10x less than
+    # calibrated (100 in variance): its scale is the learned one, aligned to PnP's anyway
+    lvo_cov_scale: tuple[float, float] = field((1.0, 100.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
     # direction are loose by construction, so only the translation one matters): 2.3 = median
     # length NEES / the chi2(1) median (1.042 / 0.455 over 408 accepted pairs of the synthetic
@@ -118,7 +117,7 @@ class FusionConfig:
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
     # PnP stream over the previous lvo_align_window pairs (causal, so online and batch
     # agree; hybrid_vo.fusion.bias), before L-VO enters the graph; "none" keeps L-VO as is
-    lvo_align: Literal["none", "scale", "scale_rotation"] = "scale_rotation"
+    lvo_align: Literal["none", "scale", "scale_rotation"] = "scale"
     lvo_align_window: int = field(50, ge=1)
     # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
     # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
