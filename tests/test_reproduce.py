@@ -77,6 +77,8 @@ def test_reproduce_smoke_interrupt_resume(root, tmp_path, monkeypatch):
     assert cfg.lvo.weights == str((out / "weights" / "lvo_3d.pt").resolve())
     cal = json.loads((out / "calibrate" / "calibration.json").read_text())
     assert list(cfg.fusion.lvo_cov_scale) == cal["lvo"]["scale"]
+    assert list(cfg.fusion.road_cov_scale) == cal["road"]["scale"]      # the road stream too
+    assert cal["road"]["pairs"] >= 0 and ("note" in cal["road"] or cal["road"]["scale"][1] > 0)
     assert [cfg.pnp.essential_cov_scale_rot, cfg.pnp.essential_cov_scale_trans] == cal["pnp"]["scale"]
     table = (out / "table1.md").read_text()
     assert "paper L-VO(3D)" in table and "| 09 " in table and "2.73 / 1.62" in table

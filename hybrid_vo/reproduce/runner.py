@@ -8,8 +8,9 @@ Stages (each resumable; OUT/state.json records the finished ones and their secon
 2. flow: DIS (nothing to train) or the learned flow fine-tuned on the training pairs;
 3. lvo: L-VO trained on the training pairs with the pipeline's own flow and the new depth
    (``hybrid_vo.lvo.train``), on their ground-truth poses;
-4. calibrate: the PnP and L-VO streams' covariance multipliers from the held-out tail of each
-   training sequence (median block NEES over the chi2(3) median), written to OUT/config.yaml;
+4. calibrate: the PnP, L-VO and road streams' covariance multipliers from the held-out tail of
+   each training sequence (median block NEES over the chi2(3) median; the road's length NEES over
+   the chi2(1) median), written to OUT/config.yaml;
 5. test: ``compare`` (:func:`hybrid_vo.eval.compare.run_compare`) on each test sequence with
    the new weights and config.
 
@@ -316,29 +317,39 @@ def base_config(opt: Options, out: Path):
 def stage_calibrate(opt, budget, plan, out: Path) -> dict:
     """Median block NEES (rotation, translation) of the PnP stream (unscaled essential-mode
     multipliers) and of the aligned L-VO stream (unit lvo_cov_scale) on the held-out tails,
-    divided by the chi2(3) median: the multipliers that make each block's median calibrated."""
+    divided by the chi2(3) median: the multipliers that make each block's median calibrated;
+    and the road stream's median length NEES (unit road_cov_scale) over the chi2(1) median.
+    The streams run as deployed (the road stream on, so PnP sees road-rescaled depth)."""
     from hybrid_vo.config import save_config
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.fusion.streams import align_lvo
     from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.lvo.bivariate import CHI2_MEDIAN
+    from hybrid_vo.odometry.road_stream import length_nees
     from hybrid_vo.pipeline import run_pipeline
 
     cfg = base_config(opt, out)
     cal_cfg = dataclasses.replace(cfg)
     cal_cfg.pnp = dataclasses.replace(cfg.pnp, essential_cov_scale_rot=1.0, essential_cov_scale_trans=1.0)
-    cal_cfg.fusion = dataclasses.replace(cfg.fusion, lvo_cov_scale=(1.0, 1.0))
+    cal_cfg.fusion = dataclasses.replace(cfg.fusion, lvo_cov_scale=(1.0, 1.0), road_cov_scale=(1.0, 1.0))
     cal_cfg.skip_strides = ()
     cal_cfg.run = dataclasses.replace(cfg.run, progress=True)
+    streams = ("pnp", "lvo") + (("road",) if "road" in cfg.fusion.streams and cfg.road.enabled else ())
     acc = {"pnp": {"rot": [], "trans": []}, "lvo": {"rot": [], "trans": []}}
+    road_nees = []
     used = []
     for c in plan["calib"]:
         if not c["poses"]:
             continue
         seq = open_entry(Path(opt.root), c["entry"], tuple(opt.size))
-        r = run_pipeline(seq, cal_cfg, out_dir=out / "calibrate" / c["seq"], streams=("pnp", "lvo"))
+        r = run_pipeline(seq, cal_cfg, out_dir=out / "calibrate" / c["seq"], streams=streams)
         st = align_lvo(r.streams, cal_cfg.fusion, len(seq) - 1)
         rel = relative_poses(seq.poses)
+        if "road" in st.T:
+            ok = np.asarray(st.ok["road"][: len(rel)], bool)
+            if ok.any():
+                road_nees.append(length_nees(st.T["road"][: len(rel)][ok], st.cov["road"][: len(rel)][ok], rel[ok]))
         for s in ("pnp", "lvo"):
             if s not in st.T:
                 continue
@@ -368,6 +379,18 @@ def stage_calibrate(opt, budget, plan, out: Path) -> dict:
             cfg.pnp = dataclasses.replace(cfg.pnp, essential_cov_scale_rot=val[0], essential_cov_scale_trans=val[1])
         else:
             cfg.fusion = dataclasses.replace(cfg.fusion, lvo_cov_scale=(val[0], val[1]))
+    if "road" in streams:
+        n = np.concatenate(road_nees) if road_nees else np.zeros(0)
+        current = tuple(cfg.fusion.road_cov_scale)
+        val = float(np.median(n)) / CHI2_MEDIAN[1] if len(n) >= 2 else 0.0
+        if val > 0 and np.isfinite(val):
+            res["road"] = {"pairs": int(len(n)), "median_nees_length": float(np.median(n)),
+                           "statistic": "median length NEES / chi2(1) median (0.455)",
+                           "scale": [current[0], val]}
+            cfg.fusion = dataclasses.replace(cfg.fusion, road_cov_scale=(current[0], val))
+        else:
+            res["road"] = {"pairs": int(len(n)), "scale": list(current),
+                           "note": "fewer than 2 held-out pairs the road measured: the default multipliers are kept"}
     save_config(cfg, out / "config.yaml")
     (out / "calibrate").mkdir(parents=True, exist_ok=True)
     (out / "calibrate" / "calibration.json").write_text(json.dumps(res, indent=2))
