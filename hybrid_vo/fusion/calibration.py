@@ -14,7 +14,10 @@ import numpy as np
 from hybrid_vo.fusion.nees import nees
 
 CHI2_3_MEAN = 3.0
-CHI2_3_MEDIAN = 2.366  # median of chi^2 with 3 degrees of freedom
+# medians of chi^2 with 1, 2 and 3 degrees of freedom: what a calibrated NEES (or squared
+# normalised error) stays below half the time
+CHI2_MEDIAN = {1: 0.454936, 2: 1.386294, 3: 2.366}
+CHI2_3_MEDIAN = CHI2_MEDIAN[3]
 BLOCKS = {"rot": slice(0, 3), "trans": slice(3, 6)}
 
 

@@ -176,10 +176,6 @@ def pose_covariance(trans: np.ndarray, euler_rad: np.ndarray, R_rel: np.ndarray,
     return 0.5 * (cov + cov.T)
 
 
-# medians of chi2(1) and chi2(2): what a calibrated squared error / NEES has half the time
-CHI2_MEDIAN = {1: 0.454936, 2: 1.386294}
-
-
 def calibrate(trans: np.ndarray, euler_pred_rad: np.ndarray, t_gt: np.ndarray,
               euler_gt_rad: np.ndarray, floor: float = 1e-10, statistic: str = "mean") -> Calibration:
     """Calibration from validation predictions: (N, 6), (N, 3) vs (N, 3) t, (N, 3) Euler.
@@ -190,6 +186,8 @@ def calibrate(trans: np.ndarray, euler_pred_rad: np.ndarray, t_gt: np.ndarray,
     the chi2(2) median), so a few gross errors (which the fusion's robust kernel handles) do
     not inflate every pair's covariance.
     """
+    from hybrid_vo.fusion.calibration import CHI2_MEDIAN
+
     if statistic not in ("mean", "median"):
         raise ValueError(f"calibrate: statistic must be mean or median, got {statistic!r}")
     trans = np.asarray(trans, dtype=np.float64)

@@ -849,7 +849,6 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     wall_s: seconds since ``t0``, the start of the fit); returns the summary."""
     import torch
 
-    from hybrid_vo.lvo.bivariate import calibrate
     from hybrid_vo.lvo.predictor import save_lvo_checkpoint
     from hybrid_vo.training.checkpoint import unwrap
     from hybrid_vo.training.loop import write_json_atomic
@@ -858,10 +857,7 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     arch = net.arch
     net.conv_bf16 = False
     net = net.to(memory_format=torch.contiguous_format)
-    calib_src = val_ds if len(val_ds) else train_ds
-    pred = predict_dataset(net, calib_src, device=ctx.device)
-    cal = calibrate(*pred, statistic=cfg.calibration)
-    metrics = val_metrics(*pred, calib=cal)
+    _, cal, metrics = calibrate_on(net, val_ds if len(val_ds) else train_ds, cfg.calibration, ctx.device)
     summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
                "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
                "train_pairs": len(train_ds), "val_pairs": len(val_ds), "data": desc,
@@ -881,15 +877,30 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     return summary
 
 
+def calibrate_on(net, ds, statistic: str, device="cpu"):
+    """The covariance calibration of ``net`` on the pairs ``ds`` by ``statistic`` (mean or
+    median) -> (predictions, Calibration, validation metrics under it)."""
+    from hybrid_vo.lvo.bivariate import calibrate
+
+    pred = predict_dataset(net, ds, device=device)
+    cal = calibrate(*pred, statistic=statistic)
+    return pred, cal, val_metrics(*pred, calib=cal)
+
+
+def finished_run(out_dir: str | Path, variant: str) -> Path:
+    """``out_dir/lvo_<variant>.pt`` of a finished training run (InputError when absent)."""
+    src = Path(out_dir) / f"lvo_{variant}.pt"
+    if not src.is_file():
+        raise InputError("no finished L-VO run here (train it first)", src)
+    return src
+
+
 def ship_run(out_dir: str | Path, variant: str, ship_to: str | Path) -> Path:
     """Write the int8 copy of a finished run's ``out_dir/lvo_<variant>.pt`` into ``ship_to``
     (what ``--ship`` does at the end of a run), with its calibration, meta and config."""
     from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
 
-    src = Path(out_dir) / f"lvo_{variant}.pt"
-    if not src.is_file():
-        raise InputError("no finished L-VO run here (train it first)", src)
-    model, calib, ck = load_lvo_checkpoint(src)
+    model, calib, ck = load_lvo_checkpoint(finished_run(out_dir, variant))
     dst = Path(ship_to) / f"lvo_{variant}.pt"
     save_lvo_checkpoint(dst, model, calib, meta=(ck.get("extra") or {}).get("meta"), config=ck.get("config"),
                         quantize="int8", epoch=int(ck.get("epoch", 0)))
@@ -901,21 +912,16 @@ def recalibrate_run(cfg: LVOTrainConfig, out_dir: str | Path, log=print) -> dict
     ``cfg`` with ``cfg.calibration`` (the weights are not touched); rewrites the checkpoint and
     summary.json (atomically) and returns {"before": ..., "after": ...} calibrations with
     their validation NEES."""
-    from hybrid_vo.lvo.bivariate import calibrate
     from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
     from hybrid_vo.training.loop import write_json_atomic
 
     out = Path(out_dir)
-    src = out / f"lvo_{cfg.net.variant}.pt"
-    if not src.is_file():
-        raise InputError("no finished L-VO run here (train it first)", src)
+    src = finished_run(out, cfg.net.variant)
     model, old, ck = load_lvo_checkpoint(src)
     _, val_ds, _ = build_datasets(cfg, lambda *_: None)
     if len(val_ds) == 0:
         raise InputError("recalibrate: the config has no validation pairs", src)
-    pred = predict_dataset(model, val_ds, device=cfg.device)
-    cal = calibrate(*pred, statistic=cfg.calibration)
-    metrics = val_metrics(*pred, calib=cal)
+    pred, cal, metrics = calibrate_on(model, val_ds, cfg.calibration, cfg.device)
     meta = dict((ck.get("extra") or {}).get("meta") or {})
     meta.update({"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics})
     save_lvo_checkpoint(src, model, cal, meta=meta, config=ck.get("config"), epoch=int(ck.get("epoch", 0)))

@@ -36,7 +36,6 @@ from hybrid_vo.reproduce.state import RunState
 
 log = logging.getLogger(__name__)
 STAGES = ("depth", "flow", "lvo", "calibrate", "test")
-CHI2_3_MEDIAN = 2.366
 DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
 
 
@@ -325,7 +324,7 @@ def stage_calibrate(opt, budget, plan, out: Path) -> dict:
     from hybrid_vo.fusion.streams import align_lvo
     from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.frontend.depth_train import open_entry
-    from hybrid_vo.lvo.bivariate import CHI2_MEDIAN
+    from hybrid_vo.fusion.calibration import CHI2_MEDIAN, multiplier
     from hybrid_vo.odometry.road_stream import length_nees
     from hybrid_vo.pipeline import run_pipeline
 
@@ -366,7 +365,7 @@ def stage_calibrate(opt, budget, plan, out: Path) -> dict:
         r_ = np.concatenate(acc[s]["rot"]) if acc[s]["rot"] else np.zeros(0)
         t_ = np.concatenate(acc[s]["trans"]) if acc[s]["trans"] else np.zeros(0)
         if len(r_) >= 2:
-            val = (float(np.median(r_)) / CHI2_3_MEDIAN, float(np.median(t_)) / CHI2_3_MEDIAN)
+            val = (multiplier(r_, robust=True), multiplier(t_, robust=True))
             # a multiplier must stay positive; one of a degenerate (zero) NEES keeps the default
             val = tuple(v if v > 0 and np.isfinite(v) else d for v, d in zip(val, current))
             res[s] = {"pairs": int(len(r_)), "median_nees_rot": float(np.median(r_)),
