@@ -40,22 +40,24 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
     return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
 
 
-def calibrate(seqs: list[str], frames: int, config: str | None, out: Path) -> dict:
+def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed: int = 0) -> dict:
     """hybrid_vo.eval.calibrate.run_calibration (``hybrid-vo calibrate``), printed as before."""
     from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 
-    res = run_calibration(seqs, frames, config, out, log=lambda m: print(m, file=sys.stderr, flush=True))
+    res = run_calibration(seqs, frames, config, out, seed=seed,
+                          log=lambda m: print(m, file=sys.stderr, flush=True))
     print(json.dumps(res, indent=2))
     print(calibration_yaml(res))
     return res
 
 
-def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path) -> dict:
+def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path,
+           seed: int = 0) -> dict:
     from hybrid_vo.eval.compare import run_compare
 
     rows = {}
     for s in seqs:
-        seq = open_world(s, frames)
+        seq = open_world(s, frames, seed=seed)
         summ = run_compare(s, sequence=seq, methods=methods, out=out / s, config=config,
                            plots=True, progress=False)
         rows[s] = summ
@@ -143,6 +145,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seqs", default=TEST_SPLIT)
     ap.add_argument("--frames", type=int, default=300, help="frames per synthetic world")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="world seed (the test split is seed 0; choose settings on training worlds with "
+                         "hybrid_vo.datasets.splits.TUNING_SEED, 50, which no shipped network saw)")
     ap.add_argument("--methods", default="baseline,pnp,lvo,fused")
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/report_hybrid"))
@@ -154,7 +159,7 @@ def main(argv=None) -> int:
     seqs = [f"{int(s):02d}" for s in a.seqs.split(",") if s.strip()]
     try:
         if a.calibrate:
-            calibrate(seqs, a.frames, a.config, a.out)
+            calibrate(seqs, a.frames, a.config, a.out, seed=a.seed)
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.kitti is not None:
@@ -164,7 +169,7 @@ def main(argv=None) -> int:
             (a.out / "kitti_clips.json").write_text(json.dumps(rows, indent=2))
             print(text)
             return 0
-        rows = report(seqs, a.frames, methods, a.config, a.out)
+        rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
         return 2

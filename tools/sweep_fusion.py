@@ -31,7 +31,7 @@ def floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
+def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
     import dataclasses
 
     from hybrid_vo.config import load_config
@@ -45,7 +45,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     cfg.run.progress = False
     runs = []
     for q in seqs:
-        seq = open_synthetic_sequence(q, frames=(0, frames), reason=None)
+        seq = open_synthetic_sequence(q, frames=(0, frames), seed=seed, reason=None)
         r = run_pipeline(seq, cfg, out_dir=out / q)
         runs.append((q, seq.poses, r))
         print(f"{q}: streams ready (depth {r.depth_source})", file=sys.stderr)
@@ -75,7 +75,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict) -> dict:
     singles = {q: {s: t_r(gt, r.trajectories[s], q) for s in ("pnp", "lvo") if s in r.trajectories}
                for q, gt, r in runs}
     best = rows[0]
-    res = {"sequences": list(seqs), "frames": frames, "config": config, "grids": grids,
+    res = {"sequences": list(seqs), "seed": seed, "frames": frames, "config": config, "grids": grids,
            "best": best, "single_streams": singles, "rows": rows}
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".sweep.json.tmp"
@@ -100,6 +100,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seqs", default="00,01,02,08,09,11,12,13", help="synthetic training worlds")
     ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=None,
+                    help="world seed (default hybrid_vo.datasets.splits.TUNING_SEED: worlds no shipped network saw)")
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/sweep_fusion"))
     ap.add_argument("--pnp-rot", default="1")
@@ -112,7 +114,7 @@ def main(argv=None) -> int:
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
     seqs = [s.strip() for s in a.seqs.split(",") if s.strip()]
-    from hybrid_vo.datasets.splits import refuse_test_split
+    from hybrid_vo.datasets.splits import TUNING_SEED, refuse_test_split
     from hybrid_vo.errors import InputError
 
     if not a.allow_test_split:
@@ -127,7 +129,7 @@ def main(argv=None) -> int:
              "lvo_trans": floats(a.lvo_trans),
              "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()]}
     try:
-        sweep(seqs, a.frames, a.config, a.out, grids)
+        sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed)
     except InputError as exc:
         print(f"sweep_fusion: error: {exc}", file=sys.stderr)
         return 2

@@ -68,8 +68,12 @@ def train_lvo_cmd(
         note(f"lvo: shipped {ship_run(out or f'out/train_lvo_{cfg.net.variant}', cfg.net.variant, WEIGHTS_DIR)}")
         return
     if prepare_only:
+        from hybrid_vo.lvo.train import build_calibration_pairs
+
         tr, va, _ = build_datasets(cfg, note)
-        note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs")
+        cal, _ = build_calibration_pairs(cfg, note)
+        note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs"
+             + (f", {len(cal)} calibration pairs" if cal is not None else ""))
         return
     out_dir = out or f"out/train_lvo_{cfg.net.variant}"
     train_lvo(cfg, out_dir, resume=resume, log=note, ship_to=WEIGHTS_DIR if ship else None)

@@ -10,6 +10,12 @@ PAPER_TEST = ("03", "04", "05", "06", "07", "10")
 FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))          # KITTI odometry 00-10 (with poses)
 # synthetic worlds tools/sweep_fusion.py chose the fusion's variance multipliers on
 FUSION_TUNING = ("00", "01", "02", "08", "09", "11", "12", "13")
+# the world seed settings are chosen on: the training sequences' worlds with seed 0 carry the
+# depth network's own synthetic training frames (generated drives of 00-13, one seed each), on
+# which the learned depth, and so PnP, reads far better than on any unseen world; seed 50
+# makes worlds no shipped network was trained on (L-VO: seeds 0-5 and 20-23, its calibration
+# windows 40-41), as the test split's are to all of them
+TUNING_SEED = 50
 
 
 def parse_seqs(text: str) -> list[str]:

@@ -104,6 +104,15 @@ class LVODataConfig:
     # surface under it are dropped: where a generated drive returns to a place at another
     # height, the terrain of the other pass rises through the road (hybrid_vo.synth.checks)
     max_clearance_error: float = 0.15
+    # worlds that only calibrate the covariance, never trained or validated on (whole unseen
+    # worlds, as the test worlds are), every stride of pair_strides: per sequence of
+    # synth_seqs, calib_windows windows of its real trajectory halfway between the training
+    # windows (seeds calib_seed + w), and one world on its generated drive per seed of
+    # calib_generated_seeds. None of them = calibrate on the validation pairs (the last
+    # val_fraction of each training world)
+    calib_windows: int = 0
+    calib_seed: int = 40
+    calib_generated_seeds: list = field(default_factory=list)
 
 
 @dataclass
@@ -390,10 +399,8 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
 
     worlds = synthetic_worlds(d, train_seqs)
     for w in tqdm(worlds, desc="lvo worlds", disable=len(worlds) < 4):
-        ps = cache_synthetic(w["seq"], w["seed"], d, cache, w["offset"], generated=w["generated"],
-                             stride=w["stride"], progress=len(worlds) < 4)
+        ps, keep = _cached_world(w, d, cache, progress=len(worlds) < 4)
         tr, va = split_train_val(ps, d.val_fraction)
-        keep = clear_pairs(world_clearance(ps), d.max_clearance_error)
         tr_idx, va_idx = tr.idx[keep[tr.idx]], va.idx[keep[va.idx]]
         what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
         dropped = len(tr.idx) + len(va.idx) - len(tr_idx) - len(va_idx)
@@ -422,6 +429,89 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     for line in desc:
         log("lvo data: " + line)
     return AssociatedPairs(train_parts), AssociatedPairs(val_parts), desc
+
+
+def _cached_world(w: dict, d: LVODataConfig, cache: Path, progress: bool):
+    """(PairSet, (N,) bool pairs to keep) of one item of :func:`synthetic_worlds`."""
+    ps = cache_synthetic(w["seq"], w["seed"], d, cache, w["offset"], generated=w["generated"],
+                         stride=w["stride"], progress=progress)
+    return ps, clear_pairs(world_clearance(ps), d.max_clearance_error)
+
+
+def calibration_offsets(seq: str, d: LVODataConfig) -> list[int]:
+    """Start frames of ``d.calib_windows`` calibration windows of ``seq``'s trajectory: halfway
+    between consecutive training windows (:func:`window_offsets`), spread over those gaps."""
+    n = max(d.synth_windows, 1)
+    if d.calib_windows <= 0:
+        return []
+    if n == 1:
+        return window_offsets(seq, 2, d.synth_frames)[1:] * d.calib_windows
+    mids = window_offsets(seq, 2 * n - 1, d.synth_frames)[1::2]
+    pick = np.linspace(0, len(mids) - 1, d.calib_windows).round().astype(int)
+    return [mids[i] for i in pick]
+
+
+def calibration_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
+    """The calibration worlds of ``d`` (``calib_windows``, ``calib_generated_seeds``; items as
+    :func:`synthetic_worlds`); InputError when one of their seeds also makes a training world."""
+    win_seeds = [d.calib_seed + w for w in range(max(d.calib_windows, 0))]
+    gen_seeds = sorted({int(s) for s in d.calib_generated_seeds})
+    used = {int(s) for s in d.generated_seeds} | set(range(d.synth_seed, d.synth_seed + max(d.synth_windows, 0)))
+    clash = sorted(used & (set(win_seeds) | set(gen_seeds)))
+    if clash:
+        raise InputError(f"lvo: calibration world seeds {clash} also make training worlds "
+                         f"(generated_seeds {list(d.generated_seeds)}, window seeds from {d.synth_seed})")
+    out = []
+    for seq in (list(d.synth_seqs) or list(train_seqs)):
+        worlds = [(sd, off, False) for sd, off in zip(win_seeds, calibration_offsets(seq, d))]
+        worlds += [(sd, 0, True) for sd in gen_seeds]
+        out += [{"seq": seq, "seed": sd, "offset": off, "generated": gen, "stride": int(k)}
+                for sd, off, gen in worlds for k in d.pair_strides]
+    return out
+
+
+def build_calibration_pairs(cfg: LVOTrainConfig, log=print):
+    """(AssociatedPairs of the calibration worlds, description), or (None, []) when the config
+    has none (``data.calib_generated_seeds``); cached like the training worlds."""
+    from tqdm import tqdm
+
+    from hybrid_vo.lvo.data import SPLITS, associated_inputs
+
+    d = cfg.data
+    worlds = calibration_worlds(d, SPLITS[d.split][0])
+    if not worlds:
+        return None, []
+    cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
+    parts, desc = [], []
+    for w in tqdm(worlds, desc="lvo calibration worlds", disable=len(worlds) < 4):
+        ps, keep = _cached_world(w, d, cache, progress=len(worlds) < 4)
+        parts.append(AssociatedPart.of(ps, np.flatnonzero(keep), associated_inputs(ps, d.depth_input)))
+        what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
+        desc.append(f"calibration world: synthetic {w['seq']} {what} seed {w['seed']}"
+                    f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {int(keep.sum())} pairs")
+    for line in desc:
+        log("lvo data: " + line)
+    return AssociatedPairs(parts), desc
+
+
+def calibration_what(d: LVODataConfig) -> str:
+    parts = ([f"{d.calib_windows} trajectory windows a sequence, seeds from {d.calib_seed}"] if d.calib_windows > 0 else []) \
+        + ([f"generated drives, seeds {list(d.calib_generated_seeds)}"] if d.calib_generated_seeds else [])
+    return "calibration worlds (" + "; ".join(parts) + ")"
+
+
+def calibration_pairs(cfg: LVOTrainConfig, val_ds=None, train_ds=None, log=print):
+    """(pairs, what) the covariance is calibrated on: the calibration worlds when the config
+    names them, else the validation pairs, else (no validation) the training pairs; the
+    datasets are built from ``cfg`` when not given."""
+    cal_ds, _ = build_calibration_pairs(cfg, log)
+    if cal_ds is not None and len(cal_ds):
+        return cal_ds, calibration_what(cfg.data)
+    if val_ds is None:
+        train_ds, val_ds, _ = build_datasets(cfg, lambda *_: None)
+    if len(val_ds):
+        return val_ds, "validation pairs"
+    return train_ds, "training pairs (no validation pairs)"
 
 
 def clear_pairs(clearance: np.ndarray, max_error: float) -> np.ndarray:
@@ -857,11 +947,13 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     arch = net.arch
     net.conv_bf16 = False
     net = net.to(memory_format=torch.contiguous_format)
-    _, cal, metrics = calibrate_on(net, val_ds if len(val_ds) else train_ds, cfg.calibration, ctx.device)
+    cal_ds, cal_what = calibration_pairs(cfg, val_ds, train_ds, log)
+    _, cal, metrics = calibrate_on(net, cal_ds, cfg.calibration, ctx.device)
     summary = {"variant": arch.variant, "arch": arch.to_dict(), "epochs_done": res.epochs_done,
                "steps": res.steps_done, "stopped_by_time": res.stopped_by_time,
                "train_pairs": len(train_ds), "val_pairs": len(val_ds), "data": desc,
                "wall_s": time.time() - t0, "calibration": cal.to_dict(), "val": metrics,
+               "calibrated_on": cal_what, "calibration_pairs": len(cal_ds),
                "config": dataclasses.asdict(cfg)}
     final = out / f"lvo_{arch.variant}.pt"
     save_lvo_checkpoint(final, net, cal, meta=summary, config=dataclasses.asdict(cfg),
@@ -908,29 +1000,31 @@ def ship_run(out_dir: str | Path, variant: str, ship_to: str | Path) -> Path:
 
 
 def recalibrate_run(cfg: LVOTrainConfig, out_dir: str | Path, log=print) -> dict:
-    """Calibrate a finished run's ``out_dir/lvo_<variant>.pt`` again on the validation pairs of
-    ``cfg`` with ``cfg.calibration`` (the weights are not touched); rewrites the checkpoint and
-    summary.json (atomically) and returns {"before": ..., "after": ...} calibrations with
-    their validation NEES."""
+    """Calibrate a finished run's ``out_dir/lvo_<variant>.pt`` again with ``cfg.calibration``
+    on ``cfg``'s calibration worlds, or its validation pairs when it names none (the weights
+    are not touched); rewrites the checkpoint and summary.json (atomically) and returns
+    {"before": ..., "after": ...} calibrations with their NEES on those pairs."""
     from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
     from hybrid_vo.training.loop import write_json_atomic
 
     out = Path(out_dir)
     src = finished_run(out, cfg.net.variant)
     model, old, ck = load_lvo_checkpoint(src)
-    _, val_ds, _ = build_datasets(cfg, lambda *_: None)
-    if len(val_ds) == 0:
-        raise InputError("recalibrate: the config has no validation pairs", src)
-    pred, cal, metrics = calibrate_on(model, val_ds, cfg.calibration, cfg.device)
+    cal_ds, cal_what = calibration_pairs(cfg, log=log)
+    if len(cal_ds) == 0:
+        raise InputError("recalibrate: the config gives no pairs to calibrate on", src)
+    pred, cal, metrics = calibrate_on(model, cal_ds, cfg.calibration, cfg.device)
+    update = {"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics,
+              "calibrated_on": cal_what, "calibration_pairs": len(cal_ds)}
     meta = dict((ck.get("extra") or {}).get("meta") or {})
-    meta.update({"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics})
+    meta.update(update)
     save_lvo_checkpoint(src, model, cal, meta=meta, config=ck.get("config"), epoch=int(ck.get("epoch", 0)))
     if (out / "summary.json").is_file():
         summary = json.loads((out / "summary.json").read_text())
-        summary.update({"calibration": cal.to_dict(), "calibration_statistic": cfg.calibration, "val": metrics})
+        summary.update(update)
         write_json_atomic(out / "summary.json", summary)
     before = {"calibration": old.to_dict(), **nees6(*pred, old)}
-    log(f"lvo-{cfg.net.variant}: recalibrated ({cfg.calibration}) on {len(val_ds)} validation pairs: "
+    log(f"lvo-{cfg.net.variant}: recalibrated ({cfg.calibration}) on {len(cal_ds)} {update['calibrated_on']}: "
         f"NEES6 mean / median {before['nees6_mean']:.2f} / {before['nees6_median']:.2f} -> "
         f"{metrics['nees6_mean']:.2f} / {metrics['nees6_median']:.2f} -> {src}")
     return {"before": before, "after": {"calibration": cal.to_dict(), **metrics}}

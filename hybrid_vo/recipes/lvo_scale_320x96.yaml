@@ -24,6 +24,11 @@ data:
   depth: predicted
   depth_input: road      # learned depth x road depth factor of frame k, as the pipeline feeds L-VO
   val_fraction: 0.1
+  # the covariance is calibrated on 10 whole worlds of their own (per sequence, two windows of
+  # its trajectory halfway between the training windows, seeds 40 and 41), not on the
+  # validation tail of the training worlds
+  calib_windows: 2
+  calib_seed: 40
 # depth noise from tools/measure_depth_noise.py (learned depth against ground truth, after the
 # road factor): synthetic training worlds 00 / 08 frame log-scale spread 0.047 / 0.026, frame
 # to frame 0.013 / 0.011, smooth shape error 0.22 / 0.24; real KITTI 00 (velodyne, 10 frames)

@@ -124,6 +124,13 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     with pytest.raises(InputError):
         T.recalibrate_run(cfg, tmp_path / "nothing")
     cfg.calibration = "median"
+    # calibration worlds of their own: the calibration comes from them, not the validation pairs
+    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: (PairDataset(sets[:5]), ["cal"]))
+    rc2 = T.recalibrate_run(cfg, tmp_path / "run", log=lambda *a: None)
+    summ_cal = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summ_cal["calibration_pairs"] == 5 and summ_cal["calibrated_on"].startswith("calibration worlds")
+    assert rc2["after"]["calibration"] != summ["calibration"]
+    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: (None, []))
     # resume continues from last.pt to the new epoch count
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
@@ -192,3 +199,36 @@ def test_trajectory_grade_finds_the_steep_stretch():
     P = pose_from_xyz_euler(np.stack([np.zeros(60), y, z], 1), np.zeros((60, 3)))
     g = trajectory_grade(P, span=10)
     assert g[:20].max() < 1e-9 and abs(g[35] - 0.25) < 1e-9 and g[-10:].max() == 0.0
+
+
+def test_calibration_worlds_are_whole_worlds_never_trained_on():
+    from hybrid_vo.lvo.train import LVODataConfig, calibration_worlds, synthetic_worlds
+
+    d = LVODataConfig(synth_windows=2, synth_frames=50, synth_seqs=["00", "08"], generated_seeds=[20, 21],
+                      pair_strides=[1, 2], calib_generated_seeds=[30])
+    cal = calibration_worlds(d, ["00"])
+    assert {(w["seq"], w["seed"], w["stride"]) for w in cal} == {("00", 30, 1), ("00", 30, 2), ("08", 30, 1), ("08", 30, 2)}
+    assert all(w["generated"] for w in cal)
+    train = synthetic_worlds(d, ["00"])
+    assert not {w["seed"] for w in train} & {w["seed"] for w in cal}
+    assert calibration_worlds(LVODataConfig(), ["00"]) == []
+    for clash in ([21], [1]):  # a generated training seed, a window seed (synth_seed 0 + w)
+        d.calib_generated_seeds = clash
+        with pytest.raises(InputError, match="also make training worlds"):
+            calibration_worlds(d, ["00"])
+
+
+def test_calibration_windows_lie_between_the_training_windows(monkeypatch):
+    import hybrid_vo.lvo.train as T
+
+    # a trajectory of 1000 clean frames: window starts spread over 0..1000 - frames
+    monkeypatch.setattr(T, "window_offsets", lambda seq, n, frames, max_grade=0.15:
+                        [int(round(x)) for x in np.linspace(0, 1000 - frames, n)])
+    d = T.LVODataConfig(synth_windows=3, synth_frames=200, synth_seqs=["00"], calib_windows=2, calib_seed=40)
+    train = [w["offset"] for w in T.synthetic_worlds(d, ["00"])]
+    cal = T.calibration_worlds(d, ["00"])
+    assert train == [0, 400, 800] and [w["offset"] for w in cal] == [200, 600]
+    assert [w["seed"] for w in cal] == [40, 41] and not any(w["generated"] for w in cal)
+    d.calib_seed = 2  # seeds 2, 3: 2 is the third training window's
+    with pytest.raises(InputError, match=r"seeds \[2\] also make"):
+        T.calibration_worlds(d, ["00"])
