@@ -145,9 +145,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seqs", default=TEST_SPLIT)
     ap.add_argument("--frames", type=int, default=300, help="frames per synthetic world")
-    ap.add_argument("--seed", type=int, default=0,
-                    help="world seed (the test split is seed 0; choose settings on training worlds with "
-                         "hybrid_vo.datasets.splits.TUNING_SEED, 50, which no shipped network saw)")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="world seed (default: 0 for the report, the test split's; with --calibrate "
+                         "hybrid_vo.datasets.splits.TUNING_SEED, 50: worlds no shipped network saw)")
     ap.add_argument("--methods", default="baseline,pnp,lvo,fused")
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/report_hybrid"))
@@ -159,7 +159,9 @@ def main(argv=None) -> int:
     seqs = [f"{int(s):02d}" for s in a.seqs.split(",") if s.strip()]
     try:
         if a.calibrate:
-            calibrate(seqs, a.frames, a.config, a.out, seed=a.seed)
+            from hybrid_vo.datasets.splits import TUNING_SEED
+
+            calibrate(seqs, a.frames, a.config, a.out, seed=TUNING_SEED if a.seed is None else a.seed)
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.kitti is not None:
@@ -169,7 +171,7 @@ def main(argv=None) -> int:
             (a.out / "kitti_clips.json").write_text(json.dumps(rows, indent=2))
             print(text)
             return 0
-        rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed)
+        rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed or 0)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
         return 2

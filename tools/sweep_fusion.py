@@ -12,7 +12,9 @@ t_rel + r_rel over the worlds; t_rel in %, r_rel in deg/100 m) is printed as YAM
 
 Grids: ``--lvo-rot`` / ``--lvo-trans`` (L-VO rotation / translation variance multipliers),
 ``--lvo-align`` (FusionConfig.lvo_align modes), ``--pnp-rot`` / ``--pnp-trans`` (PnP
-stream), ``--skip-trans`` (stride-s skip factors' translation on top of PnP's). Keep the
+stream), ``--skip-trans`` (stride-s skip factors' translation on top of PnP's), ``--road-trans``
+(the road stream's length variance; 0 = the config's). The worlds are the training
+sequences' with ``--seed`` (default TUNING_SEED, 50: worlds no shipped network was trained on). Keep the
 test split (03-07, 10) out of this: it is for reporting (tools/report_hybrid.py).
 """
 from __future__ import annotations
@@ -53,7 +55,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
         k = kitti_odometry_errors(gt, est, q)
         return float(k.t_rel), float(k.r_rel)
 
-    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align"]
+    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans"]
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
@@ -63,6 +65,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
                                        pnp_cov_scale=(c["pnp_rot"], c["pnp_trans"]),
                                        skip_trans_scale=c["skip_trans"],
                                        lvo_cov_scale=(c["lvo_rot"], c["lvo_trans"]),
+                                       road_cov_scale=(cfg.fusion.road_cov_scale[0],
+                                                       c["road_trans"] or cfg.fusion.road_cov_scale[1]),
                                        streams=tuple(s for s in cfg.fusion.streams
                                                      if s in r.trajectories))
             scales = stream_cov_scales(fcfg, r.depth_source, cfg.pnp.method)  # as the pipeline fuses
@@ -72,7 +76,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
         rr = float(np.mean([v[1] for v in per.values()]))
         rows.append({**c, "t_rel": t, "r_rel": rr, "score": t + rr, "per_sequence": per})
     rows.sort(key=lambda x: x["score"])
-    singles = {q: {s: t_r(gt, r.trajectories[s], q) for s in ("pnp", "lvo") if s in r.trajectories}
+    singles = {q: {s: t_r(gt, r.trajectories[s], q) for s in ("pnp", "lvo", "road") if s in r.trajectories}
                for q, gt, r in runs}
     best = rows[0]
     res = {"sequences": list(seqs), "seed": seed, "frames": frames, "config": config, "grids": grids,
@@ -92,7 +96,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
     print(f"fusion:\n  pnp_cov_scale: [{best['pnp_rot']:g}, {best['pnp_trans']:g}]\n"
           f"  skip_trans_scale: {best['skip_trans']:g}\n"
           f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]\n"
-          f"  lvo_align: {best['lvo_align']}")
+          f"  lvo_align: {best['lvo_align']}\n"
+          f"  road_cov_scale: [{cfg.fusion.road_cov_scale[0]:g}, {best['road_trans'] or cfg.fusion.road_cov_scale[1]:g}]")
     return res
 
 
@@ -110,6 +115,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lvo-rot", default="1,3,10")
     ap.add_argument("--lvo-trans", default="3,10,30,100")
     ap.add_argument("--lvo-align", default="none,scale,scale_rotation")
+    ap.add_argument("--road-trans", default="0", help="road stream length-variance multipliers (0 = the config's)")
     ap.add_argument("--allow-test-split", action="store_true",
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
@@ -127,7 +133,8 @@ def main(argv=None) -> int:
     grids = {"pnp_rot": floats(a.pnp_rot), "pnp_trans": floats(a.pnp_trans),
              "skip_trans": floats(a.skip_trans), "lvo_rot": floats(a.lvo_rot),
              "lvo_trans": floats(a.lvo_trans),
-             "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()]}
+             "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()],
+             "road_trans": floats(a.road_trans)}
     try:
         sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed)
     except InputError as exc:

@@ -14,7 +14,7 @@ from hybrid_vo.cli.app import app
 def calibrate(
     seqs: str = typer.Option("00,02", "--seqs", help="synthetic world ids, comma separated (training worlds)"),
     frames: int = typer.Option(300, "--frames", help="frames per world (from frame 0)"),
-    seed: int = typer.Option(0, "--seed", help="world seed"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="world seed (default 50, hybrid_vo.datasets.splits.TUNING_SEED: worlds no shipped network was trained on)"),
     config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (its cov scales are set to 1)"),
     out: Path = typer.Option(Path("runs/calibrate"), "--out", help="output folder (calibration.json, stream caches)"),
     as_json: bool = typer.Option(False, "--json", help="print the whole result as JSON"),
@@ -25,9 +25,10 @@ def calibrate(
     import json
 
     from hybrid_vo.cli.common import note, parse_seq
+    from hybrid_vo.datasets.splits import TUNING_SEED
     from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 
     ids = [parse_seq(s) for s in seqs.split(",") if s.strip()]
-    res = run_calibration(ids, frames, config, out, seed=seed, log=note)
+    res = run_calibration(ids, frames, config, out, seed=TUNING_SEED if seed is None else seed, log=note)
     typer.echo(json.dumps(res, indent=2) if as_json else calibration_yaml(res))
     note(f"calibrate: wrote {out / 'calibration.json'}")

@@ -10,11 +10,12 @@ PAPER_TEST = ("03", "04", "05", "06", "07", "10")
 FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))          # KITTI odometry 00-10 (with poses)
 # synthetic worlds tools/sweep_fusion.py chose the fusion's variance multipliers on
 FUSION_TUNING = ("00", "01", "02", "08", "09", "11", "12", "13")
-# the world seed settings are chosen on: the training sequences' worlds with seed 0 carry the
-# depth network's own synthetic training frames (generated drives of 00-13, one seed each), on
-# which the learned depth, and so PnP, reads far better than on any unseen world; seed 50
-# makes worlds no shipped network was trained on (L-VO: seeds 0-5 and 20-23, its calibration
-# windows 40-41), as the test split's are to all of them
+# the world seed covariances and fusion settings are chosen on: with seed 0 the training
+# sequences' worlds include one the depth network was trained on (00; it trained on 00, 01,
+# 02, 08, 09, 11, 12, 13 with seeds 0-7 in that order, the first 160 frames); seed 50 makes
+# worlds that no shipped network saw (L-VO: seeds 0-5 and 20-23, its calibration windows
+# 40-41), as the test split's are to all of them. The PnP stream's covariance calibrated on
+# 00 and 02 needs multipliers 1.25 / 2.78 there against 1.07 / 2.03 with seed 0.
 TUNING_SEED = 50
 
 

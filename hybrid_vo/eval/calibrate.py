@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.datasets.splits import TUNING_SEED
 
 UNSCALED = {"pnp.cov_scale_rot": 1.0, "pnp.cov_scale_trans": 1.0, "pnp.essential_cov_scale_rot": 1.0,
             "pnp.essential_cov_scale_trans": 1.0, "skip_cov_scale": 1.0, "lvo.enabled": False}
@@ -27,7 +28,7 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
 
 
 def run_calibration(seqs: list[str], frames: int, config=None, out: Path = Path("runs/calibrate"),
-                    seed: int = 0, log=None) -> dict:
+                    seed: int = TUNING_SEED, log=None) -> dict:
     """Run the PnP stream unscaled on the synthetic worlds ``seqs`` (frames 0..frames-1, world
     ``seed``) and return the multipliers (also written to OUT/calibration.json):
     {<config key>: value, ..., "statistic", "pnp_method", "pairs_per_stride",

@@ -94,12 +94,15 @@ class PnPConfig:
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
     cov_scale_rot: float = 4.7     # calibrated: synthetic 00+02, 300 frames each, SGBM depth
     cov_scale_trans: float = 8.4
-    # the same for the essential mode's covariance: synthetic 00+02, 300 frames each, learned
-    # depth, as median block NEES / 2.37 (the chi2(3) median; the mean is ruled by a few
-    # gross failures that the robust kernel handles): rot 2.54, trans 4.79 unscaled
-    # (tools/report_hybrid.py --calibrate --seqs 00,02)
-    essential_cov_scale_rot: float = 1.07
-    essential_cov_scale_trans: float = 2.03
+    # the same for the essential mode's covariance: synthetic 00+02 with world seed 50 (worlds
+    # no shipped network was trained on: hybrid_vo.datasets.splits.TUNING_SEED), 300 frames
+    # each, learned depth, as median block NEES / 2.366 (the chi2(3) median; the mean is ruled
+    # by a few gross failures that the robust kernel handles): rot 2.96, trans 6.58 unscaled
+    # (hybrid-vo calibrate --seqs 00,02 --seed 50). Seed 0, whose 00 the depth network was
+    # trained on, gave 1.07 / 2.03: on the test split fused 4.11 % / 1.06 deg/100 m with
+    # these against 4.16 / 1.08, the real dev clips unchanged (docs/road.md)
+    essential_cov_scale_rot: float = 1.25
+    essential_cov_scale_trans: float = 2.78
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
