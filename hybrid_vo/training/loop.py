@@ -201,6 +201,8 @@ def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epo
 
     sums = {} if sums is None else sums
     for batch in bar:
+        if max_steps is not None and state.step >= max_steps:
+            break  # a run resumed at its step limit trains no further
         loss, logs = step_fn(model, batch)
         if not torch.isfinite(loss):
             raise InputError(f"non-finite training loss at epoch {epoch}, step {state.step}", out)

@@ -111,7 +111,7 @@ def test_fit_is_deterministic(tmp_path):
         assert torch.equal(p, q)
 
 
-def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2):
+def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2, max_steps=None):
     """make_loader's loader (order a function of seed and epoch), checkpoints every 2 steps;
     ``stop_at``: raise KeyboardInterrupt at that step (an interrupted run)."""
     from hybrid_vo.training import DistContext, make_loader
@@ -129,7 +129,7 @@ def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2):
         return _step(model, batch)
 
     r = fit(m, opt, loader, step, epochs=epochs, out_dir=out, arch={"name": "mlp"}, resume=resume,
-            log_every=1, progress=False, ckpt_every_steps=ckpt_every_steps)
+            log_every=1, progress=False, ckpt_every_steps=ckpt_every_steps, max_steps=max_steps)
     return m, r, seen
 
 
@@ -167,3 +167,18 @@ def test_epoch_sampler_order_depends_on_seed_and_epoch_only():
     a.skip(4)
     assert len(a) == 6 and list(a) == order(2)[4:]
     assert len(a) == 10 and list(a) == order(2)        # the skip holds for one pass
+
+
+def test_fit_resumed_at_its_step_limit_trains_no_further(tmp_path):
+    """Interrupted after the step-6 checkpoint, a resume with max_steps 6 ends there: no batch
+    is trained and the weights are the checkpoint's."""
+    from hybrid_vo.training.checkpoint import load_checkpoint
+
+    with pytest.raises(KeyboardInterrupt):
+        _train_steps(tmp_path / "cut", 3, stop_at=7)
+    saved = _net()
+    load_checkpoint(tmp_path / "cut" / "last.pt", model=saved)
+    m, r, seen = _train_steps(tmp_path / "cut", 3, resume=True, max_steps=6)
+    assert seen == [] and r.steps_done == 6
+    for p, q in zip(m.parameters(), saved.parameters()):
+        assert torch.equal(p, q)
