@@ -26,6 +26,7 @@ the status counts. Moving pairs only (|t_true| > 0.2 m). Writes OUT/diag_road.js
 
     python tools/diag_road.py                                   # the real KITTI clips
     python tools/diag_road.py --synthetic 00,02,08 --frames 100 # training worlds only
+    python tools/diag_road.py --kitti '' --synthetic 00 --frames 300 --seed 50
     python tools/diag_road.py --set height_from=plane          # a RoadConfig override
 
 Real clips (../shared/data/kitti): 01 frames 0-50 grey (camera 0), 02 / 08 / 09 frames 0-9
@@ -228,6 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", default=",".join(CLIPS), help="real clips to run")
     ap.add_argument("--synthetic", default="", help="synthetic worlds, e.g. 00,02,08 (training only)")
     ap.add_argument("--frames", type=int, default=100, help="frames per synthetic world")
+    ap.add_argument("--seed", type=int, default=0, help="synthetic world seed (50: worlds no shipped network saw)")
     ap.add_argument("--set", action="append", default=[], help="RoadConfig override key=value")
     ap.add_argument("--set-tv", action="append", default=[],
                     help="RoadConfig override of the two-view inputs only, key=value")
@@ -242,7 +244,7 @@ def main(argv=None) -> int:
     import yaml
 
     from hybrid_vo.config import from_dict
-    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
     from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig
 
     def parse(kvs):
@@ -259,8 +261,8 @@ def main(argv=None) -> int:
     for q in [c for c in args.synthetic.split(",") if c]:
         if q in ("03", "04", "05", "06", "07", "10"):
             raise SystemExit(f"synthetic world {q} is a test world: not for tuning")
-        jobs.append((f"synth_{q}", lambda q=q: open_sequence(q, root=None, camera=2, frames=(0, args.frames),
-                                                              size=(320, 96), root_only=True)))
+        jobs.append((f"synth_{q}", lambda q=q: open_synthetic_sequence(q, frames=(0, args.frames), size=(320, 96),
+                                                                        seed=args.seed, reason=None)))
     pooled: dict = {k: [] for k in INPUTS + ("pnp",)}
     for name, opener in jobs:
         seq = opener()
