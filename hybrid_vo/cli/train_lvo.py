@@ -38,7 +38,8 @@ def train_lvo_cmd(
     ship_only: bool = typer.Option(False, "--ship-only", help="only write the int8 weights of the finished run in --out"),
     recalibrate: Optional[str] = typer.Option(None, "--recalibrate",
                                               help="mean or median: only calibrate the finished run in --out "
-                                                   "again on its validation pairs"),
+                                                   "again (on the config's calibration worlds, else its "
+                                                   "validation pairs)"),
 ) -> None:
     """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the
     real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
@@ -71,7 +72,7 @@ def train_lvo_cmd(
         from hybrid_vo.lvo.train import build_calibration_pairs
 
         tr, va, _ = build_datasets(cfg, note)
-        cal, _ = build_calibration_pairs(cfg, note)
+        cal = build_calibration_pairs(cfg, note)
         note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs"
              + (f", {len(cal)} calibration pairs" if cal is not None else ""))
         return

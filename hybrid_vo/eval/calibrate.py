@@ -13,8 +13,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hybrid_vo.errors import InputError
 from hybrid_vo.datasets.splits import TUNING_SEED
+from hybrid_vo.errors import InputError
 
 UNSCALED = {"pnp.cov_scale_rot": 1.0, "pnp.cov_scale_trans": 1.0, "pnp.essential_cov_scale_rot": 1.0,
             "pnp.essential_cov_scale_trans": 1.0, "skip_cov_scale": 1.0, "lvo.enabled": False}

@@ -146,7 +146,8 @@ class LVOTrainConfig:
     time_limit_min: float = 0.0
     threads: int = 2
     device: str = "cpu"
-    # the covariance calibration on the validation pairs (hybrid_vo.lvo.bivariate.calibrate):
+    # the covariance calibration (hybrid_vo.lvo.bivariate.calibrate) on the calibration worlds,
+    # else the validation pairs (calibration_pairs):
     # median (squared residuals and NEES matched by their medians) or mean. The scale run's
     # 24 000-step L-VO(3D) read 6-dof NEES 7.36 mean / 5.17 median on the unseen test worlds
     # calibrated by the median (ideal 6 / 5.35), and 2.55 / 1.88 by the mean, whose
@@ -402,11 +403,9 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
         ps, keep = _cached_world(w, d, cache, progress=len(worlds) < 4)
         tr, va = split_train_val(ps, d.val_fraction)
         tr_idx, va_idx = tr.idx[keep[tr.idx]], va.idx[keep[va.idx]]
-        what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
         dropped = len(tr.idx) + len(va.idx) - len(tr_idx) - len(va_idx)
         add(ps, [(train_parts, tr_idx), (val_parts, va_idx)],
-            f"synthetic {w['seq']} {what} seed {w['seed']}"
-            f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {len(tr_idx)} train + {len(va_idx)} val pairs"
+            f"{_world_name(w, d)}: {len(tr_idx)} train + {len(va_idx)} val pairs"
             + (f" ({dropped} dropped: the camera is not at its height above the surface under it)" if dropped else ""))
     if d.real_kitti and d.real_seqs:
         for ps in real_entry_sets(d, d.real_seqs, cache, log):
@@ -431,6 +430,12 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     return AssociatedPairs(train_parts), AssociatedPairs(val_parts), desc
 
 
+def _world_name(w: dict, d: LVODataConfig) -> str:
+    """'synthetic 00 frames 117+420 seed 40 stride 2' for an item of :func:`synthetic_worlds`."""
+    what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
+    return f"synthetic {w['seq']} {what} seed {w['seed']}" + (f" stride {w['stride']}" if w["stride"] != 1 else "")
+
+
 def _cached_world(w: dict, d: LVODataConfig, cache: Path, progress: bool):
     """(PairSet, (N,) bool pairs to keep) of one item of :func:`synthetic_worlds`."""
     ps = cache_synthetic(w["seq"], w["seed"], d, cache, w["offset"], generated=w["generated"],
@@ -441,9 +446,9 @@ def _cached_world(w: dict, d: LVODataConfig, cache: Path, progress: bool):
 def calibration_offsets(seq: str, d: LVODataConfig) -> list[int]:
     """Start frames of ``d.calib_windows`` calibration windows of ``seq``'s trajectory: halfway
     between consecutive training windows (:func:`window_offsets`), spread over those gaps."""
-    n = max(d.synth_windows, 1)
     if d.calib_windows <= 0:
         return []
+    n = max(d.synth_windows, 1)
     if n == 1:
         return window_offsets(seq, 2, d.synth_frames)[1:] * d.calib_windows
     mids = window_offsets(seq, 2 * n - 1, d.synth_frames)[1::2]
@@ -471,8 +476,8 @@ def calibration_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
 
 
 def build_calibration_pairs(cfg: LVOTrainConfig, log=print):
-    """(AssociatedPairs of the calibration worlds, description), or (None, []) when the config
-    has none (``data.calib_generated_seeds``); cached like the training worlds."""
+    """AssociatedPairs of the calibration worlds (:func:`calibration_worlds`), or None when the
+    config names none; cached like the training worlds."""
     from tqdm import tqdm
 
     from hybrid_vo.lvo.data import SPLITS, associated_inputs
@@ -480,18 +485,14 @@ def build_calibration_pairs(cfg: LVOTrainConfig, log=print):
     d = cfg.data
     worlds = calibration_worlds(d, SPLITS[d.split][0])
     if not worlds:
-        return None, []
+        return None
     cache = Path(d.cache_dir) if d.cache_dir else default_cache_dir()
-    parts, desc = [], []
+    parts = []
     for w in tqdm(worlds, desc="lvo calibration worlds", disable=len(worlds) < 4):
         ps, keep = _cached_world(w, d, cache, progress=len(worlds) < 4)
         parts.append(AssociatedPart.of(ps, np.flatnonzero(keep), associated_inputs(ps, d.depth_input)))
-        what = "generated drive" if w["generated"] else f"frames {w['offset']}+{d.synth_frames}"
-        desc.append(f"calibration world: synthetic {w['seq']} {what} seed {w['seed']}"
-                    f"{' stride ' + str(w['stride']) if w['stride'] != 1 else ''}: {int(keep.sum())} pairs")
-    for line in desc:
-        log("lvo data: " + line)
-    return AssociatedPairs(parts), desc
+        log(f"lvo data: calibration world: {_world_name(w, d)}: {int(keep.sum())} pairs")
+    return AssociatedPairs(parts)
 
 
 def calibration_what(d: LVODataConfig) -> str:
@@ -504,7 +505,7 @@ def calibration_pairs(cfg: LVOTrainConfig, val_ds=None, train_ds=None, log=print
     """(pairs, what) the covariance is calibrated on: the calibration worlds when the config
     names them, else the validation pairs, else (no validation) the training pairs; the
     datasets are built from ``cfg`` when not given."""
-    cal_ds, _ = build_calibration_pairs(cfg, log)
+    cal_ds = build_calibration_pairs(cfg, log)
     if cal_ds is not None and len(cal_ds):
         return cal_ds, calibration_what(cfg.data)
     if val_ds is None:

@@ -200,9 +200,9 @@ def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epo
     import torch
 
     sums = {} if sums is None else sums
+    if max_steps is not None and state.step >= max_steps:
+        return sums, n, False  # a run resumed at its step limit trains no further
     for batch in bar:
-        if max_steps is not None and state.step >= max_steps:
-            break  # a run resumed at its step limit trains no further
         loss, logs = step_fn(model, batch)
         if not torch.isfinite(loss):
             raise InputError(f"non-finite training loss at epoch {epoch}, step {state.step}", out)

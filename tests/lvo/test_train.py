@@ -125,12 +125,12 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
         T.recalibrate_run(cfg, tmp_path / "nothing")
     cfg.calibration = "median"
     # calibration worlds of their own: the calibration comes from them, not the validation pairs
-    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: (PairDataset(sets[:5]), ["cal"]))
+    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: PairDataset(sets[:5]))
     rc2 = T.recalibrate_run(cfg, tmp_path / "run", log=lambda *a: None)
     summ_cal = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summ_cal["calibration_pairs"] == 5 and summ_cal["calibrated_on"].startswith("calibration worlds")
     assert rc2["after"]["calibration"] != summ["calibration"]
-    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: (None, []))
+    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: None)
     # resume continues from last.pt to the new epoch count
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
