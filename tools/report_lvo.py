@@ -13,6 +13,9 @@ DIS on the rendered images (``--flow dis``) or the world's exact flow (``--flow 
 noise model (``--depth-noise`` pixel,scale log-std; 0,0 for exact depth) or the learned
 depth network (``--depth predicted``). Poses are chained from the predicted relative motions
 and scored with the KITTI devkit metric (t_rel %, r_rel deg/100 m over 100..800 m segments).
+The depth-scale elasticity says how far each model's step length follows the scale of its
+depth input: both depths times 0.8 and 1.25, d log(summed length) / d log(depth scale) (1: the
+length is read from the depth, 0: from the flow and a learned speed prior).
 
 Writes OUT/report.md, OUT/report.json, OUT/traj_<seq>.png and prints the markdown table.
 """
@@ -142,6 +145,18 @@ def time_inference(pred, ps, n: int = 30) -> dict:
     return {"dis_flow_s": t_dis, "lvo_closed_s": t_net, "lvo_sample10000_s": t_samp}
 
 
+ELASTICITY_SCALES = (0.8, 1.25)
+
+
+def depth_scale_elasticity(pred, flow, invd_k, invd_k1) -> float:
+    """d log(summed predicted step length) / d log(depth scale), from both inverse depths
+    divided by each of ELASTICITY_SCALES (a central difference in log scale)."""
+    lengths = [float(np.linalg.norm(pred.predict_batch(flow, invd_k / k, invd_k1 / k).T_rel[:, :3, 3],
+                                    axis=1).sum()) for k in ELASTICITY_SCALES]
+    lo, hi = ELASTICITY_SCALES
+    return float(np.log(lengths[1] / lengths[0]) / np.log(hi / lo))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seqs", default=",".join(PAPER_TEST))
@@ -190,7 +205,7 @@ def main(argv=None) -> int:
     for vi, (variant, path) in enumerate(sorted(models.items(), key=lambda kv: kv[0] != "3d")):
         pred = load_lvo_predictor(path, mean=a.mean)
         meta[variant] = {"path": str(path), "arch": pred.arch.to_dict(), "calibration": pred.calib.to_dict()}
-        runs, nees_all, fills = {}, [], []
+        runs, nees_all, fills, elastic = {}, [], [], {}
         for si, (s, (ps, gt)) in enumerate(data.items()):
             # the noise model stands in for a learned depth's errors on exact depth only (the
             # learned depth is reported as the pipeline gives it)
@@ -202,6 +217,8 @@ def main(argv=None) -> int:
             # depth gets both depths of pair k times frame k's road factor
             f = (pair_depth_factors(ps) if pred.depth_input == "road" else np.ones(len(invd)))[:-1, None, None]
             p = pred.predict_batch(fl, invd[:-1] / f, invd[1:] / f)
+            if pred.arch.variant == "3d":
+                elastic[s] = depth_scale_elasticity(pred, fl, invd[:-1] / f, invd[1:] / f)
             est = accumulate(p.T_rel)
             runs[s] = (gt, est)
             nees_all.append(nees(p.T_rel, p.cov, relative_poses(gt)))
@@ -214,7 +231,8 @@ def main(argv=None) -> int:
         nees_stats[variant] = {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
                                "dof": 6, "fill_fraction_mean": float(np.mean(fills)),
                                "per_sequence": {s: {"mean": float(np.mean(n)), "median": float(np.median(n))}
-                                                for s, n in zip(data, nees_all)}}
+                                                for s, n in zip(data, nees_all)},
+                               "depth_scale_elasticity": elastic or None}
         timing[variant] = time_inference(pred, next(iter(data.values()))[0])
     # reference without any input: constant motion = mean T_rel of the training worlds
     train_files = sorted(cache.glob("synth_*.npz"))
@@ -256,6 +274,11 @@ def main(argv=None) -> int:
     nets = [v for v in variants if v in nees_stats]
     paper = [f"| paper L-VO({v.upper()}) (real KITTI) mean | {PAPER[v]['mean'][0]:.2f} % | "
              f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
+    el = [v for v in nets if nees_stats[v]["depth_scale_elasticity"]]
+    elastic_md = ["Depth-scale elasticity of the step length (1: follows the depth's scale, 0: ignores it):", "",
+                  "| Seq. | " + " | ".join(f"L-VO({v.upper()})" for v in el) + " |", "|---|" + "---|" * len(el),
+                  *[f"| {sq} | " + " | ".join(f"{nees_stats[v]['depth_scale_elasticity'][sq]:.2f}" for v in el) + " |"
+                    for sq in data], ""] if el else []
     md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
           f"Depth: {a.depth}" + (f" + noise (log-std pixel {pix}, scale {sc})" if a.depth == "gt" else "")
           + f"; flow: { {'dis': 'DIS', 'learned': 'learned flow network'}.get(a.flow, 'exact (synthetic ground truth)') }"
@@ -270,6 +293,7 @@ def main(argv=None) -> int:
           *[f"| {sq} | " + " | ".join(f"{nees_stats[v]['per_sequence'][sq]['mean']:.2f} / "
                                       f"{nees_stats[v]['per_sequence'][sq]['median']:.2f}" for v in nets) + " |"
             for sq in data], "",
+          *elastic_md,
           "| model | DIS flow (ms/pair) | association + network, closed mean (ms/pair) | "
           "with 10000-sample mean (ms/pair) |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {timing[v]['dis_flow_s'] * 1e3:.1f} | {timing[v]['lvo_closed_s'] * 1e3:.1f} | "

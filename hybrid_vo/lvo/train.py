@@ -12,6 +12,9 @@ Augmentation, on cached flow + inverse depth (the images are gone by then):
   principal point, image rotation mixes y into x (and needs fx = fy), and scaling the flow
   changes translation- and rotation-induced flow differently; a consistent version of those
   would need re-rendering, so they are not applied.
+* scene scale (``scene_scale``): the whole scene and its motion scaled by one factor per pair
+  (depths and translation times k, flow and rotation unchanged), which is exact and makes the
+  metric scale of the translation follow the depth input rather than a speed prior.
 * photometric: colour/brightness/gamma act on the images before flow; with cached flow they
   are replaced by perturbing the cached inputs: Gaussian flow noise (px) and a smooth
   multiplicative inverse-depth error (per-pixel field + a per-pair global scale), which also
@@ -125,6 +128,11 @@ class LVOAugConfig:
     # moves with the scene) and of an extra global log scale per frame; see depth_log_noise
     depth_common_field: float = 0.0
     depth_frame_scale_noise: float = 0.0
+    # half-range of a per-pair log scale of the whole scene, uniform: both depths and the
+    # translation label times exp(u), the flow and rotation unchanged (exact: a scene scaled
+    # with its motion gives the same images). The depth noise above leaves the label alone and
+    # so teaches the network to ignore the depth's scale; this teaches it to follow it
+    scene_scale: float = 0.0
 
 
 @dataclass
@@ -590,6 +598,16 @@ def depth_log_noise(B: int, H: int, W: int, aug: LVOAugConfig, gen=None):
     return n[0], n[1]
 
 
+def scene_scale_factors(B: int, aug: LVOAugConfig, gen=None):
+    """(B,) factors k of the scene-scale augmentation (depth and translation times k), or None
+    when ``aug.scene_scale`` is 0; log k uniform in [-scene_scale, scene_scale]."""
+    import torch
+
+    if not aug.scene_scale > 0:
+        return None
+    return torch.exp(aug.scene_scale * (2.0 * torch.rand(B, generator=gen) - 1.0))
+
+
 def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     """Label-consistent mirror + input noise (see the module docstring). Returns a new dict."""
     import torch
@@ -615,6 +633,10 @@ def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     if noise is not None:
         dk = dk * torch.exp(noise[0])
         dk1 = dk1 * torch.exp(noise[1])
+    k = scene_scale_factors(B, aug, gen)
+    if k is not None:  # inverse depths divide by k, the translation multiplies
+        dk, dk1 = dk / k.view(B, 1, 1, 1).to(dk.dtype), dk1 / k.view(B, 1, 1, 1).to(dk1.dtype)
+        t = t * k.view(B, 1).to(t.dtype)
     return {**batch, "flow": flow, "invd_k": dk, "invd_k1": dk1, "t": t, "euler": e}
 
 
@@ -703,6 +725,10 @@ def augment_associated(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
         s0, s1 = torch.exp(noise[0]), torch.exp(noise[1])
         x[:, 2:3] = (fz + dk) * s1 - dk * s0
         x[:, 3:4] = dk * s0
+    k = scene_scale_factors(B, aug, gen)
+    if k is not None:  # F_Z and D_k are inverse depths: both divide by k
+        x[:, 2:4] = x[:, 2:4] / k.view(B, 1, 1, 1).to(x.dtype)
+        t = t * k.view(B, 1).to(t.dtype)
     return {**batch, "x": x, "t": t, "euler": e}
 
 

@@ -232,3 +232,45 @@ def test_calibration_windows_lie_between_the_training_windows(monkeypatch):
     d.calib_seed = 2  # seeds 2, 3: 2 is the third training window's
     with pytest.raises(InputError, match=r"seeds \[2\] also make"):
         T.calibration_worlds(d, ["00"])
+
+
+def test_scene_scale_augmentation_equals_a_scaled_scene():
+    """Scaling the planes and the motion by k renders the same flow, depths times k and the
+    translation times k: what the scene-scale augmentation gives, raw and associated alike."""
+    import lvo_planes as C
+    from hybrid_vo.lvo.train import AssociatedPairs, augment_associated, scene_scale_factors
+
+    intr, t, e, data = make_pairs(2, seed=4)
+    ds = PairDataset(_pairset("a", intr, t, e, data))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(2)])
+    cfg = LVOAugConfig(flip_prob=0.0, flow_noise_px=0, depth_pixel_noise=0, depth_scale_noise=0,
+                       scene_scale=0.3)
+    k = scene_scale_factors(1000, cfg, torch.Generator().manual_seed(3)).double().numpy()
+    assert np.abs(np.log(k)).max() <= 0.3 and np.abs(np.log(k)).max() > 0.29
+    out = augment_batch(batch, cfg, torch.Generator().manual_seed(3))
+    k = (out["t"][:, 2] / batch["t"][:, 2]).double().numpy()    # the factor each pair drew
+    assert np.all(np.abs(np.log(k)) <= 0.3) and not np.allclose(k, 1.0)
+    saved = C.PLANES
+    for i in range(2):
+        try:
+            C.PLANES = [(n, c * k[i]) for n, c in saved]
+            flow_s, dk_s, dk1_s = C.make_pair(intr, t[i] * k[i], e[i])
+        finally:
+            C.PLANES = saved
+        np.testing.assert_allclose(flow_s, data[i][0], atol=1e-3)      # the images do not change
+        np.testing.assert_allclose(out["invd_k"][i, 0].numpy(), dk_s, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(out["invd_k1"][i, 0].numpy(), dk1_s, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(out["t"][i].numpy(), t[i] * k[i], rtol=1e-5)
+    assert torch.equal(out["euler"], batch["euler"]) and torch.equal(out["flow"], batch["flow"])
+    # the associated path scales F_Z and D_k the same way
+    ap = AssociatedPairs.from_dataset(ds, progress=False)
+    asc = torch.utils.data.default_collate([ap[i] for i in range(2)])
+    aa = augment_associated(asc, cfg, torch.Generator().manual_seed(3))
+    np.testing.assert_allclose(aa["t"].numpy(), out["t"].numpy(), rtol=1e-6)
+    kk = torch.from_numpy(k).view(2, 1, 1, 1).float()
+    assert torch.allclose(aa["x"][:, 2:4].float(), asc["x"][:, 2:4].float() / kk, rtol=2e-3, atol=1e-4)
+    assert torch.equal(aa["x"][:, :2], asc["x"][:, :2])
+    # off by default: the batch comes back unscaled
+    plain = augment_batch(batch, LVOAugConfig(flip_prob=0.0, flow_noise_px=0, depth_pixel_noise=0,
+                                              depth_scale_noise=0))
+    assert torch.equal(plain["t"], batch["t"]) and torch.equal(plain["invd_k"], batch["invd_k"])

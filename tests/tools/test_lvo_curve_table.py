@@ -1,19 +1,8 @@
 """tools/lvo_curve_table.py --by-steps: the training-length curve from report_lvo reports."""
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-TOOL = Path(__file__).resolve().parents[2] / "tools" / "lvo_curve_table.py"
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("lvo_curve_table", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def _report(d: Path, **variants):
     d.mkdir(parents=True)
@@ -22,11 +11,11 @@ def _report(d: Path, **variants):
     (d / "report.json").write_text(json.dumps({"results": res}))
 
 
-def test_steps_curve_rows_variants_and_filter(tmp_path):
+def test_steps_curve_rows_variants_and_filter(tmp_path, load_tool):
     _report(tmp_path / "a", **{"3d": (8.0, 5.0), "2d": (10.0, 4.0)})
     _report(tmp_path / "b", **{"3d": (6.0, 3.0), "2d": (9.0, 3.5)})
     out = tmp_path / "out"
-    _tool().main(["--by-steps", "24000,14000", "--reports", str(tmp_path / "b"), f"{tmp_path / 'a'}=3d",
+    load_tool("lvo_curve_table").main(["--by-steps", "24000,14000", "--reports", str(tmp_path / "b"), f"{tmp_path / 'a'}=3d",
                   "--out", str(out)])
     rows = json.loads((out / "steps.json").read_text())
     assert [r["steps"] for r in rows] == [14000, 24000]           # sorted by steps
@@ -34,4 +23,4 @@ def test_steps_curve_rows_variants_and_filter(tmp_path):
     assert rows[1]["2d_t_rel"] == 9.0 and "mean-motion_t_rel" not in rows[1]
     assert (out / "steps.png").stat().st_size > 0
     with pytest.raises(SystemExit, match="one --reports folder per entry"):
-        _tool().main(["--by-steps", "1,2", "--reports", str(tmp_path / "a"), "--out", str(out)])
+        load_tool("lvo_curve_table").main(["--by-steps", "1,2", "--reports", str(tmp_path / "a"), "--out", str(out)])
