@@ -1,0 +1,119 @@
+#!/usr/bin/env python
+"""How much of each method's t_rel is the length of its steps, and how much their direction.
+
+Reads the pose files of ``tools/report_hybrid.py`` / ``hybrid-vo compare`` runs (``RUN/<world>/
+<method>/*.txt`` and ``RUN/<world>/gt/*.txt``, or one compare folder ``RUN/<method>/*.txt``) and
+prints, per method and world, the KITTI t_rel (%) / r_rel (deg/100 m) and t_rel again after
+each of three repairs from the ground truth:
+
+* ``true lengths``: every step keeps its rotation and direction, its length is the true one;
+* ``one scale``: all steps times one factor per world (true path length / estimated);
+* ``true rotations``: every step keeps its translation, its rotation is the true one.
+
+``length ratio`` is the estimated path length over the true one. t_rel that ``true lengths``
+removes is step length; what ``true rotations`` removes is heading drift.
+
+    python tools/diag_length.py runs/report_hybrid --methods fused,pnp,lvo,road
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def decompose(gt: np.ndarray, est: np.ndarray) -> dict:
+    """gt, est: (N, 4, 4) poses of one run -> {t_rel, r_rel, length_ratio, t_rel_true_lengths,
+    t_rel_one_scale, t_rel_true_rotations} (t_rel in %, r_rel in deg/100 m; None where the run
+    is shorter than 100 m)."""
+    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+    from hybrid_vo.geometry.se3 import accumulate, relative_poses
+
+    if gt.shape != est.shape:
+        raise ValueError(f"{len(est)} estimated poses against {len(gt)} ground-truth poses")
+    re, rg = relative_poses(est), relative_poses(gt)
+    le, lg = np.linalg.norm(re[:, :3, 3], axis=1), np.linalg.norm(rg[:, :3, 3], axis=1)
+    ratio = float(le.sum() / lg.sum())
+    T0 = gt[0]
+
+    def t_rel(rel):
+        return kitti_odometry_errors(gt, accumulate(rel, T0)).t_rel
+
+    true_len = re.copy()
+    true_len[:, :3, 3] *= (lg / np.maximum(le, 1e-12))[:, None]
+    one = re.copy()
+    one[:, :3, 3] /= ratio
+    true_rot = re.copy()
+    true_rot[:, :3, :3] = rg[:, :3, :3]
+    e = kitti_odometry_errors(gt, est)
+    return {"t_rel": e.t_rel, "r_rel": e.r_rel, "length_ratio": ratio,
+            "t_rel_true_lengths": t_rel(true_len), "t_rel_one_scale": t_rel(one),
+            "t_rel_true_rotations": t_rel(true_rot)}
+
+
+def _pose_file(d: Path) -> Path | None:
+    files = sorted(d.glob("*.txt"))
+    return files[0] if files else None
+
+
+def worlds_of(run: Path) -> dict[str, Path]:
+    """{world name: folder with gt/ and the method folders} of a report or compare run."""
+    if (run / "gt").is_dir():
+        return {run.name: run}
+    return {d.name: d for d in sorted(run.iterdir()) if (d / "gt").is_dir()}
+
+
+def main(argv=None) -> int:
+    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.errors import InputError
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", type=Path, help="a tools/report_hybrid.py --out or hybrid-vo compare --out folder")
+    ap.add_argument("--methods", default="fused,pnp,lvo,road,baseline")
+    ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    a = ap.parse_args(argv)
+    worlds = worlds_of(a.run) if a.run.is_dir() else {}
+    if not worlds:
+        print(f"diag_length: {a.run}: no world folder with gt/ poses", file=sys.stderr)
+        return 2
+    f = lambda v: "-" if v is None else f"{v:.2f}"
+    print("| method | world | t_rel | r_rel | length ratio | t_rel, true lengths | t_rel, one scale | "
+          "t_rel, true rotations |")
+    print("|---|---|---|---|---|---|---|---|")
+    out: dict = {}
+    try:
+        for m in [s.strip() for s in a.methods.split(",") if s.strip()]:
+            rows = {}
+            for w, d in worlds.items():
+                pf, gf = _pose_file(d / m), _pose_file(d / "gt")
+                if pf is None or gf is None:
+                    continue
+                rows[w] = decompose(read_kitti_poses(gf), read_kitti_poses(pf))
+                r = rows[w]
+                print(f"| {m} | {w} | {f(r['t_rel'])} | {f(r['r_rel'])} | {r['length_ratio']:.3f} | "
+                      f"{f(r['t_rel_true_lengths'])} | {f(r['t_rel_one_scale'])} | {f(r['t_rel_true_rotations'])} |")
+            if rows:
+                keys = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale",
+                        "t_rel_true_rotations")
+                mean = {k: (float(np.mean([r[k] for r in rows.values()]))
+                            if all(r[k] is not None for r in rows.values()) else None) for k in keys}
+                print(f"| {m} | mean | {f(mean['t_rel'])} | {f(mean['r_rel'])} | {f(mean['length_ratio'])} | "
+                      f"{f(mean['t_rel_true_lengths'])} | {f(mean['t_rel_one_scale'])} | "
+                      f"{f(mean['t_rel_true_rotations'])} |")
+                out[m] = {"worlds": rows, "mean": mean}
+    except (InputError, ValueError) as exc:
+        print(f"diag_length: error: {exc}", file=sys.stderr)
+        return 2
+    if a.json is not None:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = a.json.with_name(f".{a.json.name}.tmp")
+        tmp.write_text(json.dumps(out, indent=1))
+        tmp.replace(a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
