@@ -14,6 +14,8 @@ each of three repairs from the ground truth:
 removes is step length; what ``true rotations`` removes is heading drift.
 
     python tools/diag_length.py runs/report_hybrid --methods fused,pnp,lvo,road
+
+The maths is :func:`hybrid_vo.eval.kitti_metric.length_heading_split`.
 """
 from __future__ import annotations
 
@@ -23,35 +25,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-
-def decompose(gt: np.ndarray, est: np.ndarray) -> dict:
-    """gt, est: (N, 4, 4) poses of one run -> {t_rel, r_rel, length_ratio, t_rel_true_lengths,
-    t_rel_one_scale, t_rel_true_rotations} (t_rel in %, r_rel in deg/100 m; None where the run
-    is shorter than 100 m)."""
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.geometry.se3 import accumulate, relative_poses
-
-    if gt.shape != est.shape:
-        raise ValueError(f"{len(est)} estimated poses against {len(gt)} ground-truth poses")
-    re, rg = relative_poses(est), relative_poses(gt)
-    le, lg = np.linalg.norm(re[:, :3, 3], axis=1), np.linalg.norm(rg[:, :3, 3], axis=1)
-    ratio = float(le.sum() / lg.sum())
-    T0 = gt[0]
-
-    def t_rel(rel):
-        return kitti_odometry_errors(gt, accumulate(rel, T0)).t_rel
-
-    true_len = re.copy()
-    true_len[:, :3, 3] *= (lg / np.maximum(le, 1e-12))[:, None]
-    one = re.copy()
-    one[:, :3, 3] /= ratio
-    true_rot = re.copy()
-    true_rot[:, :3, :3] = rg[:, :3, :3]
-    e = kitti_odometry_errors(gt, est)
-    return {"t_rel": e.t_rel, "r_rel": e.r_rel, "length_ratio": ratio,
-            "t_rel_true_lengths": t_rel(true_len), "t_rel_one_scale": t_rel(one),
-            "t_rel_true_rotations": t_rel(true_rot)}
 
 
 def _pose_file(d: Path) -> Path | None:
@@ -69,6 +42,7 @@ def worlds_of(run: Path) -> dict[str, Path]:
 def main(argv=None) -> int:
     from hybrid_vo.datasets.poses import read_kitti_poses
     from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.kitti_metric import length_heading_split
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", type=Path, help="a tools/report_hybrid.py --out or hybrid-vo compare --out folder")
@@ -91,7 +65,7 @@ def main(argv=None) -> int:
                 pf, gf = _pose_file(d / m), _pose_file(d / "gt")
                 if pf is None or gf is None:
                     continue
-                rows[w] = decompose(read_kitti_poses(gf), read_kitti_poses(pf))
+                rows[w] = length_heading_split(read_kitti_poses(gf), read_kitti_poses(pf))
                 r = rows[w]
                 print(f"| {m} | {w} | {f(r['t_rel'])} | {f(r['r_rel'])} | {r['length_ratio']:.3f} | "
                       f"{f(r['t_rel_true_lengths'])} | {f(r['t_rel_one_scale'])} | {f(r['t_rel_true_rotations'])} |")
@@ -104,7 +78,7 @@ def main(argv=None) -> int:
                       f"{f(mean['t_rel_true_lengths'])} | {f(mean['t_rel_one_scale'])} | "
                       f"{f(mean['t_rel_true_rotations'])} |")
                 out[m] = {"worlds": rows, "mean": mean}
-    except (InputError, ValueError) as exc:
+    except InputError as exc:
         print(f"diag_length: error: {exc}", file=sys.stderr)
         return 2
     if a.json is not None:

@@ -176,7 +176,7 @@ def main(argv=None) -> int:
 
     import torch
 
-    from hybrid_vo.eval.kitti_metric import evaluate_sequences
+    from hybrid_vo.eval.kitti_metric import evaluate_sequences, length_heading_split
     from hybrid_vo.geometry.se3 import accumulate, relative_poses
     from hybrid_vo.lvo.bivariate import nees
     from hybrid_vo.lvo.data import pair_depth_factors
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     wanted = {v.strip() for v in a.variants.split(",") if v.strip()}
     models = {k: v for k, v in models.items() if Path(v).is_file() and k in wanted}
     pix, sc = (float(x) for x in a.depth_noise.split(","))
-    results, timing, nees_stats, meta = {}, {}, {}, {}
+    results, timing, nees_stats, meta, lengths = {}, {}, {}, {}, {}
     runs_by_model = {}
     for vi, (variant, path) in enumerate(sorted(models.items(), key=lambda kv: kv[0] != "3d")):
         pred = load_lvo_predictor(path, mean=a.mean)
@@ -221,6 +221,7 @@ def main(argv=None) -> int:
                 elastic[s] = depth_scale_elasticity(pred, fl, invd[:-1] / f, invd[1:] / f)
             est = accumulate(p.T_rel)
             runs[s] = (gt, est)
+            lengths.setdefault(variant, {})[s] = length_heading_split(gt, est)
             nees_all.append(nees(p.T_rel, p.cov, relative_poses(gt)))
             fills.append(float(p.fill_fraction.mean()))
             np.savetxt(out / f"{variant}_{s}.txt", est[:, :3, :].reshape(len(est), 12), fmt="%.6e")
@@ -279,6 +280,13 @@ def main(argv=None) -> int:
                   "| Seq. | " + " | ".join(f"L-VO({v.upper()})" for v in el) + " |", "|---|" + "---|" * len(el),
                   *[f"| {sq} | " + " | ".join(f"{nees_stats[v]['depth_scale_elasticity'][sq]:.2f}" for v in el) + " |"
                     for sq in data], ""] if el else []
+    lv = [v for v in variants if v in lengths]
+    length_md = ["Step length: path-length ratio (estimated / true) and t_rel (%) with every step at its "
+                 "true length (direction and rotation kept; tools/diag_length.py):", "",
+                 "| Seq. | " + " | ".join(f"{name(v)} length ratio | {name(v)} t_rel, true lengths" for v in lv) + " |",
+                 "|---|" + "---|---|" * len(lv),
+                 *[f"| {sq} | " + " | ".join(f"{lengths[v][sq]['length_ratio']:.3f} | {fmt(lengths[v][sq]['t_rel_true_lengths'])}"
+                                             for v in lv) + " |" for sq in data], ""] if lv else []
     md = ["# L-VO on the synthetic test sequences (Table-I style)", "",
           f"Depth: {a.depth}" + (f" + noise (log-std pixel {pix}, scale {sc})" if a.depth == "gt" else "")
           + f"; flow: { {'dis': 'DIS', 'learned': 'learned flow network'}.get(a.flow, 'exact (synthetic ground truth)') }"
@@ -294,6 +302,7 @@ def main(argv=None) -> int:
                                       f"{nees_stats[v]['per_sequence'][sq]['median']:.2f}" for v in nets) + " |"
             for sq in data], "",
           *elastic_md,
+          *length_md,
           "| model | DIS flow (ms/pair) | association + network, closed mean (ms/pair) | "
           "with 10000-sample mean (ms/pair) |", "|---|---|---|---|",
           *[f"| L-VO({v.upper()}) | {timing[v]['dis_flow_s'] * 1e3:.1f} | {timing[v]['lvo_closed_s'] * 1e3:.1f} | "
@@ -303,7 +312,7 @@ def main(argv=None) -> int:
            "depth_noise": [pix, sc] if a.depth == "gt" else None,
            "flow": a.flow, "flow_noise_px": a.flow_noise,
            "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},
-           "nees": nees_stats, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
+           "nees": nees_stats, "step_length": lengths, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
     (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))
     print("\n".join(md))
     return 0

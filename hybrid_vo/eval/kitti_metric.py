@@ -266,3 +266,35 @@ def evaluate_sequences(runs: dict[str, tuple[np.ndarray, np.ndarray]]) -> Sequen
     t_mean = float(np.mean([e.t_rel for e in scored])) if scored else None
     r_mean = float(np.mean([e.r_rel for e in scored])) if scored else None
     return SequenceSetErrors(per, pool(list(per.values())), t_mean, r_mean)
+
+
+def length_heading_split(gt: np.ndarray, est: np.ndarray) -> dict:
+    """How much of a run's t_rel is the length of its steps and how much their heading.
+
+    gt, est: (N, 4, 4) poses. Returns t_rel (%), r_rel (deg/100 m), ``length_ratio`` (estimated
+    over true path length) and t_rel after three repairs from the ground truth:
+    ``t_rel_true_lengths`` (every step at its true length, direction and rotation kept),
+    ``t_rel_one_scale`` (all steps times true / estimated path length) and
+    ``t_rel_true_rotations`` (every step with its true rotation, translation kept). t_rel
+    values are None for runs shorter than the shortest segment.
+    """
+    from hybrid_vo.geometry.se3 import accumulate, relative_poses
+
+    gt, est = _check(gt, "gt"), _check(est, "est")
+    if gt.shape != est.shape:
+        raise InputError(f"{len(est)} estimated poses against {len(gt)} ground-truth poses")
+    re, rg = relative_poses(est), relative_poses(gt)
+    le, lg = np.linalg.norm(re[:, :3, 3], axis=1), np.linalg.norm(rg[:, :3, 3], axis=1)
+    ratio = float(le.sum() / max(lg.sum(), 1e-12))
+
+    def t_rel(rel: np.ndarray) -> float | None:
+        return kitti_odometry_errors(gt, accumulate(rel, gt[0])).t_rel
+
+    true_len, one, true_rot = re.copy(), re.copy(), re.copy()
+    true_len[:, :3, 3] *= (lg / np.maximum(le, 1e-12))[:, None]
+    one[:, :3, 3] /= max(ratio, 1e-12)
+    true_rot[:, :3, :3] = rg[:, :3, :3]
+    e = kitti_odometry_errors(gt, est)
+    return {"t_rel": e.t_rel, "r_rel": e.r_rel, "length_ratio": ratio,
+            "t_rel_true_lengths": t_rel(true_len), "t_rel_one_scale": t_rel(one),
+            "t_rel_true_rotations": t_rel(true_rot)}

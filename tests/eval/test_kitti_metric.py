@@ -197,3 +197,31 @@ def test_vectorised_matches_devkit_transliteration(kitti_root):
     for r in ref:
         t = np.float32(t + r[4])
     assert e.t_rel == pytest.approx(float(np.float32(t / np.float32(len(ref)))) * 100, rel=1e-7)
+
+
+def _curving_drive(n=400, yaw_rate=0.004):
+    """A 400 m curving drive, 1 m a frame."""
+    from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+
+    step = pose_from_xyz_euler(np.array([0.0, 0.0, 1.0]), np.array([0.0, yaw_rate, 0.0]))
+    return accumulate(np.repeat(step[None], n - 1, 0))
+
+
+def test_length_heading_split_a_short_scale_is_length_a_yaw_bias_is_heading():
+    from hybrid_vo.eval.kitti_metric import length_heading_split
+
+    gt = _curving_drive()
+    short = relative_poses(gt)
+    short[:, :3, 3] *= 0.9
+    r = length_heading_split(gt, accumulate(short))
+    assert r["length_ratio"] == pytest.approx(0.9)
+    assert r["t_rel"] == pytest.approx(10.0, abs=0.5)
+    assert r["t_rel_true_lengths"] < 1e-6 and r["t_rel_one_scale"] < 1e-6
+    assert r["t_rel_true_rotations"] == pytest.approx(r["t_rel"], abs=0.5)   # the steps stay short
+    turned = relative_poses(gt) @ make_pose(rot_y(0.002), np.zeros(3))      # a yaw bias per step
+    r = length_heading_split(gt, accumulate(turned))
+    assert r["length_ratio"] == pytest.approx(1.0) and r["t_rel"] > 3.0
+    assert r["t_rel_true_rotations"] < 1e-6
+    assert r["t_rel_true_lengths"] == pytest.approx(r["t_rel"], rel=1e-6)
+    with pytest.raises(InputError, match="399 estimated poses"):
+        length_heading_split(gt, gt[:-1])
