@@ -107,12 +107,15 @@ class RoadConfig:
     min_parallax_deg: float = 0.05         # two-view points with less parallax are dropped
     dense_stride: int = 2                  # pixel stride of the dense road points / matches
     # plane sweep of fit_road_homography: metric step lengths (m) swept, coarse log grid size,
-    # fine grid size over +-1.5 coarse steps, pitch offsets swept (+- deg, count; 1: none),
     # truncation of the photometric error (grey levels), pre-blur (px), pixels per
     # independent residual (the variance's correlation factor), near / far disagreement on
     # log s above which the road is "not_planar"
     homography_s_range: tuple[float, float] = (0.02, 5.0)
     homography_coarse: int = 64
+    # NOT READ by any code: a fine grid and a pitch sweep that were never built (a pitch sweep
+    # picking the offset with the most agreeing pixels or the least near/far split read worse
+    # on KITTI 09: docs/road.md). They stay only because lvo.data.road_config_tag hashes this
+    # config and the cached L-VO inputs carry that tag; drop them when those caches are rebuilt
     homography_fine: int = 13
     homography_pitch_deg: float = 0.6
     homography_pitch_steps: int = 5
