@@ -10,6 +10,7 @@ the reports):
     .venv/bin/python tools/lvo_curve_table.py --by-steps 10000,14000,24000,38000 \
         --reports out/report_lvo_scale_{10k,14k,24k,38k} --out out/lvo_steps
 
+Runs of several training lengths (the same pair counts trained on further) give one line each.
 (``DIR=3d`` takes only those variants of a report: one whose 2D model is of other steps.)
 
 Each run folder holds the summary.json of ``hybrid-vo train lvo`` (training pairs, steps,
@@ -49,7 +50,7 @@ def main(argv=None) -> None:
                      "val_rmse_z": s["val"]["rmse_z"], "val_rmse_rot_deg": s["val"]["rmse_rot_deg"],
                      "t_rel": r["mean_of_sequences"]["t_rel"], "r_rel": r["mean_of_sequences"]["r_rel"],
                      "per_sequence": {k: v["t_rel"] for k, v in r["per_sequence"].items()}})
-    rows.sort(key=lambda x: x["train_pairs"])
+    rows.sort(key=lambda x: (x["steps"], x["train_pairs"]))
     a.out.mkdir(parents=True, exist_ok=True)
     md = ["| training pairs | steps | val RMSE z (m) | val rot (deg) | test t_rel (%) | test r_rel (deg/100 m) |",
           "|---|---|---|---|---|---|"]
@@ -63,14 +64,17 @@ def main(argv=None) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
-    n = [x["train_pairs"] for x in rows]
+    budgets = sorted({x["steps"] for x in rows})   # one line per training length
     for axis, key, label in ((ax[0], "t_rel", "t_rel (%)"), (ax[1], "r_rel", "r_rel (deg/100 m)")):
-        axis.plot(n, [x[key] for x in rows], "o-")
+        for b in budgets:
+            pts = [(x["train_pairs"], x[key]) for x in rows if x["steps"] == b]
+            axis.plot(*zip(*pts), "o-", label=f"{b} steps")
         axis.set_xscale("log")
         axis.set_xlabel("training pairs")
         axis.set_ylabel(f"test {label}")
         axis.grid(True, alpha=0.3)
-    fig.suptitle(f"L-VO(3D) on the synthetic test split, {rows[0]['steps']} steps each")
+        axis.legend()
+    fig.suptitle("L-VO(3D) on the synthetic test split against training pairs")
     fig.tight_layout()
     fig.savefig(a.out / "curve.png", dpi=120)
     print("\n".join(md))
