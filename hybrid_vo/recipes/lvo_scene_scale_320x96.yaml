@@ -1,3 +1,7 @@
+# EXPERIMENT, NOT SHIPPED (docs/lvo.md, "What sets L-VO's step length"): on the test split it
+# reads 12.09 % / 3.06 against the shipped 6.27 / 2.64, because the learned depth it now
+# follows is itself 10-18 % long on the road there; on the real clips 20.7 % per pair pooled
+# against 21.7 (01 and 02 read 0.6-0.8 of the length with either model: not the depth's scale).
 # L-VO fine-tuned to read its metric scale from the depth (issue 17): the shipped L-VO(3D)
 # (the 36 000-step run of lvo_scale_320x96.yaml) trained on for 3 000 steps with the scene-scale
 # augmentation on: every pair's scene and motion scaled by one factor in [0.74, 1.35] (depths
