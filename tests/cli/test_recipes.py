@@ -39,8 +39,21 @@ def test_lvo_scale_recipe_loads_checked():
     assert cfg.aug.depth_common_field == 0.3
 
 
+def test_lvo_scene_scale_recipe_is_the_scale_recipe_fine_tuned():
+    """The experiment's recipe (not shipped): the scale recipe's data and noise, from its run's
+    weights, with the scene-scale augmentation on."""
+    from hybrid_vo.lvo.train import LVOTrainConfig
+
+    base = load_config(LVOTrainConfig, recipe_path("lvo_scale_320x96"))
+    cfg = load_config(LVOTrainConfig, recipe_path("lvo_scene_scale_320x96"))
+    assert cfg.data == base.data and cfg.aug.depth_common_field == base.aug.depth_common_field
+    assert (cfg.aug.scene_scale, base.aug.scene_scale) == (0.3, 0.0)
+    assert cfg.init_weights == "out/train_lvo_scale_3d/lvo_3d.pt" and cfg.max_steps == 3000
+
+
 def test_recipe_names_and_unknown_name():
-    assert recipe_names() == ["depth_kitti_320x96", "flow_synth_320x96", "lvo_scale_320x96"]
+    assert recipe_names() == ["depth_kitti_320x96", "flow_synth_320x96", "lvo_scale_320x96",
+                              "lvo_scene_scale_320x96"]
     with pytest.raises(InputError, match="depth_kitti_320x96"):
         recipe_path("depth_v9")
 
