@@ -200,12 +200,12 @@ def main(argv=None) -> int:
     wanted = {v.strip() for v in a.variants.split(",") if v.strip()}
     models = {k: v for k, v in models.items() if Path(v).is_file() and k in wanted}
     pix, sc = (float(x) for x in a.depth_noise.split(","))
-    results, timing, nees_stats, meta, lengths = {}, {}, {}, {}, {}
+    results, timing, nees_stats, meta, lengths, elasticity = {}, {}, {}, {}, {}, {}
     runs_by_model = {}
     for vi, (variant, path) in enumerate(sorted(models.items(), key=lambda kv: kv[0] != "3d")):
         pred = load_lvo_predictor(path, mean=a.mean)
         meta[variant] = {"path": str(path), "arch": pred.arch.to_dict(), "calibration": pred.calib.to_dict()}
-        runs, nees_all, fills, elastic = {}, [], [], {}
+        runs, nees_all, fills = {}, [], []
         for si, (s, (ps, gt)) in enumerate(data.items()):
             # the noise model stands in for a learned depth's errors on exact depth only (the
             # learned depth is reported as the pipeline gives it)
@@ -218,7 +218,7 @@ def main(argv=None) -> int:
             f = (pair_depth_factors(ps) if pred.depth_input == "road" else np.ones(len(invd)))[:-1, None, None]
             p = pred.predict_batch(fl, invd[:-1] / f, invd[1:] / f)
             if pred.arch.variant == "3d":
-                elastic[s] = depth_scale_elasticity(pred, fl, invd[:-1] / f, invd[1:] / f)
+                elasticity.setdefault(variant, {})[s] = depth_scale_elasticity(pred, fl, invd[:-1] / f, invd[1:] / f)
             est = accumulate(p.T_rel)
             runs[s] = (gt, est)
             lengths.setdefault(variant, {})[s] = length_heading_split(gt, est)
@@ -232,8 +232,7 @@ def main(argv=None) -> int:
         nees_stats[variant] = {"nees6_mean": float(np.mean(n6)), "nees6_median": float(np.median(n6)),
                                "dof": 6, "fill_fraction_mean": float(np.mean(fills)),
                                "per_sequence": {s: {"mean": float(np.mean(n)), "median": float(np.median(n))}
-                                                for s, n in zip(data, nees_all)},
-                               "depth_scale_elasticity": elastic or None}
+                                                for s, n in zip(data, nees_all)}}
         timing[variant] = time_inference(pred, next(iter(data.values()))[0])
     # reference without any input: constant motion = mean T_rel of the training worlds
     train_files = sorted(cache.glob("synth_*.npz"))
@@ -275,10 +274,10 @@ def main(argv=None) -> int:
     nets = [v for v in variants if v in nees_stats]
     paper = [f"| paper L-VO({v.upper()}) (real KITTI) mean | {PAPER[v]['mean'][0]:.2f} % | "
              f"{PAPER[v]['mean'][1]:.2f} deg/100 m |" for v in variants if v in PAPER]
-    el = [v for v in nets if nees_stats[v]["depth_scale_elasticity"]]
+    el = [v for v in nets if v in elasticity]
     elastic_md = ["Depth-scale elasticity of the step length (1: follows the depth's scale, 0: ignores it):", "",
                   "| Seq. | " + " | ".join(f"L-VO({v.upper()})" for v in el) + " |", "|---|" + "---|" * len(el),
-                  *[f"| {sq} | " + " | ".join(f"{nees_stats[v]['depth_scale_elasticity'][sq]:.2f}" for v in el) + " |"
+                  *[f"| {sq} | " + " | ".join(f"{elasticity[v][sq]:.2f}" for v in el) + " |"
                     for sq in data], ""] if el else []
     lv = [v for v in variants if v in lengths]
     length_md = ["Step length: path-length ratio (estimated / true) and t_rel (%) with every step at its "
@@ -312,7 +311,7 @@ def main(argv=None) -> int:
            "depth_noise": [pix, sc] if a.depth == "gt" else None,
            "flow": a.flow, "flow_noise_px": a.flow_noise,
            "mean": a.mean, "results": {v: results[v].to_dict() for v in variants},
-           "nees": nees_stats, "step_length": lengths, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
+           "nees": nees_stats, "depth_scale_elasticity": elasticity, "step_length": lengths, "timing_s_per_pair": timing, "models": meta, "paper": PAPER}
     (out / "report.json").write_text(json.dumps(rep, indent=2, default=float))
     print("\n".join(md))
     return 0
