@@ -16,7 +16,7 @@ Runs of several training lengths (the same pair counts trained on further) give 
 Each run folder holds the summary.json of ``hybrid-vo train lvo`` (training pairs, steps,
 validation errors); its report is ``tools/report_lvo.py``'s report.json on the test split (by
 default out/report_lvo_curve_<N> for run folder ..._<N>). Writes OUT/curve.md, OUT/curve.json
-and OUT/curve.png (t_rel and r_rel against training pairs, log x).
+and OUT/curve.png (validation RMSE z, test t_rel and r_rel against training pairs, log x).
 """
 from __future__ import annotations
 
@@ -63,18 +63,24 @@ def main(argv=None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
     budgets = sorted({x["steps"] for x in rows})   # one line per training length
-    for axis, key, label in ((ax[0], "t_rel", "t_rel (%)"), (ax[1], "r_rel", "r_rel (deg/100 m)")):
+    pairs = sorted({x["train_pairs"] for x in rows})
+    panels = ((ax[0], "val_rmse_z", "validation RMSE z (m)"), (ax[1], "t_rel", "test t_rel (%)"),
+              (ax[2], "r_rel", "test r_rel (deg/100 m)"))
+    for axis, key, label in panels:
         for b in budgets:
             pts = [(x["train_pairs"], x[key]) for x in rows if x["steps"] == b]
             axis.plot(*zip(*pts), "o-", label=f"{b} steps")
         axis.set_xscale("log")
+        axis.set_xticks(pairs)
+        axis.set_xticklabels([f"{n / 1000:.3g}k" for n in pairs])
+        axis.minorticks_off()
         axis.set_xlabel("training pairs")
-        axis.set_ylabel(f"test {label}")
+        axis.set_ylabel(label)
         axis.grid(True, alpha=0.3)
         axis.legend()
-    fig.suptitle("L-VO(3D) on the synthetic test split against training pairs")
+    fig.suptitle("L-VO(3D) against training pairs (validation: held-out frames of the training worlds; test: the synthetic test split)")
     fig.tight_layout()
     fig.savefig(a.out / "curve.png", dpi=120)
     print("\n".join(md))
