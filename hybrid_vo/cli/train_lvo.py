@@ -19,6 +19,8 @@ def train_lvo_cmd(
     batch_size: Optional[int] = typer.Option(None, "--batch-size", help="batch (paper: 100)"),
     lr: Optional[float] = typer.Option(None, "--lr", help="initial learning rate (paper: 1e-4)"),
     lr_decay: Optional[float] = typer.Option(None, "--lr-decay", help="learning-rate factor per epoch (paper: 0.95)"),
+    lr_decay_1k: Optional[float] = typer.Option(None, "--lr-decay-1k",
+                                                help="learning-rate factor per 1000 steps instead (learning curves)"),
     bf16: Optional[bool] = typer.Option(None, "--bf16/--no-bf16", help="bf16 autocast of the conv streams"),
     width: Optional[float] = typer.Option(None, "--width", help="channel multiplier (1.0 = paper)"),
     flow: Optional[str] = typer.Option(None, "--flow", help="flow of the synthetic worlds: dis or gt (exact)"),
@@ -48,7 +50,8 @@ def train_lvo_cmd(
     from hybrid_vo.lvo.predictor import WEIGHTS_DIR
 
     over = {k: v for k, v in {
-        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "lr_decay": lr_decay, "bf16": bf16,
+        "net.variant": variant, "data.split": split, "epochs": epochs, "batch_size": batch_size, "lr": lr, "lr_decay": lr_decay,
+        "lr_decay_per_1k_steps": lr_decay_1k, "bf16": bf16,
         "net.width": width, "data.depth": depth, "data.flow": flow, "lambda_mean": lambda_mean,
         "aug.flow_noise_px": flow_noise, "data.synth_windows": synth_windows,
         "data.synth_frames": synth_frames, "time_limit_min": time_limit, "threads": threads,

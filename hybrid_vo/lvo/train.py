@@ -142,6 +142,10 @@ class LVOTrainConfig:
     batch_size: int = 100
     lr: float = 1e-4
     lr_decay: float = 0.95
+    # > 0: the learning-rate factor per 1 000 optimiser steps instead; the per-epoch factor is
+    # then this ** (steps per epoch / 1000), so runs on pair sets of any size decay alike per
+    # step (a learning curve whose points all end at the same low rate)
+    lr_decay_per_1k_steps: float = 0.0
     betas: list = field(default_factory=lambda: [0.9, 0.999])
     weight_decay: float = 1e-5
     lambda_mean: float = 0.0          # extra L2 on (mu_x, mu_z) in m^2 (0 = paper's pure NLL)
@@ -868,10 +872,13 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     model = _build_model(cfg, arch, train_ds, resume, ctx, log)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
                            weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=cfg.lr_decay)
     train_assoc = train_ds if isinstance(train_ds, AssociatedPairs) else \
         AssociatedPairs.from_dataset(train_ds, cfg.data.depth_input, progress=ctx.is_main)
     loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
+    gamma = epoch_lr_factor(cfg, len(loader))
+    if resume:
+        _check_resumed_decay(out, gamma)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=gamma)
     step_fn, val_fn = _objective(cfg, val_ds, ctx, _resumed_step(out) if resume else 0)
     t0 = time.time()
     res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
@@ -888,6 +895,28 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
                                         out, ship_to, ctx, log)
     cleanup_distributed()
     return summary
+
+
+def epoch_lr_factor(cfg: LVOTrainConfig, steps_per_epoch: int) -> float:
+    """The learning-rate factor applied after each epoch: ``cfg.lr_decay``, or with
+    ``cfg.lr_decay_per_1k_steps`` > 0 that factor per 1 000 steps over an epoch of
+    ``steps_per_epoch`` optimiser steps."""
+    if cfg.lr_decay_per_1k_steps > 0:
+        return float(cfg.lr_decay_per_1k_steps) ** (max(int(steps_per_epoch), 1) / 1000.0)
+    return float(cfg.lr_decay)
+
+
+def _check_resumed_decay(out: Path, gamma: float) -> None:
+    """A resumed run keeps the learning-rate factor its checkpoint was written with (the
+    scheduler's state holds it): refuse another one rather than ignore it."""
+    from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
+
+    last = latest_checkpoint(out)
+    saved = None if last is None else ((read_checkpoint(last).get("extra") or {}).get("scheduler") or {}).get("gamma")
+    if saved is not None and not np.isclose(float(saved), gamma, rtol=1e-9, atol=0.0):
+        raise InputError(f"the run was trained with a learning-rate factor of {float(saved):.6g} per epoch and "
+                         f"this config asks for {gamma:.6g}; resume with the run's lr_decay / "
+                         "lr_decay_per_1k_steps, or train into a new --out", last)
 
 
 def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):

@@ -274,3 +274,27 @@ def test_scene_scale_augmentation_equals_a_scaled_scene():
     plain = augment_batch(batch, LVOAugConfig(flip_prob=0.0, flow_noise_px=0, depth_pixel_noise=0,
                                               depth_scale_noise=0))
     assert torch.equal(plain["t"], batch["t"]) and torch.equal(plain["invd_k"], batch["invd_k"])
+
+
+def test_lr_decay_per_1k_steps_decays_sets_of_any_size_alike_per_step():
+    from hybrid_vo.lvo.train import epoch_lr_factor
+
+    assert epoch_lr_factor(LVOTrainConfig(lr_decay=0.9), 125) == 0.9          # per epoch by default
+    cfg = LVOTrainConfig(lr_decay=0.9, lr_decay_per_1k_steps=0.5)
+    small, large = epoch_lr_factor(cfg, 125), epoch_lr_factor(cfg, 1709)
+    assert small ** (1 / 125) == pytest.approx(large ** (1 / 1709), rel=1e-12)  # the same per step
+    assert small ** 8 == pytest.approx(0.5)                                    # 8 epochs of 125 = 1000 steps
+
+
+def test_resume_refuses_another_lr_decay(tmp_path):
+    from hybrid_vo.lvo.train import _check_resumed_decay
+    from hybrid_vo.training.checkpoint import save_checkpoint
+
+    net = torch.nn.Linear(2, 2)
+    opt = torch.optim.Adam(net.parameters())
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=1.0)
+    save_checkpoint(tmp_path / "last.pt", net, opt, 3, extra={"scheduler": sched.state_dict()})
+    _check_resumed_decay(tmp_path, 1.0)                  # the same factor: fine
+    with pytest.raises(InputError, match="learning-rate factor of 1 per epoch.*asks for 0.9"):
+        _check_resumed_decay(tmp_path, 0.9)
+    _check_resumed_decay(tmp_path / "empty", 0.9)        # nothing to resume: nothing to check
