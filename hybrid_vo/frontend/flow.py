@@ -121,19 +121,46 @@ def forward_backward_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, thresh: floa
     return inside & (err < thresh + rel * mag)
 
 
+SELF_TEST_SHIFT_PX = 3.0
+
+
+def shift_response(est: FlowEstimator, shift_px: float = SELF_TEST_SHIFT_PX) -> float:
+    """Median u-flow ``est`` reads between a fixed smooth random texture (96 x 320) and the
+    same texture shifted right by ``shift_px`` pixels: a motion sanity check of an estimator
+    (DIS reads about the shift)."""
+    import cv2
+
+    img = (np.random.default_rng(0).random((96, 320, 3)) * 255).astype(np.uint8)
+    img = cv2.GaussianBlur(img, (0, 0), 1.5)
+    M = np.float32([[1, 0, shift_px], [0, 1, 0]])
+    img2 = cv2.warpAffine(img, M, (320, 96), borderMode=cv2.BORDER_REFLECT)
+    return float(np.median(est(img, img2)[..., 0]))
+
+
 class LearnedFlow(FlowEstimator):
     """The compact learned flow network (hybrid_vo.frontend.flow_net), on CPU by default.
 
-    path None loads the shipped weights hybrid_vo/weights/flow_*.pt.
+    path None loads the shipped weights hybrid_vo/weights/flow_*.pt. On loading, the network
+    reads a 3 px shift of a texture (:func:`shift_response`); weights that read less than half
+    of it do not track motion, which is said on stderr (the shipped weights read 0.01 px: see
+    their model card).
     """
 
     name = "learned"
 
     def __init__(self, path: str | Path | None = None, device: str = "cpu"):
+        import logging
+
         from hybrid_vo.frontend.flow_net import load_flow_net
 
         self.device = device
         self.net, self.meta = load_flow_net(path, device=device)
+        self.shift_read_px = shift_response(self)
+        if not abs(self.shift_read_px - SELF_TEST_SHIFT_PX) < 0.5 * SELF_TEST_SHIFT_PX:
+            logging.getLogger(__name__).warning(
+                f"hybrid-vo: the learned flow weights ({path or 'shipped'}) read a {SELF_TEST_SHIFT_PX:g} px "
+                f"shift as {self.shift_read_px:.2f} px: they do not track motion; use flow.name: dis "
+                "or train the network longer (tools/train_flow.sh)")
 
     def __call__(self, img1: np.ndarray, img2: np.ndarray) -> np.ndarray:
         from hybrid_vo.frontend.flow_net import predict_flow

@@ -75,3 +75,19 @@ def test_load_flow_net_and_learned_estimator(tmp_path):
                     arch=net.arch())
     with pytest.raises(InputError, match="other.pt.*another size"):
         load_flow_net(tmp_path / "other.pt")
+
+
+def test_learned_flow_that_does_not_track_motion_is_said(tmp_path, caplog):
+    """A network at its zero initialisation reads no motion: loading it says so; DIS reads
+    the self-test's shift."""
+    import logging
+
+    from hybrid_vo.frontend.flow import SELF_TEST_SHIFT_PX, DISFlow, shift_response
+
+    assert shift_response(DISFlow()) == pytest.approx(SELF_TEST_SHIFT_PX, abs=0.3)
+    net = FlowNet(**TINY)
+    shipped = export_flow_weights(save_checkpoint(tmp_path / "f.pt", net, None, arch=net.arch()),
+                                  tmp_path / "ship.pt")
+    with caplog.at_level(logging.WARNING):
+        est = make_flow_estimator("learned", path=shipped)
+    assert abs(est.shift_read_px) < 0.5 and "do not track motion" in caplog.text
