@@ -102,25 +102,35 @@ def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
     return r
 
 
+BACKENDS = ("dis_fast", "dis_medium", "learned")
+
+
+def check_backends(names, weights=None) -> None:
+    """InputError for an unknown backend name or missing learned-flow weights (before any
+    network is loaded or data read)."""
+    for n in names:
+        if n not in BACKENDS:
+            raise InputError(f"--backends: unknown backend {n!r}; choose from dis_fast, dis_medium, learned")
+    if "learned" in names and weights is not None and not Path(weights).is_file():
+        raise InputError("flow weights not found", weights)
+
+
 def make_backends(names, weights=None, log=None) -> dict:
     """{name: estimator} for 'dis_fast', 'dis_medium', 'learned' (the learned one is left out,
     said through ``log``, when its weights cannot be loaded)."""
     from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
 
+    check_backends(names, weights)
     out = {}
     for n in names:
         if n in ("dis_fast", "dis_medium"):
             out[n] = DISFlow(n.split("_", 1)[1])
         elif n == "learned":
-            if weights is not None and not Path(weights).is_file():
-                raise InputError("flow weights not found", weights)
             try:
                 out[n] = LearnedFlow(weights)
             except InputError as exc:
                 if log is not None:
                     log(f"learned flow not evaluated: {exc}")
-        else:
-            raise InputError(f"--backends: unknown backend {n!r}; choose from dis_fast, dis_medium, learned")
     return out
 
 
@@ -130,7 +140,7 @@ def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | N
     """Score each backend on the synthetic ``worlds`` and the real KITTI clips ``real`` under
     ``root`` (when present). Writes OUT/eval_flow.json (and OUT/eval_flow.png); returns the
     report."""
-    est = make_backends(backends, weights, log)
+    check_backends(backends, weights)
     synth = synth_pairs(worlds, cache) if worlds else []
     pairs = []
     if real and root is not None and (Path(root) / "sequences").is_dir():
@@ -139,6 +149,7 @@ def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | N
         log(f"no KITTI odometry root{' at ' + str(root) if root else ''}: no real-data rows")
     if not synth and not pairs:
         raise InputError("nothing to evaluate: no --synth world and no real KITTI pair")
+    est = make_backends(backends, weights, log)  # the networks load once there is data
     res = {name: score_backend(e, synth, pairs, fb_thresh) for name, e in est.items()}
     if pairs:
         zero = [float(np.abs(to_grey_f(i2) - to_grey_f(i1)).mean()) for i1, i2 in pairs]
