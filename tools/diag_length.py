@@ -54,6 +54,9 @@ def main(argv=None) -> int:
         print(f"diag_length: {a.run}: no world folder with gt/ poses", file=sys.stderr)
         return 2
     f = lambda v: "-" if v is None else f"{v:.2f}"
+    keys = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale", "t_rel_true_rotations")
+    row = lambda m, w, r: f"| {m} | {w} | " + " | ".join(
+        f"{r[k]:.3f}" if k == "length_ratio" and r[k] is not None else f(r[k]) for k in keys) + " |"
     print("| method | world | t_rel | r_rel | length ratio | t_rel, true lengths | t_rel, one scale | "
           "t_rel, true rotations |")
     print("|---|---|---|---|---|---|---|---|")
@@ -66,17 +69,11 @@ def main(argv=None) -> int:
                 if pf is None or gf is None:
                     continue
                 rows[w] = length_heading_split(read_kitti_poses(gf), read_kitti_poses(pf))
-                r = rows[w]
-                print(f"| {m} | {w} | {f(r['t_rel'])} | {f(r['r_rel'])} | {r['length_ratio']:.3f} | "
-                      f"{f(r['t_rel_true_lengths'])} | {f(r['t_rel_one_scale'])} | {f(r['t_rel_true_rotations'])} |")
+                print(row(m, w, rows[w]))
             if rows:
-                keys = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale",
-                        "t_rel_true_rotations")
                 mean = {k: (float(np.mean([r[k] for r in rows.values()]))
                             if all(r[k] is not None for r in rows.values()) else None) for k in keys}
-                print(f"| {m} | mean | {f(mean['t_rel'])} | {f(mean['r_rel'])} | {f(mean['length_ratio'])} | "
-                      f"{f(mean['t_rel_true_lengths'])} | {f(mean['t_rel_one_scale'])} | "
-                      f"{f(mean['t_rel_true_rotations'])} |")
+                print(row(m, "mean", mean))
                 out[m] = {"worlds": rows, "mean": mean}
     except InputError as exc:
         print(f"diag_length: error: {exc}", file=sys.stderr)

@@ -35,11 +35,10 @@ def ratios(q: str, frames: int, seed: int = 0) -> dict:
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.datasets.factory import open_synthetic_sequence
+    from hybrid_vo.odometry.road_stream import make_road_stream
 
     cfg = PipelineConfig()
     pcfg = dataclasses.replace(cfg.pnp, depth_scale_sigma=cfg.depth.scale_sigma_learned)
-    from hybrid_vo.odometry.road_stream import make_road_stream
-
     seq = open_synthetic_sequence(q, frames=(0, frames), seed=seed, reason=None)
     learned = DepthSource.from_config(seq, cfg.depth)
     road = make_road_stream(seq.intrinsics, "synthetic", cfg.road)  # the road depth factor, tracked

@@ -110,7 +110,7 @@ def check_backends(names, weights=None) -> None:
     network is loaded or data read)."""
     for n in names:
         if n not in BACKENDS:
-            raise InputError(f"--backends: unknown backend {n!r}; choose from dis_fast, dis_medium, learned")
+            raise InputError(f"--backends: unknown backend {n!r}; choose from {', '.join(BACKENDS)}")
     if "learned" in names and weights is not None and not Path(weights).is_file():
         raise InputError("flow weights not found", weights)
 

@@ -876,10 +876,10 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
         AssociatedPairs.from_dataset(train_ds, cfg.data.depth_input, progress=ctx.is_main)
     loader = make_loader(train_assoc, cfg.batch_size, ctx, shuffle=True, seed=cfg.seed)
     gamma = epoch_lr_factor(cfg, len(loader))
-    if resume:
-        _check_resumed_decay(out, gamma)
+    resumed = _resumed_extra(out) if resume else {}   # the checkpoint is read once here
+    _check_resumed_decay(resumed, gamma, out)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=gamma)
-    step_fn, val_fn = _objective(cfg, val_ds, ctx, _resumed_step(out) if resume else 0)
+    step_fn, val_fn = _objective(cfg, val_ds, ctx, int(resumed.get("step", 0)))
     t0 = time.time()
     res = fit(model, opt, loader, step_fn, epochs=cfg.epochs, out_dir=out, arch=lvo_arch_dict(arch),
               config=dataclasses.asdict(cfg), ctx=ctx, val_fn=val_fn if len(val_ds) else None,
@@ -906,17 +906,15 @@ def epoch_lr_factor(cfg: LVOTrainConfig, steps_per_epoch: int) -> float:
     return float(cfg.lr_decay)
 
 
-def _check_resumed_decay(out: Path, gamma: float) -> None:
+def _check_resumed_decay(resumed: dict, gamma: float, out: Path) -> None:
     """A resumed run keeps the learning-rate factor its checkpoint was written with (the
-    scheduler's state holds it): refuse another one rather than ignore it."""
-    from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
-
-    last = latest_checkpoint(out)
-    saved = None if last is None else ((read_checkpoint(last).get("extra") or {}).get("scheduler") or {}).get("gamma")
+    scheduler's state in ``resumed``, :func:`_resumed_extra`, holds it): refuse another one
+    rather than ignore it."""
+    saved = (resumed.get("scheduler") or {}).get("gamma")
     if saved is not None and not np.isclose(float(saved), gamma, rtol=1e-9, atol=0.0):
         raise InputError(f"the run was trained with a learning-rate factor of {float(saved):.6g} per epoch and "
                          f"this config asks for {gamma:.6g}; resume with the run's lr_decay / "
-                         "lr_decay_per_1k_steps, or train into a new --out", last)
+                         "lr_decay_per_1k_steps, or train into a new --out", Path(out) / "last.pt")
 
 
 def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):
@@ -943,12 +941,13 @@ def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):
     return wrap_model(net0, ctx)
 
 
-def _resumed_step(out: Path) -> int:
-    """The optimiser step the latest checkpoint in ``out`` was written at (0: none)."""
+def _resumed_extra(out: Path) -> dict:
+    """The ``extra`` record (optimiser step, scheduler state, ...) of the latest checkpoint in
+    ``out``; {} when there is none."""
     from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
 
     last = latest_checkpoint(out)
-    return 0 if last is None else int((read_checkpoint(last).get("extra") or {}).get("step", 0))
+    return {} if last is None else dict(read_checkpoint(last).get("extra") or {})
 
 
 def _objective(cfg: LVOTrainConfig, val_ds, ctx, step: int):

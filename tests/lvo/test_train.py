@@ -287,14 +287,16 @@ def test_lr_decay_per_1k_steps_decays_sets_of_any_size_alike_per_step():
 
 
 def test_resume_refuses_another_lr_decay(tmp_path):
-    from hybrid_vo.lvo.train import _check_resumed_decay
+    from hybrid_vo.lvo.train import _check_resumed_decay, _resumed_extra
     from hybrid_vo.training.checkpoint import save_checkpoint
 
     net = torch.nn.Linear(2, 2)
     opt = torch.optim.Adam(net.parameters())
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=1.0)
     save_checkpoint(tmp_path / "last.pt", net, opt, 3, extra={"scheduler": sched.state_dict()})
-    _check_resumed_decay(tmp_path, 1.0)                  # the same factor: fine
-    with pytest.raises(InputError, match="learning-rate factor of 1 per epoch.*asks for 0.9"):
-        _check_resumed_decay(tmp_path, 0.9)
-    _check_resumed_decay(tmp_path / "empty", 0.9)        # nothing to resume: nothing to check
+    assert _resumed_extra(tmp_path)["scheduler"]["gamma"] == 1.0
+    _check_resumed_decay(_resumed_extra(tmp_path), 1.0, tmp_path)       # the same factor: fine
+    with pytest.raises(InputError, match="last.pt.*learning-rate factor of 1 per epoch.*asks for 0.9"):
+        _check_resumed_decay(_resumed_extra(tmp_path), 0.9, tmp_path)
+    assert _resumed_extra(tmp_path / "empty") == {}
+    _check_resumed_decay({}, 0.9, tmp_path / "empty")                  # nothing to resume: nothing to check
