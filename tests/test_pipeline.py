@@ -381,10 +381,12 @@ def test_road_stream_reads_the_street_and_skips_the_stop(street):
     assert per_frame_errors(street.poses, r.trajectories["fused"])["scale_err_pct"] < 3.0
 
 
-def test_road_stream_resumes_exactly(tmp_path):
-    """The road trackers' state travels with the checkpoint: a resumed run's road stream and
-    depth factors are the uninterrupted run's."""
+@pytest.mark.parametrize("normal_from", ["depth", "homography"])
+def test_road_stream_resumes_exactly(tmp_path, normal_from):
+    """The road trackers' state (and the homography's normal filter) travels with the
+    checkpoint: a resumed run's road stream and depth factors are the uninterrupted run's."""
     cfg = _cfg()
+    cfg.road.fit.normal_from = normal_from
     cfg.run.checkpoint_every = 4
     ref = run_pipeline(StreetSequence(16), cfg)
     seq = _Interrupting(16, stop_at=10)

@@ -19,7 +19,9 @@ unit metric::
   learned depth of frame k.
 
 :class:`RoadStream` runs both per pair as the pipeline's road stream (the homography along the
-normal tracked on the learned depth, its metric step gated against the tracked speed).
+normal tracked on the learned depth, or with ``normal_from = "homography"`` along the normal
+that :class:`RoadNormalFilter` tracks from the homography's own free-normal fits; its metric
+step gated against the tracked speed).
 
 Steps (:class:`RoadTracker.step` runs them per pair):
 
@@ -125,6 +127,14 @@ class RoadConfig:
     homography_iters: int = 10
     homography_free_normal: bool = False   # also fit the normal per pair (ill posed at 320x96)
     max_split_rel: float = 0.08
+    # the normal the homography fits the length along (RoadStream): the one tracked on the
+    # learned depth ("depth": it shares the depth's pitch error), or the road's own normal,
+    # filtered over the pairs from each pair's free-normal homography fit ("homography":
+    # RoadNormalFilter, a Kalman filter on the normal's two tilt angles)
+    normal_from: Literal["depth", "homography"] = "depth"
+    normal_process_std_deg: float = 0.2    # random walk of the road normal per pair (0..5)
+    normal_meas_cov_scale: float = 10.0    # the free fit's covariance times this (>= 1)
+    normal_gate_chi2: float = 9.21         # innovation gate, 2 dof (9.21: 99 %), > 0
 
 
 @dataclass(frozen=True)
@@ -197,7 +207,11 @@ def check_config(cfg: RoadConfig) -> None:
     checks = [("camera_height_m", cfg.camera_height_m > 0), ("pitch_rad", abs(cfg.pitch_rad) < 0.3),
               ("lateral_ratio", cfg.lateral_ratio > 0),
               ("depth_ratio", cfg.depth_ratio > cfg.min_depth_ratio >= 0),
-              ("max_tilt_deg", 0 <= cfg.max_tilt_deg <= 15), ("inlier_rel", 0.005 <= cfg.inlier_rel <= 0.2),
+              ("max_tilt_deg", 0 <= cfg.max_tilt_deg <= 15),
+              ("normal_from", cfg.normal_from in ("depth", "homography")),
+              ("normal_process_std_deg", 0 <= cfg.normal_process_std_deg <= 5),
+              ("normal_meas_cov_scale", cfg.normal_meas_cov_scale >= 1),
+              ("normal_gate_chi2", cfg.normal_gate_chi2 > 0), ("inlier_rel", 0.005 <= cfg.inlier_rel <= 0.2),
               ("huber_rel", cfg.huber_rel > 0), ("ransac_iters", cfg.ransac_iters >= 1),
               ("min_points", cfg.min_points >= 3), ("min_inliers", cfg.min_inliers >= 3),
               ("min_inlier_fraction", 0 <= cfg.min_inlier_fraction <= 1),
@@ -568,8 +582,8 @@ def _warp_costs(g0, g1, K, R, t_unit, normal, cam_h, scales, mask, tau):
 
 def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
                         intr: Intrinsics, region: RoadRegion, normal: np.ndarray | None = None,
-                        cfg: RoadConfig | None = None, moving_mask: np.ndarray | None = None
-                        ) -> RoadPlane:
+                        cfg: RoadConfig | None = None, moving_mask: np.ndarray | None = None,
+                        normal_filter: "RoadNormalFilter | None" = None) -> RoadPlane:
     """The road plane from the images themselves: the metric translation length s for which
     the road's homography H = K (R + s t_unit n^T / camera_height_m) K^-1 best maps frame k+1
     onto frame k over the road region (plane sweep: a coarse log grid of s, then Gauss-Newton
@@ -583,8 +597,15 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     pixels. Status: "too_few_points" (few region pixels), "occluded" (few pixels agree at the
     optimum, or few cells covered), "ambiguous" (no minimum inside the sweep: the road is
     textureless or the motion too small), "not_planar" (the near and far halves of the region
-    disagree on s by more than ``max_split_rel``)."""
+    disagree on s by more than ``max_split_rel``).
+
+    normal_filter: a :class:`RoadNormalFilter` whose normal replaces ``normal``; a pair that
+    passes every check also fits its normal freely (Gauss-Newton on all of m = s n / h from the
+    fixed-normal optimum), the filter takes that fit (or gates it out), and the length is fitted
+    again along the filter's updated normal."""
     cfg = cfg or RoadConfig()
+    if normal_filter is not None:
+        normal = normal_filter.normal
     n0 = normal_from_pitch(cfg.pitch_rad) if normal is None else np.asarray(normal, float)
     t = np.asarray(t_unit, float).reshape(3)
     t = t / np.linalg.norm(t)
@@ -592,43 +613,59 @@ def fit_road_homography(img_k: np.ndarray, img_k1: np.ndarray, R: np.ndarray, t_
     mask = region.mask.copy()
     if moving_mask is not None:
         mask &= ~np.asarray(moving_mask, bool)
-    nan = float("nan")
     n_pix = int(mask.sum())
-
-    def result(status, n=n0, h=nan, var=nan, n_in=0, cov=nan, split=nan, ok=False):
-        inl = np.ones(n_in, bool)  # pixel count only
-        return RoadPlane(n, h, var, inl, n_pix, nan, cov, split, ok, status)
-
     if n_pix < cfg.min_points:
-        return result("too_few_points")
+        return _homography_plane("too_few_points", n0, n_pix)
     s0 = _sweep_length(g0, g1, intr.K, R, t, n0, mask, cfg)
     if s0 is None:
-        return result("ambiguous")
+        return _homography_plane("ambiguous", n0, n_pix)
     fit = _homography_gauss_newton(g0, g1, intr.K, R, t, n0, mask, s0, cfg)
+    plane = _plane_of_fit(fit, n0, mask, region, cfg)
+    if normal_filter is None or not plane.ok:
+        return plane
+    s1 = cfg.camera_height_m / plane.height
+    free = _homography_gauss_newton(g0, g1, intr.K, R, t, n0, mask, s1,
+                                    replace(cfg, homography_free_normal=True))
+    if isinstance(free, str) or not normal_filter.update(free.m, free.cov_m * cfg.normal_meas_cov_scale):
+        return plane
+    n1 = normal_filter.normal
+    return _plane_of_fit(_homography_gauss_newton(g0, g1, intr.K, R, t, n1, mask, s1, cfg), n1, mask,
+                         region, cfg)
+
+
+def _homography_plane(status: str, n: np.ndarray, n_pix: int, h: float = float("nan"),
+                      var: float = float("nan"), n_in: int = 0, cov: float = float("nan"),
+                      split: float = float("nan"), ok: bool = False) -> RoadPlane:
+    """A :class:`RoadPlane` of :func:`fit_road_homography` (``inliers`` holds a pixel count)."""
+    return RoadPlane(n, h, var, np.ones(n_in, bool), n_pix, float("nan"), cov, split, ok, status)
+
+
+def _plane_of_fit(fit, n0: np.ndarray, mask: np.ndarray, region: RoadRegion, cfg: RoadConfig) -> RoadPlane:
+    """The checked :class:`RoadPlane` of one :func:`_homography_gauss_newton` result along ``n0``."""
+    n_pix = int(mask.sum())
     if isinstance(fit, str):
-        return result(fit)
+        return _homography_plane(fit, n0, n_pix)
     m, cam_h = fit.m, cfg.camera_height_m
     s_star = float(np.linalg.norm(m) * cam_h)
     n_b = m / np.linalg.norm(m)
     if n_b @ n0 < np.cos(np.radians(cfg.max_tilt_deg)) or not np.isfinite(s_star):
-        return result("ambiguous", n0)
+        return _homography_plane("ambiguous", n0, n_pix)
     h = cam_h / s_star
-    mh = m / np.linalg.norm(m)
-    var_h = h * h * float(mh @ fit.cov_m @ mh) / float(m @ m)                     # var of log s
+    var_h = h * h * float(n_b @ fit.cov_m @ n_b) / float(m @ m)                   # var of log s
     split = _half_split(fit, mask)
     inl_mask = np.zeros(mask.shape, bool)
     inl_mask[fit.vv[fit.valid], fit.uu[fit.valid]] = np.abs(fit.rv) < cfg.homography_tau
     n_in = int(inl_mask.sum())
-    coverage = nan
+    coverage = float("nan")
     if region.n_cells > 0:
         cc = region.cell[inl_mask]
         coverage = len(np.unique(cc[cc >= 0])) / region.n_cells
     if n_in < cfg.min_inliers or n_in < cfg.min_inlier_fraction * n_pix \
             or (np.isfinite(coverage) and coverage < cfg.min_coverage):
-        return result("occluded", n_b, h, var_h, n_in, coverage)
+        return _homography_plane("occluded", n_b, n_pix, h, var_h, n_in, coverage)
     if split > cfg.max_split_rel:
-        return result("not_planar", n_b, h, var_h, n_in, coverage, split)
-    return result("ok", n_b, h, var_h, n_in, coverage, split, ok=True)
+        return _homography_plane("not_planar", n_b, n_pix, h, var_h, n_in, coverage, split)
+    return _homography_plane("ok", n_b, n_pix, h, var_h, n_in, coverage, split, ok=True)
 
 
 def _blurred_grey(im: np.ndarray, blur_px: float) -> np.ndarray:
@@ -852,6 +889,71 @@ class RoadTracker:
                          plane.n_inliers, plane.coverage, plane.bend_deg)
 
 
+@dataclass
+class RoadNormalFilter:
+    """A Kalman filter on the road normal from the road homography's own free-normal fits, so
+    the homography's length does not take the learned depth's pitch (``normal_from =
+    "homography"``).
+
+    State: the unit normal (3,) and the (2, 2) covariance (rad^2) of its two tilt angles, about
+    the camera's x axis (pitch) and about the road's forward axis (roll), in the tangent frame
+    of :func:`_basis`. One pair's fit is weak at 320x96 (the pitch moves the road's flow by a
+    term that is nearly uniform over the region), so the filter averages them over the pairs:
+    :meth:`predict` adds the random walk ``normal_process_std_deg`` per pair, :meth:`update`
+    takes a fit whose innovation passes the ``normal_gate_chi2`` gate. The sensitivity that
+    makes this worth it: at 320x96 on KITTI a 1 degree pitch error moves the homography's
+    length by about 10 % (the road region spans 0.08-0.26 in normalised image rows)."""
+
+    cfg: RoadConfig = field(default_factory=RoadConfig)
+    normal: np.ndarray | None = None
+    cov: np.ndarray | None = None
+    n_updates: int = 0
+    n_rejected: int = 0
+
+    def __post_init__(self):
+        check_config(self.cfg)
+        if self.normal is None:
+            self.normal = normal_from_pitch(self.cfg.pitch_rad)
+        if self.cov is None:
+            self.cov = np.eye(2) * np.radians(self.cfg.normal_prior_std_deg) ** 2
+
+    @property
+    def pitch(self) -> float:
+        return pitch_of(self.normal)
+
+    def predict(self) -> None:
+        """One pair's random walk of the normal (the car's pitch on its springs, the road's slope)."""
+        self.cov = self.cov + np.eye(2) * np.radians(self.cfg.normal_process_std_deg) ** 2
+
+    def update(self, m: np.ndarray, cov_m: np.ndarray) -> bool:
+        """Take one pair's free fit m = s n / h (3,) with its covariance (3, 3); False (state
+        unchanged) when it is not finite, points up, or fails the innovation gate."""
+        m, cov_m = np.asarray(m, float).reshape(3), np.asarray(cov_m, float).reshape(3, 3)
+        nm = float(np.linalg.norm(m))
+        if not (nm > 0 and np.all(np.isfinite(m)) and np.all(np.isfinite(cov_m))):
+            self.n_rejected += 1
+            return False
+        u = m / nm
+        B = _basis(self.normal)[[0, 2]]                       # (2, 3): tangent axes e_x, e_z
+        d = B @ u                                             # the fit's tilt offset (rad)
+        J = B @ (np.eye(3) - np.outer(u, u)) / nm             # d(B u) / dm
+        S = self.cov + J @ cov_m @ J.T
+        try:
+            chi2 = float(d @ np.linalg.solve(S, d))
+        except np.linalg.LinAlgError:
+            chi2 = float("inf")
+        if u @ self.normal <= 0 or not chi2 <= self.cfg.normal_gate_chi2:
+            self.n_rejected += 1
+            return False
+        K = self.cov @ np.linalg.inv(S)
+        n = self.normal + B.T @ (K @ d)
+        self.normal = n / np.linalg.norm(n)
+        P = (np.eye(2) - K) @ self.cov
+        self.cov = 0.5 * (P + P.T)
+        self.n_updates += 1
+        return True
+
+
 def two_view_tracker(cfg: RoadConfig) -> RoadTracker:
     """The tracker of a two-view cue: its height (camera height over the metric step) is
     tracked and gated with ``max_step_jump`` ("height_jump": the step left the speed)."""
@@ -875,7 +977,8 @@ class RoadStream:
 
     ``pair`` returns (two_view, depth): ``two_view.scale`` is the metric length of the pair's
     translation from the road homography along the normal tracked on the learned depth
-    (independent of the depth's scale); ``depth.scale`` is the factor by which to multiply the
+    (independent of the depth's scale, not of its pitch), or along the homography's own filtered
+    normal (``cfg.normal_from``); ``depth.scale`` is the factor by which to multiply the
     learned depth of frame k. Either is flagged (ok False, status) on its own."""
 
     intr: Intrinsics
@@ -886,6 +989,7 @@ class RoadStream:
         self.region = road_region(self.intr, self.cfg)
         self.depth_tracker = RoadTracker(self.cfg, track_height=True)
         self.two_view_tracker = two_view_tracker(self.cfg)
+        self.normal_filter = RoadNormalFilter(self.cfg) if self.cfg.normal_from == "homography" else None
 
     def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
              T_rel: np.ndarray | None, moving_mask: np.ndarray | None = None
@@ -909,17 +1013,20 @@ class RoadStream:
 
     def step_cue(self, img_k: np.ndarray, img_k1: np.ndarray, T_rel: np.ndarray | None,
                  moving_mask: np.ndarray | None = None) -> RoadScale | None:
-        """The metric step of the pair from the road homography along the tracked normal (None
-        without a translation direction)."""
+        """The metric step of the pair from the road homography along the tracked normal: the
+        learned depth's, or with ``normal_from = "homography"`` the :class:`RoadNormalFilter`'s,
+        which the pair updates (None without a translation direction)."""
         if T_rel is None or not np.linalg.norm(np.asarray(T_rel)[:3, 3]) > 0:
             return None
         R, t = essential_motion(T_rel)
+        if self.normal_filter is not None:
+            self.normal_filter.predict()
         plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
-                                    self.depth_tracker.normal, self.cfg, moving_mask)
+                                    self.depth_tracker.normal, self.cfg, moving_mask, self.normal_filter)
         return self.two_view_tracker.update(plane, gate_normal=False)
 
 
-__all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadStream",
+__all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadNormalFilter", "RoadStream",
            "DATASET_DEFAULTS", "essential_motion", "two_view_tracker",
            "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
            "points_from_two_view", "dense_road_matches", "fit_road_plane", "height_mode", "fit_road_homography",

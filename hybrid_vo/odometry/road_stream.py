@@ -121,31 +121,61 @@ def road_measurement(road, img_k: np.ndarray, img_k1: np.ndarray, moving, T_pnp:
 
 
 _TRACKER_FIELDS = ("normal", "var_normal", "log_height", "n_accepted", "_pending", "_pending_h", "_dev2")
+_FILTER_FIELDS = ("normal", "cov", "n_updates", "n_rejected")
 
 
 def tracker_state(tracker) -> dict:
-    """JSON-able state of a RoadTracker (saved with the checkpoint, so a resumed run goes on
-    exactly as an uninterrupted one)."""
+    """JSON-able state of a RoadTracker or a RoadNormalFilter (saved with the checkpoint, so a
+    resumed run goes on exactly as an uninterrupted one)."""
     def js(v):
         if isinstance(v, np.ndarray):
             return v.tolist()
         if isinstance(v, list):
             return [js(x) for x in v]
         return None if v is None else float(v) if not isinstance(v, int) else v
-    return {f: js(getattr(tracker, f)) for f in _TRACKER_FIELDS}
+    return {f: js(getattr(tracker, f)) for f in _fields_of(tracker)}
 
 
 def restore_tracker(tracker, state: dict) -> None:
     """Put a :func:`tracker_state` back into ``tracker``."""
-    for f in _TRACKER_FIELDS:
+    for f in _fields_of(tracker):
         v = state[f]
-        if f == "normal":
+        if f in ("normal", "cov"):
             v = np.asarray(v, float)
         elif f in ("_pending",):
             v = [np.asarray(x, float) for x in v]
-        elif f == "n_accepted":
+        elif f in ("n_accepted", "n_updates", "n_rejected"):
             v = int(v)
         setattr(tracker, f, v)
+
+
+def road_state(road) -> dict:
+    """The checkpoint state of a :class:`~hybrid_vo.geometry.road.RoadStream`: its trackers and,
+    with ``normal_from = "homography"``, its normal filter."""
+    st = {"depth": tracker_state(road.depth_tracker), "two_view": tracker_state(road.two_view_tracker)}
+    if road.normal_filter is not None:
+        st["normal_filter"] = tracker_state(road.normal_filter)
+    return st
+
+
+def restore_road(road, state: dict) -> None:
+    """Put a :func:`road_state` back into ``road``; a state saved with another ``normal_from``
+    is refused (the resumed run would not be the uninterrupted one)."""
+    from hybrid_vo.errors import InputError
+
+    if (road.normal_filter is not None) != ("normal_filter" in state):
+        raise InputError("the checkpoint's road state was saved with another road.fit.normal_from; "
+                         "resume with the run's own config.yaml")
+    restore_tracker(road.depth_tracker, state["depth"])
+    restore_tracker(road.two_view_tracker, state["two_view"])
+    if road.normal_filter is not None:
+        restore_tracker(road.normal_filter, state["normal_filter"])
+
+
+def _fields_of(obj) -> tuple:
+    from hybrid_vo.geometry.road import RoadNormalFilter
+
+    return _FILTER_FIELDS if isinstance(obj, RoadNormalFilter) else _TRACKER_FIELDS
 
 
 def length_nees(T_est: np.ndarray, cov: np.ndarray, T_gt: np.ndarray) -> np.ndarray:

@@ -175,18 +175,16 @@ class OdometryStep:
 
     def road_pair(self, res, k: int, fk: Frame, fk1: Frame, moving, pnp) -> None:
         """The road stream's measurement of pair k on the PnP result ``pnp``."""
-        from hybrid_vo.odometry.road_stream import road_measurement, tracker_state
+        from hybrid_vo.odometry.road_stream import road_measurement, road_state
 
         m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
                              pnp.status, self.cfg.road)
         res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
-        res.state["road"] = {"depth": tracker_state(self.road.depth_tracker),
-                             "two_view": tracker_state(self.road.two_view_tracker)}
+        res.state["road"] = road_state(self.road)
 
     def restore(self, res) -> None:
         """Estimator state of a resumed run (the road trackers as of the last pair done)."""
         if self.road is not None and "road" in res.state:
-            from hybrid_vo.odometry.road_stream import restore_tracker
+            from hybrid_vo.odometry.road_stream import restore_road
 
-            restore_tracker(self.road.depth_tracker, res.state["road"]["depth"])
-            restore_tracker(self.road.two_view_tracker, res.state["road"]["two_view"])
+            restore_road(self.road, res.state["road"])

@@ -194,7 +194,8 @@ def test_road_region_lies_below_the_horizon():
 
 @pytest.mark.parametrize("key,value", [("camera_height_m", 0.0), ("inlier_rel", 0.5),
                                        ("height_from", "mean"), ("tracker_gain", 0.0),
-                                       ("depth_ratio", 1.0)])
+                                       ("depth_ratio", 1.0), ("normal_from", "stereo"),
+                                       ("normal_meas_cov_scale", 0.5), ("normal_gate_chi2", 0.0)])
 def test_bad_settings_are_refused(key, value):
     with pytest.raises(ValueError, match=key):
         check_config(RoadConfig(**{key: value}))
@@ -318,3 +319,82 @@ def test_two_view_tracker_gates_a_step_that_leaves_the_speed():
     assert not bad.ok and bad.status == "height_jump"
     good = tr.update(plane(1.03), gate_normal=False)
     assert good.ok and good.scale == pytest.approx(1.03)
+
+
+def test_normal_filter_averages_noisy_fits_and_gates_an_outlier():
+    from hybrid_vo.geometry.road import RoadNormalFilter, _basis
+
+    cfg = RoadConfig(pitch_rad=0.0, normal_process_std_deg=0.0)
+    f = RoadNormalFilter(cfg)
+    n_true = normal_from_pitch(np.radians(-1.5), np.radians(0.5))
+    rng = np.random.default_rng(3)
+    sigma, size = np.radians(1.0), 0.5               # each fit's tilt std; |m| = s / h
+    B = _basis(n_true)[[0, 2]]
+    cov_m = (sigma * size) ** 2 * (B.T @ B) + 1e-6 * np.outer(n_true, n_true)
+    p0 = np.trace(f.cov)
+    for _ in range(40):
+        u = n_true + B.T @ rng.normal(0.0, sigma, 2)
+        f.update(size * u / np.linalg.norm(u), cov_m)
+    assert f.n_updates >= 37                          # a 99 % gate: the odd fit of 40 gated
+    counts = (f.n_updates, f.n_rejected)
+    assert angle_deg(f.normal, n_true) < 0.5
+    assert np.trace(f.cov) < 0.1 * p0
+    before = f.normal.copy()
+    tilted = normal_from_pitch(np.radians(-12.0))     # a wall or a car's back: gated out
+    assert not f.update(size * tilted, cov_m)
+    assert not f.update(np.array([np.nan, 0.5, 0.0]), cov_m)
+    np.testing.assert_array_equal(f.normal, before)
+    assert (f.n_updates, f.n_rejected) == (counts[0], counts[1] + 2)
+    c = f.cov.copy()
+    RoadNormalFilter.predict(f)                        # no random walk configured
+    np.testing.assert_allclose(f.cov, c)
+    f.cfg = RoadConfig(pitch_rad=0.0, normal_process_std_deg=0.5)
+    f.predict()
+    np.testing.assert_allclose(f.cov - c, np.eye(2) * np.radians(0.5) ** 2)
+
+
+def test_homography_normal_filter_finds_a_pitch_the_prior_misses():
+    """The camera pitched 1.5 deg nose down against the road, the prior level: along the prior
+    normal the homography misreads the step by several per cent; the filter of its own
+    free-normal fits finds the pitch over a few pairs and the step with it."""
+    from hybrid_vo.geometry.road import RoadNormalFilter, _basis
+
+    n = normal_from_pitch(np.radians(-1.5))               # road normal in camera 0 (= world)
+    fwd = _basis(n)[2]                                    # along the road
+    step = 0.9
+    frames = [render_road(_pose(np.eye(3), k * step * fwd), n) for k in range(7)]
+    R, t = np.eye(3), -fwd                                # X_1 = X_0 - step fwd
+    cfg = RoadConfig(pitch_rad=0.0)
+    region = road_region(INTR, cfg)
+    prior = fit_road_homography(frames[0], frames[1], R, t, INTR, region, None, cfg)
+    assert prior.ok
+    prior_err = abs(cfg.camera_height_m / prior.height / step - 1)
+    assert prior_err > 0.04
+    f = RoadNormalFilter(cfg)
+    for k in range(6):
+        f.predict()
+        plane = fit_road_homography(frames[k], frames[k + 1], R, t, INTR, region, None, cfg, normal_filter=f)
+        assert plane.ok, plane.status
+    assert abs(np.degrees(f.pitch) + 1.5) < 0.4
+    assert abs(cfg.camera_height_m / plane.height / step - 1) < 0.4 * prior_err
+    assert f.n_updates == 6
+
+
+def test_road_state_round_trips_and_refuses_another_normal_source():
+    import json
+
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.geometry.road import RoadStream
+    from hybrid_vo.odometry.road_stream import restore_road, road_state
+
+    a = RoadStream(INTR, RoadConfig(pitch_rad=0.0, normal_from="homography"))
+    a.normal_filter.update(0.5 * normal_from_pitch(np.radians(-0.8)), np.eye(3) * 1e-5)
+    a.normal_filter.predict()
+    st = json.loads(json.dumps(road_state(a)))             # what the checkpoint stores
+    b = RoadStream(INTR, RoadConfig(pitch_rad=0.0, normal_from="homography"))
+    restore_road(b, st)
+    np.testing.assert_array_equal(b.normal_filter.normal, a.normal_filter.normal)
+    np.testing.assert_array_equal(b.normal_filter.cov, a.normal_filter.cov)
+    assert b.normal_filter.n_updates == 1
+    with pytest.raises(InputError, match="normal_from"):
+        restore_road(RoadStream(INTR, RoadConfig(pitch_rad=0.0)), st)
