@@ -130,7 +130,10 @@ class RoadConfig:
     # the normal the homography fits the length along (RoadStream): the one tracked on the
     # learned depth ("depth": it shares the depth's pitch error), or the road's own normal,
     # filtered over the pairs from each pair's free-normal homography fit ("homography":
-    # RoadNormalFilter, a Kalman filter on the normal's two tilt angles)
+    # RoadNormalFilter, a Kalman filter on the normal's two tilt angles). EXPERIMENT: exact on
+    # a rendered plane, but its fits lean 0.4-1.3 deg nose down on the synthetic worlds (with
+    # the true motion too) and on real KITTI 08, so the length reads 5-10 % short there; keep
+    # "depth" (docs/road.md, "The road's own normal")
     normal_from: Literal["depth", "homography"] = "depth"
     normal_process_std_deg: float = 0.2    # random walk of the road normal per pair (0..5)
     normal_meas_cov_scale: float = 10.0    # the free fit's covariance times this (>= 1)
