@@ -413,3 +413,17 @@ def test_lvo_is_fed_the_depth_it_was_trained_on():
     step.lvo.depth_input = "raw"
     a, b = OdometryStep.lvo_depths(step, fk, fk1)
     assert a is d0 and b is d1
+
+
+def test_warp_polished_lk_runs_in_the_pipeline(street):
+    """pnp.klt_warp polishes the LK targets with each patch's rigid deformation and solves
+    again: the PnP stream changes and stays as accurate on the street."""
+    cfg = _cfg()
+    cfg.pnp.klt_warp = True
+    r = run_pipeline(street, cfg)
+    ref = run_pipeline(street, _cfg())
+    e = per_frame_errors(street.poses, r.trajectories["pnp"])
+    e_ref = per_frame_errors(street.poses, ref.trajectories["pnp"])
+    assert not np.allclose(r.trajectories["pnp"], ref.trajectories["pnp"])
+    assert e["scale_err_pct"] < max(3.0, 1.2 * e_ref["scale_err_pct"])
+    assert e["rot_err_deg"] < max(0.3, 1.2 * e_ref["rot_err_deg"])

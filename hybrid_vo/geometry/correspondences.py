@@ -205,3 +205,96 @@ def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarr
     ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < fb_px)
     ok &= (q[:, 0] >= 0) & (q[:, 0] <= W - 1) & (q[:, 1] >= 0) & (q[:, 1] <= H - 1)
     return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], fb[ok].astype(np.float64), corr.cells)
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Exact bilinear samples of a float (H, W) image at any-shaped x, y (clamped inside)."""
+    H, W = img.shape
+    x = np.clip(x, 0.0, W - 1.000001)
+    y = np.clip(y, 0.0, H - 1.000001)
+    x0, y0 = np.floor(x).astype(np.intp), np.floor(y).astype(np.intp)
+    fx, fy = x - x0, y - y0
+    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
+    bottom = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def rigid_warp_jacobian(uv: np.ndarray, depth: np.ndarray, intr, T_rel: np.ndarray,
+                        step_px: float = 1.0, max_dev: float = 0.5) -> np.ndarray:
+    """(N, 2, 2) Jacobian d q / d p of the rigid warp p -> q = project(T_rel^-1 backproject(p,
+    depth(p))) at the pixels uv (N, 2) (central differences of ``step_px``, depth sampled
+    bilinearly): how a patch around p deforms between the frames (the road's patches expand and
+    shear as the car drives on). T_rel: camera k+1 in camera k; depth: (H, W) metric depth of
+    frame k. The identity where the depth is invalid or the Jacobian departs from it by more
+    than ``max_dev`` (a depth edge inside the stencil)."""
+    from hybrid_vo.geometry.camera import backproject, project
+
+    uv = np.asarray(uv, float)
+    d = np.asarray(depth, np.float64)
+    d = np.where(np.isfinite(d) & (d > 0), d, np.nan)
+    Ti = np.linalg.inv(np.asarray(T_rel, float))
+    J = np.empty((len(uv), 2, 2))
+    for axis in (0, 1):
+        e = np.zeros(2)
+        e[axis] = step_px
+        q = []
+        for sign in (1.0, -1.0):
+            p = uv + sign * e
+            X = backproject(_bilinear(d, p[:, 0], p[:, 1]), intr, p)
+            q.append(project(X @ Ti[:3, :3].T + Ti[:3, 3], intr)[0])
+        J[:, :, axis] = (q[0] - q[1]) / (2.0 * step_px)
+    bad = ~np.all(np.isfinite(J), axis=(1, 2)) | (np.abs(J - np.eye(2)).max(axis=(1, 2)) > max_dev)
+    J[bad] = np.eye(2)
+    return J
+
+
+def refine_with_warp(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarray,
+                     jac: np.ndarray, win: int = 7, iters: int = 5,
+                     max_shift_px: float = 1.0) -> Correspondences:
+    """Polish the targets of ``corr`` with the patch deformation known: Gauss-Newton on the
+    translation d of each target q, minimising sum_o (I_k+1(q + d + J o) - I_k(p + o) - c)^2
+    over the window offsets o (c: the patch's mean brightness difference), J (N, 2, 2) the
+    local warp (:func:`rigid_warp_jacobian`). OpenCV's pyramidal LK models a translation only,
+    so on patches that deform (the road ahead stretches, and perspective makes its texture
+    finer in a patch's upper rows, which move less) it misreads the motion by a bias that
+    depends on the texture: with exact flow and depth the PnP path reads 1-3 % short on the
+    synthetic worlds (docs/road.md). Points whose target moves by more than ``max_shift_px``
+    are dropped. grey_k, grey_k1: (H, W) uint8."""
+    if len(corr) == 0:
+        return corr
+    g0 = np.asarray(grey_k, np.float32)
+    g1 = np.asarray(grey_k1, np.float32)
+    # I_k+1 and its gradients in one 3-channel image: one remap a step samples all three
+    stack = np.dstack([g1, cv2.Scharr(g1, cv2.CV_32F, 1, 0) / 32.0, cv2.Scharr(g1, cv2.CV_32F, 0, 1) / 32.0])
+    r = win // 2
+    o = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), -1).reshape(-1, 2).astype(np.float64)
+
+    def sample(im, X):   # (N, M, 2) points -> (N, M[, C]) bilinear samples (remap: 1/32 px steps)
+        return cv2.remap(im, X[..., 0].astype(np.float32), X[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    ref = sample(g0, np.asarray(corr.uv_k, float)[:, None, :] + o[None]).astype(np.float64)
+    ref = ref - ref.mean(axis=1, keepdims=True)
+    Jo = np.matmul(o[None], np.asarray(jac, float).transpose(0, 2, 1))       # (N, M, 2): J o
+    q = np.asarray(corr.uv_k1, float).copy()
+    for _ in range(iters):
+        S = sample(stack, q[:, None, :] + Jo).astype(np.float64)
+        I1, Gx, Gy = S[..., 0], S[..., 1], S[..., 2]
+        res = I1 - I1.mean(axis=1, keepdims=True) - ref
+        a, b, c = (Gx * Gx).sum(1), (Gx * Gy).sum(1), (Gy * Gy).sum(1)
+        bx, by = (Gx * res).sum(1), (Gy * res).sum(1)
+        det = a * c - b * b
+        good = np.isfinite(det) & (det > 1e-9 * np.maximum(a + c, 1e-12) ** 2)
+        den = np.where(good, det, 1.0)
+        d = np.stack([np.where(good, -(c * bx - b * by) / den, 0.0),
+                      np.where(good, -(a * by - b * bx) / den, 0.0)], axis=1)
+        d = np.clip(d, -0.5, 0.5)        # at most half a pixel a step: stay in the basin
+        q += d
+        if np.abs(d).max() < 0.005:      # remap samples at 1/32 px: finer steps are noise
+            break
+    H, W = g0.shape[:2]
+    ok = (np.linalg.norm(q - corr.uv_k1, axis=1) <= max_shift_px) & np.all(np.isfinite(q), axis=1)
+    # both windows inside the images (a replicated border is a texture that does not move)
+    for c in (np.asarray(corr.uv_k, float)[:, None, :] + o[None], q[:, None, :] + Jo):
+        ok &= np.all((c[..., 0] >= 0) & (c[..., 0] <= W - 1) & (c[..., 1] >= 0) & (c[..., 1] <= H - 1), axis=1)
+    return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], corr.score[ok], corr.cells)

@@ -43,6 +43,7 @@ import numpy as np
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
+                                                refine_with_warp, rigid_warp_jacobian,
                                                 refine_with_klt, select_correspondences)
 from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
 
@@ -82,6 +83,13 @@ class PnPConfig:
     klt_win: int = 7                       # LK window (px); small: the road shears patches
     klt_levels: int = 2                    # LK pyramid levels above the image
     klt_symmetric: bool = False            # split the LK round-trip residual between tracks
+    # after the first solve, polish the LK targets with each patch's deformation under that
+    # motion (correspondences.refine_with_warp: LK models a translation only and misreads the
+    # road's stretching patches) and solve again. Synthetic test split fused 3.81 % / 0.94
+    # deg/100 m against 4.13 / 1.10, seed-50 training worlds 2.83 / 0.72 against 3.44 / 0.83;
+    # real dev clips PnP 8.6 % against 9.3 but fused 8.5 against 7.7; the PnP stage takes about
+    # twice as long (docs/road.md), so it is off by default
+    klt_warp: bool = False
     min_points: int = 20
     min_inliers: int = 15
     min_inlier_ratio: float = 0.25
@@ -306,6 +314,12 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
         corr = refine_with_klt(corr, grey_k, grey_k1, win=cfg.klt_win, levels=cfg.klt_levels,
                                fb_px=cfg.klt_fb_px, symmetric=cfg.klt_symmetric)
     res = solve_from_correspondences(corr, intr, cfg)
+    if cfg.klt_warp and res.ok and cfg.klt_refine and grey_k is not None and grey_k1 is not None:
+        jac = rigid_warp_jacobian(corr.uv_k, depth_k, intr, res.T_rel)
+        polished = solve_from_correspondences(
+            refine_with_warp(corr, grey_k, grey_k1, jac, win=cfg.klt_win), intr, cfg)
+        if polished.ok:
+            res = polished
     if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
         # Slow or standing: PnP is still well posed (unlike the essential matrix), so keep a
         # PnP motion that is clearly non-zero; snap to "stationary" when it is within noise

@@ -161,3 +161,77 @@ def test_select_correspondences_rejects_mismatched_backward_flow():
     fw = np.zeros((40, 60, 2), np.float32)
     with pytest.raises(ValueError, match="flow_bw"):
         select_correspondences(fw, np.ones((40, 60), np.float32), flow_bw=np.zeros((40, 61, 2)))
+
+
+def _road_views(step=1.0, h=1.65, ss=3, seed=1):
+    """Two 320x96 views of a textured road plane (camera h above it, level), the second
+    ``step`` m further on, and the plane's depth in the first: perspective makes the texture
+    finer towards the horizon, so a patch's upper rows carry more gradient than its lower ones
+    while the lower ones move more (supersampled ss x ss)."""
+    from hybrid_vo.geometry.camera import Intrinsics
+
+    intr = Intrinsics(185.0, 183.0, 160.0, 47.0, 320, 96)
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.random((2048, 512)).astype(np.float32), (0, 0), 1.5)
+    tex = (tex - tex.min()) / np.ptp(tex)
+
+    def view(z0):
+        u, v = np.meshgrid((np.arange(320 * ss) + 0.5) / ss - 0.5, (np.arange(96 * ss) + 0.5) / ss - 0.5)
+        with np.errstate(divide="ignore"):
+            Z = np.where(v > intr.cy + 2, h * intr.fy / (v - intr.cy), np.nan)
+        X = (u - intr.cx) * Z / intr.fx
+        # 50 texels a metre, the road's texture along x and z (+ z0 for the camera's advance)
+        mx, my = (X * 50 + 256).astype(np.float32), ((Z + z0) * 50).astype(np.float32)
+        img = cv2.remap(tex, np.nan_to_num(mx, nan=-1), np.nan_to_num(my, nan=-1), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=0.5)
+        return np.clip(30 + 200 * cv2.resize(img, (320, 96), interpolation=cv2.INTER_AREA), 0, 255).astype(np.uint8)
+
+    v = np.arange(96)[:, None] * np.ones((1, 320))
+    with np.errstate(divide="ignore"):
+        depth = np.where(v > intr.cy + 2, h * intr.fy / (v - intr.cy), 0.0)
+    return intr, view(0.0), view(step), depth
+
+
+def test_rigid_warp_jacobian_of_a_frontal_plane_is_the_zoom():
+    from hybrid_vo.geometry.camera import Intrinsics
+    from hybrid_vo.geometry.correspondences import rigid_warp_jacobian
+
+    intr = Intrinsics(185.0, 183.0, 160.0, 47.0, 320, 96)
+    depth = np.full((96, 320), 10.0)
+    depth[:, :20] = 0.0                                    # invalid depth: identity there
+    T = np.eye(4)
+    T[2, 3] = 1.0                                          # camera k+1 1 m ahead
+    uv = np.array([[100.0, 30.0], [250.0, 80.0], [10.0, 50.0]])
+    J = rigid_warp_jacobian(uv, depth, intr, T)
+    np.testing.assert_allclose(J[:2], np.broadcast_to(np.eye(2) * 10.0 / 9.0, (2, 2, 2)), rtol=1e-6)
+    np.testing.assert_array_equal(J[2], np.eye(2))
+
+
+def test_refine_with_warp_removes_lk_bias_on_the_road():
+    """LK (translation only) misreads the road's motion by a bias that depends on the texture;
+    with the patch deformation of the rigid warp the targets are unbiased."""
+    from hybrid_vo.geometry.camera import backproject, project
+    from hybrid_vo.geometry.correspondences import (Correspondences, refine_with_klt, refine_with_warp,
+                                                    rigid_warp_jacobian)
+
+    intr, img0, img1, depth = _road_views(step=1.0)
+    T = np.eye(4)
+    T[2, 3] = 1.0
+    vs, us = np.mgrid[60:88:3, 20:300:8]
+    uv = np.stack([us.ravel(), vs.ravel()], 1).astype(float)
+    X = backproject(depth[vs.ravel(), us.ravel()], intr, uv)
+    true = project(X - T[:3, 3], intr)[0]
+    start = uv + 0.5 * (true - uv)                         # a dense flow that under-reads (DIS on the road)
+    c0 = Correspondences(uv, start, depth[vs.ravel(), us.ravel()], np.zeros(len(uv)), 1)
+    lk = refine_with_klt(c0, img0, img1, win=7, levels=2, fb_px=1.0)
+    warped = refine_with_warp(lk, img0, img1, rigid_warp_jacobian(lk.uv_k, depth, intr, T), win=7)
+    assert len(warped) > 0.8 * len(lk) > 0.3 * len(uv)
+
+    def along(c):   # median signed error along the true motion, as a fraction of it (< 0: short)
+        X = backproject(c.depth, intr, c.uv_k)
+        t = project(X - T[:3, 3], intr)[0]
+        m = t - c.uv_k
+        return float(np.median(np.sum((c.uv_k1 - t) * m, 1) / np.sum(m * m, 1)))
+
+    assert abs(along(lk)) > 0.005                          # LK misreads the road (here 1.6 % long)
+    assert abs(along(warped)) < 0.4 * abs(along(lk))
