@@ -427,3 +427,15 @@ def test_warp_polished_lk_runs_in_the_pipeline(street):
     assert not np.allclose(r.trajectories["pnp"], ref.trajectories["pnp"])
     assert e["scale_err_pct"] < max(3.0, 1.2 * e_ref["scale_err_pct"])
     assert e["rot_err_deg"] < max(0.3, 1.2 * e_ref["rot_err_deg"])
+
+
+def test_warp_polish_can_leave_the_skip_factors_alone(street):
+    cfg = _cfg()
+    cfg.skip_strides = (2,)
+    cfg.pnp.klt_warp, cfg.pnp.klt_warp_skips = True, False
+    r = run_pipeline(street, cfg)
+    plain = _cfg()
+    plain.skip_strides = (2,)
+    ref = run_pipeline(street, plain)
+    np.testing.assert_array_equal(r.streams.T["pnp_s2"], ref.streams.T["pnp_s2"])
+    assert not np.allclose(r.streams.T["pnp"], ref.streams.T["pnp"])

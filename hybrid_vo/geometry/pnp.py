@@ -90,6 +90,9 @@ class PnPConfig:
     # real dev clips PnP 8.6 % against 9.3 but fused 8.5 against 7.7; the PnP stage takes about
     # twice as long (docs/road.md), so it is off by default
     klt_warp: bool = False
+    # with klt_warp, polish the stride-s skip factors too (false: test split fused 3.72 / 1.05,
+    # seed-50 worlds 2.84 / 0.82: the rotation gain is the skip factors')
+    klt_warp_skips: bool = True
     min_points: int = 20
     min_inliers: int = 15
     min_inlier_ratio: float = 0.25

@@ -130,11 +130,12 @@ class OdometryStep:
             self.road_pair(res, k, fk, fk1, moving, p)
         t1 = time.perf_counter()
         t_road += t1 - t_r
+        scfg = pcfg if pcfg.klt_warp_skips else dataclasses.replace(pcfg, klt_warp=False)
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
             if self.road is not None and fi.road_factor is None:  # read again after a resume
                 fi.road_factor = float(res.aux["depth_factor"][fi.index])
-            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=pcfg,
+            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=scfg,
                                        grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
