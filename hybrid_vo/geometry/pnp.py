@@ -85,13 +85,13 @@ class PnPConfig:
     klt_symmetric: bool = False            # split the LK round-trip residual between tracks
     # after the first solve, polish the LK targets with each patch's deformation under that
     # motion (correspondences.refine_with_warp: LK models a translation only and misreads the
-    # road's stretching patches) and solve again. Synthetic test split fused 3.81 % / 0.94
-    # deg/100 m against 4.13 / 1.10, seed-50 training worlds 2.83 / 0.72 against 3.44 / 0.83;
-    # real dev clips PnP 8.6 % against 9.3 but fused 8.5 against 7.7; the PnP stage takes about
-    # twice as long (docs/road.md), so it is off by default
+    # road's stretching patches) and solve again, kept unless looser than the first. Synthetic
+    # test split fused 3.87 % / 0.97 deg/100 m against 4.13 / 1.10, seed-50 training worlds
+    # 2.84 / 0.73 against 3.44 / 0.83; real dev clips PnP 8.9 % against 9.3 but fused 8.2
+    # against 7.7; the PnP stage takes about twice as long (docs/road.md): off by default
     klt_warp: bool = False
-    # with klt_warp, polish the stride-s skip factors too (false: test split fused 3.72 / 1.05,
-    # seed-50 worlds 2.84 / 0.82: the rotation gain is the skip factors')
+    # with klt_warp, polish the stride-s skip factors too (false, measured before the guard:
+    # test split fused 3.72 / 1.05, seed-50 worlds 2.84 / 0.82: the rotation gain is theirs)
     klt_warp_skips: bool = True
     min_points: int = 20
     min_inliers: int = 15
@@ -321,7 +321,11 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
         jac = rigid_warp_jacobian(corr.uv_k, depth_k, intr, res.T_rel)
         polished = solve_from_correspondences(
             refine_with_warp(corr, grey_k, grey_k1, jac, win=cfg.klt_win), intr, cfg)
-        if polished.ok:
+        # the polished solve replaces the first unless it is looser: on weakly textured pairs
+        # a few moved targets can swing the essential mode's scale (KITTI 01 pair 28: 1.125
+        # of the length against 0.935, rotation std 0.090 deg against 0.016)
+        if polished.ok and np.trace(polished.cov[:3, :3]) <= 1.5 * np.trace(res.cov[:3, :3]) \
+                and np.trace(polished.cov[3:, 3:]) <= 1.5 * np.trace(res.cov[3:, 3:]):
             res = polished
     if np.isfinite(med_flow) and med_flow < cfg.stationary_px:
         # Slow or standing: PnP is still well posed (unlike the essential matrix), so keep a
