@@ -295,6 +295,7 @@ def refine_with_warp(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndar
     H, W = g0.shape[:2]
     ok = (np.linalg.norm(q - corr.uv_k1, axis=1) <= max_shift_px) & np.all(np.isfinite(q), axis=1)
     # both windows inside the images (a replicated border is a texture that does not move)
-    for c in (np.asarray(corr.uv_k, float)[:, None, :] + o[None], q[:, None, :] + Jo):
-        ok &= np.all((c[..., 0] >= 0) & (c[..., 0] <= W - 1) & (c[..., 1] >= 0) & (c[..., 1] <= H - 1), axis=1)
+    for pts in (np.asarray(corr.uv_k, float)[:, None, :] + o[None], q[:, None, :] + Jo):
+        ok &= np.all((pts[..., 0] >= 0) & (pts[..., 0] <= W - 1) & (pts[..., 1] >= 0)
+                     & (pts[..., 1] <= H - 1), axis=1)
     return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], corr.score[ok], corr.cells)
