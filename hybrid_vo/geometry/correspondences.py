@@ -207,18 +207,6 @@ def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarr
     return Correspondences(corr.uv_k[ok], q[ok], corr.depth[ok], fb[ok].astype(np.float64), corr.cells)
 
 
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Exact bilinear samples of a float (H, W) image at any-shaped x, y (clamped inside)."""
-    H, W = img.shape
-    x = np.clip(x, 0.0, W - 1.000001)
-    y = np.clip(y, 0.0, H - 1.000001)
-    x0, y0 = np.floor(x).astype(np.intp), np.floor(y).astype(np.intp)
-    fx, fy = x - x0, y - y0
-    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    bottom = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
-    return top * (1 - fy) + bottom * fy
-
-
 def rigid_warp_jacobian(uv: np.ndarray, depth: np.ndarray, intr, T_rel: np.ndarray,
                         step_px: float = 1.0, max_dev: float = 0.5) -> np.ndarray:
     """(N, 2, 2) Jacobian d q / d p of the rigid warp p -> q = project(T_rel^-1 backproject(p,
@@ -240,7 +228,7 @@ def rigid_warp_jacobian(uv: np.ndarray, depth: np.ndarray, intr, T_rel: np.ndarr
         q = []
         for sign in (1.0, -1.0):
             p = uv + sign * e
-            X = backproject(_bilinear(d, p[:, 0], p[:, 1]), intr, p)
+            X = backproject(sample_bilinear(d, p[:, 0], p[:, 1])[:, 0].astype(np.float64), intr, p)
             q.append(project(X @ Ti[:3, :3].T + Ti[:3, 3], intr)[0])
         J[:, :, axis] = (q[0] - q[1]) / (2.0 * step_px)
     bad = ~np.all(np.isfinite(J), axis=(1, 2)) | (np.abs(J - np.eye(2)).max(axis=(1, 2)) > max_dev)
@@ -269,11 +257,10 @@ def refine_with_warp(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndar
     r = win // 2
     o = np.stack(np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1)), -1).reshape(-1, 2).astype(np.float64)
 
-    def sample(im, X):   # (N, M, 2) points -> (N, M[, C]) bilinear samples (remap: 1/32 px steps)
-        return cv2.remap(im, X[..., 0].astype(np.float32), X[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    def sample(im, X):   # (N, M, 2) points -> (N, M, C) bilinear samples (1/32 px steps)
+        return sample_bilinear(im, X[..., 0], X[..., 1]).reshape(X.shape[0], X.shape[1], -1)
 
-    ref = sample(g0, np.asarray(corr.uv_k, float)[:, None, :] + o[None]).astype(np.float64)
+    ref = sample(g0, np.asarray(corr.uv_k, float)[:, None, :] + o[None])[..., 0].astype(np.float64)
     ref = ref - ref.mean(axis=1, keepdims=True)
     Jo = np.matmul(o[None], np.asarray(jac, float).transpose(0, 2, 1))       # (N, M, 2): J o
     q = np.asarray(corr.uv_k1, float).copy()

@@ -86,6 +86,9 @@ class OdometryStep:
         sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
                  "gt": cfg.depth.scale_sigma_gt}[self.depth.kind]
         self.cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=sigma))
+        # the skip factors' PnP settings: the stream's, without the warp polish unless asked
+        self.skip_pnp_cfg = (self.cfg.pnp if cfg.pnp.klt_warp_skips
+                             else dataclasses.replace(self.cfg.pnp, klt_warp=False))
         self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
         self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
         self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
@@ -130,12 +133,11 @@ class OdometryStep:
             self.road_pair(res, k, fk, fk1, moving, p)
         t1 = time.perf_counter()
         t_road += t1 - t_r
-        scfg = pcfg if pcfg.klt_warp_skips else dataclasses.replace(pcfg, klt_warp=False)
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
             if self.road is not None and fi.road_factor is None:  # read again after a resume
                 fi.road_factor = float(res.aux["depth_factor"][fi.index])
-            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=scfg,
+            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=self.skip_pnp_cfg,
                                        grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
