@@ -11,7 +11,9 @@ each of three repairs from the ground truth:
 * ``true rotations``: every step keeps its translation, its rotation is the true one.
 
 ``length ratio`` is the estimated path length over the true one. t_rel that ``true lengths``
-removes is step length; what ``true rotations`` removes is heading drift.
+removes is step length; what ``true rotations`` removes is heading drift. ``pitch drift`` is
+the mean pitch error (deg) per 100 moving pairs, and ``r_rel, no pitch drift`` the r_rel with
+that one constant per world taken off every moving pair.
 
     python tools/diag_length.py runs/report_hybrid --methods fused,pnp,lvo,road
 
@@ -54,12 +56,13 @@ def main(argv=None) -> int:
         print(f"diag_length: {a.run}: no world folder with gt/ poses", file=sys.stderr)
         return 2
     f = lambda v: "-" if v is None else f"{v:.2f}"
-    keys = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale", "t_rel_true_rotations")
+    keys = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale", "t_rel_true_rotations",
+            "pitch_drift", "r_rel_no_pitch_drift")
     row = lambda m, w, r: f"| {m} | {w} | " + " | ".join(
         f"{r[k]:.3f}" if k == "length_ratio" and r[k] is not None else f(r[k]) for k in keys) + " |"
     print("| method | world | t_rel | r_rel | length ratio | t_rel, true lengths | t_rel, one scale | "
-          "t_rel, true rotations |")
-    print("|---|---|---|---|---|---|---|---|")
+          "t_rel, true rotations | pitch drift | r_rel, no pitch drift |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     out: dict = {}
     try:
         for m in [s.strip() for s in a.methods.split(",") if s.strip()]:

@@ -276,9 +276,12 @@ def length_heading_split(gt: np.ndarray, est: np.ndarray) -> dict:
     ``t_rel_true_lengths`` (every step at its true length, direction and rotation kept),
     ``t_rel_one_scale`` (all steps times true / estimated path length) and
     ``t_rel_true_rotations`` (every step with its true rotation, translation kept). t_rel
-    values are None for runs shorter than the shortest segment.
+    values are None for runs shorter than the shortest segment. ``pitch_drift`` is the mean
+    pitch error (rotation about the camera's x axis, deg) per 100 moving pairs (true step over
+    5 cm), and ``r_rel_no_pitch_drift`` the r_rel with that one constant taken off every moving
+    pair: how much of r_rel is a steady pitch drift (None where r_rel is).
     """
-    from hybrid_vo.geometry.se3 import accumulate, relative_poses
+    from hybrid_vo.geometry.se3 import accumulate, relative_poses, so3_exp, so3_log
 
     gt, est = _check(gt, "gt"), _check(est, "est")
     if gt.shape != est.shape:
@@ -294,7 +297,13 @@ def length_heading_split(gt: np.ndarray, est: np.ndarray) -> dict:
     true_len[:, :3, 3] *= (lg / np.maximum(le, 1e-12))[:, None]
     one[:, :3, 3] /= max(ratio, 1e-12)
     true_rot[:, :3, :3] = rg[:, :3, :3]
+    moving = lg > 0.05
+    pitch = np.array([so3_log(a[:3, :3].T @ b[:3, :3])[0] for a, b in zip(rg[moving], re[moving])])
+    drift = float(pitch.mean()) if len(pitch) else 0.0                          # rad per pair
+    no_drift = re.copy()
+    no_drift[moving, :3, :3] = so3_exp(np.array([-drift, 0.0, 0.0])) @ re[moving, :3, :3]
     e = kitti_odometry_errors(gt, est)
     return {"t_rel": e.t_rel, "r_rel": e.r_rel, "length_ratio": ratio,
             "t_rel_true_lengths": t_rel(true_len), "t_rel_one_scale": t_rel(one),
-            "t_rel_true_rotations": t_rel(true_rot)}
+            "t_rel_true_rotations": t_rel(true_rot), "pitch_drift": float(np.degrees(drift) * 100),
+            "r_rel_no_pitch_drift": kitti_odometry_errors(gt, accumulate(no_drift, gt[0])).r_rel}

@@ -225,3 +225,16 @@ def test_length_heading_split_a_short_scale_is_length_a_yaw_bias_is_heading():
     assert r["t_rel_true_lengths"] == pytest.approx(r["t_rel"], rel=1e-6)
     with pytest.raises(InputError, match="399 estimated poses"):
         length_heading_split(gt, gt[:-1])
+
+
+def test_length_heading_split_measures_a_steady_pitch_drift():
+    from hybrid_vo.eval.kitti_metric import length_heading_split
+
+    gt = _curving_drive()
+    bias = np.radians(0.01)                                                  # nose up every step
+    pitched = relative_poses(gt) @ make_pose(so3_exp(np.array([bias, 0.0, 0.0])), np.zeros(3))
+    r = length_heading_split(gt, accumulate(pitched))
+    assert r["pitch_drift"] == pytest.approx(1.0, rel=1e-3)                # deg per 100 pairs
+    assert r["r_rel"] > 0.5 and r["r_rel_no_pitch_drift"] < 1e-3
+    r = length_heading_split(gt, gt)
+    assert r["pitch_drift"] == pytest.approx(0.0, abs=1e-9) and r["r_rel_no_pitch_drift"] < 1e-6
