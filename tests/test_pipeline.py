@@ -1,5 +1,5 @@
 """The frame loop on a small analytic street world: accuracy, stationary frames, failures,
-resume after interruption, iSAM2 vs batch, and bad input."""
+resume after interruption, iSAM2 vs batch, GNC fusion, and bad input."""
 from __future__ import annotations
 
 import sys
@@ -88,6 +88,19 @@ def test_isam2_matches_batch(street):
     a = run_pipeline(street, cfg).trajectories["fused"]
     b = run_pipeline(street, _cfg()).trajectories["fused"]
     np.testing.assert_allclose(a, b, atol=3e-3)  # iSAM2 relinearises lazily: mm-level
+
+
+def test_gnc_fusion_runs_end_to_end(street):
+    cfg = _cfg()
+    cfg.fusion.robust = "gnc"
+    r = run_pipeline(street, cfg)
+    e = per_frame_errors(street.poses, r.trajectories["fused"])
+    assert e["scale_err_pct"] < 3.0 and e["rot_err_deg"] < 0.3
+    assert r.marginals is not None and np.all(np.isfinite(r.marginals))
+    # online, the graph takes a Huber kernel instead, with a note in the log
+    cfg.fusion.mode = "isam2"
+    a = run_pipeline(street, cfg).trajectories["fused"]
+    np.testing.assert_allclose(a, r.trajectories["fused"], atol=3e-3)
 
 
 class _HoleInDepth(StreetSequence):
@@ -416,12 +429,12 @@ def test_lvo_is_fed_the_depth_it_was_trained_on():
 
 
 def test_warp_polished_lk_runs_in_the_pipeline(street):
-    """pnp.klt_warp polishes the LK targets with each patch's rigid deformation and solves
-    again: the PnP stream changes and stays as accurate on the street."""
+    """pnp.klt_warp (default) polishes the LK targets with each patch's rigid deformation and
+    solves again: the PnP stream differs from the plain LK one and is as accurate on the street."""
+    r = run_pipeline(street, _cfg())
     cfg = _cfg()
-    cfg.pnp.klt_warp = True
-    r = run_pipeline(street, cfg)
-    ref = run_pipeline(street, _cfg())
+    cfg.pnp.klt_warp = False
+    ref = run_pipeline(street, cfg)
     e = per_frame_errors(street.poses, r.trajectories["pnp"])
     e_ref = per_frame_errors(street.poses, ref.trajectories["pnp"])
     assert not np.allclose(r.trajectories["pnp"], ref.trajectories["pnp"])
@@ -436,6 +449,7 @@ def test_warp_polish_can_leave_the_skip_factors_alone(street):
     r = run_pipeline(street, cfg)
     plain = _cfg()
     plain.skip_strides = (2,)
+    plain.pnp.klt_warp = False
     ref = run_pipeline(street, plain)
     np.testing.assert_array_equal(r.streams.T["pnp_s2"], ref.streams.T["pnp_s2"])
     assert not np.allclose(r.streams.T["pnp"], ref.streams.T["pnp"])

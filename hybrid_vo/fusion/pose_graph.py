@@ -2,8 +2,10 @@
 
 One Pose3 per frame (T_world_cam), a prior on the first, one BetweenFactorPose3 per relative
 measurement from any source (L-VO, PnP, wheel odometry, ...) with its own 6x6 covariance and an
-optional robust kernel. Batch Levenberg-Marquardt (:meth:`PoseGraph.optimize`) or incremental
-iSAM2 (:meth:`PoseGraph.update`, one call per new frame), and marginal covariances out.
+optional robust kernel. Batch Levenberg-Marquardt (:meth:`PoseGraph.optimize`), or with
+``gnc_probability`` graduated non-convexity (GTSAM's GncLMOptimizer with a truncated least
+squares loss: each factor ends in or out), or incremental iSAM2 (:meth:`PoseGraph.update`, one
+call per new frame), and marginal covariances out.
 
 Example::
 
@@ -91,12 +93,27 @@ class PoseGraph:
 
     first_pose: T_world_cam of frame 0 (identity when None); prior_sigmas: (rad, m) of its
     prior, or prior_cov: its full 6x6 covariance (GTSAM local tangent).
+
+    gnc_probability: None for plain Levenberg-Marquardt in :meth:`optimize` (with each
+    factor's own kernel), or p in (0, 1): :meth:`optimize` runs graduated non-convexity with a
+    truncated least squares loss instead (Yang et al., RA-L 2020; GTSAM's GncLMOptimizer), a
+    factor counting as an inlier while its whitened chi^2 is below the chi^2 quantile p of its
+    dimension (the priors are known inliers; the factors' own kernels are dropped). It finds
+    the consistent subset of the measurements where a kernel only shrinks an outlier's pull,
+    so one wrong but confident factor cannot drag its pair (:attr:`inlier_weights`; the
+    marginals leave the rejected factors out). Batch only: :meth:`update` refuses it.
     """
 
     def __init__(self, first_pose: np.ndarray | None = None,
                  prior_sigmas: tuple[float, float] = (1e-6, 1e-6),
-                 prior_cov: np.ndarray | None = None):
+                 prior_cov: np.ndarray | None = None, gnc_probability: float | None = None):
         import gtsam
+
+        if gnc_probability is not None and not 0.0 < gnc_probability < 1.0:
+            raise ValueError(f"gnc_probability must be in (0, 1) or None, got {gnc_probability!r}")
+        self.gnc_probability = gnc_probability
+        self.inlier_weights: np.ndarray | None = None  # (F,) per graph factor, after a GNC solve
+        self._priors: list[int] = []
 
         self._g = gtsam
         self.graph = gtsam.NonlinearFactorGraph()
@@ -107,6 +124,7 @@ class PoseGraph:
         self._pending_graph = gtsam.NonlinearFactorGraph()
         self._pending_values = gtsam.Values()
         self._last_result = None  # gtsam.Values of the last solve
+        self._solved_graph = None  # the factors that solve used (GNC: its inliers)
         self._last_mode = None
         T0 = np.eye(4) if first_pose is None else _check_pose(first_pose, "first_pose")
         sr, st = prior_sigmas
@@ -138,7 +156,9 @@ class PoseGraph:
         T = _check_pose(T, f"prior on {i}")
         noise = g.noiseModel.Gaussian.Covariance(_check_cov(cov, f"prior on {i}"))
         self._insert(i, T)
-        return self._add(g.PriorFactorPose3(i, g.Pose3(T), noise))
+        idx = self._add(g.PriorFactorPose3(i, g.Pose3(T), noise))
+        self._priors.append(idx)
+        return idx
 
     def add_relative(self, i: int, j: int, T_rel: np.ndarray, cov: np.ndarray, *,
                      robust: str | None = None, robust_k: float | None = None,
@@ -201,14 +221,68 @@ class PoseGraph:
         init = g.Values()
         for i in range(self.n_poses):
             init.insert(i, g.Pose3(self._estimate[i]))
-        result = g.LevenbergMarquardtOptimizer(self.graph, init, params).optimize()
+        if self.gnc_probability is None:
+            result = g.LevenbergMarquardtOptimizer(self.graph, init, params).optimize()
+            self._solved_graph = self.graph
+        else:
+            result = self._optimize_gnc(init, params)
         self._last_result, self._last_mode = result, "batch"
         return self._values_to_array(result)
+
+    def _optimize_gnc(self, init, params):
+        """GNC-TLS from ``init``. Where the inliers would leave a pose unconnected (every
+        measurement of a pair rejected), the factors across that gap become known inliers
+        and it runs again, so the solution never rests on the damping alone."""
+        g = self._g
+        known = list(self._priors)
+        for _ in range(4):
+            gp = g.GncLMParams(params)
+            gp.setLossType(g.GncLossType.TLS)
+            gp.setKnownInliers(known)
+            opt = g.GncLMOptimizer(self.graph, init, gp)
+            opt.setInlierCostThresholdsAtProbability(self.gnc_probability)
+            result = opt.optimize()
+            w = np.asarray(opt.getWeights(), float)
+            bridges = self._gap_factors(w > 0.5)
+            if not bridges:
+                break
+            known = sorted(set(known) | set(bridges))
+        self.inlier_weights = w
+        kept = g.NonlinearFactorGraph()
+        for k in np.flatnonzero(w > 0.5):
+            kept.add(self.graph.at(int(k)))
+        self._solved_graph = kept
+        return result
+
+    def _gap_factors(self, inlier: np.ndarray) -> list[int]:
+        """Indices of the relative factors that join the components of the inlier graph
+        (empty when it is connected)."""
+        parent = list(range(self.n_poses))
+
+        def root(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for f in self.factors:
+            if inlier[f.index]:
+                parent[root(f.i)] = root(f.j)
+        return [f.index for f in self.factors if root(f.i) != root(f.j)]
+
+    def rejected(self, source: str | None = None) -> list[FactorInfo]:
+        """The relative factors (optionally of one source) the last GNC solve left out."""
+        if self.inlier_weights is None:
+            return []
+        return [f for f in self.factors if self.inlier_weights[f.index] <= 0.5
+                and (source is None or f.source == source)]
 
     def update(self, extra_iterations: int = 0) -> np.ndarray:
         """Incremental iSAM2: add the factors and poses new since the last call, relinearise,
         and return the current estimate (N, 4, 4). Call it once per new frame online."""
         g = self._g
+        if self.gnc_probability is not None:
+            raise ValueError("graduated non-convexity (gnc_probability) is batch only: use optimize()")
         if self._isam is None:
             params = g.ISAM2Params()
             params.setRelinearizeThreshold(1e-3)
@@ -233,7 +307,7 @@ class PoseGraph:
         if self._last_mode == "isam2":
             covs = [self._isam.marginalCovariance(i) for i in range(self.n_poses)]
         else:
-            m = g.Marginals(self.graph, self._last_result)
+            m = g.Marginals(self._solved_graph, self._last_result)
             covs = [m.marginalCovariance(i) for i in range(self.n_poses)]
         covs = np.stack(covs)
         if frame == "world":

@@ -15,11 +15,14 @@ Streams are read from :class:`~hybrid_vo.odometry.results.StreamResults`.
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.se3 import accumulate
+
+log = logging.getLogger(__name__)
 
 # pure-PnP mode with learned depth: synthetic 00, median block NEES / 2.37 (FusionConfig)
 LEARNED_PNP_COV_SCALE = (4.2, 7.7)
@@ -66,8 +69,18 @@ def fallback_cov(cfg) -> np.ndarray:
 
 
 def robust_kernel(cfg) -> str | None:
-    """The robust kernel name PoseGraph takes (None for "none")."""
+    """The robust kernel name PoseGraph takes per factor: None for "none" and for "gnc" in
+    batch mode, whose outlier rejection is the solver's (:func:`gnc_probability`); "huber"
+    for "gnc" in isam2 mode, which cannot re-solve the whole graph at every frame."""
+    if cfg.robust == "gnc":
+        return "huber" if cfg.mode == "isam2" else None
     return None if cfg.robust in ("none", "", None) else cfg.robust
+
+
+def gnc_probability(cfg) -> float | None:
+    """The inlier probability of PoseGraph's graduated non-convexity for robust "gnc" in batch
+    mode, else None."""
+    return float(cfg.gnc_probability) if cfg.robust == "gnc" and cfg.mode == "batch" else None
 
 
 # -- one stream alone ------------------------------------------------------------------------
@@ -155,7 +168,10 @@ class StreamFusion:
         self.scales = scales or {}
         self.robust = robust_kernel(cfg)
         self.aligner = lvo_aligner(cfg, n_pairs) if "lvo" in cfg.streams else None
-        self.graph = PoseGraph(first_pose=T0)
+        self.graph = PoseGraph(first_pose=T0, gnc_probability=gnc_probability(cfg))
+        if cfg.robust == "gnc" and cfg.mode == "isam2":
+            log.info("hybrid-vo: fusion.robust gnc is batch only; the online (isam2) graph uses "
+                     "a Huber kernel")
         self.last = np.eye(4)  # the motion a pair without any measurement repeats
         self.fallbacks = 0
 

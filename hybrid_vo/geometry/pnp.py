@@ -85,11 +85,12 @@ class PnPConfig:
     klt_symmetric: bool = False            # split the LK round-trip residual between tracks
     # after the first solve, polish the LK targets with each patch's deformation under that
     # motion (correspondences.refine_with_warp: LK models a translation only and misreads the
-    # road's stretching patches) and solve again, kept unless looser than the first. Synthetic
-    # test split fused 3.87 % / 0.97 deg/100 m against 4.13 / 1.10, seed-50 training worlds
-    # 2.84 / 0.73 against 3.44 / 0.83; real dev clips PnP 8.9 % against 9.3 but fused 8.2
-    # against 7.7; the PnP stage takes about twice as long (docs/road.md): off by default
-    klt_warp: bool = False
+    # road's stretching patches) and solve again, kept unless looser than the first. With the
+    # GNC fusion (fusion.robust) the seed-50 training worlds read fused 2.83 % / 0.76 deg/100 m
+    # against 3.47 / 0.87 without it, the real dev clips 7.5 % pooled against 7.6 (without GNC
+    # 8.2: one confident wrong pair on KITTI 01); the PnP stage takes about twice as long
+    # (end to end 8.6-9.0 frames/s against 10.6-11.3; docs/road.md)
+    klt_warp: bool = True
     # with klt_warp, polish the stride-s skip factors too (false, measured before the guard:
     # test split fused 3.72 / 1.05, seed-50 worlds 2.84 / 0.82: the rotation gain is theirs)
     klt_warp_skips: bool = True

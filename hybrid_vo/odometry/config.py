@@ -87,7 +87,15 @@ class FusionConfig:
     # 3.51 without it (road-rescaled depth in both; tools/report_hybrid.py --seqs 00,02,08),
     # and the real dev clips' pooled per-pair scale error 7.9 % against 9.4 %
     streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo", "road")
-    robust: Literal["none", "huber", "cauchy"] = "huber"
+    # robust: a kernel on every factor ("huber", "cauchy"), none, or "gnc": graduated
+    # non-convexity with a truncated least squares loss (GTSAM's GncLMOptimizer; batch mode
+    # only: isam2 mode uses "huber" for it), where each factor ends in or out at the chi^2 quantile
+    # gnc_probability of its dimension (hybrid_vo.fusion.pose_graph.PoseGraph). A Huber
+    # kernel lets a confident wrong factor still pull its pair: KITTI 01 pair 29 fused to 0.51
+    # of its length with pnp.klt_warp. With klt_warp: seed-50 training worlds 2.83 / 0.76
+    # against 2.84 / 0.73 with Huber, real dev clips 7.5 % pooled against 8.2 (docs/road.md)
+    robust: Literal["none", "huber", "cauchy", "gnc"] = "gnc"
+    gnc_probability: float = field(0.99, gt=0.0, lt=1.0)
     mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
     fallback_sigma_rot: float = field(0.05, gt=0.0)   # rad, constant-velocity factor where no stream measured
     fallback_sigma_trans: float = field(1.0, gt=0.0)  # m

@@ -1,5 +1,5 @@
-"""PoseGraph: fusion beats each stream, robust kernels, iSAM2 = batch, analytic marginals,
-covariance conventions, NEES."""
+"""PoseGraph: fusion beats each stream, robust kernels, graduated non-convexity, iSAM2 = batch,
+analytic marginals, covariance conventions, NEES."""
 from __future__ import annotations
 
 import numpy as np
@@ -78,6 +78,86 @@ def test_robust_kernel_rejects_an_outlier_factor(kernel):
     # the outlier factor stands out in the residuals
     chi2_b = g.factor_errors("b")
     assert int(np.argmax(chi2_b)) == 10
+
+
+def _two_streams(a, b, cov, robust=None, gnc=None, skips=None):
+    """Streams a and b on every pair, and stride-2 factors ``skips`` (M-1, 4, 4) when given."""
+    g = PoseGraph(gnc_probability=gnc)
+    for k in range(len(a)):
+        g.add_relative(k, k + 1, a[k], cov, source="a", robust=robust)
+        g.add_relative(k, k + 1, b[k], cov, source="b", robust=robust)
+    for k in range(0 if skips is None else len(skips)):
+        g.add_relative(k, k + 2, skips[k], 2 * cov, source="skip", robust=robust)
+    return g
+
+
+def test_gnc_drops_a_confident_wrong_factor_that_huber_only_shrinks():
+    # the failure it is for: one stream's factor 15 sigma off in translation, as confident
+    # as the rest, while the other stream and the stride-2 factors agree; a Huber kernel
+    # still lets it pull the pair, GNC leaves it out entirely
+    rng = np.random.default_rng(3)
+    rel_gt = gt_motion(30, rng)
+    cov = np.diag([0.003**2] * 3 + [0.03**2] * 3)
+    a, b = noisy(rel_gt, cov, rng), noisy(rel_gt, cov, rng)
+    skips = noisy(np.stack([rel_gt[k] @ rel_gt[k + 1] for k in range(29)]), 2 * cov, rng)
+    b[10] = b[10] @ pose_from_xyz_euler(np.array([0.0, 0.0, -0.45]), np.array([0.0, 0.0, 0.0]))
+    err = lambda g: np.linalg.norm(relative_pose_error(relative_poses(g.optimize())[10], rel_gt[10])[0, 3:])
+    huber = _two_streams(a, b, cov, robust="huber", skips=skips)
+    gnc = _two_streams(a, b, cov, gnc=0.99, skips=skips)
+    e_huber, e_gnc = err(huber), err(gnc)
+    assert e_huber > 0.04                      # Huber: still pulled by 5 cm (k = 3 sigma)
+    assert e_gnc < 0.03 and e_gnc < 0.5 * e_huber
+    out = [(f.source, f.i) for f in gnc.rejected()]
+    assert ("b", 10) in out and len(out) <= 3  # at 99 %, about one of 89 good factors goes too
+    assert gnc.inlier_weights is not None and np.isin(gnc.inlier_weights, (0.0, 1.0)).all()
+    # the marginals are those of the inliers: pair 10 rests on stream a alone
+    all_in = _two_streams(a, b, cov, skips=skips)
+    all_in.optimize()
+    m_gnc, m_all = gnc.marginal_covariances(), all_in.marginal_covariances()
+    assert np.all(np.isfinite(m_gnc))
+    assert np.trace(m_gnc[11][3:, 3:]) > np.trace(m_all[11][3:, 3:])
+    # where no factor's chi^2 exceeds the threshold GNC is least squares
+    clean = noisy(rel_gt, cov, rng)
+    np.testing.assert_allclose(_two_streams(a, clean, cov, gnc=1 - 1e-9, skips=skips).optimize(),
+                               _two_streams(a, clean, cov, skips=skips).optimize(), atol=1e-6)
+
+
+def test_gnc_never_leaves_a_pose_unconnected():
+    # pair 5's two measurements disagree by 2 m, each 3 cm sure: whichever GNC rejects, the
+    # frames after 5 must stay tied to those before (a rejected gap is kept as known inliers)
+    rng = np.random.default_rng(4)
+    rel_gt = gt_motion(12, rng)
+    cov = np.diag([0.003**2] * 3 + [0.03**2] * 3)
+    a, b = rel_gt.copy(), rel_gt.copy()
+    a[5] = a[5] @ pose_from_xyz_euler(np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    b[5] = b[5] @ pose_from_xyz_euler(np.array([0.0, 0.0, -1.0]), np.zeros(3))
+    g = PoseGraph(gnc_probability=0.99)
+    for k in range(len(rel_gt)):
+        g.add_relative(k, k + 1, a[k], cov, source="a")
+        if k == 5:
+            g.add_relative(k, k + 1, b[k], cov, source="b")
+    poses = g.optimize()
+    length = np.linalg.norm(relative_poses(poses)[5][:3, 3])
+    true = np.linalg.norm(rel_gt[5][:3, 3])
+    assert true - 1.05 < length < true + 1.05          # between the two, not left at random
+    assert np.all(np.isfinite(g.marginal_covariances()))
+    assert g._gap_factors(g.inlier_weights > 0.5) == []
+
+
+def test_gnc_is_batch_only_and_checked():
+    # (isam2 cannot re-solve the whole graph each frame: the online graph takes Huber)
+    with pytest.raises(ValueError, match="gnc_probability"):
+        PoseGraph(gnc_probability=1.0)
+    g = PoseGraph(gnc_probability=0.99)
+    g.add_relative(0, 1, np.eye(4), np.eye(6) * 1e-4)
+    with pytest.raises(ValueError, match="batch only"):
+        g.update()
+    from hybrid_vo.fusion.streams import StreamFusion
+    from hybrid_vo.odometry.config import FusionConfig
+    online = StreamFusion(FusionConfig(robust="gnc", mode="isam2"), None, 3)
+    assert online.graph.gnc_probability is None and online.robust == "huber"
+    batch = StreamFusion(FusionConfig(robust="gnc"), None, 3)
+    assert batch.graph.gnc_probability == 0.99 and batch.robust is None
 
 
 def test_isam2_matches_batch():
