@@ -13,7 +13,10 @@ to OUT/report.md and OUT/report.json (per-sequence compare outputs under OUT/NN/
 --kitti ROOT runs the methods on the short real KITTI clips instead (01 frames 0-50 grey
 camera 0; 00, 02, 08, 09 colour camera 2, as many frames as present) and tabulates, per clip
 and method, the per-frame translation error (m), scale error (%), rotation error (deg) and the
-drift over the clip (these clips are shorter than 100 m: no t_rel / r_rel).
+drift over the clip (these clips are shorter than 100 m: no t_rel / r_rel), and for the
+pipeline's streams the pairs they accepted and the scale error of their own measurements there
+(the trajectory columns also count the constant-velocity guesses of the pairs a stream
+refused: the road stream's leading refusals enter them as standing still).
 
 --calibrate runs the PnP stream with unscaled covariance on the given (training) worlds and
 prints the variance multipliers (essential_)cov_scale_rot / _trans that make each block's 3-dof
@@ -75,8 +78,9 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -
     from hybrid_vo.datasets.kitti import KittiOdometry
 
     f = lambda v, p=3: "-" if v is None else f"{v:.{p}f}"
-    lines = ["| clip | m | method | t_err m/frame | scale err % (mean / median) | r_err deg/frame | drift % | fps |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| clip | m | method | t_err m/frame | scale err % (mean / median) | r_err deg/frame | drift % | fps "
+             "| accepted pairs: n / scale err % |",
+             "|---|---|---|---|---|---|---|---|---|"]
     rows = {}
     for seq_id, cam, frames in KITTI_CLIPS:
         seq = KittiOdometry(root, seq_id, camera=cam, frames=frames, source="kitti")
@@ -85,13 +89,14 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -
         rows[seq_id] = summ
         for m, r in summ["methods"].items():
             if "skipped" in r:
-                lines.append(f"| {seq_id} cam{cam} | | {m} | skipped | | | | |")
+                lines.append(f"| {seq_id} cam{cam} | | {m} | skipped | | | | | |")
                 continue
             pf, dr = r["per_frame"], r["drift"]
+            own = (f"{r['ok_pairs']} / {f(r.get('ok_scale_err_pct'), 1)}" if "ok_pairs" in r else "-")
             lines.append(f"| {seq_id} cam{cam} {summ['frames'][0]}-{summ['frames'][1]} | "
                          f"{f(summ['path_length_m'], 1)} | {m} | {f(pf['trans_err_m'])} | "
                          f"{f(pf['scale_err_pct'], 1)} / {f(pf['scale_err_median_pct'], 1)} | "
-                         f"{f(pf['rot_err_deg'])} | {f(dr['drift_t_pct'], 1)} | {f(r.get('fps'), 1)} |")
+                         f"{f(pf['rot_err_deg'])} | {f(dr['drift_t_pct'], 1)} | {f(r.get('fps'), 1)} | {own} |")
     return "\n".join(lines), rows
 
 

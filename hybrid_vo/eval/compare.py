@@ -158,8 +158,9 @@ def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes:
 
 
 def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
-    """NEES of each stream's accepted pairs with its fusion-time covariance, and statuses
-    (the road stream's of its length alone: 1 dof, calibrated mean 1, median 0.455)."""
+    """NEES of each stream's accepted pairs with its fusion-time covariance, their number and
+    mean per-pair scale error (%, steps of 5 cm or more), and statuses (the road stream's NEES
+    of its length alone: 1 dof, calibrated mean 1, median 0.455)."""
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.fusion.streams import scale_cov
     from hybrid_vo.geometry.se3 import relative_poses
@@ -177,6 +178,12 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
             # the median of a calibrated 6-dof NEES is 5.35 (chi2(6)), 1-dof 0.455
             results[s]["nees_median"] = float(np.median(v)) if v.size else None
             results[s]["ok_pairs"] = int(ok.sum())
+            # the stream's own measurements on those pairs (its trajectory also holds the
+            # constant-velocity guesses of the failed ones, identity before the first)
+            t_gt = np.linalg.norm(rel_gt[:, :3, 3], axis=1)
+            moving = ok & (t_gt >= 0.05)
+            ratio = np.linalg.norm(pipe.streams.T[s][moving][:, :3, 3], axis=1) / t_gt[moving]
+            results[s]["ok_scale_err_pct"] = float(100 * np.mean(np.abs(ratio - 1))) if moving.any() else None
             st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
             results[s]["status_counts"] = {str(a): int(b) for a, b in zip(st, cnt)}
 

@@ -52,6 +52,9 @@ def test_compare_writes_design_outputs(tmp_path):
     assert 0 <= pf["scale_err_pct"] < 3.0 and pf["trans_err_m"] < 0.05
     assert on_disk["methods"]["pnp"]["drift"]["drift_t_pct"] < 3.0
     assert on_disk["methods"]["pnp"]["nees"] > 0 and on_disk["methods"]["pnp"]["nees_median"] > 0
+    # every pair accepted: the stream's own scale error is its trajectory's
+    assert on_disk["methods"]["pnp"]["ok_pairs"] == 15
+    assert on_disk["methods"]["pnp"]["ok_scale_err_pct"] == pytest.approx(pf["scale_err_pct"], abs=1e-9)
     text = format_table(on_disk)
     assert "drift %" in text and "pnp" in text and "shorter than" in text
     # plot paths are relative to the output folder, wherever the run started
