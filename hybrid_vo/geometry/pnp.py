@@ -89,7 +89,7 @@ class PnPConfig:
     # GNC fusion (fusion.robust) the seed-50 training worlds read fused 2.83 % / 0.76 deg/100 m
     # against 3.47 / 0.87 without it, the real dev clips 7.5 % pooled against 7.6 (without GNC
     # 8.2: one confident wrong pair on KITTI 01); the PnP stage takes about twice as long
-    # (end to end 8.6-9.0 frames/s against 10.6-11.3; docs/road.md)
+    # (end to end about 0.8 of the frame rate without it; docs/road.md)
     klt_warp: bool = True
     # with klt_warp, polish the stride-s skip factors too (false, measured before the guard:
     # test split fused 3.72 / 1.05, seed-50 worlds 2.84 / 0.82: the rotation gain is theirs)
