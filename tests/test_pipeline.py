@@ -86,7 +86,9 @@ def test_isam2_matches_batch(street):
     cfg = _cfg()
     cfg.fusion.mode = "isam2"
     a = run_pipeline(street, cfg).trajectories["fused"]
-    b = run_pipeline(street, _cfg()).trajectories["fused"]
+    batch = _cfg()
+    batch.fusion.robust = "huber"  # what isam2 runs (GNC is batch only)
+    b = run_pipeline(street, batch).trajectories["fused"]
     np.testing.assert_allclose(a, b, atol=3e-3)  # iSAM2 relinearises lazily: mm-level
 
 

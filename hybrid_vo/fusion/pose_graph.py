@@ -148,6 +148,7 @@ class PoseGraph:
         self.graph.add(factor)
         self._pending_graph.add(factor)
         self._last_result = None
+        self.inlier_weights, self._solved_graph = None, None  # of a graph that has changed
         return self.graph.size() - 1
 
     def add_prior(self, i: int, T: np.ndarray, cov: np.ndarray) -> int:
@@ -211,7 +212,8 @@ class PoseGraph:
         return out
 
     def optimize(self, max_iterations: int = 100, relative_error_tol: float = 1e-10) -> np.ndarray:
-        """Batch Levenberg-Marquardt over all factors -> (N, 4, 4) T_world_cam."""
+        """Batch Levenberg-Marquardt over all factors, or graduated non-convexity with
+        ``gnc_probability`` (class docstring) -> (N, 4, 4) T_world_cam."""
         g = self._g
         self._check_contiguous()
         params = g.LevenbergMarquardtParams()
@@ -223,22 +225,25 @@ class PoseGraph:
             init.insert(i, g.Pose3(self._estimate[i]))
         if self.gnc_probability is None:
             result = g.LevenbergMarquardtOptimizer(self.graph, init, params).optimize()
-            self._solved_graph = self.graph
+            self._solved_graph, self.inlier_weights = self.graph, None
         else:
             result = self._optimize_gnc(init, params)
         self._last_result, self._last_mode = result, "batch"
         return self._values_to_array(result)
 
     def _optimize_gnc(self, init, params):
-        """GNC-TLS from ``init``. Where the inliers would leave a pose unconnected (every
-        measurement of a pair rejected), the factors across that gap become known inliers
-        and it runs again, so the solution never rests on the damping alone."""
+        """GNC-TLS from ``init``. Where the inliers would leave poses unconnected (every
+        measurement of a pair rejected), the factor across each such gap that agrees best with
+        the solution becomes a known inlier and GNC runs again, until the inliers connect every
+        pose: the solution never rests on the damping alone, nor on an average of outliers.
+        The factors' own kernels are dropped (GTSAM's GNC solves them as Gaussians), and so
+        are they in the marginals' graph of inliers."""
         g = self._g
-        known = list(self._priors)
-        for _ in range(4):
+        known = set(self._priors)
+        for _ in range(len(self.factors) + 1):   # each round adds a known inlier: it ends
             gp = g.GncLMParams(params)
             gp.setLossType(g.GncLossType.TLS)
-            gp.setKnownInliers(known)
+            gp.setKnownInliers(sorted(known))
             opt = g.GncLMOptimizer(self.graph, init, gp)
             opt.setInlierCostThresholdsAtProbability(self.gnc_probability)
             result = opt.optimize()
@@ -246,17 +251,28 @@ class PoseGraph:
             bridges = self._gap_factors(w > 0.5)
             if not bridges:
                 break
-            known = sorted(set(known) | set(bridges))
+            best: dict[tuple[int, int], tuple[float, int]] = {}
+            for gap, k in bridges:
+                err = self._gaussian(k).error(result)
+                if gap not in best or err < best[gap][0]:
+                    best[gap] = (err, k)
+            known |= {k for _, k in best.values()}
         self.inlier_weights = w
         kept = g.NonlinearFactorGraph()
         for k in np.flatnonzero(w > 0.5):
-            kept.add(self.graph.at(int(k)))
+            kept.add(self._gaussian(int(k)))
         self._solved_graph = kept
         return result
 
-    def _gap_factors(self, inlier: np.ndarray) -> list[int]:
-        """Indices of the relative factors that join the components of the inlier graph
-        (empty when it is connected)."""
+    def _gaussian(self, k: int):
+        """Graph factor k with its robust kernel (if any) removed."""
+        f = self.graph.at(k)
+        noise = f.noiseModel()
+        return f.cloneWithNewNoiseModel(noise.noise()) if isinstance(noise, self._g.noiseModel.Robust) else f
+
+    def _gap_factors(self, inlier: np.ndarray) -> list[tuple[tuple[int, int], int]]:
+        """The relative factors that join the components of the inlier graph, as ((root a,
+        root b), factor index) with a < b naming the two components (empty when connected)."""
         parent = list(range(self.n_poses))
 
         def root(a: int) -> int:
@@ -268,7 +284,12 @@ class PoseGraph:
         for f in self.factors:
             if inlier[f.index]:
                 parent[root(f.i)] = root(f.j)
-        return [f.index for f in self.factors if root(f.i) != root(f.j)]
+        out = []
+        for f in self.factors:
+            a, b = root(f.i), root(f.j)
+            if a != b:
+                out.append(((min(a, b), max(a, b)), f.index))
+        return out
 
     def rejected(self, source: str | None = None) -> list[FactorInfo]:
         """The relative factors (optionally of one source) the last GNC solve left out."""

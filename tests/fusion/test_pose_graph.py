@@ -142,6 +142,39 @@ def test_gnc_never_leaves_a_pose_unconnected():
     assert true - 1.05 < length < true + 1.05          # between the two, not left at random
     assert np.all(np.isfinite(g.marginal_covariances()))
     assert g._gap_factors(g.inlier_weights > 0.5) == []
+    assert len(g.rejected()) == 1                       # one of the two is bridged, not both
+    # four measurements of one pair at 0, 1, 2 and 31 m, all rejected: the bridge is one of
+    # them, not their least-squares average (8.5 m)
+    g = PoseGraph(gnc_probability=0.99)
+    for k in range(len(rel_gt)):
+        for n, dz in enumerate((0.0, 1.0, 2.0, 31.0) if k == 5 else (0.0,)):
+            T = rel_gt[k].copy()
+            if k == 5:
+                T[:3, 3] = T[:3, 3] / np.linalg.norm(T[:3, 3]) * dz if dz else 0.0
+                T[:3, :3] = np.eye(3)
+            g.add_relative(k, k + 1, T, cov, source=f"s{n}")
+    length = np.linalg.norm(relative_poses(g.optimize())[5][:3, 3])
+    assert min(abs(length - d) for d in (0.0, 1.0, 2.0, 31.0)) < 0.05
+    assert len(g.rejected()) == 3
+
+
+def test_gnc_state_follows_the_graph_and_ignores_kernels():
+    rng = np.random.default_rng(5)
+    rel_gt = gt_motion(20, rng)
+    cov = np.diag([0.003**2] * 3 + [0.03**2] * 3)
+    a, b = noisy(rel_gt, cov, rng), noisy(rel_gt, cov, rng)
+    b[7] = b[7] @ pose_from_xyz_euler(np.array([0.0, 0.0, -0.5]), np.zeros(3))
+    skips = noisy(np.stack([rel_gt[k] @ rel_gt[k + 1] for k in range(19)]), 2 * cov, rng)
+    plain = _two_streams(a, b, cov, gnc=0.99, skips=skips)
+    kernels = _two_streams(a, b, cov, gnc=0.99, skips=skips, robust="huber")
+    np.testing.assert_allclose(kernels.optimize(), plain.optimize(), atol=1e-9)
+    np.testing.assert_allclose(kernels.marginal_covariances(), plain.marginal_covariances(), rtol=1e-6,
+                               atol=1e-14)
+    assert ("b", 7) in [(f.source, f.i) for f in plain.rejected()]
+    plain.add_relative(20, 21, rel_gt[0], cov)         # a new factor: the old weights are void
+    assert plain.inlier_weights is None and plain.rejected() == []
+    plain.optimize()
+    assert len(plain.inlier_weights) == plain.graph.size()
 
 
 def test_gnc_is_batch_only_and_checked():
