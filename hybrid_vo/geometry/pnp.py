@@ -109,12 +109,14 @@ class PnPConfig:
     # the same for the essential mode's covariance: synthetic 00+02 with world seed 50 (worlds
     # no shipped network was trained on: hybrid_vo.datasets.splits.TUNING_SEED), 300 frames
     # each, learned depth, as median block NEES / 2.366 (the chi2(3) median; the mean is ruled
-    # by a few gross failures that the robust kernel handles): rot 2.96, trans 6.58 unscaled
-    # (hybrid-vo calibrate --seqs 00,02 --seed 50). Seed 0, whose 00 the depth network was
-    # trained on, gave 1.07 / 2.03: on the test split fused 4.11 % / 1.06 deg/100 m with
-    # these against 4.16 / 1.08, the real dev clips unchanged (docs/road.md)
-    essential_cov_scale_rot: float = 1.25
-    essential_cov_scale_trans: float = 2.78
+    # by a few gross failures that the robust kernel handles), with klt_warp (the polish
+    # changes PnP's errors): rot 2.84, trans 4.87 unscaled (hybrid-vo calibrate --seqs 00,02
+    # --seed 50). Without the polish they were 1.25 / 2.78; recalibrated, the seed-50 worlds
+    # read fused 2.82 % / 0.74 deg/100 m against 2.83 / 0.76 and the real dev clips 7.49 %
+    # against 7.52 (docs/road.md). Seed 0, whose 00 the depth network was trained on, gave
+    # 1.07 / 2.03 before the polish
+    essential_cov_scale_rot: float = 1.2
+    essential_cov_scale_trans: float = 2.06
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate

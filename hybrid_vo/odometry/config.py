@@ -166,6 +166,6 @@ class PipelineConfig:
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
     # calibrated with the PnP scales above: ratio of the stride-2 to the stride-1 median NEES
-    # (synthetic 00+02 with seed 50, learned depth, auto mode: hybrid-vo calibrate --seqs
-    # 00,02 --seed 50; 1.7 with seed 0)
-    skip_cov_scale: float = field(1.33, gt=0.0)
+    # (synthetic 00+02 with seed 50, learned depth, auto mode, pnp.klt_warp: hybrid-vo
+    # calibrate --seqs 00,02 --seed 50; 1.33 without the polish, 1.7 with seed 0)
+    skip_cov_scale: float = field(1.12, gt=0.0)
