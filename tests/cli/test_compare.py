@@ -64,6 +64,26 @@ def test_compare_writes_design_outputs(tmp_path):
     assert "t_rel in %" not in text and "drift: end-point error" in text
 
 
+class _PnPFailsOnce(StreetSequence):
+    """Frame 5's depth is empty: PnP refuses pair 5, the trajectory repeats pair 4's motion."""
+
+    def depth(self, i):
+        d = super().depth(i)
+        return np.zeros_like(d) if i == 5 else d
+
+
+def test_compare_scores_a_stream_on_its_own_accepted_pairs(tmp_path):
+    seq = _PnPFailsOnce(12, speed=1.5)
+    summ = run_compare("90", sequence=seq, methods=["pnp"], out=tmp_path, config=_gt_yaml(tmp_path),
+                       plots=False, progress=False)
+    r = summ["methods"]["pnp"]
+    assert r["ok_pairs"] == 10 and r["status_counts"]["too_few_points"] == 1
+    # the accepted pairs alone, from the stream's own measurements: the trajectory's figure
+    # also holds the constant-velocity guess of pair 5 (here 0.52 % against 0.42)
+    assert r["ok_scale_err_pct"] < 3.0
+    assert r["ok_scale_err_pct"] < r["per_frame"]["scale_err_pct"] - 0.05
+
+
 def test_compare_writes_the_config_it_ran_and_it_repeats(tmp_path):
     """OUT/config.yaml is the full configuration as run: loading it gives the same config, and
     passing it back as --config reproduces the run's poses."""
