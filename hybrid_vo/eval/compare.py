@@ -164,6 +164,7 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.fusion.streams import scale_cov
     from hybrid_vo.geometry.se3 import relative_poses
+    from hybrid_vo.eval.trajectory_metrics import step_scale_errors
     from hybrid_vo.odometry.road_stream import length_nees
 
     rel_gt = relative_poses(gt)
@@ -180,10 +181,8 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
             results[s]["ok_pairs"] = int(ok.sum())
             # the stream's own measurements on those pairs (its trajectory also holds the
             # constant-velocity guesses of the failed ones, identity before the first)
-            t_gt = np.linalg.norm(rel_gt[:, :3, 3], axis=1)
-            moving = ok & (t_gt >= 0.05)
-            ratio = np.linalg.norm(pipe.streams.T[s][moving][:, :3, 3], axis=1) / t_gt[moving]
-            results[s]["ok_scale_err_pct"] = float(100 * np.mean(np.abs(ratio - 1))) if moving.any() else None
+            own = step_scale_errors(rel_gt[ok], pipe.streams.T[s][ok]).mean_abs
+            results[s]["ok_scale_err_pct"] = None if own is None else 100 * own
             st, cnt = np.unique(pipe.streams.status[s].astype(str), return_counts=True)
             results[s]["status_counts"] = {str(a): int(b) for a, b in zip(st, cnt)}
 

@@ -186,8 +186,16 @@ def scale_errors(gt: np.ndarray, est: np.ndarray, min_step: float = 0.05) -> Sca
     """|t_est| / |t_gt| - 1 of each frame-to-frame translation; steps where the ground truth
     moves less than ``min_step`` metres are ignored (the ratio is meaningless there)."""
     gt, est = _check_pair(gt, est)
-    n_gt = np.linalg.norm(relative_poses(gt)[:, :3, 3], axis=1) if len(gt) > 1 else np.zeros(0)
-    n_est = np.linalg.norm(relative_poses(est)[:, :3, 3], axis=1) if len(est) > 1 else np.zeros(0)
+    if len(gt) < 2:
+        return step_scale_errors(np.zeros((0, 4, 4)), np.zeros((0, 4, 4)), min_step)
+    return step_scale_errors(relative_poses(gt), relative_poses(est), min_step)
+
+
+def step_scale_errors(rel_gt: np.ndarray, rel_est: np.ndarray, min_step: float = 0.05) -> ScaleErrors:
+    """:func:`scale_errors` of relative poses (M, 4, 4) themselves (a stream's own per-pair
+    measurements, not a trajectory chained from them)."""
+    n_gt = np.linalg.norm(np.asarray(rel_gt, float)[:, :3, 3], axis=1)
+    n_est = np.linalg.norm(np.asarray(rel_est, float)[:, :3, 3], axis=1)
     valid = n_gt >= min_step
     r = np.full(len(n_gt), np.nan)
     r[valid] = n_est[valid] / n_gt[valid] - 1.0

@@ -316,11 +316,12 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
                                   grid=cfg.grid, per_cell=cfg.per_cell,
                                   fb_thresh=cfg.fb_thresh_px, min_depth=cfg.min_depth,
                                   max_depth=cfg.max_depth, keep_no_depth=cfg.method != "pnp")
-    if cfg.klt_refine and grey_k is not None and grey_k1 is not None:
+    klt = cfg.klt_refine and grey_k is not None and grey_k1 is not None
+    if klt:
         corr = refine_with_klt(corr, grey_k, grey_k1, win=cfg.klt_win, levels=cfg.klt_levels,
                                fb_px=cfg.klt_fb_px, symmetric=cfg.klt_symmetric)
     res = solve_from_correspondences(corr, intr, cfg)
-    if cfg.klt_warp and res.ok and cfg.klt_refine and grey_k is not None and grey_k1 is not None:
+    if klt and cfg.klt_warp and res.ok:
         jac = rigid_warp_jacobian(corr.uv_k, depth_k, intr, res.T_rel)
         polished = solve_from_correspondences(
             refine_with_warp(corr, grey_k, grey_k1, jac, win=cfg.klt_win), intr, cfg)
