@@ -164,20 +164,29 @@ class OdometryPipeline:
         if step.road is not None:  # frame k's road depth factor, before PnP and L-VO take it
             step.road_depth(res, k, fk, moving)
             sw.lap("road")
-        job = (res, k, fk, fk1, flow, flow_bw, moving, past)
-        fut = worker.submit(step.geometry, *job) if worker is not None else None
-        t_geo = step.geometry(*job) if fut is None else None
-        sw.pause()  # the geometry's own seconds are booked below
+        if worker is None:
+            t_pnp, t_skip, t_road = step.geometry(res, k, fk, fk1, flow, flow_bw, moving, past)
+            sw.pause()
+            sw.add("pnp", t_pnp)
+            sw.add("skip", t_skip)
+            sw.add("road", t_road)
+        else:  # PnP then the skip factors on the worker (FIFO), the networks and the road here
+            fut_pnp = worker.submit(step.pnp_pair, res, k, fk, fk1, flow, flow_bw, moving)
+            fut_skip = worker.submit(step.skip_pairs, res, k, fk1, past)
         if step.lvo is not None or k + 1 < self.n_pairs:
             fk1.depth = step.depth(k + 1, fk1.image)
         sw.lap("depth")
         if step.lvo is not None:
             step.lvo_pair(res, k, flow, *step.lvo_depths(fk, fk1))
         sw.lap("lvo")
-        t_pnp, t_skip, t_road = fut.result() if fut is not None else t_geo
-        sw.add("pnp", t_pnp)
-        sw.add("skip", t_skip)
-        sw.add("road", t_road)
+        if worker is not None:
+            p, t_pnp = fut_pnp.result()
+            sw.pause()
+            sw.add("pnp", t_pnp)
+            if step.road is not None:  # the road stream on PnP's motion, here: off the worker
+                step.road_pair(res, k, fk, fk1, moving, p)
+                sw.lap("road")
+            sw.add("skip", fut_skip.result())
         if step.strides:
             history[k], history[k + 1] = fk, fk1
             for old in [f for f in history if f < k + 2 - max(step.strides)]:

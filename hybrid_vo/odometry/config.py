@@ -144,9 +144,10 @@ class RunConfig:
     # slower; BLAS beside the networks: 14 against 21 frames/s on synthetic 05)
     torch_threads: int = field(1, ge=0)
     # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
-    # L-VO) instead of after them, and read the frame after next on a reader thread; the same
-    # results, the wall time per pair drops from the sum of the stages towards the longer of
-    # the two (tools/bench_pipeline.py --serial)
+    # L-VO) and the road stream (which waits for PnP's motion) instead of after them, and read
+    # the frame after next on a reader thread; the same results, the wall time per pair drops
+    # from the sum of the stages towards the longer of the two (tools/bench_pipeline.py
+    # --serial). A second geometry thread (PnP beside the skip factors) was slower on 2 cores
     parallel: bool = True
 
 

@@ -112,36 +112,53 @@ class OdometryStep:
     def geometry(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving,
                  past: dict[int, Frame]) -> tuple[float, float, float]:
         """The PnP estimate of pair k, the road stream's on it, and the skip factors i -> k+1
-        (``past``: {stride: frame i}); writes only those entries of ``res`` (and the road
-        tracker's state). Returns their seconds (pnp, skip, road)."""
+        (``past``: {stride: frame i}), one after another; writes only those entries of
+        ``res`` (and the road tracker's state). Returns their seconds (pnp, skip, road)."""
+        t0 = time.perf_counter()
+        if self.road is not None and fk.road_factor is None:  # the runner gives it first
+            self.road_depth(res, k, fk, moving)
+        t_road = time.perf_counter() - t0
+        p, t_pnp = self.pnp_pair(res, k, fk, fk1, flow, flow_bw, moving)
+        t1 = time.perf_counter()
+        if self.road is not None:
+            self.road_pair(res, k, fk, fk1, moving, p)
+        t_road += time.perf_counter() - t1
+        return t_pnp, self.skip_pairs(res, k, fk1, past), t_road
+
+    def pnp_pair(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving):
+        """The PnP estimate of pair k on frame k's metric depth (its road factor set); writes
+        only the "pnp" entry k of ``res``. Returns (the PnPResult or None when PnP does not
+        run, seconds)."""
         from hybrid_vo.frontend.flow import to_grey
         from hybrid_vo.geometry.pnp import estimate_relative_pose
 
         t0 = time.perf_counter()
-        t_road = 0.0
-        if self.road is not None and fk.road_factor is None:  # the runner gives it first
-            self.road_depth(res, k, fk, moving)
-            t_road = time.perf_counter() - t0
-        grey_k1 = to_grey(fk1.image)
-        intr, pcfg = self.seq.intrinsics, self.cfg.pnp
-        if self.run_pnp:
-            p = estimate_relative_pose(flow, fk.metric_depth(), intr, flow_bw=flow_bw, moving_mask=moving,
-                                       cfg=pcfg, grey_k=to_grey(fk.image), grey_k1=grey_k1)
-            res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
-        t_r = time.perf_counter()
-        if self.road is not None:
-            self.road_pair(res, k, fk, fk1, moving, p)
-        t1 = time.perf_counter()
-        t_road += t1 - t_r
+        if not self.run_pnp:
+            return None, 0.0
+        p = estimate_relative_pose(flow, fk.metric_depth(), self.seq.intrinsics, flow_bw=flow_bw,
+                                   moving_mask=moving, cfg=self.cfg.pnp,
+                                   grey_k=to_grey(fk.image), grey_k1=to_grey(fk1.image))
+        res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
+        return p, time.perf_counter() - t0
+
+    def skip_pairs(self, res, k: int, fk1: Frame, past: dict[int, Frame]) -> float:
+        """The skip factors i -> k+1 of pair k (``past``: {stride: frame i}); writes only their
+        entries of ``res`` and reads nothing the road stream or :meth:`pnp_pair` of pair k
+        writes, so it may run beside them. Returns its seconds."""
+        from hybrid_vo.frontend.flow import to_grey
+        from hybrid_vo.geometry.pnp import estimate_relative_pose
+
+        t0 = time.perf_counter()
+        grey_k1 = to_grey(fk1.image) if past else None
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
             if self.road is not None and fi.road_factor is None:  # read again after a resume
                 fi.road_factor = float(res.aux["depth_factor"][fi.index])
-            p = estimate_relative_pose(f_s, fi.metric_depth(), intr, flow_bw=b_s, cfg=self.skip_pnp_cfg,
-                                       grey_k=to_grey(fi.image), grey_k1=grey_k1)
+            p = estimate_relative_pose(f_s, fi.metric_depth(), self.seq.intrinsics, flow_bw=b_s,
+                                       cfg=self.skip_pnp_cfg, grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
-        return t1 - t0 - t_road, time.perf_counter() - t1, t_road
+        return time.perf_counter() - t0
 
     def lvo_depths(self, fk: Frame, fk1: Frame) -> tuple[np.ndarray, np.ndarray]:
         """The depths of pair k as L-VO was trained on them: the depth source's, or (a
