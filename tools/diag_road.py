@@ -28,6 +28,16 @@ the status counts. Moving pairs only (|t_true| > 0.2 m). Writes OUT/diag_road.js
     python tools/diag_road.py --synthetic 00,02,08 --frames 100 # training worlds only
     python tools/diag_road.py --kitti '' --synthetic 00 --frames 300 --seed 50
     python tools/diag_road.py --set height_from=plane          # a RoadConfig override
+    python tools/diag_road.py --sgbm-plane --clips 02,08,09    # the road SGBM stereo sees
+
+``--sgbm-plane`` fits the road plane (:func:`fit_road_plane`, no bend limit) to each frame's
+SGBM stereo depth over the road region: its pitch, its height below the camera and its near/far
+bend, against the camera height the cues assume; then, per pair with the ground-truth motion,
+the road homography's length ratio s / |t_true| along the prior pitch, along a sweep of pitches
+(``--pitches``) and along the SGBM plane's own normal, and how the stereo motion (SGBM depth +
+PnP) agrees with the ground truth's in length, direction and rotation (a check of the clip's
+poses). It also prints how far ahead the lowest image row meets the prior road plane. Writes
+OUT/sgbm_plane.json.
 
 Real clips (../shared/data/kitti): 01 frames 0-50 grey (camera 0), 02 / 08 / 09 frames 0-9
 colour (camera 2). Not 00: its images do not match its poses.
@@ -223,6 +233,110 @@ def bend_report(results: dict, limit_deg: float = 1.0) -> int:
     return 0
 
 
+def sgbm_plane_clip(seq, cfg, pitches) -> dict:
+    """Per frame: the SGBM road plane (pitch rad, height m, bend deg, status); per moving pair
+    (|t_true| > 0.2 m): the road homography's s / |t_true| with the true motion along the prior
+    pitch, each of ``pitches`` and the SGBM plane's normal of frame k."""
+    import numpy as np
+
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
+    from hybrid_vo.geometry.pnp import estimate_relative_pose
+    from hybrid_vo.geometry.road import (angle_deg, essential_motion, fit_road_homography, fit_road_plane,
+                                         normal_from_pitch, pitch_of, points_from_depth, road_region)
+    from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
+
+    intr = seq.intrinsics
+    region = road_region(intr, cfg)
+    sgbm = DepthSource(seq, "sgbm")
+    free = dataclasses.replace(cfg, max_bend_deg=90.0)
+    frames, pairs = [], []
+    for i in range(len(seq)):
+        X, _ = points_from_depth(sgbm(i), intr, region, cfg.dense_stride)
+        pl = fit_road_plane(X, None, free)
+        frames.append({"i": i, "pitch": pitch_of(pl.normal), "height": float(pl.height),
+                       "bend_deg": float(pl.bend_deg), "status": pl.status, "normal": pl.normal.tolist()})
+    T_rel = relative_poses(seq.poses)
+    flow_est = make_flow_estimator("dis", preset="fast")
+    img = seq.image(0)
+    for k in range(len(seq) - 1):
+        img1 = seq.image(k + 1)
+        t_true = float(np.linalg.norm(T_rel[k][:3, 3]))
+        if t_true > 0.2:
+            R, t = essential_motion(T_rel[k])
+            row = {"k": k, "t_true": t_true}
+            # the stereo motion (SGBM depth + PnP) against the ground truth's
+            st = estimate_relative_pose(flow_est(img, img1), sgbm(k, img), intr, flow_bw=flow_est(img1, img),
+                                        grey_k=to_grey(img), grey_k1=to_grey(img1))
+            if st.ok and np.linalg.norm(st.T_rel[:3, 3]) > 1e-6:
+                ts, tg = st.T_rel[:3, 3], T_rel[k][:3, 3]
+                row["stereo_len_ratio"] = float(np.linalg.norm(ts) / t_true)
+                row["stereo_dir_deg"] = angle_deg(ts / np.linalg.norm(ts), tg / t_true)
+                row["stereo_rot_deg"] = float(np.degrees(rotation_angle(T_rel[k][:3, :3].T @ st.T_rel[:3, :3])))
+                row["stereo_dir"], row["true_dir"] = (ts / np.linalg.norm(ts)).tolist(), (tg / t_true).tolist()
+            normals = {"prior": None, "sgbm": np.asarray(frames[k]["normal"])}
+            normals.update({f"pitch {p:+.3f}": normal_from_pitch(p) for p in pitches})
+            for name, n in normals.items():
+                plane = fit_road_homography(img, img1, R, t, intr, region, n, cfg)
+                row[name] = cfg.camera_height_m / plane.height / t_true if np.isfinite(plane.height) else float("nan")
+            pairs.append(row)
+        img = img1
+    return {"frames": frames, "pairs": pairs}
+
+
+def sgbm_plane_report(args, over) -> int:
+    """The ``--sgbm-plane`` mode: print and save the SGBM road planes of the real clips."""
+    import numpy as np
+
+    from hybrid_vo.config import from_dict
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.geometry.camera import backproject
+    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, normal_from_pitch
+
+    pitches = [float(x) for x in args.pitches.split(",") if x]
+    results = {}
+    for q in [c for c in args.clips.split(",") if c]:
+        cam, fr = CLIPS[q]
+        seq = open_sequence(q, root=args.kitti, camera=cam, frames=fr, size=(320, 96))
+        h, pitch = DATASET_DEFAULTS[seq.source]
+        cfg = from_dict(RoadConfig, {"camera_height_m": h, "pitch_rad": pitch, **over})
+        if not results:   # the nearest road the image sees: the lowest row's ray on the prior plane
+            intr = seq.intrinsics
+            ray = backproject(np.ones(1), intr, np.array([[intr.cx, intr.height - 1.0]]))[0]
+            ahead = cfg.camera_height_m / float(ray @ normal_from_pitch(cfg.pitch_rad)) * ray[2]
+            print(f"lowest image row meets the prior road plane ({cfg.camera_height_m} m, pitch "
+                  f"{cfg.pitch_rad} rad) {ahead:.1f} m ahead")
+        r = sgbm_plane_clip(seq, cfg, pitches)
+        results[q] = r
+        fr_ok = [f for f in r["frames"] if np.isfinite(f["height"])]
+        pit = [f["pitch"] for f in fr_ok]
+        hs = [f["height"] for f in fr_ok]
+        bends = [f["bend_deg"] for f in fr_ok if np.isfinite(f["bend_deg"])]
+        print(f"\nkitti {q}: {len(seq)} frames; SGBM road plane in {len(fr_ok)}: pitch median {np.median(pit):+.3f} "
+              f"rad ({min(pit):+.3f}..{max(pit):+.3f}), height {min(hs):.2f}-{max(hs):.2f} m "
+              f"(camera height {cfg.camera_height_m} m), bend "
+              + (f"{min(bends):.1f}-{max(bends):.1f} deg" if bends else "-"))
+        st = [p for p in r["pairs"] if "stereo_dir_deg" in p]
+        if st:
+            med = {f: float(np.median([p[f] for p in st])) for f in ("stereo_len_ratio", "stereo_dir_deg",
+                                                                      "stereo_rot_deg")}
+            print(f"  stereo motion (SGBM + PnP) against the ground truth over {len(st)} pairs: length ratio median "
+                  f"{med['stereo_len_ratio']:.3f}, direction {med['stereo_dir_deg']:.2f} deg "
+                  f"(max {max(p['stereo_dir_deg'] for p in st):.2f}), rotation {med['stereo_rot_deg']:.3f} deg; "
+                  f"direction y median: stereo {np.median([p['stereo_dir'][1] for p in st]):+.3f}, "
+                  f"truth {np.median([p['true_dir'][1] for p in st]):+.3f}")
+        names = [n for n in r["pairs"][0] if n in ("prior", "sgbm") or n.startswith("pitch ")] if r["pairs"] else []
+        for n in names:
+            v = np.array([p[n] for p in r["pairs"]], float)
+            print(f"  homography with the true motion, normal {n:>13s}: s / |t_true| median {np.nanmedian(v):.3f} "
+                  f"over {int(np.isfinite(v).sum())} of {len(v)} moving pairs")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sgbm_plane.json").write_text(json.dumps(results, indent=1))
+    print(f"\nwrote {out / 'sgbm_plane.json'}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kitti", default=KITTI, help="KITTI odometry root ('' to skip the real clips)")
@@ -236,6 +350,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/diag_road")
     ap.add_argument("--bend-report", default="",
                     help="print the error split by the true road bend from an earlier OUT/diag_road.json")
+    ap.add_argument("--sgbm-plane", action="store_true",
+                    help="the road plane of the real clips' SGBM stereo depth, and the homography along it")
+    ap.add_argument("--pitches", default="-0.035,-0.03,-0.02,-0.01,0",
+                    help="--sgbm-plane: fixed road pitches (rad) to run the homography along")
     args = ap.parse_args(argv)
     if args.bend_report:
         return bend_report(json.loads(Path(args.bend_report).read_text()))
@@ -251,6 +369,8 @@ def main(argv=None) -> int:
         return {kv.split("=", 1)[0]: yaml.safe_load(kv.split("=", 1)[1]) for kv in kvs}
 
     over, over_tv = parse(args.set), parse(args.set_tv)
+    if args.sgbm_plane:
+        return sgbm_plane_report(args, over)
     results: dict = {}
     jobs = []
     if args.kitti:
