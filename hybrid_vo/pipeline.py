@@ -243,6 +243,10 @@ class OdometryPipeline:
                 self.notes.append(f"{s}: {n_fb} of {self.n_pairs} pairs failed {counts}; "
                                   "constant velocity used there"
                                   + (f" ({int(still.sum())} standstills held still)" if still.any() else ""))
+        n_rig = int(np.sum(res.aux.get("road_rig_normal", 0)))
+        if n_rig:
+            self.notes.append(f"road: the rig's normal carried {n_rig} of {self.n_pairs} pairs (the road ahead "
+                              f"left the rig's pitch by more than {step.road.cfg.rig_gate_rad:g} rad)")
         fused = self._fused_streams(step)
         marg, n_fb = None, 0
         if fused:

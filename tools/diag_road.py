@@ -28,7 +28,7 @@ the status counts. Moving pairs only (|t_true| > 0.2 m). Writes OUT/diag_road.js
     python tools/diag_road.py --synthetic 00,02,08 --frames 100 # training worlds only
     python tools/diag_road.py --kitti '' --synthetic 00 --frames 300 --seed 50
     python tools/diag_road.py --set height_from=plane          # a RoadConfig override
-    python tools/diag_road.py --sgbm-plane --clips 02,08,09    # the road SGBM stereo sees
+    python tools/diag_road.py --sgbm-plane --clips 01,02,08,09,raw   # the road SGBM stereo sees
 
 ``--sgbm-plane`` fits the road plane (:func:`fit_road_plane`, no bend limit) to each frame's
 SGBM stereo depth over the road region: its pitch, its height below the camera and its near/far
@@ -52,6 +52,7 @@ from pathlib import Path
 from hybrid_vo.datasets.shared import shared_data_dir
 
 KITTI = str(shared_data_dir() / "kitti")
+RAW_DRIVE = "2011_09_26_drive_0001_sync"   # ``--clips raw`` (--sgbm-plane): its 108 grey stereo pairs
 CLIPS = {"01": (0, (0, 51)), "02": (2, (0, 10)), "08": (2, (0, 10)), "09": (2, (0, 10))}
 INPUTS = ("tv_sparse", "tv_dense", "tv_dense_klt", "tv_homog", "tv_homog_gated", "tv_homog_prior", "depth",
           "depth_vs_gt",
@@ -242,20 +243,28 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
-    from hybrid_vo.geometry.road import (angle_deg, essential_motion, fit_road_homography, fit_road_plane,
-                                         normal_from_pitch, pitch_of, points_from_depth, road_region)
+    from hybrid_vo.geometry.road import (RoadTracker, angle_deg, essential_motion, fit_road_homography,
+                                         fit_road_plane, normal_from_pitch, pitch_of, points_from_depth,
+                                         road_region)
     from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
 
     intr = seq.intrinsics
     region = road_region(intr, cfg)
-    sgbm = DepthSource(seq, "sgbm")
+    sgbm, learned = DepthSource(seq, "sgbm"), DepthSource(seq, "learned")
+    tracker = RoadTracker(cfg, track_height=True)   # the learned depth's road, as the pipeline tracks it
     free = dataclasses.replace(cfg, max_bend_deg=90.0)
     frames, pairs = [], []
     for i in range(len(seq)):
-        X, _ = points_from_depth(sgbm(i), intr, region, cfg.dense_stride)
+        img = seq.image(i)
+        X, _ = points_from_depth(sgbm(i, img), intr, region, cfg.dense_stride)
         pl = fit_road_plane(X, None, free)
+        Xl, uvl = points_from_depth(learned(i, img), intr, region, cfg.dense_stride)
+        tracker.step(Xl, None, region.cells_of(uvl), region.n_cells)
         frames.append({"i": i, "pitch": pitch_of(pl.normal), "height": float(pl.height),
-                       "bend_deg": float(pl.bend_deg), "status": pl.status, "normal": pl.normal.tolist()})
+                       "bend_deg": float(pl.bend_deg), "status": pl.status, "normal": pl.normal.tolist(),
+                       "learned_tracked_pitch": pitch_of(tracker.normal)})
+    if seq.poses is None:   # a raw drive without ground truth: the planes only
+        return {"frames": frames, "pairs": pairs}
     T_rel = relative_poses(seq.poses)
     flow_est = make_flow_estimator("dis", preset="fast")
     img = seq.image(0)
@@ -296,8 +305,11 @@ def sgbm_plane_report(args, over) -> int:
     pitches = [float(x) for x in args.pitches.split(",") if x]
     results = {}
     for q in [c for c in args.clips.split(",") if c]:
-        cam, fr = CLIPS[q]
-        seq = open_sequence(q, root=args.kitti, camera=cam, frames=fr, size=(320, 96))
+        if q == "raw":   # the KITTI raw drive: the same rig, no ground truth
+            seq = open_sequence(RAW_DRIVE, root=args.raw_root, camera=0, frames=(0, 108), size=(320, 96))
+        else:
+            cam, fr = CLIPS[q]
+            seq = open_sequence(q, root=args.kitti, camera=cam, frames=fr, size=(320, 96))
         h, pitch = DATASET_DEFAULTS[seq.source]
         cfg = from_dict(RoadConfig, {"camera_height_m": h, "pitch_rad": pitch, **over})
         if not results:   # the nearest road the image sees: the lowest row's ray on the prior plane
@@ -315,7 +327,9 @@ def sgbm_plane_report(args, over) -> int:
         print(f"\nkitti {q}: {len(seq)} frames; SGBM road plane in {len(fr_ok)}: pitch median {np.median(pit):+.3f} "
               f"rad ({min(pit):+.3f}..{max(pit):+.3f}), height {min(hs):.2f}-{max(hs):.2f} m "
               f"(camera height {cfg.camera_height_m} m), bend "
-              + (f"{min(bends):.1f}-{max(bends):.1f} deg" if bends else "-"))
+              + (f"{min(bends):.1f}-{max(bends):.1f} deg" if bends else "-")
+              + f"; the learned depth's tracked road pitch median "
+              f"{np.median([f['learned_tracked_pitch'] for f in r['frames']]):+.3f} rad")
         st = [p for p in r["pairs"] if "stereo_dir_deg" in p]
         if st:
             med = {f: float(np.median([p[f] for p in st])) for f in ("stereo_len_ratio", "stereo_dir_deg",
@@ -352,6 +366,8 @@ def main(argv=None) -> int:
                     help="print the error split by the true road bend from an earlier OUT/diag_road.json")
     ap.add_argument("--sgbm-plane", action="store_true",
                     help="the road plane of the real clips' SGBM stereo depth, and the homography along it")
+    ap.add_argument("--raw-root", default=str(shared_data_dir() / "kitti_raw"),
+                    help="--sgbm-plane: KITTI raw root for the clip name 'raw' (%(default)s)")
     ap.add_argument("--pitches", default="-0.035,-0.03,-0.02,-0.01,0",
                     help="--sgbm-plane: fixed road pitches (rad) to run the homography along")
     args = ap.parse_args(argv)

@@ -48,9 +48,12 @@ Steps (:class:`RoadTracker.step` runs them per pair):
 Camera frame as in DESIGN.md: x right, y down, z forward; the road normal points down (+y).
 Pitch follows VISO2's convention (negative = nose down): n = (0, cos(-pitch), sin(-pitch)).
 
-Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (DESIGN.md; the
-paper ran VISO2-M with 1.7 m, pitch -0.03 rad); synthetic worlds 1.65 m (their world.json's
-``camera_height_m``) and pitch 0 (the camera follows the road's slope). See :data:`DATASET_DEFAULTS`.
+Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (DESIGN.md) and pitch
+-0.012 rad, the rig's pitch over the road as SGBM stereo measures it on the odometry clips 01,
+02 and 08 (-0.010, -0.011, -0.014; ``tools/diag_road.py --sgbm-plane``; the paper ran VISO2-M
+with 1.7 m, pitch -0.03 rad, which the fixed-height baseline keeps); synthetic worlds 1.65 m
+(their world.json's ``camera_height_m``) and pitch 0 (the camera follows the road's slope).
+See :data:`DATASET_DEFAULTS`.
 """
 from __future__ import annotations
 
@@ -66,7 +69,7 @@ Status = Literal["ok", "too_few_points", "occluded", "not_planar", "ambiguous", 
                  "height_jump"]
 
 # (camera_height_m, pitch_rad) per data source (Sequence.source), see the module docstring
-DATASET_DEFAULTS = {"kitti": (1.65, -0.03), "kitti_raw": (1.65, -0.03), "synthetic": (1.65, 0.0)}
+DATASET_DEFAULTS = {"kitti": (1.65, -0.012), "kitti_raw": (1.65, -0.012), "synthetic": (1.65, 0.0)}
 
 
 @dataclass
@@ -75,7 +78,7 @@ class RoadConfig:
     the road in the units of the points, so every threshold is scale free."""
 
     camera_height_m: float = 1.65          # metric camera height above the road (> 0)
-    pitch_rad: float = -0.03               # prior pitch, VISO2 convention (negative = down), |.| < 0.3
+    pitch_rad: float = -0.012              # prior pitch, VISO2 convention (negative = down), |.| < 0.3 (KITTI)
     # road region (image and 3D): |x| < lateral_ratio h, min_depth_ratio h < z < depth_ratio h
     lateral_ratio: float = 2.5
     min_depth_ratio: float = 1.5
@@ -134,7 +137,20 @@ class RoadConfig:
     # a rendered plane, but its fits lean 0.4-1.3 deg nose down on the synthetic worlds (with
     # the true motion too) and on real KITTI 08, so the length reads 5-10 % short there; keep
     # "depth" (docs/road.md, "The road's own normal")
-    normal_from: Literal["depth", "homography"] = "depth"
+    # "prior": the configured pitch, fixed (an experiment; docs/road.md, "The rig's pitch")
+    normal_from: Literal["depth", "homography", "prior"] = "depth"
+    # the rig's pitch: the camera's pitch over the road under the car, a steady property of
+    # the rig (its mounting and load) that the road ahead leaves only for a while (a crest, a
+    # dip, an on-ramp). Estimated as the weighted median of the prior pitch (weight
+    # rig_prior_frames) and the tracked normal's pitch of the last rig_window frames. Where the
+    # tracked normal (the road about 6-20 m ahead) leaves it by more than rig_gate_rad, the
+    # homography takes the rig's pitch instead: the road ahead is not the road under the car
+    # (0: off; docs/road.md, "The rig's pitch": real dev clips pooled per-pair scale error
+    # 6.3 % against 7.5 with the tracked normal alone and the old prior -0.03; it never acts on
+    # the seed-50 training worlds, and the test split reads 3.69 / 0.93 with it or without)
+    rig_gate_rad: float = 0.01
+    rig_prior_frames: int = 100
+    rig_window: int = 1000
     normal_process_std_deg: float = 0.2    # random walk of the road normal per pair (0..5)
     normal_meas_cov_scale: float = 10.0    # the free fit's covariance times this (>= 1)
     normal_gate_chi2: float = 9.21         # innovation gate, 2 dof (9.21: 99 %), > 0
@@ -200,6 +216,12 @@ def pitch_of(normal: np.ndarray) -> float:
     return float(-np.arctan2(normal[2], normal[1]))
 
 
+def tilt_of(normal: np.ndarray) -> tuple[float, float]:
+    """(pitch, roll) in rad of a downward road normal, the inverse of :func:`normal_from_pitch`."""
+    n = np.asarray(normal, float)
+    return pitch_of(n), float(-np.arctan2(n[0], np.hypot(n[1], n[2])))
+
+
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle between two unit vectors in degrees."""
     return float(np.degrees(np.arccos(np.clip(float(np.dot(a, b)), -1.0, 1.0))))
@@ -211,7 +233,9 @@ def check_config(cfg: RoadConfig) -> None:
               ("lateral_ratio", cfg.lateral_ratio > 0),
               ("depth_ratio", cfg.depth_ratio > cfg.min_depth_ratio >= 0),
               ("max_tilt_deg", 0 <= cfg.max_tilt_deg <= 15),
-              ("normal_from", cfg.normal_from in ("depth", "homography")),
+              ("normal_from", cfg.normal_from in ("depth", "homography", "prior")),
+              ("rig_gate_rad", 0 <= cfg.rig_gate_rad < 0.3), ("rig_prior_frames", cfg.rig_prior_frames >= 1),
+              ("rig_window", cfg.rig_window >= 1),
               ("normal_process_std_deg", 0 <= cfg.normal_process_std_deg <= 5),
               ("normal_meas_cov_scale", cfg.normal_meas_cov_scale >= 1),
               ("normal_gate_chi2", cfg.normal_gate_chi2 > 0), ("inlier_rel", 0.005 <= cfg.inlier_rel <= 0.2),
@@ -981,8 +1005,10 @@ class RoadStream:
     ``pair`` returns (two_view, depth): ``two_view.scale`` is the metric length of the pair's
     translation from the road homography along the normal tracked on the learned depth
     (independent of the depth's scale, not of its pitch), or along the homography's own filtered
-    normal (``cfg.normal_from``); ``depth.scale`` is the factor by which to multiply the
-    learned depth of frame k. Either is flagged (ok False, status) on its own."""
+    normal (``cfg.normal_from``), and along the rig's normal where the tracked one leaves the
+    rig's pitch (``cfg.rig_gate_rad``; ``rig_used`` says whether the last pair did);
+    ``depth.scale`` is the factor by which to multiply the learned depth of frame k. Either is
+    flagged (ok False, status) on its own."""
 
     intr: Intrinsics
     cfg: RoadConfig = field(default_factory=RoadConfig)
@@ -993,6 +1019,30 @@ class RoadStream:
         self.depth_tracker = RoadTracker(self.cfg, track_height=True)
         self.two_view_tracker = two_view_tracker(self.cfg)
         self.normal_filter = RoadNormalFilter(self.cfg) if self.cfg.normal_from == "homography" else None
+        self.rig_tilts: list[list[float]] = []   # (pitch, roll) of the tracked normal, last rig_window frames
+        self.rig_used = False                     # the last step_cue took the rig's normal
+
+    def rig_tilt(self) -> tuple[float, float]:
+        """The rig's (pitch, roll) in rad: the weighted medians of the prior (pitch_rad, 0),
+        counted ``rig_prior_frames`` times, and the recent tracked normals' (see
+        ``RoadConfig.rig_gate_rad``)."""
+        tilts = np.asarray(self.rig_tilts, float).reshape(-1, 2)
+        w = np.r_[float(self.cfg.rig_prior_frames), np.ones(len(tilts))]
+        out = []
+        for prior, vals in ((self.cfg.pitch_rad, tilts[:, 0]), (0.0, tilts[:, 1])):
+            v = np.r_[prior, vals]
+            order = np.argsort(v, kind="stable")
+            cum = np.cumsum(w[order])
+            out.append(float(v[order][np.searchsorted(cum, 0.5 * cum[-1])]))
+        return out[0], out[1]
+
+    def rig_normal(self) -> np.ndarray:
+        """(3,) the road normal at the rig's pitch and roll."""
+        return normal_from_pitch(*self.rig_tilt())
+
+    def _ahead_leaves_rig(self) -> bool:
+        return self.cfg.rig_gate_rad > 0 and abs(pitch_of(self.depth_tracker.normal)
+                                                 - self.rig_tilt()[0]) > self.cfg.rig_gate_rad
 
     def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
              T_rel: np.ndarray | None, moving_mask: np.ndarray | None = None
@@ -1006,7 +1056,10 @@ class RoadStream:
     def depth_cue(self, depth_k: np.ndarray, moving_mask: np.ndarray | None = None) -> RoadScale:
         """The learned depth's road plane of frame k (tracks the normal and the log height)."""
         X, uv = points_from_depth(depth_k, self.intr, self.region, self.cfg.dense_stride, moving_mask)
-        return self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
+        rs = self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
+        if self.cfg.rig_gate_rad > 0 and rs.ok:
+            self.rig_tilts = (self.rig_tilts + [list(tilt_of(self.depth_tracker.normal))])[-self.cfg.rig_window:]
+        return rs
 
     def depth_factor(self) -> float:
         """The factor that makes the learned depth metric by the tracked road height (1 until
@@ -1024,14 +1077,18 @@ class RoadStream:
         R, t = essential_motion(T_rel)
         if self.normal_filter is not None:
             self.normal_filter.predict()
+        normal = None if self.cfg.normal_from == "prior" else self.depth_tracker.normal
+        self.rig_used = normal is not None and self._ahead_leaves_rig()
+        if self.rig_used:
+            normal = self.rig_normal()
         plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
-                                    self.depth_tracker.normal, self.cfg, moving_mask, self.normal_filter)
+                                    normal, self.cfg, moving_mask, self.normal_filter)
         return self.two_view_tracker.update(plane, gate_normal=False)
 
 
 __all__ = ["RoadConfig", "RoadPlane", "RoadScale", "RoadRegion", "RoadTracker", "RoadNormalFilter", "RoadStream",
            "DATASET_DEFAULTS", "essential_motion", "two_view_tracker",
-           "normal_from_pitch", "pitch_of", "select_road_points", "road_region", "points_from_depth",
+           "normal_from_pitch", "pitch_of", "tilt_of", "select_road_points", "road_region", "points_from_depth",
            "points_from_two_view", "dense_road_matches", "fit_road_plane", "height_mode", "fit_road_homography",
            "plane_homography", "robust_height",
            "check_config"]

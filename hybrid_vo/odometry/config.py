@@ -55,7 +55,8 @@ class RoadStreamConfig:
     # metric camera height above the road; -1 = the data source's (KITTI 1.65 m, synthetic
     # worlds their own 1.65 m: hybrid_vo.geometry.road.DATASET_DEFAULTS)
     camera_height_m: float = field(-1.0, gt=0.0, allow=(-1.0,))
-    # prior camera pitch (rad, negative = nose down); None = the data source's (KITTI -0.03)
+    # prior camera pitch (rad, negative = nose down); None = the data source's (KITTI -0.012,
+    # measured by stereo: hybrid_vo.geometry.road.DATASET_DEFAULTS)
     pitch_rad: Optional[float] = None
     min_rel_std: float = field(0.03, gt=0.0)   # floor of the length's relative std (model errors the fit does not see: docs/road.md)
     loose_sigma_rot: float = field(1.0, gt=0.0)   # rad: the factor says nothing of rotation

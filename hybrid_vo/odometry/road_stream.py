@@ -152,7 +152,8 @@ def restore_tracker(tracker, state: dict) -> None:
 def road_state(road) -> dict:
     """The checkpoint state of a :class:`~hybrid_vo.geometry.road.RoadStream`: its trackers and,
     with ``normal_from = "homography"``, its normal filter."""
-    st = {"depth": tracker_state(road.depth_tracker), "two_view": tracker_state(road.two_view_tracker)}
+    st = {"depth": tracker_state(road.depth_tracker), "two_view": tracker_state(road.two_view_tracker),
+          "rig_tilts": [[float(a), float(b)] for a, b in road.rig_tilts]}
     if road.normal_filter is not None:
         st["normal_filter"] = tracker_state(road.normal_filter)
     return st
@@ -167,6 +168,7 @@ def restore_road(road, state: dict) -> None:
         raise InputError("the checkpoint's road state was saved with another road.fit.normal_from; "
                          "resume with the run's own config.yaml")
     restore_tracker(road.depth_tracker, state["depth"])
+    road.rig_tilts = [[float(a), float(b)] for a, b in state["rig_tilts"]]
     restore_tracker(road.two_view_tracker, state["two_view"])
     if road.normal_filter is not None:
         restore_tracker(road.normal_filter, state["normal_filter"])

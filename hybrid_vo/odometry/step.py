@@ -197,9 +197,13 @@ class OdometryStep:
         """The road stream's measurement of pair k on the PnP result ``pnp``."""
         from hybrid_vo.odometry.road_stream import road_measurement, road_state
 
+        self.road.rig_used = False
         m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
                              pnp.status, self.cfg.road)
         res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
+        if "road_rig_normal" not in res.aux:  # 1: the homography took the rig's normal
+            res.aux["road_rig_normal"] = np.zeros(res.n_pairs + 1)
+        res.aux["road_rig_normal"][k] = float(self.road.rig_used)
         res.state["road"] = road_state(self.road)
 
     def restore(self, res) -> None:

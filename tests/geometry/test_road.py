@@ -398,3 +398,67 @@ def test_road_state_round_trips_and_refuses_another_normal_source():
     assert b.normal_filter.n_updates == 1
     with pytest.raises(InputError, match="normal_from"):
         restore_road(RoadStream(INTR, RoadConfig(pitch_rad=0.0)), st)
+
+
+def test_rig_tilt_is_the_prior_until_the_frames_outweigh_it():
+    from hybrid_vo.geometry.road import RoadStream
+
+    cfg = RoadConfig(pitch_rad=-0.012, rig_gate_rad=0.01, rig_prior_frames=5, rig_window=20)
+    s = RoadStream(INTR, cfg)
+    assert s.rig_tilt() == (pytest.approx(-0.012), 0.0)
+    level = plane_depth(normal_from_pitch(0.0, 0.004))   # the rig really stands level, rolled 0.23 deg
+    for k in range(4):                                   # fewer frames than the prior's weight
+        s.depth_cue(level)
+        assert s.rig_tilt()[0] == pytest.approx(-0.012)
+    for k in range(3):
+        s.depth_cue(level)
+    pitch, roll = s.rig_tilt()
+    assert abs(pitch) < 1.5e-3 and roll == pytest.approx(0.004, abs=1e-3)
+    assert len(s.rig_tilts) == 7
+    for k in range(30):
+        s.depth_cue(level)
+    assert len(s.rig_tilts) == cfg.rig_window             # a bounded window
+
+
+def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
+    """The camera stands level on a level road (rig pitch 0), but its learned depth draws the
+    road ahead pitched 0.03 rad nose down (KITTI 09: the road 6-20 m ahead drops away). Along
+    that tracked normal the homography reads the step about 14 % short; with the rig gate it
+    takes the rig's normal, level, and reads the step."""
+    from hybrid_vo.geometry.road import RoadStream
+
+    n = normal_from_pitch(0.0)
+    step = 0.9
+    T1 = _pose(np.eye(3), np.array([0.0, 0.0, step]))
+    img0, img1 = render_road(np.eye(4), n), render_road(T1, n)
+    bent = plane_depth(normal_from_pitch(-0.03))
+    reads = {}
+    for gate in (0.0, 0.01):
+        s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=gate))
+        rt, rd = s.pair(img0, img1, bent, T1)
+        assert rd.ok and pitch_of(s.depth_tracker.normal) == pytest.approx(-0.03, abs=2e-3)
+        assert rt.ok, rt.status
+        reads[gate] = rt.scale / step
+        assert s.rig_used == (gate > 0)
+    assert 0.8 < reads[0.0] < 0.92
+    assert reads[0.01] == pytest.approx(1.0, abs=0.01)
+    # within the gate the tracked normal is kept (suspension pitch, a uniform slope)
+    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01))
+    s.pair(img0, img1, plane_depth(normal_from_pitch(-0.005)), T1)
+    assert not s.rig_used
+
+
+def test_road_state_round_trips_the_rig_tilts():
+    import json
+
+    from hybrid_vo.geometry.road import RoadStream
+    from hybrid_vo.odometry.road_stream import restore_road, road_state
+
+    cfg = RoadConfig(pitch_rad=-0.012, rig_gate_rad=0.01, rig_prior_frames=2)
+    a = RoadStream(INTR, cfg)
+    for p in (0.0, 0.002, -0.001):
+        a.depth_cue(plane_depth(normal_from_pitch(p)))
+    b = RoadStream(INTR, cfg)
+    restore_road(b, json.loads(json.dumps(road_state(a))))
+    assert b.rig_tilts == a.rig_tilts and len(b.rig_tilts) == 3
+    assert b.rig_tilt() == a.rig_tilt()
