@@ -131,6 +131,7 @@ class OdometryPipeline:
             for k in pairs:
                 fk = self._pair(k, fk, step, res, fusion, reader, worker, history)
                 res.done = k + 1
+                step.save_state(res)
                 if self.ckpt is not None and (res.done % self.cfg.run.checkpoint_every == 0
                                               or res.done == self.n_pairs):
                     res.save(self.ckpt, meta)
@@ -406,6 +407,9 @@ def run_meta(seq, step: OdometryStep) -> dict:
              "depth_kind": depth_kind, "pnp": dataclasses.asdict(cfg.pnp),
              "lvo": dataclasses.asdict(cfg.lvo), "lvo_on": lvo_on,
              "road": dataclasses.asdict(cfg.road) if step.road is not None else None,
+             # the camera height and pitch as resolved for this data source (DATASET_DEFAULTS)
+             "road_camera": ([step.road.cfg.camera_height_m, step.road.cfg.pitch_rad]
+                             if step.road is not None else None),
              "weights": _weights_digests(cfg, depth_kind, lvo_on),
              "skip_strides": [int(x) for x in cfg.skip_strides],
              "skip_cov_scale": cfg.skip_cov_scale}

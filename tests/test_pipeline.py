@@ -2,6 +2,7 @@
 resume after interruption, iSAM2 vs batch, GNC fusion, and bad input."""
 from __future__ import annotations
 
+import json
 import sys
 import types
 
@@ -414,6 +415,50 @@ def test_road_stream_resumes_exactly(tmp_path, normal_from):
     np.testing.assert_array_equal(res.streams.aux["road_depth_factor"], ref.streams.aux["road_depth_factor"])
     assert ref.streams.ok["road"][10:].any()  # the resumed part measured something
 
+
+
+def test_an_interrupt_while_the_skip_factors_finish_resumes_exactly(tmp_path, monkeypatch):
+    """Ctrl-C lands while pair 9 waits for its skip factors on the worker, after its road
+    measurement: the checkpoint holds pairs 0-8 and the road trackers as of pair 8, so the
+    resumed run's road stream is the uninterrupted run's (the rig's pitch samples included)."""
+    from hybrid_vo.odometry.step import OdometryStep
+
+    cfg = _cfg()
+    cfg.skip_strides = (2,)
+    cfg.run.parallel = True
+    cfg.run.checkpoint_every = 4
+    ref = run_pipeline(StreetSequence(14), cfg)
+    skip_pairs = OdometryStep.skip_pairs
+    armed = {"on": True}
+
+    def interrupted(self, res, k, fk1, past):
+        if k == 9 and armed["on"]:
+            raise KeyboardInterrupt
+        return skip_pairs(self, res, k, fk1, past)
+
+    monkeypatch.setattr(OdometryStep, "skip_pairs", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(StreetSequence(14), cfg, out_dir=tmp_path)
+    z = np.load(tmp_path / "streams.npz")
+    assert int(z["done"]) == 9
+    # the trackers as of pair 8: frames 0-8 seen, not frame 9's road depth of the pair cut short
+    assert len(json.loads(str(z["state"]))["road"]["rig_tilts"]) == 9
+    armed["on"] = False
+    res = run_pipeline(StreetSequence(14), cfg, out_dir=tmp_path)
+    for f in ("T", "cov", "ok"):
+        np.testing.assert_array_equal(getattr(res.streams, f)["road"], getattr(ref.streams, f)["road"])
+    np.testing.assert_array_equal(res.streams.aux["road_depth_factor"], ref.streams.aux["road_depth_factor"])
+    np.testing.assert_allclose(res.trajectories["fused"], ref.trajectories["fused"], atol=1e-6)
+
+
+def test_an_error_inside_the_pnp_worker_reaches_the_caller(tmp_path, caplog):
+    """Without the road stream the bad depth of frame 4 first reaches PnP, on the worker."""
+    cfg = _cfg()
+    cfg.run.parallel = True
+    with pytest.raises(ValueError, match="does not match intrinsics"):
+        run_pipeline(_BadDepthAt(8), cfg, out_dir=tmp_path, streams=("pnp",))
+    assert int(np.load(tmp_path / "streams.npz")["done"]) == 4
+    assert "stopped (ValueError) with 4 of 7 pairs done" in caplog.text
 
 def test_lvo_is_fed_the_depth_it_was_trained_on():
     """A checkpoint trained on road-rescaled depth gets both depths of pair k times frame k's

@@ -243,6 +243,7 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
+    from hybrid_vo.odometry.config import DepthConfig
     from hybrid_vo.geometry.road import (RoadTracker, angle_deg, essential_motion, fit_road_homography,
                                          fit_road_plane, normal_from_pitch, pitch_of, points_from_depth,
                                          road_region)
@@ -250,7 +251,9 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
 
     intr = seq.intrinsics
     region = road_region(intr, cfg)
-    sgbm, learned = DepthSource(seq, "sgbm"), DepthSource(seq, "learned")
+    dcfg = DepthConfig()   # the learned depth as the pipeline runs it (its range cap), never a fallback
+    sgbm = DepthSource(seq, "sgbm")
+    learned = DepthSource(seq, "learned", dcfg.weights, "none", dcfg.learned_max_depth)
     tracker = RoadTracker(cfg, track_height=True)   # the learned depth's road, as the pipeline tracks it
     free = dataclasses.replace(cfg, max_bend_deg=90.0)
     frames, pairs = [], []
@@ -258,7 +261,7 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
         img = seq.image(i)
         X, _ = points_from_depth(sgbm(i, img), intr, region, cfg.dense_stride)
         pl = fit_road_plane(X, None, free)
-        Xl, uvl = points_from_depth(learned(i, img), intr, region, cfg.dense_stride)
+        Xl, uvl = points_from_depth(learned(i, img), intr, region, cfg.dense_stride, seq.moving_mask(i))
         tracker.step(Xl, None, region.cells_of(uvl), region.n_cells)
         frames.append({"i": i, "pitch": pitch_of(pl.normal), "height": float(pl.height),
                        "bend_deg": float(pl.bend_deg), "status": pl.status, "normal": pl.normal.tolist(),
@@ -283,11 +286,14 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
                 row["stereo_dir_deg"] = angle_deg(ts / np.linalg.norm(ts), tg / t_true)
                 row["stereo_rot_deg"] = float(np.degrees(rotation_angle(T_rel[k][:3, :3].T @ st.T_rel[:3, :3])))
                 row["stereo_dir"], row["true_dir"] = (ts / np.linalg.norm(ts)).tolist(), (tg / t_true).tolist()
-            normals = {"prior": None, "sgbm": np.asarray(frames[k]["normal"])}
+            normals = {"prior": None}
+            if frames[k]["status"] == "ok":   # SGBM's own plane of frame k, where it has one
+                normals["sgbm"] = np.asarray(frames[k]["normal"])
             normals.update({f"pitch {p:+.3f}": normal_from_pitch(p) for p in pitches})
             for name, n in normals.items():
                 plane = fit_road_homography(img, img1, R, t, intr, region, n, cfg)
-                row[name] = cfg.camera_height_m / plane.height / t_true if np.isfinite(plane.height) else float("nan")
+                # a flagged fit (occluded, ambiguous, not planar) gives no ratio
+                row[name] = cfg.camera_height_m / plane.height / t_true if plane.ok else float("nan")
             pairs.append(row)
         img = img1
     return {"frames": frames, "pairs": pairs}
@@ -320,15 +326,16 @@ def sgbm_plane_report(args, over) -> int:
                   f"{cfg.pitch_rad} rad) {ahead:.1f} m ahead")
         r = sgbm_plane_clip(seq, cfg, pitches)
         results[q] = r
-        fr_ok = [f for f in r["frames"] if np.isfinite(f["height"])]
-        pit = [f["pitch"] for f in fr_ok]
-        hs = [f["height"] for f in fr_ok]
-        bends = [f["bend_deg"] for f in fr_ok if np.isfinite(f["bend_deg"])]
-        print(f"\nkitti {q}: {len(seq)} frames; SGBM road plane in {len(fr_ok)}: pitch median {np.median(pit):+.3f} "
-              f"rad ({min(pit):+.3f}..{max(pit):+.3f}), height {min(hs):.2f}-{max(hs):.2f} m "
-              f"(camera height {cfg.camera_height_m} m), bend "
-              + (f"{min(bends):.1f}-{max(bends):.1f} deg" if bends else "-")
-              + f"; the learned depth's tracked road pitch median "
+        fr_ok = [f for f in r["frames"] if f["status"] == "ok"]
+        print(f"\nkitti {q}: {len(seq)} frames; SGBM road plane in {len(fr_ok)}", end="")
+        if fr_ok:
+            pit = [f["pitch"] for f in fr_ok]
+            hs = [f["height"] for f in fr_ok]
+            bends = [f["bend_deg"] for f in fr_ok if np.isfinite(f["bend_deg"])]
+            print(f": pitch median {np.median(pit):+.3f} rad ({min(pit):+.3f}..{max(pit):+.3f}), height "
+                  f"{min(hs):.2f}-{max(hs):.2f} m (camera height {cfg.camera_height_m} m), bend "
+                  + (f"{min(bends):.1f}-{max(bends):.1f} deg" if bends else "-"), end="")
+        print(f"; the learned depth's tracked road pitch median "
               f"{np.median([f['learned_tracked_pitch'] for f in r['frames']]):+.3f} rad")
         st = [p for p in r["pairs"] if "stereo_dir_deg" in p]
         if st:
@@ -339,9 +346,9 @@ def sgbm_plane_report(args, over) -> int:
                   f"(max {max(p['stereo_dir_deg'] for p in st):.2f}), rotation {med['stereo_rot_deg']:.3f} deg; "
                   f"direction y median: stereo {np.median([p['stereo_dir'][1] for p in st]):+.3f}, "
                   f"truth {np.median([p['true_dir'][1] for p in st]):+.3f}")
-        names = [n for n in r["pairs"][0] if n in ("prior", "sgbm") or n.startswith("pitch ")] if r["pairs"] else []
+        names = dict.fromkeys(n for p in r["pairs"] for n in p if n in ("prior", "sgbm") or n.startswith("pitch "))
         for n in names:
-            v = np.array([p[n] for p in r["pairs"]], float)
+            v = np.array([p.get(n, np.nan) for p in r["pairs"]], float)
             print(f"  homography with the true motion, normal {n:>13s}: s / |t_true| median {np.nanmedian(v):.3f} "
                   f"over {int(np.isfinite(v).sum())} of {len(v)} moving pairs")
     out = Path(args.out)

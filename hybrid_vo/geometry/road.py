@@ -217,9 +217,11 @@ def pitch_of(normal: np.ndarray) -> float:
 
 
 def tilt_of(normal: np.ndarray) -> tuple[float, float]:
-    """(pitch, roll) in rad of a downward road normal, the inverse of :func:`normal_from_pitch`."""
+    """(pitch, roll) in rad of a downward unit road normal, the exact inverse of
+    :func:`normal_from_pitch` (n = (-sin r cos p, cos r cos p, -sin p)); its pitch differs from
+    :func:`pitch_of`'s by O(roll^2 pitch)."""
     n = np.asarray(normal, float)
-    return pitch_of(n), float(-np.arctan2(n[0], np.hypot(n[1], n[2])))
+    return float(-np.arctan2(n[2], np.hypot(n[0], n[1]))), float(np.arctan2(-n[0], n[1]))
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -1041,7 +1043,7 @@ class RoadStream:
         return normal_from_pitch(*self.rig_tilt())
 
     def _ahead_leaves_rig(self) -> bool:
-        return self.cfg.rig_gate_rad > 0 and abs(pitch_of(self.depth_tracker.normal)
+        return self.cfg.rig_gate_rad > 0 and abs(tilt_of(self.depth_tracker.normal)[0]
                                                  - self.rig_tilt()[0]) > self.cfg.rig_gate_rad
 
     def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
@@ -1072,13 +1074,15 @@ class RoadStream:
         """The metric step of the pair from the road homography along the tracked normal: the
         learned depth's, or with ``normal_from = "homography"`` the :class:`RoadNormalFilter`'s,
         which the pair updates (None without a translation direction)."""
+        self.rig_used = False
         if T_rel is None or not np.linalg.norm(np.asarray(T_rel)[:3, 3]) > 0:
             return None
         R, t = essential_motion(T_rel)
         if self.normal_filter is not None:
             self.normal_filter.predict()
         normal = None if self.cfg.normal_from == "prior" else self.depth_tracker.normal
-        self.rig_used = normal is not None and self._ahead_leaves_rig()
+        # (with normal_from "homography" the normal filter's normal replaces any given one)
+        self.rig_used = self.normal_filter is None and normal is not None and self._ahead_leaves_rig()
         if self.rig_used:
             normal = self.rig_normal()
         plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,

@@ -4,8 +4,9 @@
 flow and the learned depth, its stride-s skip factors, L-VO) built from the config, and writes
 pair k's measurements into a :class:`~hybrid_vo.odometry.results.StreamResults`. It knows
 nothing of reading frames, threads, checkpoints or fusion: the runner
-(:mod:`hybrid_vo.pipeline`) does those. :meth:`geometry` (OpenCV/NumPy) and :meth:`lvo_pair`
-(torch) touch disjoint entries, so the runner may run them side by side.
+(:mod:`hybrid_vo.pipeline`) does those. :meth:`pnp_pair` and :meth:`skip_pairs` (OpenCV/NumPy)
+touch entries disjoint from :meth:`lvo_pair`'s (torch) and :meth:`road_pair`'s, so the runner
+runs them on a worker beside those; :meth:`geometry` is the serial composition.
 """
 from __future__ import annotations
 
@@ -195,7 +196,7 @@ class OdometryStep:
 
     def road_pair(self, res, k: int, fk: Frame, fk1: Frame, moving, pnp) -> None:
         """The road stream's measurement of pair k on the PnP result ``pnp``."""
-        from hybrid_vo.odometry.road_stream import road_measurement, road_state
+        from hybrid_vo.odometry.road_stream import road_measurement
 
         self.road.rig_used = False
         m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
@@ -204,7 +205,15 @@ class OdometryStep:
         if "road_rig_normal" not in res.aux:  # 1: the homography took the rig's normal
             res.aux["road_rig_normal"] = np.zeros(res.n_pairs + 1)
         res.aux["road_rig_normal"][k] = float(self.road.rig_used)
-        res.state["road"] = road_state(self.road)
+
+    def save_state(self, res) -> None:
+        """Estimator state into ``res.state`` (the road trackers), once a pair is done: a
+        checkpoint holds the state of its last finished pair, so a resumed run repeats
+        nothing the trackers have seen."""
+        if self.road is not None:
+            from hybrid_vo.odometry.road_stream import road_state
+
+            res.state["road"] = road_state(self.road)
 
     def restore(self, res) -> None:
         """Estimator state of a resumed run (the road trackers as of the last pair done)."""

@@ -446,6 +446,24 @@ def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
     s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01))
     s.pair(img0, img1, plane_depth(normal_from_pitch(-0.005)), T1)
     assert not s.rig_used
+    # a fixed prior normal, or the homography's own normal filter, takes no rig normal
+    for mode in ("prior", "homography"):
+        s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01, normal_from=mode))
+        s.pair(img0, img1, bent, T1)
+        assert s._ahead_leaves_rig() and not s.rig_used
+    # and a pair without a motion leaves no stale flag
+    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01))
+    s.pair(img0, img1, bent, T1)
+    assert s.rig_used
+    s.pair(img0, img1, bent, None)
+    assert not s.rig_used
+
+
+@pytest.mark.parametrize("pitch, roll", [(-0.012, 0.0), (0.1, 0.1), (0.2, -0.25)])
+def test_tilt_of_inverts_normal_from_pitch(pitch, roll):
+    from hybrid_vo.geometry.road import tilt_of
+
+    assert tilt_of(normal_from_pitch(pitch, roll)) == (pytest.approx(pitch, abs=1e-12), pytest.approx(roll, abs=1e-12))
 
 
 def test_road_state_round_trips_the_rig_tilts():

@@ -21,4 +21,9 @@ def test_sgbm_plane_reads_the_street_and_the_homography_along_each_pitch(load_to
         assert p["sgbm"] == pytest.approx(1.0, abs=0.04)
         # a normal pitched 0.03 rad nose down shortens every step (the KITTI 09 mechanism)
         assert 0.8 < p["pitch -0.030"] < 0.92
-    assert np.isfinite([p["sgbm"] for p in r["pairs"]]).all()
+        # the stereo motion (SGBM + PnP) agrees with the street's ground truth: the check that
+        # finds a clip whose poses are off (KITTI 08's direction)
+        assert p["stereo_len_ratio"] == pytest.approx(1.0, abs=0.05)
+        assert p["stereo_dir_deg"] < 2.0 and p["stereo_rot_deg"] < 0.2
+    for f in r["frames"]:   # the learned depth's tracked road, for comparison with SGBM's
+        assert np.isfinite(f["learned_tracked_pitch"])
