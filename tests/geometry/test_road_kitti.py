@@ -44,3 +44,24 @@ def test_road_stream_on_kitti_colour_clips(kitti_root, seq_id):
         img = img1
     assert len(step_err) >= 5 and np.median(np.abs(step_err)) < 0.05
     assert len(depth_err) >= 6 and np.median(np.abs(depth_err)) < 0.15
+
+
+@pytest.mark.parametrize("seq_id", ["02", "08"])
+def test_kitti_prior_pitch_is_the_rigs_as_stereo_sees_it(kitti_root, seq_id):
+    """DATASET_DEFAULTS' KITTI pitch is the rig's over the road as SGBM stereo measures it
+    (docs/road.md, "The rig's pitch": 02 -0.010, 08 -0.012 rad); the paper's VISO2-M -0.03
+    would be 0.02 rad off, about 11 % of every road step."""
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.geometry.road import (DATASET_DEFAULTS, RoadConfig, fit_road_plane, pitch_of, points_from_depth,
+                                         road_region)
+
+    seq = open_sequence(seq_id, root=kitti_root, camera=2, frames=(0, 10), size=(320, 96))
+    h, pitch = DATASET_DEFAULTS[seq.source]
+    cfg = RoadConfig(camera_height_m=h, pitch_rad=pitch, max_bend_deg=90.0)
+    region, sgbm = road_region(seq.intrinsics, cfg), DepthSource(seq, "sgbm")
+    planes = [fit_road_plane(points_from_depth(sgbm(i), seq.intrinsics, region)[0], None, cfg)
+              for i in range(len(seq))]
+    assert all(p.ok for p in planes)
+    assert abs(np.median([pitch_of(p.normal) for p in planes]) - pitch) < 0.004
+    assert np.median([p.height for p in planes]) == pytest.approx(h, rel=0.04)
