@@ -244,28 +244,27 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
     from hybrid_vo.odometry.config import DepthConfig
-    from hybrid_vo.geometry.road import (RoadTracker, angle_deg, essential_motion, fit_road_homography,
-                                         fit_road_plane, normal_from_pitch, pitch_of, points_from_depth,
-                                         road_region)
+    from hybrid_vo.geometry.road import (RoadStream, angle_deg, essential_motion, fit_road_homography,
+                                         fit_road_plane, normal_from_pitch, pitch_of, points_from_depth)
     from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
 
     intr = seq.intrinsics
-    region = road_region(intr, cfg)
+    road = RoadStream(intr, cfg)   # the learned depth's road, tracked as the pipeline tracks it
+    region = road.region
     dcfg = DepthConfig()   # the learned depth as the pipeline runs it (its range cap), never a fallback
     sgbm = DepthSource(seq, "sgbm")
     learned = DepthSource(seq, "learned", dcfg.weights, "none", dcfg.learned_max_depth)
-    tracker = RoadTracker(cfg, track_height=True)   # the learned depth's road, as the pipeline tracks it
     free = dataclasses.replace(cfg, max_bend_deg=90.0)
-    frames, pairs = [], []
+    frames, pairs, sgbm_depths = [], [], []
     for i in range(len(seq)):
         img = seq.image(i)
-        X, _ = points_from_depth(sgbm(i, img), intr, region, cfg.dense_stride)
+        sgbm_depths.append(sgbm(i, img))
+        X, _ = points_from_depth(sgbm_depths[i], intr, region, cfg.dense_stride)
         pl = fit_road_plane(X, None, free)
-        Xl, uvl = points_from_depth(learned(i, img), intr, region, cfg.dense_stride, seq.moving_mask(i))
-        tracker.step(Xl, None, region.cells_of(uvl), region.n_cells)
+        road.depth_cue(learned(i, img), seq.moving_mask(i))
         frames.append({"i": i, "pitch": pitch_of(pl.normal), "height": float(pl.height),
                        "bend_deg": float(pl.bend_deg), "status": pl.status, "normal": pl.normal.tolist(),
-                       "learned_tracked_pitch": pitch_of(tracker.normal)})
+                       "learned_tracked_pitch": pitch_of(road.depth_tracker.normal)})
     if seq.poses is None:   # a raw drive without ground truth: the planes only
         return {"frames": frames, "pairs": pairs}
     T_rel = relative_poses(seq.poses)
@@ -278,7 +277,7 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
             R, t = essential_motion(T_rel[k])
             row = {"k": k, "t_true": t_true}
             # the stereo motion (SGBM depth + PnP) against the ground truth's
-            st = estimate_relative_pose(flow_est(img, img1), sgbm(k, img), intr, flow_bw=flow_est(img1, img),
+            st = estimate_relative_pose(flow_est(img, img1), sgbm_depths[k], intr, flow_bw=flow_est(img1, img),
                                         grey_k=to_grey(img), grey_k1=to_grey(img1))
             if st.ok and np.linalg.norm(st.T_rel[:3, 3]) > 1e-6:
                 ts, tg = st.T_rel[:3, 3], T_rel[k][:3, 3]

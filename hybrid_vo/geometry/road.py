@@ -1038,13 +1038,13 @@ class RoadStream:
             out.append(float(v[order][np.searchsorted(cum, 0.5 * cum[-1])]))
         return out[0], out[1]
 
-    def rig_normal(self) -> np.ndarray:
-        """(3,) the road normal at the rig's pitch and roll."""
-        return normal_from_pitch(*self.rig_tilt())
-
-    def _ahead_leaves_rig(self) -> bool:
-        return self.cfg.rig_gate_rad > 0 and abs(tilt_of(self.depth_tracker.normal)[0]
-                                                 - self.rig_tilt()[0]) > self.cfg.rig_gate_rad
+    def _ahead_leaves_rig(self, rig_pitch: float | None = None) -> bool:
+        """The tracked normal's pitch is more than ``rig_gate_rad`` from the rig's (``rig_pitch``
+        when the caller has it)."""
+        if not self.cfg.rig_gate_rad > 0:
+            return False
+        rig_pitch = self.rig_tilt()[0] if rig_pitch is None else rig_pitch
+        return abs(tilt_of(self.depth_tracker.normal)[0] - rig_pitch) > self.cfg.rig_gate_rad
 
     def pair(self, img_k: np.ndarray, img_k1: np.ndarray, depth_k: np.ndarray | None,
              T_rel: np.ndarray | None, moving_mask: np.ndarray | None = None
@@ -1060,7 +1060,8 @@ class RoadStream:
         X, uv = points_from_depth(depth_k, self.intr, self.region, self.cfg.dense_stride, moving_mask)
         rs = self.depth_tracker.step(X, None, self.region.cells_of(uv), self.region.n_cells)
         if self.cfg.rig_gate_rad > 0 and rs.ok:
-            self.rig_tilts = (self.rig_tilts + [list(tilt_of(self.depth_tracker.normal))])[-self.cfg.rig_window:]
+            self.rig_tilts.append(list(tilt_of(self.depth_tracker.normal)))
+            del self.rig_tilts[:-self.cfg.rig_window]
         return rs
 
     def depth_factor(self) -> float:
@@ -1082,9 +1083,11 @@ class RoadStream:
             self.normal_filter.predict()
         normal = None if self.cfg.normal_from == "prior" else self.depth_tracker.normal
         # (with normal_from "homography" the normal filter's normal replaces any given one)
-        self.rig_used = self.normal_filter is None and normal is not None and self._ahead_leaves_rig()
-        if self.rig_used:
-            normal = self.rig_normal()
+        if self.normal_filter is None and normal is not None and self.cfg.rig_gate_rad > 0:
+            rig = self.rig_tilt()
+            self.rig_used = self._ahead_leaves_rig(rig[0])
+            if self.rig_used:
+                normal = normal_from_pitch(*rig)
         plane = fit_road_homography(img_k, img_k1, R, t, self.intr, self.region,
                                     normal, self.cfg, moving_mask, self.normal_filter)
         return self.two_view_tracker.update(plane, gate_normal=False)
