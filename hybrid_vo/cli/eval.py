@@ -67,6 +67,10 @@ def eval_depth_command(
     frames: FramesOption = "0:10",
     synth: str = SynthOption,
     synth_cache: Optional[Path] = CacheOption,
+    synth_traj: str = typer.Option("", "--synth-traj", help="synthetic worlds along real KITTI trajectories "
+                                   "SEQ:SEED:A:B (frames A..B-1), comma separated; poses from --poses"),
+    poses: Optional[Path] = typer.Option(None, "--poses", help="folder of KITTI pose files for --synth-traj "
+                                         "(default: ROOT/poses)"),
     no_sgbm: bool = typer.Option(False, "--no-sgbm", help="skip the SGBM reference rows"),
     threads: int = ThreadsOption,
     out: Path = typer.Option(Path("runs/eval_depth"), "--out", help="output folder"),
@@ -82,12 +86,18 @@ def eval_depth_command(
 
     from hybrid_vo.cli.common import note, parse_frames, parse_seq
     from hybrid_vo.datasets.factory import resolve_root
+    from hybrid_vo.errors import InputError
     from hybrid_vo.eval.depth_eval import format_depth_report, parse_worlds, run_depth_eval
 
     torch.set_num_threads(max(1, threads))
     kroot, _ = resolve_root(root)
+    traj = [w.strip() for w in synth_traj.split(",") if w.strip()]
+    pose_dir = poses if poses is not None else (Path(kroot) / "poses" if kroot is not None else None)
+    if traj and (pose_dir is None or not Path(pose_dir).is_dir()):
+        raise InputError("--synth-traj needs KITTI pose files: give --poses or a --root with poses/", pose_dir)
     rep = run_depth_eval(out, weights=weights, root=kroot, seq=parse_seq(seq), frames=parse_frames(frames),
-                         worlds=parse_worlds(synth), cache=synth_cache, sgbm=not no_sgbm, log=note)
+                         worlds=parse_worlds(synth), cache=synth_cache, sgbm=not no_sgbm, log=note,
+                         trajectory_worlds=traj, pose_dir=pose_dir)
     typer.echo(json.dumps(rep) if as_json else format_depth_report(rep))
     note(f"eval depth: wrote {out / 'eval_depth.json'} and {out / 'eval_depth.png'}")
 

@@ -121,3 +121,29 @@ def open_synthetic_sequence(seq: str | int, camera: int = 2,
         print(f"{reason}: using the synthetic world for sequence {seq} at {synth_root}",
               file=sys.stderr, flush=True)
     return KittiOdometry(synth_root, seq, camera=camera, frames=clip, size=size, source="synthetic")
+
+
+def parse_trajectory_world(entry: str) -> tuple[str, int, int, int]:
+    """"SEQ:SEED:A:B" -> (seq, seed, a, b): frames a..b-1 of the synthetic world of ``seed``
+    laid along the real KITTI trajectory poses/SEQ.txt."""
+    try:
+        sq, seed, a, b = str(entry).strip().split(":")
+        out = f"{int(sq):02d}", int(seed), int(a), int(b)
+        if out[1] < 0 or out[2] < 0 or out[3] <= out[2]:
+            raise ValueError
+        return out
+    except ValueError:
+        raise InputError(f"trajectory worlds look like '00:100:0:150' (SEQ:SEED:A:B, frames A..B-1 "
+                         f"of the world along poses/SEQ.txt), got {entry!r}") from None
+
+
+def open_trajectory_world(entry: str, pose_dir, size: tuple[int, int] = (320, 96), moving_cars: int = 0,
+                          cache_dir=None, progress: bool = False) -> Sequence:
+    """The synthetic world a "SEQ:SEED:A:B" entry names, along ``pose_dir``/SEQ.txt."""
+    sq, seed, a, b = parse_trajectory_world(entry)
+    poses = Path(pose_dir) / f"{sq}.txt"
+    if not poses.is_file():
+        raise InputError(f"trajectory world {entry!r} needs the KITTI pose file", poses)
+    return open_synthetic_sequence(sq, frames=(a, b), size=tuple(size), seed=seed, reason=None,
+                                   trajectory=poses, moving_cars=int(moving_cars),
+                                   cache_dir=Path(cache_dir) if cache_dir else None, progress=progress)

@@ -113,22 +113,29 @@ def open_world(seq: str, seed: int, n: int, cache=None, size=(320, 96)):
 
 def synth_samples(worlds, cache=None) -> list[dict]:
     """Every frame of the synthetic ``worlds`` [(seq, seed, frames)] with its exact depth."""
-    out = []
-    for seq, seed, n in worlds:
-        s = open_world(seq, seed, n, cache)
-        for i in range(len(s)):
-            out.append({"image": s.image(i), "right": s.right_image(i), "intr": s.intrinsics,
-                        "baseline": s.stereo.baseline if s.stereo else None, "gt": s.depth(i),
-                        "id": f"{seq}:{seed}:{i}"})
-    return out
+    return [s for seq, seed, n in worlds for s in _world_samples(open_world(seq, seed, n, cache), f"{seq}:{seed}")]
+
+
+def trajectory_samples(entries, pose_dir, cache=None) -> list[dict]:
+    """Every frame of the worlds along real trajectories, entries "SEQ:SEED:A:B"."""
+    from hybrid_vo.datasets.factory import open_trajectory_world
+
+    return [s for e in entries for s in _world_samples(open_trajectory_world(e, pose_dir, cache_dir=cache), e)]
+
+
+def _world_samples(s, name: str) -> list[dict]:
+    return [{"image": s.image(i), "right": s.right_image(i), "intr": s.intrinsics,
+             "baseline": s.stereo.baseline if s.stereo else None, "gt": s.depth(i), "id": f"{name}:{i}"}
+            for i in range(len(s))]
 
 
 def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str = "00",
                    frames: tuple | None = (0, 10), worlds=(), cache=None, sgbm: bool = True,
-                   figure: bool = True, log=None) -> dict:
+                   figure: bool = True, log=None, trajectory_worlds=(), pose_dir=None) -> dict:
     """Score the depth network ``weights`` (None: shipped) on KITTI ``root``/``seq`` (when
     given and present) and on the synthetic ``worlds``; SGBM on its own valid pixels too
-    (``sgbm``). Writes OUT/eval_depth.json (and OUT/eval_depth.png) and returns the report."""
+    (``sgbm``); ``trajectory_worlds`` ("SEQ:SEED:A:B" along ``pose_dir``/SEQ.txt) as a set of
+    their own. Writes OUT/eval_depth.json (and OUT/eval_depth.png) and returns the report."""
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.stereo import sgbm_depth
 
@@ -143,6 +150,8 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
             "no KITTI root: no real-data rows")
     if worlds:
         sets["synthetic_test"] = (synth_samples(worlds, cache), False)
+    if trajectory_worlds:
+        sets["synthetic_trajectories"] = (trajectory_samples(trajectory_worlds, pose_dir, cache), False)
     if not sets:
         raise InputError("nothing to evaluate: no KITTI sequence with velodyne scans and no --synth world")
     results, timing = {}, {}

@@ -10,6 +10,11 @@ f = fx * net_width / image_width the metric depth is
 
 so a camera with a different focal length (or a crop of another field of view) is handled
 exactly, provided the principal point is near the image centre as in training.
+
+Networks trained with a confidence channel (``net.conf``) also give, per pixel, the expected
+relative depth error b (0.1 = the network expects to be 10 % off there):
+:meth:`DepthPredictor.predict_with_error`; the confidence the map filters on is exp(-b / 0.1)
+(1 where b = 0, 0.37 at 10 %).
 """
 from __future__ import annotations
 
@@ -42,8 +47,16 @@ class DepthPredictor:
     def f0(self) -> float:
         return self.net.f0
 
+    @property
+    def has_confidence(self) -> bool:
+        return bool(getattr(self.net, "conf", False))
+
     def predict_inv_depth_normalised(self, img: np.ndarray) -> np.ndarray:
         """Normalised inverse depth q (h, w) at the network size, 1/m at focal f0."""
+        return self._run(img)[0]
+
+    def _run(self, img: np.ndarray) -> np.ndarray:
+        """(C, h, w) float32 network output at scale 0: q, then (with conf) log b."""
         import cv2
 
         torch = self._torch
@@ -57,23 +70,32 @@ class DepthPredictor:
             im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
         x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float().div_(255.0)[None]
         with torch.no_grad():
-            q = self.net(x.to(self.device).contiguous(memory_format=torch.channels_last))[0][0, 0]
-        return q.cpu().numpy().astype(np.float32)
+            out = self.net(x.to(self.device).contiguous(memory_format=torch.channels_last))[0][0]
+        keep = [0, self.net.out_ch] if self.has_confidence else [0]
+        return out[keep].cpu().numpy().astype(np.float32)
 
     def predict(self, img: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
         """Metric z-depth (H, W) float32 in metres at the input image's size."""
+        return self.predict_with_error(img, intrinsics)[0]
+
+    def predict_with_error(self, img: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray | None]:
+        """(depth (H, W) m, expected relative error (H, W) or None without a confidence channel),
+        both float32 at the input image's size."""
         import cv2
 
         H, W = img.shape[:2]
         if intrinsics.size != (W, H):
             raise InputError(f"depth: image is {W}x{H} but the intrinsics are for "
                              f"{intrinsics.width}x{intrinsics.height}")
-        q = self.predict_inv_depth_normalised(img)
+        out = self._run(img)
         f_net = intrinsics.fx * self.size[0] / W
-        depth = (1.0 / q) * (f_net / self.f0)
+        depth = (1.0 / out[0]) * (f_net / self.f0)
+        err = np.exp(np.clip(out[1], -7.0, 3.0)) if out.shape[0] > 1 else None
         if depth.shape != (H, W):
             depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_LINEAR)
-        return depth.astype(np.float32)
+            if err is not None:
+                err = cv2.resize(err, (W, H), interpolation=cv2.INTER_LINEAR)
+        return depth.astype(np.float32), (None if err is None else err.astype(np.float32))
 
     def predict_inv_depth(self, img: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
         """Metric inverse depth (H, W) float32 in 1/m."""

@@ -15,6 +15,15 @@ only f0 and the baseline.
 
 out_ch = 2 gives Godard's left and right inverse depths (both predicted from the left
 image) for the left-right consistency loss; channel 0 is the one used at inference.
+
+Encoders: ``"compact"`` (5 stride-2 stages, one residual block from the second on) or
+``"resnet"`` (a ResNet-style encoder as monodepth2's ResNet-18: a stride-2 stem, then stages
+of ``blocks`` basic blocks at 1/4 .. 1/32, widths ``enc``). Both feed the same skip decoder.
+
+Confidence: with ``conf=True`` every output scale has one more channel after the out_ch
+inverse depths, ``s = log b``: the log of the expected relative error |q - q_true| / q_true of
+channel 0 (a Laplacian scale, trained by negative log-likelihood on the supervised targets).
+``exp(-s)`` is high where the network expects to be right.
 """
 from __future__ import annotations
 
@@ -43,27 +52,77 @@ class _ResBlock(nn.Module):
         return F.elu(x + self.b2(self.c2(y)), inplace=True)
 
 
+class _BasicBlock(nn.Module):
+    """ResNet basic block (two 3x3 convolutions, ReLU), strided with a 1x1 projection."""
+
+    def __init__(self, cin, cout, stride=1):
+        super().__init__()
+        self.c1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.b1 = nn.BatchNorm2d(cout)
+        self.c2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.b2 = nn.BatchNorm2d(cout)
+        self.proj = None
+        if stride != 1 or cin != cout:
+            self.proj = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        y = F.relu(self.b1(self.c1(x)), inplace=True)
+        y = self.b2(self.c2(y))
+        return F.relu(y + (x if self.proj is None else self.proj(x)), inplace=True)
+
+
+def _compact_encoder(widths) -> list[nn.Module]:
+    stages, cin = [], 3
+    for i, c in enumerate(widths):
+        layers = [_conv(cin, c, 2)]
+        if i >= 1:
+            layers.append(_ResBlock(c))
+        stages.append(nn.Sequential(*layers))
+        cin = c
+    return stages
+
+
+def _resnet_encoder(widths, blocks) -> list[nn.Module]:
+    """Stem (7x7 stride 2) at 1/2, then max-pool + blocks[0] at 1/4 and strided stages."""
+    stem = nn.Sequential(nn.Conv2d(3, widths[0], 7, 2, 3, bias=False), nn.BatchNorm2d(widths[0]),
+                         nn.ReLU(inplace=True))
+    stages, cin = [stem], widths[0]
+    for i, (c, n) in enumerate(zip(widths[1:], blocks)):
+        layers = [nn.MaxPool2d(3, 2, 1)] if i == 0 else []
+        for j in range(int(n)):
+            layers.append(_BasicBlock(cin, c, stride=2 if (j == 0 and i > 0) else 1))
+            cin = c
+        stages.append(nn.Sequential(*layers))
+    return stages
+
+
+ENCODERS = ("compact", "resnet")
+
+
 class DepthNet(nn.Module):
-    """Encoder (5 stride-2 stages with residual blocks) + decoder with skips and
-    multi-scale sigmoid outputs. ``arch()`` returns the dict checkpoints record."""
+    """Encoder (``encoder``: "compact" or "resnet", five stages at 1/2 .. 1/32) + decoder
+    with skips and multi-scale sigmoid outputs (and, with ``conf``, a log-scale channel).
+    ``arch()`` returns the dict checkpoints record."""
 
     def __init__(self, enc=(16, 32, 64, 96, 128), dec=(12, 24, 48, 64, 96), n_scales: int = 4,
                  out_ch: int = 2, min_depth: float = 0.5, max_depth: float = 100.0,
-                 f0: float = F0_DEFAULT):
+                 f0: float = F0_DEFAULT, encoder: str = "compact", blocks=(2, 2, 2, 2),
+                 conf: bool = False):
         super().__init__()
         self.enc_ch, self.dec_ch = tuple(int(c) for c in enc), tuple(int(c) for c in dec)
-        assert len(self.enc_ch) == 5 and len(self.dec_ch) == 5 and 1 <= n_scales <= 4
+        if len(self.enc_ch) != 5 or len(self.dec_ch) != 5 or not 1 <= n_scales <= 4:
+            raise ValueError("DepthNet: enc and dec need 5 widths each and n_scales 1..4")
+        if encoder not in ENCODERS:
+            raise ValueError(f"DepthNet: encoder must be one of {ENCODERS}, got {encoder!r}")
+        self.encoder_name, self.blocks, self.conf = str(encoder), tuple(int(b) for b in blocks), bool(conf)
+        if len(self.blocks) != 4:
+            raise ValueError("DepthNet: blocks needs 4 counts (the resnet stages at 1/4 .. 1/32)")
         self.n_scales, self.out_ch = int(n_scales), int(out_ch)
         self.min_depth, self.max_depth, self.f0 = float(min_depth), float(max_depth), float(f0)
         self.register_buffer("mean", torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor([0.225, 0.225, 0.225]).view(1, 3, 1, 1), persistent=False)
-        stages, cin = [], 3
-        for i, c in enumerate(self.enc_ch):
-            layers = [_conv(cin, c, 2)]
-            if i >= 1:
-                layers.append(_ResBlock(c))
-            stages.append(nn.Sequential(*layers))
-            cin = c
+        stages = (_compact_encoder(self.enc_ch) if self.encoder_name == "compact"
+                  else _resnet_encoder(self.enc_ch, self.blocks))
         self.encoder = nn.ModuleList(stages)
         # decoder level i works at 1/2^i resolution; level 4 input is the bottleneck (1/32)
         self.up_conv = nn.ModuleList()
@@ -75,7 +134,8 @@ class DepthNet(nn.Module):
             skip = self.enc_ch[i - 1] if i > 0 else 0
             self.fuse_conv.append(_conv(cout + skip, cout))
             cin = cout
-        self.heads = nn.ModuleList(nn.Conv2d(self.dec_ch[s], self.out_ch, 3, 1, 1) for s in range(self.n_scales))
+        n_out = self.out_ch + int(self.conf)
+        self.heads = nn.ModuleList(nn.Conv2d(self.dec_ch[s], n_out, 3, 1, 1) for s in range(self.n_scales))
         # start near 10 m everywhere (a sensible prior for street scenes; an initial
         # disparity of half the image width would stall the stereo losses)
         lo, hi = 1.0 / self.max_depth, 1.0 / self.min_depth
@@ -83,11 +143,16 @@ class DepthNet(nn.Module):
         for h in self.heads:
             nn.init.normal_(h.weight, std=1e-3)
             nn.init.constant_(h.bias, float(torch.log(torch.tensor(s0 / (1 - s0)))))
+            if self.conf:   # expected relative error starts at exp(-1.5) = 0.22
+                nn.init.constant_(h.bias[self.out_ch:], -1.5)
 
     def arch(self) -> dict:
-        return {"name": "depthnet", "enc": list(self.enc_ch), "dec": list(self.dec_ch),
-                "n_scales": self.n_scales, "out_ch": self.out_ch, "min_depth": self.min_depth,
-                "max_depth": self.max_depth, "f0": self.f0}
+        a = {"name": "depthnet", "enc": list(self.enc_ch), "dec": list(self.dec_ch),
+             "n_scales": self.n_scales, "out_ch": self.out_ch, "min_depth": self.min_depth,
+             "max_depth": self.max_depth, "f0": self.f0}
+        if self.encoder_name != "compact" or self.conf:   # older checkpoints: compact, no conf
+            a.update(encoder=self.encoder_name, blocks=list(self.blocks), conf=self.conf)
+        return a
 
     @classmethod
     def from_arch(cls, arch: dict) -> "DepthNet":
@@ -113,5 +178,7 @@ class DepthNet(nn.Module):
                 x = torch.cat([x, feats[i - 1]], dim=1)
             x = self.fuse_conv[j](x)
             if i < self.n_scales:
-                outs[i] = self.to_inv_depth(self.heads[i](x))
+                h = self.heads[i](x)
+                q = self.to_inv_depth(h[:, :self.out_ch])
+                outs[i] = torch.cat([q, h[:, self.out_ch:]], 1) if self.conf else q
         return [outs[s] for s in range(self.n_scales)]

@@ -9,6 +9,9 @@ Modes (weights in :class:`DepthTrainConfig`; a weight of 0 switches a mode off):
   reprojection with auto-masking) for sequences with poses.
 - ``w_sgbm``: OpenCV SGBM depth of the stereo pairs (computed at twice the working size) as a
   supervised teacher where it is valid.
+- ``w_conf``: with ``net.conf``, the confidence channel's Laplacian negative log-likelihood
+  of the relative error of the (detached) inverse depth on the supervised targets (synthetic
+  exact depth, SGBM), so the confidence learns where the depth is wrong without bending it.
 
 Run: ``hybrid-vo train depth [--config YAML] [--out DIR] [--resume]`` or, multi-process,
 ``torchrun --nproc_per_node=N $(which hybrid-vo) train depth ...``.
@@ -19,6 +22,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from hybrid_vo.datasets.shared import shared_data_dir
 from hybrid_vo.errors import InputError
@@ -36,6 +40,9 @@ class DepthNetConfig:
     min_depth: float = 0.5
     max_depth: float = 100.0
     f0: float = 185.37
+    encoder: Literal["compact", "resnet"] = "compact"
+    blocks: list = field(default_factory=lambda: [2, 2, 2, 2])   # resnet: basic blocks per stage
+    conf: bool = False                # a per-pixel confidence (log expected relative error) channel
 
 
 @dataclass
@@ -59,6 +66,13 @@ class DepthDataConfig:
     synth_step: int = 2
     synth_val_seed: int = 1000
     synth_cache: str = ""             # cache folder of the synthetic worlds ("" = hybrid_vo.synth default)
+    # worlds along real KITTI trajectories, "SEQ:SEED:A:B" (frames A..B-1 of the world laid along
+    # poses/SEQ.txt of ``synth_poses``); every ``synth_step``-th frame
+    synth_trajectories: list = field(default_factory=list)
+    synth_poses: str = ""             # folder of KITTI pose files ("" = the KITTI root's poses/)
+    synth_moving_cars: int = 0        # moving cars per 1000 frames in the trajectory worlds
+    # held-out trajectory worlds for validation (checkpoint choice), same form
+    synth_val_trajectories: list = field(default_factory=list)
     size: list = field(default_factory=lambda: [320, 96])
 
 
@@ -69,6 +83,8 @@ class DepthTrainConfig:
     batch_size: int = 4               # per mode and per process
     lr: float = 3e-4
     weight_decay: float = 0.0
+    # "step": x0.2 after 75 % of the epochs; "cosine": cosine decay to 1 % over the epochs
+    lr_schedule: Literal["step", "cosine"] = "step"
     time_limit_min: float = 0.0       # 0 = no limit; otherwise stop (and checkpoint) after it
     max_steps: int = 0                # 0 = no limit; otherwise stop after this many optimiser steps
     threads: int = 2
@@ -76,6 +92,7 @@ class DepthTrainConfig:
     w_synth: float = 1.0
     w_mono: float = 0.5
     w_sgbm: float = 0.0
+    w_conf: float = 0.1
     smooth: float = 1e-3
     lr_consistency: float = 1.0
     grey_prob: float = 0.5
@@ -126,6 +143,14 @@ def open_entry(root: Path, entry: str, size):
     return KittiOdometry(root, seq, camera=cam, frames=frames, size=tuple(size) if size else None)
 
 
+def open_trajectory_world(d: DepthDataConfig, entry: str, size):
+    """The synthetic world a "SEQ:SEED:A:B" entry names, along the real trajectory of SEQ."""
+    from hybrid_vo.datasets.factory import open_trajectory_world as open_world
+
+    poses = Path(d.synth_poses) if d.synth_poses else _kitti_root(d) / "poses"
+    return open_world(entry, poses, size, d.synth_moving_cars, d.synth_cache or None)
+
+
 def _kitti_root(cfg: DepthDataConfig) -> Path:
     return Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
 
@@ -174,14 +199,19 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
                 continue
             mono += mono_samples(s)
     synth_val = []
+    far_q = 1.0 / cfg.net.max_depth if d.synth_sky_far else None
     if cfg.w_synth > 0 and d.synth_seqs:
         for k, sq in enumerate(d.synth_seqs):
             s = open_synthetic(sq, size, d.synth_frames, d.synth_seed + k, d.synth_cache)
-            synth += synth_samples(s, f0, step=d.synth_step,
-                                   far_q=1.0 / cfg.net.max_depth if d.synth_sky_far else None)
+            synth += synth_samples(s, f0, step=d.synth_step, far_q=far_q)
         s = open_synthetic(d.synth_seqs[0], size, max(4, d.synth_frames // 4), d.synth_val_seed,
                            d.synth_cache)
         synth_val = synth_samples(s, f0, step=2)
+    if cfg.w_synth > 0:
+        for e in d.synth_trajectories:
+            synth += synth_samples(open_trajectory_world(d, e, size), f0, step=d.synth_step, far_q=far_q)
+        for e in d.synth_val_trajectories:
+            synth_val += synth_samples(open_trajectory_world(d, e, size), f0, step=4)
     val_stereo = []
     for e in d.val:
         s = open_entry(root, e, size)
@@ -246,10 +276,13 @@ def make_step_fn(cfg: DepthTrainConfig):
     own resolution against 2^s-average-pooled images/targets (as in Godard et al. 2017)."""
     import torch
 
-    from hybrid_vo.frontend.losses import (edge_aware_smoothness, monocular_pose_loss, stereo_losses,
+    from hybrid_vo.frontend.losses import (edge_aware_smoothness, laplacian_relative_nll,
+                                           monocular_pose_loss, stereo_losses,
                                            supervised_inv_depth_loss)
 
     f0 = cfg.net.f0
+    c = 2 if cfg.net.conf else None     # the confidence channel (after the two inverse depths)
+    w_conf = cfg.w_conf if c is not None else 0.0
 
     def step(model, batch):
         keys = [k for k in ("stereo", "synth", "mono") if k in batch]
@@ -278,10 +311,14 @@ def make_step_fn(cfg: DepthTrainConfig):
                 if cfg.w_sgbm > 0 and "q_sgbm" in b:
                     qt, vt = _down_target(b["q_sgbm"], b["sgbm_valid"], s_i)
                     add("sgbm", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_sgbm)
+                    if w_conf > 0:
+                        add("conf_sgbm", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
             if "synth" in parts:
                 b, q = batch["synth"], parts["synth"]
                 qt, vt = _down_target(b["q_gt"], b["valid"], s_i)
                 add("synth", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_synth)
+                if w_conf > 0:
+                    add("conf_synth", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
             if "mono" in parts:
                 b, q = batch["mono"], parts["mono"][:, :1]
                 tgt = _down(b["target"], s_i)
@@ -361,7 +398,10 @@ def train_depth(cfg: DepthTrainConfig, out_dir: str | Path, resume: bool = False
         log(f"depth: fine-tuning from {cfg.init_weights}")
     model = wrap_model(net, ctx)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(cfg.epochs * 0.75)], gamma=0.2)
+    if cfg.lr_schedule == "cosine":
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, cfg.epochs), eta_min=cfg.lr * 0.01)
+    else:
+        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=[int(cfg.epochs * 0.75)], gamma=0.2)
     loader = make_loader(train_ds, cfg.batch_size, ctx, seed=cfg.seed)
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)

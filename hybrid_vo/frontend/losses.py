@@ -102,6 +102,18 @@ def supervised_inv_depth_loss(q: torch.Tensor, q_gt: torch.Tensor, valid: torch.
     return loss
 
 
+def laplacian_relative_nll(q: torch.Tensor, log_b: torch.Tensor, q_gt: torch.Tensor,
+                           valid: torch.Tensor) -> torch.Tensor:
+    """Laplacian negative log-likelihood of the relative error r = |q - q_gt| / q_gt under the
+    predicted scale b = exp(log_b): r / b + log b, mean over valid pixels. q is detached, so
+    the loss trains the confidence channel only. All (B, 1, H, W)."""
+    v = valid.to(q.dtype) * (q_gt > 0).to(q.dtype)
+    r = (q.detach() - q_gt).abs() / q_gt.clamp(min=1e-6)
+    log_b = log_b.clamp(-7.0, 3.0)
+    nll = r * torch.exp(-log_b) + log_b
+    return (nll * v).sum() / v.sum().clamp(min=1.0)
+
+
 def reproject(depth: torch.Tensor, K: torch.Tensor, T_src_tgt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Where each target pixel lands in the source image.
 
