@@ -469,7 +469,8 @@ def test_lvo_is_fed_the_depth_it_was_trained_on():
     fk, fk1 = Frame(0, None, d0, road_factor=0.8), Frame(1, None, d1)
     step = types.SimpleNamespace(lvo=types.SimpleNamespace(depth_input="road"))
     a, b = OdometryStep.lvo_depths(step, fk, fk1)
-    np.testing.assert_allclose(a, 8.0) and np.testing.assert_allclose(b, 9.6)
+    np.testing.assert_allclose(a, 8.0)
+    np.testing.assert_allclose(b, 9.6)
     step.lvo.depth_input = "raw"
     a, b = OdometryStep.lvo_depths(step, fk, fk1)
     assert a is d0 and b is d1

@@ -82,7 +82,8 @@ def test_depth_and_flow_extras_resized(root):
     np.testing.assert_allclose(d[:, 20:], 12.0)  # frame 2: 10 + 2, no blending across the edge
     f = s.flow(0)
     assert f.shape == (24, 40, 2)
-    np.testing.assert_allclose(f[..., 0], 2.0) and np.testing.assert_allclose(f[..., 1], -1.0)
+    np.testing.assert_allclose(f[..., 0], 2.0)
+    np.testing.assert_allclose(f[..., 1], -1.0)
     s0 = KittiOdometry(root, "04", camera=0)
     assert s0.flow(0) is None and s0.depth(0) is None and s0.moving_mask(0) is None
     mask = np.zeros((48, 80), np.uint8)
