@@ -46,7 +46,10 @@ def test_fuzz_odometry_calib(tmp_path, text):
 @given(st.text(max_size=200))
 def test_fuzz_raw_calib(tmp_path, text):
     (tmp_path / "calib_cam_to_cam.txt").write_bytes(text.encode("utf-8", "surrogatepass"))
-    check(lambda _: read_raw_calib(tmp_path), tmp_path / "calib_cam_to_cam.txt")
+    c = check(lambda _: read_raw_calib(tmp_path), tmp_path / "calib_cam_to_cam.txt")
+    if c is not None:
+        assert c.P and all(np.all(np.isfinite(P)) and P.shape == (3, 4) for P in c.P.values())
+        assert all(w >= 1 and h >= 1 for w, h in c.S_rect.values())
 
 
 @FUZZ

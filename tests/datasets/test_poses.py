@@ -110,11 +110,13 @@ def test_fuzz_parsers_never_crash(tmp_path, text):
 def test_fuzz_bytes(tmp_path, data):
     p = tmp_path / "fuzz.bin"
     p.write_bytes(data)
-    for reader in (read_kitti_poses, read_tum_poses):
+    for reader in (read_kitti_poses, lambda q: read_tum_poses(q)[1]):
         try:
-            reader(p)
-        except InputError:
-            pass
+            P = reader(p)
+        except InputError as exc:  # any bytes: a clean error naming the file, or finite poses
+            assert str(p) in str(exc)
+        else:
+            assert P.ndim == 3 and P.shape[1:] == (4, 4) and np.all(np.isfinite(P))
 
 
 def test_real_ground_truth(kitti_root):
