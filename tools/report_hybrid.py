@@ -43,11 +43,12 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
     return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
 
 
-def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed: int = 0) -> dict:
+def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed: int = 0,
+              allow_test_split: bool = False) -> dict:
     """hybrid_vo.eval.calibrate.run_calibration (``hybrid-vo calibrate``), printed as before."""
     from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 
-    res = run_calibration(seqs, frames, config, out, seed=seed,
+    res = run_calibration(seqs, frames, config, out, seed=seed, allow_test_split=allow_test_split,
                           log=lambda m: print(m, file=sys.stderr, flush=True))
     print(json.dumps(res, indent=2))
     print(calibration_yaml(res))
@@ -156,7 +157,10 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="baseline,pnp,lvo,fused")
     ap.add_argument("--config", default=None, help="pipeline YAML")
     ap.add_argument("--out", type=Path, default=Path("runs/report_hybrid"))
-    ap.add_argument("--calibrate", action="store_true", help="PnP covariance scales instead")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="PnP covariance scales instead (give training worlds: the test split is refused)")
+    ap.add_argument("--allow-test-split", action="store_true",
+                    help="with --calibrate: let test-split worlds be calibrated on (for diagnosis only)")
     ap.add_argument("--kitti", type=Path, default=None, help="real KITTI root: per-frame errors on its clips")
     a = ap.parse_args(argv)
     from hybrid_vo.errors import InputError
@@ -166,7 +170,8 @@ def main(argv=None) -> int:
         if a.calibrate:
             from hybrid_vo.datasets.splits import TUNING_SEED
 
-            calibrate(seqs, a.frames, a.config, a.out, seed=TUNING_SEED if a.seed is None else a.seed)
+            calibrate(seqs, a.frames, a.config, a.out, seed=TUNING_SEED if a.seed is None else a.seed,
+                      allow_test_split=a.allow_test_split)
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.kitti is not None:

@@ -18,6 +18,8 @@ def calibrate(
     config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (its cov scales are set to 1)"),
     out: Path = typer.Option(Path("runs/calibrate"), "--out", help="output folder (calibration.json, stream caches)"),
     as_json: bool = typer.Option(False, "--json", help="print the whole result as JSON"),
+    allow_test_split: bool = typer.Option(False, "--allow-test-split",
+                                          help="let the paper's test-split worlds (03-07, 10) be calibrated on (for diagnosis only)"),
 ) -> None:
     """Run the PnP stream (and skip factors) with unscaled covariances on the worlds and print
     the variance multipliers that calibrate each 3-dof block's NEES (mean / 3 with SGBM or
@@ -29,6 +31,7 @@ def calibrate(
     from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 
     ids = [parse_seq(s) for s in seqs.split(",") if s.strip()]
-    res = run_calibration(ids, frames, config, out, seed=TUNING_SEED if seed is None else seed, log=note)
+    res = run_calibration(ids, frames, config, out, seed=TUNING_SEED if seed is None else seed, log=note,
+                          allow_test_split=allow_test_split)
     typer.echo(json.dumps(res, indent=2) if as_json else calibration_yaml(res))
     note(f"calibrate: wrote {out / 'calibration.json'}")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hybrid_vo.datasets.splits import TUNING_SEED
+from hybrid_vo.datasets.splits import TUNING_SEED, refuse_test_split
 from hybrid_vo.errors import InputError
 
 UNSCALED = {"pnp.cov_scale_rot": 1.0, "pnp.cov_scale_trans": 1.0, "pnp.essential_cov_scale_rot": 1.0,
@@ -28,11 +28,12 @@ def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
 
 
 def run_calibration(seqs: list[str], frames: int, config=None, out: Path = Path("runs/calibrate"),
-                    seed: int = TUNING_SEED, log=None) -> dict:
+                    seed: int = TUNING_SEED, log=None, allow_test_split: bool = False) -> dict:
     """Run the PnP stream unscaled on the synthetic worlds ``seqs`` (frames 0..frames-1, world
     ``seed``) and return the multipliers (also written to OUT/calibration.json):
     {<config key>: value, ..., "statistic", "pnp_method", "pairs_per_stride",
-    "mean_nees_unscaled", "median_nees_unscaled", "sequences", "frames", "depth_source"}."""
+    "mean_nees_unscaled", "median_nees_unscaled", "sequences", "frames", "depth_source"}.
+    The paper's test split is refused (InputError) unless ``allow_test_split``."""
     import numpy as np
 
     from hybrid_vo.config import load_config
@@ -43,6 +44,8 @@ def run_calibration(seqs: list[str], frames: int, config=None, out: Path = Path(
 
     if not seqs:
         raise InputError("--seqs: give at least one sequence id")
+    if not allow_test_split:
+        refuse_test_split(seqs, "calibrating the covariances (--allow-test-split to diagnose anyway)")
     if frames < 3:
         raise InputError(f"--frames must be at least 3, got {frames}")
     out = Path(out)

@@ -1,5 +1,5 @@
 """``hybrid-vo calibrate``: PnP covariance multipliers on a short synthetic world (exit 0,
-calibration.json, YAML for --config), bad input exit 2."""
+calibration.json, YAML for --config), bad input exit 2, the test split refused unless allowed."""
 from __future__ import annotations
 
 import json
@@ -13,8 +13,9 @@ def test_calibrate_short_world_with_gt_depth(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("HYBRID_VO_CACHE", str(tmp_path / "cache"))
     cfg = tmp_path / "gt.yaml"
     cfg.write_text("depth:\n  source: gt\nrun:\n  progress: false\n")
+    # 05 is a test-split world: calibrating on it needs --allow-test-split
     code, out, err = run(["calibrate", "--seqs", "5", "--frames", "16", "--config", str(cfg),
-                          "--out", str(tmp_path / "cal"), "--json"], capsys)
+                          "--out", str(tmp_path / "cal"), "--json", "--allow-test-split"], capsys)
     assert code == 0, err
     res = json.loads(out)
     assert res == json.loads((tmp_path / "cal" / "calibration.json").read_text())
@@ -25,7 +26,7 @@ def test_calibrate_short_world_with_gt_depth(tmp_path, capsys, monkeypatch):
     assert res["pnp.essential_cov_scale_trans"] == pytest.approx(res["mean_nees_unscaled"]["1"]["trans"] / 3)
     assert "skip_cov_scale" in res and "05 stride 1:" in err
     code, out, _ = run(["calibrate", "--seqs", "5", "--frames", "16", "--config", str(cfg),
-                        "--out", str(tmp_path / "cal")], capsys)
+                        "--out", str(tmp_path / "cal"), "--allow-test-split"], capsys)
     import yaml
 
     y = yaml.safe_load(out)
@@ -37,3 +38,14 @@ def test_calibrate_short_world_with_gt_depth(tmp_path, capsys, monkeypatch):
 def test_calibrate_bad_input_exit_2(tmp_path, capsys, args, needle):
     code, _, err = run(["calibrate", "--out", str(tmp_path / "o"), *args], capsys)
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("seqs, named", [("5", "05"), ("00,10,3", "03, 10")])
+def test_calibrate_refuses_the_test_split(tmp_path, capsys, seqs, named):
+    """The paper's test worlds report the results: calibrating on them is refused (exit 2, one
+    line naming them) before any world is made."""
+    code, out, err = run(["calibrate", "--seqs", seqs, "--frames", "16", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and out == "", err
+    assert f"{named} belong to the test split" in err and "--allow-test-split" in err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
