@@ -7,6 +7,8 @@ from typing import Optional
 import typer
 
 from hybrid_vo.cli.app import app
+from hybrid_vo.mapping.consistency import ConsistencyConfig
+from hybrid_vo.mapping.points import DepthFilter
 
 
 @app.command("map")
@@ -29,6 +31,9 @@ def map_command(
     occ_threshold: float = typer.Option(0.9, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
     window: bool = typer.Option(True, "--window/--no-window", help="sliding window: finalise and free the octree tiles and TSDF blocks no ray can reach any more (bounded memory on long runs; docs/mapping.md)"),
     window_margin: float = typer.Option(10.0, "--window-margin", help="metres beyond the longest ray before a tile or block is finalised"),
+    consistency: int = typer.Option(ConsistencyConfig.neighbours, "--consistency", help="multi-view depth check: a pixel enters only where a frame among the n on each side agrees with its depth (0 = off)"),
+    consistency_tol: float = typer.Option(ConsistencyConfig.rel_tol, "--consistency-tol", help="relative depth difference that still counts as agreement"),
+    min_confidence: float = typer.Option(DepthFilter.min_confidence, "--min-confidence", help="learned depth with a confidence channel: least confidence used (exp(-expected relative error / 0.1))"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""
@@ -44,6 +49,7 @@ def map_command(
         raise InputError(f"--depth must be auto, learned, gt or sgbm, got {depth!r}")
     cfg = map_config(min_depth=min_depth, max_depth=max_depth, stride=stride, resolution=resolution,
                      occ_threshold=occ_threshold, voxel=voxel, min_views=min_views, window=window,
-                     window_margin=window_margin)
+                     window_margin=window_margin, consistency=consistency, consistency_tol=consistency_tol,
+                     min_confidence=min_confidence)
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=wh)
     map_sequence(sequence, out, cfg=cfg, depth=depth, depth_weights=depth_weights, poses=poses, seq_id=seq_id)

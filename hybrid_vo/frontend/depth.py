@@ -102,6 +102,12 @@ class DepthPredictor:
         return (1.0 / self.predict(img, intrinsics)).astype(np.float32)
 
 
+def confidence_from_error(rel_error: np.ndarray, scale: float = 0.1) -> np.ndarray:
+    """Confidence in [0, 1] of a depth pixel from its expected relative error (the network's
+    confidence channel): exp(-rel_error / scale), so 0.5 at an expected error of 0.069."""
+    return np.exp(-np.asarray(rel_error, dtype=np.float32) / float(scale)).astype(np.float32)
+
+
 def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple[DepthNet, dict]:
     """The network and its checkpoint dict from ``path`` (None: the shipped weights)."""
     from hybrid_vo.training.checkpoint import load_network
@@ -132,4 +138,4 @@ def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: d
                            extra={"size": list(size), "metrics": metrics or {}}, half=True)
 
 
-__all__ = ["DepthNet", "DepthPredictor", "load_depth_predictor", "load_depth_net", "export_depth_weights"]
+__all__ = ["DepthNet", "DepthPredictor", "confidence_from_error", "load_depth_predictor", "load_depth_net", "export_depth_weights"]

@@ -78,19 +78,28 @@ class DepthSource:
 
     def __call__(self, i: int, image: np.ndarray | None = None) -> np.ndarray:
         """Depth of frame i; ``image`` is frame i's image when the caller has read it."""
+        return self.with_confidence(i, image)[0]
+
+    def with_confidence(self, i: int, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(depth (H, W) float32 m, confidence (H, W) float32 in [0, 1] or None) of frame i:
+        a confidence only where the learned network has a confidence channel
+        (:func:`~hybrid_vo.frontend.depth.confidence_from_error`)."""
         seq = self.seq
         if self.kind == "gt":
             d = seq.depth(i)
             if d is None:
                 raise InputError(f"sequence {seq.name} frame {int(seq.frame_ids[i])} has no "
                                  "ground-truth depth")
-            return np.asarray(d, dtype=np.float32)
+            return np.asarray(d, dtype=np.float32), None
         img = seq.image(i) if image is None else image
         if self.kind == "learned":
-            d = np.asarray(self._pred.predict(img, seq.intrinsics), dtype=np.float32)
+            from hybrid_vo.frontend.depth import confidence_from_error
+
+            d, err = self._pred.predict_with_error(img, seq.intrinsics)
+            d = np.asarray(d, dtype=np.float32)
             if np.isfinite(self.learned_max_depth):
                 d[~(d < self.learned_max_depth)] = 0.0
-            return d
+            return d, (None if err is None else confidence_from_error(err))
         from hybrid_vo.frontend.stereo import sgbm_depth
 
-        return sgbm_depth(img, seq.right_image(i), seq.intrinsics, seq.stereo.baseline)
+        return sgbm_depth(img, seq.right_image(i), seq.intrinsics, seq.stereo.baseline), None

@@ -14,6 +14,7 @@ in ``out`` (:func:`write_map`):
 """
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import sys
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.mapping.consistency import ConsistencyConfig
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
 from hybrid_vo.mapping.occupancy import OccupancyConfig
 from hybrid_vo.mapping.points import DepthFilter
@@ -33,13 +35,19 @@ log = logging.getLogger(__name__)
 
 def map_config(*, min_depth: float = 0.5, max_depth: float = 40.0, stride: int = 1,
                resolution: float = 0.2, occ_threshold: float = 0.9, voxel: float = 0.15,
-               min_views: float = 3.0, window: bool = True, window_margin: float = 10.0) -> MapConfig:
+               min_views: float = 3.0, window: bool = True, window_margin: float = 10.0,
+               consistency: int = ConsistencyConfig.neighbours,
+               consistency_tol: float = ConsistencyConfig.rel_tol,
+               min_confidence: float = DepthFilter.min_confidence) -> MapConfig:
     """MapConfig of the command's options: depth range (m) and pixel stride of the occupancy
     rays, OctoMap voxel edge (m) and occupancy threshold (probability), TSDF voxel edge (m) and
     the frames a TSDF voxel needs (min_views), the sliding window of both maps (window, and its
-    margin in metres beyond the longest ray)."""
+    margin in metres beyond the longest ray), the multi-view depth check (consistency: frames
+    on each side, 0 = off; consistency_tol: relative agreement) and the learned depth's least
+    confidence (min_confidence)."""
     return MapConfig(
-        filter=DepthFilter(min_depth=min_depth, max_depth=max_depth, stride=stride),
+        filter=DepthFilter(min_depth=min_depth, max_depth=max_depth, stride=stride, min_confidence=min_confidence),
+        consistency=ConsistencyConfig(neighbours=consistency, rel_tol=consistency_tol),
         occupancy=OccupancyConfig(resolution=resolution, occupancy_threshold=occ_threshold, window=window,
                                   window_margin=window_margin),
         tsdf=TSDFConfig(voxel_size=voxel, depth_min=min_depth, depth_max=max_depth, min_weight=min_views,
@@ -53,15 +61,29 @@ def for_sparse_depth(cfg: MapConfig) -> MapConfig:
 
 
 def fuse_sequence(sequence, T_world: np.ndarray, depth_of, cfg: MapConfig, *, desc: str = "mapping",
-                  progress: bool = True) -> MapBuilder:
+                  progress: bool = True, confidence_of=None) -> MapBuilder:
     """Every frame i of ``sequence`` fused into a new MapBuilder: depth ``depth_of(i)`` (H,W)
-    metres (0 = none), pose T_world[i] (4,4) T_world_cam, colour ``sequence.image(i)``."""
+    metres (0 = none), pose T_world[i] (4,4) T_world_cam, colour ``sequence.image(i)``, and
+    ``confidence_of(i)`` (H, W) in [0, 1] when given. With ``cfg.consistency.neighbours`` n > 0
+    frame i enters once frame i+n's depth is known, keeping only the pixels that frames
+    i-n..i+n agree with (:func:`~hybrid_vo.mapping.consistency.consistent_mask`)."""
     from tqdm import tqdm
+
+    from hybrid_vo.mapping.consistency import consistent_mask
 
     builder = MapBuilder(cfg)
     intr = sequence.intrinsics
-    for i in tqdm(range(len(sequence)), desc=desc, unit="frame", file=sys.stderr, disable=not progress):
-        builder.add_frame(depth_of(i), intr, T_world[i], sequence.image(i))
+    n_side = cfg.consistency.neighbours
+    N = len(sequence)
+    depths: dict[int, np.ndarray] = {}
+    for i in tqdm(range(N), desc=desc, unit="frame", file=sys.stderr, disable=not progress):
+        for j in range(i, min(N, i + n_side + 1)):
+            if j not in depths:
+                depths[j] = np.asarray(depth_of(j))
+        keep = consistent_mask(i, depths, T_world, intr, cfg.consistency) if n_side else None
+        conf = confidence_of(i) if confidence_of is not None else None
+        builder.add_frame(depths[i], intr, T_world[i], sequence.image(i), conf, keep)
+        depths.pop(i - n_side, None)
     return builder
 
 
@@ -132,7 +154,10 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     out.mkdir(parents=True, exist_ok=True)
     log.info(f"map: sequence {seq_id} ({sequence.source}), {n} frames at {sequence.intrinsics.width}x"
              f"{sequence.intrinsics.height}, depth {depth}, poses {poses} -> {out}")
-    builder = fuse_sequence(sequence, T_world, depth_of, cfg, progress=progress)
+    # one prediction a frame, read twice (depth, then confidence) while the frame is fused
+    estimate = functools.lru_cache(maxsize=2 * cfg.consistency.neighbours + 2)(depth_of.with_confidence)
+    builder = fuse_sequence(sequence, T_world, lambda i: estimate(i)[0], cfg, progress=progress,
+                            confidence_of=lambda i: estimate(i)[1])
     stats = write_map(builder, out, sequence, T_world, seq_id=seq_id, depth=depth, poses=poses)
     last = builder.stats[-1]
     log.info(f"map: {stats['occupied_voxels']} occupied voxels, {stats['tsdf_points']} surface points; "

@@ -14,6 +14,7 @@ import numpy as np
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
+from hybrid_vo.mapping.consistency import ConsistencyConfig
 from hybrid_vo.mapping.occupancy import OccupancyConfig, OccupancyMap
 from hybrid_vo.mapping.points import DepthFilter, frame_points, valid_depth_mask
 from hybrid_vo.mapping.tsdf import TSDFConfig, TSDFMap
@@ -39,6 +40,7 @@ class MapConfig:
     leaves (each is a pass over the whole tree; 1 = every frame)."""
 
     filter: DepthFilter = field(default_factory=DepthFilter)
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)   # multi-view check of the depth
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
     use_occupancy: bool = True
@@ -88,10 +90,13 @@ class MapBuilder:
         self.poses: list[np.ndarray] = []
 
     def add_frame(self, depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
-                  rgb: np.ndarray | None = None, confidence: np.ndarray | None = None) -> FrameStats:
-        """Fuse one frame: depth (H, W) metres, pose T_world_cam (4, 4), rgb (H, W, 3) uint8."""
+                  rgb: np.ndarray | None = None, confidence: np.ndarray | None = None,
+                  keep: np.ndarray | None = None) -> FrameStats:
+        """Fuse one frame: depth (H, W) metres, pose T_world_cam (4, 4), rgb (H, W, 3) uint8;
+        confidence (H, W) in [0, 1] and keep (H, W) bool (multi-view consistency) narrow the
+        pixels that enter."""
         t0 = time.perf_counter()
-        fp = frame_points(depth, intr, T_world_cam, rgb, self.cfg.filter, confidence)
+        fp = frame_points(depth, intr, T_world_cam, rgb, self.cfg.filter, confidence, keep)
         t1 = time.perf_counter()
         if self.occupancy is not None:
             self.occupancy.insert_scan(fp.points, fp.origin, fp.colors)
@@ -102,7 +107,7 @@ class MapBuilder:
             if self.cfg.filter.stride == 1:
                 mask = fp.mask
             else:
-                mask = valid_depth_mask(depth, replace(self.cfg.filter, stride=1), confidence)
+                mask = valid_depth_mask(depth, replace(self.cfg.filter, stride=1), confidence, keep)
             self.tsdf.integrate(depth, intr, T_world_cam, rgb, valid=mask)
         t3 = time.perf_counter()
         if self.cfg.keep_raw:

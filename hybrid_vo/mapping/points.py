@@ -67,8 +67,9 @@ def relative_depth_gradient(depth: np.ndarray) -> np.ndarray:
 
 
 def valid_depth_mask(depth: np.ndarray, filt: DepthFilter = DepthFilter(),
-                     confidence: np.ndarray | None = None) -> np.ndarray:
-    """(H, W) bool: pixels of ``depth`` (metres, 0/NaN/inf = invalid) trusted for mapping."""
+                     confidence: np.ndarray | None = None, keep: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: pixels of ``depth`` (metres, 0/NaN/inf = invalid) trusted for mapping;
+    ``keep`` (H, W) bool, when given, is a further mask (e.g. multi-view consistency)."""
     import cv2
 
     d = np.asarray(depth, dtype=np.float64)
@@ -90,6 +91,11 @@ def valid_depth_mask(depth: np.ndarray, filt: DepthFilter = DepthFilter(),
         if c.shape != d.shape:
             raise InputError(f"confidence shape {c.shape} differs from depth shape {d.shape}")
         ok &= c >= filt.min_confidence
+    if keep is not None:
+        k = np.asarray(keep, dtype=bool)
+        if k.shape != d.shape:
+            raise InputError(f"keep mask shape {k.shape} differs from depth shape {d.shape}")
+        ok &= k
     if filt.stride > 1:
         sub = np.zeros_like(ok)
         sub[::filt.stride, ::filt.stride] = True
@@ -120,7 +126,7 @@ class FramePoints:
 
 def frame_points(depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
                  rgb: np.ndarray | None = None, filt: DepthFilter = DepthFilter(),
-                 confidence: np.ndarray | None = None) -> FramePoints:
+                 confidence: np.ndarray | None = None, keep: np.ndarray | None = None) -> FramePoints:
     """Back-project the trusted pixels of one depth map into the world frame.
 
     depth: (H, W) metric z-depth of a camera with intrinsics ``intr`` (skew included).
@@ -133,7 +139,7 @@ def frame_points(depth: np.ndarray, intr: Intrinsics, T_world_cam: np.ndarray,
     T = np.asarray(T_world_cam, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InputError(f"pose must be a finite 4x4 matrix, got shape {T.shape}")
-    mask = valid_depth_mask(depth, filt, confidence)
+    mask = valid_depth_mask(depth, filt, confidence, keep)
     vs, us = np.nonzero(mask)
     uv = np.stack([us, vs], axis=-1).astype(float)
     pts_cam = backproject(depth[vs, us], intr, uv)

@@ -118,3 +118,12 @@ def test_an_exported_synthetic_world_opens_as_synthetic(tmp_path):
     export_sequence("42", tmp_path, n_frames=3, size=(64, 20), progress=False)
     seq = open_sequence("42", root=tmp_path, camera=2, size=(64, 20))
     assert seq.source == "synthetic" and len(seq) == 3
+
+
+def test_trajectory_world_entries_parse_or_name_the_form():
+    from hybrid_vo.datasets.factory import parse_trajectory_world
+
+    assert parse_trajectory_world("8:100:20:170") == ("08", 100, 20, 170)
+    for bad in ("08:100:20", "08:x:0:10", "08:100:30:30", "08:-1:0:10"):
+        with pytest.raises(InputError, match="SEQ:SEED:A:B"):
+            parse_trajectory_world(bad)

@@ -146,3 +146,61 @@ def test_synth_samples_mask_or_supervise_sky_as_far():
     assert far["valid"].all()
     np.testing.assert_allclose(far["q_gt"][0, :2], 0.01)
     np.testing.assert_allclose(far["q_gt"][0, 2:], 0.2)
+
+
+def test_resnet_encoder_with_confidence_shapes_and_arch_roundtrip():
+    net = DepthNet(**TINY, encoder="resnet", blocks=(1, 1, 1, 1), conf=True).eval()
+    with torch.no_grad():
+        outs = net(torch.rand(1, 3, 64, 128))
+    # two inverse depths (left, right view) and one log expected relative error
+    assert [tuple(o.shape) for o in outs] == [(1, 3, 64, 128), (1, 3, 32, 64), (1, 3, 16, 32), (1, 3, 8, 16)]
+    assert float(outs[0][:, :2].min()) >= 1 / 100.0 - 1e-6
+    arch = net.arch()
+    assert (arch["encoder"], arch["blocks"], arch["conf"]) == ("resnet", [1, 1, 1, 1], True)
+    assert DepthNet.from_arch(arch).arch() == arch
+    # a compact net without confidence keeps the arch of older checkpoints (they still load)
+    assert set(DepthNet(**TINY).arch()) == {"name", "enc", "dec", "n_scales", "out_ch", "min_depth",
+                                             "max_depth", "f0"}
+    with pytest.raises(ValueError, match="encoder"):
+        DepthNet(**TINY, encoder="vgg")
+
+
+def test_laplacian_nll_is_least_at_the_true_error_and_leaves_depth_alone():
+    from hybrid_vo.frontend.losses import laplacian_relative_nll
+
+    q_gt = torch.full((1, 1, 4, 4), 0.1)
+    q = (q_gt * 1.2).requires_grad_()           # 20 % relative error everywhere
+    valid = torch.ones_like(q_gt, dtype=torch.bool)
+    scales = [0.05, 0.1, 0.2, 0.4, 0.8]
+    nll = [float(laplacian_relative_nll(q, torch.full_like(q_gt, np.log(b)), q_gt, valid)) for b in scales]
+    assert int(np.argmin(nll)) == 2            # r / b + log b is least at b = r
+    log_b = torch.zeros_like(q_gt, requires_grad=True)
+    laplacian_relative_nll(q, log_b, q_gt, valid).backward()
+    assert q.grad is None and float(log_b.grad.abs().sum()) > 0
+
+
+def test_predictor_and_depth_source_give_a_confidence_only_with_the_channel():
+    from hybrid_vo.frontend.depth import confidence_from_error
+    from hybrid_vo.frontend.depth_source import DepthSource
+
+    torch.manual_seed(0)
+    intr = Intrinsics(60.0, 60.0, 64.0, 32.0, 128, 64)
+    img = (np.random.default_rng(0).random((64, 128, 3)) * 255).astype(np.uint8)
+    with_conf = DepthPredictor(DepthNet(**TINY, conf=True), size=(128, 64))
+    d, err = with_conf.predict_with_error(img, intr)
+    assert d.shape == err.shape == (64, 128) and np.all(err > 0)
+    np.testing.assert_allclose(d, with_conf.predict(img, intr))
+    assert DepthPredictor(DepthNet(**TINY), size=(128, 64)).predict_with_error(img, intr)[1] is None
+    c = confidence_from_error(np.array([0.0, 0.0693, 0.5]))
+    np.testing.assert_allclose(c, [1.0, 0.5, np.exp(-5)], rtol=1e-3)
+
+    class Seq:
+        name, camera, stereo, intrinsics = "t", 2, None, intr
+
+        def image(self, i):
+            return img
+
+    src = DepthSource(Seq(), "learned", predictor=with_conf)
+    depth, conf = src.with_confidence(0)
+    np.testing.assert_allclose(depth, d)
+    np.testing.assert_allclose(conf, confidence_from_error(err))
