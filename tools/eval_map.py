@@ -31,6 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hybrid_vo.errors import InputError  # noqa: E402
+from hybrid_vo.mapping.consistency import ConsistencyConfig  # noqa: E402
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig  # noqa: E402
 from hybrid_vo.mapping.metrics import map_quality  # noqa: E402
 from hybrid_vo.mapping.occupancy import OccupancyConfig  # noqa: E402
@@ -80,7 +81,7 @@ def reference_surface(seq, poses: np.ndarray, max_depth: float, stride: int = 1)
 
 
 def world_surface_samples(root: Path, seq, spacing: float, radius: float,
-                          rng: np.random.Generator) -> np.ndarray | None:
+                          rng: np.random.Generator, seed: int = 0) -> np.ndarray | None:
     """Points sampled uniformly (about one per ``spacing``^2) on the synthetic world's static
     mesh, in the map's world frame (camera ``seq.camera`` at the clip's first frame), kept
     within ``radius`` m of a camera centre. None when the world cannot be rebuilt."""
@@ -93,7 +94,7 @@ def world_surface_samples(root: Path, seq, spacing: float, radius: float,
     if not pose_file.is_file():
         return None
     poses0 = read_kitti_poses(pose_file)
-    mesh = build_world(poses0, seed=0, moving_cars=0, seq=seq.name).static
+    mesh = build_world(poses0, seed=seed, moving_cars=0, seq=seq.name).static
     T_0c = seq.calib.T_cam0_cam(seq.camera)
     map_T_w0 = np.linalg.inv(poses0[int(seq.frame_ids[0])] @ T_0c)
     V = mesh.vertices @ map_T_w0[:3, :3].T + map_T_w0[:3, 3]
@@ -118,11 +119,12 @@ def world_surface_samples(root: Path, seq, spacing: float, radius: float,
     return pts[d <= radius]
 
 
-def build(seq, poses: np.ndarray, depth_of, cfg: MapConfig, desc: str) -> tuple[MapBuilder, float]:
+def build(seq, poses: np.ndarray, depth_of, cfg: MapConfig, desc: str,
+          confidence_of=None) -> tuple[MapBuilder, float]:
     from hybrid_vo.mapping.build import fuse_sequence
 
     t0 = time.perf_counter()
-    b = fuse_sequence(seq, poses, depth_of, cfg, desc=desc)
+    b = fuse_sequence(seq, poses, depth_of, cfg, desc=desc, confidence_of=confidence_of)
     return b, time.perf_counter() - t0
 
 
@@ -175,7 +177,12 @@ def main(argv=None) -> int:
     ap.add_argument("--voxel", type=float, default=0.15)
     ap.add_argument("--max-depth", type=float, default=30.0)
     ap.add_argument("--thresh", type=float, default=0.2)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the noisy condition's corruption")
+    ap.add_argument("--world-seed", type=int, default=0, help="seed of the synthetic world (tune on one no network trained on)")
+    ap.add_argument("--consistency", type=int, default=0, help="multi-view depth check: frames on each side (0 = off)")
+    ap.add_argument("--consistency-tol", type=float, default=0.05, help="relative agreement of the multi-view check")
+    ap.add_argument("--min-confidence", type=float, default=DepthFilter.min_confidence,
+                    help="learned depth with a confidence channel: least confidence mapped")
     ap.add_argument("--occ-threshold", type=float, default=OccupancyConfig.occupancy_threshold)
     ap.add_argument("--prob-hit", type=float, default=OccupancyConfig.prob_hit)
     ap.add_argument("--prob-miss", type=float, default=OccupancyConfig.prob_miss)
@@ -185,7 +192,8 @@ def main(argv=None) -> int:
     ap.add_argument("--blob-share", type=float, default=0.03, help="image share of wrong regions per noisy frame")
     ap.add_argument("--variants", default=None,
                     help="more fusion settings measured in the same run, e.g. "
-                         "'two-views:occ=0.75,views=2;trunc8:trunc=8' (keys: occ, hit, miss, views, trunc)")
+                         "'two-views:occ=0.75,views=2;mv2:mv=2,mvtol=0.05' (keys: occ, hit, miss, views, "
+                         "trunc, mv (consistency frames), mvtol, minconf)")
     ap.add_argument("--no-window", action="store_true",
                     help="one octree and one TSDF grid for the whole clip (no sliding window) to compare")
     ap.add_argument("--only", default=None, help="comma-separated substrings: run only matching conditions")
@@ -198,7 +206,12 @@ def main(argv=None) -> int:
 
     fr = parse_frames(args.frames)
     size = parse_size(args.size)
-    seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
+    if args.root is None:
+        from hybrid_vo.datasets.factory import open_synthetic_sequence
+
+        seq = open_synthetic_sequence(args.seq, frames=fr, size=size, seed=args.world_seed, reason=None)
+    else:
+        seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
     root = seq.root
     source = seq.source
     if seq.depth(0) is None or seq.poses is None:
@@ -219,7 +232,8 @@ def main(argv=None) -> int:
               f"last {drift[-1]:.3f} m", file=sys.stderr)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth), keep_raw=True,
+    cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth, min_confidence=args.min_confidence), keep_raw=True,
+                    consistency=ConsistencyConfig(neighbours=args.consistency, rel_tol=args.consistency_tol),
                     occupancy=OccupancyConfig(resolution=args.resolution, prob_hit=args.prob_hit,
                                               prob_miss=args.prob_miss, occupancy_threshold=args.occ_threshold,
                                               window=not args.no_window),
@@ -229,7 +243,8 @@ def main(argv=None) -> int:
     print(f"completeness reference: {len(seen)} ground-truth depth points from {len(seq)} frames", file=sys.stderr)
     surface = None
     if args.root is None:  # the synthetic world: its mesh is the true geometry
-        surface = world_surface_samples(Path(root), seq, 0.05, args.max_depth + 5.0, np.random.default_rng(1))
+        surface = world_surface_samples(Path(root), seq, 0.05, args.max_depth + 5.0, np.random.default_rng(1),
+                                        seed=args.world_seed)
     if surface is None:
         surface = seen
         print("accuracy reference: the same ground-truth depth points (no world mesh)", file=sys.stderr)
@@ -251,19 +266,28 @@ def main(argv=None) -> int:
                   "noisy depth, gt poses": (noisy_depth, gt_poses)}
     if args.poses:
         conditions["noisy depth, given poses"] = (noisy_depth, est_poses)
+    confidence_of = {}
     try:
-        from hybrid_vo.frontend.depth import load_depth_predictor
+        from hybrid_vo.frontend.depth import confidence_from_error, load_depth_predictor
 
         pred = load_depth_predictor(args.depth_weights)
         learned = {}
 
         def learned_depth(i):
             if i not in learned:
-                learned[i] = pred.predict(seq.image(i), seq.intrinsics)
-            return learned[i]
+                learned[i] = pred.predict_with_error(seq.image(i), seq.intrinsics)
+            return learned[i][0]
+
+        def learned_confidence(i):
+            learned_depth(i)
+            err = learned[i][1]
+            return None if err is None else confidence_from_error(err)
+
         conditions["learned depth, gt poses"] = (learned_depth, gt_poses)
+        confidence_of["learned depth, gt poses"] = learned_confidence
         if args.poses:
             conditions["learned depth, given poses"] = (learned_depth, est_poses)
+            confidence_of["learned depth, given poses"] = learned_confidence
     except (ImportError, InputError) as exc:
         print(f"no learned depth condition: {exc}", file=sys.stderr)
 
@@ -273,7 +297,7 @@ def main(argv=None) -> int:
     variants = {"": cfg}
     for item in filter(None, (args.variants or "").split(";")):
         vname, _, spec = item.partition(":")
-        occ, tsdf = cfg.occupancy, cfg.tsdf
+        occ, tsdf, filt, mv = cfg.occupancy, cfg.tsdf, cfg.filter, cfg.consistency
         for kv in filter(None, spec.split(",")):
             k, _, v = kv.partition("=")
             k, v = k.strip(), float(v)
@@ -287,19 +311,27 @@ def main(argv=None) -> int:
                 tsdf = replace(tsdf, min_weight=v)
             elif k == "trunc":
                 tsdf = replace(tsdf, trunc_voxels=v)
+            elif k == "mv":
+                mv = replace(mv, neighbours=int(v))
+            elif k == "mvtol":
+                mv = replace(mv, rel_tol=v)
+            elif k == "minconf":
+                filt = replace(filt, min_confidence=v)
             else:
-                raise InputError(f"--variants: unknown key {k!r} (occ, hit, miss, views, trunc)")
-        variants[vname.strip()] = replace(cfg, occupancy=occ, tsdf=tsdf)
+                raise InputError(f"--variants: unknown key {k!r} (occ, hit, miss, views, trunc, mv, mvtol, minconf)")
+        variants[vname.strip()] = replace(cfg, occupancy=occ, tsdf=tsdf, filter=filt, consistency=mv)
     runs = [(c, v) for c in conditions for v in variants]
     results = {}
     for cond, vname in runs:
         depth_of, poses = conditions[cond]
         name = cond if not vname else f"{cond} [{vname}]"
-        b, secs = build(seq, poses, depth_of, variants[vname], name)
+        b, secs = build(seq, poses, depth_of, variants[vname], name, confidence_of.get(cond))
         first = frame_points(depth_of(0), seq.intrinsics, poses[0], filt=cfg.filter).points
         q = evaluate(b, surface_tree, seen, args.thresh, first)
         results[name] = {"quality": q, "seconds": secs, "frames": len(seq), "variant": vname or "default",
                          "occupancy": asdict(variants[vname].occupancy), "tsdf": asdict(variants[vname].tsdf),
+                         "consistency": asdict(variants[vname].consistency),
+                         "min_confidence": variants[vname].filter.min_confidence,
                          "rss_mib_last": b.stats[-1].rss / 2**20}
         tag = name.replace(", ", "_").replace(" ", "-").replace("[", "").replace("]", "")
         pts, cols = b.tsdf_points()
