@@ -71,7 +71,7 @@ class RoadStreamConfig:
     # per-pair scale error 7.82 / 7.82 / 8.30 / 8.35 % (a tight gate drops the road where PnP
     # itself is off). World 02 is left out: its generated drive sinks the camera into the
     # road from frame 190 on (hybrid_vo.synth.checks), where the road's step rightly read
-    # 1.2-2.3x and a tight gate had looked needed. 0.3 (35 %), the loosest swept
+    # 1.2-2.3x and a tight gate had looked needed. 0.3 (+35 % / -26 %), the loosest swept
     max_log_disagreement: float = field(0.3, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
