@@ -11,7 +11,9 @@ Per frame pair (reference k, current i):
    ground normal given by the pitch (VISO2-M's kernel-density mode; a RANSAC plane within a
    tilt of the prior on request), with the road module :mod:`hybrid_vo.geometry.road`; the
    metric scale is ``height / h`` (:func:`ground_plane_height`). VISO2-M used height
-   1.7 m and pitch -0.03 rad on KITTI, the values the paper gave it.
+   1.7 m and pitch -0.03 rad on KITTI, the values the paper gave it (:data:`PAPER_CAMERA`,
+   this module's defaults); ``hybrid-vo compare`` runs it with the road stream's camera
+   instead unless told ``--baseline-camera paper``.
 
 Near-stationary frames (median feature motion below a threshold) keep the reference frame and
 report the reference pose, as libviso2's demo does when motion is too small; the next frame is
@@ -48,14 +50,16 @@ ESSENTIAL_FAILED = "essential_failed"
 NO_SCALE = "no_scale"            # no ground plane and no earlier scale to keep
 IMPLAUSIBLE = "implausible_step"
 FAILED = (FEW_TRACKS, ESSENTIAL_FAILED, NO_SCALE, IMPLAUSIBLE)
+# the camera the paper ran VISO2-M with on KITTI: height above the road (m), pitch (rad)
+PAPER_CAMERA = (1.7, -0.03)
 
 
 @dataclass(frozen=True)
 class MonoParams:
     """Settings of :func:`run_mono_fixed_height`. Pixel values are for 1242-pixel-wide images."""
 
-    height: float = 1.7               # camera height above the road (m)
-    pitch: float = -0.03              # camera pitch (rad), VISO2 convention (negative = down)
+    height: float = PAPER_CAMERA[0]   # camera height above the road (m)
+    pitch: float = PAPER_CAMERA[1]    # camera pitch (rad), VISO2 convention (negative = down)
     ransac_thresh_px: float = 1.0     # Sampson-distance threshold of the five-point RANSAC
     ransac_prob: float = 0.999
     min_tracks: int = 40
@@ -108,7 +112,7 @@ def road_config(pitch: float, params: GroundParams) -> road.RoadConfig:
                            min_inlier_fraction=0.0, min_coverage=0.0, max_bend_deg=90.0)
 
 
-def ground_plane_height(X: np.ndarray, pitch: float = -0.03,
+def ground_plane_height(X: np.ndarray, pitch: float = PAPER_CAMERA[1],
                         params: GroundParams = GroundParams(),
                         weights: np.ndarray | None = None) -> dict | None:
     """Distance of the camera (the origin of X) from the road plane, in X's units.
@@ -157,8 +161,9 @@ def check_sequence_images(seq, i: int, img: np.ndarray) -> None:
                          f"{img.shape[0]} but the intrinsics are for {w}x{h}")
 
 
-def run_mono_fixed_height(seq, height: float = 1.7, pitch: float = -0.03, progress: bool = True,
-                          params: MonoParams | None = None) -> tuple[np.ndarray, dict]:
+def run_mono_fixed_height(seq, height: float = PAPER_CAMERA[0], pitch: float = PAPER_CAMERA[1],
+                          progress: bool = True, params: MonoParams | None = None
+                          ) -> tuple[np.ndarray, dict]:
     """Fixed-camera-height monocular VO over a whole sequence.
 
     seq: a :class:`hybrid_vo.datasets.base.Sequence` (RGB uint8 frames, intrinsics).
@@ -266,10 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         description="Fixed-camera-height monocular VO (VISO2-M style) on one sequence.",
         method=lambda seq, args: run_mono_fixed_height(seq, height=args.height, pitch=args.pitch,
                                                        progress=not args.quiet),
-        extra_args=lambda ap: (ap.add_argument("--height", type=float, default=1.7,
-                                               help="camera height above the road, metres"),
-                               ap.add_argument("--pitch", type=float, default=-0.03,
-                                               help="camera pitch, radians (VISO2 convention)")),
+        extra_args=lambda ap: (ap.add_argument("--height", type=float, default=PAPER_CAMERA[0],
+                                               help="camera height above the road, metres (default: the paper's VISO2-M value)"),
+                               ap.add_argument("--pitch", type=float, default=PAPER_CAMERA[1],
+                                               help="camera pitch, radians (VISO2 convention; default: the paper's VISO2-M value)")),
         needs_stereo=False)
 
 

@@ -2,7 +2,8 @@
 """Table-I style report of the hybrid odometry on the synthetic test split.
 
 For each synthetic world (default 03, 04, 05, 06, 07, 10, generated once and cached), runs
-``hybrid-vo compare``'s methods (fixed-height baseline, PnP, L-VO, fused) and writes per
+``hybrid-vo compare``'s methods (fixed-height baseline, with the road stream's camera unless
+``--baseline-camera paper``: the paper's VISO2-M 1.7 m, -0.03 rad; PnP, L-VO, fused) and writes per
 sequence t_rel (%), r_rel (deg/100 m), ATE, and each stream's mean NEES, plus the mean row,
 to OUT/report.md and OUT/report.json (per-sequence compare outputs under OUT/NN/).
 
@@ -56,14 +57,14 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed:
 
 
 def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path,
-           seed: int = 0) -> dict:
+           seed: int = 0, baseline_cam: str = "road") -> dict:
     from hybrid_vo.eval.compare import run_compare
 
     rows = {}
     for s in seqs:
         seq = open_world(s, frames, seed=seed)
         summ = run_compare(s, sequence=seq, methods=methods, out=out / s, config=config,
-                           plots=True, progress=False)
+                           plots=True, progress=False, baseline_cam=baseline_cam)
         rows[s] = summ
         line = ", ".join(f"{m} {r.get('t_rel') if r.get('t_rel') is None else round(r['t_rel'], 2)}"
                          for m, r in summ["methods"].items())
@@ -74,7 +75,17 @@ def report(seqs: list[str], frames: int, methods: list[str], config: str | None,
 KITTI_CLIPS = (("01", 0, (0, 51)), ("00", 2, None), ("02", 2, None), ("08", 2, None), ("09", 2, None))
 
 
-def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -> tuple[str, dict]:
+def baseline_notes(rows: dict) -> list[str]:
+    """The baseline's cameras over the runs ``rows`` (summaries), one line each."""
+    from hybrid_vo.eval.compare import camera_note
+
+    cams = [summ["methods"]["baseline"]["camera"] for summ in rows.values()
+            if "camera" in summ["methods"].get("baseline", {})]
+    return sorted({camera_note(c) for c in cams})
+
+
+def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path,
+                baseline_cam: str = "road") -> tuple[str, dict]:
     from hybrid_vo.eval.compare import run_compare
     from hybrid_vo.datasets.kitti import KittiOdometry
 
@@ -86,7 +97,8 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -
     for seq_id, cam, frames in KITTI_CLIPS:
         seq = KittiOdometry(root, seq_id, camera=cam, frames=frames, source="kitti")
         summ = run_compare(seq_id, sequence=seq, methods=methods + (["stereo"] if "stereo" not in methods else []),
-                           out=out / f"kitti_{seq_id}", config=config, plots=True, progress=False)
+                           out=out / f"kitti_{seq_id}", config=config, plots=True, progress=False,
+                           baseline_cam=baseline_cam)
         rows[seq_id] = summ
         for m, r in summ["methods"].items():
             if "skipped" in r:
@@ -98,7 +110,7 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path) -
                          f"{f(summ['path_length_m'], 1)} | {m} | {f(pf['trans_err_m'])} | "
                          f"{f(pf['scale_err_pct'], 1)} / {f(pf['scale_err_median_pct'], 1)} | "
                          f"{f(pf['rot_err_deg'])} | {f(dr['drift_t_pct'], 1)} | {f(r.get('fps'), 1)} | {own} |")
-    return "\n".join(lines), rows
+    return "\n".join(lines + [""] + baseline_notes(rows)), rows
 
 
 def format_report(rows: dict, methods: list[str]) -> tuple[str, dict]:
@@ -143,7 +155,8 @@ def format_report(rows: dict, methods: list[str]) -> tuple[str, dict]:
              "fused_mean_r_rel_below_1": None if fused.get("r_rel") is None else fused["r_rel"] < 1.0}
     text = "\n".join(lines) + "\n\nt_rel in %, r_rel in deg/100 m (KITTI devkit metric); " \
         "NEES: mean / median over the stream's accepted pairs, with the fusion-time multipliers " \
-        "(calibrated: 6 / 5.35; mean row: mean of the means / median of the medians)\n\ngoals: " + json.dumps(goals)
+        "(calibrated: 6 / 5.35; mean row: mean of the means / median of the medians)\n" + \
+        "".join(f"{n}\n" for n in baseline_notes(rows)) + "\ngoals: " + json.dumps(goals)
     return text, {"mean": mean, "mean_nees": mnees, "median_nees": mnees_med, "goals": goals}
 
 
@@ -162,6 +175,9 @@ def main(argv=None) -> int:
     ap.add_argument("--allow-test-split", action="store_true",
                     help="with --calibrate: let test-split worlds be calibrated on (for diagnosis only)")
     ap.add_argument("--kitti", type=Path, default=None, help="real KITTI root: per-frame errors on its clips")
+    ap.add_argument("--baseline-camera", default="road",
+                    help="the fixed-height baseline's camera: road (the road stream's, default) or paper "
+                         "(the paper's VISO2-M 1.7 m, -0.03 rad)")
     a = ap.parse_args(argv)
     from hybrid_vo.errors import InputError
 
@@ -175,13 +191,14 @@ def main(argv=None) -> int:
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.kitti is not None:
-            text, rows = kitti_clips(a.kitti, methods, a.config, a.out)
+            text, rows = kitti_clips(a.kitti, methods, a.config, a.out, baseline_cam=a.baseline_camera)
             a.out.mkdir(parents=True, exist_ok=True)
             (a.out / "kitti_clips.md").write_text(text + "\n")
             (a.out / "kitti_clips.json").write_text(json.dumps(rows, indent=2))
             print(text)
             return 0
-        rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed or 0)
+        rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed or 0,
+                      baseline_cam=a.baseline_camera)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
         return 2

@@ -25,6 +25,10 @@ def compare(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding the pipeline config (OUT/config.yaml of a run repeats it)"),
     tum: bool = typer.Option(False, "--tum", help="also write TUM pose files"),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
+    baseline_camera: str = typer.Option("road", "--baseline-camera",
+                                        help="the fixed-height baseline's camera: road (the road stream's height and pitch: "
+                                             "road.camera_height_m / road.pitch_rad or the data source's) or paper (the "
+                                             "paper's VISO2-M values, 1.7 m, -0.03 rad)"),
 ) -> None:
     """Run each method, print a Table-I style table, write poses, config.yaml, summary.json
     and plots."""
@@ -34,5 +38,5 @@ def compare(
     summary = run_compare(parse_seq(seq, raw_drives=True), root=root, camera=camera,
                           frames=parse_frames(frames), size=parse_size(size),
                           methods=parse_methods(methods), out=out, config=config, tum=tum,
-                          plots=plots)
+                          plots=plots, baseline_cam=baseline_camera)
     print(format_table(summary))

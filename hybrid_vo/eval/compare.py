@@ -24,6 +24,10 @@ log = logging.getLogger(__name__)
 METHODS = ("baseline", "pnp", "lvo", "road", "fused", "stereo")
 DEFAULT_METHODS = ("baseline", "pnp", "lvo", "road", "fused")
 STREAM_METHODS = ("pnp", "lvo", "road")
+# the fixed-height baseline's camera (height, pitch): the road stream's for the data source
+# ("road", the default: one camera for every method of a run) or the paper's VISO2-M values
+# ("paper": 1.7 m, -0.03 rad, baselines.mono_fixed_height.PAPER_CAMERA)
+BASELINE_CAMERAS = ("road", "paper")
 # Frames of the synthetic world when no KITTI data is given and no clip is: long enough for
 # KITTI's 100 m segments at the generated speeds, short enough that world generation and all
 # methods finish in well under 5 minutes on a 2-core CPU.
@@ -39,20 +43,50 @@ def parse_methods(text: str) -> list[str]:
     return list(dict.fromkeys(ms))
 
 
+def check_baseline_camera(which: str) -> str:
+    """``which`` if it names a baseline camera (:data:`BASELINE_CAMERAS`), else InputError."""
+    if which not in BASELINE_CAMERAS:
+        raise InputError(f"--baseline-camera: expected one of {', '.join(BASELINE_CAMERAS)}, got {which!r}")
+    return which
+
+
+def baseline_camera(cfg, source: str, which: str = "road") -> dict:
+    """The fixed-height baseline's camera, {"height_m", "pitch_rad", "from"}: with "road" the
+    road stream's (``road.camera_height_m`` / ``road.pitch_rad`` of the PipelineConfig ``cfg``,
+    or the data ``source``'s defaults: :func:`hybrid_vo.odometry.road_stream.road_camera`), with
+    "paper" the values the paper ran VISO2-M with."""
+    if check_baseline_camera(which) == "paper":
+        from baselines.mono_fixed_height import PAPER_CAMERA as cam
+    else:
+        from hybrid_vo.odometry.road_stream import road_camera
+
+        cam = road_camera(source, cfg.road.camera_height_m, cfg.road.pitch_rad)
+    return {"height_m": float(cam[0]), "pitch_rad": float(cam[1]), "from": which}
+
+
+def camera_note(camera: dict) -> str:
+    """One line naming the baseline's camera and where it comes from."""
+    whose = "the paper's VISO2-M camera" if camera["from"] == "paper" else "the road stream's camera"
+    return (f"baseline: {whose}, height {camera['height_m']:.2f} m, pitch "
+            f"{camera['pitch_rad']:.3f} rad")
+
+
 def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320, 96),
                 methods=DEFAULT_METHODS, out: Path | str = "runs/compare", config=None,
                 tum: bool = False, plots: bool = True, progress: bool = True, sequence=None,
-                overrides: dict | None = None) -> dict:
+                overrides: dict | None = None, baseline_cam: str = "road") -> dict:
     """Run ``methods`` on a sequence and write the outputs; returns the summary dict.
 
     config: a YAML file overriding the pipeline config (``overrides``: dotted keys on top);
-    ``sequence`` (a Sequence) skips opening one from ``seq_id``/``root``.
+    ``sequence`` (a Sequence) skips opening one from ``seq_id``/``root``; ``baseline_cam``: the
+    fixed-height baseline's camera (:data:`BASELINE_CAMERAS`, :func:`baseline_camera`).
     """
     from hybrid_vo.config import load_config, save_config
     from hybrid_vo.odometry.config import PipelineConfig
 
     out = Path(out)
     cfg = load_config(PipelineConfig, config, overrides)  # refused here, before any work
+    check_baseline_camera(baseline_cam)
     cfg.run.progress = progress
     if "fused" not in methods:  # the streams alone: no graph to build (nor to note)
         cfg.fusion.streams, cfg.fusion.mode = (), "batch"
@@ -68,7 +102,8 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     pipe = _run_streams(seq, cfg, methods, out, traj, results, notes)
     for m in ("baseline", "stereo"):
         if m in methods:
-            _run_baseline(m, seq, progress, traj, results, notes)
+            cam = baseline_camera(cfg, seq.source, baseline_cam) if m == "baseline" else None
+            _run_baseline(m, seq, progress, traj, results, notes, cam)
     gt = seq.poses
     path_len = None if gt is None else _path_length(gt)
     short = False
@@ -131,16 +166,22 @@ def _run_streams(seq, cfg, methods, out: Path, traj: dict, results: dict, notes:
     return pipe
 
 
-def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes: list) -> None:
-    """The fixed-height monocular baseline ("baseline") or stereo PnP ("stereo"); a sequence
-    without a right camera skips the stereo one with a note."""
+def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes: list,
+                  camera: dict | None = None) -> None:
+    """The fixed-height monocular baseline ("baseline", with ``camera``: :func:`baseline_camera`,
+    named in the notes and its results) or stereo PnP ("stereo"); a sequence without a right
+    camera skips the stereo one with a note."""
+    kw = {}
     if m == "baseline":
         from baselines.mono_fixed_height import run_mono_fixed_height as run
+
+        kw = {"height": camera["height_m"], "pitch": camera["pitch_rad"]}
+        notes.append(camera_note(camera))
     else:
         from baselines.stereo_pnp import run_stereo_pnp as run
     t0 = time.perf_counter()
     try:
-        ret = run(seq, progress=progress)
+        ret = run(seq, progress=progress, **kw)
     except InputError as exc:
         if m != "stereo":
             raise
@@ -155,6 +196,8 @@ def _run_baseline(m: str, seq, progress: bool, traj: dict, results: dict, notes:
         P = seq.poses[0] @ np.linalg.inv(P[0]) @ P  # start where the ground truth starts
     traj[m] = P
     results[m] = {"fps": (len(seq) - 1) / wall if wall > 0 else None}
+    if camera is not None:
+        results[m]["camera"] = camera
 
 
 def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:

@@ -51,7 +51,8 @@ Pitch follows VISO2's convention (negative = nose down): n = (0, cos(-pitch), si
 Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (DESIGN.md) and pitch
 -0.012 rad, the rig's pitch over the road as SGBM stereo measures it on the odometry clips 01,
 02 and 08 (-0.010, -0.011, -0.014; ``tools/diag_road.py --sgbm-plane``; the paper ran VISO2-M
-with 1.7 m, pitch -0.03 rad, which the fixed-height baseline keeps); synthetic worlds 1.65 m
+with 1.7 m, pitch -0.03 rad, which ``compare``'s fixed-height baseline takes only with
+``--baseline-camera paper``: by default it runs with the road stream's camera); synthetic worlds 1.65 m
 (their world.json's ``camera_height_m``) and pitch 0 (the camera follows the road's slope).
 See :data:`DATASET_DEFAULTS`.
 """

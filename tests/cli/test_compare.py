@@ -193,3 +193,91 @@ def test_streams_without_fused_build_no_graph(tmp_path):
                        config=_gt_yaml(tmp_path), plots=False, progress=False)
     assert set(summ["methods"]) == {"pnp"} and not (tmp_path / "fused").exists()
     assert not any("fused" in n for n in summ["notes"])
+
+
+# --- the fixed-height baseline's camera: the road stream's, or the paper's VISO2-M values ----
+
+ROAD_CAMERAS = [  # (data source, road overrides, the camera the road stream resolves)
+    ("synthetic", {}, (1.65, 0.0)),
+    ("kitti", {}, (1.65, -0.012)),
+    ("synthetic", {"road.camera_height_m": 1.5, "road.pitch_rad": -0.02}, (1.5, -0.02)),
+]
+
+
+@pytest.mark.parametrize("source, over, expect", ROAD_CAMERAS)
+def test_baseline_camera_is_the_road_streams(source, over, expect):
+    """By default the baseline's camera is what the pipeline's road stream is built with
+    (make_road_stream, as OdometryStep builds it); "paper" gives VISO2-M's 1.7 m, -0.03 rad."""
+    from hybrid_vo.config import load_config
+    from hybrid_vo.eval.compare import baseline_camera
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.road_stream import make_road_stream
+
+    cfg = load_config(PipelineConfig, None, over)
+    road = make_road_stream(StreetSequence(2).intrinsics, source, cfg.road).cfg
+    cam = baseline_camera(cfg, source)
+    assert (cam["height_m"], cam["pitch_rad"]) == (road.camera_height_m, road.pitch_rad) == expect
+    assert cam["from"] == "road"
+    paper = baseline_camera(cfg, source, "paper")
+    assert (paper["height_m"], paper["pitch_rad"], paper["from"]) == (1.7, -0.03, "paper")
+
+
+def _record_baseline(monkeypatch) -> list:
+    """Replace the fixed-height baseline by a recorder of the camera it is called with (it
+    still runs the real one) and return the record."""
+    import baselines.mono_fixed_height as mono
+
+    calls, real = [], mono.run_mono_fixed_height
+
+    def spy(seq, height=mono.PAPER_CAMERA[0], pitch=mono.PAPER_CAMERA[1], **kw):
+        calls.append((height, pitch))
+        return real(seq, height=height, pitch=pitch, **kw)
+
+    monkeypatch.setattr(mono, "run_mono_fixed_height", spy)
+    return calls
+
+
+def test_compare_runs_the_baseline_with_the_road_streams_camera(tmp_path, monkeypatch):
+    """In one run the baseline and the road stream see the same camera: a KITTI source with
+    the road's height set in the config (1.60 m) and KITTI's pitch (-0.012), named in the
+    summary and the table's notes."""
+    from hybrid_vo.odometry import road_stream
+
+    calls, built, make = _record_baseline(monkeypatch), [], road_stream.make_road_stream
+
+    def make_spy(*args, **kw):  # the road stream as the pipeline builds it
+        rs = make(*args, **kw)
+        built.append((rs.cfg.camera_height_m, rs.cfg.pitch_rad))
+        return rs
+
+    monkeypatch.setattr(road_stream, "make_road_stream", make_spy)
+    summ = run_compare("93", sequence=StreetSequence(8, name="93", source="kitti"),
+                       methods=["baseline", "pnp", "road"], out=tmp_path, config=_gt_yaml(tmp_path),
+                       overrides={"road.camera_height_m": 1.6}, plots=False, progress=False)
+    assert calls == built == [(1.6, -0.012)]
+    assert summ["methods"]["baseline"]["camera"] == {"height_m": 1.6, "pitch_rad": -0.012, "from": "road"}
+    assert np.loadtxt(tmp_path / "baseline" / "93.txt").shape == (8, 12)
+    note = "baseline: the road stream's camera, height 1.60 m, pitch -0.012 rad"
+    assert note in summ["notes"] and f"note: {note}" in format_table(summ)
+
+
+def test_compare_baseline_camera_paper_restores_viso2m_values(tmp_path, monkeypatch, capsys):
+    """--baseline-camera paper: the baseline runs at the paper's 1.7 m, -0.03 rad on a synthetic
+    world (whose road stream would take 1.65 m, level), and says so."""
+    calls = _record_baseline(monkeypatch)
+    summ = run_compare("94", sequence=StreetSequence(6, name="94"), methods=["baseline"], out=tmp_path / "a",
+                       plots=False, progress=False, baseline_cam="paper")
+    assert calls == [(1.7, -0.03)]
+    assert summ["methods"]["baseline"]["camera"] == {"height_m": 1.7, "pitch_rad": -0.03, "from": "paper"}
+    assert "baseline: the paper's VISO2-M camera, height 1.70 m, pitch -0.030 rad" in summ["notes"]
+    run_compare("94", sequence=StreetSequence(6, name="94"), methods=["baseline"], out=tmp_path / "b",
+                plots=False, progress=False)
+    assert calls[1] == (1.65, 0.0)  # the default: the synthetic world's own camera
+
+
+def test_cli_refuses_an_unknown_baseline_camera(tmp_path, capsys):
+    rc = _cli(["compare", "--seq", "05", "--root", str(tmp_path / "no_such_root"), "--baseline-camera", "viso",
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--baseline-camera" in err and "'viso'" in err and "road, paper" in err, err
+    assert not (tmp_path / "o").exists()
