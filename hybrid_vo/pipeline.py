@@ -158,7 +158,7 @@ class OdometryPipeline:
         flow, flow_bw = step.flow(fk.image, fk1.image)
         sw.lap("flow")
         if fk.depth is None:
-            fk.depth = step.depth(k, fk.image)
+            fk.depth, fk.confidence = step.depth.with_confidence(k, fk.image)
         past = self._past(k, step, history)
         moving = self.seq.moving_mask(k) if step.run_pnp else None
         sw.lap("depth")
@@ -175,7 +175,7 @@ class OdometryPipeline:
             fut_pnp = worker.submit(step.pnp_pair, res, k, fk, fk1, flow, flow_bw, moving)
             fut_skip = worker.submit(step.skip_pairs, res, k, fk1, past)
         if step.lvo is not None or k + 1 < self.n_pairs:
-            fk1.depth = step.depth(k + 1, fk1.image)
+            fk1.depth, fk1.confidence = step.depth.with_confidence(k + 1, fk1.image)
         sw.lap("depth")
         if step.lvo is not None:
             step.lvo_pair(res, k, flow, *step.lvo_depths(fk, fk1))
@@ -210,7 +210,7 @@ class OdometryPipeline:
             if i >= 0:
                 if i not in history:
                     img = self.seq.image(i)
-                    history[i] = Frame(i, img, step.depth(i, img))
+                    history[i] = Frame(i, img, *step.depth.with_confidence(i, img))
                 past[stride] = history[i]
         return past
 

@@ -7,8 +7,6 @@ from typing import Optional
 import typer
 
 from hybrid_vo.cli.app import app
-from hybrid_vo.mapping.consistency import ConsistencyConfig
-from hybrid_vo.mapping.points import DepthFilter
 
 
 @app.command("map")
@@ -31,9 +29,9 @@ def map_command(
     occ_threshold: float = typer.Option(0.9, "--occ-threshold", help="OctoMap occupancy threshold (0.75: two hits, 0.9: three)"),
     window: bool = typer.Option(True, "--window/--no-window", help="sliding window: finalise and free the octree tiles and TSDF blocks no ray can reach any more (bounded memory on long runs; docs/mapping.md)"),
     window_margin: float = typer.Option(10.0, "--window-margin", help="metres beyond the longest ray before a tile or block is finalised"),
-    consistency: int = typer.Option(ConsistencyConfig.neighbours, "--consistency", help="multi-view depth check: a pixel enters only where a frame among the n on each side agrees with its depth (0 = off)"),
-    consistency_tol: float = typer.Option(ConsistencyConfig.rel_tol, "--consistency-tol", help="relative depth difference that still counts as agreement"),
-    min_confidence: float = typer.Option(DepthFilter.min_confidence, "--min-confidence", help="learned depth with a confidence channel: least confidence used (exp(-expected relative error / 0.1))"),
+    consistency: int = typer.Option(0, "--consistency", help="multi-view depth check: a pixel enters only where a frame among the n on each side agrees with its depth (0 = off)"),
+    consistency_tol: float = typer.Option(0.05, "--consistency-tol", help="relative depth difference that still counts as agreement"),
+    min_confidence: float = typer.Option(0.5, "--min-confidence", help="learned depth with a confidence channel: least confidence used (exp(-expected relative error / 0.1))"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""

@@ -19,6 +19,14 @@ log = logging.getLogger(__name__)
 SOURCES = ("learned", "sgbm", "gt", "auto")
 
 
+def drop_unconfident(depth: np.ndarray, confidence: np.ndarray | None, min_confidence: float) -> np.ndarray:
+    """``depth`` (H, W) with NaN (no depth) where ``confidence`` (H, W) is below
+    ``min_confidence``; ``depth`` itself without a confidence or with ``min_confidence`` <= 0."""
+    if confidence is None or min_confidence <= 0:
+        return depth
+    return np.where(np.asarray(confidence) >= min_confidence, depth, np.float32(np.nan)).astype(np.float32)
+
+
 class DepthSource:
     """``depth(i, image=None)`` -> (H, W) float32 metric depth of frame i at the working size,
     0 = invalid. ``kind`` says which source runs ("learned", "sgbm" or "gt").

@@ -73,6 +73,9 @@ class PnPConfig:
     fb_thresh_px: float = 1.0              # forward-backward error limit
     min_depth: float = 1.0                 # m; nearer points are not trusted
     max_depth: float = 120.0               # m; farther points (and sky) are not used
+    # learned depth with a confidence channel: pixels less confident than this lend no depth
+    # (the essential mode keeps them for the rotation); 0 = every pixel's depth
+    min_depth_confidence: float = 0.0
     ransac_px: float = 0.7                 # RANSAC inlier threshold (px; 1.0 lets biased tails in)
     ransac_iters: int = 200
     ransac_confidence: float = 0.999

@@ -78,6 +78,9 @@ class RoadStreamConfig:
     # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
     # L-VO keeps the raw depth it was trained on (lvo/data.py caches raw predicted depth)
     rescale_depth: bool = True
+    # learned depth with a confidence channel: road pixels less confident than this are left
+    # out of the depth's road-plane fit; 0 = every road pixel
+    min_depth_confidence: float = field(0.0, ge=0.0, le=1.0)
     fit: RoadConfig = field(default_factory=RoadConfig)  # plane fit and tracker (height/pitch set above)
 
 

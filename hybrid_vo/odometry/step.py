@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_vo.frontend.depth_source import drop_unconfident
 from hybrid_vo.odometry.config import STREAMS, PipelineConfig
 from hybrid_vo.odometry.results import skip_stream
 
@@ -26,11 +27,13 @@ log = logging.getLogger(__name__)
 @dataclass
 class Frame:
     """A frame of the sequence: its index in the clip, image (H, W, 3) uint8, metric depth
-    (H, W) float32 m (None until computed)."""
+    (H, W) float32 m (None until computed) and the depth's confidence (H, W) in [0, 1] (None
+    where the source gives none)."""
 
     index: int
     image: np.ndarray
     depth: np.ndarray | None = None
+    confidence: np.ndarray | None = None
     road_factor: float | None = None   # the road's depth factor of this frame (None: not yet)
 
     def metric_depth(self) -> np.ndarray:
@@ -136,7 +139,8 @@ class OdometryStep:
         t0 = time.perf_counter()
         if not self.run_pnp:
             return None, 0.0
-        p = estimate_relative_pose(flow, fk.metric_depth(), self.seq.intrinsics, flow_bw=flow_bw,
+        p = estimate_relative_pose(flow, drop_unconfident(fk.metric_depth(), fk.confidence, self.cfg.pnp.min_depth_confidence), self.seq.intrinsics,
+                                   flow_bw=flow_bw,
                                    moving_mask=moving, cfg=self.cfg.pnp,
                                    grey_k=to_grey(fk.image), grey_k1=to_grey(fk1.image))
         res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
@@ -155,7 +159,8 @@ class OdometryStep:
             f_s, b_s = self.flow(fi.image, fk1.image)
             if self.road is not None and fi.road_factor is None:  # read again after a resume
                 fi.road_factor = float(res.aux["depth_factor"][fi.index])
-            p = estimate_relative_pose(f_s, fi.metric_depth(), self.seq.intrinsics, flow_bw=b_s,
+            p = estimate_relative_pose(f_s, drop_unconfident(fi.metric_depth(), fi.confidence, self.cfg.pnp.min_depth_confidence), self.seq.intrinsics,
+                                       flow_bw=b_s,
                                        cfg=self.skip_pnp_cfg, grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
@@ -188,7 +193,7 @@ class OdometryStep:
         for name in ("depth_factor", "road_depth_factor"):  # as applied; as tracked
             if name not in res.aux:
                 res.aux[name] = np.ones(res.n_pairs + 1)
-        self.road.depth_cue(fk.depth, moving)
+        self.road.depth_cue(drop_unconfident(fk.depth, fk.confidence, self.cfg.road.min_depth_confidence), moving)
         rescale = self.cfg.road.rescale_depth and self.depth.kind == "learned"
         res.aux["road_depth_factor"][k] = self.road.depth_factor()
         fk.road_factor = float(res.aux["road_depth_factor"][k]) if rescale else 1.0

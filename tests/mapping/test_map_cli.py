@@ -100,3 +100,18 @@ def test_map_command_refuses_bad_input(tmp_path, capsys):
     assert run(*base, "--depth", "sgbm", "--poses", str(bad)) == 2
     assert "pose file has 2 poses" in capsys.readouterr().err
     assert run("map", "--seq", "03", "--root", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")) == 2
+
+
+def test_map_options_default_to_the_map_config():
+    """The command's defaults are written out (the CLI imports no numpy) and must be the
+    config's."""
+    import inspect
+
+    from hybrid_vo.cli.map import map_command
+    from hybrid_vo.mapping.consistency import ConsistencyConfig
+    from hybrid_vo.mapping.points import DepthFilter
+
+    opts = {k: p.default.default for k, p in inspect.signature(map_command).parameters.items()}
+    assert opts["consistency"] == ConsistencyConfig().neighbours
+    assert opts["consistency_tol"] == ConsistencyConfig().rel_tol
+    assert opts["min_confidence"] == DepthFilter().min_confidence
