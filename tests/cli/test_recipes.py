@@ -11,13 +11,25 @@ from hybrid_vo.recipes import recipe_names, recipe_path
 
 
 def test_depth_recipe_is_the_shipped_run():
+    """The recipe builds the network of the shipped weights and trains on the paper's training
+    side only: no world along a test trajectory (03-07, 10), no held-out seed (2000+)."""
+    import dataclasses
+
+    from hybrid_vo.datasets.factory import parse_trajectory_world
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
+    from hybrid_vo.frontend.depth_net import DepthNet
     from hybrid_vo.frontend.depth_train import DepthTrainConfig
+    from hybrid_vo.training.checkpoint import load_checkpoint
 
     cfg = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96"))
-    assert (cfg.epochs, cfg.batch_size, cfg.crop_width, cfg.threads, cfg.time_limit_min) == (100, 3, 192, 2, 30)
+    shipped = load_checkpoint(DEFAULT_WEIGHTS)
+    assert DepthNet(**dataclasses.asdict(cfg.net)).arch() == shipped["arch"]
     assert (cfg.w_stereo, cfg.w_sgbm, cfg.w_synth, cfg.w_mono) == (1.0, 1.0, 1.0, 0.5)
     assert cfg.data.synth_cache == "runs/synth_cache"
     assert cfg.seed == DepthTrainConfig().seed  # untouched keys keep their defaults
+    worlds = [parse_trajectory_world(e) for e in cfg.data.synth_trajectories + cfg.data.synth_val_trajectories]
+    assert worlds and {w[0] for w in worlds} <= {"00", "02", "08", "09"}
+    assert max(w[1] for w in worlds) < 2000
 
 
 def test_flow_recipe_is_the_shipped_run():
