@@ -10,6 +10,8 @@ to OUT/report.md and OUT/report.json (per-sequence compare outputs under OUT/NN/
     python tools/report_hybrid.py                       # test split, 300 frames per world
     python tools/report_hybrid.py --seqs 05 --frames 200
     python tools/report_hybrid.py --calibrate --seqs 00,02   # PnP covariance scales (train split)
+    python tools/report_hybrid.py --trajectories ../shared/data/kitti/poses --seed 3000 --frames 800
+                                                        # worlds along the real test trajectories
 
 --kitti ROOT runs the methods on the short real KITTI clips instead (01 frames 0-50 grey
 camera 0; 00, 02, 08, 09 colour camera 2, as many frames as present) and tabulates, per clip
@@ -37,11 +39,22 @@ import numpy as np
 TEST_SPLIT = "03,04,05,06,07,10"
 
 
-def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
-    """Frames 0..frames-1 of the cached synthetic world (seq, seed)."""
+def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0, trajectories: Path | None = None):
+    """Frames 0..frames-1 of the cached synthetic world (seq, seed): its generated drive, or
+    with ``trajectories`` (a folder of KITTI pose files) the world laid along the real
+    trajectory ``trajectories``/SEQ.txt (all of it when it is shorter than ``frames``)."""
     from hybrid_vo.datasets.factory import open_synthetic_sequence
+    from hybrid_vo.errors import InputError
 
-    return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
+    if trajectories is None:
+        return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
+    poses = Path(trajectories) / f"{seq}.txt"
+    if not poses.is_file():
+        raise InputError(f"no trajectory for world {seq}", poses)
+    with open(poses) as f:
+        n = sum(1 for line in f if line.strip())
+    return open_synthetic_sequence(seq, frames=(0, min(int(frames), n)), size=size, seed=seed, reason=None,
+                                   trajectory=poses)
 
 
 def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed: int = 0,
@@ -57,12 +70,12 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed:
 
 
 def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path,
-           seed: int = 0, baseline_cam: str = "road") -> dict:
+           seed: int = 0, baseline_cam: str = "road", trajectories: Path | None = None) -> dict:
     from hybrid_vo.eval.compare import run_compare
 
     rows = {}
     for s in seqs:
-        seq = open_world(s, frames, seed=seed)
+        seq = open_world(s, frames, seed=seed, trajectories=trajectories)
         summ = run_compare(s, sequence=seq, methods=methods, out=out / s, config=config,
                            plots=True, progress=False, baseline_cam=baseline_cam)
         rows[s] = summ
@@ -175,6 +188,9 @@ def main(argv=None) -> int:
     ap.add_argument("--allow-test-split", action="store_true",
                     help="with --calibrate: let test-split worlds be calibrated on (for diagnosis only)")
     ap.add_argument("--kitti", type=Path, default=None, help="real KITTI root: per-frame errors on its clips")
+    ap.add_argument("--trajectories", type=Path, default=None,
+                    help="folder of KITTI pose files: worlds laid along these real trajectories (SEQ.txt) "
+                         "instead of their generated drives")
     ap.add_argument("--baseline-camera", default="road",
                     help="the fixed-height baseline's camera: road (the road stream's, default) or paper "
                          "(the paper's VISO2-M 1.7 m, -0.03 rad)")
@@ -198,7 +214,7 @@ def main(argv=None) -> int:
             print(text)
             return 0
         rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed or 0,
-                      baseline_cam=a.baseline_camera)
+                      baseline_cam=a.baseline_camera, trajectories=a.trajectories)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
         return 2
