@@ -33,7 +33,10 @@ DEFAULT_WEIGHTS = WEIGHTS_DIR / "depth_kitti_320x96.pt"
 class DepthPredictor:
     """Metric depth (H, W) float32 from one RGB (or grey replicated) uint8 image."""
 
-    def __init__(self, net: DepthNet, size: tuple[int, int] = (320, 96), device: str = "cpu"):
+    def __init__(self, net: DepthNet, size: tuple[int, int] = (320, 96), device: str = "cpu", runner=None):
+        """runner: None (torch) or a callable taking the (1, 3, h, w) float32 image and
+        returning [the :func:`depth_head` output (1, C, h, w)], e.g. an
+        :class:`~hybrid_vo.frontend.onnx_runtime.OrtRunner` of it."""
         import torch
 
         # channels-last convolutions: 20 % faster on this CPU (oneDNN), the same numbers to
@@ -41,7 +44,12 @@ class DepthPredictor:
         self.net = net.to(device).eval().to(memory_format=torch.channels_last)
         self.size = (int(size[0]), int(size[1]))
         self.device = device
+        self.runner = runner
         self._torch = torch
+
+    @property
+    def backend(self) -> str:
+        return "torch" if self.runner is None else "onnxruntime"
 
     @property
     def f0(self) -> float:
@@ -69,10 +77,11 @@ class DepthPredictor:
         if im.shape[1] != w or im.shape[0] != h:
             im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
         x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float().div_(255.0)[None]
+        if self.runner is not None:
+            return np.asarray(self.runner(x.numpy())[0][0], dtype=np.float32)
         with torch.no_grad():
             out = self.net(x.to(self.device).contiguous(memory_format=torch.channels_last))[0][0]
-        keep = [0, self.net.out_ch] if self.has_confidence else [0]
-        return out[keep].cpu().numpy().astype(np.float32)
+        return out[head_channels(self.net)].cpu().numpy().astype(np.float32)
 
     def predict(self, img: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
         """Metric z-depth (H, W) float32 in metres at the input image's size."""
@@ -120,12 +129,49 @@ def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple
     return net.to(device).eval(), ck
 
 
-def load_depth_predictor(path: str | Path | None = None, device: str = "cpu") -> DepthPredictor:
+def head_channels(net: DepthNet) -> list[int]:
+    """The output channels inference reads: the (left) inverse depth, then with a confidence
+    channel its log expected relative error."""
+    return [0, net.out_ch] if getattr(net, "conf", False) else [0]
+
+
+def depth_head(net: DepthNet):
+    """A torch module: image (1, 3, h, w) in [0, 1] -> the finest scale's
+    :func:`head_channels` (1, C, h, w), what ONNX Runtime runs."""
+    import torch
+
+    class _Head(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.net, self.keep = net, head_channels(net)
+
+        def forward(self, x):
+            return self.net(x)[0][:, self.keep]
+
+    return _Head().eval()
+
+
+def load_depth_predictor(path: str | Path | None = None, device: str = "cpu",
+                         backend: str = "auto") -> DepthPredictor:
     """A :class:`DepthPredictor` from ``path`` or (None) the shipped weights
-    hybrid_vo/weights/depth_kitti_320x96.pt. Missing or mismatching files: InputError."""
+    hybrid_vo/weights/depth_kitti_320x96.pt. Missing or mismatching files: InputError.
+    backend: "torch", "onnxruntime" (the network exported once to ONNX, cached by the weights'
+    digest, run with as many threads as torch has now) or "auto" (ONNX Runtime when installed
+    and the device is the CPU)."""
+    import torch
+
+    from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx, resolve_backend
+
     net, ck = load_depth_net(path, device)
     size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
-    return DepthPredictor(net, size=(int(size[0]), int(size[1])), device=device)
+    w, h = int(size[0]), int(size[1])
+    runner = None
+    if device == "cpu" and resolve_backend(backend) == "onnxruntime":
+        net = net.float()
+        onnx = cached_onnx(depth_head(net), (torch.zeros(1, 3, h, w),), Path(path) if path else DEFAULT_WEIGHTS,
+                           tag=f"depth-{w}x{h}")
+        runner = OrtRunner(onnx, threads=torch.get_num_threads())
+    return DepthPredictor(net, size=(w, h), device=device, runner=runner)
 
 
 def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: dict | None = None) -> Path:

@@ -34,12 +34,13 @@ class DepthSource:
     seq: a :class:`~hybrid_vo.datasets.base.Sequence`; source: one of SOURCES; weights:
     learned depth checkpoint (None or "" = the shipped one); fallback: "sgbm" | "none";
     learned_max_depth: learned depth at or beyond this (m) is set invalid (the network
-    saturates near its range end on sky); notes: a list the fallbacks are appended to.
+    saturates near its range end on sky); notes: a list the fallbacks are appended to;
+    backend: the network's inference engine ("auto" | "torch" | "onnxruntime").
     """
 
     def __init__(self, seq, source: str = "learned", weights=None, fallback: str = "sgbm",
                  learned_max_depth: float = float("inf"), notes: list | None = None,
-                 predictor=None):
+                 predictor=None, backend: str = "auto"):
         if source not in SOURCES:
             raise InputError(f"depth source must be one of {', '.join(SOURCES)}, got {source!r}")
         self.seq = seq
@@ -50,7 +51,7 @@ class DepthSource:
             try:
                 from hybrid_vo.frontend.depth import load_depth_predictor
 
-                self._pred = load_depth_predictor(str(weights) if weights else None)
+                self._pred = load_depth_predictor(str(weights) if weights else None, backend=backend)
                 self.kind = "learned"
             except (ImportError, InputError, FileNotFoundError) as exc:
                 why = f"learned depth model not available ({type(exc).__name__}: {exc})"
@@ -76,7 +77,7 @@ class DepthSource:
     @classmethod
     def from_config(cls, seq, cfg, notes: list | None = None) -> "DepthSource":
         """From a :class:`~hybrid_vo.odometry.config.DepthConfig`."""
-        return cls(seq, cfg.source, cfg.weights, cfg.fallback, cfg.learned_max_depth, notes)
+        return cls(seq, cfg.source, cfg.weights, cfg.fallback, cfg.learned_max_depth, notes, backend=cfg.backend)
 
     @staticmethod
     def _fell_back(msg: str, notes: list | None) -> None:

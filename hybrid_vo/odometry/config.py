@@ -28,6 +28,9 @@ class DepthConfig:
     source: Literal["learned", "sgbm", "gt"] = "learned"   # gt: ground truth, diagnostics
     weights: str = field("", path="file")  # learned depth checkpoint; "" = the shipped one
     fallback: Literal["sgbm", "none"] = "sgbm"  # when the learned model is missing
+    # the network's inference engine: ONNX Runtime (exported once, cached by the weights'
+    # digest; the same outputs to 1e-6) when installed ("auto"), or torch
+    backend: Literal["auto", "torch", "onnxruntime"] = "auto"
     # learned depth beyond this is treated as invalid: the network saturates near its range
     # end (100 m) on sky and distant facades, and such points made PnP see no translation
     learned_max_depth: float = field(50.0, gt=0.0)

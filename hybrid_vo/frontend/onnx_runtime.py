@@ -1,0 +1,99 @@
+"""The networks on ONNX Runtime: exported once per weights file (cached by its digest), run on
+the CPU when the ``onnxruntime`` package is installed, torch otherwise.
+
+    path = cached_onnx(module, example, weights_file, tag="depth-320x96")
+    run = OrtRunner(path, threads=1)
+    out = run(x)                     # (1, C, H, W) float32 numpy in, list of outputs out
+
+The cache lives in ``$HYBRID_VO_CACHE/onnx`` (default ``~/.cache/hybrid-vo/onnx``), one file
+per (weights digest, tag); it is written atomically, so an interrupted export leaves nothing.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_vo.errors import InputError
+
+BACKENDS = ("auto", "torch", "onnxruntime")
+OPSET = 17
+
+
+def have_onnxruntime() -> bool:
+    """ONNX Runtime and the onnx package (torch's exporter writes through it) importable."""
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_backend(backend: str) -> str:
+    """"torch" or "onnxruntime" for a backend choice ("auto": ONNX Runtime when installed)."""
+    if backend not in BACKENDS:
+        raise InputError(f"inference backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "auto":
+        return "onnxruntime" if have_onnxruntime() else "torch"
+    if backend == "onnxruntime" and not have_onnxruntime():
+        raise InputError("inference backend onnxruntime: the onnxruntime and onnx packages are not "
+                         "both installed (pip install onnxruntime onnx, or use backend torch)")
+    return backend
+
+
+def onnx_cache_dir() -> Path:
+    """$HYBRID_VO_CACHE/onnx, else ~/.cache/hybrid-vo/onnx."""
+    base = os.environ.get("HYBRID_VO_CACHE")
+    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "onnx"
+
+
+def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: Path | None = None) -> Path:
+    """The ONNX file of ``module`` (a torch module in eval mode, traced on the tuple
+    ``example``) for the weights in ``weights_file``: exported on the first call, read from the
+    cache afterwards."""
+    import warnings
+
+    import torch
+
+    from hybrid_vo.training.checkpoint import file_digest
+
+    out = (cache_dir or onnx_cache_dir()) / f"{Path(weights_file).stem}-{file_digest(weights_file)[:16]}-{tag}.onnx"
+    if out.is_file():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    module = module.eval()
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")      # the TorchScript exporter's deprecation notice
+            torch.onnx.export(module, tuple(example), str(tmp), input_names=["input"], opset_version=OPSET,
+                              dynamo=False)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+class OrtRunner:
+    """An ONNX Runtime session on the CPU with ``threads`` intra-op threads; calling it with
+    one float32 array returns the list of outputs (numpy)."""
+
+    def __init__(self, path: str | Path, threads: int = 1):
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = max(1, int(threads))
+        so.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+        except Exception as exc:   # a truncated or foreign file
+            raise InputError(f"ONNX Runtime cannot load the model ({exc})", path) from None
+        self.input = self.session.get_inputs()[0].name
+
+    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
+        return self.session.run(None, {self.input: np.ascontiguousarray(x, dtype=np.float32)})
+
+
+__all__ = ["BACKENDS", "have_onnxruntime", "resolve_backend", "onnx_cache_dir", "cached_onnx", "OrtRunner"]
