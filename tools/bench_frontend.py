@@ -1,9 +1,12 @@
 #!/usr/bin/env python
 """Inference time per frame (median over repeats, wall and CPU time) of the front end at 320x96 on this machine:
-the depth network and every flow backend (DIS presets, learned flow), single-threaded by
-default (the pipeline's setting). Images: real KITTI 00 frames when present, else noise.
+the depth network (torch and ONNX Runtime) and every flow backend (DIS presets, learned
+flow), single-threaded by default (the pipeline's setting). Images: real KITTI 00 frames when
+present, else noise. With several ``--depth-weights`` each network runs on each backend in
+alternating rounds (``--rounds``), so a changing machine load falls on all of them alike.
 
     .venv/bin/python tools/bench_frontend.py [--threads 1] [--repeats 30] [--json OUT.json]
+        [--depth-weights OLD.pt,NEW.pt] [--rounds 5]
 """
 from __future__ import annotations
 
@@ -39,6 +42,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--size", default="320x96")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--depth-weights", default="", help="comma-separated depth checkpoints ('' = the shipped one)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the depth timings")
     a = ap.parse_args(argv)
 
     import cv2
@@ -68,13 +73,28 @@ def main(argv=None) -> int:
            "backends": {}}
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
+    from hybrid_vo.frontend.onnx_runtime import have_onnxruntime
 
-    try:
-        dp = load_depth_predictor()
-        res["backends"]["depth_net"] = _time(lambda: dp.predict(img1, intr), a.repeats)
-        res["backends"]["depth_net"]["params_M"] = sum(p.numel() for p in dp.net.parameters()) / 1e6
-    except Exception as exc:
-        print(f"depth not timed: {exc}", file=sys.stderr)
+    backends = ["torch"] + (["onnxruntime"] if have_onnxruntime() else [])
+    nets = {}
+    for wpath in a.depth_weights.split(",") if a.depth_weights else [None]:
+        for b in backends:
+            try:
+                nets[(wpath, b)] = load_depth_predictor(wpath, backend=b)
+            except Exception as exc:
+                print(f"depth {wpath or 'shipped'} on {b} not timed: {exc}", file=sys.stderr)
+    times = {k: [] for k in nets}
+    for _ in range(max(1, a.rounds)):        # alternating: every network and backend once a round
+        for k, dp in nets.items():
+            times[k].append(_time(lambda: dp.predict(img1, intr), max(1, a.repeats // a.rounds)))
+    for (wpath, b), dp in nets.items():
+        rounds = times[(wpath, b)]
+        med = float(np.median([r["median_ms"] for r in rounds]))
+        res["backends"][f"depth_{Path(wpath).stem if wpath else 'shipped'}_{b}"] = {
+            "median_ms": med, "p90_ms": float(np.median([r["p90_ms"] for r in rounds])),
+            "cpu_median_ms": float(np.median([r["cpu_median_ms"] for r in rounds])), "fps_at_median": 1e3 / med,
+            "round_medians_ms": [r["median_ms"] for r in rounds],
+            "params_M": sum(p.numel() for p in dp.net.parameters()) / 1e6}
     for preset in ("ultrafast", "fast", "medium"):
         est = DISFlow(preset)
         res["backends"][f"flow_dis_{preset}"] = _time(lambda: est(img1, img2), a.repeats)
