@@ -150,7 +150,9 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_cli_on_real_kitti_clip(kitti_root, tmp_path, capsys):
-    """Clip 01 grey, frames 0-20 with SGBM depth (stereo), plus bad real input."""
+    """Clip 01 grey, frames 0-20 with SGBM depth (stereo), plus bad real input. PnP measured
+    7.5 % mean per-pair scale error and 0.120 deg rotation error per pair (this command); the
+    bounds leave a margin over those."""
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("depth:\n  source: sgbm\nlvo:\n  enabled: false\n")
     rc = _cli(["compare", "--seq", "01", "--root", str(kitti_root), "--camera", "0", "--frames", "0:21",
@@ -160,8 +162,8 @@ def test_cli_on_real_kitti_clip(kitti_root, tmp_path, capsys):
     summ = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summ["source"] == "kitti" and summ["frames"] == [0, 20]
     r = summ["methods"]["pnp"]
-    assert r["segments"] == 0 and r["per_frame"]["scale_err_pct"] < 30.0
-    assert r["per_frame"]["rot_err_deg"] < 1.0
+    assert r["segments"] == 0 and r["per_frame"]["scale_err_pct"] < 12.0
+    assert r["per_frame"]["rot_err_deg"] < 0.2
     assert "shorter than" in io.err
     # a clip of one frame
     rc = _cli(["compare", "--seq", "01", "--root", str(kitti_root), "--camera", "0", "--frames", "3:4",
