@@ -78,7 +78,10 @@ def test_reproduce_smoke_interrupt_resume(root, tmp_path, monkeypatch):
     cal = json.loads((out / "calibrate" / "calibration.json").read_text())
     assert list(cfg.fusion.lvo_cov_scale) == cal["lvo"]["scale"]
     assert list(cfg.fusion.road_cov_scale) == cal["road"]["scale"]      # the road stream too
-    assert cal["road"]["pairs"] >= 0 and ("note" in cal["road"] or cal["road"]["scale"][1] > 0)
+    # the road stream ran in the calibration; on the layout's random-noise images it measures
+    # no pair, so it says so and keeps the default multipliers (which config.yaml carries)
+    assert cal["road"]["pairs"] == 0 and "fewer than 2" in cal["road"]["note"]
+    assert cal["road"]["scale"] == list(PipelineConfig().fusion.road_cov_scale)
     assert [cfg.pnp.essential_cov_scale_rot, cfg.pnp.essential_cov_scale_trans] == cal["pnp"]["scale"]
     table = (out / "table1.md").read_text()
     assert "paper L-VO(3D)" in table and "| 09 " in table and "2.73 / 1.62" in table

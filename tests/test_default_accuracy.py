@@ -1,0 +1,74 @@
+"""Accuracy of the default configuration: ``hybrid-vo compare`` with no config and no overrides
+(learned depth from the shipped weights, the shipped L-VO, the road stream, GNC fusion), scored
+on the fused trajectory's per-pair errors (summary.json methods.fused.per_frame:
+scale_err_pct = mean | |t_est| / |t_gt| - 1 | over pairs, rot_err_deg = mean rotation error
+per pair).
+
+The bounds are regression guards for the shipped networks and defaults, not figures of merit:
+each sits about 30 % above what today's main measures and below what a visibly degraded
+configuration gives (the road stream or the GNC kernel off, a camera height 15 % off, PnP
+instead of the essential-matrix mode). Re-measure them when the shipped weights change
+(commands in each comment) and keep them under the degraded figures.
+"""
+from __future__ import annotations
+
+import json
+
+
+from cli_helpers import run
+
+# --- synthetic test-split world 07, frames 40-99 (52 m, after the start-up acceleration) ---
+# measured with the weights shipped at commit bd495cb (depth_kitti_320x96.pt, lvo_3d.pt):
+#   fused scale_err_pct 4.49, rot_err_deg 0.0281
+#   run_compare("07", sequence=open_synthetic_sequence("07", frames=(40, 100)), out=...)
+#   (= hybrid-vo compare --seq 07 --frames 40:100 with no KITTI root)
+# degraded (same clip): road.enabled false 6.67 / 0.0288; fusion.robust none 4.39 / 0.0468;
+#   both 7.14 / 0.0377; road.camera_height_m 1.40 15.76 / 0.0281; pnp.method pnp 19.94 / 0.1199
+SYNTH_WORLD, SYNTH_FRAMES = "07", (40, 100)
+SYNTH_MAX_SCALE_ERR_PCT = 5.8
+SYNTH_MAX_ROT_ERR_DEG = 0.036
+
+# --- real KITTI 01, grey camera 0 (stereo partner 1), frames 0-50 (52 m) ---
+# measured with the same weights: fused scale_err_pct 7.71, rot_err_deg 0.0785
+#   hybrid-vo compare --seq 01 --root ../shared/data/kitti --camera 0 --frames 0:51
+# degraded: road.enabled false 11.69 / 0.0783; fusion.robust none 9.08 / 0.1375;
+#   both 15.54 / 0.1356; road.camera_height_m 1.40 15.09 / 0.0790
+KITTI_SEQ, KITTI_CAMERA, KITTI_FRAMES = "01", 0, "0:51"
+KITTI_MAX_SCALE_ERR_PCT = 10.0
+KITTI_MAX_ROT_ERR_DEG = 0.105
+
+
+def _fused(summary: dict) -> dict:
+    """The fused method's per-pair errors, after checking the run took the default path."""
+    assert summary["depth_source"] == "learned"  # the shipped depth, not the SGBM fallback
+    for stream in ("pnp", "lvo", "road", "fused"):
+        assert "skipped" not in summary["methods"][stream], (stream, summary["notes"])
+    return summary["methods"]["fused"]["per_frame"]
+
+
+def test_default_config_is_accurate_on_a_synthetic_world(tmp_path, monkeypatch):
+    """The defaults on synthetic world 07, frames 40-99: the fused per-pair scale and rotation
+    errors stay under the bounds above (the world is rendered into this test's own cache)."""
+    from hybrid_vo.datasets.factory import open_synthetic_sequence
+    from hybrid_vo.eval.compare import run_compare
+
+    monkeypatch.setenv("HYBRID_VO_CACHE", str(tmp_path / "cache"))
+    seq = open_synthetic_sequence(SYNTH_WORLD, frames=SYNTH_FRAMES, size=(320, 96))
+    summary = run_compare(SYNTH_WORLD, sequence=seq, out=tmp_path / "o", plots=False, progress=False)
+    assert summary["source"] == "synthetic" and summary["n_frames"] == SYNTH_FRAMES[1] - SYNTH_FRAMES[0]
+    err = _fused(summary)
+    assert err["scale_err_pct"] < SYNTH_MAX_SCALE_ERR_PCT, err
+    assert err["rot_err_deg"] < SYNTH_MAX_ROT_ERR_DEG, err
+
+
+def test_default_config_is_accurate_on_a_real_kitti_clip(kitti_root, tmp_path, capsys):
+    """``hybrid-vo compare`` with no --config on KITTI 01 grey, frames 0-50: the fused per-pair
+    scale and rotation errors stay under the bounds above."""
+    code, _, err = run(["compare", "--seq", KITTI_SEQ, "--root", str(kitti_root), "--camera", str(KITTI_CAMERA),
+                        "--frames", KITTI_FRAMES, "--out", str(tmp_path / "o"), "--no-plots"], capsys)
+    assert code == 0, err
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["source"] == "kitti" and summary["frames"] == [0, 50]
+    errs = _fused(summary)
+    assert errs["scale_err_pct"] < KITTI_MAX_SCALE_ERR_PCT, errs
+    assert errs["rot_err_deg"] < KITTI_MAX_ROT_ERR_DEG, errs
