@@ -43,11 +43,17 @@ def mean_metrics(rows: list[dict]) -> dict:
     return out
 
 
-def evaluate(predict, samples, crop: bool) -> dict:
+def evaluate(predict, samples, crop: bool, predict_error=None) -> dict:
     """Score ``predict(sample) -> depth (H, W) [m]`` (NaN = no prediction) on ``samples``
     (dicts with 'gt' (H, W) metric depth, 0 = invalid, optionally 'pred_valid').
-    Returns {"metric", "median_scaled": mean_metrics, "by_band": {band: abs_rel, median_ratio}}."""
-    from hybrid_vo.eval.depth_metrics import depth_errors
+    Returns {"metric", "median_scaled": mean_metrics, "by_band": {band: abs_rel, median_ratio}},
+    plus "confidence" (:func:`~hybrid_vo.eval.depth_metrics.confidence_report`, pooled over the
+    scored pixels) when ``predict_error(sample)`` gives the expected relative error (H, W),
+    called after ``predict`` on the same sample."""
+    from hybrid_vo.eval.depth_metrics import confidence_report, depth_errors
+    from hybrid_vo.frontend.depth import confidence_from_error
+
+    true_rel, pred_rel = [], []
 
     metric, median = [], []
     bands = {b: {"abs_rel": [], "median_ratio": []} for b in BANDS}
@@ -60,6 +66,12 @@ def evaluate(predict, samples, crop: bool) -> dict:
         metric.append(depth_errors(pred, gt, max_depth=MAX_DEPTH, mask=mask))
         median.append(depth_errors(pred, gt, max_depth=MAX_DEPTH, median_scaling=True, mask=mask))
         scored = np.isfinite(pred) & (gt > 1e-3) & (mask if mask is not None else True)
+        err = predict_error(s) if predict_error is not None else None
+        if err is not None:
+            m = scored & (gt < MAX_DEPTH)
+            p = np.clip(pred[m], 1e-3, MAX_DEPTH)
+            true_rel.append(np.abs(p - gt[m]) / gt[m])
+            pred_rel.append(np.asarray(err)[m])
         for lo, hi in BANDS:
             m = scored & (gt >= lo) & (gt < hi)
             e = depth_errors(pred, gt, max_depth=MAX_DEPTH, mask=m)
@@ -69,7 +81,11 @@ def evaluate(predict, samples, crop: bool) -> dict:
     by_band = {f"{lo}-{hi} m": {"abs_rel": float(np.mean(v["abs_rel"])) if v["abs_rel"] else None,
                                 "median_ratio": float(np.median(v["median_ratio"])) if v["median_ratio"] else None}
                for (lo, hi), v in bands.items()}
-    return {"metric": mean_metrics(metric), "median_scaled": mean_metrics(median), "by_band": by_band}
+    out = {"metric": mean_metrics(metric), "median_scaled": mean_metrics(median), "by_band": by_band}
+    if pred_rel:
+        t, e = np.concatenate(true_rel), np.concatenate(pred_rel)
+        out["confidence"] = confidence_report(t, e, confidence_from_error(e))
+    return out
 
 
 def kitti_samples(root: Path, seq: str, frames: tuple | None) -> list[dict]:
@@ -157,7 +173,8 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
     results, timing = {}, {}
     for name, (samples, crop) in sets.items():
         t = time.perf_counter()
-        results[f"{name}/learned"] = evaluate(lambda s: pred.predict(s["image"], s["intr"]), samples, crop)
+        results[f"{name}/learned"] = evaluate(lambda s: _learned(pred, s), samples, crop,
+                                              predict_error=lambda s: s.pop("pred_err"))
         timing[name] = (time.perf_counter() - t) / max(1, len(samples))
         if sgbm and samples and samples[0]["right"] is not None:
             for s in samples:
@@ -178,6 +195,13 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
     return report
 
 
+def _learned(pred, s: dict) -> np.ndarray:
+    """The network's depth of sample ``s``; its expected relative error (None without a
+    confidence channel) is left in ``s["pred_err"]`` for :func:`evaluate`."""
+    depth, s["pred_err"] = pred.predict_with_error(s["image"], s["intr"])
+    return depth
+
+
 def format_depth_report(report: dict) -> str:
     """The text table of a :func:`run_depth_eval` report (metric, median-scaled, by band)."""
     lines = [f"{'set/method':36s} {'scaling':8s} " + " ".join(f"{k:>8s}" for k in KEYS)]
@@ -191,6 +215,14 @@ def format_depth_report(report: dict) -> str:
         cells = [f"{b}: {v['abs_rel']:.3f} / {v['median_ratio']:.3f}" for b, v in r["by_band"].items()
                  if v["abs_rel"] is not None]
         lines.append(f"{name:36s} " + "   ".join(cells))
+    conf = {name: r["confidence"] for name, r in report["results"].items() if r.get("confidence", {}).get("spearman") is not None}
+    if conf:
+        lines.append("confidence channel: mean predicted / true relative error, Spearman rank correlation; "
+                     "share kept and AbsRel kept / dropped at confidence >= t")
+        for name, c in conf.items():
+            cells = [f">={t}: {k['share']:.2f} {k['abs_rel_kept'] or float('nan'):.3f} / {k['abs_rel_dropped'] or float('nan'):.3f}"
+                     for t, k in c["kept"].items()]
+            lines.append(f"{name:36s} {c['mean_pred_rel']:.3f} / {c['mean_true_rel']:.3f}, rho {c['spearman']:.2f}   " + "   ".join(cells))
     return "\n".join(lines)
 
 

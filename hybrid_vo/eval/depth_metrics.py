@@ -53,6 +53,38 @@ def depth_errors(pred: np.ndarray, gt: np.ndarray, min_depth: float = 1e-3, max_
     }
 
 
+def confidence_report(true_rel: np.ndarray, pred_rel: np.ndarray, confidence: np.ndarray,
+                      thresholds: tuple[float, ...] = (0.3, 0.5, 0.7)) -> dict:
+    """How well a predicted per-pixel relative error sizes and ranks the true one.
+
+    ``true_rel`` (N,) = |pred - gt| / gt of the scored pixels, ``pred_rel`` (N,) the network's
+    expected relative error there, ``confidence`` (N,) in [0, 1] derived from it. Returns the
+    mean of both errors, their Spearman rank correlation, and per threshold t the share of pixels
+    with confidence >= t and the mean true error of those kept and of those dropped (None where
+    a side is empty)."""
+    t = np.asarray(true_rel, dtype=np.float64).ravel()
+    e = np.asarray(pred_rel, dtype=np.float64).ravel()
+    c = np.asarray(confidence, dtype=np.float64).ravel()
+    if not (t.shape == e.shape == c.shape):
+        raise InputError(f"confidence_report needs arrays of one length, got {t.shape}, {e.shape}, {c.shape}")
+    if t.size < 2:
+        return {"pixels": int(t.size), "mean_true_rel": None, "mean_pred_rel": None, "spearman": None, "kept": {}}
+
+    from scipy.stats import spearmanr
+
+    spearman = None
+    if np.ptp(t) > 0 and np.ptp(e) > 0:   # a constant side has no ranking
+        spearman = float(spearmanr(t, e).statistic)
+    kept = {}
+    for th in thresholds:
+        m = c >= th
+        kept[f"{th:g}"] = {"share": float(m.mean()),
+                           "abs_rel_kept": float(t[m].mean()) if m.any() else None,
+                           "abs_rel_dropped": float(t[~m].mean()) if (~m).any() else None}
+    return {"pixels": int(t.size), "mean_true_rel": float(t.mean()), "mean_pred_rel": float(e.mean()),
+            "spearman": spearman, "kept": kept}
+
+
 def flow_errors(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict:
     """End-point error of flow (H, W, 2) against ground truth (H, W, 2) in pixels.
 

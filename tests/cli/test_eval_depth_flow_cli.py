@@ -22,7 +22,14 @@ def test_eval_depth_synthetic(tmp_path, capsys, cache, monkeypatch):
     assert code == 0, err
     rep = json.loads((tmp_path / "o" / "eval_depth.json").read_text())
     learned, sgbm = rep["results"]["synthetic_test/learned"], rep["results"]["synthetic_test/sgbm"]
-    assert learned["metric"]["images"] == 3 and 0 < learned["metric"]["abs_rel"] < 1
+    # the shipped weights measured 0.107 / 0.897 here (the previous weights 0.202 / 0.580); the
+    # bounds leave 30 % over the first and fail the second
+    assert learned["metric"]["images"] == 3 and 0 < learned["metric"]["abs_rel"] < 0.14
+    assert learned["metric"]["a1"] > 0.80
+    # the confidence channel ranks the error (measured rho 0.51) and its confident pixels are
+    # better than the rest (0.042 against 0.145 at >= 0.5)
+    conf = learned["confidence"]
+    assert conf["spearman"] > 0.3 and conf["kept"]["0.5"]["abs_rel_kept"] < 0.5 * conf["mean_true_rel"]
     assert 0 < sgbm["coverage_of_gt"] <= 1
     assert "synthetic_test/learned" in out and "no KITTI root" in err
     assert (tmp_path / "o" / "eval_depth.png").read_bytes()[:4] == b"\x89PNG"

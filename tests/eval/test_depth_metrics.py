@@ -33,3 +33,34 @@ def test_flow_errors():
     m = flow_errors(pred, gt)
     assert m["n"] == 12 and m["epe"] == pytest.approx(14 / 12) and m["outliers"] == pytest.approx(1 / 12)
     assert flow_errors(pred, gt, mask=np.zeros((3, 4), bool))["epe"] is None
+
+
+def test_confidence_report_sizes_and_ranks_the_error():
+    """A predicted error equal to the true one ranks it perfectly (rho 1) and keeps the small
+    errors; a shuffled prediction ranks nothing (|rho| small) and keeps the mean error."""
+    from hybrid_vo.eval.depth_metrics import confidence_report
+
+    rng = np.random.default_rng(0)
+    true = rng.exponential(0.15, 20000)
+    conf = np.exp(-true / 0.1)
+    r = confidence_report(true, true, conf)
+    assert r["spearman"] == pytest.approx(1.0) and r["pixels"] == 20000
+    assert r["mean_pred_rel"] == pytest.approx(r["mean_true_rel"])
+    k = r["kept"]["0.5"]   # conf >= 0.5 <=> error <= 0.0693
+    assert k["share"] == pytest.approx(np.mean(true <= 0.1 * np.log(2)), abs=1e-4)
+    assert k["abs_rel_kept"] < 0.04 < 0.15 < k["abs_rel_dropped"]
+    shuffled = rng.permutation(true)
+    s = confidence_report(true, shuffled, np.exp(-shuffled / 0.1))
+    assert abs(s["spearman"]) < 0.03
+    assert s["kept"]["0.5"]["abs_rel_kept"] == pytest.approx(true.mean(), rel=0.05)
+
+
+def test_confidence_report_edge_cases():
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.depth_metrics import confidence_report
+
+    assert confidence_report(np.array([0.1]), np.array([0.1]), np.array([0.4]))["spearman"] is None
+    r = confidence_report(np.array([0.1, 0.2]), np.array([0.3, 0.3]), np.array([0.9, 0.9]))
+    assert r["spearman"] is None and r["kept"]["0.5"]["abs_rel_dropped"] is None
+    with pytest.raises(InputError, match="one length"):
+        confidence_report(np.zeros(3), np.zeros(2), np.zeros(3))
