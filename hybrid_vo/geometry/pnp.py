@@ -109,17 +109,12 @@ class PnPConfig:
     # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
     cov_scale_rot: float = 4.7     # calibrated: synthetic 00+02, 300 frames each, SGBM depth
     cov_scale_trans: float = 8.4
-    # the same for the essential mode's covariance: synthetic 00+02 with world seed 50 (worlds
-    # no shipped network was trained on: hybrid_vo.datasets.splits.TUNING_SEED), 300 frames
-    # each, learned depth, as median block NEES / 2.366 (the chi2(3) median; the mean is ruled
-    # by a few gross failures that the robust kernel handles), with klt_warp (the polish
-    # changes PnP's errors): rot 2.84, trans 4.87 unscaled (hybrid-vo calibrate --seqs 00,02
-    # --seed 50). Without the polish they were 1.25 / 2.78; recalibrated, the seed-50 worlds
-    # read fused 2.82 % / 0.74 deg/100 m against 2.83 / 0.76 and the real dev clips 7.49 %
-    # against 7.52 (docs/road.md). Seed 0, whose 00 the depth network was trained on, gave
-    # 1.07 / 2.03 before the polish
-    essential_cov_scale_rot: float = 1.2
-    essential_cov_scale_trans: float = 2.06
+    # the same for the essential mode's covariance, calibrated with the shipped learned depth
+    # on training worlds no network saw (hybrid-vo calibrate --seqs 00,02 --seed 50: median
+    # block NEES / 2.366, the chi2(3) median, since a few gross failures rule the mean);
+    # recalibrate whenever the depth weights change (the history: docs/road.md)
+    essential_cov_scale_rot: float = 1.08
+    essential_cov_scale_trans: float = 1.52
     max_translation: float = 5.0           # m per frame; more is implausible for a car
     max_rotation: float = 0.35             # rad per frame
     max_translation_sigma: float = 1.0     # m; a looser solution is degenerate

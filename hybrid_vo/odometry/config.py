@@ -173,7 +173,6 @@ class PipelineConfig:
     skip_strides: tuple[int, ...] = field((2,), ge=2)
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
     # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
-    # calibrated with the PnP scales above: ratio of the stride-2 to the stride-1 median NEES
-    # (synthetic 00+02 with seed 50, learned depth, auto mode, pnp.klt_warp: hybrid-vo
-    # calibrate --seqs 00,02 --seed 50; 1.33 without the polish, 1.7 with seed 0)
-    skip_cov_scale: float = field(1.12, gt=0.0)
+    # calibrated with the PnP scales: ratio of the stride-2 to the stride-1 median NEES
+    # (hybrid-vo calibrate --seqs 00,02 --seed 50, the shipped learned depth)
+    skip_cov_scale: float = field(1.22, gt=0.0)

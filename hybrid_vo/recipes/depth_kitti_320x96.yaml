@@ -8,8 +8,8 @@
 # clips each, moving cars); KITTI stereo 01/02/08 and the raw drive; validation on KITTI 09
 # (against SGBM), generated world 00/seed 1000 and the 09 trajectory world of seed 1001.
 # Held out: KITTI 00, every world of seeds 2000+ and the test trajectories 03-07, 10.
-time_limit_min: 75
-epochs: 8
+time_limit_min: 80
+epochs: 6
 lr_schedule: cosine
 lr: 0.0004
 threads: 2
