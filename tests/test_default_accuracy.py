@@ -6,9 +6,11 @@ per pair).
 
 The bounds are regression guards for the shipped networks and defaults, not figures of merit:
 each sits about 30 % above what today's main measures and below what a visibly degraded
-configuration gives (the road stream or the GNC kernel off, a camera height 15 % off, PnP
-instead of the essential-matrix mode). Re-measure them when the shipped weights change
-(commands in each comment) and keep them under the degraded figures.
+configuration gives (a camera height 15 % off; PnP instead of the essential-matrix mode on the
+synthetic world's rotation). With the current depth the road stream is all but out of the
+fusion and GNC changes little on these clips, so turning either off is no longer a
+degradation here (measured below). Re-measure the bounds when the shipped weights or the
+fusion defaults change (commands in each comment) and keep them under the degraded figures.
 """
 from __future__ import annotations
 
@@ -18,24 +20,24 @@ import json
 from cli_helpers import run
 
 # --- synthetic test-split world 07, frames 40-99 (52 m, after the start-up acceleration) ---
-# measured with the weights shipped at commit bd495cb (depth_kitti_320x96.pt, lvo_3d.pt):
-#   fused scale_err_pct 4.49, rot_err_deg 0.0281
+# measured with the depth weights of commit cfb2209 and the fusion defaults chosen for them
+# (docs/decisions.md): fused scale_err_pct 6.34, rot_err_deg 0.0265
 #   run_compare("07", sequence=open_synthetic_sequence("07", frames=(40, 100)), out=...)
 #   (= hybrid-vo compare --seq 07 --frames 40:100 with no KITTI root)
-# degraded (same clip): road.enabled false 6.67 / 0.0288; fusion.robust none 4.39 / 0.0468;
-#   both 7.14 / 0.0377; road.camera_height_m 1.40 15.76 / 0.0281; pnp.method pnp 19.94 / 0.1199
+# degraded (same clip): road.camera_height_m 1.40 19.76 / 0.0266; pnp.method pnp 7.32 / 0.0842;
+#   not degradations here: road.enabled false 3.96 / 0.0265, fusion.robust none 6.32 / 0.0268
 SYNTH_WORLD, SYNTH_FRAMES = "07", (40, 100)
-SYNTH_MAX_SCALE_ERR_PCT = 5.8
-SYNTH_MAX_ROT_ERR_DEG = 0.036
+SYNTH_MAX_SCALE_ERR_PCT = 8.2
+SYNTH_MAX_ROT_ERR_DEG = 0.035
 
 # --- real KITTI 01, grey camera 0 (stereo partner 1), frames 0-50 (52 m) ---
-# measured with the same weights: fused scale_err_pct 7.71, rot_err_deg 0.0785
+# measured with the same weights and defaults: fused scale_err_pct 6.41, rot_err_deg 0.0867
 #   hybrid-vo compare --seq 01 --root ../shared/data/kitti --camera 0 --frames 0:51
-# degraded: road.enabled false 11.69 / 0.0783; fusion.robust none 9.08 / 0.1375;
-#   both 15.54 / 0.1356; road.camera_height_m 1.40 15.09 / 0.0790
+# degraded: road.camera_height_m 1.40 16.32 / 0.0981; not degradations here: road.enabled
+#   false 5.97 / 0.0858, fusion.robust none 7.73 / 0.0919, pnp.method pnp 6.02 / 0.0990
 KITTI_SEQ, KITTI_CAMERA, KITTI_FRAMES = "01", 0, "0:51"
-KITTI_MAX_SCALE_ERR_PCT = 10.0
-KITTI_MAX_ROT_ERR_DEG = 0.105
+KITTI_MAX_SCALE_ERR_PCT = 8.3
+KITTI_MAX_ROT_ERR_DEG = 0.113
 
 
 def _fused(summary: dict) -> dict:

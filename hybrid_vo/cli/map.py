@@ -31,7 +31,7 @@ def map_command(
     window_margin: float = typer.Option(10.0, "--window-margin", help="metres beyond the longest ray before a tile or block is finalised"),
     consistency: int = typer.Option(0, "--consistency", help="multi-view depth check: a pixel enters only where a frame among the n on each side agrees with its depth (0 = off)"),
     consistency_tol: float = typer.Option(0.05, "--consistency-tol", help="relative depth difference that still counts as agreement"),
-    min_confidence: float = typer.Option(0.5, "--min-confidence", help="learned depth with a confidence channel: least confidence used (exp(-expected relative error / 0.1))"),
+    min_confidence: float = typer.Option(0.3, "--min-confidence", help="learned depth with a confidence channel: least confidence used (exp(-expected relative error / 0.1))"),
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""

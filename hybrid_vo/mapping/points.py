@@ -29,7 +29,9 @@ class DepthFilter:
         exceeds this (0.1 = a 10 % jump); <= 0 disables the edge test.
     erode_px: erode the valid mask by this many pixels (drops the border against sky/invalid
         and the image border); 0 disables.
-    min_confidence: keep pixels whose confidence is at least this (only when one is given).
+    min_confidence: keep pixels whose confidence is at least this (only when one is given);
+        0.3 has the best F-score of {0, 0.3, 0.5, 0.7} on training world 02 / seed 50
+        (tools/eval_map.py, docs/mapping.md).
     stride: keep every ``stride``-th pixel in u and v (subsampling; 1 keeps all).
     """
 
@@ -37,7 +39,7 @@ class DepthFilter:
     max_depth: float = 40.0
     max_rel_gradient: float = 0.1
     erode_px: int = 1
-    min_confidence: float = 0.5
+    min_confidence: float = 0.3
     stride: int = 1
 
     def __post_init__(self):

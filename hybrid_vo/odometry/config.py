@@ -113,26 +113,23 @@ class FusionConfig:
     # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
     # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
     pnp_cov_scale: tuple[float, float] = field((-1.0, -1.0), gt=0.0, allow=(-1.0,))
-    # lvo: chosen with lvo_align below by tools/sweep_fusion.py on the synthetic training
-    # worlds 00, 01, 08, 09 (300 frames; 02 left out for its sunk-camera stretch) with the
-    # shipped 24 000-step L-VO (median-calibrated): rot {1, 3, 10} x trans {3, 10, 30, 100} x
-    # lvo_align {none, scale, scale_rotation}; (1, 100) with "scale" read 1.31 % / 1.04
-    # deg/100 m against 1.35 / 1.14 for the former (10, 30) with "scale_rotation" (docs/lvo.md).
-    # Its rotation is worth its calibrated weight; its translation is trusted 10x less than
-    # calibrated (100 in variance): its scale is the learned one, aligned to PnP's anyway
-    lvo_cov_scale: tuple[float, float] = field((1.0, 100.0), gt=0.0)
+    # lvo, road and lvo_align below: chosen together by tools/sweep_fusion.py on the synthetic
+    # training worlds 00, 02, 08, 09 (seed 50, 300 frames) with the shipped depth and L-VO
+    # weights: lowest mean t_rel + r_rel over lvo rot {1, 3} x trans {30, 100, 300} x
+    # lvo_align {none, scale} x road trans {2.3, 10, 100, 10000} (docs/decisions.md). L-VO's
+    # rotation is trusted at 3x its calibrated variance, its translation at 30x
+    lvo_cov_scale: tuple[float, float] = field((3.0, 30.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
-    # direction are loose by construction, so only the translation one matters): 2.3 = median
-    # length NEES / the chi2(1) median (1.042 / 0.455 over 408 accepted pairs of the synthetic
-    # training worlds 00, 02, 08; real dev clips 1.124 over 54). Fused: training worlds mean
-    # t_rel 2.06 % either way, real dev clips pooled 7.82 % against 7.89 % at 1
-    road_cov_scale: tuple[float, float] = field((1.0, 2.3), gt=0.0)
+    # direction are loose by construction, so only the translation one matters). 10000 (a
+    # hundredfold standard deviation) all but leaves the road's length out of the graph: with
+    # the current depth the road stream reads 6-19 % on those worlds against PnP's 0.9-2.6
+    road_cov_scale: tuple[float, float] = field((1.0, 10000.0), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
     # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
     # PnP stream over the previous lvo_align_window pairs (causal, so online and batch
     # agree; hybrid_vo.fusion.bias), before L-VO enters the graph; "none" keeps L-VO as is
-    lvo_align: Literal["none", "scale", "scale_rotation"] = "scale"
+    lvo_align: Literal["none", "scale", "scale_rotation"] = "none"
     lvo_align_window: int = field(50, ge=1)
     # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
     # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
