@@ -125,7 +125,7 @@ def test_failed_pair_falls_back_explicitly():
 def test_missing_learned_depth_falls_back_to_sgbm_or_errors(monkeypatch, street):
     fake = types.ModuleType("hybrid_vo.frontend.depth")
 
-    def load_depth_predictor(path=None):
+    def load_depth_predictor(path=None, **options):   # backend=..., as the pipeline calls it
         raise InputError("shipped depth weights not found", "weights/depth.pt")
 
     fake.load_depth_predictor = load_depth_predictor

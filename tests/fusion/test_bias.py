@@ -107,7 +107,7 @@ def _streams(n: int, rng, lvo_scale: float = 0.8) -> tuple[StreamResults, np.nda
 def test_online_measurements_equal_the_batch_alignment():
     r, _ = _streams(80, np.random.default_rng(3))
     r.ok["pnp"][10:14] = False
-    cfg = FusionConfig(lvo_align_window=20)
+    cfg = FusionConfig(lvo_align="scale", lvo_align_window=20)
     a = align_lvo(r, cfg, r.done)
     online = lvo_aligner(cfg, r.done)        # as the iSAM2 loop runs it: correct, then record
     for k in range(r.done):
