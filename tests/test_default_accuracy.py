@@ -20,23 +20,23 @@ import json
 from cli_helpers import run
 
 # --- synthetic test-split world 07, frames 40-99 (52 m, after the start-up acceleration) ---
-# measured with the depth weights of commit cfb2209 and the fusion defaults chosen for them
-# (docs/decisions.md): fused scale_err_pct 6.34, rot_err_deg 0.0265
+# measured with the depth weights of commit cfb2209 and the road / fusion defaults chosen for
+# them (docs/decisions.md): fused scale_err_pct 5.85, rot_err_deg 0.0265
 #   run_compare("07", sequence=open_synthetic_sequence("07", frames=(40, 100)), out=...)
 #   (= hybrid-vo compare --seq 07 --frames 40:100 with no KITTI root)
-# degraded (same clip): road.camera_height_m 1.40 19.76 / 0.0266; pnp.method pnp 7.32 / 0.0842;
-#   not degradations here: road.enabled false 3.96 / 0.0265, fusion.robust none 6.32 / 0.0268
+# degraded (same clip): road.camera_height_m 1.40 19.35 / 0.0266; pnp.method pnp 6.17 / 0.0842;
+#   not degradations here: road.enabled false 3.96 / 0.0265, fusion.robust none 5.83 / 0.0268
 SYNTH_WORLD, SYNTH_FRAMES = "07", (40, 100)
-SYNTH_MAX_SCALE_ERR_PCT = 8.2
+SYNTH_MAX_SCALE_ERR_PCT = 7.6
 SYNTH_MAX_ROT_ERR_DEG = 0.035
 
 # --- real KITTI 01, grey camera 0 (stereo partner 1), frames 0-50 (52 m) ---
-# measured with the same weights and defaults: fused scale_err_pct 6.41, rot_err_deg 0.0867
+# measured with the same weights and defaults: fused scale_err_pct 6.16, rot_err_deg 0.0867
 #   hybrid-vo compare --seq 01 --root ../shared/data/kitti --camera 0 --frames 0:51
-# degraded: road.camera_height_m 1.40 16.32 / 0.0981; not degradations here: road.enabled
-#   false 5.97 / 0.0858, fusion.robust none 7.73 / 0.0919, pnp.method pnp 6.02 / 0.0990
+# degraded: road.camera_height_m 1.40 16.28 / 0.0981; not degradations here: road.enabled
+#   false 5.97 / 0.0858, fusion.robust none 7.41 / 0.0920, pnp.method pnp 4.71 / 0.0989
 KITTI_SEQ, KITTI_CAMERA, KITTI_FRAMES = "01", 0, "0:51"
-KITTI_MAX_SCALE_ERR_PCT = 8.3
+KITTI_MAX_SCALE_ERR_PCT = 8.0
 KITTI_MAX_ROT_ERR_DEG = 0.113
 
 

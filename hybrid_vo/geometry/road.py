@@ -137,9 +137,12 @@ class RoadConfig:
     # RoadNormalFilter, a Kalman filter on the normal's two tilt angles). EXPERIMENT: exact on
     # a rendered plane, but its fits lean 0.4-1.3 deg nose down on the synthetic worlds (with
     # the true motion too) and on real KITTI 08, so the length reads 5-10 % short there; keep
-    # "depth" (docs/road.md, "The road's own normal")
-    # "prior": the configured pitch, fixed (an experiment; docs/road.md, "The rig's pitch")
-    normal_from: Literal["depth", "homography", "prior"] = "depth"
+    # it off (docs/road.md, "The road's own normal")
+    # "prior": the configured pitch, fixed. The default since the depth network with the
+    # ResNet encoder: on the seed-50 training worlds 00, 02, 08, 09 the road stream reads 7.5 %
+    # mean t_rel with it against 9.9 % with "depth", and the fusion 1.19 against 1.28 %
+    # (docs/decisions.md, "The road's normal")
+    normal_from: Literal["depth", "homography", "prior"] = "prior"
     # the rig's pitch: the camera's pitch over the road under the car, a steady property of
     # the rig (its mounting and load) that the road ahead leaves only for a while (a crest, a
     # dip, an on-ramp). Estimated as the weighted median of the prior pitch (weight

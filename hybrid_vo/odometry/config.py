@@ -116,14 +116,15 @@ class FusionConfig:
     # lvo, road and lvo_align below: chosen together by tools/sweep_fusion.py on the synthetic
     # training worlds 00, 02, 08, 09 (seed 50, 300 frames) with the shipped depth and L-VO
     # weights: lowest mean t_rel + r_rel over lvo rot {1, 3} x trans {30, 100, 300} x
-    # lvo_align {none, scale} x road trans {2.3, 10, 100, 10000} (docs/decisions.md). L-VO's
+    # lvo_align {none, scale} x road trans {2.3, 10, 100, 10000}, road.fit.normal_from prior
+    # (docs/decisions.md). L-VO's
     # rotation is trusted at 3x its calibrated variance, its translation at 30x
     lvo_cov_scale: tuple[float, float] = field((3.0, 30.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
-    # direction are loose by construction, so only the translation one matters). 10000 (a
-    # hundredfold standard deviation) all but leaves the road's length out of the graph: with
-    # the current depth the road stream reads 6-19 % on those worlds against PnP's 0.9-2.6
-    road_cov_scale: tuple[float, float] = field((1.0, 10000.0), gt=0.0)
+    # direction are loose by construction, so only the translation one matters). 100 (a
+    # tenfold standard deviation): on those worlds the road stream reads 3.9-17 % against
+    # PnP's 0.9-2.6, so its length only nudges the graph
+    road_cov_scale: tuple[float, float] = field((1.0, 100.0), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
     # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the

@@ -421,7 +421,8 @@ def test_rig_tilt_is_the_prior_until_the_frames_outweigh_it():
 
 
 def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
-    """The camera stands level on a level road (rig pitch 0), but its learned depth draws the
+    """(normal_from "depth", where the rig gate acts.) The camera stands level on a level road
+    (rig pitch 0), but its learned depth draws the
     road ahead pitched 0.03 rad nose down (KITTI 09: the road 6-20 m ahead drops away). Along
     that tracked normal the homography reads the step about 14 % short; with the rig gate it
     takes the rig's normal, level, and reads the step."""
@@ -434,7 +435,7 @@ def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
     bent = plane_depth(normal_from_pitch(-0.03))
     reads = {}
     for gate in (0.0, 0.01):
-        s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=gate))
+        s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=gate, normal_from="depth"))
         rt, rd = s.pair(img0, img1, bent, T1)
         assert rd.ok and pitch_of(s.depth_tracker.normal) == pytest.approx(-0.03, abs=2e-3)
         assert rt.ok, rt.status
@@ -443,7 +444,7 @@ def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
     assert 0.8 < reads[0.0] < 0.92
     assert reads[0.01] == pytest.approx(1.0, abs=0.01)
     # within the gate the tracked normal is kept (suspension pitch, a uniform slope)
-    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01))
+    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01, normal_from="depth"))
     s.pair(img0, img1, plane_depth(normal_from_pitch(-0.005)), T1)
     assert not s.rig_used
     # a fixed prior normal, or the homography's own normal filter, takes no rig normal
@@ -452,7 +453,7 @@ def test_rig_normal_carries_the_homography_where_the_road_ahead_leaves_it():
         s.pair(img0, img1, bent, T1)
         assert s._ahead_leaves_rig() and not s.rig_used
     # and a pair without a motion leaves no stale flag
-    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01))
+    s = RoadStream(INTR, RoadConfig(pitch_rad=0.0, rig_gate_rad=0.01, normal_from="depth"))
     s.pair(img0, img1, bent, T1)
     assert s.rig_used
     s.pair(img0, img1, bent, None)
