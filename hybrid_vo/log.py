@@ -2,7 +2,7 @@
 ``logging.getLogger(__name__)``) and never prints.
 
 The command line (and the scripts in tools/) call :func:`enable_stderr`, which shows INFO and
-above on stderr as plain lines, as the one-line notes of ../shared/DESIGN.md's CLI contract;
+above on stderr as plain lines, as the one-line notes of the CLI contract (docs/conventions.md);
 a program that imports the package sees nothing unless it configures logging itself.
 """
 from __future__ import annotations

@@ -8,7 +8,7 @@ Per frame pair k -> k+1 the runner reads frame k+1 (the frame after next is deco
 reader thread), and the :class:`~hybrid_vo.odometry.step.OdometryStep` computes the flow,
 the depth, the PnP/RANSAC estimate and its skip factors (on a worker thread beside the
 networks with ``run.parallel``) and the L-VO estimate. Every stream stores T_rel (camera k+1
-in camera k) and a 6x6 covariance in the frame of camera k (../shared/DESIGN.md) with an ok
+in camera k) and a 6x6 covariance in the frame of camera k (docs/conventions.md) with an ok
 flag and a status. :class:`~hybrid_vo.fusion.streams.StreamFusion` fuses them in a GTSAM pose
 graph, online (iSAM2) or at the end (batch); a pair no stream measured gets a
 constant-velocity factor with an inflated covariance (said in ``notes``), never a silent pose.

@@ -1,4 +1,4 @@
-"""Depth and flow files (../shared/DESIGN.md).
+"""Depth and flow files (docs/conventions.md).
 
 Depth: 16-bit PNG, value = round(depth_m * 256), 0 = invalid (KITTI depth benchmark).
 Flow: float32 .npy of shape (H, W, 2), (u, v) pixels from frame k to k+1.

@@ -1,6 +1,6 @@
 """One entry point for every data source: :func:`open_sequence`.
 
-The root is resolved as ../shared/DESIGN.md says: ``root`` (``--root``), else
+The root is resolved as docs/conventions.md says: ``root`` (``--root``), else
 ``$HYBRID_VO_KITTI``, else ``data/kitti`` (in the working directory, then in the repository)
 when present, else the built-in synthetic world (rendered on demand and cached; said on
 stderr): :func:`open_synthetic_sequence`, the one opener of synthetic worlds.

@@ -1,7 +1,7 @@
 """Image files of a sequence: listing frames, checking sizes cheaply, reading and resizing
 images, depth maps and flow fields to the working size.
 
-Resizing follows ../shared/DESIGN.md: images with area averaging (cv2.INTER_AREA when
+Resizing follows docs/conventions.md: images with area averaging (cv2.INTER_AREA when
 shrinking, bilinear when enlarging); depth never averages invalid (0) pixels in; flow is
 resized like an image and its (u, v) scaled by the size ratio. Pixel centres sit at integer
 coordinates, matching :meth:`hybrid_vo.geometry.camera.Intrinsics.scaled`.

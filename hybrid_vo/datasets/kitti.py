@@ -1,6 +1,6 @@
 """KITTI odometry sequences (and the synthetic worlds that export the same layout).
 
-Layout (../shared/DESIGN.md)::
+Layout (docs/conventions.md)::
 
     ROOT/sequences/NN/image_{0,1,2,3}/%06d.png   grey (0, 1) and colour (2, 3) cameras
     ROOT/sequences/NN/calib.txt                  P0..P3, Tr (velodyne -> camera 0)

@@ -1,4 +1,4 @@
-"""Trajectory files: KITTI odometry and TUM formats, both directions (../shared/DESIGN.md).
+"""Trajectory files: KITTI odometry and TUM formats, both directions (docs/conventions.md).
 
 KITTI: one line per frame, the 12 row-major values of the top 3x4 block of T_world_cam
 (a full 16-value 4x4 row is accepted too). TUM: ``t tx ty tz qx qy qz qw`` per line, ``#``

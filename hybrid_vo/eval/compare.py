@@ -3,7 +3,7 @@
 :func:`run_compare` runs the pipeline's streams (PnP, L-VO, fused) and the baselines, scores
 each trajectory (:func:`evaluate`: KITTI t_rel / r_rel, ATE, drift and per-frame errors), the
 streams' NEES, and writes OUT/<method>/NN.txt, OUT/gt/NN.txt, OUT/config.yaml (the
-configuration that ran), OUT/summary.json (../shared/DESIGN.md; paths relative to OUT) and PNG
+configuration that ran), OUT/summary.json (docs/conventions.md; paths relative to OUT) and PNG
 plots. :func:`format_table` renders a summary as the Table-I style text ``hybrid-vo compare``
 prints. Runs shorter than 100 m have no KITTI segment: then the drift over the run and
 per-frame translation, scale and rotation errors are reported instead of t_rel / r_rel.

@@ -1,5 +1,5 @@
 """Results of many runs in one table (``hybrid-vo report``, like evo_res): the summary.json
-files that ``hybrid-vo compare`` writes (../shared/DESIGN.md), one row per run, one column
+files that ``hybrid-vo compare`` writes (docs/conventions.md), one row per run, one column
 per method and metric, a mean row, as markdown, CSV and a PNG bar plot.
 
 A run's summary is ``{"sequence", "frames", "source", "methods": {m: {"t_rel", "r_rel",

@@ -2,7 +2,7 @@
 
 Every estimator is a :class:`FlowEstimator`: ``flow = est(img1, img2)`` takes two RGB uint8
 images (H, W, 3) of the same size and returns (H, W, 2) float32 flow (u, v) in pixels from
-frame k (img1) to frame k+1 (img2), stored per pixel of img1 (../shared/DESIGN.md).
+frame k (img1) to frame k+1 (img2), stored per pixel of img1 (docs/conventions.md).
 
 :func:`forward_backward_mask` marks pixels whose forward flow is undone by the backward flow
 (occlusions, out-of-view motion and mismatches fail the check).

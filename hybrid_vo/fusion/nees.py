@@ -2,7 +2,7 @@
 
 For a calibrated 6-dof estimator the mean NEES is 6 (chi^2 with 6 degrees of freedom);
 larger means over-confident covariances, smaller under-confident. Errors and covariances are
-in the frame of the first pose of each pair (../shared/DESIGN.md):
+in the frame of the first pose of each pair (docs/conventions.md):
 e = (Log(R_gt R_est^T), t_gt - t_est).
 """
 from __future__ import annotations

@@ -19,7 +19,7 @@ Example::
     covs = g.marginal_covariances()               # (N, 6, 6)
 
 Covariance conventions (rotation first, GTSAM Pose3 order):
-- ``cov_frame="first"`` (default, ../shared/DESIGN.md): the error (d_theta, d_t) of
+- ``cov_frame="first"`` (default, docs/conventions.md): the error (d_theta, d_t) of
   T_rel = inv(T_i) @ T_j with R_true = Exp(d_theta) R and t_true = t + d_t, both expressed in the
   axes of the first pose i. This is what a network regressing t and rotation angles in camera i
   predicts.

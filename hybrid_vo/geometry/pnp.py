@@ -13,7 +13,7 @@ backward checked, optionally LK-refined flow vectors) and solved by ``PnPConfig.
 - "auto" (default): essential, and PnP where the essential step is ill posed (too little
   parallax: turning on the spot, creeping) or fails.
 
-Conventions (../shared/DESIGN.md):
+Conventions (docs/conventions.md):
 - OpenCV returns T_{k+1<-k} (points of camera k into camera k+1); the result here is
   ``T_rel = inv(T_{k+1<-k}) = inv(T_k) @ T_{k+1}`` (camera k+1 in camera k).
 - The covariance is 6x6 in GTSAM Pose3 order (rotation, translation) "in the frame of the first

@@ -45,10 +45,10 @@ Steps (:class:`RoadTracker.step` runs them per pair):
    Huber location of the inliers' distances along the tracked normal, so one pair's noisy
    tilt (1 degree moves a height extrapolated from 15 m ahead by 15 %) does not reach the scale.
 
-Camera frame as in DESIGN.md: x right, y down, z forward; the road normal points down (+y).
+Camera frame as in docs/conventions.md: x right, y down, z forward; the road normal points down (+y).
 Pitch follows VISO2's convention (negative = nose down): n = (0, cos(-pitch), sin(-pitch)).
 
-Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (DESIGN.md) and pitch
+Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (docs/conventions.md) and pitch
 -0.012 rad, the rig's pitch over the road as SGBM stereo measures it on the odometry clips 01,
 02 and 08 (-0.010, -0.011, -0.014; ``tools/diag_road.py --sgbm-plane``; the paper ran VISO2-M
 with 1.7 m, pitch -0.03 rad, which ``compare``'s fixed-height baseline takes only with
@@ -994,7 +994,7 @@ def two_view_tracker(cfg: RoadConfig) -> RoadTracker:
 
 
 def essential_motion(T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """DESIGN's T_rel (camera k+1 in camera k, 4x4) -> (R, t_unit) of X_1 = R X_0 + t with
+    """the T_rel of docs/conventions.md (camera k+1 in camera k, 4x4) -> (R, t_unit) of X_1 = R X_0 + t with
     |t_unit| = 1, the form :func:`points_from_two_view` and :func:`fit_road_homography` take."""
     R = np.asarray(T_rel, float)[:3, :3].T
     t = -R @ np.asarray(T_rel, float)[:3, 3]

@@ -1,6 +1,6 @@
 """SE(3) and Euler-angle helpers on numpy arrays (float64).
 
-Conventions (../shared/DESIGN.md): poses are T_world_cam (4x4); the relative motion from
+Conventions (docs/conventions.md): poses are T_world_cam (4x4); the relative motion from
 frame k to k+1 is ``T_rel = inv(T_k) @ T_{k+1}``; Euler angles are (e_z, e_y, e_x) with
 ``R = Rz(e_z) @ Ry(e_y) @ Rx(e_x)``; 6-vectors and 6x6 covariances use GTSAM's Pose3 tangent
 order (rotation first, then translation).

@@ -10,7 +10,7 @@ connected regressors (128, 128 hidden units, ReLU):
 * translation head, 6 outputs: (mu_x, mu_z, log sigma_x, log sigma_z, rho_raw, y), metres;
   rho = tanh(rho_raw) (see :mod:`hybrid_vo.lvo.bivariate`);
 * rotation head, 3 outputs: Euler angles (e_z, e_y, e_x) in DEGREES (R = Rz Ry Rx,
-  ../shared/DESIGN.md); degrees keep the targets near unit scale.
+  docs/conventions.md); degrees keep the targets near unit scale.
 
 What goes into stream B (``depth_inputs``): "fz" is the paper's depth flow F_Z alone;
 "fz+invdepth" (default) adds the inverse depth D_k of frame k as a second channel, which

@@ -1,7 +1,7 @@
 """What the odometry produces: per-pair stream results (resumable on disk) and the run's result.
 
 Every stream stores, per frame pair k (frames k, k+1), T_rel (camera k+1 in camera k), a 6x6
-covariance in the frame of camera k (rotation first, ../shared/DESIGN.md), an ok flag and a
+covariance in the frame of camera k (rotation first, docs/conventions.md), an ok flag and a
 status string. A stride-s PnP stream (:func:`skip_stream`) holds frames i -> i + s at entry i.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Export a synthetic world in the KITTI odometry layout (../shared/DESIGN.md), plus exact
+"""Export a synthetic world in the KITTI odometry layout (docs/conventions.md), plus exact
 ground truth, and a cache of such worlds for commands that run without KITTI.
 
 Layout written under ROOT::

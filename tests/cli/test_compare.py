@@ -1,4 +1,4 @@
-"""hybrid-vo compare: outputs per DESIGN.md on an analytic street world, real KITTI clips,
+"""hybrid-vo compare: outputs per docs/conventions.md on an analytic street world, real KITTI clips,
 short-run reporting, and bad input (exit 2)."""
 from __future__ import annotations
 
