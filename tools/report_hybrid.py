@@ -40,21 +40,10 @@ TEST_SPLIT = "03,04,05,06,07,10"
 
 
 def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0, trajectories: Path | None = None):
-    """Frames 0..frames-1 of the cached synthetic world (seq, seed): its generated drive, or
-    with ``trajectories`` (a folder of KITTI pose files) the world laid along the real
-    trajectory ``trajectories``/SEQ.txt (all of it when it is shorter than ``frames``)."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-    from hybrid_vo.errors import InputError
+    """The world a report scores (hybrid_vo.datasets.factory.open_tuning_world)."""
+    from hybrid_vo.datasets.factory import open_tuning_world
 
-    if trajectories is None:
-        return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
-    poses = Path(trajectories) / f"{seq}.txt"
-    if not poses.is_file():
-        raise InputError(f"no trajectory for world {seq}", poses)
-    with open(poses) as f:
-        n = sum(1 for line in f if line.strip())
-    return open_synthetic_sequence(seq, frames=(0, min(int(frames), n)), size=size, seed=seed, reason=None,
-                                   trajectory=poses)
+    return open_tuning_world(seq, frames, size=size, seed=seed, trajectories=trajectories)
 
 
 def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed: int = 0,

@@ -9,6 +9,7 @@ t_rel + r_rel over the worlds; t_rel in %, r_rel in deg/100 m) is printed as YAM
 
     python tools/sweep_fusion.py                  # the 8 training worlds, 300 frames each
     python tools/sweep_fusion.py --seqs 00,02,08 --frames 300 --config my.yaml
+    python tools/sweep_fusion.py --seqs 00,02,08,09 --trajectories ../shared/data/kitti/poses  # along the real drives
 
 Grids: ``--lvo-rot`` / ``--lvo-trans`` (L-VO rotation / translation variance multipliers),
 ``--lvo-align`` (FusionConfig.lvo_align modes), ``--pnp-rot`` / ``--pnp-trans`` (PnP
@@ -33,7 +34,7 @@ def floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
+def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajectories=None) -> dict:
     import dataclasses
 
     from hybrid_vo.config import load_config
@@ -41,13 +42,13 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
     from hybrid_vo.fusion.streams import fuse, stream_cov_scales
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.pipeline import run_pipeline
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
+    from hybrid_vo.datasets.factory import open_tuning_world
 
     cfg = load_config(PipelineConfig, config)
     cfg.run.progress = False
     runs = []
     for q in seqs:
-        seq = open_synthetic_sequence(q, frames=(0, frames), seed=seed, reason=None)
+        seq = open_tuning_world(q, frames, seed=seed, trajectories=trajectories)
         r = run_pipeline(seq, cfg, out_dir=out / q)
         runs.append((q, seq.poses, r))
         print(f"{q}: streams ready (depth {r.depth_source})", file=sys.stderr)
@@ -80,6 +81,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0) -> dict:
                for q, gt, r in runs}
     best = rows[0]
     res = {"sequences": list(seqs), "seed": seed, "frames": frames, "config": config, "grids": grids,
+           "trajectories": None if trajectories is None else str(trajectories),
            "best": best, "single_streams": singles, "rows": rows}
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".sweep.json.tmp"
@@ -108,6 +110,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=None,
                     help="world seed (default hybrid_vo.datasets.splits.TUNING_SEED: worlds no shipped network saw)")
     ap.add_argument("--config", default=None, help="pipeline YAML")
+    ap.add_argument("--trajectories", type=Path, default=None,
+                    help="folder of KITTI pose files: worlds laid along these real trajectories (SEQ.txt) "
+                         "instead of their generated drives")
     ap.add_argument("--out", type=Path, default=Path("runs/sweep_fusion"))
     ap.add_argument("--pnp-rot", default="1")
     ap.add_argument("--pnp-trans", default="1")
@@ -136,7 +141,8 @@ def main(argv=None) -> int:
              "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()],
              "road_trans": floats(a.road_trans)}
     try:
-        sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed)
+        sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed,
+              trajectories=a.trajectories)
     except InputError as exc:
         print(f"sweep_fusion: error: {exc}", file=sys.stderr)
         return 2

@@ -147,3 +147,19 @@ def open_trajectory_world(entry: str, pose_dir, size: tuple[int, int] = (320, 96
     return open_synthetic_sequence(sq, frames=(a, b), size=tuple(size), seed=seed, reason=None,
                                    trajectory=poses, moving_cars=int(moving_cars),
                                    cache_dir=Path(cache_dir) if cache_dir else None, progress=progress)
+
+
+def open_tuning_world(seq: str, frames: int, size=(320, 96), seed: int = 0, trajectories=None):
+    """Frames 0..frames-1 of the cached synthetic world (seq, seed) that the reports and the
+    sweeps score: its generated drive, or with ``trajectories`` (a folder of KITTI pose files)
+    the world laid along the real trajectory ``trajectories``/SEQ.txt (all of it when it is
+    shorter than ``frames``)."""
+    if trajectories is None:
+        return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
+    poses = Path(trajectories) / f"{seq}.txt"
+    if not poses.is_file():
+        raise InputError(f"no trajectory for world {seq}", poses)
+    with open(poses) as f:
+        n = sum(1 for line in f if line.strip())
+    return open_synthetic_sequence(seq, frames=(0, min(int(frames), n)), size=size, seed=seed, reason=None,
+                                   trajectory=poses)
