@@ -43,13 +43,13 @@ def mean_metrics(rows: list[dict]) -> dict:
     return out
 
 
-def evaluate(predict, samples, crop: bool, predict_error=None) -> dict:
+def evaluate(predict, samples, crop: bool, with_error: bool = False) -> dict:
     """Score ``predict(sample) -> depth (H, W) [m]`` (NaN = no prediction) on ``samples``
     (dicts with 'gt' (H, W) metric depth, 0 = invalid, optionally 'pred_valid').
-    Returns {"metric", "median_scaled": mean_metrics, "by_band": {band: abs_rel, median_ratio}},
-    plus "confidence" (:func:`~hybrid_vo.eval.depth_metrics.confidence_report`, pooled over the
-    scored pixels) when ``predict_error(sample)`` gives the expected relative error (H, W),
-    called after ``predict`` on the same sample."""
+    Returns {"metric", "median_scaled": mean_metrics, "by_band": {band: abs_rel, median_ratio}}.
+    With ``with_error`` ``predict`` returns (depth, expected relative error (H, W) or None), and
+    where the error is given the result holds "confidence" too
+    (:func:`~hybrid_vo.eval.depth_metrics.confidence_report`, pooled over the scored pixels)."""
     from hybrid_vo.eval.depth_metrics import confidence_report, depth_errors
     from hybrid_vo.frontend.depth import confidence_from_error
 
@@ -58,7 +58,7 @@ def evaluate(predict, samples, crop: bool, predict_error=None) -> dict:
     metric, median = [], []
     bands = {b: {"abs_rel": [], "median_ratio": []} for b in BANDS}
     for s in samples:
-        pred = predict(s)
+        pred, err = predict(s) if with_error else (predict(s), None)
         gt = s["gt"]
         mask = garg_crop(*gt.shape) if crop else None
         if "pred_valid" in s:
@@ -66,7 +66,6 @@ def evaluate(predict, samples, crop: bool, predict_error=None) -> dict:
         metric.append(depth_errors(pred, gt, max_depth=MAX_DEPTH, mask=mask))
         median.append(depth_errors(pred, gt, max_depth=MAX_DEPTH, median_scaling=True, mask=mask))
         scored = np.isfinite(pred) & (gt > 1e-3) & (mask if mask is not None else True)
-        err = predict_error(s) if predict_error is not None else None
         if err is not None:
             m = scored & (gt < MAX_DEPTH)
             p = np.clip(pred[m], 1e-3, MAX_DEPTH)
@@ -173,8 +172,8 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
     results, timing = {}, {}
     for name, (samples, crop) in sets.items():
         t = time.perf_counter()
-        results[f"{name}/learned"] = evaluate(lambda s: _learned(pred, s), samples, crop,
-                                              predict_error=lambda s: s.pop("pred_err"))
+        results[f"{name}/learned"] = evaluate(lambda s: pred.predict_with_error(s["image"], s["intr"]), samples,
+                                              crop, with_error=True)
         timing[name] = (time.perf_counter() - t) / max(1, len(samples))
         if sgbm and samples and samples[0]["right"] is not None:
             for s in samples:
@@ -193,13 +192,6 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
     if figure:
         _figure(pred, sets, out / "eval_depth.png")
     return report
-
-
-def _learned(pred, s: dict) -> np.ndarray:
-    """The network's depth of sample ``s``; its expected relative error (None without a
-    confidence channel) is left in ``s["pred_err"]`` for :func:`evaluate`."""
-    depth, s["pred_err"] = pred.predict_with_error(s["image"], s["intr"])
-    return depth
 
 
 def format_depth_report(report: dict) -> str:

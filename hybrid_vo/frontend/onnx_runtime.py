@@ -45,8 +45,9 @@ def resolve_backend(backend: str) -> str:
 
 def onnx_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/onnx, else ~/.cache/hybrid-vo/onnx."""
-    base = os.environ.get("HYBRID_VO_CACHE")
-    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "onnx"
+    from hybrid_vo.datasets.shared import cache_dir
+
+    return cache_dir("onnx")
 
 
 def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: Path | None = None) -> Path:

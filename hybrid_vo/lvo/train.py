@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,14 +41,13 @@ from typing import Literal
 
 import numpy as np
 
-from hybrid_vo.datasets.shared import shared_data_dir
+from hybrid_vo.datasets.shared import cache_dir, shared_data_dir
 from hybrid_vo.errors import InputError
 
 
 
 def default_cache_dir() -> Path:
-    base = os.environ.get("HYBRID_VO_CACHE", "").strip()
-    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_pairs"
+    return cache_dir("lvo_pairs")
 
 
 @dataclass
@@ -189,10 +187,9 @@ def arch_from_config(cfg: LVOTrainConfig):
 # -- data ------------------------------------------------------------------------------
 
 def default_world_dir() -> Path:
-    base = os.environ.get("HYBRID_VO_CACHE", "").strip()
     from hybrid_vo.synth.export import VERSION
 
-    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "lvo_worlds" / f"v{VERSION}"
+    return cache_dir("lvo_worlds") / f"v{VERSION}"
 
 
 def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int = 0,

@@ -139,8 +139,8 @@ class OdometryStep:
         t0 = time.perf_counter()
         if not self.run_pnp:
             return None, 0.0
-        p = estimate_relative_pose(flow, drop_unconfident(fk.metric_depth(), fk.confidence, self.cfg.pnp.min_depth_confidence), self.seq.intrinsics,
-                                   flow_bw=flow_bw,
+        depth = drop_unconfident(fk.metric_depth(), fk.confidence, self.cfg.pnp.min_depth_confidence)
+        p = estimate_relative_pose(flow, depth, self.seq.intrinsics, flow_bw=flow_bw,
                                    moving_mask=moving, cfg=self.cfg.pnp,
                                    grey_k=to_grey(fk.image), grey_k1=to_grey(fk1.image))
         res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
@@ -159,8 +159,8 @@ class OdometryStep:
             f_s, b_s = self.flow(fi.image, fk1.image)
             if self.road is not None and fi.road_factor is None:  # read again after a resume
                 fi.road_factor = float(res.aux["depth_factor"][fi.index])
-            p = estimate_relative_pose(f_s, drop_unconfident(fi.metric_depth(), fi.confidence, self.cfg.pnp.min_depth_confidence), self.seq.intrinsics,
-                                       flow_bw=b_s,
+            depth = drop_unconfident(fi.metric_depth(), fi.confidence, self.cfg.pnp.min_depth_confidence)
+            p = estimate_relative_pose(f_s, depth, self.seq.intrinsics, flow_bw=b_s,
                                        cfg=self.skip_pnp_cfg, grey_k=to_grey(fi.image), grey_k1=grey_k1)
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)

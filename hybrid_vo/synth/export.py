@@ -46,7 +46,6 @@ VERSION = 8  # bump whenever the rendered world changes (cache folders are per v
 # 8: the world is laid along the whole trajectory (the 5000-frame generated drive), a clip is a
 #    slice of it; moving_cars is a density (per 1000 frames)
 ENV_KITTI = "HYBRID_VO_KITTI"
-ENV_CACHE = "HYBRID_VO_CACHE"
 
 # KITTI sequence 00 calibration (full resolution 1241 x 376)
 KITTI_FULL_SIZE = (1241, 376)
@@ -429,8 +428,9 @@ def _worker_render(frames: list) -> int:
 
 def default_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/synth, else ~/.cache/hybrid-vo/synth."""
-    base = os.environ.get(ENV_CACHE)
-    return (Path(base) if base else Path.home() / ".cache" / "hybrid-vo") / "synth"
+    from hybrid_vo.datasets.shared import cache_dir
+
+    return cache_dir("synth")
 
 
 def ensure_synthetic_sequence(seq: str, size=(320, 96), frames: tuple[int | None, int | None] | None = None,
