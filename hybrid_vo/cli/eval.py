@@ -5,7 +5,7 @@ network (``eval depth``) or the flow backends (``eval flow``). The work:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -137,3 +137,34 @@ def eval_flow_command(
                         real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note)
     typer.echo(json.dumps(rep) if as_json else format_flow_report(rep))
     note(f"eval flow: wrote {out / 'eval_flow.json'} and {out / 'eval_flow.png'}")
+
+
+@eval_app.command("real")
+def eval_real_command(
+    data: Path = typer.Option(..., "--data", help="development data root holding kitti/ and kitti_raw/"),
+    weights: Optional[List[Path]] = typer.Option(None, "--weights", help="depth checkpoint, repeatable (folds): each "
+                                                 "clip runs with the first that never trained or validated on it "
+                                                 "(default: the shipped weights)"),
+    methods: str = typer.Option("baseline,pnp,lvo,road,fused,stereo", "--methods", help="comma list of baseline, pnp, lvo, road, "
+                                "fused, stereo"),
+    reference: str = typer.Option("stereo_ba", "--reference", help="the raw drive's pseudo ground truth: "
+                                  "stereo_ba (bundle-adjusted) or stereo_pnp (frame to frame)"),
+    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML"),
+    out: Path = typer.Option(Path("runs/eval_real"), "--out", help="output folder"),
+    as_json: bool = typer.Option(False, "--json", help="print the results as JSON instead of a table"),
+) -> None:
+    """Out-of-sample per-pair scale error on the real clips: KITTI 01 (0-50), 02, 08, 09 against
+    their ground truth, the raw drive 2011_09_26_drive_0001 against a stereo pseudo ground
+    truth (its own error on the clips with ground truth is printed); monocular methods read the
+    left camera. Writes OUT/real.md and OUT/real.json."""
+    import json
+
+    from hybrid_vo.eval.compare import parse_methods
+    from hybrid_vo.eval.real_benchmark import format_real, run_real_benchmark
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
+
+    ms = parse_methods(methods)
+    ws = [str(w) for w in weights] if weights else [str(DEFAULT_WEIGHTS)]
+    res = run_real_benchmark(data, ws, out, methods=ms, config=str(config) if config else None,
+                             reference=reference)
+    typer.echo(json.dumps(res) if as_json else format_real(res, ms))

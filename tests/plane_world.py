@@ -61,6 +61,21 @@ def render(T_world_cam: np.ndarray, intr: Intrinsics, texture: Texture, ss: int 
     return np.repeat(img[..., None], 3, axis=2)
 
 
+def pixel_depth(T_world_cam: np.ndarray, intr: Intrinsics, uv: np.ndarray) -> np.ndarray:
+    """(N,) exact z-depth (m) of pixels uv (N, 2) of a camera at T_world_cam."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    rays = np.column_stack([(uv[:, 0] - intr.cx) / intr.fx, (uv[:, 1] - intr.cy) / intr.fy, np.ones(len(uv))])
+    R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    d = rays @ R.T
+    best = np.full(len(uv), np.inf)
+    for n, off_h, _ in PLANES:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (off_h - n @ c) / (d @ n)
+        hit = (t > 0) & np.isfinite(t)
+        best[hit] = np.minimum(best[hit], t[hit])
+    return best  # rays have unit z: the ray parameter is the z-depth
+
+
 class PlaneWorldSequence(Sequence):
     """Frames rendered on demand at ``poses`` (T_road_cam: camera in the road frame, whose
     y = 1.7 m plane is the road); optional right camera ``baseline`` m along +x.
