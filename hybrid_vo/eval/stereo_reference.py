@@ -146,7 +146,7 @@ def bundle_adjust(tracks: StereoTracks, init_poses: np.ndarray, intrinsics, base
             m = gtsam.StereoPoint2(tracks.uv_left[r, 0], tracks.u_right[r], tracks.uv_left[r, 1])
             graph.add(gtsam.GenericStereoFactor3D(m, noise, X(int(tracks.frame[r])),
                                                   L(int(tracks.landmark[r])), K))
-        graph.add(gtsam.NonlinearEqualityPose3(X(0), values.atPose3(X(0))))
+        graph.add(gtsam.PriorFactorPose3(X(0), values.atPose3(X(0)), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
         # weak links along the initial odometry keep a frame without landmarks defined
         for k in range(n - 1):
             rel = np.linalg.inv(init_poses[k]) @ init_poses[k + 1]
