@@ -250,6 +250,7 @@ class OdometryPipeline:
                               f"left the rig's pitch by more than {step.road.cfg.rig_gate_rad:g} rad)")
         fused = self._fused_streams(step)
         marg, n_fb = None, 0
+        fusion_check: dict = {}
         if fused:
             t0 = time.perf_counter()
             if fusion is not None:
@@ -257,7 +258,7 @@ class OdometryPipeline:
                 graph, n_fb = fusion.graph, fusion.fallbacks
             else:
                 fcfg = dataclasses.replace(self.cfg.fusion, streams=fused)
-                graph, n_fb = fuse(res, fcfg, self.T0, scales=step.scales)
+                graph, n_fb = fuse(res, fcfg, self.T0, scales=step.scales, check=fusion_check)
                 traj["fused"] = graph.optimize()
                 if self.n_pairs:  # batch fusion's share of each pair
                     share = (time.perf_counter() - t0) / self.n_pairs
@@ -273,8 +274,11 @@ class OdometryPipeline:
             if len(fused) < len(self.cfg.fusion.streams):
                 self.notes.append(f"fused uses only {', '.join(fused)}")
         fps = method_fps(res.times, step.active, bool(fused), res.wall)
+        if fusion_check:
+            n_inf = {s: c["inflated"] for s, c in fusion_check.items() if c["inflated"]}
+            self.notes.append(f"fused: the consistency check inflated {n_inf or 'no'} factors")
         return PipelineResult(traj, res, stage_medians_ms(res.times), fps, marg, self.notes,
-                              step.depth.kind, n_fb, step.scales)
+                              step.depth.kind, n_fb, step.scales, fusion_check)
 
 
 # -- the runner's parts -------------------------------------------------------------------------

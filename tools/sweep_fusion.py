@@ -56,7 +56,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
         k = kitti_odometry_errors(gt, est, q)
         return float(k.t_rel), float(k.r_rel)
 
-    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans"]
+    names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans",
+             "consistency_window", "consistency_gate"]
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
@@ -68,6 +69,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
                                        lvo_cov_scale=(c["lvo_rot"], c["lvo_trans"]),
                                        road_cov_scale=(cfg.fusion.road_cov_scale[0],
                                                        c["road_trans"] or cfg.fusion.road_cov_scale[1]),
+                                       consistency_window=int(c["consistency_window"]),
+                                       consistency_gate=c["consistency_gate"],
                                        streams=tuple(s for s in cfg.fusion.streams
                                                      if s in r.trajectories))
             scales = stream_cov_scales(fcfg, r.depth_source, cfg.pnp.method)  # as the pipeline fuses
@@ -99,7 +102,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
           f"  skip_trans_scale: {best['skip_trans']:g}\n"
           f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]\n"
           f"  lvo_align: {best['lvo_align']}\n"
-          f"  road_cov_scale: [{cfg.fusion.road_cov_scale[0]:g}, {best['road_trans'] or cfg.fusion.road_cov_scale[1]:g}]")
+          f"  road_cov_scale: [{cfg.fusion.road_cov_scale[0]:g}, {best['road_trans'] or cfg.fusion.road_cov_scale[1]:g}]\n"
+          f"  consistency_window: {int(best['consistency_window'])}\n  consistency_gate: {best['consistency_gate']:g}")
     return res
 
 
@@ -121,6 +125,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lvo-trans", default="3,10,30,100")
     ap.add_argument("--lvo-align", default="none,scale,scale_rotation")
     ap.add_argument("--road-trans", default="0", help="road stream length-variance multipliers (0 = the config's)")
+    ap.add_argument("--consistency-window", default="0",
+                    help="windows of the covariance consistency check (FusionConfig.consistency_window; 0 = off)")
+    ap.add_argument("--consistency-gate", default="2", help="its gates (FusionConfig.consistency_gate)")
     ap.add_argument("--allow-test-split", action="store_true",
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
@@ -139,7 +146,8 @@ def main(argv=None) -> int:
              "skip_trans": floats(a.skip_trans), "lvo_rot": floats(a.lvo_rot),
              "lvo_trans": floats(a.lvo_trans),
              "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()],
-             "road_trans": floats(a.road_trans)}
+             "road_trans": floats(a.road_trans), "consistency_window": floats(a.consistency_window),
+             "consistency_gate": floats(a.consistency_gate)}
     try:
         sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed,
               trajectories=a.trajectories)

@@ -220,13 +220,13 @@ def pooled(clips: dict, methods) -> dict:
 def format_real(res: dict, methods) -> str:
     """The benchmark as a Markdown table with its reference's error bar."""
     f = lambda v: "-" if v is None else f"{v:.1f}"
-    head = ["clip", "pairs", "m", "depth weights", "out of sample"] + list(methods) + ["road accepted"]
+    head = ["clip", "pairs", "m", "depth weights", "out of sample"] + list(methods) + ["road: accepted, their error"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, c in res["clips"].items():
         road = c["methods"].get("road", {})
-        acc = (f"{road['ok_pairs']} / {c['pairs']}" if "ok_pairs" in road else "-")
+        acc = (f"{road['ok_pairs']} / {c['pairs']} at {f(road.get('ok_scale_err_pct'))}" if "ok_pairs" in road else "-")
         lines.append("| " + " | ".join(
-            [name, str(c["pairs"]), f(c["path_length_m"]), Path(c["weights"]).parent.name or c["weights"],
+            [name, str(c["pairs"]), f(c["path_length_m"]), "/".join(Path(c["weights"]).parts[-2:]),
              "yes" if c["out_of_sample"] else "**no**"]
             + [f(c["methods"].get(m, {}).get("scale_err_pct")) for m in methods] + [acc]) + " |")
     p = res["pooled"]
@@ -236,7 +236,9 @@ def format_real(res: dict, methods) -> str:
     ra = res["reference_accuracy"]
     acc = ", ".join(f"{k} {v['mean_abs_pct']:.1f}" for k, v in ra.items() if v["mean_abs_pct"] is not None)
     return ("\n".join(lines) + "\n\nper-pair translation scale error |t| / |t_ref| - 1 (mean of "
-            "absolute values, %) against the recorded ground truth, or for the raw drive the stereo "
+            "absolute values, %; a stream's trajectory holds constant-velocity guesses where it refused "
+            "a pair, the last column its own accepted pairs) against the recorded ground truth, or for "
+            "the raw drive the stereo "
             f"reference ({res['reference']}, both cameras at full resolution); the monocular methods "
             f"read the left camera only. The reference's own per-pair error on the clips with ground "
             f"truth (%): {acc}.")

@@ -161,11 +161,16 @@ class StreamFusion:
     got a constant-velocity factor.
     """
 
-    def __init__(self, cfg, scales: dict | None, n_pairs: int, T0: np.ndarray | None = None):
+    def __init__(self, cfg, scales: dict | None, n_pairs: int, T0: np.ndarray | None = None,
+                 inflation: dict | None = None):
         from hybrid_vo.fusion.pose_graph import PoseGraph
 
         self.cfg = cfg
         self.scales = scales or {}
+        # {(source, i): variance multiplier} from the consistency check (:func:`fuse`)
+        self.inflation = inflation or {}
+        # (source, i, j, T, cov) of every measurement factor as it entered the graph
+        self.added: list[tuple[str, int, int, np.ndarray, np.ndarray]] = []
         self.robust = robust_kernel(cfg)
         self.aligner = lvo_aligner(cfg, n_pairs) if "lvo" in cfg.streams else None
         self.graph = PoseGraph(first_pose=T0, gnc_probability=gnc_probability(cfg))
@@ -176,8 +181,9 @@ class StreamFusion:
         self.fallbacks = 0
 
     def _add(self, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: str) -> None:
-        self.graph.add_relative(i, j, T, scale_cov(cov, cov_scale_of(self.scales, source)),
-                                robust=self.robust, source=source)
+        cov = scale_cov(cov, cov_scale_of(self.scales, source)) * self.inflation.get((source, i), 1.0)
+        self.graph.add_relative(i, j, T, cov, robust=self.robust, source=source)
+        self.added.append((source, i, j, T, cov))
 
     def add_pair(self, res, k: int) -> None:
         """The stride-1 factors of pair k (L-VO aligned from the pairs before k), or a
@@ -227,10 +233,50 @@ class StreamFusion:
 
 
 def fuse(res, cfg, T0: np.ndarray | None = None, n_pairs: int | None = None,
-         scales: dict | None = None):
+         scales: dict | None = None, check: dict | None = None):
     """Batch pose graph over the first ``n_pairs`` pairs (default: those done) ->
-    (:class:`~hybrid_vo.fusion.pose_graph.PoseGraph`, number of constant-velocity fallbacks)."""
+    (:class:`~hybrid_vo.fusion.pose_graph.PoseGraph`, number of constant-velocity fallbacks).
+
+    With ``cfg.consistency_window`` > 0 the graph is solved, each stream's factors are checked
+    against that solution (:mod:`hybrid_vo.fusion.consistency`) and the graph is built again
+    with the inflated covariances, ``cfg.consistency_rounds`` times; ``check`` (a dict) then
+    receives per stream the factors, how many were inflated and their NEES (mean, median)
+    against the fused solution before and after."""
     n_pairs = res.done if n_pairs is None else n_pairs
     fusion = StreamFusion(cfg, scales, n_pairs, T0)
     fusion.add_pairs(res, n_pairs)
+    rounds = cfg.consistency_rounds if cfg.consistency_window > 0 else 0
+    first = None
+    inflation: dict = {}
+    for _ in range(rounds):
+        stats, infl = consistency_check(fusion, fusion.graph.optimize(), cfg)
+        first = first or stats
+        for key, f in infl.items():
+            inflation[key] = inflation.get(key, 1.0) * f
+        fusion = StreamFusion(cfg, scales, n_pairs, T0, inflation=inflation)
+        fusion.add_pairs(res, n_pairs)
+    if check is not None and rounds:
+        stats, _ = consistency_check(fusion, fusion.graph.optimize(), cfg)
+        for s, st in first.items():
+            check[s] = {"factors": st["factors"],
+                        **{f"nees_{k}_{when}": d[s][f"nees_{k}"] for k in ("mean", "median")
+                           for when, d in (("before", first), ("after", stats))},
+                        "inflated": sum(1 for (src, _), f in inflation.items() if src == s and f > 1.0)}
     return fusion.graph, fusion.fallbacks
+
+
+def consistency_check(fusion: StreamFusion, poses: np.ndarray, cfg) -> tuple[dict, dict]:
+    """Each stream's factors in ``fusion`` against the solved ``poses`` (N, 4, 4) ->
+    ({source: {"factors", "nees_mean", "nees_median"}}, {(source, i): variance multiplier > 1})."""
+    from hybrid_vo.fusion.consistency import factor_nees, relative_of, windowed_inflation
+
+    stats, infl = {}, {}
+    for s in dict.fromkeys(src for src, *_ in fusion.added):
+        rows = [a for a in fusion.added if a[0] == s]
+        i = np.array([a[1] for a in rows])
+        j = np.array([a[2] for a in rows])
+        v = factor_nees(np.stack([a[3] for a in rows]), np.stack([a[4] for a in rows]), relative_of(poses, i, j))
+        f = windowed_inflation(v, cfg.consistency_window, cfg.consistency_gate)
+        stats[s] = {"factors": len(rows), "nees_mean": float(np.mean(v)), "nees_median": float(np.median(v))}
+        infl.update({(s, int(a)): float(x) for a, x in zip(i, f) if x > 1.0})
+    return stats, infl

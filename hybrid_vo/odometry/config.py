@@ -138,6 +138,13 @@ class FusionConfig:
     # synthetic 00 / 02). -1 = by depth source: learned LEARNED_SKIP_TRANS_SCALE (the sweep
     # above: 100 of {1, 3, 10, 100}), SGBM/gt 1 (calibrated by PipelineConfig.skip_cov_scale).
     skip_trans_scale: float = field(-1.0, gt=0.0, allow=(-1.0,))
+    # covariance consistency (batch mode; hybrid_vo.fusion.consistency): after a first solve,
+    # a stream whose median NEES against the fused poses over a window of its own factors
+    # exceeds gate x 5.35 (the chi2(6) median) is inflated there and the graph solved again,
+    # rounds times; 0 = off. docs/decisions.md says how the defaults were chosen
+    consistency_window: int = field(0, ge=0)
+    consistency_gate: float = field(2.0, gt=0.0)
+    consistency_rounds: int = field(1, ge=1)
 
 
 @dataclass

@@ -137,6 +137,9 @@ class PipelineResult:
     depth_source: str
     fused_fallbacks: int = 0
     cov_scales: dict = field(default_factory=dict)  # fusion-time multipliers per stream
+    # per stream: factors, inflated, NEES mean / median against the fused poses before and
+    # after the consistency check (fusion.consistency_*)
+    fusion_check: dict = field(default_factory=dict)
 
 
 def stage_medians_ms(times: np.ndarray) -> dict:
