@@ -58,6 +58,7 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
 
     names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans",
              "consistency_window", "consistency_gate"]
+    grids = {**grids, **{n: grids.get(n) or [getattr(cfg.fusion, n)] for n in ("consistency_window", "consistency_gate")}}
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
@@ -125,9 +126,10 @@ def main(argv=None) -> int:
     ap.add_argument("--lvo-trans", default="3,10,30,100")
     ap.add_argument("--lvo-align", default="none,scale,scale_rotation")
     ap.add_argument("--road-trans", default="0", help="road stream length-variance multipliers (0 = the config's)")
-    ap.add_argument("--consistency-window", default="0",
-                    help="windows of the covariance consistency check (FusionConfig.consistency_window; 0 = off)")
-    ap.add_argument("--consistency-gate", default="2", help="its gates (FusionConfig.consistency_gate)")
+    ap.add_argument("--consistency-window", default="",
+                    help="windows of the covariance consistency check (FusionConfig.consistency_window; 0 = off; "
+                         "default: the config's)")
+    ap.add_argument("--consistency-gate", default="", help="its gates (FusionConfig.consistency_gate; default: the config's)")
     ap.add_argument("--allow-test-split", action="store_true",
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)

@@ -161,6 +161,8 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
     from hybrid_vo.eval.compare import run_compare
 
     data_root, out = Path(data_root), Path(out)
+    if reference not in REFERENCES:
+        raise InputError(f"--reference: unknown reference {reference!r} (choose from {', '.join(REFERENCES)})")
     if not (data_root / "kitti").is_dir():
         raise InputError("no kitti/ folder here: give the development data root (it holds kitti/ "
                          "and kitti_raw/)", data_root)

@@ -141,8 +141,8 @@ class FusionConfig:
     # covariance consistency (batch mode; hybrid_vo.fusion.consistency): after a first solve,
     # a stream whose median NEES against the fused poses over a window of its own factors
     # exceeds gate x 5.35 (the chi2(6) median) is inflated there and the graph solved again,
-    # rounds times; 0 = off. docs/decisions.md says how the defaults were chosen
-    consistency_window: int = field(0, ge=0)
+    # rounds times; window 0 = off. Chosen on the training-trajectory worlds (docs/decisions.md)
+    consistency_window: int = field(30, ge=0)
     consistency_gate: float = field(2.0, gt=0.0)
     consistency_rounds: int = field(1, ge=1)
 

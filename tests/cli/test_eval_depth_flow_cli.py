@@ -62,6 +62,9 @@ def test_eval_flow_synthetic(tmp_path, capsys, cache):
     (["flow", "--real", "00"], "--real"),
     (["flow", "--synth", "", "--real", ""], "nothing to evaluate"),
     (["flow", "--fb-thresh", "0"], "--fb-thresh"),
+    (["real", "--data", "/nonexistent/data"], "/nonexistent/data"),
+    (["real", "--data", ".", "--methods", "viso"], "--methods"),
+    (["real", "--data", ".", "--reference", "lidar"], "--reference"),
 ])
 def test_eval_depth_flow_bad_input_exit_2(tmp_path, capsys, monkeypatch, args, needle):
     monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
