@@ -45,6 +45,10 @@ def test_compare_writes_design_outputs(tmp_path):
         assert (tmp_path / m / "90.tum").is_file()
     assert np.loadtxt(tmp_path / "gt" / "90.txt").shape == (16, 12)  # the frames run
     assert "skipped" in on_disk["methods"]["lvo"]  # disabled in the config: said, not faked
+    # the covariance consistency check ran (on by default) and says what it did per stream
+    check = on_disk["fusion_check"]["pnp"]
+    assert check["factors"] == 15 and 0 <= check["inflated"] <= 15
+    assert check["nees_median_after"] <= check["nees_median_before"] + 1e-9
     # 22 m: no 100 m segment -> drift and per-frame errors instead of NaN
     assert on_disk["short_run"] and on_disk["methods"]["pnp"]["segments"] == 0
     assert on_disk["methods"]["pnp"]["t_rel"] is None

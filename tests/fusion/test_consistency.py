@@ -63,7 +63,8 @@ def test_fuse_inflates_the_stream_that_disagrees():
                            "cov": {"pnp": cov, "lvo": cov, "road": cov},
                            "ok": {s: np.ones(n, bool) for s in ("pnp", "lvo", "road")}})
 
-    base = dataclasses.replace(FusionConfig(), streams=("pnp", "lvo", "road"), robust="none", lvo_align="none")
+    base = dataclasses.replace(FusionConfig(), streams=("pnp", "lvo", "road"), robust="none", lvo_align="none",
+                               consistency_window=0)
     scales = {s: (1.0, 1.0) for s in ("pnp", "lvo", "road")}
     step = lambda P: np.linalg.norm(np.diff(P[:, :3, 3], axis=0), axis=1)
     plain = fuse(Res, base, scales=scales)[0].optimize()
