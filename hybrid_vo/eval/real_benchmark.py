@@ -18,12 +18,15 @@ the shipped recipe without the clips (docs/decisions.md names the folds).
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hybrid_vo.errors import InputError
+
+log = logging.getLogger(__name__)
 
 RAW_DRIVE = "2011_09_26_drive_0001_sync"
 REFERENCES = ("stereo_pnp", "stereo_ba")
@@ -77,7 +80,8 @@ class WithPoses:
 
     def __init__(self, seq, poses: np.ndarray):
         if len(poses) != len(seq):
-            raise InputError(f"{seq.name}: {len(poses)} reference poses for {len(seq)} frames")
+            raise InputError(f"{seq.name}: {len(poses)} reference poses for {len(seq)} frames (a cached "
+                             "reference of other frames? delete OUT/reference/)")
         self._seq, self._poses = seq, np.asarray(poses, float)
 
     def __getattr__(self, name):
@@ -109,7 +113,7 @@ def reference_poses(clip: Clip, data_root: Path, method: str, cache: Path) -> np
     from hybrid_vo.datasets.poses import read_kitti_poses, write_kitti_poses
 
     path = cache / f"{clip.seq}_{method}.txt"
-    if path.is_file():
+    if path.is_file():  # a clip of other frames than the cache's is refused by WithPoses
         return read_kitti_poses(path)
     seq = open_clip(clip, data_root, size=None)
     if method == "stereo_pnp":
@@ -173,9 +177,11 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
     cache = out / "reference"
     cache.mkdir(parents=True, exist_ok=True)
     res = {"reference": reference, "weights": list(weights), "clips": {}}
-    for clip in clips:
+    for n_clip, clip in enumerate(clips):
         w, oos = pick_weights(clip, list(weights), seen)
         seq = open_clip(clip, data_root)
+        log.info(f"eval real: clip {n_clip + 1} of {len(clips)}, {clip.name} ({len(seq)} frames), depth "
+                 f"{w}{'' if oos else ' (in-sample: every given weights read this clip)'}")
         if clip.raw:
             ref = reference_poses(clip, data_root, reference, cache)
             seq = WithPoses(seq, ref)

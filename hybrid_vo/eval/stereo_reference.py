@@ -181,20 +181,24 @@ def bundle_adjust(tracks: StereoTracks, init_poses: np.ndarray, intrinsics, base
 
 
 def _residuals(tracks: StereoTracks, rows: np.ndarray, values, K) -> np.ndarray:
-    """(len(rows),) stereo reprojection error norms (px) of observations at ``values``."""
-    import gtsam
+    """(len(rows),) stereo reprojection error norms (px) of observations at ``values``
+    (infinite for a point behind its camera)."""
     from gtsam.symbol_shorthand import L, X
 
-    out = np.empty(len(rows))
-    for i, r in enumerate(rows):
-        cam = gtsam.StereoCamera(values.atPose3(X(int(tracks.frame[r]))), K)
-        try:
-            p = cam.project(values.atPoint3(L(int(tracks.landmark[r]))))
-            out[i] = np.linalg.norm([p.uL() - tracks.uv_left[r, 0], p.uR() - tracks.u_right[r],
-                                     p.v() - tracks.uv_left[r, 1]])
-        except RuntimeError:          # behind the camera
-            out[i] = np.inf
-    return out
+    frames, lms = tracks.frame[rows], tracks.landmark[rows]
+    P = {int(k): values.atPose3(X(int(k))).matrix() for k in np.unique(frames)}
+    Xw = {int(j): np.asarray(values.atPoint3(L(int(j)))) for j in np.unique(lms)}
+    T = np.stack([P[int(k)] for k in frames])
+    Xl = np.stack([Xw[int(j)] for j in lms])
+    Xc = np.einsum("mji,mj->mi", T[:, :3, :3], Xl - T[:, :3, 3])      # R^T (X - t)
+    z = Xc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uL = K.fx() * Xc[:, 0] / z + K.px()
+        uR = K.fx() * (Xc[:, 0] - K.baseline()) / z + K.px()
+        v = K.fy() * Xc[:, 1] / z + K.py()
+    err = np.sqrt((uL - tracks.uv_left[rows, 0]) ** 2 + (uR - tracks.u_right[rows]) ** 2
+                  + (v - tracks.uv_left[rows, 1]) ** 2)
+    return np.where(z > 0, err, np.inf)
 
 
 def _restrict(values, tracks: StereoTracks, rows: np.ndarray, n: int):
