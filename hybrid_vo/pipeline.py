@@ -38,7 +38,7 @@ from hybrid_vo.odometry.results import (STAGES, PipelineResult, StreamResults, m
 from hybrid_vo.odometry.step import Frame, OdometryStep
 
 log = logging.getLogger(__name__)
-STATE_VERSION = 8  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 9  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 ALL_STREAMS = ("pnp", "lvo", "road")

@@ -57,8 +57,9 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
         return float(k.t_rel), float(k.r_rel)
 
     names = ["pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans",
-             "consistency_window", "consistency_gate"]
-    grids = {**grids, **{n: grids.get(n) or [getattr(cfg.fusion, n)] for n in ("consistency_window", "consistency_gate")}}
+             "consistency_window", "consistency_gate", "road_anchor_window", "road_anchor_gate"]
+    grids = {**grids, **{n: grids.get(n) or [getattr(cfg.fusion, n)]
+                         for n in ("consistency_window", "consistency_gate", "road_anchor_window", "road_anchor_gate")}}
     rows = []
     for combo in itertools.product(*(grids[n] for n in names)):
         c = dict(zip(names, combo))
@@ -72,6 +73,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
                                                        c["road_trans"] or cfg.fusion.road_cov_scale[1]),
                                        consistency_window=int(c["consistency_window"]),
                                        consistency_gate=c["consistency_gate"],
+                                       road_anchor_window=int(c["road_anchor_window"]),
+                                       road_anchor_gate=c["road_anchor_gate"],
                                        streams=tuple(s for s in cfg.fusion.streams
                                                      if s in r.trajectories))
             scales = stream_cov_scales(fcfg, r.depth_source, cfg.pnp.method)  # as the pipeline fuses
@@ -104,7 +107,8 @@ def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajector
           f"  lvo_cov_scale: [{best['lvo_rot']:g}, {best['lvo_trans']:g}]\n"
           f"  lvo_align: {best['lvo_align']}\n"
           f"  road_cov_scale: [{cfg.fusion.road_cov_scale[0]:g}, {best['road_trans'] or cfg.fusion.road_cov_scale[1]:g}]\n"
-          f"  consistency_window: {int(best['consistency_window'])}\n  consistency_gate: {best['consistency_gate']:g}")
+          f"  consistency_window: {int(best['consistency_window'])}\n  consistency_gate: {best['consistency_gate']:g}\n"
+          f"  road_anchor_window: {int(best['road_anchor_window'])}\n  road_anchor_gate: {best['road_anchor_gate']:g}")
     return res
 
 
@@ -130,6 +134,9 @@ def main(argv=None) -> int:
                     help="windows of the covariance consistency check (FusionConfig.consistency_window; 0 = off; "
                          "default: the config's)")
     ap.add_argument("--consistency-gate", default="", help="its gates (FusionConfig.consistency_gate; default: the config's)")
+    ap.add_argument("--road-anchor-window", default="", help="windows of the road anchor (FusionConfig.road_anchor_window; "
+                    "0 = off; default: the config's)")
+    ap.add_argument("--road-anchor-gate", default="", help="its gates (FusionConfig.road_anchor_gate; default: the config's)")
     ap.add_argument("--allow-test-split", action="store_true",
                     help="let test-split worlds into the sweep (for diagnosis only)")
     a = ap.parse_args(argv)
@@ -149,7 +156,8 @@ def main(argv=None) -> int:
              "lvo_trans": floats(a.lvo_trans),
              "lvo_align": [x.strip() for x in a.lvo_align.split(",") if x.strip()],
              "road_trans": floats(a.road_trans), "consistency_window": floats(a.consistency_window),
-             "consistency_gate": floats(a.consistency_gate)}
+             "consistency_gate": floats(a.consistency_gate), "road_anchor_window": floats(a.road_anchor_window),
+             "road_anchor_gate": floats(a.road_anchor_gate)}
     try:
         sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed,
               trajectories=a.trajectories)

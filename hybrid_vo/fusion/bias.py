@@ -169,3 +169,45 @@ def align_to_reference(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
         if cov_out is not None:
             cov_out[k] = c
     return T_out, cov_out, Alignment(scale, rot, support)
+
+
+def road_anchor_scales(road_length: np.ndarray, T_pnp: np.ndarray, ok_pnp: np.ndarray, window: int,
+                       gate: float, min_pairs: int, min_translation: float = 0.1) -> np.ndarray:
+    """(M,) translation multipliers of the depth-based stream (PnP) from the camera-height cue.
+
+    For pair k, r_k = median of log(road_length_j / |t_pnp_j|) over the earlier pairs
+    j in [k - window, k) where the road homography measured a length (``road_length`` (M,),
+    NaN elsewhere) and PnP succeeded with both lengths above ``min_translation``; the
+    multiplier is exp(r_k) where |r_k| > ``gate`` with at least ``min_pairs`` such pairs, else
+    1. Causal, so online and batch agree. The road cue is exact geometry (the camera height)
+    but noisy pair to pair; a depth network out of its domain is biased for long stretches:
+    the median over a window keeps the second and not the first, and the gate keeps the depth
+    wherever the two agree to within its in-domain spread.
+    """
+    road = np.asarray(road_length, float)
+    M = len(T_pnp)
+    t = np.linalg.norm(np.asarray(T_pnp, float)[:, :3, 3], axis=1)
+    use = np.asarray(ok_pnp, bool)[:M] & np.isfinite(road[:M]) & (t > min_translation)
+    use &= np.where(np.isfinite(road[:M]), road[:M], 0.0) > min_translation
+    logr = np.full(M, np.nan)
+    logr[use] = np.log(road[:M][use] / t[use])
+    out = np.ones(M)
+    if window <= 0:
+        return out
+    for k in range(M):
+        v = logr[max(0, k - window):k]
+        v = v[np.isfinite(v)]
+        if len(v) >= min_pairs:
+            r = float(np.median(v))
+            if abs(r) > gate:
+                out[k] = float(np.exp(r))
+    return out
+
+
+def scale_translation(T: np.ndarray, cov: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A relative pose (4, 4) with its translation times ``s`` and its (6, 6) covariance
+    (rotation first) carried along: translation rows and columns times ``s``."""
+    T = T.copy()
+    T[:3, 3] *= s
+    J = np.diag([1.0, 1.0, 1.0, s, s, s])
+    return T, J @ cov @ J

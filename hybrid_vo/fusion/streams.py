@@ -171,6 +171,7 @@ class StreamFusion:
         self.inflation = inflation or {}
         # (source, i, j, T, cov) of every measurement factor as it entered the graph
         self.added: list[tuple[str, int, int, np.ndarray, np.ndarray]] = []
+        self._anchor: dict[int, float] = {}  # pair -> PnP translation multiplier (road anchor)
         self.robust = robust_kernel(cfg)
         self.aligner = lvo_aligner(cfg, n_pairs) if "lvo" in cfg.streams else None
         self.graph = PoseGraph(first_pose=T0, gnc_probability=gnc_probability(cfg))
@@ -180,7 +181,28 @@ class StreamFusion:
         self.last = np.eye(4)  # the motion a pair without any measurement repeats
         self.fallbacks = 0
 
-    def _add(self, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: str) -> None:
+    def anchor_scale(self, res, k: int) -> float:
+        """PnP's translation multiplier for pair k from the road anchor (1 when off)."""
+        w = self.cfg.road_anchor_window
+        road = getattr(res, "aux", {}).get("road_length")
+        if w <= 0 or road is None or "pnp" not in res.T:
+            return 1.0
+        if k not in self._anchor:
+            from hybrid_vo.fusion.bias import road_anchor_scales
+
+            lo = max(0, k - w)
+            self._anchor[k] = float(road_anchor_scales(
+                road[lo:k + 1], res.T["pnp"][lo:k + 1], res.ok["pnp"][lo:k + 1], w,
+                self.cfg.road_anchor_gate, self.cfg.road_anchor_min_pairs)[-1])
+        return self._anchor[k]
+
+    def _add(self, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: str, res=None) -> None:
+        if res is not None and (source == "pnp" or source.startswith("pnp_s")):
+            s = self.anchor_scale(res, i)
+            if s != 1.0:
+                from hybrid_vo.fusion.bias import scale_translation
+
+                T, cov = scale_translation(T, cov, s)
         cov = scale_cov(cov, cov_scale_of(self.scales, source)) * self.inflation.get((source, i), 1.0)
         self.graph.add_relative(i, j, T, cov, robust=self.robust, source=source)
         self.added.append((source, i, j, T, cov))
@@ -195,7 +217,7 @@ class StreamFusion:
                 T_s, cov_s = res.T[s][k], res.cov[s][k]
                 if s == "lvo" and align:
                     T_s, cov_s, _ = self.aligner.correct(k, T_s, cov_s)
-                self._add(k, k + 1, T_s, cov_s, s)
+                self._add(k, k + 1, T_s, cov_s, s, res)
                 measured.append((T_s, cov_s))
         if align:
             self.aligner.record(k, res.T["lvo"][k], res.ok["lvo"][k], res.T["pnp"][k], res.ok["pnp"][k])
@@ -216,7 +238,7 @@ class StreamFusion:
     def add_skip(self, res, name: str, i: int, stride: int) -> None:
         """The factor i -> i + stride of skip stream ``name`` when it succeeded."""
         if i >= 0 and res.ok[name][i]:
-            self._add(i, i + stride, res.T[name][i], res.cov[name][i], name)
+            self._add(i, i + stride, res.T[name][i], res.cov[name][i], name, res)
 
     def add_skips(self, res, k: int) -> None:
         """Every skip factor that ends at frame k + 1."""

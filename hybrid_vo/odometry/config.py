@@ -145,6 +145,12 @@ class FusionConfig:
     consistency_window: int = field(30, ge=0)
     consistency_gate: float = field(2.0, gt=0.0)
     consistency_rounds: int = field(1, ge=1)
+    # road anchor (hybrid_vo.fusion.bias.road_anchor_scales): PnP's and its skip factors'
+    # translations times the median road/PnP length ratio of the previous window pairs where
+    # it leaves exp(+-gate); 0 = off. Chosen on the training-trajectory worlds (docs/decisions.md)
+    road_anchor_window: int = field(60, ge=0)
+    road_anchor_gate: float = field(0.3, gt=0.0)
+    road_anchor_min_pairs: int = field(10, ge=1)
 
 
 @dataclass

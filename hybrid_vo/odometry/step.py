@@ -210,6 +210,11 @@ class OdometryStep:
         if "road_rig_normal" not in res.aux:  # 1: the homography took the rig's normal
             res.aux["road_rig_normal"] = np.zeros(res.n_pairs + 1)
         res.aux["road_rig_normal"][k] = float(self.road.rig_used)
+        # the homography's length wherever it measured one, also where the stream refused the
+        # pair for disagreeing with PnP (the fusion's road anchor reads it: fusion.road_anchor_*)
+        if "road_length" not in res.aux:
+            res.aux["road_length"] = np.full(res.n_pairs + 1, np.nan)
+        res.aux["road_length"][k] = m.scale if (m.ok or m.status == "disagrees_with_pnp") else np.nan
 
     def save_state(self, res) -> None:
         """Estimator state into ``res.state`` (the road trackers), once a pair is done: a

@@ -143,3 +143,47 @@ def test_the_test_split_is_refused_for_tuning():
     refuse_test_split(FUSION_TUNING)  # the worlds the fusion settings were chosen on
     with pytest.raises(InputError, match="05 belong to the test split"):
         refuse_test_split(["00", "05"])
+
+
+def test_road_anchor_follows_a_lasting_bias_and_ignores_noise():
+    from hybrid_vo.fusion.bias import road_anchor_scales
+
+    rng = np.random.default_rng(0)
+    M = 120
+    T = np.tile(np.eye(4), (M, 1, 1))
+    T[:, 2, 3] = 0.7                                       # PnP reads 30 % short ...
+    road = np.exp(rng.normal(0.0, 0.08, M))                # ... the road 1 m, noisy
+    road[::7] = np.nan                                     # and silent on some pairs
+    s = road_anchor_scales(road, T, np.ones(M, bool), window=30, gate=0.2, min_pairs=10)
+    assert np.all(s[:11] == 1.0)                           # too few earlier pairs yet
+    np.testing.assert_allclose(s[40:], 1 / 0.7, rtol=0.05)
+    # in domain (no lasting bias) the anchor stays out of the way
+    T[:, 2, 3] = 1.0
+    assert np.all(road_anchor_scales(road, T, np.ones(M, bool), 30, 0.2, 10) == 1.0)
+    assert np.all(road_anchor_scales(road, T, np.ones(M, bool), 0, 0.2, 10) == 1.0)   # off
+
+
+def test_fusion_rescales_pnp_and_its_skip_factors_by_the_anchor():
+    import dataclasses
+
+    from hybrid_vo.fusion.streams import fuse
+    from hybrid_vo.odometry.config import FusionConfig
+
+    n = 60
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 2, 3] = 0.7
+    T2 = T.copy()
+    T2[:, 2, 3] = 1.4
+    cov = np.tile(np.diag([1e-6] * 3 + [1e-3] * 3), (n, 1, 1))
+    Res = type("Res", (), {"done": n, "T": {"pnp": T, "pnp_s2": T2}, "cov": {"pnp": cov, "pnp_s2": cov},
+                           "ok": {"pnp": np.ones(n, bool), "pnp_s2": np.ones(n, bool)},
+                           "aux": {"road_length": np.ones(n + 1)}})
+    cfg = dataclasses.replace(FusionConfig(), streams=("pnp",), robust="none", consistency_window=0,
+                              road_anchor_window=20, road_anchor_gate=0.2, road_anchor_min_pairs=5)
+    P = fuse(Res, cfg, scales={"pnp": (1.0, 1.0), "pnp_s2": (1.0, 1.0)})[0].optimize()
+    step = np.linalg.norm(np.diff(P[:, :3, 3], axis=0), axis=1)
+    np.testing.assert_allclose(step[:2], 0.7, rtol=0.02)   # before the anchor has support
+    np.testing.assert_allclose(step[10:], 1.0, rtol=3e-3)  # PnP and its skip factors agree
+    off = fuse(Res, dataclasses.replace(cfg, road_anchor_window=0), scales={"pnp": (1.0, 1.0), "pnp_s2": (1.0, 1.0)})
+    step = np.linalg.norm(np.diff(off[0].optimize()[:, :3, 3], axis=0), axis=1)
+    np.testing.assert_allclose(step, 0.7, rtol=1e-3)
