@@ -274,8 +274,14 @@ class OdometryPipeline:
             if len(fused) < len(self.cfg.fusion.streams):
                 self.notes.append(f"fused uses only {', '.join(fused)}")
         fps = method_fps(res.times, step.active, bool(fused), res.wall)
-        if fusion_check:
-            n_inf = {s: c["inflated"] for s, c in fusion_check.items() if c["inflated"]}
+        anchor = fusion_check.get("road_anchor")
+        if anchor:
+            self.notes.append(f"fused: the road anchor rescaled PnP on {anchor['rescaled_pairs']} of "
+                              f"{self.n_pairs} pairs (median x{anchor['median_scale']:.2f}): its lengths "
+                              "left the camera height's over the previous pairs")
+        streams_checked = {s: c for s, c in fusion_check.items() if s != "road_anchor"}
+        if streams_checked:
+            n_inf = {s: c["inflated"] for s, c in streams_checked.items() if c["inflated"]}
             self.notes.append(f"fused: the consistency check inflated {n_inf or 'no'} factors")
         return PipelineResult(traj, res, stage_medians_ms(res.times), fps, marg, self.notes,
                               step.depth.kind, n_fb, step.scales, fusion_check)

@@ -277,6 +277,10 @@ def fuse(res, cfg, T0: np.ndarray | None = None, n_pairs: int | None = None,
             inflation[key] = inflation.get(key, 1.0) * f
         fusion = StreamFusion(cfg, scales, n_pairs, T0, inflation=inflation)
         fusion.add_pairs(res, n_pairs)
+    if check is not None:
+        scaled = [v for v in fusion._anchor.values() if v != 1.0]
+        if scaled:
+            check["road_anchor"] = {"rescaled_pairs": len(scaled), "median_scale": float(np.median(scaled))}
     if check is not None and rounds:
         stats, _ = consistency_check(fusion, fusion.graph.optimize(), cfg)
         for s, st in first.items():

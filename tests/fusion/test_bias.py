@@ -180,7 +180,10 @@ def test_fusion_rescales_pnp_and_its_skip_factors_by_the_anchor():
                            "aux": {"road_length": np.ones(n + 1)}})
     cfg = dataclasses.replace(FusionConfig(), streams=("pnp",), robust="none", consistency_window=0,
                               road_anchor_window=20, road_anchor_gate=0.2, road_anchor_min_pairs=5)
-    P = fuse(Res, cfg, scales={"pnp": (1.0, 1.0), "pnp_s2": (1.0, 1.0)})[0].optimize()
+    check: dict = {}
+    P = fuse(Res, cfg, scales={"pnp": (1.0, 1.0), "pnp_s2": (1.0, 1.0)}, check=check)[0].optimize()
+    assert check["road_anchor"]["rescaled_pairs"] >= 50
+    assert check["road_anchor"]["median_scale"] == pytest.approx(1 / 0.7)
     step = np.linalg.norm(np.diff(P[:, :3, 3], axis=0), axis=1)
     np.testing.assert_allclose(step[:2], 0.7, rtol=0.02)   # before the anchor has support
     np.testing.assert_allclose(step[10:], 1.0, rtol=3e-3)  # PnP and its skip factors agree
