@@ -168,6 +168,15 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
                                                 grad_clip, log_every, max_steps, time_limit_s,
                                                 sums=dict(part["sums"]) if part else None, n=done_before,
                                                 ckpt=ckpt, ckpt_every_steps=ckpt_every_steps)
+        if stopped_by_time and total is not None and n < total:
+            # stopped inside the epoch: keep its place as the mid-epoch checkpoints do (no
+            # scheduler step, no history entry), so a resumed run finishes this epoch
+            if ctx.is_main:
+                save_checkpoint(out / "last.pt", model, optimizer, epoch - 1, config, arch,
+                                state.extra(scheduler, {"batches": n, "sums": dict(sums)}))
+            barrier(ctx)
+            return FitResult(epochs_done=epoch, steps_done=state.step, history=state.history,
+                             stopped_by_time=True, wall_s=state.wall_s())
         if scheduler is not None:
             scheduler.step()
         entry = _epoch_entry(epoch, state, sums, n, ctx, model, val_fn)

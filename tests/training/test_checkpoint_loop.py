@@ -111,7 +111,8 @@ def test_fit_is_deterministic(tmp_path):
         assert torch.equal(p, q)
 
 
-def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2, max_steps=None):
+def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2, max_steps=None,
+                 time_limit_s=None):
     """make_loader's loader (order a function of seed and epoch), checkpoints every 2 steps;
     ``stop_at``: raise KeyboardInterrupt at that step (an interrupted run)."""
     from hybrid_vo.training import DistContext, make_loader
@@ -129,7 +130,8 @@ def _train_steps(out, epochs, resume=False, stop_at=None, ckpt_every_steps=2, ma
         return _step(model, batch)
 
     r = fit(m, opt, loader, step, epochs=epochs, out_dir=out, arch={"name": "mlp"}, resume=resume,
-            log_every=1, progress=False, ckpt_every_steps=ckpt_every_steps, max_steps=max_steps)
+            log_every=1, progress=False, ckpt_every_steps=ckpt_every_steps, max_steps=max_steps,
+            time_limit_s=time_limit_s)
     return m, r, seen
 
 
@@ -181,4 +183,20 @@ def test_fit_resumed_at_its_step_limit_trains_no_further(tmp_path):
     m, r, seen = _train_steps(tmp_path / "cut", 3, resume=True, max_steps=6)
     assert seen == [] and r.steps_done == 6
     for p, q in zip(m.parameters(), saved.parameters()):
+        assert torch.equal(p, q)
+
+
+def test_fit_stopped_by_its_time_limit_resumes_inside_the_epoch(tmp_path):
+    """A time limit that stops every run after one step: resumed again and again, the run
+    trains every batch of every epoch once and ends as the uninterrupted one (the limit used to
+    end the epoch there, dropping its other batches and stepping the schedule)."""
+    ref, r_ref, seen_ref = _train_steps(tmp_path / "ref", 3)
+    seen, r = [], None
+    for i in range(20):
+        m, r, s = _train_steps(tmp_path / "cut", 3, resume=i > 0, ckpt_every_steps=None, time_limit_s=1e-9)
+        seen += s
+        if not r.stopped_by_time:
+            break
+    assert r.steps_done == r_ref.steps_done == 12 and seen == seen_ref
+    for p, q in zip(m.parameters(), ref.parameters()):
         assert torch.equal(p, q)
