@@ -171,37 +171,46 @@ def align_to_reference(T_src: np.ndarray, ok_src: np.ndarray, T_ref: np.ndarray,
     return T_out, cov_out, Alignment(scale, rot, support)
 
 
+def road_log_ratios(road_length: np.ndarray, T_pnp: np.ndarray, ok_pnp: np.ndarray,
+                    min_translation: float = 0.1) -> np.ndarray:
+    """(M,) log(road_length / |t_pnp|) per pair: the road homography's length (``road_length``
+    (M,) m, NaN where it measured none) against PnP's (T_pnp (M, 4, 4)); NaN where either is
+    missing, PnP failed or a length is below ``min_translation`` m."""
+    M = len(T_pnp)
+    road = np.asarray(road_length, float)[:M]
+    t = np.linalg.norm(np.asarray(T_pnp, float)[:, :3, 3], axis=1)
+    use = np.asarray(ok_pnp, bool)[:M] & (np.nan_to_num(road) > min_translation) & (t > min_translation)
+    out = np.full(M, np.nan)
+    out[use] = np.log(road[use] / t[use])
+    return out
+
+
+def road_anchor_at(log_ratios: np.ndarray, k: int, window: int, gate: float, min_pairs: int) -> float:
+    """PnP's translation multiplier for pair k: exp(r) with r the median of ``log_ratios``
+    (:func:`road_log_ratios`) over the earlier pairs [k - window, k) that have one, where
+    |r| > ``gate`` and at least ``min_pairs`` pairs gave it; 1 otherwise (and for window 0)."""
+    if window <= 0:
+        return 1.0
+    v = log_ratios[max(0, k - window):k]
+    v = v[np.isfinite(v)]
+    if len(v) < min_pairs:
+        return 1.0
+    r = float(np.median(v))
+    return float(np.exp(r)) if abs(r) > gate else 1.0
+
+
 def road_anchor_scales(road_length: np.ndarray, T_pnp: np.ndarray, ok_pnp: np.ndarray, window: int,
                        gate: float, min_pairs: int, min_translation: float = 0.1) -> np.ndarray:
-    """(M,) translation multipliers of the depth-based stream (PnP) from the camera-height cue.
+    """(M,) translation multipliers of the depth-based stream (PnP) from the camera-height cue
+    (:func:`road_anchor_at` for every pair; causal, so online and batch agree).
 
-    For pair k, r_k = median of log(road_length_j / |t_pnp_j|) over the earlier pairs
-    j in [k - window, k) where the road homography measured a length (``road_length`` (M,),
-    NaN elsewhere) and PnP succeeded with both lengths above ``min_translation``; the
-    multiplier is exp(r_k) where |r_k| > ``gate`` with at least ``min_pairs`` such pairs, else
-    1. Causal, so online and batch agree. The road cue is exact geometry (the camera height)
-    but noisy pair to pair; a depth network out of its domain is biased for long stretches:
-    the median over a window keeps the second and not the first, and the gate keeps the depth
-    wherever the two agree to within its in-domain spread.
+    The road cue is exact geometry (the camera height) but noisy pair to pair; a depth network
+    out of its domain is biased for long stretches: the median over a window keeps the second
+    and not the first, and the gate keeps the depth wherever the two agree to within its
+    in-domain spread.
     """
-    road = np.asarray(road_length, float)
-    M = len(T_pnp)
-    t = np.linalg.norm(np.asarray(T_pnp, float)[:, :3, 3], axis=1)
-    use = np.asarray(ok_pnp, bool)[:M] & np.isfinite(road[:M]) & (t > min_translation)
-    use &= np.where(np.isfinite(road[:M]), road[:M], 0.0) > min_translation
-    logr = np.full(M, np.nan)
-    logr[use] = np.log(road[:M][use] / t[use])
-    out = np.ones(M)
-    if window <= 0:
-        return out
-    for k in range(M):
-        v = logr[max(0, k - window):k]
-        v = v[np.isfinite(v)]
-        if len(v) >= min_pairs:
-            r = float(np.median(v))
-            if abs(r) > gate:
-                out[k] = float(np.exp(r))
-    return out
+    lr = road_log_ratios(road_length, T_pnp, ok_pnp, min_translation)
+    return np.array([road_anchor_at(lr, k, window, gate, min_pairs) for k in range(len(lr))])
 
 
 def scale_translation(T: np.ndarray, cov: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:

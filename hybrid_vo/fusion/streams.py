@@ -182,19 +182,25 @@ class StreamFusion:
         self.fallbacks = 0
 
     def anchor_scale(self, res, k: int) -> float:
-        """PnP's translation multiplier for pair k from the road anchor (1 when off)."""
-        w = self.cfg.road_anchor_window
+        """PnP's translation multiplier for pair k from the road anchor (1 when off or without
+        the road's lengths), from the pairs before k only."""
+        from hybrid_vo.fusion.bias import road_anchor_at, road_log_ratios
+
         road = getattr(res, "aux", {}).get("road_length")
-        if w <= 0 or road is None or "pnp" not in res.T:
+        if self.cfg.road_anchor_window <= 0 or road is None or "pnp" not in res.T:
             return 1.0
         if k not in self._anchor:
-            from hybrid_vo.fusion.bias import road_anchor_scales
-
+            w = self.cfg.road_anchor_window
             lo = max(0, k - w)
-            self._anchor[k] = float(road_anchor_scales(
-                road[lo:k + 1], res.T["pnp"][lo:k + 1], res.ok["pnp"][lo:k + 1], w,
-                self.cfg.road_anchor_gate, self.cfg.road_anchor_min_pairs)[-1])
+            lr = road_log_ratios(road[lo:k], res.T["pnp"][lo:k], res.ok["pnp"][lo:k])
+            self._anchor[k] = road_anchor_at(lr, len(lr), w, self.cfg.road_anchor_gate,
+                                             self.cfg.road_anchor_min_pairs)
         return self._anchor[k]
+
+    @property
+    def anchor_scales(self) -> dict[int, float]:
+        """{pair: PnP translation multiplier} of the pairs added so far."""
+        return dict(self._anchor)
 
     def _add(self, i: int, j: int, T: np.ndarray, cov: np.ndarray, source: str, res=None) -> None:
         if res is not None and (source == "pnp" or source.startswith("pnp_s")):
@@ -263,7 +269,8 @@ def fuse(res, cfg, T0: np.ndarray | None = None, n_pairs: int | None = None,
     against that solution (:mod:`hybrid_vo.fusion.consistency`) and the graph is built again
     with the inflated covariances, ``cfg.consistency_rounds`` times; ``check`` (a dict) then
     receives per stream the factors, how many were inflated and their NEES (mean, median)
-    against the fused solution before and after."""
+    against the fused solution before and after, and under "road_anchor" the pairs whose PnP
+    the road anchor rescaled (``cfg.road_anchor_*``, :meth:`StreamFusion.anchor_scale`)."""
     n_pairs = res.done if n_pairs is None else n_pairs
     fusion = StreamFusion(cfg, scales, n_pairs, T0)
     fusion.add_pairs(res, n_pairs)
@@ -278,7 +285,7 @@ def fuse(res, cfg, T0: np.ndarray | None = None, n_pairs: int | None = None,
         fusion = StreamFusion(cfg, scales, n_pairs, T0, inflation=inflation)
         fusion.add_pairs(res, n_pairs)
     if check is not None:
-        scaled = [v for v in fusion._anchor.values() if v != 1.0]
+        scaled = [v for v in fusion.anchor_scales.values() if v != 1.0]
         if scaled:
             check["road_anchor"] = {"rescaled_pairs": len(scaled), "median_scale": float(np.median(scaled))}
     if check is not None and rounds:
