@@ -55,13 +55,11 @@ def training_clips(weights: str | Path) -> set[str]:
     so name such weights only when you know that)."""
     import torch
 
+    from hybrid_vo.frontend.depth_train import parse_entry
+
     ck = torch.load(str(weights), map_location="cpu", weights_only=False)
     data = ((ck.get("config") or {}).get("data") or {}) if isinstance(ck, dict) else {}
-    seen = set()
-    for key in ("stereo", "mono", "val"):
-        for entry in data.get(key) or []:
-            seen.add(f"{int(str(entry).split('/')[0]):02d}" if str(entry).split("/")[0].isdigit()
-                     else str(entry).split("/")[0])
+    seen = {parse_entry(e)[0] for key in ("stereo", "mono", "val") for e in data.get(key) or []}
     for drive in data.get("raw_drives") or []:
         seen.add(Path(str(drive)).name)
     return seen

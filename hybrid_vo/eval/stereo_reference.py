@@ -26,6 +26,7 @@ import numpy as np
 
 from baselines.common import TrackingParams, detect_features, to_grey, track_features
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.camera import backproject
 
 
 @dataclass(frozen=True)
@@ -115,12 +116,6 @@ def stereo_tracks(seq, params: StereoReferenceParams = StereoReferenceParams(),
                         np.concatenate(rows_uv), np.concatenate(rows_ur))
 
 
-def _triangulate(uv: np.ndarray, ur: float, fx: float, fy: float, cx: float, cy: float,
-                 baseline: float) -> np.ndarray:
-    z = fx * baseline / max(uv[0] - ur, 1e-6)
-    return np.array([(uv[0] - cx) * z / fx, (uv[1] - cy) * z / fy, z])
-
-
 def bundle_adjust(tracks: StereoTracks, init_poses: np.ndarray, intrinsics, baseline: float,
                   params: StereoReferenceParams = StereoReferenceParams()) -> tuple[np.ndarray, dict]:
     """Stereo bundle adjustment of all poses (N, 4, 4) T_world_cam (the first held fixed) and
@@ -164,7 +159,8 @@ def bundle_adjust(tracks: StereoTracks, init_poses: np.ndarray, intrinsics, base
         if j in seen:
             continue
         seen.add(j)
-        Xc = _triangulate(tracks.uv_left[r], tracks.u_right[r], fx, fy, cx, cy, baseline)
+        z = fx * baseline / max(tracks.uv_left[r, 0] - tracks.u_right[r], 1e-6)
+        Xc = backproject(np.array([z]), intrinsics, tracks.uv_left[r][None])[0]
         Tw = init_poses[int(tracks.frame[r])]
         values.insert(L(j), gtsam.Point3(Tw[:3, :3] @ Xc + Tw[:3, 3]))
     result = solve(keep, values)
