@@ -64,7 +64,8 @@ class OdometryPipeline:
 
         self.seq = seq
         self.cfg = validate(cfg or PipelineConfig())
-        self.ckpt = None if out_dir is None else Path(out_dir) / "streams.npz"
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.ckpt = None if out_dir is None else self.out_dir / "streams.npz"
         self.streams = tuple(streams)
         self.notes: list[str] = []
         self.n_pairs = len(seq) - 1
@@ -72,6 +73,7 @@ class OdometryPipeline:
 
     def run(self) -> PipelineResult:
         check_sequence(self.seq)
+        self.cfg = self._adapt_depth(self.cfg)
         with compute_threads(self.cfg.run.torch_threads):
             step = OdometryStep(self.seq, self.cfg, self.streams, self.notes)
             meta = run_meta(self.seq, step)
@@ -82,6 +84,22 @@ class OdometryPipeline:
         return self._finish(step, res, fusion)
 
     # -- set-up ----------------------------------------------------------------------------
+    def _adapt_depth(self, cfg: PipelineConfig) -> PipelineConfig:
+        """With depth.adapt: the learned depth adapted to this sequence first (its weights in
+        OUT/depth_adapt, reused on a resume), and the config pointing at them."""
+        if not cfg.depth.adapt.enabled or cfg.depth.source != "learned":
+            return cfg
+        import tempfile
+
+        from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
+
+        out = self.out_dir
+        if out is None:
+            out = Path(tempfile.mkdtemp(prefix="hybrid-vo-adapt-"))
+            self.notes.append(f"depth adapt: no output folder, adapted weights written to {out}")
+        w = adapt_for_sequence(self.seq, cfg, out, self.notes)
+        return dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, weights=str(w)))
+
     def _open(self, step: OdometryStep, meta: dict) -> StreamResults:
         """The checkpoint's results when there is one of this run, else empty ones."""
         if self.ckpt is not None and self.ckpt.is_file():

@@ -163,12 +163,17 @@ class DepthNet(nn.Module):
         lo, hi = 1.0 / self.max_depth, 1.0 / self.min_depth
         return lo + (hi - lo) * torch.sigmoid(logit)
 
-    def forward(self, img: torch.Tensor) -> list[torch.Tensor]:
+    def encode(self, img: torch.Tensor) -> list[torch.Tensor]:
+        """The five encoder features (1/2 .. 1/32) of images (B, 3, H, W) in [0, 1]."""
         x = (img - self.mean) / self.std
         feats = []
         for stage in self.encoder:
             x = stage(x)
             feats.append(x)
+        return feats
+
+    def decode(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
+        """The multi-scale outputs (finest first) from :meth:`encode`'s features."""
         outs = {}
         x = feats[4]
         for j, i in enumerate(range(4, -1, -1)):
@@ -182,3 +187,10 @@ class DepthNet(nn.Module):
                 q = self.to_inv_depth(h[:, :self.out_ch])
                 outs[i] = torch.cat([q, h[:, self.out_ch:]], 1) if self.conf else q
         return [outs[s] for s in range(self.n_scales)]
+
+    def decoder_parameters(self) -> list[nn.Parameter]:
+        """The decoder's and heads' parameters (what test-time adaptation trains by default)."""
+        return [p for m in (self.up_conv, self.fuse_conv, self.heads) for p in m.parameters()]
+
+    def forward(self, img: torch.Tensor) -> list[torch.Tensor]:
+        return self.decode(self.encode(img))

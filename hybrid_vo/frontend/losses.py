@@ -136,11 +136,14 @@ def reproject(depth: torch.Tensor, K: torch.Tensor, T_src_tgt: torch.Tensor) -> 
 
 
 def monocular_pose_loss(target: torch.Tensor, sources: list[torch.Tensor], depth: torch.Tensor,
-                        K: torch.Tensor, T_src_tgt: list[torch.Tensor]) -> torch.Tensor:
+                        K: torch.Tensor, T_src_tgt: list[torch.Tensor],
+                        generator: torch.Generator | None = None) -> torch.Tensor:
     """Monodepth2 photometric reprojection loss with known relative poses.
 
     Per pixel: the minimum over sources of the reprojection error, with auto-masking of pixels
     where an unwarped source already matches better (static scenes, cars moving with us).
+    The tie-breaking noise of the auto-mask is drawn from ``generator`` (reproducible) when
+    given.
     """
     errs, ident = [], []
     for src, T in zip(sources, T_src_tgt):
@@ -150,7 +153,8 @@ def monocular_pose_loss(target: torch.Tensor, sources: list[torch.Tensor], depth
         inside = ((us >= 0) & (us <= w - 1) & (vs >= 0) & (vs <= h - 1)).unsqueeze(1) & front
         e = photometric_error(warped, target)
         errs.append(torch.where(inside, e, torch.full_like(e, 1e3)))
-        ident.append(photometric_error(src, target) + 1e-5 * torch.rand_like(e))
+        noise = torch.rand(e.shape, generator=generator, dtype=e.dtype, device=e.device)
+        ident.append(photometric_error(src, target) + 1e-5 * noise)
     reproj = torch.cat(errs, 1).min(1, keepdim=True).values
     idmin = torch.cat(ident, 1).min(1, keepdim=True).values
     keep = (reproj < idmin) & (reproj < 1e2)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Literal, Optional
 
 from hybrid_vo.config import field
+from hybrid_vo.frontend.depth_adapt import DepthAdaptConfig
 from hybrid_vo.geometry.pnp import PnPConfig
 from hybrid_vo.geometry.road import RoadConfig
 
@@ -40,6 +41,8 @@ class DepthConfig:
     scale_sigma_learned: float = field(0.09, ge=0.0)
     scale_sigma_sgbm: float = field(0.03, ge=0.0)
     scale_sigma_gt: float = field(0.005, ge=0.0)
+    # test-time adaptation of the learned depth to the sequence run (hybrid_vo.frontend.depth_adapt)
+    adapt: DepthAdaptConfig = field(default_factory=DepthAdaptConfig)
 
 
 @dataclass

@@ -1,0 +1,421 @@
+"""Test-time adaptation of the depth network to the sequence it runs on (``depth.adapt``).
+
+The network trained on synthetic worlds and a few real clips meets a new street with depth of
+the wrong shape: the road plane under the car sits at the right height, the houses and parked
+cars that PnP reads are too near. Adaptation fine-tunes the network on the sequence's own
+monocular frames, with no ground truth, no poses, no velodyne and no right image:
+
+* each pair k -> k+1's rotation R_k and translation direction t_k come from the flow (the
+  pipeline's PnP solver on the unadapted depth); its length exp(l_k), in the unadapted depth's
+  scale, is a parameter adapted with the network;
+* the loss of a target frame k with sources k-1 and k+1 is monodepth2's (Godard et al. 2019):
+  photometric reprojection (SSIM + L1), the per-pixel minimum over the sources, auto-masking
+  of pixels an unwarped source explains, edge-aware smoothness of the inverse depth;
+* the depth and every length share one scale exp(s), which the photometric loss cannot see;
+  the camera height sets it (Wagstaff & Kelly 2021; Xue et al. 2020): (log(h_k / camera
+  height))^2, h_k the height of the road plane fitted under the car in frame k's adapted
+  depth. s starts where the unadapted depth's road puts it and is baked into the adapted
+  weights' reference focal f0, so the written network is metric on its own.
+
+By default only the decoder adapts (the encoder's features are computed without gradients:
+three times cheaper on a CPU, and a few hundred steps cannot retrain an encoder); batch-norm
+statistics stay frozen. A run is deterministic for a seed and resumes exactly from its state
+file. Pure torch over tensors; :func:`adapt_for_sequence` is the glue to a sequence.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from hybrid_vo.config import field
+
+log = logging.getLogger(__name__)
+ADAPT_VERSION = 2  # bump when the adaptation's computation changes: old states are not resumed
+
+
+@dataclass
+class DepthAdaptConfig:
+    enabled: bool = False
+    steps: int = field(200, ge=0)            # optimiser steps over the whole sequence
+    batch: int = field(4, ge=1)              # target frames per step
+    lr: float = field(1e-4, gt=0.0)          # Adam, the network (monodepth2's rate)
+    length_lr: float = field(1e-2, gt=0.0)   # Adam, the per-pair log lengths l_k
+    train: Literal["decoder", "all"] = "decoder"
+    smoothness: float = field(1e-3, ge=0.0)  # edge-aware smoothness weight (monodepth2's)
+    height_weight: float = field(1.0, ge=0.0)  # the camera-height anchor's weight
+    # road pixels within this fraction of the height from the fitted road plane enter h_k
+    # (kerbs, cars and driveways in the road region do not)
+    height_trim: float = field(0.15, gt=0.0, lt=1.0)
+    seed: int = 0
+    checkpoint_every: int = field(25, ge=1)  # steps between the resumable state's writes
+
+
+@dataclass(frozen=True)
+class PairMotion:
+    """Motion of pair k -> k+1 for the photometric loss: X_{k+1} = R X_k + length * t_unit."""
+
+    R: np.ndarray        # (3, 3)
+    t_unit: np.ndarray   # (3,)
+    length: float        # m, the initial length
+
+
+def motion_from_T_rel(T_rel: np.ndarray) -> PairMotion | None:
+    """The :class:`PairMotion` of a relative pose T_rel (camera k+1 in camera k); None
+    without translation."""
+    T = np.linalg.inv(np.asarray(T_rel, float))      # camera k points into camera k+1
+    s = float(np.linalg.norm(T[:3, 3]))
+    if not np.isfinite(s) or s < 1e-6:
+        return None
+    return PairMotion(T[:3, :3].copy(), T[:3, 3] / s, s)
+
+
+# -- pure torch pieces -----------------------------------------------------------------------
+def pixel_rays(K, h: int, w: int):
+    """(H, W, 3) rays K^-1 [u, v, 1] (z = 1): a pixel's point is its depth times its ray."""
+    import torch
+
+    K = torch.as_tensor(np.asarray(K, float), dtype=torch.float32)
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32),
+                          indexing="ij")
+    return torch.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], torch.ones_like(u)], -1)
+
+
+def road_height(depth, rays, mask, normal, trim: float = 0.15, max_tilt_deg: float = 5.0, iters: int = 3):
+    """(B,) the camera's height (m) above the road plane fitted to ``depth`` (B, 1, H, W) m over
+    the pixels of ``mask`` (H, W) bool; differentiable in the depth.
+
+    The plane a . X = 1 (height 1 / |a|, normal a / |a|) is fitted by least squares, refitted
+    on the points whose height from it lies within ``trim`` of the height (kerbs, cars); the
+    fit is free in pitch and roll, which the real car's suspension changes. NaN where the
+    fitted normal leaves the prior ``normal`` (3,) by more than ``max_tilt_deg`` (no road
+    plane: a wall, a car ahead) or too few points remain."""
+    import torch
+
+    P = depth[:, 0][:, mask][..., None] * rays[mask][None]          # (B, M, 3)
+    n0 = torch.as_tensor(np.asarray(normal, float), dtype=P.dtype)
+    ok_px = (depth[:, 0][:, mask] > 0).to(P.dtype)                   # (B, M)
+    hgt0 = (P.detach() @ n0)
+    med = (hgt0 + (1 - ok_px) * 1e9).median(dim=1).values           # (B,) robust start: the median height
+    w = ok_px * ((hgt0 - med[:, None]).abs() < trim * med[:, None]).to(P.dtype)
+    a = None
+    for _ in range(iters):
+        A = torch.einsum("bm,bmi,bmj->bij", w, P, P) + 1e-6 * torch.eye(3, dtype=P.dtype)
+        b = torch.einsum("bm,bmi->bi", w, P)
+        a = torch.linalg.solve(A, b[..., None])[..., 0]              # (B, 3)
+        h = 1.0 / a.norm(dim=1)
+        dist = (P.detach() @ (a.detach() * h.detach()[:, None])[..., None])[..., 0] - h.detach()[:, None]
+        w = ok_px * (dist.abs() < trim * h.detach()[:, None]).to(P.dtype)
+    h = 1.0 / a.norm(dim=1)
+    cos = (a.detach() @ n0) * h.detach()
+    good = (cos > np.cos(np.radians(max_tilt_deg))) & (w.sum(1) >= 50)
+    return torch.where(good, h, torch.full_like(h, float("nan")))
+
+
+def metric_depth(q, f_ratio: float):
+    """Metric depth (m) from the network's normalised inverse depth q: (1 / q) * f / f0."""
+    return f_ratio / q
+
+
+def source_transforms(motions_R, motions_t, log_len, k):
+    """T_src_tgt (B, 4, 4) of the sources k+1 and k-1 of targets k (B,) long.
+
+    motions_R (P, 3, 3), motions_t (P, 3) unit directions, log_len (P,) of pairs p -> p+1."""
+    import torch
+
+    b = len(k)
+    s1 = torch.exp(log_len[k])[:, None]
+    T_next = torch.eye(4).repeat(b, 1, 1)
+    T_next[:, :3, :3] = motions_R[k]
+    T_next[:, :3, 3] = s1 * motions_t[k]
+    s0 = torch.exp(log_len[k - 1])[:, None]
+    Rp, tp = motions_R[k - 1], s0 * motions_t[k - 1]
+    T_prev = torch.eye(4).repeat(b, 1, 1)
+    T_prev[:, :3, :3] = Rp.transpose(1, 2)
+    T_prev[:, :3, 3] = -(Rp.transpose(1, 2) @ tp[:, :, None])[:, :, 0]
+    return T_next, T_prev
+
+
+def adaptation_loss(net, images, K, f_ratio, motions_R, motions_t, log_len, k, rays, road_mask, normal,
+                    camera_height: float, cfg: DepthAdaptConfig, generator=None) -> dict:
+    """The losses of targets k (B,) long: {"total", "photometric", "smoothness", "height",
+    "height_ratio" (B,)}. images (N, 3, H, W) in [0, 1]; K (3, 3) at that size."""
+    import torch
+
+    from hybrid_vo.frontend.losses import edge_aware_smoothness, monocular_pose_loss
+
+    tgt = images[k]
+    if cfg.train == "decoder":
+        with torch.no_grad():
+            feats = net.encode(tgt)
+        q = net.decode(feats)[0][:, :1]
+    else:
+        q = net(tgt)[0][:, :1]
+    depth = metric_depth(q, f_ratio)
+    T_next, T_prev = source_transforms(motions_R, motions_t, log_len, k)
+    Kb = torch.as_tensor(K, dtype=torch.float32).expand(len(k), 3, 3)
+    photo = monocular_pose_loss(tgt, [images[k + 1], images[k - 1]], depth, Kb, [T_next, T_prev],
+                                generator=generator)
+    smooth = edge_aware_smoothness(q, tgt)
+    h = road_height(depth, rays, road_mask, normal, cfg.height_trim)
+    ok = torch.isfinite(h)
+    ratio = torch.log(h[ok] / camera_height)
+    height = (ratio ** 2).mean() if ok.any() else torch.zeros(())
+    total = photo + cfg.smoothness * smooth + cfg.height_weight * height
+    return {"total": total, "photometric": photo, "smoothness": smooth, "height": height,
+            "height_ratio": torch.exp(ratio.detach())}
+
+
+# -- the adaptation loop ---------------------------------------------------------------------
+@dataclass
+class AdaptReport:
+    steps: int
+    seconds: float
+    targets: int                 # frames that had both neighbours' motion
+    loss_first: float
+    loss_last: float
+    height_ratio_before: float   # median h_k / camera height over the targets, unadapted
+    height_ratio_after: float
+    scale: float                 # the factor the adapted depth's scale was multiplied by
+    lengths: list                # adapted per-pair lengths (m), NaN where no motion
+    resumed_at: int = 0
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _trainable(net, cfg: DepthAdaptConfig) -> list:
+    params = net.decoder_parameters() if cfg.train == "decoder" else list(net.parameters())
+    keep = {id(p) for p in params}
+    for p in net.parameters():
+        p.requires_grad_(id(p) in keep)
+    return params
+
+
+def _median_height_ratio(net, images, f_ratio, rays, mask, normal, targets, cam_h, trim) -> float:
+    import torch
+
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(targets), 8):
+            q = net(images[targets[i:i + 8]])[0][:, :1]
+            out.append(road_height(metric_depth(q, f_ratio), rays, mask, normal, trim) / cam_h)
+    r = torch.cat(out).numpy() if out else np.array([])
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if r.size else float("nan")
+
+
+def adapt_depth_net(net, images, K: np.ndarray, motions: list, road_mask: np.ndarray, normal: np.ndarray,
+                    camera_height: float, cfg: DepthAdaptConfig, state_path: str | Path | None = None,
+                    state_tag: str = "", progress: bool = False) -> AdaptReport:
+    """Adapt ``net`` (a DepthNet, changed in place) to a sequence.
+
+    images: (N, 3, H, W) float32 torch tensor in [0, 1] at the network's size; K: (3, 3) at
+    that size; motions: N-1 :class:`PairMotion` or None (pair not measured); road_mask: (H, W)
+    bool road region; normal: (3,) the rig's road normal (camera frame, pointing down);
+    state_path: where the resumable state is written every ``cfg.checkpoint_every`` steps (a
+    run with the same state file and ``state_tag`` continues from it, bit-identical to an
+    uninterrupted one; a state of another tag is started afresh).
+    """
+    import torch
+
+    n = images.shape[0]
+    if len(motions) != n - 1:
+        raise ValueError(f"adapt: {len(motions)} motions for {n} frames")
+    h, w = images.shape[-2:]
+    f_ratio = float(K[0, 0]) / net.f0
+    valid = np.array([m is not None for m in motions])
+    targets = np.array([k for k in range(1, n - 1) if valid[k - 1] and valid[k]], dtype=np.int64)
+    R = torch.tensor(np.stack([m.R if m is not None else np.eye(3) for m in motions]), dtype=torch.float32)
+    t = torch.tensor(np.stack([m.t_unit if m is not None else np.zeros(3) for m in motions]), dtype=torch.float32)
+    rays = pixel_rays(K, h, w)
+    mask = torch.as_tensor(np.asarray(road_mask, bool))
+    net.eval()   # batch-norm statistics frozen: a few frames of one street are not a batch
+    before = _median_height_ratio(net, images, f_ratio, rays, mask, normal, targets, camera_height,
+                                  cfg.height_trim)
+    lengths0 = [float(m.length) if m is not None else float("nan") for m in motions]
+    if len(targets) == 0 or cfg.steps == 0:
+        return AdaptReport(0, 0.0, len(targets), float("nan"), float("nan"), before, before, 1.0, lengths0)
+    # depth and lengths share one scale exp(log_scale), which the photometric loss cannot see
+    # and the camera-height anchor sets; it starts where the unadapted road plane puts it
+    s0 = -np.log(before) if np.isfinite(before) and before > 0 else 0.0
+    log_scale = torch.tensor(s0, dtype=torch.float32, requires_grad=True)
+    log_len = torch.tensor([np.log(m.length) if m is not None else 0.0 for m in motions],
+                           dtype=torch.float32, requires_grad=True)
+    params = _trainable(net, cfg)
+    opt = torch.optim.Adam([{"params": params, "lr": cfg.lr},
+                            {"params": [log_len, log_scale], "lr": cfg.length_lr}])
+    gen = torch.Generator().manual_seed(int(cfg.seed))
+    step0, first = 0, float("nan")
+    sp = Path(state_path) if state_path is not None else None
+    st = _load_state(sp, state_tag) if sp is not None else None
+    if st is not None:
+        net.load_state_dict(st["net"])
+        opt.load_state_dict(st["opt"])
+        with torch.no_grad():
+            log_len.copy_(st["log_len"])
+            log_scale.copy_(st["log_scale"])
+        gen.set_state(st["generator"])
+        step0, first = int(st["step"]), float(st["loss_first"])
+        log.info(f"depth adapt: resuming at step {step0} of {cfg.steps} ({sp})")
+    steps = range(step0, cfg.steps)
+    if progress and cfg.steps - step0 > 1:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc="adapt depth", unit="step", total=cfg.steps, initial=step0)
+    t0, last = time.perf_counter(), float("nan")
+    for step in steps:
+        idx = torch.as_tensor(targets)[torch.randint(len(targets), (cfg.batch,), generator=gen)]
+        L = adaptation_loss(net, images, K, f_ratio * torch.exp(log_scale), R, t, log_len + log_scale, idx,
+                            rays, mask, normal, camera_height, cfg, gen)
+        opt.zero_grad(set_to_none=True)
+        L["total"].backward()
+        opt.step()
+        last = float(L["total"].detach())
+        if step == 0:
+            first = last
+        done = step + 1
+        if sp is not None and (done % cfg.checkpoint_every == 0 or done == cfg.steps):
+            _save_state(sp, {"net": net.state_dict(), "opt": opt.state_dict(), "log_len": log_len.detach().clone(),
+                             "log_scale": log_scale.detach().clone(),
+                             "generator": gen.get_state(), "step": done, "loss_first": first,
+                             "tag": state_tag, "version": ADAPT_VERSION})
+    for p in net.parameters():
+        p.requires_grad_(True)
+    scale = float(torch.exp(log_scale.detach()))
+    net.f0 = net.f0 / scale   # the scale baked into the network: depth = (1 / q) * f / f0
+    after = _median_height_ratio(net, images, float(K[0, 0]) / net.f0, rays, mask, normal, targets,
+                                 camera_height, cfg.height_trim)
+    lengths = [float(np.exp(x) * scale) if v else float("nan") for x, v in zip(log_len.detach().tolist(), valid)]
+    return AdaptReport(cfg.steps, time.perf_counter() - t0, len(targets), first, last, before, after,
+                       scale, lengths, resumed_at=step0)
+
+
+def _load_state(path: Path, tag: str) -> dict | None:
+    """The resumable state at ``path`` when it is one of this run (its tag and version)."""
+    import torch
+
+    if not path.is_file():
+        return None
+    try:
+        st = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - a torn or foreign file is restarted, not trusted
+        log.warning(f"depth adapt: state {path} unreadable ({type(exc).__name__}); starting afresh")
+        return None
+    if not isinstance(st, dict) or st.get("tag") != tag or st.get("version") != ADAPT_VERSION:
+        return None
+    return st
+
+
+def _save_state(path: Path, state: dict) -> None:
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+# -- the glue to a sequence ------------------------------------------------------------------
+def sequence_motions(images_u8: list, depths: list, intr, pnp_cfg, flow_est) -> list:
+    """N-1 :class:`PairMotion` (None where the pair fails) from the pipeline's PnP on the
+    given metric depths (H, W) of frames 0..N-2 and the flow of each pair (forward and
+    backward). images_u8: N (H, W, 3) uint8 at the intrinsics' size."""
+    from hybrid_vo.frontend.flow import to_grey
+    from hybrid_vo.geometry.pnp import estimate_relative_pose
+
+    out = []
+    for k in range(len(images_u8) - 1):
+        a, b = images_u8[k], images_u8[k + 1]
+        fw, bw = flow_est(a, b), flow_est(b, a)
+        p = estimate_relative_pose(fw, depths[k], intr, flow_bw=bw, cfg=pnp_cfg,
+                                   grey_k=to_grey(a), grey_k1=to_grey(b))
+        out.append(motion_from_T_rel(p.T_rel) if p.ok else None)
+    return out
+
+
+def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None) -> Path:
+    """Adapt the configured depth network (``cfg``: a PipelineConfig) to ``seq`` and return the
+    adapted weights' path, ``out_dir/depth_adapt/weights.pt`` (with ``report.json`` and the
+    resumable ``state.pt`` beside it). Reads only the sequence's left images and intrinsics.
+    A finished adaptation of the same sequence and settings is reused."""
+    import cv2
+    import torch
+
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
+    from hybrid_vo.frontend.flow import make_flow_estimator
+    from hybrid_vo.geometry.camera import Intrinsics
+    from hybrid_vo.geometry.road import normal_from_pitch, road_region
+    from hybrid_vo.odometry.road_stream import road_camera
+    from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
+
+    acfg = cfg.depth.adapt
+    src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
+    cam_h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad)
+    key = {"version": ADAPT_VERSION, "adapt": dataclasses.asdict(acfg), "weights": file_digest(src),
+           "flow": dataclasses.asdict(cfg.flow), "pnp": dataclasses.asdict(cfg.pnp),
+           "sequence": seq.name, "camera": int(seq.camera), "source": seq.source, "size": list(seq.size),
+           "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])], "road_camera": [cam_h, pitch],
+           "road_region": dataclasses.asdict(cfg.road.fit)}
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    folder = Path(out_dir) / "depth_adapt"
+    weights_out, state, report_path = folder / "weights.pt", folder / "state.pt", folder / "report.json"
+    if weights_out.is_file() and report_path.is_file():
+        try:
+            if json.loads(report_path.read_text()).get("digest") == digest:
+                return weights_out
+        except (OSError, json.JSONDecodeError):
+            pass
+    net, ck = load_depth_net(src)
+    net = net.float()
+    size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
+    w, h = int(size[0]), int(size[1])
+    intr = seq.intrinsics
+    sx, sy = w / intr.width, h / intr.height
+    intr_net = Intrinsics(intr.fx * sx, intr.fy * sy, intr.cx * sx, intr.cy * sy, w, h)
+    imgs = []
+    for i in range(len(seq)):
+        im = np.asarray(seq.image(i))
+        if im.ndim == 2:
+            im = np.repeat(im[..., None], 3, axis=2)
+        if im.shape[:2] != (h, w):
+            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+        imgs.append(np.ascontiguousarray(im))
+    images = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy()).float().div_(255.0)
+    normal = normal_from_pitch(pitch)
+    region = road_region(intr_net, dataclasses.replace(cfg.road.fit, camera_height_m=cam_h, pitch_rad=pitch), normal)
+    f_ratio = intr_net.fx / net.f0
+    depths = []   # the unadapted depth: the motions' lengths are in its scale
+    with torch.no_grad():
+        for i in range(0, len(seq), 8):
+            d = metric_depth(net(images[i:i + 8])[0][:, :1], f_ratio)
+            d[d >= cfg.depth.learned_max_depth] = 0.0
+            depths.extend(x[0].numpy() for x in d)
+    flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {"path": cfg.flow.weights or None})
+    flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
+    motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_est)
+    report = adapt_depth_net(net, images, intr_net.K, motions, region.mask, normal, cam_h, acfg,
+                             state_path=state, state_tag=digest, progress=cfg.run.progress)
+    extra = dict(ck.get("extra") or {})
+    extra.update(size=[w, h], adapted={"sequence": seq.name, "digest": digest, "from": str(src)})
+    save_checkpoint(weights_out, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(), extra=extra)
+    rep = {"digest": digest, "from_weights": str(src), "camera_height_m": cam_h, "pitch_rad": pitch,
+           "pairs_with_motion": int(sum(m is not None for m in motions)), **report.as_dict()}
+    tmp = report_path.with_name(f".{report_path.name}.tmp")
+    tmp.write_text(json.dumps(rep, indent=2))
+    os.replace(tmp, report_path)
+    msg = (f"depth adapted to {seq.name}: {report.steps} steps on {report.targets} frames in "
+           f"{report.seconds:.1f} s, road height / camera height {report.height_ratio_before:.3f} -> "
+           f"{report.height_ratio_after:.3f} ({weights_out})")
+    log.info(f"hybrid-vo: {msg}")
+    if notes is not None:
+        notes.append(msg)
+    return weights_out
