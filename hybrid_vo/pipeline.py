@@ -73,9 +73,9 @@ class OdometryPipeline:
 
     def run(self) -> PipelineResult:
         check_sequence(self.seq)
-        self.cfg = self._adapt_depth(self.cfg)
+        adapted = self._adapt_depth(self.cfg)
         with compute_threads(self.cfg.run.torch_threads):
-            step = OdometryStep(self.seq, self.cfg, self.streams, self.notes)
+            step = OdometryStep(self.seq, self.cfg, self.streams, self.notes, adapted_depth=adapted)
             meta = run_meta(self.seq, step)
             res = self._open(step, meta)
             step.restore(res)
@@ -84,11 +84,11 @@ class OdometryPipeline:
         return self._finish(step, res, fusion)
 
     # -- set-up ----------------------------------------------------------------------------
-    def _adapt_depth(self, cfg: PipelineConfig) -> PipelineConfig:
-        """With depth.adapt: the learned depth adapted to this sequence first (its weights in
-        OUT/depth_adapt, reused on a resume), and the config pointing at them."""
+    def _adapt_depth(self, cfg: PipelineConfig) -> str | None:
+        """With depth.adapt: the learned depth adapted to this sequence first; the adapted
+        weights' path (in OUT/depth_adapt, reused on a resume), else None."""
         if not cfg.depth.adapt.enabled or cfg.depth.source != "learned":
-            return cfg
+            return None
         import tempfile
 
         from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
@@ -97,8 +97,7 @@ class OdometryPipeline:
         if out is None:
             out = Path(tempfile.mkdtemp(prefix="hybrid-vo-adapt-"))
             self.notes.append(f"depth adapt: no output folder, adapted weights written to {out}")
-        w = adapt_for_sequence(self.seq, cfg, out, self.notes)
-        return dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, weights=str(w)))
+        return str(adapt_for_sequence(self.seq, cfg, out, self.notes))
 
     def _open(self, step: OdometryStep, meta: dict) -> StreamResults:
         """The checkpoint's results when there is one of this run, else empty ones."""
@@ -406,7 +405,8 @@ def compute_threads(n: int):
         torch.set_num_threads(old)
 
 
-def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict:
+def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool,
+                     adapted_depth: str | None = None) -> dict:
     """Digests of the network weights in use, so that retrained (shipped) weights never
     resume from results of the old ones."""
     from hybrid_vo.training.checkpoint import file_digest
@@ -416,6 +416,8 @@ def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool) -> dict
         from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
 
         out["depth"] = file_digest(cfg.depth.weights or DEFAULT_WEIGHTS)
+        if adapted_depth:
+            out["adapted_depth"] = file_digest(adapted_depth)
     if lvo_on:
         from hybrid_vo.lvo.predictor import SHIPPED
 
@@ -438,7 +440,7 @@ def run_meta(seq, step: OdometryStep) -> dict:
              # the camera height and pitch as resolved for this data source (DATASET_DEFAULTS)
              "road_camera": ([step.road.cfg.camera_height_m, step.road.cfg.pitch_rad]
                              if step.road is not None else None),
-             "weights": _weights_digests(cfg, depth_kind, lvo_on),
+             "weights": _weights_digests(cfg, depth_kind, lvo_on, step.adapted_depth),
              "skip_strides": [int(x) for x in cfg.skip_strides],
              "skip_cov_scale": cfg.skip_cov_scale}
     h = hashlib.sha1(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:12]

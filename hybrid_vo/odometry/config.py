@@ -50,6 +50,9 @@ class LVOConfig:
     enabled: bool = True
     weights: str = field("", path="file")  # "" = shipped lvo_<variant>.pt
     variant: Literal["3d", "2d"] = "3d"
+    # with depth.adapt: the depth L-VO reads, "unadapted" (the network it was trained on) or
+    # "adapted" (hybrid_vo.odometry.step.OdometryStep.lvo_depths)
+    depth: Literal["unadapted", "adapted"] = "unadapted"
 
 
 @dataclass

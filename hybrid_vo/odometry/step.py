@@ -76,7 +76,8 @@ class OdometryStep:
     of the results, ``active`` the streams that run.
     """
 
-    def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None):
+    def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None,
+                 adapted_depth: str | None = None):
         from hybrid_vo.frontend.depth_source import DepthSource
         from hybrid_vo.frontend.flow import make_flow_estimator
         from hybrid_vo.fusion.streams import stream_cov_scales
@@ -86,7 +87,11 @@ class OdometryStep:
         flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis"
                        else {"path": cfg.flow.weights or None})
         self.flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
-        self.depth = DepthSource.from_config(seq, cfg.depth, notes)
+        # with depth.adapt the network adapted to this sequence (``adapted_depth``, its weights)
+        # feeds PnP and the road; L-VO reads the depth it was trained on unless lvo.depth says
+        self.adapted_depth = adapted_depth
+        self.depth = DepthSource.from_config(
+            seq, cfg.depth if adapted_depth is None else dataclasses.replace(cfg.depth, weights=adapted_depth), notes)
         sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
                  "gt": cfg.depth.scale_sigma_gt}[self.depth.kind]
         self.cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=sigma))
@@ -95,6 +100,10 @@ class OdometryStep:
                              else dataclasses.replace(self.cfg.pnp, klt_warp=False))
         self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
         self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
+        self.lvo_depth = (DepthSource.from_config(seq, cfg.depth, notes)
+                          if self.lvo is not None and adapted_depth is not None and cfg.lvo.depth == "unadapted"
+                          else None)
+        self._lvo_last: tuple[int, np.ndarray] | None = None
         self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
         self.road = None
         if "road" in streams and cfg.road.enabled:
@@ -167,12 +176,21 @@ class OdometryStep:
         return time.perf_counter() - t0
 
     def lvo_depths(self, fk: Frame, fk1: Frame) -> tuple[np.ndarray, np.ndarray]:
-        """The depths of pair k as L-VO was trained on them: the depth source's, or (a
-        checkpoint trained on road-rescaled depth) both times frame k's road factor."""
+        """The depths of pair k as L-VO was trained on them: the depth source's (with depth.adapt
+        the unadapted network's, unless lvo.depth is "adapted"), or (a checkpoint trained on
+        road-rescaled depth) both times frame k's road factor."""
+        d0, d1 = (fk.depth, fk1.depth) if self.lvo_depth is None else (self._unadapted(fk), self._unadapted(fk1))
         f = fk.road_factor
         if getattr(self.lvo, "depth_input", "raw") == "road" and f and f != 1.0:
-            return fk.depth * np.float32(f), fk1.depth * np.float32(f)
-        return fk.depth, fk1.depth
+            return d0 * np.float32(f), d1 * np.float32(f)
+        return d0, d1
+
+    def _unadapted(self, fr: Frame) -> np.ndarray:
+        """Frame ``fr``'s depth from the unadapted network (L-VO's input; the last one kept,
+        frame k+1 of a pair is frame k of the next)."""
+        if self._lvo_last is None or self._lvo_last[0] != fr.index:
+            self._lvo_last = (fr.index, self.lvo_depth(fr.index, fr.image))
+        return self._lvo_last[1]
 
     def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
         """L-VO's estimate of pair k from the flow and both inverse depths. The predictor

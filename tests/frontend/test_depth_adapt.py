@@ -202,3 +202,18 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     assert net.f0 == pytest.approx(load_depth_net(DEFAULT_WEIGHTS)[0].f0 / rep["scale"])
     mtime = w.stat().st_mtime_ns
     assert da.adapt_for_sequence(seq, cfg, tmp_path) == w and w.stat().st_mtime_ns == mtime   # reused
+
+    # the pipeline's step: PnP and the road read the adapted network, L-VO the one it trained on
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.odometry.step import Frame, OdometryStep
+
+    def lvo_input(lvo_depth: str):
+        c = dataclasses.replace(cfg, lvo=dataclasses.replace(cfg.lvo, depth=lvo_depth))
+        step = OdometryStep(world, c, notes=[], adapted_depth=str(w))
+        frames = [Frame(i, world.image(i), *step.depth.with_confidence(i, world.image(i))) for i in (0, 1)]
+        return frames[0].depth, step.lvo_depths(*frames)[0]
+
+    unadapted = DepthSource.from_config(world, cfg.depth)(0, world.image(0))
+    adapted_depth, lvo_depth = lvo_input("unadapted")
+    assert np.array_equal(lvo_depth, unadapted) and not np.allclose(adapted_depth, unadapted, rtol=1e-3)
+    assert np.array_equal(lvo_input("adapted")[1], adapted_depth)

@@ -30,3 +30,20 @@ def test_depth_command_missing_weights_is_input_error(kitti_root, tmp_path):
     r = CliRunner().invoke(app, ["depth", "--seq", "00", "--root", str(kitti_root), "--out", str(tmp_path),
                                  "--weights", str(tmp_path / "nope.pt")])
     assert isinstance(r.exception, InputError) and "nope.pt" in str(r.exception)
+
+
+def test_depth_command_adapts_to_the_sequence_first(tmp_path, monkeypatch):
+    from hybrid_vo.cli import app
+    from hybrid_vo.datasets.depth_io import read_depth_png
+
+    monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)   # the synthetic world 07
+    runs = {}
+    for name, extra in (("plain", []), ("adapted", ["--adapt", "--adapt-steps", "3"])):
+        out = tmp_path / name
+        r = CliRunner().invoke(app, ["depth", "--seq", "07", "--frames", "40:46", "--out", str(out), *extra])
+        assert r.exit_code == 0, r.output
+        runs[name] = read_depth_png(out / "000042.png")
+    assert (tmp_path / "adapted" / "depth_adapt" / "weights.pt").is_file()
+    assert not (tmp_path / "plain" / "depth_adapt").exists()
+    ok = (runs["plain"] > 0) & (runs["adapted"] > 0)
+    assert ok.mean() > 0.5 and not np.allclose(runs["plain"][ok], runs["adapted"][ok], rtol=1e-3)
