@@ -467,7 +467,7 @@ def test_lvo_is_fed_the_depth_it_was_trained_on():
 
     d0, d1 = np.full((4, 6), 10.0, np.float32), np.full((4, 6), 12.0, np.float32)
     fk, fk1 = Frame(0, None, d0, road_factor=0.8), Frame(1, None, d1)
-    step = types.SimpleNamespace(lvo=types.SimpleNamespace(depth_input="road"))
+    step = types.SimpleNamespace(lvo=types.SimpleNamespace(depth_input="road"), lvo_depth=None)
     a, b = OdometryStep.lvo_depths(step, fk, fk1)
     np.testing.assert_allclose(a, 8.0)
     np.testing.assert_allclose(b, 9.6)
