@@ -150,6 +150,8 @@ def eval_real_command(
     reference: str = typer.Option("stereo_ba", "--reference", help="the raw drive's pseudo ground truth: "
                                   "stereo_ba (bundle-adjusted) or stereo_pnp (frame to frame)"),
     config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML"),
+    clips: str = typer.Option("", "--clips", help="comma list of the clips to score ('raw 0001', 01, 02, 08, 09; "
+                              "default: all)"),
     out: Path = typer.Option(Path("runs/eval_real"), "--out", help="output folder"),
     as_json: bool = typer.Option(False, "--json", help="print the results as JSON instead of a table"),
 ) -> None:
@@ -160,11 +162,11 @@ def eval_real_command(
     import json
 
     from hybrid_vo.eval.compare import parse_methods
-    from hybrid_vo.eval.real_benchmark import format_real, run_real_benchmark
+    from hybrid_vo.eval.real_benchmark import format_real, run_real_benchmark, select_clips
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
 
     ms = parse_methods(methods)
     ws = [str(w) for w in weights] if weights else [str(DEFAULT_WEIGHTS)]
     res = run_real_benchmark(data, ws, out, methods=ms, config=str(config) if config else None,
-                             reference=reference)
+                             reference=reference, clips=select_clips(clips))
     typer.echo(json.dumps(res) if as_json else format_real(res, ms))

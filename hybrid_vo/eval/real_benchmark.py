@@ -49,6 +49,21 @@ CLIPS = (Clip("raw 0001", RAW_DRIVE, 0, None, raw=True), Clip("01", "01", 0, (0,
          Clip("02", "02", 2, None), Clip("08", "08", 2, None), Clip("09", "09", 2, None))
 
 
+def select_clips(names: str | None, clips=CLIPS) -> tuple[Clip, ...]:
+    """The clips named in a comma list (a table name such as ``raw 0001`` or a sequence id such
+    as ``01``); None or empty: all of them."""
+    if not names or not names.strip():
+        return tuple(clips)
+    by = {c.name: c for c in clips} | {c.seq: c for c in clips}
+    out = []
+    for n in (x.strip() for x in names.split(",") if x.strip()):
+        if n not in by:
+            raise InputError(f"--clips: unknown clip {n!r} (choose from {', '.join(c.name for c in clips)})")
+        if by[n] not in out:
+            out.append(by[n])
+    return tuple(out)
+
+
 def training_clips(weights: str | Path) -> set[str]:
     """Sequence ids and raw drive names that a depth checkpoint's recipe read (training or
     validation); empty for weights without a stored recipe (treated as having seen nothing,

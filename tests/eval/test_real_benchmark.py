@@ -8,7 +8,7 @@ import torch
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.eval.real_benchmark import (CLIPS, RAW_DRIVE, WithPoses, pair_scale_errors, pick_weights,
-                                           pooled, run_real_benchmark, training_clips)
+                                           pooled, select_clips, run_real_benchmark, training_clips)
 from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
 from hybrid_vo.training.checkpoint import save_checkpoint
 
@@ -39,6 +39,14 @@ def test_each_clip_gets_weights_that_never_saw_it(tmp_path):
     assert pick_weights(by_name["01"], [a, b], seen) == (a, True)
     assert pick_weights(by_name["09"], [a, b], seen) == (b, True)
     assert pick_weights(by_name["09"], [a], seen) == (a, False)      # in-sample, said so
+
+
+def test_clips_are_selected_by_table_name_or_sequence_id():
+    assert select_clips(None) == CLIPS and select_clips(" ") == CLIPS
+    assert [c.name for c in select_clips("raw 0001, 01,01")] == ["raw 0001", "01"]
+    assert [c.name for c in select_clips(RAW_DRIVE + ",09")] == ["raw 0001", "09"]
+    with pytest.raises(InputError, match="unknown clip '03'"):
+        select_clips("01,03")
 
 
 def test_pooled_error_counts_only_out_of_sample_clips():
