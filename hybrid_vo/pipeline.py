@@ -84,9 +84,10 @@ class OdometryPipeline:
         return self._finish(step, res, fusion)
 
     # -- set-up ----------------------------------------------------------------------------
-    def _adapt_depth(self, cfg: PipelineConfig) -> str | None:
+    def _adapt_depth(self, cfg: PipelineConfig) -> tuple[tuple[int, str], ...] | None:
         """With depth.adapt: the learned depth adapted to this sequence first; the adapted
-        weights' path (in OUT/depth_adapt, reused on a resume), else None."""
+        weights as (first frame, path) blocks (in OUT/depth_adapt, reused on a resume; one
+        block unless depth.adapt.window makes it online), else None."""
         if not cfg.depth.adapt.enabled or cfg.depth.source != "learned":
             return None
         import tempfile
@@ -97,7 +98,7 @@ class OdometryPipeline:
         if out is None:
             out = Path(tempfile.mkdtemp(prefix="hybrid-vo-adapt-"))
             self.notes.append(f"depth adapt: no output folder, adapted weights written to {out}")
-        return str(adapt_for_sequence(self.seq, cfg, out, self.notes))
+        return tuple((first, str(w)) for first, w in adapt_for_sequence(self.seq, cfg, out, self.notes).blocks)
 
     def _open(self, step: OdometryStep, meta: dict) -> StreamResults:
         """The checkpoint's results when there is one of this run, else empty ones."""
@@ -406,7 +407,7 @@ def compute_threads(n: int):
 
 
 def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool,
-                     adapted_depth: str | None = None) -> dict:
+                     adapted_depth: tuple[tuple[int, str], ...] | None = None) -> dict:
     """Digests of the network weights in use, so that retrained (shipped) weights never
     resume from results of the old ones."""
     from hybrid_vo.training.checkpoint import file_digest
@@ -417,7 +418,7 @@ def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool,
 
         out["depth"] = file_digest(cfg.depth.weights or DEFAULT_WEIGHTS)
         if adapted_depth:
-            out["adapted_depth"] = file_digest(adapted_depth)
+            out["adapted_depth"] = ",".join(f"{first}:{file_digest(w)}" for first, w in adapted_depth)
     if lvo_on:
         from hybrid_vo.lvo.predictor import SHIPPED
 

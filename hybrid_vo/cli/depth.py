@@ -1,6 +1,7 @@
 """``hybrid-vo depth``: learned metric depth maps of a sequence (16-bit PNG, depth_m * 256)."""
 from __future__ import annotations
 
+import bisect
 from pathlib import Path
 from typing import Optional
 
@@ -37,18 +38,20 @@ def depth_command(
     fr = parse_frames(frames)
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=None)
     out.mkdir(parents=True, exist_ok=True)
-    if adapt:
-        weights = _adapted_weights(sequence, weights, adapt_steps, config, out)
-    predictor = load_depth_predictor(weights)
+    blocks = _adapted_weights(sequence, weights, adapt_steps, config, out) if adapt else ((0, weights),)
+    predictors = [load_depth_predictor(w) for _, w in blocks]
+    starts = [first for first, _ in blocks]
     for i in tqdm(range(len(sequence)), desc=f"depth {seq_id}", unit="frame"):
+        predictor = predictors[bisect.bisect_right(starts, i) - 1]   # the online mode's block of frame i
         depth = predictor.predict(sequence.image(i), sequence.intrinsics)
         write_depth_png(out / f"{int(sequence.frame_ids[i]):06d}.png", depth)
     note(f"wrote {len(sequence)} depth maps ({sequence.size[0]}x{sequence.size[1]}, source "
          f"{sequence.source}) to {out}")
 
 
-def _adapted_weights(sequence, weights: Optional[Path], steps: int, config: Optional[Path], out: Path) -> Path:
-    """The depth network ``weights`` adapted to ``sequence`` (OUT/depth_adapt/weights.pt)."""
+def _adapted_weights(sequence, weights: Optional[Path], steps: int, config: Optional[Path], out: Path) -> tuple:
+    """The depth network ``weights`` adapted to ``sequence``: (first frame, weights) blocks
+    (one, OUT/depth_adapt/weights.pt, unless the config's depth.adapt.window is online)."""
     from hybrid_vo.cli.common import note
     from hybrid_vo.config import load_config
     from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
@@ -59,7 +62,7 @@ def _adapted_weights(sequence, weights: Optional[Path], steps: int, config: Opti
         over["depth.weights"] = str(weights)
     cfg = load_config(PipelineConfig, config, over)
     notes: list = []
-    path = adapt_for_sequence(sequence, cfg, out, notes)
+    adapted = adapt_for_sequence(sequence, cfg, out, notes)
     for msg in notes:
         note(msg)
-    return path
+    return adapted.blocks

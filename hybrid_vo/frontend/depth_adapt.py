@@ -20,7 +20,9 @@ monocular frames, with no ground truth, no poses, no velodyne and no right image
 By default only the decoder adapts (the encoder's features are computed without gradients:
 three times cheaper on a CPU, and a few hundred steps cannot retrain an encoder); batch-norm
 statistics stay frozen. A run is deterministic for a seed and resumes exactly from its state
-file. Pure torch over tensors; :func:`adapt_for_sequence` is the glue to a sequence.
+file. Offline (the default) the network adapts once on the whole sequence before the run;
+online (``window`` W) it adapts block by block, so that frame k's depth comes from weights that
+saw no frame after k + W. Pure torch over tensors; :func:`adapt_for_sequence` is the glue to a sequence.
 """
 from __future__ import annotations
 
@@ -57,6 +59,10 @@ class DepthAdaptConfig:
     height_trim: float = field(0.15, gt=0.0, lt=1.0)
     seed: int = 0
     checkpoint_every: int = field(25, ge=1)  # steps between the resumable state's writes
+    # 0: adapt once on the whole sequence before the run; W > 0: online, in blocks of W frames,
+    # each block's depth from weights adapted (``steps`` more) on frames up to the block's end
+    # (at most k + W for frame k) from the previous block's, on the last 2 W frames
+    window: int = field(0, ge=0)
 
 
 @dataclass(frozen=True)
@@ -325,6 +331,26 @@ def _save_state(path: Path, state: dict) -> None:
 
 
 # -- the glue to a sequence ------------------------------------------------------------------
+@dataclass(frozen=True)
+class AdaptedDepth:
+    """The weights an adaptation wrote: ``weights`` the final ones (they saw the whole
+    sequence: ``hybrid-vo map --depth-weights``), ``blocks`` (first frame index, weights) in
+    frame order, frame k's depth from the last block starting at or before k (offline: one
+    block, the final weights)."""
+
+    weights: Path
+    blocks: tuple[tuple[int, Path], ...]
+
+
+def online_blocks(n: int, window: int) -> list[tuple[int, int, int]]:
+    """(first, end, lo) per block of an n-frame sequence: frames first..end-1 take their depth
+    from weights adapted on frames lo..end (inclusive, clipped to n - 1), so frame k's weights
+    saw no frame after k + window. window 0: one block, all frames."""
+    if window <= 0 or window >= n:
+        return [(0, n, 0)]
+    return [(a, min(a + window, n), max(0, a - window)) for a in range(0, n, window)]
+
+
 def sequence_motions(images_u8: list, depths: list, intr, pnp_cfg, flow_est) -> list:
     """N-1 :class:`PairMotion` (None where the pair fails) from the pipeline's PnP on the
     given metric depths (H, W) of frames 0..N-2 and the flow of each pair (forward and
@@ -342,11 +368,12 @@ def sequence_motions(images_u8: list, depths: list, intr, pnp_cfg, flow_est) -> 
     return out
 
 
-def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None) -> Path:
-    """Adapt the configured depth network (``cfg``: a PipelineConfig) to ``seq`` and return the
-    adapted weights' path, ``out_dir/depth_adapt/weights.pt`` (with ``report.json`` and the
-    resumable ``state.pt`` beside it). Reads only the sequence's left images and intrinsics.
-    A finished adaptation of the same sequence and settings is reused."""
+def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None) -> AdaptedDepth:
+    """Adapt the configured depth network (``cfg``: a PipelineConfig) to ``seq``; the weights
+    go to ``out_dir/depth_adapt/`` (``weights.pt``, the online mode's ``block_NNN.pt``, with
+    ``report.json`` and the resumable ``state.pt`` beside them). Reads only the sequence's left
+    images and intrinsics. A finished adaptation of the same sequence and settings is reused;
+    an interrupted one resumes."""
     import cv2
     import torch
 
@@ -368,14 +395,12 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
     folder = Path(out_dir) / "depth_adapt"
     weights_out, state, report_path = folder / "weights.pt", folder / "state.pt", folder / "report.json"
-    if weights_out.is_file() and report_path.is_file():
-        try:
-            if json.loads(report_path.read_text()).get("digest") == digest:
-                return weights_out
-        except (OSError, json.JSONDecodeError):
-            pass
+    done = _finished(report_path, digest)
+    if done is not None:
+        return done
     net, ck = load_depth_net(src)
     net = net.float()
+    f0_unadapted = net.f0
     size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
     w, h = int(size[0]), int(size[1])
     intr = seq.intrinsics
@@ -389,33 +414,96 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
         if im.shape[:2] != (h, w):
             im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
         imgs.append(np.ascontiguousarray(im))
-    images = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy()).float().div_(255.0)
+    images_u8 = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy())   # (N, 3, H, W)
     normal = normal_from_pitch(pitch)
     region = road_region(intr_net, dataclasses.replace(cfg.road.fit, camera_height_m=cam_h, pitch_rad=pitch), normal)
     f_ratio = intr_net.fx / net.f0
     depths = []   # the unadapted depth: the motions' lengths are in its scale
     with torch.no_grad():
         for i in range(0, len(seq), 8):
-            d = metric_depth(net(images[i:i + 8])[0][:, :1], f_ratio)
+            d = metric_depth(net(images_u8[i:i + 8].float().div_(255.0))[0][:, :1], f_ratio)
             d[d >= cfg.depth.learned_max_depth] = 0.0
             depths.extend(x[0].numpy() for x in d)
     flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {"path": cfg.flow.weights or None})
     flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
     motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_est)
-    report = adapt_depth_net(net, images, intr_net.K, motions, region.mask, normal, cam_h, acfg,
-                             state_path=state, state_tag=digest, progress=cfg.run.progress)
+    plan = online_blocks(len(seq), acfg.window)
     extra = dict(ck.get("extra") or {})
-    extra.update(size=[w, h], adapted={"sequence": seq.name, "digest": digest, "from": str(src)})
-    save_checkpoint(weights_out, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(), extra=extra)
+    blocks, reports = [], []
+    for j, (first, end, lo) in enumerate(plan):
+        path = weights_out if len(plan) == 1 else folder / f"block_{j:03d}.pt"
+        tag = f"{digest}:{j}"
+        if _block_done(path, tag):       # a resumed run: this block finished before
+            net, _ = load_depth_net(path)
+            net = net.float()
+            reports.append(torch.load(path, map_location="cpu", weights_only=False)["extra"]["adapted"]["report"])
+            blocks.append((first, path))
+            continue
+        hi = min(end + 1, len(seq))     # frames lo..end: the block's own and its look-ahead
+        # the motions' lengths in the scale of the network as this block starts
+        s = f0_unadapted / net.f0
+        mots = [None if m is None else dataclasses.replace(m, length=m.length * s) for m in motions[lo:hi - 1]]
+        if len(plan) > 1:
+            log.info(f"hybrid-vo: depth adapt block {j + 1} of {len(plan)} (frames {lo}..{hi - 1})")
+        report = adapt_depth_net(net, images_u8[lo:hi].float().div_(255.0), intr_net.K, mots, region.mask,
+                                 normal, cam_h, dataclasses.replace(acfg, seed=acfg.seed + j),
+                                 state_path=state, state_tag=tag, progress=cfg.run.progress)
+        rep = {"block": j, "frames": [first, end - 1], "trained_on": [lo, hi - 1], **report.as_dict()}
+        ex = dict(extra, size=[w, h], adapted={"sequence": seq.name, "digest": digest, "tag": tag,
+                                               "from": str(src), "report": rep})
+        save_checkpoint(path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(), extra=ex)
+        reports.append(rep)
+        blocks.append((first, path))
+    if len(plan) > 1:
+        import shutil
+
+        tmp = weights_out.with_name(f".{weights_out.name}.tmp")
+        shutil.copyfile(blocks[-1][1], tmp)   # the final weights saw the whole sequence
+        os.replace(tmp, weights_out)
+    last = reports[-1]
     rep = {"digest": digest, "from_weights": str(src), "camera_height_m": cam_h, "pitch_rad": pitch,
-           "pairs_with_motion": int(sum(m is not None for m in motions)), **report.as_dict()}
+           "pairs_with_motion": int(sum(m is not None for m in motions)), "window": acfg.window,
+           "scale": float(f0_unadapted / net.f0), "steps": int(sum(r["steps"] for r in reports)),
+           "seconds": float(sum(r["seconds"] for r in reports)), "targets": last["targets"],
+           "height_ratio_before": reports[0]["height_ratio_before"],
+           "height_ratio_after": last["height_ratio_after"],
+           "lengths": last["lengths"] if len(blocks) == 1 else None,
+           "blocks": [dict(r, weights=str(p)) for r, (_, p) in zip(reports, blocks)]}
     tmp = report_path.with_name(f".{report_path.name}.tmp")
     tmp.write_text(json.dumps(rep, indent=2))
     os.replace(tmp, report_path)
-    msg = (f"depth adapted to {seq.name}: {report.steps} steps on {report.targets} frames in "
-           f"{report.seconds:.1f} s, road height / camera height {report.height_ratio_before:.3f} -> "
-           f"{report.height_ratio_after:.3f} ({weights_out})")
+    msg = (f"depth adapted to {seq.name}: {rep['steps']} steps in {len(blocks)} block(s) in "
+           f"{rep['seconds']:.1f} s, road height / camera height {rep['height_ratio_before']:.3f} -> "
+           f"{rep['height_ratio_after']:.3f} ({weights_out})")
     log.info(f"hybrid-vo: {msg}")
     if notes is not None:
         notes.append(msg)
-    return weights_out
+    return AdaptedDepth(weights_out, tuple(blocks))
+
+
+def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:
+    """The adaptation that ``report_path`` records, when it is of this run and its files exist."""
+    try:
+        rep = json.loads(report_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if rep.get("digest") != digest:
+        return None
+    weights = report_path.with_name("weights.pt")
+    blocks = tuple((int(b["frames"][0]), Path(b["weights"])) for b in rep.get("blocks") or [])
+    if not blocks or not weights.is_file() or not all(p.is_file() for _, p in blocks):
+        return None
+    return AdaptedDepth(weights, blocks)
+
+
+def _block_done(path: Path, tag: str) -> bool:
+    """Whether ``path`` holds the finished weights of block ``tag``."""
+    import torch
+
+    if not path.is_file():
+        return False
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # noqa: BLE001 - a torn file is redone, not trusted
+        return False
+    return ((ck.get("extra") or {}).get("adapted") or {}).get("tag") == tag

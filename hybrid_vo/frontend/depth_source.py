@@ -112,3 +112,28 @@ class DepthSource:
         from hybrid_vo.frontend.stereo import sgbm_depth
 
         return sgbm_depth(img, seq.right_image(i), seq.intrinsics, seq.stereo.baseline), None
+
+
+class BlockDepthSource:
+    """Depth from a different :class:`DepthSource` per block of frames (online depth
+    adaptation): ``blocks`` (first frame index, source) in frame order, the first starting at
+    0; frame i's depth comes from the last block that starts at or before i."""
+
+    def __init__(self, blocks):
+        blocks = list(blocks)
+        if not blocks or blocks[0][0] != 0 or any(a[0] >= b[0] for a, b in zip(blocks, blocks[1:])):
+            raise ValueError(f"depth blocks must start at frame 0 and increase, got {[b[0] for b in blocks]}")
+        self._starts = np.array([int(b[0]) for b in blocks])
+        self._sources = [b[1] for b in blocks]
+        self.kind = self._sources[0].kind
+        self.seq = self._sources[0].seq
+
+    def source_of(self, i: int) -> DepthSource:
+        """The source that serves frame i."""
+        return self._sources[int(np.searchsorted(self._starts, i, side="right")) - 1]
+
+    def __call__(self, i: int, image: np.ndarray | None = None) -> np.ndarray:
+        return self.source_of(i)(i, image)
+
+    def with_confidence(self, i: int, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        return self.source_of(i).with_confidence(i, image)

@@ -14,6 +14,8 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -49,6 +51,16 @@ def inverse_depth(d: np.ndarray) -> np.ndarray:
     return out
 
 
+def adapted_blocks(adapted) -> tuple[tuple[int, str], ...] | None:
+    """Adapted depth weights as (first frame index, weights path) blocks: one path is one block
+    from frame 0; None stays None (no adaptation)."""
+    if adapted is None:
+        return None
+    if isinstance(adapted, (str, Path)):
+        return ((0, str(adapted)),)
+    return tuple((int(first), str(w)) for first, w in adapted)
+
+
 def load_lvo(cfg, notes: list):
     """The L-VO predictor of an LVOConfig, or None (with a note) when it is disabled or not
     shipped."""
@@ -77,7 +89,7 @@ class OdometryStep:
     """
 
     def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None,
-                 adapted_depth: str | None = None):
+                 adapted_depth: str | Sequence[tuple[int, str]] | None = None):
         from hybrid_vo.frontend.depth_source import DepthSource
         from hybrid_vo.frontend.flow import make_flow_estimator
         from hybrid_vo.fusion.streams import stream_cov_scales
@@ -87,11 +99,11 @@ class OdometryStep:
         flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis"
                        else {"path": cfg.flow.weights or None})
         self.flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
-        # with depth.adapt the network adapted to this sequence (``adapted_depth``, its weights)
-        # feeds PnP and the road; L-VO reads the depth it was trained on unless lvo.depth says
-        self.adapted_depth = adapted_depth
-        self.depth = DepthSource.from_config(
-            seq, cfg.depth if adapted_depth is None else dataclasses.replace(cfg.depth, weights=adapted_depth), notes)
+        # with depth.adapt the network adapted to this sequence (``adapted_depth``: its weights,
+        # or (first frame, weights) blocks of the online mode) feeds PnP and the road; L-VO
+        # reads the depth it was trained on unless lvo.depth says otherwise
+        self.adapted_depth = adapted_blocks(adapted_depth)
+        self.depth = self._depth_source(seq, cfg, notes)
         sigma = {"learned": cfg.depth.scale_sigma_learned, "sgbm": cfg.depth.scale_sigma_sgbm,
                  "gt": cfg.depth.scale_sigma_gt}[self.depth.kind]
         self.cfg = dataclasses.replace(cfg, pnp=dataclasses.replace(cfg.pnp, depth_scale_sigma=sigma))
@@ -174,6 +186,16 @@ class OdometryStep:
             res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
                     p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
         return time.perf_counter() - t0
+
+    def _depth_source(self, seq, cfg: PipelineConfig, notes: list):
+        """The configured depth source, with the adapted weights (per block) where given."""
+        from hybrid_vo.frontend.depth_source import BlockDepthSource, DepthSource
+
+        if self.adapted_depth is None:
+            return DepthSource.from_config(seq, cfg.depth, notes)
+        blocks = [(first, DepthSource.from_config(seq, dataclasses.replace(cfg.depth, weights=w), notes))
+                  for first, w in self.adapted_depth]
+        return blocks[0][1] if len(blocks) == 1 else BlockDepthSource(blocks)
 
     def lvo_depths(self, fk: Frame, fk1: Frame) -> tuple[np.ndarray, np.ndarray]:
         """The depths of pair k as L-VO was trained on them: the depth source's (with depth.adapt

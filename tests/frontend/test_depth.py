@@ -204,3 +204,26 @@ def test_predictor_and_depth_source_give_a_confidence_only_with_the_channel():
     depth, conf = src.with_confidence(0)
     np.testing.assert_allclose(depth, d)
     np.testing.assert_allclose(conf, confidence_from_error(err))
+
+
+def test_block_depth_source_serves_each_frame_from_its_block():
+    from hybrid_vo.frontend.depth_source import BlockDepthSource
+
+    class Const:
+        kind, seq = "learned", None
+
+        def __init__(self, v):
+            self.v = v
+
+        def with_confidence(self, i, image=None):
+            return np.full((2, 3), self.v, np.float32), None
+
+        def __call__(self, i, image=None):
+            return self.with_confidence(i, image)[0]
+
+    src = BlockDepthSource([(0, Const(1.0)), (5, Const(2.0)), (9, Const(3.0))])
+    assert [float(src(i)[0, 0]) for i in (0, 4, 5, 8, 9, 40)] == [1.0, 1.0, 2.0, 2.0, 3.0, 3.0]
+    assert src.kind == "learned" and src.with_confidence(6)[1] is None
+    for bad in ([], [(1, Const(1.0))], [(0, Const(1.0)), (0, Const(2.0))]):
+        with pytest.raises(ValueError, match="start at frame 0"):
+            BlockDepthSource(bad)

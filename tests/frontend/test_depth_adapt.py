@@ -193,7 +193,9 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, progress=False))
     seq = _LeftImagesOnly(world)
     notes: list = []
-    w = da.adapt_for_sequence(seq, cfg, tmp_path, notes)
+    adapted = da.adapt_for_sequence(seq, cfg, tmp_path, notes)
+    w = adapted.weights
+    assert adapted.blocks == ((0, w),)
     rep = json.loads((tmp_path / "depth_adapt" / "report.json").read_text())
     assert w == tmp_path / "depth_adapt" / "weights.pt" and rep["steps"] == 3
     assert rep["pairs_with_motion"] >= len(world) - 3 and notes and "adapted" in notes[0]
@@ -201,7 +203,7 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     assert ck["extra"]["adapted"]["sequence"] == world.name
     assert net.f0 == pytest.approx(load_depth_net(DEFAULT_WEIGHTS)[0].f0 / rep["scale"])
     mtime = w.stat().st_mtime_ns
-    assert da.adapt_for_sequence(seq, cfg, tmp_path) == w and w.stat().st_mtime_ns == mtime   # reused
+    assert da.adapt_for_sequence(seq, cfg, tmp_path).weights == w and w.stat().st_mtime_ns == mtime   # reused
 
     # the pipeline's step: PnP and the road read the adapted network, L-VO the one it trained on
     from hybrid_vo.frontend.depth_source import DepthSource
@@ -217,3 +219,78 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     adapted_depth, lvo_depth = lvo_input("unadapted")
     assert np.array_equal(lvo_depth, unadapted) and not np.allclose(adapted_depth, unadapted, rtol=1e-3)
     assert np.array_equal(lvo_input("adapted")[1], adapted_depth)
+
+
+def test_online_blocks_never_look_further_than_the_window():
+    assert da.online_blocks(10, 0) == [(0, 10, 0)] and da.online_blocks(10, 10) == [(0, 10, 0)]
+    blocks = da.online_blocks(10, 4)
+    assert blocks == [(0, 4, 0), (4, 8, 0), (8, 10, 4)]
+    for first, end, lo in blocks:       # frame k's weights trained on frames lo..end only
+        assert all(end <= k + 4 for k in range(first, end)) and first - lo <= 4
+
+
+def test_online_adaptation_is_causal_and_feeds_each_block_its_weights(tmp_path):
+    """Blocks of 4 frames: the weights of frames 0-7 are bit-identical whether or not the
+    sequence goes on past frame 8 (they never saw a later frame); the step's depth of a frame
+    comes from its block's weights."""
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.step import OdometryStep
+
+    cfg = PipelineConfig()
+    cfg = dataclasses.replace(cfg, depth=dataclasses.replace(
+        cfg.depth, adapt=da.DepthAdaptConfig(enabled=True, steps=2, batch=2, window=4)),
+        run=dataclasses.replace(cfg.run, progress=False))
+    short, long = (open_synthetic_sequence(WORLD, frames=(40, 40 + n), size=(320, 96), reason=None,
+                                           progress=False) for n in (11, 15))
+    a = da.adapt_for_sequence(short, cfg, tmp_path / "a")
+    b = da.adapt_for_sequence(long, cfg, tmp_path / "b")
+    assert [f for f, _ in a.blocks] == [0, 4, 8] and [f for f, _ in b.blocks] == [0, 4, 8, 12]
+    def same(wa, wb) -> bool:
+        na, nb = load_depth_net(wa)[0], load_depth_net(wb)[0]
+        sa, sb = na.state_dict(), nb.state_dict()
+        return na.f0 == nb.f0 and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+    assert all(same(wa, wb) for (_, wa), (_, wb) in zip(a.blocks[:2], b.blocks[:2]))
+    assert not same(a.blocks[2][1], b.blocks[2][1])       # block 2 of b saw frame 12
+    assert not same(a.blocks[0][1], a.blocks[1][1]) and same(a.weights, a.blocks[-1][1])
+    rep = json.loads((tmp_path / "a" / "depth_adapt" / "report.json").read_text())
+    assert [blk["trained_on"] for blk in rep["blocks"]] == [[0, 4], [0, 8], [4, 10]]
+
+    step = OdometryStep(short, cfg, streams=("pnp",), notes=[], adapted_depth=a.blocks)
+    for i, blk in ((3, 0), (4, 1), (9, 2)):
+        want = DepthSource.from_config(short, dataclasses.replace(cfg.depth, weights=str(a.blocks[blk][1])))
+        np.testing.assert_array_equal(step.depth(i, short.image(i)), want(i, short.image(i)))
+    assert not np.array_equal(step.depth(4, short.image(4)),
+                              DepthSource.from_config(short, dataclasses.replace(
+                                  cfg.depth, weights=str(a.blocks[0][1])))(4, short.image(4)))
+
+
+def test_an_interrupted_online_adaptation_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch):
+    from hybrid_vo.odometry.config import PipelineConfig
+
+    cfg = PipelineConfig()
+    cfg = dataclasses.replace(cfg, depth=dataclasses.replace(
+        cfg.depth, adapt=da.DepthAdaptConfig(enabled=True, steps=2, batch=2, window=4, checkpoint_every=1)),
+        run=dataclasses.replace(cfg.run, progress=False))
+    seq = open_synthetic_sequence(WORLD, frames=(40, 49), size=(320, 96), reason=None, progress=False)
+    whole = da.adapt_for_sequence(seq, cfg, tmp_path / "whole")
+
+    real_loss, calls = da.adaptation_loss, []
+
+    def dying_loss(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 4:                 # block 1's second step
+            raise KeyboardInterrupt
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(da, "adaptation_loss", dying_loss)
+    with pytest.raises(KeyboardInterrupt):
+        da.adapt_for_sequence(seq, cfg, tmp_path / "cut")
+    monkeypatch.setattr(da, "adaptation_loss", real_loss)
+    resumed = da.adapt_for_sequence(seq, cfg, tmp_path / "cut")
+    rep = json.loads((tmp_path / "cut" / "depth_adapt" / "report.json").read_text())
+    assert [b["resumed_at"] for b in rep["blocks"]] == [0, 1, 0]
+    for (_, wa), (_, wb) in zip(whole.blocks, resumed.blocks):
+        sa, sb = load_depth_net(wa)[0].state_dict(), load_depth_net(wb)[0].state_dict()
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
