@@ -88,7 +88,8 @@ class OdometryPipeline:
         """With depth.adapt: the learned depth adapted to this sequence first; the adapted
         weights as (first frame, path) blocks (in OUT/depth_adapt, reused on a resume; one
         block unless depth.adapt.window makes it online), else None."""
-        if not cfg.depth.adapt.enabled or cfg.depth.source != "learned":
+        acfg = cfg.depth.adapt
+        if not acfg.enabled or cfg.depth.source != "learned" or self.seq.source not in acfg.sources:
             return None
         import tempfile
 

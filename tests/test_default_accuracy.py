@@ -31,7 +31,8 @@ SYNTH_MAX_SCALE_ERR_PCT = 7.6
 SYNTH_MAX_ROT_ERR_DEG = 0.035
 
 # --- real KITTI 01, grey camera 0 (stereo partner 1), frames 0-50 (52 m) ---
-# measured with the same weights and defaults: fused scale_err_pct 6.16, rot_err_deg 0.0867
+# measured with the same weights and defaults: fused scale_err_pct 6.16, rot_err_deg 0.0867;
+# with depth.adapt (on for real data since 2026-12-25) 4.56 / 0.0781
 #   hybrid-vo compare --seq 01 --root ../shared/data/kitti --camera 0 --frames 0:51
 # degraded: road.camera_height_m 1.40 16.28 / 0.0981; not degradations here: road.enabled
 #   false 5.97 / 0.0858, fusion.robust none 7.41 / 0.0920, pnp.method pnp 4.71 / 0.0989
@@ -58,6 +59,7 @@ def test_default_config_is_accurate_on_a_synthetic_world(tmp_path, monkeypatch):
     seq = open_synthetic_sequence(SYNTH_WORLD, frames=SYNTH_FRAMES, size=(320, 96))
     summary = run_compare(SYNTH_WORLD, sequence=seq, out=tmp_path / "o", plots=False, progress=False)
     assert summary["source"] == "synthetic" and summary["n_frames"] == SYNTH_FRAMES[1] - SYNTH_FRAMES[0]
+    assert not (tmp_path / "o" / "_state" / "depth_adapt").exists()     # synthetic: not adapted
     err = _fused(summary)
     assert err["scale_err_pct"] < SYNTH_MAX_SCALE_ERR_PCT, err
     assert err["rot_err_deg"] < SYNTH_MAX_ROT_ERR_DEG, err
@@ -71,6 +73,7 @@ def test_default_config_is_accurate_on_a_real_kitti_clip(kitti_root, tmp_path, c
     assert code == 0, err
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["source"] == "kitti" and summary["frames"] == [0, 50]
+    assert (tmp_path / "o" / "_state" / "depth_adapt" / "weights.pt").is_file()   # real: depth adapted
     errs = _fused(summary)
     assert errs["scale_err_pct"] < KITTI_MAX_SCALE_ERR_PCT, errs
     assert errs["rot_err_deg"] < KITTI_MAX_ROT_ERR_DEG, errs

@@ -57,7 +57,8 @@ def _adapted_weights(sequence, weights: Optional[Path], steps: int, config: Opti
     from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
     from hybrid_vo.odometry.config import PipelineConfig
 
-    over = {"depth.adapt.enabled": True, "depth.adapt.steps": int(steps)}
+    over = {"depth.adapt.enabled": True, "depth.adapt.steps": int(steps),
+            "depth.adapt.sources": [sequence.source]}   # --adapt: whatever the source
     if weights is not None:
         over["depth.weights"] = str(weights)
     cfg = load_config(PipelineConfig, config, over)

@@ -46,7 +46,11 @@ ADAPT_VERSION = 2  # bump when the adaptation's computation changes: old states 
 
 @dataclass
 class DepthAdaptConfig:
-    enabled: bool = False
+    enabled: bool = True
+    # the data sources a run adapts on (real streets; the synthetic worlds are the network's
+    # own domain, where adapting did not help: docs/decisions.md); `hybrid-vo depth --adapt`
+    # adapts on any source
+    sources: tuple[Literal["kitti", "kitti_raw", "synthetic"], ...] = ("kitti", "kitti_raw")
     steps: int = field(200, ge=0)            # optimiser steps over the whole sequence
     batch: int = field(4, ge=1)              # target frames per step
     lr: float = field(1e-4, gt=0.0)          # Adam, the network (monodepth2's rate)

@@ -80,8 +80,10 @@ def test_reference_poses_must_match_the_frames():
 
 def test_benchmark_on_a_real_clip(kitti_root, tmp_path):
     clip = [c for c in CLIPS if c.name == "09"]
+    cfg = tmp_path / "no_adapt.yaml"       # the benchmark's mechanics; adaptation has its own tests
+    cfg.write_text("depth:\n  adapt:\n    enabled: false\n")
     res = run_real_benchmark(kitti_root.parent, [str(DEFAULT_WEIGHTS)], tmp_path, methods=["pnp", "stereo"],
-                             clips=clip)
+                             clips=clip, config=str(cfg))
     row = res["clips"]["09"]
     assert row["out_of_sample"] is False                 # the shipped depth validated on 09
     assert res["pooled"]["pnp"]["pairs"] == 0            # ... so nothing is pooled
