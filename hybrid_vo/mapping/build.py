@@ -145,6 +145,10 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     seq_id = sequence.name if seq_id is None else seq_id
     n = len(sequence)
     T_world = resolve_poses(poses, sequence, out / "pipeline")
+    adapted = out / "pipeline" / "depth_adapt" / "weights.pt"   # the pipeline's depth.adapt
+    if depth_weights is None and depth in ("learned", "auto") and poses == "fused" and adapted.is_file():
+        log.info(f"map: depth from the network the pipeline adapted to this sequence ({adapted})")
+        depth_weights = adapted
     # learned depth as the network gives it (the map's own max_depth filters it)
     depth_of = DepthSource(sequence, depth, depth_weights, fallback="none")
     depth = depth_of.kind

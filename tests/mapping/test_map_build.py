@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -51,6 +52,38 @@ def test_map_sequence_writes_the_map_and_returns_its_stats(tmp_path):
     assert len(stats["per_frame"]) == len(seq)
     # dense depth keeps the edge filter and the erosion
     assert stats["config"]["filter"]["erode_px"] == 1 and stats["config"]["filter"]["max_rel_gradient"] > 0
+
+
+def test_a_map_along_the_fused_poses_takes_the_pipelines_adapted_depth(tmp_path, monkeypatch):
+    """With --poses fused the pipeline may adapt the depth network to the sequence
+    (depth.adapt); the map's learned depth then comes from those weights unless named."""
+    import hybrid_vo.frontend.depth_source as depth_source
+    import hybrid_vo.mapping.poses as poses_mod
+
+    seq = open_sequence("03", root=make_scene_kitti(tmp_path / "kitti"), size=SIZE)
+    out = tmp_path / "out"
+
+    def fake_pipeline(spec, sequence, pipeline_dir):
+        (pipeline_dir / "depth_adapt").mkdir(parents=True)
+        (pipeline_dir / "depth_adapt" / "weights.pt").write_bytes(b"")
+        return np.tile(np.eye(4), (len(sequence), 1, 1))
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_source(sequence, kind, weights, **kw):
+        seen.append(weights)
+        raise Stop
+
+    monkeypatch.setattr(poses_mod, "resolve_poses", fake_pipeline)
+    monkeypatch.setattr(depth_source, "DepthSource", fake_source)
+    for weights, want in ((None, out / "pipeline" / "depth_adapt" / "weights.pt"), (tmp_path / "w.pt", tmp_path / "w.pt")):
+        with pytest.raises(Stop):
+            map_sequence(seq, out, depth="learned", depth_weights=weights, poses="fused", progress=False)
+        assert seen[-1] == want
+        shutil.rmtree(out / "pipeline")
 
 
 def test_cli_and_library_build_the_same_map(tmp_path):
