@@ -66,6 +66,7 @@ class OdometryPipeline:
         self.cfg = validate(cfg or PipelineConfig())
         self.out_dir = None if out_dir is None else Path(out_dir)
         self.ckpt = None if out_dir is None else self.out_dir / "streams.npz"
+        self.adapt_summary: dict | None = None
         self.streams = tuple(streams)
         self.notes: list[str] = []
         self.n_pairs = len(seq) - 1
@@ -99,7 +100,9 @@ class OdometryPipeline:
         if out is None:
             out = Path(tempfile.mkdtemp(prefix="hybrid-vo-adapt-"))
             self.notes.append(f"depth adapt: no output folder, adapted weights written to {out}")
-        return tuple((first, str(w)) for first, w in adapt_for_sequence(self.seq, cfg, out, self.notes).blocks)
+        adapted = adapt_for_sequence(self.seq, cfg, out, self.notes)
+        self.adapt_summary = adapted.summary(len(self.seq))
+        return tuple((first, str(w)) for first, w in adapted.blocks)
 
     def _open(self, step: OdometryStep, meta: dict) -> StreamResults:
         """The checkpoint's results when there is one of this run, else empty ones."""
@@ -303,7 +306,7 @@ class OdometryPipeline:
             n_inf = {s: c["inflated"] for s, c in streams_checked.items() if c["inflated"]}
             self.notes.append(f"fused: the consistency check inflated {n_inf or 'no'} factors")
         return PipelineResult(traj, res, stage_medians_ms(res.times), fps, marg, self.notes,
-                              step.depth.kind, n_fb, step.scales, fusion_check)
+                              step.depth.kind, n_fb, step.scales, fusion_check, self.adapt_summary)
 
 
 # -- the runner's parts -------------------------------------------------------------------------

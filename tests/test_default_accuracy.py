@@ -60,6 +60,7 @@ def test_default_config_is_accurate_on_a_synthetic_world(tmp_path, monkeypatch):
     summary = run_compare(SYNTH_WORLD, sequence=seq, out=tmp_path / "o", plots=False, progress=False)
     assert summary["source"] == "synthetic" and summary["n_frames"] == SYNTH_FRAMES[1] - SYNTH_FRAMES[0]
     assert not (tmp_path / "o" / "_state" / "depth_adapt").exists()     # synthetic: not adapted
+    assert "depth_adapt" not in summary
     err = _fused(summary)
     assert err["scale_err_pct"] < SYNTH_MAX_SCALE_ERR_PCT, err
     assert err["rot_err_deg"] < SYNTH_MAX_ROT_ERR_DEG, err
@@ -74,6 +75,9 @@ def test_default_config_is_accurate_on_a_real_kitti_clip(kitti_root, tmp_path, c
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["source"] == "kitti" and summary["frames"] == [0, 50]
     assert (tmp_path / "o" / "_state" / "depth_adapt" / "weights.pt").is_file()   # real: depth adapted
+    adapt = summary["depth_adapt"]
+    assert adapt["steps"] == 200 and adapt["seconds"] > 0 and adapt["blocks"] == 1
+    assert 0.9 < adapt["height_ratio_after"] < 1.1          # the camera height anchors the scale
     errs = _fused(summary)
     assert errs["scale_err_pct"] < KITTI_MAX_SCALE_ERR_PCT, errs
     assert errs["rot_err_deg"] < KITTI_MAX_ROT_ERR_DEG, errs

@@ -130,6 +130,8 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
         summary["depth_source"] = pipe.depth_source
         if pipe.fusion_check:
             summary["fusion_check"] = pipe.fusion_check
+        if pipe.depth_adapt:
+            summary["depth_adapt"] = clean_json(pipe.depth_adapt)
     if plots and traj:
         summary["plots"] = make_plots(traj, gt, out, seq.name, notes)
     tmp = out / ".summary.json.tmp"

@@ -344,6 +344,17 @@ class AdaptedDepth:
 
     weights: Path
     blocks: tuple[tuple[int, Path], ...]
+    report: dict = dataclasses.field(default_factory=dict)   # report.json: steps, seconds, scale, ...
+
+    def summary(self, n_frames: int) -> dict:
+        """The figures a run's summary.json keeps: steps, seconds (and per frame of the
+        sequence), the scale found, road height / camera height before and after, blocks."""
+        r = self.report
+        sec = float(r.get("seconds", float("nan")))
+        return {"steps": r.get("steps"), "seconds": sec, "seconds_per_frame": sec / max(n_frames, 1),
+                "scale": r.get("scale"), "height_ratio_before": r.get("height_ratio_before"),
+                "height_ratio_after": r.get("height_ratio_after"), "window": r.get("window"),
+                "blocks": len(self.blocks), "weights": str(self.weights)}
 
 
 def online_blocks(n: int, window: int) -> list[tuple[int, int, int]]:
@@ -482,7 +493,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     log.info(f"hybrid-vo: {msg}")
     if notes is not None:
         notes.append(msg)
-    return AdaptedDepth(weights_out, tuple(blocks))
+    return AdaptedDepth(weights_out, tuple(blocks), rep)
 
 
 def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:
@@ -497,7 +508,7 @@ def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:
     blocks = tuple((int(b["frames"][0]), Path(b["weights"])) for b in rep.get("blocks") or [])
     if not blocks or not weights.is_file() or not all(p.is_file() for _, p in blocks):
         return None
-    return AdaptedDepth(weights, blocks)
+    return AdaptedDepth(weights, blocks, rep)
 
 
 def _block_done(path: Path, tag: str) -> bool:

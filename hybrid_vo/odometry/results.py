@@ -140,6 +140,8 @@ class PipelineResult:
     # per stream: factors, inflated, NEES mean / median against the fused poses before and
     # after the consistency check (fusion.consistency_*)
     fusion_check: dict = field(default_factory=dict)
+    # with depth.adapt: its steps, seconds, scale and road heights (AdaptedDepth.summary)
+    depth_adapt: dict | None = None
 
 
 def stage_medians_ms(times: np.ndarray) -> dict:
