@@ -51,7 +51,7 @@ class DepthAdaptConfig:
     # own domain, where adapting did not help: docs/decisions.md); `hybrid-vo depth --adapt`
     # adapts on any source
     sources: tuple[Literal["kitti", "kitti_raw", "synthetic"], ...] = ("kitti", "kitti_raw")
-    steps: int = field(200, ge=0)            # optimiser steps over the whole sequence
+    steps: int = field(200, ge=0)            # optimiser steps (per block in the online mode)
     batch: int = field(4, ge=1)              # target frames per step
     lr: float = field(1e-4, gt=0.0)          # Adam, the network (monodepth2's rate)
     length_lr: float = field(1e-2, gt=0.0)   # Adam, the per-pair log lengths l_k
