@@ -35,7 +35,7 @@ from hybrid_vo.odometry.config import (STREAMS, DepthConfig, FlowConfig, FusionC
                                        LVOConfig, PipelineConfig, RunConfig)
 from hybrid_vo.odometry.results import (STAGES, PipelineResult, StreamResults, method_fps,  # noqa: F401
                                         skip_stream, stage_medians_ms)
-from hybrid_vo.odometry.step import Frame, OdometryStep
+from hybrid_vo.odometry.step import Frame, OdometryStep, adapted_blocks
 
 log = logging.getLogger(__name__)
 STATE_VERSION = 9  # bump when the per-frame computation changes: old checkpoints are refused
@@ -102,7 +102,7 @@ class OdometryPipeline:
             self.notes.append(f"depth adapt: no output folder, adapted weights written to {out}")
         adapted = adapt_for_sequence(self.seq, cfg, out, self.notes)
         self.adapt_summary = adapted.summary(len(self.seq))
-        return tuple((first, str(w)) for first, w in adapted.blocks)
+        return adapted_blocks(adapted.blocks)
 
     def _open(self, step: OdometryStep, meta: dict) -> StreamResults:
         """The checkpoint's results when there is one of this run, else empty ones."""

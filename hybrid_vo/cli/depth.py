@@ -1,7 +1,6 @@
 """``hybrid-vo depth``: learned metric depth maps of a sequence (16-bit PNG, depth_m * 256)."""
 from __future__ import annotations
 
-import bisect
 from pathlib import Path
 from typing import Optional
 
@@ -33,17 +32,18 @@ def depth_command(
     from hybrid_vo.datasets.depth_io import write_depth_png
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.frontend.depth import load_depth_predictor
+    from hybrid_vo.frontend.depth_source import BlockDepthSource, DepthSource
 
     seq_id = parse_seq(seq, raw_drives=True)
     fr = parse_frames(frames)
     sequence = open_sequence(seq_id, root=root, camera=camera, frames=fr, size=None)
     out.mkdir(parents=True, exist_ok=True)
     blocks = _adapted_weights(sequence, weights, adapt_steps, config, out) if adapt else ((0, weights),)
-    predictors = [load_depth_predictor(w) for _, w in blocks]
-    starts = [first for first, _ in blocks]
+    # one block unless the online mode adapted per block of frames
+    depth_of = BlockDepthSource([(first, DepthSource(sequence, "learned", predictor=load_depth_predictor(w)))
+                                 for first, w in blocks])
     for i in tqdm(range(len(sequence)), desc=f"depth {seq_id}", unit="frame"):
-        predictor = predictors[bisect.bisect_right(starts, i) - 1]   # the online mode's block of frame i
-        depth = predictor.predict(sequence.image(i), sequence.intrinsics)
+        depth = depth_of(i, sequence.image(i))
         write_depth_png(out / f"{int(sequence.frame_ids[i]):06d}.png", depth)
     note(f"wrote {len(sequence)} depth maps ({sequence.size[0]}x{sequence.size[1]}, source "
          f"{sequence.source}) to {out}")

@@ -30,6 +30,22 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "depth_kitti_320x96.pt"
 
 
+def network_image(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(h, w, 3) uint8 image as the depth network reads it: grey repeated to three channels,
+    area-resized to ``size`` (w, h)."""
+    import cv2
+
+    im = np.asarray(img)
+    if im.ndim == 2:
+        im = np.repeat(im[..., None], 3, axis=2)
+    if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
+        raise InputError(f"depth: image must be (H, W, 3) uint8, got {im.shape} {im.dtype}")
+    w, h = size
+    if im.shape[1] != w or im.shape[0] != h:
+        im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+    return im
+
+
 class DepthPredictor:
     """Metric depth (H, W) float32 from one RGB (or grey replicated) uint8 image."""
 
@@ -65,17 +81,8 @@ class DepthPredictor:
 
     def _run(self, img: np.ndarray) -> np.ndarray:
         """(C, h, w) float32 network output at scale 0: q, then (with conf) log b."""
-        import cv2
-
         torch = self._torch
-        im = np.asarray(img)
-        if im.ndim == 2:
-            im = np.repeat(im[..., None], 3, axis=2)
-        if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
-            raise InputError(f"depth: image must be (H, W, 3) uint8, got {im.shape} {im.dtype}")
-        w, h = self.size
-        if im.shape[1] != w or im.shape[0] != h:
-            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+        im = network_image(img, self.size)
         x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float().div_(255.0)[None]
         if self.runner is not None:
             return np.asarray(self.runner(x.numpy())[0][0], dtype=np.float32)

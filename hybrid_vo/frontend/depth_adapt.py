@@ -383,17 +383,21 @@ def sequence_motions(images_u8: list, depths: list, intr, pnp_cfg, flow_est) -> 
     return out
 
 
+def adapted_weights_path(out_dir: str | Path) -> Path:
+    """Where :func:`adapt_for_sequence` writes the final adapted weights under ``out_dir``."""
+    return Path(out_dir) / "depth_adapt" / "weights.pt"
+
+
 def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None) -> AdaptedDepth:
     """Adapt the configured depth network (``cfg``: a PipelineConfig) to ``seq``; the weights
     go to ``out_dir/depth_adapt/`` (``weights.pt``, the online mode's ``block_NNN.pt``, with
     ``report.json`` and the resumable ``state.pt`` beside them). Reads only the sequence's left
     images and intrinsics. A finished adaptation of the same sequence and settings is reused;
     an interrupted one resumes."""
-    import cv2
     import torch
 
-    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
-    from hybrid_vo.frontend.flow import make_flow_estimator
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net, network_image
+    from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.geometry.camera import Intrinsics
     from hybrid_vo.geometry.road import normal_from_pitch, road_region
     from hybrid_vo.odometry.road_stream import road_camera
@@ -408,8 +412,9 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
            "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])], "road_camera": [cam_h, pitch],
            "road_region": dataclasses.asdict(cfg.road.fit)}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
-    folder = Path(out_dir) / "depth_adapt"
-    weights_out, state, report_path = folder / "weights.pt", folder / "state.pt", folder / "report.json"
+    weights_out = adapted_weights_path(out_dir)
+    folder = weights_out.parent
+    state, report_path = folder / "state.pt", folder / "report.json"
     done = _finished(report_path, digest)
     if done is not None:
         return done
@@ -421,14 +426,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     intr = seq.intrinsics
     sx, sy = w / intr.width, h / intr.height
     intr_net = Intrinsics(intr.fx * sx, intr.fy * sy, intr.cx * sx, intr.cy * sy, w, h)
-    imgs = []
-    for i in range(len(seq)):
-        im = np.asarray(seq.image(i))
-        if im.ndim == 2:
-            im = np.repeat(im[..., None], 3, axis=2)
-        if im.shape[:2] != (h, w):
-            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
-        imgs.append(np.ascontiguousarray(im))
+    imgs = [np.ascontiguousarray(network_image(seq.image(i), (w, h))) for i in range(len(seq))]
     images_u8 = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy())   # (N, 3, H, W)
     normal = normal_from_pitch(pitch)
     region = road_region(intr_net, dataclasses.replace(cfg.road.fit, camera_height_m=cam_h, pitch_rad=pitch), normal)
@@ -439,19 +437,18 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
             d = metric_depth(net(images_u8[i:i + 8].float().div_(255.0))[0][:, :1], f_ratio)
             d[d >= cfg.depth.learned_max_depth] = 0.0
             depths.extend(x[0].numpy() for x in d)
-    flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis" else {"path": cfg.flow.weights or None})
-    flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
-    motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_est)
+    motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_estimator_from_config(cfg.flow))
     plan = online_blocks(len(seq), acfg.window)
     extra = dict(ck.get("extra") or {})
     blocks, reports = [], []
     for j, (first, end, lo) in enumerate(plan):
         path = weights_out if len(plan) == 1 else folder / f"block_{j:03d}.pt"
         tag = f"{digest}:{j}"
-        if _block_done(path, tag):       # a resumed run: this block finished before
+        done_report = _finished_block(path, tag)
+        if done_report is not None:      # a resumed run: this block finished before
             net, _ = load_depth_net(path)
             net = net.float()
-            reports.append(torch.load(path, map_location="cpu", weights_only=False)["extra"]["adapted"]["report"])
+            reports.append(done_report)
             blocks.append((first, path))
             continue
         hi = min(end + 1, len(seq))     # frames lo..end: the block's own and its look-ahead
@@ -504,21 +501,22 @@ def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:
         return None
     if rep.get("digest") != digest:
         return None
-    weights = report_path.with_name("weights.pt")
+    weights = adapted_weights_path(report_path.parent.parent)
     blocks = tuple((int(b["frames"][0]), Path(b["weights"])) for b in rep.get("blocks") or [])
     if not blocks or not weights.is_file() or not all(p.is_file() for _, p in blocks):
         return None
     return AdaptedDepth(weights, blocks, rep)
 
 
-def _block_done(path: Path, tag: str) -> bool:
-    """Whether ``path`` holds the finished weights of block ``tag``."""
+def _finished_block(path: Path, tag: str) -> dict | None:
+    """The report of block ``tag`` when ``path`` holds its finished weights, else None."""
     import torch
 
     if not path.is_file():
-        return False
+        return None
     try:
         ck = torch.load(path, map_location="cpu", weights_only=False)
     except Exception:  # noqa: BLE001 - a torn file is redone, not trusted
-        return False
-    return ((ck.get("extra") or {}).get("adapted") or {}).get("tag") == tag
+        return None
+    adapted = (ck.get("extra") or {}).get("adapted") or {}
+    return adapted.get("report") if adapted.get("tag") == tag else None

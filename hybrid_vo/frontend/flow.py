@@ -177,3 +177,10 @@ def make_flow_estimator(name: str = "dis", **kwargs) -> FlowEstimator:
     if key == "learned":
         return LearnedFlow(**kwargs)
     raise InputError(f"unknown flow estimator {name!r}; choose 'dis' or 'learned'")
+
+
+def flow_estimator_from_config(cfg) -> FlowEstimator:
+    """The flow estimator of a :class:`~hybrid_vo.odometry.config.FlowConfig`: DIS at its
+    preset, or the learned network from its weights ("" = the shipped ones)."""
+    kwargs = {"preset": cfg.preset} if cfg.name == "dis" else {"path": cfg.weights or None}
+    return make_flow_estimator(cfg.name, **kwargs)

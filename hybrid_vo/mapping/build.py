@@ -137,6 +137,7 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     (created). depth: learned | gt | sgbm | auto (learned, else SGBM, else ground truth);
     poses: gt | fused (the pipeline runs in out/pipeline) | a KITTI pose file. Returns the
     map_stats.json content."""
+    from hybrid_vo.frontend.depth_adapt import adapted_weights_path
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.mapping.poses import resolve_poses
 
@@ -145,7 +146,7 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     seq_id = sequence.name if seq_id is None else seq_id
     n = len(sequence)
     T_world = resolve_poses(poses, sequence, out / "pipeline")
-    adapted = out / "pipeline" / "depth_adapt" / "weights.pt"   # the pipeline's depth.adapt
+    adapted = adapted_weights_path(out / "pipeline")   # the pipeline's depth.adapt, if it ran
     if depth_weights is None and depth in ("learned", "auto") and poses == "fused" and adapted.is_file():
         log.info(f"map: depth from the network the pipeline adapted to this sequence ({adapted})")
         depth_weights = adapted

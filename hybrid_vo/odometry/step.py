@@ -91,14 +91,12 @@ class OdometryStep:
     def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None,
                  adapted_depth: str | Sequence[tuple[int, str]] | None = None):
         from hybrid_vo.frontend.depth_source import DepthSource
-        from hybrid_vo.frontend.flow import make_flow_estimator
+        from hybrid_vo.frontend.flow import flow_estimator_from_config
         from hybrid_vo.fusion.streams import stream_cov_scales
 
         notes = [] if notes is None else notes
         self.seq = seq
-        flow_kwargs = ({"preset": cfg.flow.preset} if cfg.flow.name == "dis"
-                       else {"path": cfg.flow.weights or None})
-        self.flow_est = make_flow_estimator(cfg.flow.name, **flow_kwargs)
+        self.flow_est = flow_estimator_from_config(cfg.flow)
         # with depth.adapt the network adapted to this sequence (``adapted_depth``: its weights,
         # or (first frame, weights) blocks of the online mode) feeds PnP and the road; L-VO
         # reads the depth it was trained on unless lvo.depth says otherwise
