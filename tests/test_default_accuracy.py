@@ -77,6 +77,7 @@ def test_default_config_is_accurate_on_a_real_kitti_clip(kitti_root, tmp_path, c
     assert (tmp_path / "o" / "_state" / "depth_adapt" / "weights.pt").is_file()   # real: depth adapted
     adapt = summary["depth_adapt"]
     assert adapt["steps"] == 200 and adapt["seconds"] > 0 and adapt["blocks"] == 1
+    assert adapt["weights"] == "_state/depth_adapt/weights.pt"   # relative to the output folder
     assert 0.9 < adapt["height_ratio_after"] < 1.1          # the camera height anchors the scale
     errs = _fused(summary)
     assert errs["scale_err_pct"] < KITTI_MAX_SCALE_ERR_PCT, errs

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import time
 from pathlib import Path
 
@@ -131,7 +132,9 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
         if pipe.fusion_check:
             summary["fusion_check"] = pipe.fusion_check
         if pipe.depth_adapt:
-            summary["depth_adapt"] = clean_json(pipe.depth_adapt)
+            # paths in summary.json are relative to the output folder
+            rel = os.path.relpath(pipe.depth_adapt["weights"], out)
+            summary["depth_adapt"] = clean_json({**pipe.depth_adapt, "weights": rel})
     if plots and traj:
         summary["plots"] = make_plots(traj, gt, out, seq.name, notes)
     tmp = out / ".summary.json.tmp"
