@@ -42,7 +42,9 @@ import numpy as np
 from hybrid_vo.errors import InputError
 
 FORMAT = "hybrid-vo-synth"
-VERSION = 8  # bump whenever the rendered world changes (cache folders are per version)
+VERSION = 9  # bump whenever the rendered world changes (cache folders are per version)
+# 9: a given trajectory's heights are levelled where it passes a place again
+#    (hybrid_vo.synth.trajectory.level_revisits)
 # 8: the world is laid along the whole trajectory (the 5000-frame generated drive), a clip is a
 #    slice of it; moving_cars is a density (per 1000 frames)
 ENV_KITTI = "HYBRID_VO_KITTI"
@@ -93,10 +95,13 @@ def world_trajectory(seq: str, seed: int, trajectory=None):
 
     trajectory: a KITTI pose file, an (M,4,4) array, "generated" (always generate), or None:
     $HYBRID_VO_KITTI/poses/NN.txt when present, else generated. A given trajectory is used
-    whole; the generated one is the drive of (seq, seed), WORLD_FRAMES long.
+    whole, its heights levelled where it passes a place again (real ground truth drifts in
+    height between visits, and one road must lie under both passes:
+    :func:`hybrid_vo.synth.trajectory.level_revisits`), so the world's ground-truth poses are
+    the levelled ones; the generated one is the drive of (seq, seed), WORLD_FRAMES long.
     """
     from hybrid_vo.geometry.se3 import invert
-    from hybrid_vo.synth.trajectory import drive
+    from hybrid_vo.synth.trajectory import drive, level_revisits
 
     poses, source, path = None, None, None
     if isinstance(trajectory, np.ndarray):
@@ -119,7 +124,7 @@ def world_trajectory(seq: str, seed: int, trajectory=None):
         if err.max() > 1e-2 or np.any(np.linalg.det(R) <= 0):
             k = int(np.argmax((err > 1e-2) | (np.linalg.det(R) <= 0)))
             raise InputError(f"pose {k} of the trajectory is not a rigid transform", path)
-        poses = invert(poses[0]) @ poses
+        poses = level_revisits(invert(poses[0]) @ poses)
     else:
         poses, source = drive(seq, seed), GENERATED
     desc = {"source": source, "path": None if path is None else str(path), "sha256": _digest(poses)}

@@ -113,6 +113,113 @@ def _drive(seq: str, seed: int) -> np.ndarray:
         need_m *= 2.0
 
 
+def revisit_pairs(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 60.0) -> np.ndarray:
+    """(P, 2) index pairs (i < j) of poses (N,4,4) where the path passes a place again: camera
+    positions within ``radius_m`` in plan view (x, z; y is down) and more than ``min_gap_m``
+    apart along the path, so the two passes share the road under them."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(poses, float)[:, :3, 3]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    pairs = cKDTree(p[:, [0, 2]]).query_pairs(radius_m, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64)
+    pairs = np.sort(pairs, axis=1)
+    return pairs[np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) > min_gap_m]
+
+
+def revisit_gaps(poses: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(P,) m: for each revisit pair (i, j) how far the road of pass j at pose i's place lies
+    below pose i's (y down): y_j plus j's path slope times i's offset along j's heading, minus
+    y_i. The road is level across, so the lateral offset does not enter. 0 when the passes share
+    one surface."""
+    p = np.asarray(poses, float)[:, :3, 3]
+    i, j = pairs[:, 0], pairs[:, 1]
+    # heading and slope over +-2 m of path (frame differences are noise where the car stands)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = s + 1e-9 * np.arange(len(s))  # strictly increasing through stops
+    ahead = np.stack([np.interp(s + 2.0, s, p[:, d]) for d in range(3)], 1)
+    behind = np.stack([np.interp(s - 2.0, s, p[:, d]) for d in range(3)], 1)
+    tangent = ahead - behind
+    th = np.linalg.norm(tangent[:, [0, 2]], axis=1)
+    moving = th > 1e-3
+    slope = np.where(moving, tangent[:, 1] / np.where(moving, th, 1.0), 0.0)
+    heading = np.where(moving[:, None], tangent[:, [0, 2]] / np.where(moving, th, 1.0)[:, None], 0.0)
+    along = np.einsum("ij,ij->i", p[i][:, [0, 2]] - p[j][:, [0, 2]], heading[j])
+    return p[j, 1] + along * slope[j] - p[i, 1]
+
+
+def level_revisits(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 60.0,
+                   knot_step_m: float = 20.0, smoothness: float = 10.0, tol_m: float = 0.05) -> np.ndarray:
+    """Poses (N,4,4) T_world_cam0 whose heights agree wherever the path passes a place again
+    (:func:`revisit_pairs`), for laying one road surface under every pass.
+
+    Real trajectories drift in height between visits (KITTI's ground-truth poses differ by a
+    median 0.4 m at 00's revisits and 1.6-3.2 m at 02's, 08's and 09's), and a world built
+    along them puts the other pass's road above or below this one's. The correction c(s) (m,
+    along y, the world's down) is piecewise linear in arc length (knots every ``knot_step_m``),
+    0 at the start, and minimises the mean squared height gap over the revisit pairs plus
+    ``smoothness`` times the mean squared change of slope between knots; each pose is pitched
+    by the slope of c about its horizontal right axis, so the camera keeps its attitude to the
+    road. The first pose and the first segment stay as they are; poses without a revisit gap
+    above ``tol_m`` come back unchanged."""
+    from scipy.sparse import coo_matrix, vstack
+    from scipy.sparse.linalg import lsqr
+
+    from hybrid_vo.geometry.se3 import so3_exp
+
+    poses = np.array(poses, dtype=float)
+    pairs = revisit_pairs(poses, radius_m, min_gap_m)
+    y = poses[:, 1, 3]
+    p = poses[:, :3, 3]
+    if len(pairs) == 0 or np.abs(revisit_gaps(poses, pairs)).max() <= tol_m:
+        return poses
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    knots = np.arange(0.0, s[-1] + knot_step_m, knot_step_m)
+    K = len(knots)
+    # c(s_k) = (1 - w) a_m + w a_{m+1}: the interpolation rows of every pose
+    m = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, K - 2)
+    w = (s - knots[m]) / knot_step_m
+    N = len(s)
+
+    def interp_rows(idx):
+        n = len(idx)
+        r = np.repeat(np.arange(n), 2)
+        c = np.stack([m[idx], m[idx] + 1], 1).ravel()
+        v = np.stack([1.0 - w[idx], w[idx]], 1).ravel()
+        return coo_matrix((v, (r, c)), shape=(n, K)).tocsr()
+
+    i, j = pairs[:, 0], pairs[:, 1]
+    target = revisit_gaps(poses, pairs)  # wanted c_i - c_j
+    P = len(pairs)
+    gap = (interp_rows(i) - interp_rows(j)) / np.sqrt(P)
+    rhs_gap = target / np.sqrt(P)
+    r = np.repeat(np.arange(K - 2), 3)
+    c = (np.arange(K - 2)[:, None] + np.arange(3)[None, :]).ravel()
+    v = np.tile([1.0, -2.0, 1.0], K - 2) * np.sqrt(smoothness / max(K - 2, 1))
+    bend = coo_matrix((v, (r, c)), shape=(K - 2, K))
+    # c = 0 and level over the first segment, so the first pose stays where it is
+    anchor = coo_matrix(([1e3, -1e3, 1e3], ([0, 1, 1], [0, 0, 1])), shape=(2, K))
+    A = vstack([gap, bend, anchor]).tocsr()
+    b = np.concatenate([rhs_gap, np.zeros(K - 2), [0.0, 0.0]])
+    a = lsqr(A, b, atol=1e-12, btol=1e-12, iter_lim=20 * K)[0]
+    corr = (1.0 - w) * a[m] + w * a[m + 1]
+    # slope of c, continuous: the segments' slopes interpolated between their midpoints
+    seg_slope = np.diff(a) / knot_step_m
+    slope = np.interp(s, knots[:-1] + 0.5 * knot_step_m, seg_slope)
+    down = np.array([0.0, 1.0, 0.0])
+    out = poses.copy()
+    for k in range(N):
+        fwd = poses[k, :3, 2]
+        h = np.array([fwd[0], 0.0, fwd[2]])
+        axis = np.cross(h, down)
+        norm = np.linalg.norm(axis)
+        if norm > 1e-9:
+            out[k, :3, :3] = so3_exp(axis / norm * np.arctan(slope[k])) @ poses[k, :3, :3]
+        out[k, 1, 3] = y[k] + corr[k]
+    return out
+
+
 def _simulate(rng, lengths, curv, vmax, stops, n_frames):
     total = float(lengths.sum())
     s = np.arange(0.0, total, _DS)

@@ -11,7 +11,7 @@ import pytest
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import backproject, pixel_grid, project
 from hybrid_vo.geometry.se3 import invert
-from hybrid_vo.synth.export import T_cam0_cam, ensure_synthetic_sequence, export_sequence, kitti_intrinsics
+from hybrid_vo.synth.export import VERSION, T_cam0_cam, ensure_synthetic_sequence, export_sequence, kitti_intrinsics
 from hybrid_vo.synth.render import Renderer
 from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, default_length, generate_trajectory
 from hybrid_vo.synth.world import MovingCar, _car_mesh, build_world
@@ -223,19 +223,26 @@ def test_cameras_sit_where_kittis_do(kitti_root, tmp_path):
 
 def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
     from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.synth.trajectory import level_revisits, revisit_gaps, revisit_pairs
 
-    gt = read_kitti_poses(kitti_root / "poses" / "00.txt")[:30]
+    whole = read_kitti_poses(kitti_root / "poses" / "00.txt")
+    whole = invert(whole[0]) @ whole
     out = export_sequence("00", tmp_path, size=(64, 32), trajectory=kitti_root / "poses" / "00.txt",
                           n_frames=30, progress=False)
     written = read_kitti_poses(out / "poses" / "00.txt")
-    assert np.allclose(written, invert(gt[0]) @ gt, atol=1e-6)
+    # 00's ground truth comes back to its start 0.4-1.2 m higher: the world follows it in plan
+    # view exactly and in height levelled at the revisits
+    levelled = level_revisits(whole)
+    assert np.allclose(written, levelled[:30], atol=1e-6)
+    assert np.allclose(written[:, [0, 2], 3], whole[:30, [0, 2], 3], atol=1e-6)
+    pairs = revisit_pairs(whole)
+    assert np.median(np.abs(revisit_gaps(whole, pairs))) > 0.3
+    assert np.median(np.abs(revisit_gaps(levelled, pairs))) < 0.06
     meta = json.loads((out / "sequences" / "00" / "world.json").read_text())
     assert meta["trajectory"]["source"] == "file" and meta["frames"] == 30
     # the world is laid along the whole file, which the folder keeps beside its 30-frame clip
-    whole = read_kitti_poses(kitti_root / "poses" / "00.txt")
     assert meta["world_frames"] == len(whole) > 30
-    assert np.allclose(read_kitti_poses(out / "sequences" / "00" / "world_poses.txt"), invert(whole[0]) @ whole,
-                       atol=1e-6)
+    assert np.allclose(read_kitti_poses(out / "sequences" / "00" / "world_poses.txt"), levelled, atol=1e-6)
 
 
 def test_export_layout_resume_refusal_and_determinism(tmp_path):
@@ -290,7 +297,7 @@ def test_cache_and_cli(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)
     root, clip = ensure_synthetic_sequence("04", size=(64, 32), frames=(0, 3), cache_dir=tmp_path / "cache",
                                            progress=False)
-    assert root.name == "04_64x32_s0" and root.parent.name == "v8" and clip == (0, 3)
+    assert root.name == "04_64x32_s0" and root.parent.name == f"v{VERSION}" and clip == (0, 3)
     assert (root / "sequences/04/image_2/000002.png").is_file()
     assert ensure_synthetic_sequence("04", size=(64, 32), frames=(1, 3), cache_dir=tmp_path / "cache",
                                      progress=False) == (root, (1, 3))
