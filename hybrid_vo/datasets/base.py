@@ -31,6 +31,9 @@ class Sequence(ABC):
         frame_ids: (N,) original frame indices in the source (file numbers).
         intrinsics: intrinsics at the working size.
         source: "kitti", "kitti_raw" or "synthetic".
+        rig_pitch_rad: the camera's pitch over the road (rad, negative = nose down) where the
+            sequence knows it (a synthetic world's world.json), else None: the source's default
+            (hybrid_vo.geometry.road.DATASET_DEFAULTS).
     """
 
     name: str
@@ -38,6 +41,7 @@ class Sequence(ABC):
     frame_ids: np.ndarray
     intrinsics: Intrinsics
     source: str
+    rig_pitch_rad: float | None = None
 
     def __len__(self) -> int:
         return len(self.frame_ids)

@@ -87,6 +87,7 @@ class KittiOdometry(ImageFilesMixin, Sequence):
         self._right = self._find_right()
         self._poses = self._load_poses()
         self._times = self._load_times()
+        self.rig_pitch_rad = self._load_rig_pitch() if source == "synthetic" else None
 
     # -- images -------------------------------------------------------------------------
     def _find_right(self) -> tuple[int, list[Path]] | None:
@@ -125,6 +126,22 @@ class KittiOdometry(ImageFilesMixin, Sequence):
         if len(t) <= self.frame_ids[-1]:
             raise InputError(f"times file has {len(t)} lines but frame {self.frame_ids[-1]} is used", path)
         return t[self.frame_ids]
+
+    def _load_rig_pitch(self) -> float | None:
+        """A synthetic world's camera pitch over its road (world.json ``rig_pitch_rad``; None
+        for an older export without it)."""
+        import json
+
+        path = self.seq_dir / "world.json"
+        if not path.is_file():
+            return None
+        try:
+            pitch = json.loads(path.read_text()).get("rig_pitch_rad")
+        except ValueError:
+            raise InputError("unreadable world.json", path) from None
+        if pitch is not None and not (isinstance(pitch, (int, float)) and abs(pitch) < 0.3):
+            raise InputError(f"rig_pitch_rad must be a number of radians below 0.3 in size, got {pitch!r}", path)
+        return None if pitch is None else float(pitch)
 
     @property
     def poses(self) -> np.ndarray | None:

@@ -51,17 +51,18 @@ def check_baseline_camera(which: str) -> str:
     return which
 
 
-def baseline_camera(cfg, source: str, which: str = "road") -> dict:
+def baseline_camera(cfg, source: str, which: str = "road", rig_pitch_rad: float | None = None) -> dict:
     """The fixed-height baseline's camera, {"height_m", "pitch_rad", "from"}: with "road" the
     road stream's (``road.camera_height_m`` / ``road.pitch_rad`` of the PipelineConfig ``cfg``,
-    or the data ``source``'s defaults: :func:`hybrid_vo.odometry.road_stream.road_camera`), with
-    "paper" the values the paper ran VISO2-M with."""
+    or the sequence's rig pitch ``rig_pitch_rad`` or the data ``source``'s defaults:
+    :func:`hybrid_vo.odometry.road_stream.road_camera`), with "paper" the values the paper ran
+    VISO2-M with."""
     if check_baseline_camera(which) == "paper":
         from baselines.mono_fixed_height import PAPER_CAMERA as cam
     else:
         from hybrid_vo.odometry.road_stream import road_camera
 
-        cam = road_camera(source, cfg.road.camera_height_m, cfg.road.pitch_rad)
+        cam = road_camera(source, cfg.road.camera_height_m, cfg.road.pitch_rad, rig_pitch_rad)
     return {"height_m": float(cam[0]), "pitch_rad": float(cam[1]), "from": which}
 
 
@@ -103,7 +104,7 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     pipe = _run_streams(seq, cfg, methods, out, traj, results, notes)
     for m in ("baseline", "stereo"):
         if m in methods:
-            cam = baseline_camera(cfg, seq.source, baseline_cam) if m == "baseline" else None
+            cam = baseline_camera(cfg, seq.source, baseline_cam, seq.rig_pitch_rad) if m == "baseline" else None
             _run_baseline(m, seq, progress, traj, results, notes, cam)
     gt = seq.poses
     path_len = None if gt is None else _path_length(gt)

@@ -405,7 +405,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
 
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
-    cam_h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad)
+    cam_h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad, seq.rig_pitch_rad)
     key = {"version": ADAPT_VERSION, "adapt": dataclasses.asdict(acfg), "weights": file_digest(src),
            "flow": dataclasses.asdict(cfg.flow), "pnp": dataclasses.asdict(cfg.pnp),
            "sequence": seq.name, "camera": int(seq.camera), "source": seq.source, "size": list(seq.size),

@@ -53,7 +53,9 @@ Defaults per data set (``camera_height_m``, ``pitch_rad``): KITTI 1.65 m (docs/c
 02 and 08 (-0.010, -0.011, -0.014; ``tools/diag_road.py --sgbm-plane``; the paper ran VISO2-M
 with 1.7 m, pitch -0.03 rad, which ``compare``'s fixed-height baseline takes only with
 ``--baseline-camera paper``: by default it runs with the road stream's camera); synthetic worlds 1.65 m
-(their world.json's ``camera_height_m``) and pitch 0 (the camera follows the road's slope).
+(their world.json's ``camera_height_m``) and pitch 0 (a generated camera follows the road's
+slope); a world along a given trajectory states its rig's pitch in world.json
+(``rig_pitch_rad``, :attr:`hybrid_vo.datasets.base.Sequence.rig_pitch_rad`), which overrides it.
 See :data:`DATASET_DEFAULTS`.
 """
 from __future__ import annotations

@@ -37,24 +37,30 @@ class RoadMeasurement:
     n_inliers: int = 0
 
 
-def road_camera(source: str, camera_height_m: float, pitch_rad: float | None) -> tuple[float, float]:
-    """(camera height m, prior pitch rad) for a data source: the configured values, or the
-    source's defaults (:data:`hybrid_vo.geometry.road.DATASET_DEFAULTS`) where they are
-    left automatic (height <= 0, pitch None)."""
+def road_camera(source: str, camera_height_m: float, pitch_rad: float | None,
+                rig_pitch_rad: float | None = None) -> tuple[float, float]:
+    """(camera height m, prior pitch rad) for a data source: the configured values where they
+    are set (height > 0, pitch not None), else the sequence's own rig pitch ``rig_pitch_rad``
+    (:attr:`hybrid_vo.datasets.base.Sequence.rig_pitch_rad`: a synthetic world's, from its
+    world.json) where it has one, else the source's defaults
+    (:data:`hybrid_vo.geometry.road.DATASET_DEFAULTS`)."""
     from hybrid_vo.geometry.road import DATASET_DEFAULTS
 
     h0, p0 = DATASET_DEFAULTS.get(source, DATASET_DEFAULTS["kitti"])
+    if rig_pitch_rad is not None:
+        p0 = float(rig_pitch_rad)
     return (camera_height_m if camera_height_m > 0 else h0), (p0 if pitch_rad is None else pitch_rad)
 
 
-def make_road_stream(intr, source: str, cfg):
+def make_road_stream(intr, source: str, cfg, rig_pitch_rad: float | None = None):
     """The :class:`~hybrid_vo.geometry.road.RoadStream` of a run: the fit settings of the
-    RoadStreamConfig ``cfg`` with the camera height and pitch of the data ``source``."""
+    RoadStreamConfig ``cfg`` with the camera height and pitch of the data ``source`` (or of
+    the sequence's own rig, :func:`road_camera`)."""
     import dataclasses
 
     from hybrid_vo.geometry.road import RoadStream
 
-    h, pitch = road_camera(source, cfg.camera_height_m, cfg.pitch_rad)
+    h, pitch = road_camera(source, cfg.camera_height_m, cfg.pitch_rad, rig_pitch_rad)
     return RoadStream(intr, dataclasses.replace(cfg.fit, camera_height_m=h, pitch_rad=pitch))
 
 

@@ -119,7 +119,7 @@ class OdometryStep:
         if "road" in streams and cfg.road.enabled:
             from hybrid_vo.odometry.road_stream import make_road_stream
 
-            self.road = make_road_stream(seq.intrinsics, seq.source, cfg.road)
+            self.road = make_road_stream(seq.intrinsics, seq.source, cfg.road, seq.rig_pitch_rad)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
         road = ("road",) if self.road is not None else ()
         self.names = STREAMS + road + tuple(skip_stream(s) for s in self.strides)

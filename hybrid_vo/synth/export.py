@@ -15,6 +15,7 @@ Layout written under ROOT::
                                          world has moving cars
     sequences/NN/flow_3/%06d.npy         flow of the right camera, only on request (right_flow)
     sequences/NN/world.json              what world this is (seed, size, frames, trajectory)
+                                         and its rig (camera_height_m, rig_pitch_rad)
     sequences/NN/world_poses.txt         the camera-0 trajectory the world is built along, when
                                          it is longer than poses/NN.txt (a clip of the world)
 
@@ -202,9 +203,11 @@ def _identity(seq, size, seed, n_frames, moving_cars, traj_desc, supersample, n_
             "supersample": int(supersample)}
 
 
-def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
+def _check_world(seq_dir: Path, ident: dict, desc: dict, world_poses: np.ndarray) -> None:
     """Refuse a folder that holds another world (or one of another renderer version); write
-    world.json for a new one."""
+    world.json for a new one, with the camera's height and pitch over the road (the rig a road
+    cue assumes: a generated drive's camera follows the road's slope, a given trajectory's
+    looks at the road as that rig did, :func:`hybrid_vo.synth.trajectory.rig_pitch`)."""
     wj = seq_dir / "world.json"
     if wj.is_file():
         try:
@@ -222,7 +225,10 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict) -> None:
                                 for d in ("image_2", "image_3")):
         raise InputError("holds images but no world.json: refusing to mix them with a synthetic world",
                          seq_dir)
-    _atomic_text(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65,
+    from hybrid_vo.synth.trajectory import rig_pitch
+
+    pitch = 0.0 if desc["source"] == GENERATED else round(rig_pitch(world_poses), 6)
+    _atomic_text(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65, "rig_pitch_rad": pitch,
                                  "frame_rate_hz": 10.0}, indent=2) + "\n")
 
 
@@ -281,7 +287,7 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
     seq_dir = out_root / "sequences" / seq
     ident = _identity(seq, size, seed, n, moving_cars, desc, supersample, len(world_poses))
     seq_dir.mkdir(parents=True, exist_ok=True)
-    _check_world(seq_dir, ident, desc)
+    _check_world(seq_dir, ident, desc, world_poses)
 
     # the layout is written once (same world, same content) and atomically
     if not (seq_dir / "calib.txt").is_file():

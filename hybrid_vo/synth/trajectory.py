@@ -128,6 +128,39 @@ def revisit_pairs(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 6
     return pairs[np.abs(s[pairs[:, 1]] - s[pairs[:, 0]]) > min_gap_m]
 
 
+def _path_heading_slope(p: np.ndarray, half_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Unit plan-view heading (N,2) (x, z) and slope (N,) (dy per metre of plan distance, y down)
+    of the path p (N,3), over +-half_m of path (frame differences are noise where the car
+    stands); (0, 0) and 0 where the path does not move over that span."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = s + 1e-9 * np.arange(len(s))  # strictly increasing through stops
+    ahead = np.stack([np.interp(s + half_m, s, p[:, d]) for d in range(3)], 1)
+    behind = np.stack([np.interp(s - half_m, s, p[:, d]) for d in range(3)], 1)
+    tangent = ahead - behind
+    th = np.linalg.norm(tangent[:, [0, 2]], axis=1)
+    moving = th > 1e-3
+    slope = np.where(moving, tangent[:, 1] / np.where(moving, th, 1.0), 0.0)
+    heading = np.where(moving[:, None], tangent[:, [0, 2]] / np.where(moving, th, 1.0)[:, None], 0.0)
+    return heading, slope
+
+
+def rig_pitch(poses: np.ndarray) -> float:
+    """The camera's pitch over the road under it (rad, VISO2's convention: negative = nose
+    down), the median over the poses (N,4,4) T_world_cam0 that move of the angle between the
+    camera's forward axis and the path's slope, the road a world lays along the path being
+    level across and along the path. 0 for a generated drive (its camera follows the road's
+    slope, up to vibration); about -0.017 along KITTI's ground truth (its rig looks down)."""
+    P = np.asarray(poses, float)
+    heading, slope = _path_heading_slope(P[:, :3, 3])
+    moving = np.linalg.norm(heading, axis=1) > 0
+    if not moving.any():
+        return 0.0
+    fwd = P[moving, :3, 2]
+    down_of_view = np.arctan2(fwd[:, 1], np.linalg.norm(fwd[:, [0, 2]], axis=1))
+    down_of_path = np.arctan(slope[moving])
+    return float(-np.median(down_of_view - down_of_path))
+
+
 def revisit_gaps(poses: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """(P,) m: for each revisit pair (i, j) how far the road of pass j at pose i's place lies
     below pose i's (y down): y_j plus j's path slope times i's offset along j's heading, minus
@@ -135,16 +168,7 @@ def revisit_gaps(poses: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     one surface."""
     p = np.asarray(poses, float)[:, :3, 3]
     i, j = pairs[:, 0], pairs[:, 1]
-    # heading and slope over +-2 m of path (frame differences are noise where the car stands)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-    s = s + 1e-9 * np.arange(len(s))  # strictly increasing through stops
-    ahead = np.stack([np.interp(s + 2.0, s, p[:, d]) for d in range(3)], 1)
-    behind = np.stack([np.interp(s - 2.0, s, p[:, d]) for d in range(3)], 1)
-    tangent = ahead - behind
-    th = np.linalg.norm(tangent[:, [0, 2]], axis=1)
-    moving = th > 1e-3
-    slope = np.where(moving, tangent[:, 1] / np.where(moving, th, 1.0), 0.0)
-    heading = np.where(moving[:, None], tangent[:, [0, 2]] / np.where(moving, th, 1.0)[:, None], 0.0)
+    heading, slope = _path_heading_slope(p)
     along = np.einsum("ij,ij->i", p[i][:, [0, 2]] - p[j][:, [0, 2]], heading[j])
     return p[j, 1] + along * slope[j] - p[i, 1]
 

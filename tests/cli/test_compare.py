@@ -203,25 +203,27 @@ def test_streams_without_fused_build_no_graph(tmp_path):
 
 # --- the fixed-height baseline's camera: the road stream's, or the paper's VISO2-M values ----
 
-ROAD_CAMERAS = [  # (data source, road overrides, the camera the road stream resolves)
-    ("synthetic", {}, (1.65, 0.0)),
-    ("kitti", {}, (1.65, -0.012)),
-    ("synthetic", {"road.camera_height_m": 1.5, "road.pitch_rad": -0.02}, (1.5, -0.02)),
+ROAD_CAMERAS = [  # (data source, road overrides, sequence's rig pitch, the camera the road stream resolves)
+    ("synthetic", {}, None, (1.65, 0.0)),
+    ("kitti", {}, None, (1.65, -0.012)),
+    ("synthetic", {}, -0.017, (1.65, -0.017)),  # a world along a real trajectory knows its rig
+    ("synthetic", {"road.camera_height_m": 1.5, "road.pitch_rad": -0.02}, -0.017, (1.5, -0.02)),
 ]
 
 
-@pytest.mark.parametrize("source, over, expect", ROAD_CAMERAS)
-def test_baseline_camera_is_the_road_streams(source, over, expect):
+@pytest.mark.parametrize("source, over, rig, expect", ROAD_CAMERAS)
+def test_baseline_camera_is_the_road_streams(source, over, rig, expect):
     """By default the baseline's camera is what the pipeline's road stream is built with
-    (make_road_stream, as OdometryStep builds it); "paper" gives VISO2-M's 1.7 m, -0.03 rad."""
+    (make_road_stream, as OdometryStep builds it): the configured pitch, else the sequence's
+    rig pitch, else the source's; "paper" gives VISO2-M's 1.7 m, -0.03 rad."""
     from hybrid_vo.config import load_config
     from hybrid_vo.eval.compare import baseline_camera
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.odometry.road_stream import make_road_stream
 
     cfg = load_config(PipelineConfig, None, over)
-    road = make_road_stream(StreetSequence(2).intrinsics, source, cfg.road).cfg
-    cam = baseline_camera(cfg, source)
+    road = make_road_stream(StreetSequence(2).intrinsics, source, cfg.road, rig).cfg
+    cam = baseline_camera(cfg, source, rig_pitch_rad=rig)
     assert (cam["height_m"], cam["pitch_rad"]) == (road.camera_height_m, road.pitch_rad) == expect
     assert cam["from"] == "road"
     paper = baseline_camera(cfg, source, "paper")

@@ -62,3 +62,34 @@ def test_a_straight_drive_has_no_revisits():
     P[:, 2, 3] = np.arange(300.0)
     assert len(revisit_pairs(P)) == 0
     np.testing.assert_array_equal(level_revisits(P), P)
+
+
+def test_rig_pitch_is_the_cameras_angle_to_its_path():
+    from hybrid_vo.geometry.se3 import rot_x
+    from hybrid_vo.synth.trajectory import drive, rig_pitch
+
+    assert abs(rig_pitch(drive("05", 0))) < 1e-3  # a generated camera follows the road's slope
+    P = two_laps(drift_m=0.0, slope=0.03)
+    # level cameras over a hill that climbs and falls alike: the path tilts under them both
+    # ways, and the median cancels
+    assert abs(rig_pitch(P)) < 2e-3
+    down = P.copy()
+    down[:, :3, :3] = P[:, :3, :3] @ rot_x(-0.0175)  # KITTI's rig: looking 1 deg down
+    assert abs(rig_pitch(down) - rig_pitch(P) + 0.0175) < 2e-4
+
+
+def test_a_world_along_a_given_trajectory_reads_its_rig_pitch(tmp_path):
+    from hybrid_vo.datasets.kitti import KittiOdometry
+    from hybrid_vo.geometry.se3 import rot_x
+    from hybrid_vo.synth.export import export_sequence
+
+    P = np.tile(np.eye(4), (200, 1, 1))
+    P[:, 2, 3] = np.arange(200.0)
+    P[:, :3, :3] = rot_x(-0.02)  # nose down 0.02 rad (VISO2 sign), the path level
+    P = np.linalg.inv(P[0]) @ P
+    out = export_sequence("00", tmp_path / "given", size=(64, 32), trajectory=P, n_frames=3, progress=False)
+    seq = KittiOdometry(out, "00", size=(64, 32), source="synthetic")
+    assert abs(seq.rig_pitch_rad + 0.02) < 1e-4
+    gen = export_sequence("05", tmp_path / "gen", size=(64, 32), n_frames=3, progress=False, trajectory="generated")
+    assert KittiOdometry(gen, "05", size=(64, 32), source="synthetic").rig_pitch_rad == 0.0
+    assert KittiOdometry(gen, "05", size=(64, 32), source="kitti").rig_pitch_rad is None
