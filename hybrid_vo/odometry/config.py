@@ -127,10 +127,11 @@ class FusionConfig:
     # rotation is trusted at 3x its calibrated variance, its translation at 30x
     lvo_cov_scale: tuple[float, float] = field((3.0, 30.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
-    # direction are loose by construction, so only the translation one matters). 100 (a
-    # tenfold standard deviation): on those worlds the road stream reads 3.9-17 % against
-    # PnP's 0.9-2.6, so its length only nudges the graph
-    road_cov_scale: tuple[float, float] = field((1.0, 100.0), gt=0.0)
+    # direction are loose by construction, so only the translation one matters). 10: chosen
+    # over {1, 3, 10, 30, 100} on the training-trajectory worlds 00, 02, 08, 09 with seeds 50
+    # and 51 pooled, once those worlds lay one road under every pass and stated their rig's
+    # pitch (docs/decisions.md, "Worlds along real trajectories")
+    road_cov_scale: tuple[float, float] = field((1.0, 10.0), gt=0.0)
     # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
     # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
