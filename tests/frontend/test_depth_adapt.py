@@ -168,9 +168,10 @@ def test_an_interrupted_adaptation_resumes_to_the_uninterrupted_result(world, tm
 
 
 class _LeftImagesOnly:
-    """A sequence that lets adaptation read its left images and calibration, nothing else."""
+    """A sequence that lets adaptation read its left images and calibration (the intrinsics and
+    the rig's pitch over the road), nothing else."""
 
-    ALLOWED = {"name", "camera", "source", "size", "frame_ids", "intrinsics", "image"}
+    ALLOWED = {"name", "camera", "source", "size", "frame_ids", "intrinsics", "rig_pitch_rad", "image"}
 
     def __init__(self, seq):
         self._seq = seq
