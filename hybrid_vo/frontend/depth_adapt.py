@@ -398,7 +398,6 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
 
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net, network_image
     from hybrid_vo.frontend.flow import flow_estimator_from_config
-    from hybrid_vo.geometry.camera import Intrinsics
     from hybrid_vo.geometry.road import normal_from_pitch, road_region
     from hybrid_vo.odometry.road_stream import road_camera
     from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
@@ -423,9 +422,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     f0_unadapted = net.f0
     size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
     w, h = int(size[0]), int(size[1])
-    intr = seq.intrinsics
-    sx, sy = w / intr.width, h / intr.height
-    intr_net = Intrinsics(intr.fx * sx, intr.fy * sy, intr.cx * sx, intr.cy * sy, w, h)
+    intr_net = seq.intrinsics.scaled(w, h)  # the network's input size (the same at 320x96)
     imgs = [np.ascontiguousarray(network_image(seq.image(i), (w, h))) for i in range(len(seq))]
     images_u8 = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy())   # (N, 3, H, W)
     normal = normal_from_pitch(pitch)
