@@ -113,6 +113,12 @@ def _drive(seq: str, seed: int) -> np.ndarray:
         need_m *= 2.0
 
 
+def arc_length(positions: np.ndarray) -> np.ndarray:
+    """(N,) m: the cumulative length of the path through positions (N,3), 0 at the first."""
+    p = np.asarray(positions, float)
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+
+
 def revisit_pairs(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 60.0) -> np.ndarray:
     """(P, 2) index pairs (i < j) of poses (N,4,4) where the path passes a place again: camera
     positions within ``radius_m`` in plan view (x, z; y is down) and more than ``min_gap_m``
@@ -120,7 +126,7 @@ def revisit_pairs(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 6
     from scipy.spatial import cKDTree
 
     p = np.asarray(poses, float)[:, :3, 3]
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = arc_length(p)
     pairs = cKDTree(p[:, [0, 2]]).query_pairs(radius_m, output_type="ndarray")
     if len(pairs) == 0:
         return np.zeros((0, 2), np.int64)
@@ -132,7 +138,7 @@ def _path_heading_slope(p: np.ndarray, half_m: float = 2.0) -> tuple[np.ndarray,
     """Unit plan-view heading (N,2) (x, z) and slope (N,) (dy per metre of plan distance, y down)
     of the path p (N,3), over +-half_m of path (frame differences are noise where the car
     stands); (0, 0) and 0 where the path does not move over that span."""
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = arc_length(p)
     s = s + 1e-9 * np.arange(len(s))  # strictly increasing through stops
     ahead = np.stack([np.interp(s + half_m, s, p[:, d]) for d in range(3)], 1)
     behind = np.stack([np.interp(s - half_m, s, p[:, d]) for d in range(3)], 1)
@@ -196,9 +202,10 @@ def level_revisits(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 
     pairs = revisit_pairs(poses, radius_m, min_gap_m)
     y = poses[:, 1, 3]
     p = poses[:, :3, 3]
-    if len(pairs) == 0 or np.abs(revisit_gaps(poses, pairs)).max() <= tol_m:
+    gaps = revisit_gaps(poses, pairs) if len(pairs) else np.zeros(0)  # wanted c_i - c_j
+    if len(pairs) == 0 or np.abs(gaps).max() <= tol_m:
         return poses
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = arc_length(p)
     knots = np.arange(0.0, s[-1] + knot_step_m, knot_step_m)
     K = len(knots)
     # c(s_k) = (1 - w) a_m + w a_{m+1}: the interpolation rows of every pose
@@ -214,10 +221,9 @@ def level_revisits(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 
         return coo_matrix((v, (r, c)), shape=(n, K)).tocsr()
 
     i, j = pairs[:, 0], pairs[:, 1]
-    target = revisit_gaps(poses, pairs)  # wanted c_i - c_j
     P = len(pairs)
     gap = (interp_rows(i) - interp_rows(j)) / np.sqrt(P)
-    rhs_gap = target / np.sqrt(P)
+    rhs_gap = gaps / np.sqrt(P)
     r = np.repeat(np.arange(K - 2), 3)
     c = (np.arange(K - 2)[:, None] + np.arange(3)[None, :]).ravel()
     v = np.tile([1.0, -2.0, 1.0], K - 2) * np.sqrt(smoothness / max(K - 2, 1))

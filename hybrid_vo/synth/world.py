@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, FRAME_RATE_HZ, sequence_rng
+from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, FRAME_RATE_HZ, arc_length, sequence_rng
 
 # material ids (textures.py)
 SKY, ROAD, KERB, PAVEMENT, GRASS, FACADE, ROOF, POLE, TRUNK, FOLIAGE, CAR_BODY, CAR_GLASS, \
@@ -240,7 +240,7 @@ def make_centreline(positions: np.ndarray) -> Centreline:
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
     keep = np.concatenate([[True], seg > 1e-4])
     p = p[keep]
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    cum = arc_length(p)
     total = cum[-1]
     if total < 2.0:  # (nearly) standing still: a short straight street along the view
         p = np.array([p[0], p[0] + [0, 0, 2.0]])
