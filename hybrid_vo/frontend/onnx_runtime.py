@@ -5,6 +5,9 @@ the CPU when the ``onnxruntime`` package is installed, torch otherwise.
     run = OrtRunner(path, threads=1)
     out = run(x)                     # (1, C, H, W) float32 numpy in, list of outputs out
 
+A module of several inputs is exported with ``input_names`` and called with as many arrays, in
+that order; ``dynamic_batch`` lets the first axis of every input vary.
+
 The cache lives in ``$HYBRID_VO_CACHE/onnx`` (default ``~/.cache/hybrid-vo/onnx``), one file
 per (weights digest, tag); it is written atomically, so an interrupted export leaves nothing.
 """
@@ -50,10 +53,12 @@ def onnx_cache_dir() -> Path:
     return cache_dir("onnx")
 
 
-def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: Path | None = None) -> Path:
+def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: Path | None = None,
+                input_names: tuple[str, ...] = ("input",), dynamic_batch: bool = False) -> Path:
     """The ONNX file of ``module`` (a torch module in eval mode, traced on the tuple
-    ``example``) for the weights in ``weights_file``: exported on the first call, read from the
-    cache afterwards."""
+    ``example``, one tensor per name of ``input_names``) for the weights in ``weights_file``:
+    exported on the first call, read from the cache afterwards. ``dynamic_batch``: the first
+    axis of each input (and output) may differ from the example's."""
     import warnings
 
     import torch
@@ -69,8 +74,9 @@ def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: 
     try:
         with warnings.catch_warnings(), torch.no_grad():
             warnings.simplefilter("ignore")      # the TorchScript exporter's deprecation notice
-            torch.onnx.export(module, tuple(example), str(tmp), input_names=["input"], opset_version=OPSET,
-                              dynamo=False)
+            axes = {name: {0: "batch"} for name in input_names} if dynamic_batch else None
+            torch.onnx.export(module, tuple(example), str(tmp), input_names=list(input_names),
+                              opset_version=OPSET, dynamic_axes=axes, dynamo=False)
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)
@@ -79,7 +85,8 @@ def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: 
 
 class OrtRunner:
     """An ONNX Runtime session on the CPU with ``threads`` intra-op threads; calling it with
-    one float32 array returns the list of outputs (numpy)."""
+    one float32 array per model input (in the model's order) returns the list of outputs
+    (numpy)."""
 
     def __init__(self, path: str | Path, threads: int = 1):
         import onnxruntime as ort
@@ -91,10 +98,13 @@ class OrtRunner:
             self.session = ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
         except Exception as exc:   # a truncated or foreign file
             raise InputError(f"ONNX Runtime cannot load the model ({exc})", path) from None
-        self.input = self.session.get_inputs()[0].name
+        self.inputs = [i.name for i in self.session.get_inputs()]
 
-    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
-        return self.session.run(None, {self.input: np.ascontiguousarray(x, dtype=np.float32)})
+    def __call__(self, *xs: np.ndarray) -> list[np.ndarray]:
+        if len(xs) != len(self.inputs):
+            raise ValueError(f"the model takes {len(self.inputs)} inputs ({', '.join(self.inputs)}), got {len(xs)}")
+        return self.session.run(None, {name: np.ascontiguousarray(x, dtype=np.float32)
+                                       for name, x in zip(self.inputs, xs)})
 
 
 __all__ = ["BACKENDS", "have_onnxruntime", "resolve_backend", "onnx_cache_dir", "cached_onnx", "OrtRunner"]

@@ -75,7 +75,11 @@ class LVOPredictor:
     """
 
     def __init__(self, model: LVONet, calib: Calibration | None = None, mean: str = "closed",
-                 n_samples: int = 10000, device: str = "cpu", seed: int = 0, depth_input: str = "raw"):
+                 n_samples: int = 10000, device: str = "cpu", seed: int = 0, depth_input: str = "raw",
+                 runner=None):
+        """runner: None (torch) or a callable taking the normalised inputs as float32 arrays
+        (flow stream, then depth stream for the 3D model) and returning [trans, rot], e.g. an
+        :class:`~hybrid_vo.frontend.onnx_runtime.OrtRunner` of the model."""
         if mean not in ("closed", "sample"):
             raise InputError(f"mean must be 'closed' or 'sample', got {mean!r}")
         # channels-last convolutions: faster on CPU (oneDNN), the same numbers to float rounding
@@ -88,6 +92,21 @@ class LVOPredictor:
         self.rng = np.random.default_rng(seed)
         # the depth it was trained on: "raw" (the depth source's) or "road" (road-rescaled)
         self.depth_input = depth_input
+        self.runner = runner
+
+    @property
+    def backend(self) -> str:
+        return "torch" if self.runner is None else "onnxruntime"
+
+    def _network(self, flow_in: torch.Tensor, depth_in: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's (trans, rot) heads on the normalised inputs, by the chosen engine."""
+        if self.runner is not None:
+            xs = [flow_in.numpy()] + ([] if depth_in is None else [depth_in.numpy()])
+            trans, rot = self.runner(*xs)
+            return torch.from_numpy(trans), torch.from_numpy(rot)
+        cl = torch.channels_last
+        return self.model(flow_in.contiguous(memory_format=cl),
+                          None if depth_in is None else depth_in.contiguous(memory_format=cl))
 
     # -- input checks ------------------------------------------------------------------
     @staticmethod
@@ -118,9 +137,7 @@ class LVOPredictor:
             a = torch.from_numpy(dk[s:s + batch_size, None]).to(self.device)
             b = torch.from_numpy(dk1[s:s + batch_size, None]).to(self.device)
             flow_in, depth_in, fill = prepare_inputs(fl, a, b, self.arch)
-            cl = torch.channels_last
-            trans, rot = self.model(flow_in.contiguous(memory_format=cl),
-                                    None if depth_in is None else depth_in.contiguous(memory_format=cl))
+            trans, rot = self._network(flow_in, depth_in)
             trans_l.append(trans.double().cpu().numpy())
             rot_l.append(rot.double().cpu().numpy())
             fill_l.append(fill.cpu().numpy())
@@ -207,13 +224,35 @@ def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
     return model, (Calibration.from_dict(cal) if cal else Calibration()), ck
 
 
+def lvo_onnx_runner(model: LVONet, weights_file: str | Path):
+    """An :class:`~hybrid_vo.frontend.onnx_runtime.OrtRunner` of ``model`` (exported once per
+    weights file, cached; any batch size), with as many threads as torch has now."""
+    from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx
+
+    W, H = model.arch.input_size
+    names, example = ("flow",), (torch.zeros(1, 2, H, W),)
+    if model.depth_stream is not None:
+        names, example = names + ("depth",), example + (torch.zeros(1, model.arch.depth_in_channels, H, W),)
+    path = cached_onnx(model.float().eval(), example, weights_file, tag=f"lvo-{W}x{H}", input_names=names,
+                       dynamic_batch=True)
+    return OrtRunner(path, threads=torch.get_num_threads())
+
+
 def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
-                       expect_arch: LVOArch | None = None, **kwargs) -> LVOPredictor:
-    """Predictor from a checkpoint; ``path=None`` loads the shipped ``lvo_<variant>.pt``."""
+                       expect_arch: LVOArch | None = None, backend: str = "torch", **kwargs) -> LVOPredictor:
+    """Predictor from a checkpoint; ``path=None`` loads the shipped ``lvo_<variant>.pt``.
+    backend: "torch", "onnxruntime" (exported once, cached by the weights' digest) or "auto"
+    (ONNX Runtime when installed, the device is the CPU and the model runs in float32)."""
+    from hybrid_vo.frontend.onnx_runtime import resolve_backend
+
     if path is None:
         if variant not in SHIPPED:
             raise InputError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")
         path = SHIPPED[variant]
     model, calib, ck = load_lvo_checkpoint(path, expect_arch)
     depth_input = ((ck.get("config") or {}).get("data") or {}).get("depth_input", "raw")
-    return LVOPredictor(model, calib, depth_input=depth_input, **kwargs)
+    engine = resolve_backend(backend)
+    if engine == "onnxruntime" and backend == "auto" and (kwargs.get("device", "cpu") != "cpu" or model.conv_bf16):
+        engine = "torch"      # ONNX Runtime runs float32 on the CPU only
+    runner = lvo_onnx_runner(model, path) if engine == "onnxruntime" else None
+    return LVOPredictor(model, calib, depth_input=depth_input, runner=runner, **kwargs)

@@ -50,6 +50,8 @@ class LVOConfig:
     enabled: bool = True
     weights: str = field("", path="file")  # "" = shipped lvo_<variant>.pt
     variant: Literal["3d", "2d"] = "3d"
+    # the network's inference engine, as depth.backend (ONNX Runtime when installed: "auto")
+    backend: Literal["auto", "torch", "onnxruntime"] = "auto"
     # with depth.adapt: the depth L-VO reads, "unadapted" (the network it was trained on) or
     # "adapted" (hybrid_vo.odometry.step.OdometryStep.lvo_depths)
     depth: Literal["unadapted", "adapted"] = "unadapted"

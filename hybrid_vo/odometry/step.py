@@ -71,7 +71,7 @@ def load_lvo(cfg, notes: list):
     try:
         from hybrid_vo.lvo.predictor import load_lvo_predictor
 
-        return load_lvo_predictor(cfg.weights or None, variant=cfg.variant)
+        return load_lvo_predictor(cfg.weights or None, variant=cfg.variant, backend=cfg.backend)
     except (ImportError, InputError, FileNotFoundError) as exc:
         msg = f"L-VO not available ({type(exc).__name__}: {exc}); the lvo stream is skipped"
         log.warning(f"hybrid-vo: {msg}")

@@ -121,3 +121,23 @@ def test_subnormal_weights_are_flushed_on_loading(tmp_path):
     with torch.no_grad():
         for a, b in zip(net(*x), model(*x)):
             torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("arch", [ARCH, LVOArch(variant="2d", width=0.125), LVOArch(width=0.125, depth_inputs="fz")],
+                         ids=["3d", "2d", "3d-fz"])
+def test_onnxruntime_gives_the_pose_and_covariance_of_torch(tmp_path, monkeypatch, arch):
+    pytest.importorskip("onnxruntime")
+    monkeypatch.setenv("HYBRID_VO_CACHE", str(tmp_path / "cache"))
+    torch.manual_seed(0)
+    path = save_lvo_checkpoint(tmp_path / "lvo.pt", LVONet(arch), Calibration(1e-4, (1e-6, 2e-6, 3e-6), 1.0))
+    ref = load_lvo_predictor(path, backend="torch")
+    ort = load_lvo_predictor(path, backend="onnxruntime")
+    assert (ref.backend, ort.backend) == ("torch", "onnxruntime")
+    assert load_lvo_predictor(path, backend="auto").backend == "onnxruntime"
+    flows, a, b = (np.stack(x) for x in zip(_inputs(seed=1), _inputs(seed=2)))   # a batch of two
+    p_ref, p_ort = ref.predict_batch(flows, a, b), ort.predict_batch(flows, a, b)
+    np.testing.assert_allclose(p_ort.trans, p_ref.trans, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(p_ort.T_rel, p_ref.T_rel, atol=1e-5)
+    np.testing.assert_allclose(p_ort.cov, p_ref.cov, rtol=1e-3, atol=1e-12)
+    assert not np.allclose(p_ort.T_rel[0], p_ort.T_rel[1])    # the batch's pairs stay apart
+    assert len(list((tmp_path / "cache" / "onnx").glob("*.onnx"))) == 1   # exported once
