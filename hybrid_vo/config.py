@@ -15,7 +15,7 @@ import dataclasses
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Sequence, TypeVar
 
 from hybrid_vo.errors import InputError
 
@@ -145,14 +145,16 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def load_config(cls: type[C], yaml_path: str | Path | None = None,
+def load_config(cls: type[C], yaml_path: str | Path | Sequence[str | Path] | None = None,
                 overrides: dict[str, Any] | None = None) -> C:
-    """Defaults of ``cls``, then the YAML file, then dotted ``overrides`` ("a.b": value)."""
-    data = to_dict(cls())
-    if yaml_path is not None:
-        import yaml
+    """Defaults of ``cls``, then the YAML file (or each of a sequence of files, in order), then
+    dotted ``overrides`` ("a.b": value)."""
+    import yaml
 
-        path = Path(yaml_path)
+    data = to_dict(cls())
+    paths = [] if yaml_path is None else [yaml_path] if isinstance(yaml_path, (str, Path)) else list(yaml_path)
+    for p in paths:
+        path = Path(p)
         if not path.is_file():
             raise InputError("config file not found", path)
         try:

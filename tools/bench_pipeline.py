@@ -32,7 +32,8 @@ def main(argv=None) -> int:
     ap.add_argument("--camera", type=int, default=2)
     ap.add_argument("--frames", default=None, help="A:B (synthetic default 0:100)")
     ap.add_argument("--size", default="320x96")
-    ap.add_argument("--config", default=None, help="pipeline YAML")
+    ap.add_argument("--preset", default="default", help="pipeline preset (fast, default, accurate)")
+    ap.add_argument("--config", default=None, help="pipeline YAML (on top of the preset)")
     ap.add_argument("--depth", default=None, help="override depth.source (learned|sgbm|gt)")
     ap.add_argument("--fusion", default=None, help="override fusion.mode (batch|isam2)")
     ap.add_argument("--threads", type=int, default=1, help="torch/OpenCV threads (1 is fastest on a loaded 2-core CPU)")
@@ -52,10 +53,9 @@ def main(argv=None) -> int:
     except ImportError:
         pass
     from hybrid_vo.cli.common import parse_frames, parse_size
-    from hybrid_vo.config import load_config
     from hybrid_vo.datasets.factory import open_sequence, resolve_root
     from hybrid_vo.errors import InputError
-    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.config import load_pipeline_config
     from hybrid_vo.odometry.results import STAGES
     from hybrid_vo.pipeline import run_pipeline
 
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
             over["depth.source"] = a.depth
         if a.fusion:
             over["fusion.mode"] = a.fusion
-        cfg = load_config(PipelineConfig, a.config, overrides=over)
+        cfg = load_pipeline_config(a.preset, a.config, overrides=over)
         cfg.run.progress = False
         cfg.run.torch_threads = a.threads
         if a.serial:

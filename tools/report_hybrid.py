@@ -59,14 +59,15 @@ def calibrate(seqs: list[str], frames: int, config: str | None, out: Path, seed:
 
 
 def report(seqs: list[str], frames: int, methods: list[str], config: str | None, out: Path,
-           seed: int = 0, baseline_cam: str = "road", trajectories: Path | None = None) -> dict:
+           seed: int = 0, baseline_cam: str = "road", trajectories: Path | None = None,
+           preset: str = "default") -> dict:
     from hybrid_vo.eval.compare import run_compare
 
     rows = {}
     for s in seqs:
         seq = open_world(s, frames, seed=seed, trajectories=trajectories)
         summ = run_compare(s, sequence=seq, methods=methods, out=out / s, config=config,
-                           plots=True, progress=False, baseline_cam=baseline_cam)
+                           plots=True, progress=False, baseline_cam=baseline_cam, preset=preset)
         rows[s] = summ
         line = ", ".join(f"{m} {r.get('t_rel') if r.get('t_rel') is None else round(r['t_rel'], 2)}"
                          for m, r in summ["methods"].items())
@@ -87,7 +88,7 @@ def baseline_notes(rows: dict) -> list[str]:
 
 
 def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path,
-                baseline_cam: str = "road") -> tuple[str, dict]:
+                baseline_cam: str = "road", preset: str = "default") -> tuple[str, dict]:
     from hybrid_vo.eval.compare import run_compare
     from hybrid_vo.datasets.kitti import KittiOdometry
 
@@ -100,7 +101,7 @@ def kitti_clips(root: Path, methods: list[str], config: str | None, out: Path,
         seq = KittiOdometry(root, seq_id, camera=cam, frames=frames, source="kitti")
         summ = run_compare(seq_id, sequence=seq, methods=methods + (["stereo"] if "stereo" not in methods else []),
                            out=out / f"kitti_{seq_id}", config=config, plots=True, progress=False,
-                           baseline_cam=baseline_cam)
+                           baseline_cam=baseline_cam, preset=preset)
         rows[seq_id] = summ
         for m, r in summ["methods"].items():
             if "skipped" in r:
@@ -170,7 +171,8 @@ def main(argv=None) -> int:
                     help="world seed (default: 0 for the report, the test split's; with --calibrate "
                          "hybrid_vo.datasets.splits.TUNING_SEED, 50: worlds no shipped network saw)")
     ap.add_argument("--methods", default="baseline,pnp,lvo,fused")
-    ap.add_argument("--config", default=None, help="pipeline YAML")
+    ap.add_argument("--preset", default="default", help="pipeline preset (fast, default, accurate; hybrid_vo.presets)")
+    ap.add_argument("--config", default=None, help="pipeline YAML (on top of the preset)")
     ap.add_argument("--out", type=Path, default=Path("runs/report_hybrid"))
     ap.add_argument("--calibrate", action="store_true",
                     help="PnP covariance scales instead (give training worlds: the test split is refused)")
@@ -196,14 +198,15 @@ def main(argv=None) -> int:
             return 0
         methods = [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.kitti is not None:
-            text, rows = kitti_clips(a.kitti, methods, a.config, a.out, baseline_cam=a.baseline_camera)
+            text, rows = kitti_clips(a.kitti, methods, a.config, a.out, baseline_cam=a.baseline_camera,
+                                     preset=a.preset)
             a.out.mkdir(parents=True, exist_ok=True)
             (a.out / "kitti_clips.md").write_text(text + "\n")
             (a.out / "kitti_clips.json").write_text(json.dumps(rows, indent=2))
             print(text)
             return 0
         rows = report(seqs, a.frames, methods, a.config, a.out, seed=a.seed or 0,
-                      baseline_cam=a.baseline_camera, trajectories=a.trajectories)
+                      baseline_cam=a.baseline_camera, trajectories=a.trajectories, preset=a.preset)
     except InputError as exc:
         print(f"report_hybrid: error: {exc}", file=sys.stderr)
         return 2

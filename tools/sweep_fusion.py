@@ -34,17 +34,17 @@ def floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajectories=None) -> dict:
+def sweep(seqs, frames, config, out: Path, grids: dict, seed: int = 0, trajectories=None,
+          preset: str = "default") -> dict:
     import dataclasses
 
-    from hybrid_vo.config import load_config
     from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
     from hybrid_vo.fusion.streams import fuse, stream_cov_scales
-    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.odometry.config import load_pipeline_config
     from hybrid_vo.pipeline import run_pipeline
     from hybrid_vo.datasets.factory import open_tuning_world
 
-    cfg = load_config(PipelineConfig, config)
+    cfg = load_pipeline_config(preset, config)
     cfg.run.progress = False
     runs = []
     for q in seqs:
@@ -118,7 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seed", type=int, default=None,
                     help="world seed (default hybrid_vo.datasets.splits.TUNING_SEED: worlds no shipped network saw)")
-    ap.add_argument("--config", default=None, help="pipeline YAML")
+    ap.add_argument("--preset", default="default", help="pipeline preset (fast, default, accurate)")
+    ap.add_argument("--config", default=None, help="pipeline YAML (on top of the preset)")
     ap.add_argument("--trajectories", type=Path, default=None,
                     help="folder of KITTI pose files: worlds laid along these real trajectories (SEQ.txt) "
                          "instead of their generated drives")
@@ -160,7 +161,7 @@ def main(argv=None) -> int:
              "road_anchor_gate": floats(a.road_anchor_gate)}
     try:
         sweep(seqs, a.frames, a.config, a.out, grids, seed=TUNING_SEED if a.seed is None else a.seed,
-              trajectories=a.trajectories)
+              trajectories=a.trajectories, preset=a.preset)
     except InputError as exc:
         print(f"sweep_fusion: error: {exc}", file=sys.stderr)
         return 2

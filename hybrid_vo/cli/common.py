@@ -17,6 +17,9 @@ RootOption = Annotated[Optional[Path], typer.Option(
 CameraOption = Annotated[int, typer.Option("--camera", help="KITTI camera (0, 1 grey; 2, 3 colour)")]
 FramesOption = Annotated[Optional[str], typer.Option("--frames", help="A:B = frames A..B-1")]
 SizeOption = Annotated[str, typer.Option("--size", help="working size WxH")]
+# The shipped pipeline presets (hybrid_vo.presets); --config goes on top.
+PresetOption = Annotated[str, typer.Option("--preset", help="pipeline preset: fast (real time: PnP and road), default "
+                                           "(the README's tables) or accurate (offline); --config goes on top")]
 
 
 def parse_size(text: str) -> tuple[int, int]:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from hybrid_vo.cli.app import app
-from hybrid_vo.cli.common import CameraOption, FramesOption, RootOption, SeqOption, SizeOption
+from hybrid_vo.cli.common import CameraOption, FramesOption, PresetOption, RootOption, SeqOption, SizeOption
 
 METHODS_HELP = "comma list of baseline, pnp, lvo, road, fused, stereo"
 
@@ -22,6 +22,7 @@ def compare(
     size: SizeOption = "320x96",
     methods: str = typer.Option("baseline,pnp,lvo,road,fused", "--methods", help=METHODS_HELP),
     out: Path = typer.Option(Path("runs/compare"), "--out", help="output folder"),
+    preset: PresetOption = "default",
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding the pipeline config (OUT/config.yaml of a run repeats it)"),
     tum: bool = typer.Option(False, "--tum", help="also write TUM pose files"),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="write PNG plots"),
@@ -38,5 +39,5 @@ def compare(
     summary = run_compare(parse_seq(seq, raw_drives=True), root=root, camera=camera,
                           frames=parse_frames(frames), size=parse_size(size),
                           methods=parse_methods(methods), out=out, config=config, tum=tum,
-                          plots=plots, baseline_cam=baseline_camera)
+                          plots=plots, baseline_cam=baseline_camera, preset=preset)
     print(format_table(summary))

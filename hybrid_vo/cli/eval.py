@@ -10,7 +10,7 @@ from typing import List, Optional
 import typer
 
 from hybrid_vo.cli.app import app
-from hybrid_vo.cli.common import FramesOption, RootOption, SeqOption
+from hybrid_vo.cli.common import FramesOption, PresetOption, RootOption, SeqOption
 
 eval_app = typer.Typer(invoke_without_command=True, rich_markup_mode=None, no_args_is_help=False)
 app.add_typer(eval_app, name="eval")
@@ -149,7 +149,8 @@ def eval_real_command(
                                 "fused, stereo"),
     reference: str = typer.Option("stereo_ba", "--reference", help="the raw drive's pseudo ground truth: "
                                   "stereo_ba (bundle-adjusted) or stereo_pnp (frame to frame)"),
-    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML"),
+    preset: PresetOption = "default",
+    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (on top of the preset)"),
     clips: str = typer.Option("", "--clips", help="comma list of the clips to score ('raw 0001', 01, 02, 08, 09; "
                               "default: all)"),
     out: Path = typer.Option(Path("runs/eval_real"), "--out", help="output folder"),
@@ -168,5 +169,5 @@ def eval_real_command(
     ms = parse_methods(methods)
     ws = [str(w) for w in weights] if weights else [str(DEFAULT_WEIGHTS)]
     res = run_real_benchmark(data, ws, out, methods=ms, config=str(config) if config else None,
-                             reference=reference, clips=select_clips(clips))
+                             reference=reference, clips=select_clips(clips), preset=preset)
     typer.echo(json.dumps(res) if as_json else format_real(res, ms))

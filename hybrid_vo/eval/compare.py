@@ -76,18 +76,19 @@ def camera_note(camera: dict) -> str:
 def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320, 96),
                 methods=DEFAULT_METHODS, out: Path | str = "runs/compare", config=None,
                 tum: bool = False, plots: bool = True, progress: bool = True, sequence=None,
-                overrides: dict | None = None, baseline_cam: str = "road") -> dict:
+                overrides: dict | None = None, baseline_cam: str = "road", preset: str = "default") -> dict:
     """Run ``methods`` on a sequence and write the outputs; returns the summary dict.
 
-    config: a YAML file overriding the pipeline config (``overrides``: dotted keys on top);
+    preset: the shipped pipeline preset (:mod:`hybrid_vo.presets`); config: a YAML file on top
+    of it (``overrides``: dotted keys on top of both);
     ``sequence`` (a Sequence) skips opening one from ``seq_id``/``root``; ``baseline_cam``: the
     fixed-height baseline's camera (:data:`BASELINE_CAMERAS`, :func:`baseline_camera`).
     """
-    from hybrid_vo.config import load_config, save_config
-    from hybrid_vo.odometry.config import PipelineConfig
+    from hybrid_vo.config import save_config
+    from hybrid_vo.odometry.config import load_pipeline_config
 
     out = Path(out)
-    cfg = load_config(PipelineConfig, config, overrides)  # refused here, before any work
+    cfg = load_pipeline_config(preset, config, overrides)  # refused here, before any work
     check_baseline_camera(baseline_cam)
     cfg.run.progress = progress
     if "fused" not in methods:  # the streams alone: no graph to build (nor to note)
@@ -125,7 +126,7 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     n = len(seq)
     summary = {"sequence": seq.name, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
                "source": seq.source, "camera": int(seq.camera), "size": list(seq.size), "n_frames": n,
-               "path_length_m": path_len, "short_run": short, "config": "config.yaml",
+               "path_length_m": path_len, "short_run": short, "preset": preset, "config": "config.yaml",
                "methods": {m: clean_json(r) for m, r in results.items()}, "notes": notes}
     if pipe is not None:
         summary["stage_ms"] = pipe.stage_ms
@@ -169,6 +170,10 @@ def _run_streams(seq, cfg, methods, out: Path, traj: dict, results: dict, notes:
             if m in pipe.trajectories:
                 traj[m] = pipe.trajectories[m]
                 results[m] = {"fps": pipe.fps.get(m)}
+            elif m == "lvo" and not cfg.lvo.enabled:
+                results[m] = {"skipped": "disabled (lvo.enabled: false, as in the fast preset)"}
+            elif m == "road" and not cfg.road.enabled:
+                results[m] = {"skipped": "disabled (road.enabled: false)"}
             else:
                 results[m] = {"skipped": "stream not available (see notes)"}
     return pipe

@@ -172,8 +172,9 @@ def reference_accuracy(data_root: Path, method: str, cache: Path, clips=CLIPS) -
 
 def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=METHODS,
                        config: str | None = None, reference: str = "stereo_ba",
-                       clips=CLIPS) -> dict:
-    """Run ``methods`` on every clip with the out-of-sample depth weights; write OUT/real.md,
+                       clips=CLIPS, preset: str = "default") -> dict:
+    """Run ``methods`` on every clip with the out-of-sample depth weights (the pipeline preset
+    ``preset``, then ``config`` on top); write OUT/real.md,
     OUT/real.json and each clip's compare outputs under OUT/<seq>/. Returns the results."""
     from hybrid_vo.eval.compare import run_compare
 
@@ -189,7 +190,7 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
     seen = {w: training_clips(w) for w in weights}
     cache = out / "reference"
     cache.mkdir(parents=True, exist_ok=True)
-    res = {"reference": reference, "weights": list(weights), "clips": {}}
+    res = {"reference": reference, "weights": list(weights), "preset": preset, "clips": {}}
     for n_clip, clip in enumerate(clips):
         w, oos = pick_weights(clip, list(weights), seen)
         seq = open_clip(clip, data_root)
@@ -201,7 +202,7 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
         ref_poses = np.linalg.inv(seq.poses[0]) @ seq.poses
         summ = run_compare(clip.seq, sequence=seq, methods=list(methods), out=out / clip.seq,
                            config=config, overrides={"depth.weights": str(w)}, plots=True,
-                           progress=False)
+                           progress=False, preset=preset)
         row = {"weights": str(w), "out_of_sample": oos, "pairs": len(seq) - 1,
                "path_length_m": summ["path_length_m"],
                "reference": reference if clip.raw else "ground truth", "methods": {}}

@@ -1,7 +1,7 @@
-"""The pipeline's typed config groups (defaults here; a YAML overrides them through
-:func:`hybrid_vo.config.load_config`, which checks every value when it loads).
+"""The pipeline's typed config groups (defaults here; a preset and a YAML override them through
+:func:`load_pipeline_config`, which checks every value when it loads).
 
-    cfg = load_config(PipelineConfig, "my.yaml", overrides={"fusion.mode": "isam2"})
+    cfg = load_pipeline_config("fast", "my.yaml", overrides={"fusion.mode": "isam2"})
 """
 from __future__ import annotations
 
@@ -196,3 +196,12 @@ class PipelineConfig:
     # calibrated with the PnP scales: ratio of the stride-2 to the stride-1 median NEES
     # (hybrid-vo calibrate --seqs 00,02 --seed 50, the shipped learned depth)
     skip_cov_scale: float = field(1.22, gt=0.0)
+
+
+def load_pipeline_config(preset: str = "default", config=None, overrides: dict | None = None) -> PipelineConfig:
+    """The defaults, then the shipped preset ``preset`` (:mod:`hybrid_vo.presets`), then the
+    YAML file ``config`` (None: none), then dotted ``overrides``; every value checked."""
+    from hybrid_vo.config import load_config
+    from hybrid_vo.presets import preset_path
+
+    return load_config(PipelineConfig, [preset_path(preset)] + ([] if config is None else [config]), overrides)

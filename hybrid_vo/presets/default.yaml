@@ -1,0 +1,2 @@
+# preset "default": the PipelineConfig defaults as they are (the README's tables).
+{}
