@@ -1,0 +1,50 @@
+"""tools/bench_release.py: the release tree is the revision's tracked files (extracted once),
+the runs alternate release / checkout after a warm-up of each, and the ratio is the median of
+the per-round ratios; a revision that is no commit is refused."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+
+def test_release_tree_is_the_revision_extracted_once(load_tool, tmp_path):
+    bench = load_tool("bench_release")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=bench.REPO, capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    tree, sha = bench.release_tree("HEAD", tmp_path)
+    assert sha == head.stdout.strip() and (tree / "hybrid_vo" / "pipeline.py").is_file()
+    assert not (tree / ".git").exists() and not list(tmp_path.glob(".*"))   # no half-extracted tree left
+    stamp = (tree / "hybrid_vo" / "pipeline.py").stat().st_mtime_ns
+    assert bench.release_tree(sha[:10], tmp_path) == (tree, sha)               # reused, not extracted again
+    assert (tree / "hybrid_vo" / "pipeline.py").stat().st_mtime_ns == stamp
+    with pytest.raises(SystemExit, match="no commit"):
+        bench.release_tree("no-such-revision-xyz", tmp_path)
+
+
+def test_runs_alternate_and_the_ratio_is_per_round(load_tool, tmp_path, monkeypatch, capsys):
+    bench = load_tool("bench_release")
+    monkeypatch.setattr(bench, "release_tree", lambda rev, trees: (tmp_path / "rel", "ab" * 20))
+    order, walls = [], iter([9.0, 9.0, 4.0, 2.0, 6.0, 2.0, 3.0, 3.0])   # warm-up, then 3 rounds
+
+    def fake_run(cmd, tree, log):
+        side = "release" if tree == tmp_path / "rel" else "checkout"
+        order.append(side)
+        out = tmp_path / "out" / side
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps({"n_frames": 30}))
+        assert ("--preset" in cmd) == (side == "checkout")       # the preset is the checkout's only
+        return {"wall_s": next(walls), "cpu_s": 1.0}
+
+    monkeypatch.setattr(bench, "timed_run", fake_run)
+    assert bench.main(["--rev", "v0", "--runs", "3", "--preset", "fast", "--out", str(tmp_path / "out")]) == 0
+    assert order == ["release", "checkout"] * 4
+    res = json.loads((tmp_path / "out" / "bench.json").read_text())
+    assert res["median_wall_s"] == {"release": 4.0, "checkout": 2.0}
+    assert res["speedup_median_of_rounds"] == pytest.approx(2.0)    # rounds: 2.0, 3.0, 1.0
+    assert res["machine"]["cores"] >= 1
+    assert "2.00x" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench.main(["--rev", "v0", "--runs", "2"])
