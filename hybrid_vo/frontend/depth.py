@@ -181,11 +181,21 @@ def load_depth_predictor(path: str | Path | None = None, device: str = "cpu",
     return DepthPredictor(net, size=(w, h), device=device, runner=runner)
 
 
-def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: dict | None = None) -> Path:
-    """Ship a training checkpoint: float16 weights, architecture, config and size only."""
-    from hybrid_vo.training.checkpoint import save_checkpoint
+def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: dict | None = None,
+                         start: str | Path | None = None, alpha: float = 1.0) -> Path:
+    """Ship a training checkpoint: float16 weights, architecture, config and size only. With
+    ``start`` (the checkpoint the run was fine-tuned from) the shipped weights are
+    (1 - alpha) * start + alpha * ckpt (:func:`~hybrid_vo.training.checkpoint.interpolate_states`),
+    recorded in the file's config as ``export``."""
+    from hybrid_vo.training.checkpoint import interpolate_states, save_checkpoint
 
     net, ck = load_depth_net(ckpt_path)
+    if start is not None:
+        base, _ = load_depth_net(start)
+        if base.arch() != net.arch():
+            raise InputError(f"cannot interpolate: {start} holds another architecture than {ckpt_path}")
+        net.load_state_dict(interpolate_states(base.float().state_dict(), net.float().state_dict(), float(alpha)))
+        ck = dict(ck, config=dict(ck.get("config") or {}, export={"start": str(start), "alpha": float(alpha)}))
     size = ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
     return save_checkpoint(out_path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(),
                            extra={"size": list(size), "metrics": metrics or {}}, half=True)

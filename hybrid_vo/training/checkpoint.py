@@ -78,6 +78,24 @@ def dequantize_state(state: dict) -> dict:
     return out
 
 
+def interpolate_states(start: dict, end: dict, alpha: float) -> dict:
+    """(1 - alpha) * start + alpha * end for every floating-point tensor of two state dicts of
+    one architecture (integer buffers, e.g. BatchNorm's step counters, from ``end``): the
+    weight-space ensemble of a fine-tuned network with its initialisation (WiSE-FT, Wortsman
+    et al., CVPR 2022). ValueError when the keys or shapes differ or alpha is outside [0, 1]."""
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    if start.keys() != end.keys():
+        raise ValueError(f"the state dicts differ in keys: {sorted(set(start) ^ set(end))[:5]}")
+    out = {}
+    for k, b in end.items():
+        a = start[k]
+        if a.shape != b.shape:
+            raise ValueError(f"{k}: shapes differ, {tuple(a.shape)} against {tuple(b.shape)}")
+        out[k] = (a.float() * (1.0 - alpha) + b.float() * alpha).to(b.dtype) if b.is_floating_point() else b.clone()
+    return out
+
+
 def save_checkpoint(path: str | Path, model, optimizer=None, epoch: int = 0, config: Any = None,
                     arch: dict | None = None, extra: dict | None = None, half: bool = False,
                     quantize: str | None = None) -> Path:

@@ -80,3 +80,19 @@ def test_train_refuses_a_recipe_with_a_misspelt_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert ei.value.code == 2 and "crop_widht" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_depth_stage2_recipe_fine_tunes_on_the_training_side_only():
+    """Stage 2 continues stage 1's network and data with more worlds along the training
+    trajectories; nothing of the test split or of a held-out seed enters it."""
+    from hybrid_vo.datasets.factory import parse_trajectory_world
+    from hybrid_vo.frontend.depth_train import DepthTrainConfig
+
+    s1 = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96"))
+    s2 = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96_stage2"))
+    assert s2.net == s1.net and s2.init_weights == ""              # tools/train_depth.sh sets it
+    assert (s2.epochs, s2.lr) == (4, 0.0002)
+    assert set(s1.data.synth_trajectories) < set(s2.data.synth_trajectories)
+    worlds = [parse_trajectory_world(e) for e in s2.data.synth_trajectories + s2.data.synth_val_trajectories]
+    assert {w[0] for w in worlds} <= {"00", "02", "08", "09"} and max(w[1] for w in worlds) < 2000
+    assert s2.data.val == s1.data.val and s2.data.stereo == s1.data.stereo

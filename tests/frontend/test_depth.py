@@ -7,7 +7,7 @@ from hybrid_vo.frontend.depth import DepthPredictor, export_depth_weights, load_
 from hybrid_vo.frontend.depth_net import DepthNet
 from hybrid_vo.frontend.losses import monocular_pose_loss, stereo_losses, supervised_inv_depth_loss
 from hybrid_vo.geometry.camera import Intrinsics
-from hybrid_vo.training import save_checkpoint
+from hybrid_vo.training import read_checkpoint, save_checkpoint
 
 TINY = dict(enc=(4, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8))
 
@@ -107,6 +107,20 @@ def test_load_depth_predictor_errors(tmp_path):
     assert pred.size == (128, 64)
     shipped = export_depth_weights(p, tmp_path / "ship.pt")
     assert load_depth_predictor(shipped).net.arch() == net.arch()
+    # exported as a blend with the checkpoint it was fine-tuned from: halfway between the two
+    torch.manual_seed(1)
+    other = save_checkpoint(tmp_path / "d0.pt", DepthNet(**TINY), None, arch=net.arch(),
+                            config={"data": {"size": [128, 64]}})
+    blend = export_depth_weights(p, tmp_path / "blend.pt", start=other, alpha=0.5)
+    k = next(iter(net.state_dict()))
+    w_end, w_start, w_mid = (load_depth_predictor(f).net.state_dict()[k].float() for f in (p, other, blend))
+    assert torch.allclose(w_mid, 0.5 * (w_end + w_start), atol=2e-3)      # float16 shipping
+    assert not torch.allclose(w_end, w_start, atol=1e-2)
+    assert read_checkpoint(blend)["config"]["export"] == {"start": str(other), "alpha": 0.5}
+    with pytest.raises(InputError, match="another architecture"):
+        export_depth_weights(p, tmp_path / "x.pt", start=save_checkpoint(
+            tmp_path / "o.pt", DepthNet(enc=(8, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8)), None,
+            arch=DepthNet(enc=(8, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8)).arch()), alpha=0.5)
     with pytest.raises(InputError, match="not found"):
         load_depth_predictor(tmp_path / "missing.pt")
     # checkpoint claims one architecture but holds weights of another

@@ -200,3 +200,24 @@ def test_fit_stopped_by_its_time_limit_resumes_inside_the_epoch(tmp_path):
     assert r.steps_done == r_ref.steps_done == 12 and seen == seen_ref
     for p, q in zip(m.parameters(), ref.parameters()):
         assert torch.equal(p, q)
+
+
+def test_interpolate_states_is_the_weight_space_blend():
+    from hybrid_vo.training.checkpoint import interpolate_states
+
+    torch.manual_seed(0)
+    a, b = torch.nn.BatchNorm1d(3), torch.nn.BatchNorm1d(3)
+    with torch.no_grad():
+        a.weight.fill_(1.0), b.weight.fill_(3.0)
+        a.running_mean.fill_(-1.0), b.running_mean.fill_(1.0)
+    b.num_batches_tracked += 7
+    mid = interpolate_states(a.state_dict(), b.state_dict(), 0.25)
+    assert torch.allclose(mid["weight"], torch.full((3,), 1.5))
+    assert torch.allclose(mid["running_mean"], torch.full((3,), -0.5))
+    assert int(mid["num_batches_tracked"]) == 7                       # integer buffers: the end's
+    assert all(torch.equal(v, a.state_dict()[k]) for k, v in interpolate_states(
+        a.state_dict(), b.state_dict(), 0.0).items() if k != "num_batches_tracked")
+    with pytest.raises(ValueError, match="alpha"):
+        interpolate_states(a.state_dict(), b.state_dict(), 1.5)
+    with pytest.raises(ValueError, match="shapes differ"):
+        interpolate_states(a.state_dict(), torch.nn.BatchNorm1d(4).state_dict(), 0.5)
