@@ -2,8 +2,9 @@
 weights (``hybrid-vo train depth|flow --config``; tools/train_depth.sh and train_flow.sh run
 them with the wall-time limit and cache folder on top as ``--set``).
 
-- ``depth_kitti_320x96.yaml``, ``depth_kitti_320x96_stage2.yaml``: the two stages of
-  hybrid_vo/weights/depth_kitti_320x96.pt (DepthTrainConfig; tools/train_depth.sh)
+- ``depth_kitti_320x96.yaml``: hybrid_vo/weights/depth_kitti_320x96.pt (DepthTrainConfig)
+- ``depth_kitti_320x96_stage2.yaml``: a fine-tuning stage after it, measured and not shipped
+  (docs/decisions.md, "A second depth stage")
 - ``flow_synth_320x96.yaml``: hybrid_vo/weights/flow_synth_320x96.pt (FlowTrainConfig)
 - ``lvo_scale_320x96.yaml``: L-VO at scale, 50 synthetic worlds (LVOTrainConfig;
   ``tools/train_lvo scale``, docs/lvo.md); its weights are not shipped (see there)

@@ -1,8 +1,9 @@
-# Stage 2 of the shipped depth weights hybrid_vo/weights/depth_kitti_320x96.pt: the stage-1
-# recipe depth_kitti_320x96.yaml continued from its last checkpoint (init_weights, set by
-# tools/train_depth.sh) for 4 more cosine epochs at half the learning rate, with eight more
-# 100-frame worlds along the training trajectories (seed 103, other stretches of 00/02/08/09).
-# Held out as in stage 1: KITTI 00, every world of seeds 2000+, the test trajectories 03-07, 10.
+# A second stage after depth_kitti_320x96.yaml, measured and NOT shipped (docs/decisions.md,
+# "A second depth stage"): the stage-1 recipe continued from its last checkpoint
+# (--set init_weights=RUN/last.pt) for 4 more cosine epochs at half the learning rate, with
+# eight more 100-frame worlds along the training trajectories (seed 103, other stretches of
+# 00/02/08/09). Held out as in stage 1: KITTI 00, every world of seeds 2000+, the test
+# trajectories 03-07, 10.
 time_limit_min: 80
 epochs: 4
 lr_schedule: cosine

@@ -90,7 +90,7 @@ def test_depth_stage2_recipe_fine_tunes_on_the_training_side_only():
 
     s1 = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96"))
     s2 = load_config(DepthTrainConfig, recipe_path("depth_kitti_320x96_stage2"))
-    assert s2.net == s1.net and s2.init_weights == ""              # tools/train_depth.sh sets it
+    assert s2.net == s1.net and s2.init_weights == ""              # given with --set
     assert (s2.epochs, s2.lr) == (4, 0.0002)
     assert set(s1.data.synth_trajectories) < set(s2.data.synth_trajectories)
     worlds = [parse_trajectory_world(e) for e in s2.data.synth_trajectories + s2.data.synth_val_trajectories]
