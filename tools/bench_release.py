@@ -10,10 +10,12 @@ median of the per-round ratios (alternation keeps the ratio meaningful when the 
 drifts) and the machine (processors this process may use, CPU model); writes OUT/bench.json.
 
     python tools/bench_release.py --rev 05c3b44                       # synthetic 05, 300 frames, fused
-    python tools/bench_release.py --rev 05c3b44 --preset fast --runs 5
+    python tools/bench_release.py --rev 05c3b44 --preset fast,default,accurate --runs 3
     python tools/bench_release.py --rev 05c3b44 --methods fused --frames 0:100 --size 640x192
 
 ``--preset`` (and ``--config``) apply to the checkout only: the release runs its own defaults.
+With several presets (comma list) each round runs the release and then the checkout with each
+preset, and each preset gets its ratio against the release.
 The release tree runs on this checkout's Python environment (same packages).
 """
 from __future__ import annotations
@@ -104,7 +106,7 @@ def main(argv=None) -> int:
     ap.add_argument("--root", default=None, help="KITTI root (default: the synthetic world)")
     ap.add_argument("--size", default="320x96")
     ap.add_argument("--methods", default="fused")
-    ap.add_argument("--preset", default="default", help="the checkout's pipeline preset")
+    ap.add_argument("--preset", default="default", help="the checkout's pipeline preset(s), comma list")
     ap.add_argument("--config", default=None, help="the checkout's pipeline YAML (on top of the preset)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_release"))
     a = ap.parse_args(argv)
@@ -113,9 +115,11 @@ def main(argv=None) -> int:
     out = a.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     tree, sha = release_tree(a.rev, out / "trees")
-    mine = ["--preset", a.preset] + (["--config", str(Path(a.config).resolve())] if a.config else [])
-    sides = {"release": (tree, compare_command(a, out / "release", [])),
-             "checkout": (REPO, compare_command(a, out / "checkout", mine))}
+    presets = [x.strip() for x in a.preset.split(",") if x.strip()]
+    conf = ["--config", str(Path(a.config).resolve())] if a.config else []
+    sides = {"release": (tree, compare_command(a, out / "release", []))}
+    for pre in presets:
+        sides[pre] = (REPO, compare_command(a, out / pre, ["--preset", pre] + conf))
     times: dict[str, list[dict]] = {k: [] for k in sides}
     with open(out / "runs.log", "w") as log:
         for rnd in range(a.runs + 1):           # round 0 warms the caches up
@@ -126,13 +130,14 @@ def main(argv=None) -> int:
                       file=sys.stderr, flush=True)
                 if rnd:
                     times[name].append(r)
-    n = frames_of(out / "checkout")
-    if frames_of(out / "release") != n:
-        raise SystemExit("bench_release: error: the two runs read different numbers of frames")
+    n = frames_of(out / "release")
+    if any(frames_of(out / pre) != n for pre in presets):
+        raise SystemExit("bench_release: error: the runs read different numbers of frames")
     med = {k: statistics.median(r["wall_s"] for r in v) for k, v in times.items()}
-    ratio = statistics.median(b["wall_s"] / c["wall_s"] for b, c in zip(times["release"], times["checkout"]))
+    ratio = {pre: statistics.median(b["wall_s"] / c["wall_s"] for b, c in zip(times["release"], times[pre]))
+             for pre in presets}
     res = {"machine": machine(), "release": {"rev": a.rev, "sha": sha}, "sequence": a.seq, "frames": n,
-           "size": a.size, "methods": a.methods, "preset": a.preset, "config": a.config, "runs": times,
+           "size": a.size, "methods": a.methods, "presets": presets, "config": a.config, "runs": times,
            "median_wall_s": med, "median_fps": {k: n / v for k, v in med.items()},
            "speedup_median_of_rounds": ratio}
     (out / "bench.json").write_text(json.dumps(res, indent=1))
@@ -140,9 +145,9 @@ def main(argv=None) -> int:
     print(f"{n} frames of {a.seq} at {a.size}, methods {a.methods}; {a.runs} alternating runs each; "
           f"{m['cores']} cores ({m['cpu']})")
     for k in sides:
-        label = f"release {a.rev} ({sha[:7]})" if k == "release" else f"checkout (preset {a.preset})"
-        print(f"  {label:<32} median {med[k]:6.1f} s   {n / med[k]:5.2f} frames/s (whole process)")
-    print(f"  checkout / release speed: {ratio:.2f}x (median of the per-round ratios)")
+        label = f"release {a.rev} ({sha[:7]})" if k == "release" else f"checkout, preset {k}"
+        speed = "" if k == "release" else f"   {ratio[k]:.2f}x the release (median of the per-round ratios)"
+        print(f"  {label:<32} median {med[k]:6.1f} s   {n / med[k]:5.2f} frames/s (whole process){speed}")
     return 0
 
 

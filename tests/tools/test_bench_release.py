@@ -30,21 +30,41 @@ def test_runs_alternate_and_the_ratio_is_per_round(load_tool, tmp_path, monkeypa
     order, walls = [], iter([9.0, 9.0, 4.0, 2.0, 6.0, 2.0, 3.0, 3.0])   # warm-up, then 3 rounds
 
     def fake_run(cmd, tree, log):
-        side = "release" if tree == tmp_path / "rel" else "checkout"
+        side = "release" if tree == tmp_path / "rel" else "fast"
         order.append(side)
         out = tmp_path / "out" / side
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps({"n_frames": 30}))
-        assert ("--preset" in cmd) == (side == "checkout")       # the preset is the checkout's only
+        assert ("--preset" in cmd) == (side == "fast")           # the preset is the checkout's only
         return {"wall_s": next(walls), "cpu_s": 1.0}
 
     monkeypatch.setattr(bench, "timed_run", fake_run)
     assert bench.main(["--rev", "v0", "--runs", "3", "--preset", "fast", "--out", str(tmp_path / "out")]) == 0
-    assert order == ["release", "checkout"] * 4
+    assert order == ["release", "fast"] * 4
     res = json.loads((tmp_path / "out" / "bench.json").read_text())
-    assert res["median_wall_s"] == {"release": 4.0, "checkout": 2.0}
-    assert res["speedup_median_of_rounds"] == pytest.approx(2.0)    # rounds: 2.0, 3.0, 1.0
+    assert res["median_wall_s"] == {"release": 4.0, "fast": 2.0}
+    assert res["speedup_median_of_rounds"] == {"fast": pytest.approx(2.0)}    # rounds: 2.0, 3.0, 1.0
     assert res["machine"]["cores"] >= 1
     assert "2.00x" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         bench.main(["--rev", "v0", "--runs", "2"])
+
+
+def test_several_presets_share_the_release_runs(load_tool, tmp_path, monkeypatch):
+    bench = load_tool("bench_release")
+    monkeypatch.setattr(bench, "release_tree", lambda rev, trees: (tmp_path / "rel", "cd" * 20))
+    order, wall = [], {"release": 6.0, "fast": 2.0, "accurate": 12.0}
+
+    def fake_run(cmd, tree, log):
+        side = "release" if tree == tmp_path / "rel" else cmd[cmd.index("--preset") + 1]
+        order.append(side)
+        (tmp_path / "out" / side).mkdir(parents=True, exist_ok=True)
+        (tmp_path / "out" / side / "summary.json").write_text(json.dumps({"n_frames": 12}))
+        return {"wall_s": wall[side], "cpu_s": 1.0}
+
+    monkeypatch.setattr(bench, "timed_run", fake_run)
+    assert bench.main(["--rev", "v0", "--preset", "fast,accurate", "--out", str(tmp_path / "out")]) == 0
+    assert order == ["release", "fast", "accurate"] * 4
+    res = json.loads((tmp_path / "out" / "bench.json").read_text())
+    assert res["speedup_median_of_rounds"] == {"fast": pytest.approx(3.0), "accurate": pytest.approx(0.5)}
+    assert res["median_fps"]["fast"] == pytest.approx(6.0)
