@@ -5,7 +5,8 @@ Extracts the revision ``--rev`` (``git archive``, once per commit, under OUT/tre
 ``hybrid-vo compare`` of both trees on the same sequence in turn - release, checkout, release,
 checkout ... - ``--runs`` times each after one warm-up run of each (not counted: it renders the
 synthetic world and exports the ONNX models into the caches). Each run is the whole process,
-start-up included, as a user runs it. Prints the median wall seconds and frames/s of both, the
+start-up included, as a user runs it, into an empty output folder (compare resumes from a
+previous run's OUT/_state, which would time the resume). Prints the median wall seconds and frames/s of both, the
 median of the per-round ratios (alternation keeps the ratio meaningful when the machine's speed
 drifts) and the machine (processors this process may use, CPU model); writes OUT/bench.json.
 
@@ -80,7 +81,9 @@ def compare_command(args, out: Path, extra: list[str]) -> list[str]:
 
 
 def timed_run(cmd: list[str], tree: Path, log) -> dict:
-    """One whole process in ``tree`` (its hybrid_vo first on the path): wall and CPU seconds."""
+    """One whole process in ``tree`` (its hybrid_vo first on the path), its --out folder emptied
+    first: wall and CPU seconds."""
+    shutil.rmtree(cmd[cmd.index("--out") + 1], ignore_errors=True)
     env = dict(os.environ, PYTHONPATH=str(tree))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

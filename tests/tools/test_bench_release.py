@@ -68,3 +68,18 @@ def test_several_presets_share_the_release_runs(load_tool, tmp_path, monkeypatch
     res = json.loads((tmp_path / "out" / "bench.json").read_text())
     assert res["speedup_median_of_rounds"] == {"fast": pytest.approx(3.0), "accurate": pytest.approx(0.5)}
     assert res["median_fps"]["fast"] == pytest.approx(6.0)
+
+
+def test_each_run_starts_from_an_empty_output_folder(load_tool, tmp_path):
+    """compare resumes from OUT/_state: a timed run into a used folder would time the resume."""
+    import sys
+
+    bench = load_tool("bench_release")
+    out = tmp_path / "o"
+    (out / "_state").mkdir(parents=True)
+    probe = "import pathlib, sys; p = pathlib.Path(sys.argv[2]); sys.exit(3 if p.exists() else 0)"
+    with open(tmp_path / "log", "w") as log:
+        r = bench.timed_run([sys.executable, "-c", probe, "--out", str(out)], tmp_path, log)
+        assert r["wall_s"] > 0 and not out.exists()
+        with pytest.raises(SystemExit, match="exited 3"):
+            bench.timed_run([sys.executable, "-c", "import sys; sys.exit(3)", "--out", str(out)], tmp_path, log)
