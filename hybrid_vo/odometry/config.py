@@ -36,8 +36,7 @@ class DepthConfig:
     # end (100 m) on sky and distant facades, and such points made PnP see no translation
     learned_max_depth: float = field(50.0, gt=0.0)
     # relative std of the per-frame common depth-scale error, by source (the PnP covariance's
-    # depth term); learned: std of the per-frame scale ratio of the essential-mode PnP stream
-    # on synthetic training worlds 00 and 02 (0.110, 0.066; 300 frames each)
+    # depth term; how each was measured: docs/decisions.md, "Figures behind the config")
     scale_sigma_learned: float = field(0.09, ge=0.0)
     scale_sigma_sgbm: float = field(0.03, ge=0.0)
     scale_sigma_gt: float = field(0.005, ge=0.0)
@@ -74,15 +73,9 @@ class RoadStreamConfig:
     loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
     min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not move the road enough
     max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
-    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp"),
-    # PnP on the road-rescaled depth: a homography locked on a wrong minimum. Chosen on the
-    # development data, offline over saved streams (tools/sweep_road_gate.py, exact: the gate
-    # acts after the trackers): synthetic training worlds 00, 08 fused t_rel mean 1.38 / 1.40
-    # / 1.38 / 1.52 % at 0.3 / 0.25 / 0.2 / 0.15; the real dev clips 01, 02, 08, 09 pooled
-    # per-pair scale error 7.82 / 7.82 / 8.30 / 8.35 % (a tight gate drops the road where PnP
-    # itself is off). World 02 is left out: its generated drive sinks the camera into the
-    # road from frame 190 on (hybrid_vo.synth.checks), where the road's step rightly read
-    # 1.2-2.3x and a tight gate had looked needed. 0.3 (+35 % / -26 %), the loosest swept
+    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp",
+    # PnP on the road-rescaled depth): a homography locked on a wrong minimum. 0.3 = +35 % /
+    # -26 % (how it was chosen: docs/decisions.md, "Figures behind the config")
     max_log_disagreement: float = field(0.3, gt=0.0)
     # multiply the learned depth of each frame by the road's factor (camera height over the
     # tracked road height in the depth's units) before PnP takes its scale from it (and the
@@ -97,18 +90,14 @@ class RoadStreamConfig:
 
 @dataclass
 class FusionConfig:
-    # road: the camera-height length factor (road.enabled computes it). With it the synthetic
-    # training worlds 00, 02, 08 read fused t_rel 1.28 / 3.62 / 1.27 % against 1.39 / 2.50 /
-    # 3.51 without it (road-rescaled depth in both; tools/report_hybrid.py --seqs 00,02,08),
-    # and the real dev clips' pooled per-pair scale error 7.9 % against 9.4 %
+    # the streams that enter the graph; road: the camera-height length factor (road.enabled
+    # computes it)
     streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo", "road")
     # robust: a kernel on every factor ("huber", "cauchy"), none, or "gnc": graduated
     # non-convexity with a truncated least squares loss (GTSAM's GncLMOptimizer; batch mode
     # only: isam2 mode uses "huber" for it), where each factor ends in or out at the chi^2 quantile
-    # gnc_probability of its dimension (hybrid_vo.fusion.pose_graph.PoseGraph). A Huber
-    # kernel lets a confident wrong factor still pull its pair: KITTI 01 pair 29 fused to 0.51
-    # of its length with pnp.klt_warp. With klt_warp: seed-50 training worlds 2.83 / 0.76
-    # against 2.84 / 0.73 with Huber, real dev clips 7.5 % pooled against 8.2 (docs/road.md)
+    # gnc_probability of its dimension (hybrid_vo.fusion.pose_graph.PoseGraph); a Huber
+    # kernel lets a confident wrong factor still pull its pair (docs/decisions.md)
     robust: Literal["none", "huber", "cauchy", "gnc"] = "gnc"
     gnc_probability: float = field(0.99, gt=0.0, lt=1.0)
     mode: Literal["batch", "isam2"] = "batch"  # batch: LM at the end; isam2: online
@@ -118,24 +107,16 @@ class FusionConfig:
     # (and in its reported NEES). pnp: -1 = by depth source and PnP mode: 1 for the essential
     # and auto modes (PnPConfig.essential_cov_scale_* are calibrated with learned depth) and
     # for SGBM/gt depth (PnPConfig.cov_scale_* are calibrated with SGBM depth); the pure PnP
-    # mode with learned depth gets LEARNED_PNP_COV_SCALE (synthetic 00, median block NEES /
-    # 2.37, the chi2(3) median: robust to the catastrophic frames the robust kernel handles).
+    # mode with learned depth gets LEARNED_PNP_COV_SCALE (a median-NEES calibration)
     pnp_cov_scale: tuple[float, float] = field((-1.0, -1.0), gt=0.0, allow=(-1.0,))
-    # lvo, road and lvo_align below: chosen together by tools/sweep_fusion.py on the synthetic
-    # training worlds 00, 02, 08, 09 (seed 50, 300 frames) with the shipped depth and L-VO
-    # weights: lowest mean t_rel + r_rel over lvo rot {1, 3} x trans {30, 100, 300} x
-    # lvo_align {none, scale} x road trans {2.3, 10, 100, 10000}, road.fit.normal_from prior
-    # (docs/decisions.md). L-VO's
-    # rotation is trusted at 3x its calibrated variance, its translation at 30x
+    # lvo: L-VO's rotation trusted at 3x its calibrated variance, its translation at 30x
+    # (chosen with lvo_align by tools/sweep_fusion.py on training worlds: docs/decisions.md)
     lvo_cov_scale: tuple[float, float] = field((3.0, 30.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
-    # direction are loose by construction, so only the translation one matters). 10: chosen
-    # over {1, 3, 10, 30, 100} on the training-trajectory worlds 00, 02, 08, 09 with seeds 50
-    # and 51 pooled, once those worlds lay one road under every pass and stated their rig's
-    # pitch (docs/decisions.md, "Worlds along real trajectories")
+    # direction are loose by construction, so only the translation one matters; chosen on
+    # training worlds: docs/decisions.md, "Worlds along real trajectories")
     road_cov_scale: tuple[float, float] = field((1.0, 10.0), gt=0.0)
-    # L-VO's scale and rotation biases vary slowly with the scene (translation 0.75-1.03 of
-    # the truth across the synthetic worlds, against 0.92-1.04 for PnP), which per-pair noise
+    # L-VO's scale and rotation biases vary slowly with the scene, which per-pair noise
     # cannot express: "scale_rotation" removes both, "scale" the scale only, relative to the
     # PnP stream over the previous lvo_align_window pairs (causal, so online and batch
     # agree; hybrid_vo.fusion.bias), before L-VO enters the graph; "none" keeps L-VO as is
@@ -143,9 +124,8 @@ class FusionConfig:
     lvo_align_window: int = field(50, ge=1)
     # extra translation-variance multiplier of the stride-s PnP skip factors: their rotation
     # helps the graph, but their translation is scale-biased (DIS under-estimates the larger
-    # stride-2 flows: stride-2 scale ratio 0.86 / 0.96 against 0.92 / 1.00 at stride 1 on
-    # synthetic 00 / 02). -1 = by depth source: learned LEARNED_SKIP_TRANS_SCALE (the sweep
-    # above: 100 of {1, 3, 10, 100}), SGBM/gt 1 (calibrated by PipelineConfig.skip_cov_scale).
+    # flows). -1 = by depth source: learned LEARNED_SKIP_TRANS_SCALE (swept on training
+    # worlds), SGBM/gt 1 (calibrated by PipelineConfig.skip_cov_scale)
     skip_trans_scale: float = field(-1.0, gt=0.0, allow=(-1.0,))
     # covariance consistency (batch mode; hybrid_vo.fusion.consistency): after a first solve,
     # a stream whose median NEES against the fused poses over a window of its own factors
@@ -167,14 +147,13 @@ class RunConfig:
     checkpoint_every: int = field(25, ge=1)
     progress: bool = True
     # torch intra-op and BLAS threads while the pipeline runs (restored after it; 0 = leave
-    # them): on a small shared CPU, 2+ threads oversubscribe (torch: depth inference 20x
-    # slower; BLAS beside the networks: 14 against 21 frames/s on synthetic 05)
+    # them): on a small shared CPU more threads oversubscribe (docs/speed.md)
     torch_threads: int = field(1, ge=0)
     # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
     # L-VO) and the road stream (which waits for PnP's motion) instead of after them, and read
     # the frame after next on a reader thread; the same results, the wall time per pair drops
     # from the sum of the stages towards the longer of the two (tools/bench_pipeline.py
-    # --serial). A second geometry thread (PnP beside the skip factors) was slower on 2 cores
+    # --serial; docs/speed.md)
     parallel: bool = True
 
 
@@ -192,9 +171,8 @@ class PipelineConfig:
     # (their translation weight: FusionConfig.skip_trans_scale)
     skip_strides: tuple[int, ...] = field((2,), ge=2)
     # variance multiplier of the skip factors on top of the PnP stream's calibrated covariance
-    # (larger flows, larger and more correlated errors; tools/report_hybrid.py --calibrate)
-    # calibrated with the PnP scales: ratio of the stride-2 to the stride-1 median NEES
-    # (hybrid-vo calibrate --seqs 00,02 --seed 50, the shipped learned depth)
+    # (larger flows, larger and more correlated errors): the ratio of the stride-2 to the
+    # stride-1 median NEES, from `hybrid-vo calibrate` with the PnP scales
     skip_cov_scale: float = field(1.22, gt=0.0)
 
 
