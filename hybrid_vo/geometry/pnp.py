@@ -88,14 +88,10 @@ class PnPConfig:
     klt_symmetric: bool = False            # split the LK round-trip residual between tracks
     # after the first solve, polish the LK targets with each patch's deformation under that
     # motion (correspondences.refine_with_warp: LK models a translation only and misreads the
-    # road's stretching patches) and solve again, kept unless looser than the first. With the
-    # GNC fusion (fusion.robust) the seed-50 training worlds read fused 2.83 % / 0.76 deg/100 m
-    # against 3.47 / 0.87 without it, the real dev clips 7.5 % pooled against 7.6 (without GNC
-    # 8.2: one confident wrong pair on KITTI 01); the PnP stage takes about twice as long
-    # (end to end about 0.8 of the frame rate without it; docs/road.md)
+    # road's stretching patches) and solve again, kept unless looser than the first; the
+    # fast preset turns it off (docs/decisions.md, "Figures behind the config")
     klt_warp: bool = True
-    # with klt_warp, polish the stride-s skip factors too (false, measured before the guard:
-    # test split fused 3.72 / 1.05, seed-50 worlds 2.84 / 0.82: the rotation gain is theirs)
+    # with klt_warp, polish the stride-s skip factors too (most of the polish's rotation gain)
     klt_warp_skips: bool = True
     min_points: int = 20
     min_inliers: int = 15
@@ -105,14 +101,13 @@ class PnPConfig:
     min_pixel_sigma: float = 0.3           # floor of the residual standard deviation (px)
     depth_scale_sigma: float = 0.03        # relative std of the depth's common scale error
     # variance multipliers of the reprojection covariance: flow errors are correlated across
-    # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated on the synthetic training
-    # split by tools/report_hybrid.py --calibrate (mean 3-dof NEES of each block = 3)
-    cov_scale_rot: float = 4.7     # calibrated: synthetic 00+02, 300 frames each, SGBM depth
+    # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated with SGBM depth on training
+    # worlds (`hybrid-vo calibrate`: mean 3-dof NEES of each block = 3)
+    cov_scale_rot: float = 4.7
     cov_scale_trans: float = 8.4
     # the same for the essential mode's covariance, calibrated with the shipped learned depth
-    # on training worlds no network saw (hybrid-vo calibrate --seqs 00,02 --seed 50: median
-    # block NEES / 2.366, the chi2(3) median, since a few gross failures rule the mean);
-    # recalibrate whenever the depth weights change (the history: docs/road.md)
+    # on training worlds (`hybrid-vo calibrate --seqs 00,02 --seed 50`: median block NEES /
+    # 2.366, the chi2(3) median); recalibrate whenever the depth weights change
     essential_cov_scale_rot: float = 1.08
     essential_cov_scale_trans: float = 1.52
     max_translation: float = 5.0           # m per frame; more is implausible for a car
