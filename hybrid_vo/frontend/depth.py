@@ -173,7 +173,7 @@ def load_depth_predictor(path: str | Path | None = None, device: str = "cpu",
     size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
     w, h = int(size[0]), int(size[1])
     runner = None
-    if device == "cpu" and resolve_backend(backend) == "onnxruntime":
+    if resolve_backend(backend, device) == "onnxruntime":
         net = net.float()
         onnx = cached_onnx(depth_head(net), (torch.zeros(1, 3, h, w),), Path(path) if path else DEFAULT_WEIGHTS,
                            tag=f"depth-{w}x{h}")

@@ -34,10 +34,14 @@ def have_onnxruntime() -> bool:
     return True
 
 
-def resolve_backend(backend: str) -> str:
-    """"torch" or "onnxruntime" for a backend choice ("auto": ONNX Runtime when installed)."""
+def resolve_backend(backend: str, device: str = "cpu") -> str:
+    """"torch" or "onnxruntime" for a backend choice ("auto": ONNX Runtime when installed);
+    a network on another device than the CPU runs in torch whatever the choice (the ONNX
+    runner is CPU only)."""
     if backend not in BACKENDS:
         raise InputError(f"inference backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if device != "cpu":
+        return "torch"
     if backend == "auto":
         return "onnxruntime" if have_onnxruntime() else "torch"
     if backend == "onnxruntime" and not have_onnxruntime():

@@ -242,7 +242,8 @@ def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
                        expect_arch: LVOArch | None = None, backend: str = "torch", **kwargs) -> LVOPredictor:
     """Predictor from a checkpoint; ``path=None`` loads the shipped ``lvo_<variant>.pt``.
     backend: "torch", "onnxruntime" (exported once, cached by the weights' digest) or "auto"
-    (ONNX Runtime when installed, the device is the CPU and the model runs in float32)."""
+    (ONNX Runtime when installed and the model runs in float32); on another device than the
+    CPU it is torch (:func:`~hybrid_vo.frontend.onnx_runtime.resolve_backend`)."""
     from hybrid_vo.frontend.onnx_runtime import resolve_backend
 
     if path is None:
@@ -251,8 +252,8 @@ def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
         path = SHIPPED[variant]
     model, calib, ck = load_lvo_checkpoint(path, expect_arch)
     depth_input = ((ck.get("config") or {}).get("data") or {}).get("depth_input", "raw")
-    engine = resolve_backend(backend)
-    if engine == "onnxruntime" and backend == "auto" and (kwargs.get("device", "cpu") != "cpu" or model.conv_bf16):
-        engine = "torch"      # ONNX Runtime runs float32 on the CPU only
+    engine = resolve_backend(backend, kwargs.get("device", "cpu"))
+    if engine == "onnxruntime" and backend == "auto" and model.conv_bf16:
+        engine = "torch"      # the export is float32: a bfloat16 model stays in torch
     runner = lvo_onnx_runner(model, path) if engine == "onnxruntime" else None
     return LVOPredictor(model, calib, depth_input=depth_input, runner=runner, **kwargs)

@@ -9,8 +9,8 @@ the merged result.
 - ``accurate``: the default's streams with a second skip stride and DIS at its medium preset:
   for offline runs.
 
-Their measured frame rates and errors are in the README's results table (the commands:
-docs/reproduce.md).
+Their measured frame rates and errors, with the commands: the README's presets table and
+docs/speed.md.
 """
 from __future__ import annotations
 

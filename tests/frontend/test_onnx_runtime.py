@@ -68,6 +68,9 @@ def test_export_is_cached_per_weights_file(tmp_path, monkeypatch):
 def test_unknown_backend_and_broken_file_are_clear_errors(tmp_path):
     with pytest.raises(InputError, match="auto, torch, onnxruntime"):
         resolve_backend("tensorrt")
+    assert resolve_backend("onnxruntime", "cuda") == resolve_backend("auto", "cuda") == "torch"   # CPU only
+    with pytest.raises(InputError, match="auto, torch, onnxruntime"):
+        resolve_backend("tensorrt", "cuda")
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"not a model")
     with pytest.raises(InputError, match="bad.onnx"):
