@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Inference time per frame (median over repeats, wall and CPU time) of the front end at 320x96 on this machine:
-the depth network (torch and ONNX Runtime) and every flow backend (DIS presets, learned
+the depth network and the L-VO network (torch and ONNX Runtime) and every flow backend (DIS presets, learned
 flow), single-threaded by default (the pipeline's setting). Images: real KITTI 00 frames when
 present, else noise. With several ``--depth-weights`` each network runs on each backend in
 alternating rounds (``--rounds``), so a changing machine load falls on all of them alike.
@@ -95,6 +95,24 @@ def main(argv=None) -> int:
             "cpu_median_ms": float(np.median([r["cpu_median_ms"] for r in rounds])), "fps_at_median": 1e3 / med,
             "round_medians_ms": [r["median_ms"] for r in rounds],
             "params_M": sum(p.numel() for p in dp.net.parameters()) / 1e6}
+    # L-VO on each backend, alternating rounds, on this pair's DIS flow and learned inverse depths
+    from hybrid_vo.lvo.predictor import load_lvo_predictor
+
+    dp = next(iter(nets.values()), None)
+    if dp is not None:
+        flow = DISFlow("fast")(img1, img2)
+        inv = [1.0 / np.clip(dp.predict(im, intr), 0.5, None) for im in (img1, img2)]
+        lvos = {b: load_lvo_predictor(backend=b) for b in backends}
+        lvo_times = {b: [] for b in lvos}
+        for _ in range(max(1, a.rounds)):
+            for b, lp in lvos.items():
+                lvo_times[b].append(_time(lambda: lp.predict(flow, inv[0], inv[1]), max(1, a.repeats // a.rounds)))
+        for b, rounds in lvo_times.items():
+            med = float(np.median([r["median_ms"] for r in rounds]))
+            res["backends"][f"lvo_3d_{b}"] = {
+                "median_ms": med, "p90_ms": float(np.median([r["p90_ms"] for r in rounds])),
+                "cpu_median_ms": float(np.median([r["cpu_median_ms"] for r in rounds])), "fps_at_median": 1e3 / med,
+                "round_medians_ms": [r["median_ms"] for r in rounds]}
     for preset in ("ultrafast", "fast", "medium"):
         est = DISFlow(preset)
         res["backends"][f"flow_dis_{preset}"] = _time(lambda: est(img1, img2), a.repeats)
