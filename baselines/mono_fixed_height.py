@@ -9,7 +9,7 @@ Per frame pair (reference k, current i):
 3. The inliers are triangulated in camera k with that unit baseline; the points below the
    camera in the road region give the distance h of camera k from the road along the prior
    ground normal given by the pitch (VISO2-M's kernel-density mode; a RANSAC plane within a
-   tilt of the prior on request), with the road module :mod:`hybrid_vo.geometry.road`; the
+   tilt of the prior on request), with the road module :mod:`hybrid_vo.road`; the
    metric scale is ``height / h`` (:func:`ground_plane_height`). VISO2-M used height
    1.7 m and pitch -0.03 rad on KITTI, the values the paper gave it (:data:`PAPER_CAMERA`,
    this module's defaults); ``hybrid-vo compare`` runs it with the road stream's camera
@@ -37,7 +37,7 @@ import numpy as np
 from baselines.common import (TrackingParams, detect_features, median_flow, to_grey,
                               track_features)
 from hybrid_vo.errors import InputError
-from hybrid_vo.geometry import road
+from hybrid_vo import road
 from hybrid_vo.geometry.two_view import essential_step, relative_from_essential, triangulate
 
 # Frame status values reported in info["status"].
@@ -89,19 +89,19 @@ class GroundParams:
 def ground_normal_prior(pitch: float) -> np.ndarray:
     """Unit normal of the road pointing down, in camera coordinates (x right, y down, z
     forward), for a camera pitched by ``pitch`` (VISO2: n = (0, cos(-pitch), sin(-pitch)));
-    :func:`hybrid_vo.geometry.road.normal_from_pitch`."""
+    :func:`hybrid_vo.road.normal_from_pitch`."""
     return road.normal_from_pitch(pitch)
 
 
 def select_road_points(X: np.ndarray, normal: np.ndarray, params: GroundParams = GroundParams()
                        ) -> np.ndarray:
     """(N,) bool: points in front of and below the camera, inside the road region
-    (:func:`hybrid_vo.geometry.road.select_road_points` with this baseline's box)."""
+    (:func:`hybrid_vo.road.select_road_points` with this baseline's box)."""
     return road.select_road_points(X, normal, params.lateral_ratio, params.depth_ratio)
 
 
 def road_config(pitch: float, params: GroundParams) -> road.RoadConfig:
-    """The :class:`hybrid_vo.geometry.road.RoadConfig` of this baseline's tilted-plane fit:
+    """The :class:`hybrid_vo.road.RoadConfig` of this baseline's tilted-plane fit:
     its box, tilt, inlier band and RANSAC, without the pipeline's occlusion, coverage and
     planarity flags (VISO2-M has none)."""
     return road.RoadConfig(pitch_rad=pitch, lateral_ratio=params.lateral_ratio, min_depth_ratio=0.0,
@@ -120,10 +120,10 @@ def ground_plane_height(X: np.ndarray, pitch: float = PAPER_CAMERA[1],
     X: (N, 3) triangulated points in the camera frame (any scale); weights (N,) optional
     (e.g. the triangulation parallax). With ``max_tilt_deg == 0`` (default) the normal is the
     pitch prior and the height is VISO2-M's kernel-density mode of the road candidates
-    (:func:`select_road_points`, :func:`hybrid_vo.geometry.road.height_mode`). A tilt of the
+    (:func:`select_road_points`, :func:`hybrid_vo.road.height_mode`). A tilt of the
     normal by 1 degree moves the height extrapolated from road points 15 m ahead by 15 %, so
     the default keeps the prior normal, as VISO2-M does. With ``max_tilt_deg > 0`` the plane
-    is :func:`hybrid_vo.geometry.road.fit_road_plane` (RANSAC among normals within the tilt of
+    is :func:`hybrid_vo.road.fit_road_plane` (RANSAC among normals within the tilt of
     the prior, Huber refinement).
 
     Returns None with too few candidates or inliers, else a dict with ``height`` (float),

@@ -104,8 +104,8 @@ def field(default: Any = dataclasses.MISSING, *, default_factory: Any = dataclas
 
 def from_dict(cls: type[C], data: dict, where: str = "config") -> C:
     """Build dataclass ``cls`` from a (nested) dict; unknown keys, values of the wrong type,
-    unknown choices (``Literal``), tuples of the wrong length and values out of range are an
-    InputError naming the dotted key."""
+    unknown choices (``Literal``), tuples of the wrong length, values out of range and
+    relations its ``__post_init__`` refuses (a ValueError) are an InputError naming the key."""
     hints = typing.get_type_hints(cls, include_extras=False)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(data) - set(fields)
@@ -115,8 +115,13 @@ def from_dict(cls: type[C], data: dict, where: str = "config") -> C:
     for k, v in data.items():
         kwargs[k] = _coerce(hints[k], v, f"{where}.{k}")
         _check_field(fields[k], kwargs[k], f"{where}.{k}")
-    base = cls()
-    return dataclasses.replace(base, **kwargs) if kwargs else base
+    try:  # a group may check relations between its fields in __post_init__ (a ValueError)
+        base = cls()
+        return dataclasses.replace(base, **kwargs) if kwargs else base
+    except InputError:
+        raise
+    except ValueError as exc:
+        raise InputError(f"{where}: {exc}") from None
 
 
 def validate(cfg: Any, where: str = "config") -> Any:

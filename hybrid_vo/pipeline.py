@@ -38,7 +38,7 @@ from hybrid_vo.odometry.results import (STAGES, PipelineResult, StreamResults, m
 from hybrid_vo.odometry.step import Frame, OdometryStep, adapted_blocks
 
 log = logging.getLogger(__name__)
-STATE_VERSION = 9  # bump when the per-frame computation changes: old checkpoints are refused
+STATE_VERSION = 10  # bump when the per-frame computation changes: old checkpoints are refused
 
 
 ALL_STREAMS = ("pnp", "lvo", "road")

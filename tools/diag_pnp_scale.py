@@ -35,7 +35,7 @@ def ratios(q: str, frames: int, seed: int = 0) -> dict:
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.odometry.config import PipelineConfig
     from hybrid_vo.datasets.factory import open_synthetic_sequence
-    from hybrid_vo.odometry.road_stream import make_road_stream
+    from hybrid_vo.road.stream import make_road_stream
 
     cfg = PipelineConfig()
     pcfg = dataclasses.replace(cfg.pnp, depth_scale_sigma=cfg.depth.scale_sigma_learned)

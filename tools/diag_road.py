@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""How good the road-plane scale cue (hybrid_vo.geometry.road) is on real and synthetic frames.
+"""How good the road-plane scale cue (hybrid_vo.road) is on real and synthetic frames.
 
 Per pair k -> k+1 at 320x96: DIS flow (fast preset, forward and backward), the learned depth of
 frame k (shipped weights), the PnP stream (``PnPConfig`` defaults: essential mode, LK-refined
@@ -68,7 +68,7 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.correspondences import refine_with_klt, select_correspondences
     from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
-    from hybrid_vo.geometry.road import (RoadTracker, dense_road_matches, fit_road_homography, fit_road_plane,
+    from hybrid_vo.road import (RoadTracker, dense_road_matches, fit_road_homography, fit_road_plane,
                                          points_from_depth, two_view_tracker,
                                          points_from_two_view, road_region)
     from hybrid_vo.geometry.se3 import relative_poses
@@ -244,7 +244,7 @@ def sgbm_plane_clip(seq, cfg, pitches) -> dict:
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
     from hybrid_vo.odometry.config import DepthConfig
-    from hybrid_vo.geometry.road import (RoadStream, angle_deg, essential_motion, fit_road_homography,
+    from hybrid_vo.road import (RoadStream, angle_deg, essential_motion, fit_road_homography,
                                          fit_road_plane, normal_from_pitch, pitch_of, points_from_depth)
     from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
 
@@ -305,7 +305,7 @@ def sgbm_plane_report(args, over) -> int:
     from hybrid_vo.config import from_dict
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.geometry.camera import backproject
-    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, normal_from_pitch
+    from hybrid_vo.road import DATASET_DEFAULTS, RoadConfig, normal_from_pitch
 
     pitches = [float(x) for x in args.pitches.split(",") if x]
     results = {}
@@ -385,7 +385,7 @@ def main(argv=None) -> int:
 
     from hybrid_vo.config import from_dict
     from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
-    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig
+    from hybrid_vo.road import DATASET_DEFAULTS, RoadConfig
 
     def parse(kvs):
         return {kv.split("=", 1)[0]: yaml.safe_load(kv.split("=", 1)[1]) for kv in kvs}

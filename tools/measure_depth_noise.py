@@ -43,7 +43,7 @@ def frame_stats(pred: np.ndarray, gt: np.ndarray, box: int = 16):
 
 def measure(seq, label: str) -> dict:
     from hybrid_vo.lvo.data import pair_depth_source
-    from hybrid_vo.odometry.road_stream import road_depth_factors
+    from hybrid_vo.road.stream import road_depth_factors
 
     src = pair_depth_source(seq, "predicted")
     preds, gts = [], []

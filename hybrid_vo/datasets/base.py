@@ -33,7 +33,7 @@ class Sequence(ABC):
         source: "kitti", "kitti_raw" or "synthetic".
         rig_pitch_rad: the camera's pitch over the road (rad, negative = nose down) where the
             sequence knows it (a synthetic world's world.json), else None: the source's default
-            (hybrid_vo.geometry.road.DATASET_DEFAULTS).
+            (hybrid_vo.road.config.DATASET_DEFAULTS).
     """
 
     name: str

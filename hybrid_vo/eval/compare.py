@@ -55,12 +55,12 @@ def baseline_camera(cfg, source: str, which: str = "road", rig_pitch_rad: float 
     """The fixed-height baseline's camera, {"height_m", "pitch_rad", "from"}: with "road" the
     road stream's (``road.camera_height_m`` / ``road.pitch_rad`` of the PipelineConfig ``cfg``,
     or the sequence's rig pitch ``rig_pitch_rad`` or the data ``source``'s defaults:
-    :func:`hybrid_vo.odometry.road_stream.road_camera`), with "paper" the values the paper ran
+    :func:`hybrid_vo.road.config.road_camera`), with "paper" the values the paper ran
     VISO2-M with."""
     if check_baseline_camera(which) == "paper":
         from baselines.mono_fixed_height import PAPER_CAMERA as cam
     else:
-        from hybrid_vo.odometry.road_stream import road_camera
+        from hybrid_vo.road.config import road_camera
 
         cam = road_camera(source, cfg.road.camera_height_m, cfg.road.pitch_rad, rig_pitch_rad)
     return {"height_m": float(cam[0]), "pitch_rad": float(cam[1]), "from": which}
@@ -221,7 +221,7 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
     from hybrid_vo.fusion.streams import scale_cov
     from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.eval.trajectory_metrics import step_scale_errors
-    from hybrid_vo.odometry.road_stream import length_nees
+    from hybrid_vo.road.measurement import length_nees
 
     rel_gt = relative_poses(gt)
     for s in STREAM_METHODS:

@@ -398,8 +398,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
 
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net, network_image
     from hybrid_vo.frontend.flow import flow_estimator_from_config
-    from hybrid_vo.geometry.road import normal_from_pitch, road_region
-    from hybrid_vo.odometry.road_stream import road_camera
+    from hybrid_vo.road import normal_from_pitch, road_camera, road_region
     from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
 
     acfg = cfg.depth.adapt

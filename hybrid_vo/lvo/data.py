@@ -289,7 +289,7 @@ def split_train_val(ps: PairSet, val_fraction: float) -> tuple[PairView, PairVie
 # = (u, v, F_Z, D_k) (px, px, 1/m, 1/m), is written beside the pair cache as a .npy that
 # training memory-maps: a training run holds no pair in memory, and runs side by side share
 # the page cache. ``depth_input`` "road" first multiplies both depths of pair k by frame k's
-# road depth factor, as the pipeline feeds L-VO (hybrid_vo.odometry.road_stream).
+# road depth factor, as the pipeline feeds L-VO (hybrid_vo.road.stream.road_depth_factors).
 
 DEPTH_INPUTS = ("raw", "road")
 ASSOC_VERSION = 1
@@ -301,7 +301,7 @@ def road_config_tag() -> str:
     import dataclasses
     import hashlib
 
-    from hybrid_vo.odometry.config import RoadStreamConfig
+    from hybrid_vo.road.config import RoadStreamConfig
 
     blob = json.dumps(dataclasses.asdict(RoadStreamConfig()), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:8]
@@ -327,7 +327,7 @@ def side_array(ps: PairSet, suffix: str, compute) -> np.ndarray:
 def pair_depth_factors(ps: PairSet) -> np.ndarray:
     """(N,) the road depth factor of each frame of ``ps`` (cached beside its file)."""
     from hybrid_vo.geometry.camera import Intrinsics
-    from hybrid_vo.odometry.road_stream import road_depth_factors
+    from hybrid_vo.road.stream import road_depth_factors
 
     def compute():
         fx, fy, cx, cy = ps.meta["intrinsics"]

@@ -6,12 +6,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Literal
 
 from hybrid_vo.config import field
 from hybrid_vo.frontend.depth_adapt import DepthAdaptConfig
 from hybrid_vo.geometry.pnp import PnPConfig
-from hybrid_vo.geometry.road import RoadConfig
+from hybrid_vo.road.config import RoadStreamConfig
 
 STREAMS = ("pnp", "lvo")          # the streams every run stores (the road stream when enabled)
 
@@ -54,38 +54,6 @@ class LVOConfig:
     # with depth.adapt: the depth L-VO reads, "unadapted" (the network it was trained on) or
     # "adapted" (hybrid_vo.odometry.step.OdometryStep.lvo_depths)
     depth: Literal["unadapted", "adapted"] = "unadapted"
-
-
-@dataclass
-class RoadStreamConfig:
-    """The road stream (hybrid_vo.odometry.road_stream): the translation's metric length from
-    the camera height over the road plane, triangulated with the PnP stream's motion."""
-
-    enabled: bool = True
-    # metric camera height above the road; -1 = the data source's (KITTI 1.65 m, synthetic
-    # worlds their own 1.65 m: hybrid_vo.geometry.road.DATASET_DEFAULTS)
-    camera_height_m: float = field(-1.0, gt=0.0, allow=(-1.0,))
-    # prior camera pitch (rad, negative = nose down); None = the data source's (KITTI -0.012,
-    # measured by stereo: hybrid_vo.geometry.road.DATASET_DEFAULTS)
-    pitch_rad: Optional[float] = None
-    min_rel_std: float = field(0.03, gt=0.0)   # floor of the length's relative std (model errors the fit does not see: docs/road.md)
-    loose_sigma_rot: float = field(1.0, gt=0.0)   # rad: the factor says nothing of rotation
-    loose_sigma_perp: float = field(1.0, gt=0.0)  # m: nor of the direction
-    min_pnp_translation: float = field(0.05, ge=0.0)  # m: shorter pairs do not move the road enough
-    max_length: float = field(5.0, gt=0.0)     # m per frame; more is implausible
-    # |log(road step / PnP step)| above this refuses the road's step ("disagrees_with_pnp",
-    # PnP on the road-rescaled depth): a homography locked on a wrong minimum. 0.3 = +35 % /
-    # -26 % (how it was chosen: docs/decisions.md, "Figures behind the config")
-    max_log_disagreement: float = field(0.3, gt=0.0)
-    # multiply the learned depth of each frame by the road's factor (camera height over the
-    # tracked road height in the depth's units) before PnP takes its scale from it (and the
-    # skip factors); the last tracked factor where a frame's road is flagged, 1 before any.
-    # L-VO keeps the raw depth it was trained on (lvo/data.py caches raw predicted depth)
-    rescale_depth: bool = True
-    # learned depth with a confidence channel: road pixels less confident than this are left
-    # out of the depth's road-plane fit; 0 = every road pixel
-    min_depth_confidence: float = field(0.0, ge=0.0, le=1.0)
-    fit: RoadConfig = field(default_factory=RoadConfig)  # plane fit and tracker (height/pitch set above)
 
 
 @dataclass

@@ -22,6 +22,8 @@ import numpy as np
 from hybrid_vo.frontend.depth_source import drop_unconfident
 from hybrid_vo.odometry.config import STREAMS, PipelineConfig
 from hybrid_vo.odometry.results import skip_stream
+from hybrid_vo.road.measurement import road_measurement
+from hybrid_vo.road.stream import make_road_stream
 
 log = logging.getLogger(__name__)
 
@@ -117,8 +119,6 @@ class OdometryStep:
         self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
         self.road = None
         if "road" in streams and cfg.road.enabled:
-            from hybrid_vo.odometry.road_stream import make_road_stream
-
             self.road = make_road_stream(seq.intrinsics, seq.source, cfg.road, seq.rig_pitch_rad)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
         road = ("road",) if self.road is not None else ()
@@ -239,8 +239,6 @@ class OdometryStep:
 
     def road_pair(self, res, k: int, fk: Frame, fk1: Frame, moving, pnp) -> None:
         """The road stream's measurement of pair k on the PnP result ``pnp``."""
-        from hybrid_vo.odometry.road_stream import road_measurement
-
         self.road.rig_used = False
         m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
                              pnp.status, self.cfg.road)
@@ -259,13 +257,9 @@ class OdometryStep:
         checkpoint holds the state of its last finished pair, so a resumed run repeats
         nothing the trackers have seen."""
         if self.road is not None:
-            from hybrid_vo.odometry.road_stream import road_state
-
-            res.state["road"] = road_state(self.road)
+            res.state["road"] = self.road.state_dict()
 
     def restore(self, res) -> None:
         """Estimator state of a resumed run (the road trackers as of the last pair done)."""
         if self.road is not None and "road" in res.state:
-            from hybrid_vo.odometry.road_stream import restore_road
-
-            restore_road(self.road, res.state["road"])
+            self.road.load_state_dict(res.state["road"])

@@ -219,7 +219,7 @@ def test_baseline_camera_is_the_road_streams(source, over, rig, expect):
     from hybrid_vo.config import load_config
     from hybrid_vo.eval.compare import baseline_camera
     from hybrid_vo.odometry.config import PipelineConfig
-    from hybrid_vo.odometry.road_stream import make_road_stream
+    from hybrid_vo.road.stream import make_road_stream
 
     cfg = load_config(PipelineConfig, None, over)
     road = make_road_stream(StreetSequence(2).intrinsics, source, cfg.road, rig).cfg
@@ -249,16 +249,16 @@ def test_compare_runs_the_baseline_with_the_road_streams_camera(tmp_path, monkey
     """In one run the baseline and the road stream see the same camera: a KITTI source with
     the road's height set in the config (1.60 m) and KITTI's pitch (-0.012), named in the
     summary and the table's notes."""
-    from hybrid_vo.odometry import road_stream
+    from hybrid_vo.odometry import step
 
-    calls, built, make = _record_baseline(monkeypatch), [], road_stream.make_road_stream
+    calls, built, make = _record_baseline(monkeypatch), [], step.make_road_stream
 
     def make_spy(*args, **kw):  # the road stream as the pipeline builds it
         rs = make(*args, **kw)
         built.append((rs.cfg.camera_height_m, rs.cfg.pitch_rad))
         return rs
 
-    monkeypatch.setattr(road_stream, "make_road_stream", make_spy)
+    monkeypatch.setattr(step, "make_road_stream", make_spy)
     summ = run_compare("93", sequence=StreetSequence(8, name="93", source="kitti"),
                        methods=["baseline", "pnp", "road"], out=tmp_path, config=_gt_yaml(tmp_path),
                        overrides={"road.camera_height_m": 1.6}, plots=False, progress=False)

@@ -13,7 +13,7 @@ from hybrid_vo.frontend import depth_adapt as da
 from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
 from hybrid_vo.frontend.depth_net import DepthNet
 from hybrid_vo.frontend.losses import monocular_pose_loss
-from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, normal_from_pitch, road_region
+from hybrid_vo.road import DATASET_DEFAULTS, RoadConfig, normal_from_pitch, road_region
 from hybrid_vo.geometry.se3 import invert
 
 # the generated world the default-accuracy test renders too (its cache is shared)

@@ -9,7 +9,7 @@ from hybrid_vo.geometry.pnp import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, relative_poses
 from hybrid_vo.odometry.config import FusionConfig, RoadStreamConfig
 from hybrid_vo.odometry.results import StreamResults
-from hybrid_vo.odometry.road_stream import length_covariance, length_nees
+from hybrid_vo.road.measurement import length_covariance, length_nees
 
 
 def _streams(n: int, rng, pnp_scale: float = 1.12, road_rel: float = 0.03):

@@ -141,7 +141,7 @@ def test_associated_inputs_on_disk_and_road_rescaled(tmp_path, monkeypatch):
 
 def test_road_depth_factors_undo_a_long_depth():
     """A flat road whose depth reads 30 % long: the factor converges to 1 / 1.3."""
-    from hybrid_vo.odometry.road_stream import road_depth_factors
+    from hybrid_vo.road.stream import road_depth_factors
     from hybrid_vo.synth.export import kitti_intrinsics
 
     intr = kitti_intrinsics((320, 96))

@@ -4,7 +4,7 @@ import pytest
 
 from test_pipeline_scene import CAM_H, StreetSequence
 
-from hybrid_vo.geometry.road import RoadConfig
+from hybrid_vo.road import RoadConfig
 
 
 def test_sgbm_plane_reads_the_street_and_the_homography_along_each_pitch(load_tool):

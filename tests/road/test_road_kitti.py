@@ -18,7 +18,7 @@ def test_road_stream_on_kitti_colour_clips(kitti_root, seq_id):
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
-    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, RoadStream
+    from hybrid_vo.road import DATASET_DEFAULTS, RoadConfig, RoadStream
     from hybrid_vo.geometry.se3 import relative_poses
 
     seq = open_sequence(seq_id, root=kitti_root, camera=2, frames=(0, 10), size=(320, 96))
@@ -51,7 +51,7 @@ def _sgbm_road_planes(kitti_root, seq_id, camera, frames):
     camera), at 320x96; returns the planes and the prior (height, pitch)."""
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.frontend.depth_source import DepthSource
-    from hybrid_vo.geometry.road import DATASET_DEFAULTS, RoadConfig, fit_road_plane, points_from_depth, road_region
+    from hybrid_vo.road import DATASET_DEFAULTS, RoadConfig, fit_road_plane, points_from_depth, road_region
 
     seq = open_sequence(seq_id, root=kitti_root, camera=camera, frames=frames, size=(320, 96))
     h, pitch = DATASET_DEFAULTS[seq.source]
@@ -68,7 +68,7 @@ def test_kitti_prior_pitch_matches_the_clips_it_was_set_from(kitti_root, seq_id)
     clips (docs/road.md, "The rig's pitch": 02 -0.010, 08 -0.012 rad), so this only guards
     that the prior and the plane fit still agree with that measurement; the held-out clips
     are the test below."""
-    from hybrid_vo.geometry.road import pitch_of
+    from hybrid_vo.road import pitch_of
 
     planes, (h, pitch) = _sgbm_road_planes(kitti_root, seq_id, 2, (0, 10))
     assert all(p.ok for p in planes)
@@ -92,7 +92,7 @@ def test_kitti_prior_pitch_holds_on_clips_it_was_not_set_from(kitti_root):
     by about 0.02 rad between clips, so the tolerances are: the median of the clip medians
     within 0.006 rad of the prior (twice what was measured), every clip within 0.02 (09 is
     0.016 off), and the pooled height within 4 %."""
-    from hybrid_vo.geometry.road import pitch_of
+    from hybrid_vo.road import pitch_of
     from baselines.mono_fixed_height import PAPER_CAMERA
 
     medians, heights = [], []
