@@ -5,11 +5,11 @@
     result.trajectories["fused"]                             # (N, 4, 4) T_world_cam
 
 Per frame pair k -> k+1 the runner reads frame k+1 (the frame after next is decoded on a
-reader thread), and the :class:`~hybrid_vo.odometry.step.OdometryStep` computes the flow,
-the depth, the PnP/RANSAC estimate and its skip factors (on a worker thread beside the
-networks with ``run.parallel``) and the L-VO estimate. Every stream stores T_rel (camera k+1
-in camera k) and a 6x6 covariance in the frame of camera k (docs/conventions.md) with an ok
-flag and a status. :class:`~hybrid_vo.fusion.streams.StreamFusion` fuses them in a GTSAM pose
+reader thread), and :meth:`~hybrid_vo.odometry.step.OdometryStep.measure` returns every
+stream's measurement: the flow, the depth, the PnP/RANSAC estimate and its skip factors (on a
+worker thread beside the networks with ``run.parallel``), the L-VO estimate and the road
+stream's. Every stream stores T_rel (camera k+1 in camera k) and a 6x6 covariance in the frame
+of camera k (docs/conventions.md) with an ok flag and a status. :class:`~hybrid_vo.fusion.streams.StreamFusion` fuses them in a GTSAM pose
 graph, online (iSAM2) or at the end (batch); a pair no stream measured gets a
 constant-velocity factor with an inflated covariance (said in ``notes``), never a silent pose.
 
@@ -31,17 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.datasets.checks import check_frame, check_sequence, is_duplicate
-from hybrid_vo.odometry.config import (STREAMS, DepthConfig, FlowConfig, FusionConfig,  # noqa: F401 (API)
+from hybrid_vo.odometry.config import (DepthConfig, FlowConfig, FusionConfig,  # noqa: F401 (API)
                                        LVOConfig, PipelineConfig, RunConfig)
-from hybrid_vo.odometry.results import (STAGES, PipelineResult, StreamResults, method_fps,  # noqa: F401
-                                        skip_stream, stage_medians_ms)
-from hybrid_vo.odometry.step import Frame, OdometryStep, adapted_blocks
+from hybrid_vo.odometry.measurement import ALL_STREAMS
+from hybrid_vo.odometry.results import STAGES, PipelineResult, Stopwatch, StreamResults, method_fps, stage_medians_ms
+from hybrid_vo.odometry.step import Frame, OdometryStep, SerialExecutor, adapted_blocks
 
 log = logging.getLogger(__name__)
 STATE_VERSION = 10  # bump when the per-frame computation changes: old checkpoints are refused
-
-
-ALL_STREAMS = ("pnp", "lvo", "road")
 
 
 def run_pipeline(seq, cfg: PipelineConfig | None = None, out_dir: str | Path | None = None,
@@ -79,7 +76,7 @@ class OdometryPipeline:
             step = OdometryStep(self.seq, self.cfg, self.streams, self.notes, adapted_depth=adapted)
             meta = run_meta(self.seq, step)
             res = self._open(step, meta)
-            step.restore(res)
+            step.load_state(res.state)
             fusion = self._online_fusion(step, res)
             self._loop(step, res, fusion, meta)
         return self._finish(step, res, fusion)
@@ -142,18 +139,18 @@ class OdometryPipeline:
                          initial=start, file=sys.stderr)
         parallel = self.cfg.run.parallel
         reader = FrameReader(self.seq, parallel, self.notes)
-        worker = None
-        if parallel and step.run_pnp:
+        executor = SerialExecutor()
+        if parallel and step.run_pnp:  # PnP and its skip factors on a worker beside the networks
             from concurrent.futures import ThreadPoolExecutor
 
-            worker = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-geometry")
+            executor = ThreadPoolExecutor(1, thread_name_prefix="hybrid-vo-geometry")
         history: dict[int, Frame] = {}  # frames the skip factors of the coming pairs start at
         fk = failure = None
         try:
             for k in pairs:
-                fk = self._pair(k, fk, step, res, fusion, reader, worker, history)
+                fk = self._pair(k, fk, step, res, fusion, reader, executor, history)
                 res.done = k + 1
-                step.save_state(res)
+                res.state = step.state()
                 if self.ckpt is not None and (res.done % self.cfg.run.checkpoint_every == 0
                                               or res.done == self.n_pairs):
                     res.save(self.ckpt, meta)
@@ -162,54 +159,28 @@ class OdometryPipeline:
             failure = exc
             raise
         finally:
-            for ex in (worker, reader.pool):  # the geometry worker finishes writing before any save
-                if ex is not None:
+            for ex in (executor, reader.pool):  # the geometry worker finishes before any save
+                if hasattr(ex, "shutdown"):
                     ex.shutdown(wait=True, cancel_futures=True)
             if failure is not None:
                 self._save_on_failure(res, meta, start, saved, failure)
 
     def _pair(self, k: int, fk: Frame | None, step: OdometryStep, res: StreamResults, fusion,
-              reader: "FrameReader", worker, history: dict) -> Frame:
-        """Pair k: every stream's measurement into ``res`` (and the online graph). Returns
-        frame k+1 with its depth, frame k of the next pair."""
+              reader: "FrameReader", executor, history: dict) -> Frame:
+        """Pair k: read frame k+1, measure, store (and add to the online graph). Returns frame
+        k+1 with its depth, frame k of the next pair."""
         sw = Stopwatch()
         if fk is None:
             fk = Frame(k, reader.first(k))
         fk1 = Frame(k + 1, reader.next(k + 1, fk.image, sw))
         sw.lap("read")
-        flow, flow_bw = step.flow(fk.image, fk1.image)
-        sw.lap("flow")
-        if fk.depth is None:
-            fk.depth, fk.confidence = step.depth.with_confidence(k, fk.image)
-        past = self._past(k, step, history)
+        past = self._past(k, step, res, history)
         moving = self.seq.moving_mask(k) if step.run_pnp else None
-        sw.lap("depth")
-        if step.road is not None:  # frame k's road depth factor, before PnP and L-VO take it
-            step.road_depth(res, k, fk, moving)
-            sw.lap("road")
-        if worker is None:
-            t_pnp, t_skip, t_road = step.geometry(res, k, fk, fk1, flow, flow_bw, moving, past)
-            sw.pause()
-            sw.add("pnp", t_pnp)
-            sw.add("skip", t_skip)
-            sw.add("road", t_road)
-        else:  # PnP then the skip factors on the worker (FIFO), the networks and the road here
-            fut_pnp = worker.submit(step.pnp_pair, res, k, fk, fk1, flow, flow_bw, moving)
-            fut_skip = worker.submit(step.skip_pairs, res, k, fk1, past)
-        if step.lvo is not None or k + 1 < self.n_pairs:
-            fk1.depth, fk1.confidence = step.depth.with_confidence(k + 1, fk1.image)
-        sw.lap("depth")
-        if step.lvo is not None:
-            step.lvo_pair(res, k, flow, *step.lvo_depths(fk, fk1))
-        sw.lap("lvo")
-        if worker is not None:
-            p, t_pnp = fut_pnp.result()
-            sw.pause()
-            sw.add("pnp", t_pnp)
-            if step.road is not None:  # the road stream on PnP's motion, here: off the worker
-                step.road_pair(res, k, fk, fk1, moving, p)
-                sw.lap("road")
-            sw.add("skip", fut_skip.result())
+        sw.pause()
+        out = step.measure(k, fk, fk1, past, moving, executor, last=k + 1 >= self.n_pairs)
+        for stage, t in out.seconds.items():
+            sw.add(stage, t)
+        res.store(k, out)
         if step.strides:
             history[k], history[k + 1] = fk, fk1
             for old in [f for f in history if f < k + 2 - max(step.strides)]:
@@ -223,9 +194,9 @@ class OdometryPipeline:
         res.times[k], res.wall[k] = sw.row(), sw.elapsed()
         return fk1
 
-    def _past(self, k: int, step: OdometryStep, history: dict) -> dict[int, Frame]:
+    def _past(self, k: int, step: OdometryStep, res: StreamResults, history: dict) -> dict[int, Frame]:
         """{stride: frame k+1-stride} for the skip factors ending at frame k+1 (the first pairs
-        after a start or resume read theirs)."""
+        after a start or resume read theirs, with the road factor their pair applied)."""
         past = {}
         for stride in step.strides:
             i = k + 1 - stride
@@ -233,6 +204,8 @@ class OdometryPipeline:
                 if i not in history:
                     img = self.seq.image(i)
                     history[i] = Frame(i, img, *step.depth.with_confidence(i, img))
+                    if step.road is not None:
+                        history[i].road_factor = float(res.aux["depth_factor"][i])
                 past[stride] = history[i]
         return past
 
@@ -310,33 +283,6 @@ class OdometryPipeline:
 
 
 # -- the runner's parts -------------------------------------------------------------------------
-class Stopwatch:
-    """Seconds per named stage (STAGES) of one pair: :meth:`lap` books the time since the last
-    mark to a stage, :meth:`pause` moves the mark without booking (waits), :meth:`add` books
-    time measured elsewhere (another thread); :meth:`elapsed` is the wall time since start."""
-
-    def __init__(self):
-        self.start = self.mark = time.perf_counter()
-        self.seconds = dict.fromkeys(STAGES, 0.0)
-
-    def lap(self, stage: str) -> None:
-        now = time.perf_counter()
-        self.seconds[stage] += now - self.mark
-        self.mark = now
-
-    def pause(self) -> None:
-        self.mark = time.perf_counter()
-
-    def add(self, stage: str, seconds: float) -> None:
-        self.seconds[stage] += seconds
-
-    def row(self) -> list[float]:
-        return [self.seconds[s] for s in STAGES]
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start
-
-
 class FrameReader:
     """The sequence's images in order, each checked (:func:`check_frame`); with ``parallel``
     the frame after next is decoded on a reader thread meanwhile (KITTI: a 1241x376 PNG and

@@ -428,15 +428,15 @@ def test_an_interrupt_while_the_skip_factors_finish_resumes_exactly(tmp_path, mo
     cfg.run.parallel = True
     cfg.run.checkpoint_every = 4
     ref = run_pipeline(StreetSequence(14), cfg)
-    skip_pairs = OdometryStep.skip_pairs
+    skips = OdometryStep.skips
     armed = {"on": True}
 
-    def interrupted(self, res, k, fk1, past):
-        if k == 9 and armed["on"]:
+    def interrupted(self, fk1, past):
+        if fk1.index == 10 and armed["on"]:   # pair 9
             raise KeyboardInterrupt
-        return skip_pairs(self, res, k, fk1, past)
+        return skips(self, fk1, past)
 
-    monkeypatch.setattr(OdometryStep, "skip_pairs", interrupted)
+    monkeypatch.setattr(OdometryStep, "skips", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run_pipeline(StreetSequence(14), cfg, out_dir=tmp_path)
     z = np.load(tmp_path / "streams.npz")

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.odometry.measurement import ALL_STREAMS as STREAM_METHODS
 
 log = logging.getLogger(__name__)
-METHODS = ("baseline", "pnp", "lvo", "road", "fused", "stereo")
-DEFAULT_METHODS = ("baseline", "pnp", "lvo", "road", "fused")
-STREAM_METHODS = ("pnp", "lvo", "road")
+METHODS = ("baseline", *STREAM_METHODS, "fused", "stereo")
+DEFAULT_METHODS = ("baseline", *STREAM_METHODS, "fused")
 # the fixed-height baseline's camera (height, pitch): the road stream's for the data source
 # ("road", the default: one camera for every method of a run) or the paper's VISO2-M values
 # ("paper": 1.7 m, -0.03 rad, baselines.mono_fixed_height.PAPER_CAMERA)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.odometry.measurement import ALL_STREAMS as SINGLE_STREAMS
 
 # metric -> (path into a method's entry, column label); lower is better for all but fps
 METRICS = {
@@ -32,7 +33,6 @@ METRICS = {
     "rot_err_deg": (("per_frame", "rot_err_deg"), "r_err deg/frame"),
 }
 DEFAULT_METRICS = ("t_rel", "r_rel", "ate", "fps")
-SINGLE_STREAMS = ("pnp", "lvo", "road")
 COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
            "tab:olive", "tab:cyan"]
 

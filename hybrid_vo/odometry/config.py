@@ -11,9 +11,8 @@ from typing import Literal
 from hybrid_vo.config import field
 from hybrid_vo.frontend.depth_adapt import DepthAdaptConfig
 from hybrid_vo.geometry.pnp import PnPConfig
+from hybrid_vo.odometry.measurement import ALL_STREAMS, StreamName
 from hybrid_vo.road.config import RoadStreamConfig
-
-STREAMS = ("pnp", "lvo")          # the streams every run stores (the road stream when enabled)
 
 
 @dataclass
@@ -60,7 +59,7 @@ class LVOConfig:
 class FusionConfig:
     # the streams that enter the graph; road: the camera-height length factor (road.enabled
     # computes it)
-    streams: tuple[Literal["pnp", "lvo", "road"], ...] = ("pnp", "lvo", "road")
+    streams: tuple[StreamName, ...] = ALL_STREAMS
     # robust: a kernel on every factor ("huber", "cauchy"), none, or "gnc": graduated
     # non-convexity with a truncated least squares loss (GTSAM's GncLMOptimizer; batch mode
     # only: isam2 mode uses "huber" for it), where each factor ends in or out at the chi^2 quantile

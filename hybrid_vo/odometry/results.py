@@ -1,35 +1,58 @@
-"""What the odometry produces: per-pair stream results (resumable on disk) and the run's result.
+"""What the odometry produces over a run: per-pair stream results (resumable on disk), the
+stage timings, and the run's result.
 
-Every stream stores, per frame pair k (frames k, k+1), T_rel (camera k+1 in camera k), a 6x6
+Every stream stores, per frame pair k (frames k, k+1), a
+:class:`~hybrid_vo.odometry.measurement.PairMeasurement`: T_rel (camera k+1 in camera k), a 6x6
 covariance in the frame of camera k (rotation first, docs/conventions.md), an ok flag and a
-status string. A stride-s PnP stream (:func:`skip_stream`) holds frames i -> i + s at entry i.
+status string. A stride-s PnP stream (:func:`~hybrid_vo.odometry.measurement.skip_stream`) holds
+frames i -> i + s at entry i.
 """
 from __future__ import annotations
 
 import json
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.odometry.config import STREAMS
+from hybrid_vo.odometry.measurement import ALWAYS_STORED, PairOutput, skip_stride
 
 # Named stages timed per pair (seconds). skip: the stride-s PnP factors (their flow + PnP).
 STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "road", "fusion")
 # the stages each stream needs (frames/s of a method run alone)
 STREAM_STAGES = {"pnp": ("pnp",), "lvo": ("lvo",), "road": ("pnp", "road")}
+# per-pair figures (StreamResults.aux) and the value of a pair that has none
+AUX_FILL = {"depth_factor": 1.0, "road_depth_factor": 1.0, "road_rig_normal": 0.0, "road_length": float("nan")}
 
 
-def skip_stream(s: int) -> str:
-    """Name of the PnP stream over stride ``s`` (entry i holds frames i -> i + s)."""
-    return f"pnp_s{int(s)}"
+class Stopwatch:
+    """Seconds per named stage (STAGES) of one pair: :meth:`lap` books the time since the last
+    mark to a stage, :meth:`pause` moves the mark without booking (waits), :meth:`add` books
+    time measured elsewhere (another thread); :meth:`elapsed` is the wall time since start."""
 
+    def __init__(self):
+        self.start = self.mark = time.perf_counter()
+        self.seconds = dict.fromkeys(STAGES, 0.0)
 
-def skip_stride(name: str) -> int | None:
-    """The stride of a skip stream's name (:func:`skip_stream`), None for other streams."""
-    return int(name[5:]) if name.startswith("pnp_s") else None
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.seconds[stage] += now - self.mark
+        self.mark = now
+
+    def pause(self) -> None:
+        self.mark = time.perf_counter()
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.seconds[stage] += seconds
+
+    def row(self) -> list[float]:
+        return [self.seconds[s] for s in STAGES]
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
 
 
 @dataclass
@@ -55,7 +78,7 @@ class StreamResults:
     aux: dict = field(default_factory=dict)    # {name: (M,) float} per-pair figures (the road's depth factor)
 
     @classmethod
-    def empty(cls, n_pairs: int, names=STREAMS) -> "StreamResults":
+    def empty(cls, n_pairs: int, names=ALWAYS_STORED) -> "StreamResults":
         r = cls(n_pairs)
         for s in names:
             r.T[s] = np.tile(np.eye(4), (n_pairs, 1, 1))
@@ -70,6 +93,17 @@ class StreamResults:
         """Store one measurement of ``stream`` at entry ``k``."""
         self.T[stream][k], self.cov[stream][k] = T, cov
         self.ok[stream][k], self.status[stream][k] = ok, status
+
+    def store(self, k: int, out: PairOutput) -> None:
+        """Store what the step measured for pair k: each measurement at its entry (a skip
+        factor's at k + 1 - stride) and the per-pair figures (their arrays made on first use)."""
+        for name, m in out.measurements.items():
+            stride = skip_stride(name)
+            self.set(name, k if stride is None else k + 1 - stride, m.T_rel, m.cov, m.ok, m.status)
+        for name, v in out.aux.items():
+            if name not in self.aux:
+                self.aux[name] = np.full(self.n_pairs + 1, AUX_FILL.get(name, np.nan))
+            self.aux[name][k] = v
 
     def save(self, path: Path, meta: dict) -> None:
         """Atomic write (temporary file + rename)."""

@@ -1,18 +1,21 @@
 """One odometry step: a frame pair (k, k+1) -> each stream's relative pose and covariance.
 
 :class:`OdometryStep` owns the front end (flow, depth) and the estimators (PnP/RANSAC on the
-flow and the learned depth, its stride-s skip factors, L-VO) built from the config, and writes
-pair k's measurements into a :class:`~hybrid_vo.odometry.results.StreamResults`. It knows
-nothing of reading frames, threads, checkpoints or fusion: the runner
-(:mod:`hybrid_vo.pipeline`) does those. :meth:`pnp_pair` and :meth:`skip_pairs` (OpenCV/NumPy)
-touch entries disjoint from :meth:`lvo_pair`'s (torch) and :meth:`road_pair`'s, so the runner
-runs them on a worker beside those; :meth:`geometry` is the serial composition.
+flow and the learned depth, its stride-s skip factors, L-VO, the road stream) built from the
+config. :meth:`OdometryStep.measure` runs one pair and returns a
+:class:`~hybrid_vo.odometry.measurement.PairOutput`; it writes nothing shared (the road
+trackers' state is its own: :meth:`~OdometryStep.state`). It knows nothing of reading frames,
+checkpoints or fusion: the runner (:mod:`hybrid_vo.pipeline`) does those. The pair's stages run
+on one schedule; PnP and its skip factors (OpenCV/NumPy) go to an executor, which runs them
+inline (:class:`SerialExecutor`) or on a worker thread beside the networks, with the same
+results.
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -20,8 +23,9 @@ from typing import Sequence
 import numpy as np
 
 from hybrid_vo.frontend.depth_source import drop_unconfident
-from hybrid_vo.odometry.config import STREAMS, PipelineConfig
-from hybrid_vo.odometry.results import skip_stream
+from hybrid_vo.odometry.config import PipelineConfig
+from hybrid_vo.odometry.measurement import ALWAYS_STORED, PairMeasurement, PairOutput, Stream, skip_stream
+from hybrid_vo.odometry.results import Stopwatch
 from hybrid_vo.road.measurement import road_measurement
 from hybrid_vo.road.stream import make_road_stream
 
@@ -81,8 +85,26 @@ def load_lvo(cfg, notes: list):
         return None
 
 
+class SerialExecutor:
+    """An executor that runs each call at once, on the caller's thread (``run.parallel``
+    off): the same schedule as the worker thread's, one stage after another."""
+
+    def submit(self, fn, *args) -> Future:
+        fut: Future = Future()
+        fut.set_result(fn(*args))
+        return fut
+
+
+def _timed(fn, *args):
+    """(fn(*args), its seconds): a stage's own time, wherever it ran."""
+    t0 = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t0
+
+
 class OdometryStep:
-    """The per-pair estimators of ``streams`` ("pnp", "lvo") over sequence ``seq``.
+    """The per-pair estimators of ``streams`` (:class:`~hybrid_vo.odometry.measurement.Stream`
+    names) over sequence ``seq``.
 
     After construction: ``cfg`` is the config as run (PnP's depth-scale sigma set by the
     depth source), ``depth`` the :class:`~hybrid_vo.frontend.depth_source.DepthSource`,
@@ -90,7 +112,7 @@ class OdometryStep:
     of the results, ``active`` the streams that run.
     """
 
-    def __init__(self, seq, cfg: PipelineConfig, streams=STREAMS, notes: list | None = None,
+    def __init__(self, seq, cfg: PipelineConfig, streams=ALWAYS_STORED, notes: list | None = None,
                  adapted_depth: str | Sequence[tuple[int, str]] | None = None):
         from hybrid_vo.frontend.depth_source import DepthSource
         from hybrid_vo.frontend.flow import flow_estimator_from_config
@@ -111,20 +133,20 @@ class OdometryStep:
         self.skip_pnp_cfg = (self.cfg.pnp if cfg.pnp.klt_warp_skips
                              else dataclasses.replace(self.cfg.pnp, klt_warp=False))
         self.scales = stream_cov_scales(cfg.fusion, self.depth.kind, cfg.pnp.method)
-        self.lvo = load_lvo(cfg.lvo, notes) if "lvo" in streams else None
+        self.lvo = load_lvo(cfg.lvo, notes) if Stream.LVO in streams else None
         self.lvo_depth = (DepthSource.from_config(seq, cfg.depth, notes)
                           if self.lvo is not None and adapted_depth is not None and cfg.lvo.depth == "unadapted"
                           else None)
         self._lvo_last: tuple[int, np.ndarray] | None = None
-        self.run_pnp = "pnp" in streams or "road" in streams  # the road stream needs PnP's motion
+        self.run_pnp = Stream.PNP in streams or Stream.ROAD in streams  # the road needs PnP's motion
         self.road = None
-        if "road" in streams and cfg.road.enabled:
+        if Stream.ROAD in streams and cfg.road.enabled:
             self.road = make_road_stream(seq.intrinsics, seq.source, cfg.road, seq.rig_pitch_rad)
         self.strides = sorted({int(x) for x in cfg.skip_strides}) if self.run_pnp else []
-        road = ("road",) if self.road is not None else ()
-        self.names = STREAMS + road + tuple(skip_stream(s) for s in self.strides)
-        on = {"pnp": self.run_pnp, "lvo": self.lvo is not None, "road": bool(road)}
-        self.active = [s for s in ("pnp", "lvo", "road") if on[s]]
+        road = (Stream.ROAD.value,) if self.road is not None else ()
+        self.names = ALWAYS_STORED + road + tuple(skip_stream(s) for s in self.strides)
+        on = {Stream.PNP: self.run_pnp, Stream.LVO: self.lvo is not None, Stream.ROAD: bool(road)}
+        self.active = [s.value for s in Stream if on[s]]
 
     def flow(self, img_a: np.ndarray, img_b: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Flow a -> b (H, W, 2) px, and b -> a for the forward-backward check (None when
@@ -132,58 +154,83 @@ class OdometryStep:
         fw = self.flow_est(img_a, img_b)
         return fw, (self.flow_est(img_b, img_a) if self.cfg.flow.backward else None)
 
-    def geometry(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving,
-                 past: dict[int, Frame]) -> tuple[float, float, float]:
-        """The PnP estimate of pair k, the road stream's on it, and the skip factors i -> k+1
-        (``past``: {stride: frame i}), one after another; writes only those entries of
-        ``res`` (and the road tracker's state). Returns their seconds (pnp, skip, road)."""
-        t0 = time.perf_counter()
-        if self.road is not None and fk.road_factor is None:  # the runner gives it first
-            self.road_depth(res, k, fk, moving)
-        t_road = time.perf_counter() - t0
-        p, t_pnp = self.pnp_pair(res, k, fk, fk1, flow, flow_bw, moving)
-        t1 = time.perf_counter()
-        if self.road is not None:
-            self.road_pair(res, k, fk, fk1, moving, p)
-        t_road += time.perf_counter() - t1
-        return t_pnp, self.skip_pairs(res, k, fk1, past), t_road
+    def measure(self, k: int, fk: Frame, fk1: Frame, past: dict[int, Frame], moving: np.ndarray | None,
+                executor, last: bool = False) -> PairOutput:
+        """Every stream's measurement of pair k (frames ``fk``, ``fk1``; ``past``: {stride:
+        frame k+1-stride} for the skip factors; ``moving``: the moving-object mask of frame k or
+        None). The schedule: flow; frame k's depth (when not yet computed) and road depth factor;
+        PnP and the skip factors on ``executor``; frame k+1's depth (unless ``last`` and no L-VO)
+        and L-VO here; the road stream on PnP's motion. Sets the frames' depth, confidence and
+        road factor (frame k+1 is frame k of the next pair)."""
+        out, sw = PairOutput(), Stopwatch()
+        flow, flow_bw = self.flow(fk.image, fk1.image)
+        sw.lap("flow")
+        if fk.depth is None:
+            fk.depth, fk.confidence = self.depth.with_confidence(k, fk.image)
+        sw.lap("depth")
+        if self.road is not None:  # frame k's road depth factor, before PnP and L-VO take it
+            fk.road_factor, out.aux["road_depth_factor"] = self.road_depth_factor(fk, moving)
+            out.aux["depth_factor"] = fk.road_factor
+            sw.lap("road")
+        pnp = executor.submit(_timed, self.pnp, fk, fk1, flow, flow_bw, moving) if self.run_pnp else None
+        skips = executor.submit(_timed, self.skips, fk1, past) if past else None
+        sw.pause()  # (inline, their own clocks book them below)
+        if self.lvo is not None or not last:
+            fk1.depth, fk1.confidence = self.depth.with_confidence(k + 1, fk1.image)
+        sw.lap("depth")
+        if self.lvo is not None:
+            out.measurements[Stream.LVO.value] = self.lvo_measure(flow, *self.lvo_depths(fk, fk1))
+        sw.lap("lvo")
+        if pnp is not None:
+            m_pnp, t_pnp = pnp.result()
+            sw.pause()
+            sw.add("pnp", t_pnp)
+            out.measurements[Stream.PNP.value] = m_pnp
+            if self.road is not None:  # the road stream on PnP's motion
+                m_road, rig_used = self.road_measure(fk, fk1, moving, m_pnp)
+                out.measurements[Stream.ROAD.value] = m_road
+                out.aux["road_rig_normal"] = float(rig_used)
+                # the homography's length wherever it measured one, also where the stream refused
+                # the pair for disagreeing with PnP (the fusion's road anchor reads it)
+                keep = m_road.ok or m_road.status == "disagrees_with_pnp"
+                out.aux["road_length"] = m_road.scale if keep else np.nan
+                sw.lap("road")
+        if skips is not None:
+            m_skips, t_skip = skips.result()
+            sw.pause()
+            sw.add("skip", t_skip)
+            out.measurements.update(m_skips)
+        out.seconds = sw.seconds
+        return out
 
-    def pnp_pair(self, res, k: int, fk: Frame, fk1: Frame, flow, flow_bw, moving):
-        """The PnP estimate of pair k on frame k's metric depth (its road factor set); writes
-        only the "pnp" entry k of ``res``. Returns (the PnPResult or None when PnP does not
-        run, seconds)."""
+    def pnp(self, fk: Frame, fk1: Frame, flow, flow_bw, moving) -> PairMeasurement:
+        """The PnP estimate of pair k on frame k's metric depth (its road factor set)."""
         from hybrid_vo.frontend.flow import to_grey
         from hybrid_vo.geometry.pnp import estimate_relative_pose
 
-        t0 = time.perf_counter()
-        if not self.run_pnp:
-            return None, 0.0
         depth = drop_unconfident(fk.metric_depth(), fk.confidence, self.cfg.pnp.min_depth_confidence)
         p = estimate_relative_pose(flow, depth, self.seq.intrinsics, flow_bw=flow_bw,
                                    moving_mask=moving, cfg=self.cfg.pnp,
                                    grey_k=to_grey(fk.image), grey_k1=to_grey(fk1.image))
-        res.set("pnp", k, p.T_rel, p.cov, p.ok, p.status)
-        return p, time.perf_counter() - t0
+        return PairMeasurement(p.T_rel, p.cov, p.ok, p.status)
 
-    def skip_pairs(self, res, k: int, fk1: Frame, past: dict[int, Frame]) -> float:
-        """The skip factors i -> k+1 of pair k (``past``: {stride: frame i}); writes only their
-        entries of ``res`` and reads nothing the road stream or :meth:`pnp_pair` of pair k
-        writes, so it may run beside them. Returns its seconds."""
+    def skips(self, fk1: Frame, past: dict[int, Frame]) -> dict[str, PairMeasurement]:
+        """The skip factors i -> k+1 (``past``: {stride: frame i}, each with its road factor
+        set), {skip stream name: measurement}; reads nothing the road stream or :meth:`pnp` of
+        pair k writes, so it may run beside them."""
         from hybrid_vo.frontend.flow import to_grey
         from hybrid_vo.geometry.pnp import estimate_relative_pose
 
-        t0 = time.perf_counter()
-        grey_k1 = to_grey(fk1.image) if past else None
+        out = {}
+        grey_k1 = to_grey(fk1.image)
         for stride, fi in past.items():
             f_s, b_s = self.flow(fi.image, fk1.image)
-            if self.road is not None and fi.road_factor is None:  # read again after a resume
-                fi.road_factor = float(res.aux["depth_factor"][fi.index])
             depth = drop_unconfident(fi.metric_depth(), fi.confidence, self.cfg.pnp.min_depth_confidence)
             p = estimate_relative_pose(f_s, depth, self.seq.intrinsics, flow_bw=b_s,
                                        cfg=self.skip_pnp_cfg, grey_k=to_grey(fi.image), grey_k1=grey_k1)
-            res.set(skip_stream(stride), k + 1 - stride, p.T_rel,
-                    p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
-        return time.perf_counter() - t0
+            out[skip_stream(stride)] = PairMeasurement(
+                p.T_rel, p.cov * (self.cfg.skip_cov_scale if p.ok else 1.0), p.ok, p.status)
+        return out
 
     def _depth_source(self, seq, cfg: PipelineConfig, notes: list):
         """The configured depth source, with the adapted weights (per block) where given."""
@@ -212,54 +259,41 @@ class OdometryStep:
             self._lvo_last = (fr.index, self.lvo_depth(fr.index, fr.image))
         return self._lvo_last[1]
 
-    def lvo_pair(self, res, k: int, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> None:
-        """L-VO's estimate of pair k from the flow and both inverse depths. The predictor
-        gives GTSAM's local tangent; streams store the frame of camera k."""
+    def lvo_measure(self, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> PairMeasurement:
+        """L-VO's estimate of a pair from the flow and both depths. The predictor gives GTSAM's
+        local tangent; streams store the frame of camera k."""
         from hybrid_vo.fusion.pose_graph import cov_local_to_first
 
         T, cov = self.lvo.predict(flow, inverse_depth(depth_k), inverse_depth(depth_k1))
-        ok = bool(np.all(np.isfinite(T)) and np.all(np.isfinite(cov)))
-        if ok:
-            res.set("lvo", k, T, cov_local_to_first(T, cov), True, "ok")
-        else:
-            res.set("lvo", k, np.eye(4), np.eye(6), False, "non_finite")
+        if not (np.all(np.isfinite(T)) and np.all(np.isfinite(cov))):
+            return PairMeasurement.failed("non_finite")
+        return PairMeasurement(T, cov_local_to_first(T, cov), True, "ok")
 
-    def road_depth(self, res, k: int, fk: Frame, moving) -> None:
-        """Frame k's road depth factor (road.rescale_depth with learned depth; else 1): the
-        learned depth's road plane is fitted and tracked, and the tracked height gives the
-        factor (the last tracked one where this frame's road is flagged, 1 before any)."""
-        for name in ("depth_factor", "road_depth_factor"):  # as applied; as tracked
-            if name not in res.aux:
-                res.aux[name] = np.ones(res.n_pairs + 1)
+    def road_depth_factor(self, fk: Frame, moving) -> tuple[float, float]:
+        """Frame k's road depth factor (applied, tracked): the learned depth's road plane is
+        fitted and tracked, and the tracked height gives the factor (the last tracked one where
+        this frame's road is flagged, 1 before any); it is applied (road.rescale_depth, learned
+        depth), else 1."""
         self.road.depth_cue(drop_unconfident(fk.depth, fk.confidence, self.cfg.road.min_depth_confidence), moving)
+        tracked = float(self.road.depth_factor())
         rescale = self.cfg.road.rescale_depth and self.depth.kind == "learned"
-        res.aux["road_depth_factor"][k] = self.road.depth_factor()
-        fk.road_factor = float(res.aux["road_depth_factor"][k]) if rescale else 1.0
-        res.aux["depth_factor"][k] = fk.road_factor
+        return (tracked if rescale else 1.0), tracked
 
-    def road_pair(self, res, k: int, fk: Frame, fk1: Frame, moving, pnp) -> None:
-        """The road stream's measurement of pair k on the PnP result ``pnp``."""
+    def road_measure(self, fk: Frame, fk1: Frame, moving, pnp: PairMeasurement):
+        """The road stream's measurement of pair k on PnP's: (a
+        :class:`~hybrid_vo.road.measurement.RoadMeasurement`, whether the homography took the
+        rig's normal)."""
         self.road.rig_used = False
-        m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok,
-                             pnp.status, self.cfg.road)
-        res.set("road", k, m.T_rel, m.cov, m.ok, m.status)
-        if "road_rig_normal" not in res.aux:  # 1: the homography took the rig's normal
-            res.aux["road_rig_normal"] = np.zeros(res.n_pairs + 1)
-        res.aux["road_rig_normal"][k] = float(self.road.rig_used)
-        # the homography's length wherever it measured one, also where the stream refused the
-        # pair for disagreeing with PnP (the fusion's road anchor reads it: fusion.road_anchor_*)
-        if "road_length" not in res.aux:
-            res.aux["road_length"] = np.full(res.n_pairs + 1, np.nan)
-        res.aux["road_length"][k] = m.scale if (m.ok or m.status == "disagrees_with_pnp") else np.nan
+        m = road_measurement(self.road, fk.image, fk1.image, moving, pnp.T_rel, pnp.ok, pnp.status,
+                             self.cfg.road)
+        return m, self.road.rig_used
 
-    def save_state(self, res) -> None:
-        """Estimator state into ``res.state`` (the road trackers), once a pair is done: a
-        checkpoint holds the state of its last finished pair, so a resumed run repeats
-        nothing the trackers have seen."""
-        if self.road is not None:
-            res.state["road"] = self.road.state_dict()
+    def state(self) -> dict:
+        """The estimators' state (the road trackers), JSON-able: saved with a pair's results, so
+        that a resumed run repeats nothing the trackers have seen."""
+        return {} if self.road is None else {"road": self.road.state_dict()}
 
-    def restore(self, res) -> None:
-        """Estimator state of a resumed run (the road trackers as of the last pair done)."""
-        if self.road is not None and "road" in res.state:
-            self.road.load_state_dict(res.state["road"])
+    def load_state(self, state: dict) -> None:
+        """The estimators' state of a resumed run (:meth:`state` as of its last pair)."""
+        if self.road is not None and "road" in state:
+            self.road.load_state_dict(state["road"])
