@@ -33,9 +33,9 @@ import numpy as np
 from hybrid_vo.datasets.checks import check_frame, check_sequence, is_duplicate
 from hybrid_vo.odometry.config import (DepthConfig, FlowConfig, FusionConfig,  # noqa: F401 (API)
                                        LVOConfig, PipelineConfig, RunConfig)
-from hybrid_vo.odometry.measurement import ALL_STREAMS
 from hybrid_vo.odometry.results import STAGES, PipelineResult, Stopwatch, StreamResults, method_fps, stage_medians_ms
 from hybrid_vo.odometry.step import Frame, OdometryStep, SerialExecutor, adapted_blocks
+from hybrid_vo.streams import ALL_STREAMS
 
 log = logging.getLogger(__name__)
 STATE_VERSION = 10  # bump when the per-frame computation changes: old checkpoints are refused

@@ -39,7 +39,7 @@ def run_calibration(seqs: list[str], frames: int, config=None, out: Path = Path(
     from hybrid_vo.config import load_config
     from hybrid_vo.fusion.calibration import block_nees, calibrate_strides, gt_relative
     from hybrid_vo.odometry.config import PipelineConfig
-    from hybrid_vo.odometry.measurement import skip_stream
+    from hybrid_vo.streams import skip_stream
     from hybrid_vo.pipeline import run_pipeline
 
     if not seqs:

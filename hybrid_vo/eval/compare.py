@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.odometry.measurement import ALL_STREAMS as STREAM_METHODS
+from hybrid_vo.streams import ALL_STREAMS as STREAM_METHODS
 
 log = logging.getLogger(__name__)
 METHODS = ("baseline", *STREAM_METHODS, "fused", "stereo")

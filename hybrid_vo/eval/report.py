@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.odometry.measurement import ALL_STREAMS as SINGLE_STREAMS
+from hybrid_vo.streams import ALL_STREAMS as SINGLE_STREAMS
 
 # metric -> (path into a method's entry, column label); lower is better for all but fps
 METRICS = {

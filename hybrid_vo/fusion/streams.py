@@ -235,7 +235,7 @@ class StreamFusion:
 
     def skip_streams(self, res) -> list[tuple[str, int]]:
         """[(name, stride)] of the skip streams in ``res`` that enter the graph."""
-        from hybrid_vo.odometry.measurement import skip_stride
+        from hybrid_vo.streams import skip_stride
 
         if "pnp" not in self.cfg.streams:
             return []

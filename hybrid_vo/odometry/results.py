@@ -2,9 +2,9 @@
 stage timings, and the run's result.
 
 Every stream stores, per frame pair k (frames k, k+1), a
-:class:`~hybrid_vo.odometry.measurement.PairMeasurement`: T_rel (camera k+1 in camera k), a 6x6
+:class:`~hybrid_vo.streams.PairMeasurement`: T_rel (camera k+1 in camera k), a 6x6
 covariance in the frame of camera k (rotation first, docs/conventions.md), an ok flag and a
-status string. A stride-s PnP stream (:func:`~hybrid_vo.odometry.measurement.skip_stream`) holds
+status string. A stride-s PnP stream (:func:`~hybrid_vo.streams.skip_stream`) holds
 frames i -> i + s at entry i.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.odometry.measurement import ALWAYS_STORED, PairOutput, skip_stride
+from hybrid_vo.streams import ALWAYS_STORED, skip_stride
 
 # Named stages timed per pair (seconds). skip: the stride-s PnP factors (their flow + PnP).
 STAGES = ("read", "flow", "depth", "pnp", "skip", "lvo", "road", "fusion")
@@ -53,6 +53,20 @@ class Stopwatch:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.start
+
+
+@dataclass
+class PairOutput:
+    """Everything one step measured for pair k.
+
+    measurements: {stream name: PairMeasurement}, the skip factors' under their
+    :func:`~hybrid_vo.streams.skip_stream` names (entry k + 1 - stride); aux: {name: float} per-pair figures (the
+    road's depth factors, whether the rig's normal carried the homography, the road's length);
+    seconds: {stage: seconds} of the stages the step ran (STAGES)."""
+
+    measurements: dict = field(default_factory=dict)
+    aux: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
 
 
 @dataclass

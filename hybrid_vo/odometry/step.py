@@ -3,7 +3,7 @@
 :class:`OdometryStep` owns the front end (flow, depth) and the estimators (PnP/RANSAC on the
 flow and the learned depth, its stride-s skip factors, L-VO, the road stream) built from the
 config. :meth:`OdometryStep.measure` runs one pair and returns a
-:class:`~hybrid_vo.odometry.measurement.PairOutput`; it writes nothing shared (the road
+:class:`~hybrid_vo.odometry.results.PairOutput`; it writes nothing shared (the road
 trackers' state is its own: :meth:`~OdometryStep.state`). It knows nothing of reading frames,
 checkpoints or fusion: the runner (:mod:`hybrid_vo.pipeline`) does those. The pair's stages run
 on one schedule; PnP and its skip factors (OpenCV/NumPy) go to an executor, which runs them
@@ -24,10 +24,10 @@ import numpy as np
 
 from hybrid_vo.frontend.depth_source import drop_unconfident
 from hybrid_vo.odometry.config import PipelineConfig
-from hybrid_vo.odometry.measurement import ALWAYS_STORED, PairMeasurement, PairOutput, Stream, skip_stream
-from hybrid_vo.odometry.results import Stopwatch
+from hybrid_vo.odometry.results import PairOutput, Stopwatch
 from hybrid_vo.road.measurement import road_measurement
 from hybrid_vo.road.stream import make_road_stream
+from hybrid_vo.streams import ALWAYS_STORED, PairMeasurement, Stream, skip_stream
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,7 @@ def _timed(fn, *args):
 
 
 class OdometryStep:
-    """The per-pair estimators of ``streams`` (:class:`~hybrid_vo.odometry.measurement.Stream`
+    """The per-pair estimators of ``streams`` (:class:`~hybrid_vo.streams.Stream`
     names) over sequence ``seq``.
 
     After construction: ``cfg`` is the config as run (PnP's depth-scale sigma set by the

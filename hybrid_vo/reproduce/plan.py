@@ -1,12 +1,34 @@
-"""What a KITTI root allows: per sequence the camera, the frames present, stereo, poses; the
-split of each training sequence into frames that fit the networks and a held-out tail that
-calibrates the streams' covariances; and the budgets (how long each stage may train)."""
+"""What ``hybrid-vo reproduce`` is asked for (:class:`Options`) and what a KITTI root allows:
+per sequence the camera, the frames present, stereo, poses; the split of each training sequence
+into frames that fit the networks and a held-out tail that calibrates the streams' covariances;
+and the budgets (how long each stage may train)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hybrid_vo.errors import InputError
+
+DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
+
+
+@dataclass
+class Options:
+    """What ``hybrid-vo reproduce`` was asked for (recorded in state.json: a resumed run must
+    ask for the same)."""
+
+    root: str
+    train: list
+    test: list
+    camera: str = "2"
+    budget: str = "smoke"
+    init: str = "shipped"            # shipped (fine-tune) or scratch
+    flow: str = "dis"                # dis or learned (fine-tuned)
+    sgbm_teacher: bool = False
+    synthetic: bool = False
+    size: list = field(default_factory=lambda: [320, 96])
+    methods: list = field(default_factory=lambda: list(DEFAULT_METHODS))
+    recipe: dict = field(default_factory=dict)   # per-stage config overrides
 
 
 @dataclass

@@ -63,7 +63,7 @@ def _estimate(opt, budget, plan, device, W, H, root, est):
     import torch
 
     from hybrid_vo.frontend.depth_train import open_entry
-    from hybrid_vo.reproduce.runner import depth_config, lvo_config
+    from hybrid_vo.reproduce.recipes import depth_config, lvo_config
 
     torch.set_num_threads(1)     # as the pipeline runs the networks (RunConfig.torch_threads)
     # front end per frame (flow + depth inference), on a real frame of the first training clip

@@ -31,35 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.reproduce.plan import BUDGETS, Budget, SeqInfo, split_calibration, survey
+from hybrid_vo.reproduce.plan import BUDGETS, Budget, Options, SeqInfo, split_calibration, survey
+from hybrid_vo.reproduce.recipes import depth_config, flat_overrides, flow_config, lvo_config, shipped_weights
 from hybrid_vo.reproduce.state import RunState
 
 log = logging.getLogger(__name__)
 STAGES = ("depth", "flow", "lvo", "calibrate", "test")
-DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
 
 
 def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-@dataclasses.dataclass
-class Options:
-    """What ``hybrid-vo reproduce`` was asked for (recorded in state.json: a resumed run must
-    ask for the same)."""
-
-    root: str
-    train: list
-    test: list
-    camera: str = "2"
-    budget: str = "smoke"
-    init: str = "shipped"            # shipped (fine-tune) or scratch
-    flow: str = "dis"                # dis or learned (fine-tuned)
-    sgbm_teacher: bool = False
-    synthetic: bool = False
-    size: list = dataclasses.field(default_factory=lambda: [320, 96])
-    methods: list = dataclasses.field(default_factory=lambda: list(DEFAULT_METHODS))
-    recipe: dict = dataclasses.field(default_factory=dict)   # per-stage config overrides
 
 
 def _device() -> tuple[str, int]:
@@ -118,80 +99,6 @@ def make_plan(opt: Options, budget: Budget) -> dict:
             "flow_fit": flow_fit, "calib": calib_entries, "notes": notes}
 
 
-# -- training configs ------------------------------------------------------------------------
-
-def _shipped(kind: str) -> str:
-    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
-    from hybrid_vo.frontend.flow_net import DEFAULT_FLOW_WEIGHTS
-    from hybrid_vo.lvo.predictor import SHIPPED
-
-    return str({"depth": DEFAULT_WEIGHTS, "flow": DEFAULT_FLOW_WEIGHTS, "lvo": SHIPPED["3d"]}[kind])
-
-
-def depth_config(opt: Options, budget: Budget, plan: dict, device: str):
-    from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.depth_train import DepthTrainConfig
-
-    val = [c["entry"] for c in plan["calib"] if c["stereo"]]
-    over = {"epochs": budget.depth_epochs, "batch_size": budget.depth_batch,
-            "max_steps": budget.depth_max_steps, "time_limit_min": budget.depth_time_min,
-            "device": device, "w_stereo": 1.0, "w_sgbm": 1.0 if opt.sgbm_teacher else 0.0,
-            "w_mono": 0.0, "w_synth": 1.0 if opt.synthetic else 0.0,
-            "init_weights": _shipped("depth") if opt.init == "shipped" else "",
-            "data.kitti_root": opt.root, "data.stereo": list(plan["depth_fit"]), "data.raw_drives": [],
-            "data.mono": [], "data.val": val, "data.size": list(opt.size)}
-    if opt.init == "shipped":   # the shipped network's architecture
-        from hybrid_vo.frontend.depth import load_depth_net
-
-        net, _ = load_depth_net(_shipped("depth"))
-        a = net.arch()
-        over.update({"net.enc": a["enc"], "net.dec": a["dec"], "net.n_scales": a["n_scales"],
-                     "net.min_depth": a["min_depth"], "net.max_depth": a["max_depth"], "net.f0": a["f0"]})
-    over.update(_flat(opt.recipe.get("depth", {})))
-    return load_config(DepthTrainConfig, None, over)
-
-
-def flow_config(opt: Options, budget: Budget, plan: dict, device: str):
-    from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.flow_train import FlowTrainConfig
-
-    over = {"epochs": budget.flow_epochs, "batch_size": budget.flow_batch,
-            "max_steps": budget.flow_max_steps, "time_limit_min": budget.flow_time_min,
-            "device": device, "w_photo": 1.0, "kitti_root": opt.root, "real_pairs": list(plan["flow_fit"]),
-            "synth_worlds": [] if not opt.synthetic else FlowTrainConfig().synth_worlds,
-            "synth_val": FlowTrainConfig().synth_val if opt.synthetic else "", "size": list(opt.size),
-            "init_weights": _shipped("flow") if opt.init == "shipped" else ""}
-    over.update(_flat(opt.recipe.get("flow", {})))
-    return load_config(FlowTrainConfig, None, over)
-
-
-def lvo_config(opt: Options, budget: Budget, plan: dict, device: str, depth_weights: str, out: Path):
-    from hybrid_vo.lvo.train import load_train_config
-
-    over = {"epochs": budget.lvo_epochs, "batch_size": budget.lvo_batch, "max_steps": budget.lvo_max_steps,
-            "time_limit_min": budget.lvo_time_min, "device": device,
-            "init_weights": _shipped("lvo") if opt.init == "shipped" else "",
-            "data.split": "paper", "data.synth_windows": 3 if opt.synthetic else 0,
-            "data.depth": "predicted", "data.real_kitti": True, "data.kitti_root": opt.root,
-            "data.real_seqs": list(plan["lvo_fit"]),
-            "data.real_val": [c["entry"] for c in plan["calib"] if c["poses"]],
-            "data.real_depth": "predicted", "data.real_flow": opt.flow, "data.depth_weights": depth_weights,
-            "data.cache_dir": str(out / "cache" / "lvo"), "data.size": list(opt.size)}
-    over.update(_flat(opt.recipe.get("lvo", {})))
-    return load_train_config(None, over)
-
-
-def _flat(d: dict, prefix: str = "") -> dict:
-    """{"net": {"enc": x}} -> {"net.enc": x} (recipe overrides as dotted keys)."""
-    out = {}
-    for k, v in (d or {}).items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def _train(kind: str, cfg, out: Path, resume: bool, n_gpus: int) -> None:
     """Run ``hybrid-vo train KIND`` on ``cfg`` (its YAML in OUT/KIND/train.yaml): in this
     process, or under torchrun on several GPUs."""
@@ -234,7 +141,7 @@ def stage_depth(opt, budget, plan, out: Path, device, n_gpus) -> dict:
     wdir = out / "weights"
     wdir.mkdir(parents=True, exist_ok=True)
     if not plan["depth_fit"] and not opt.synthetic:
-        shutil.copyfile(_shipped("depth"), wdir / "depth.pt")
+        shutil.copyfile(shipped_weights("depth"), wdir / "depth.pt")
         _card(wdir / "depth.md", "depth network (not retrained)",
               ["No training sequence has stereo; these are the shipped weights."], {})
         return {"weights": "weights/depth.pt", "trained": False}
@@ -278,7 +185,7 @@ def stage_flow(opt, budget, plan, out: Path, device, n_gpus) -> dict:
 def stage_lvo(opt, budget, plan, out: Path, device, n_gpus) -> dict:
     wdir = out / "weights"
     if not plan["lvo_fit"]:
-        shutil.copyfile(_shipped("lvo"), wdir / "lvo_3d.pt")
+        shutil.copyfile(shipped_weights("lvo"), wdir / "lvo_3d.pt")
         _card(wdir / "lvo_3d.md", "L-VO(3D) (not retrained)",
               ["No training sequence has poses; these are the shipped weights."], {})
         return {"weights": "weights/lvo_3d.pt", "trained": False}
@@ -309,7 +216,7 @@ def base_config(opt: Options, out: Path):
             "lvo.weights": str((out / "weights" / "lvo_3d.pt").resolve()), "flow.name": opt.flow}
     if opt.flow == "learned" and (out / "weights" / "flow.pt").is_file():
         over["flow.weights"] = str((out / "weights" / "flow.pt").resolve())
-    over.update(_flat(opt.recipe.get("pipeline", {})))
+    over.update(flat_overrides(opt.recipe.get("pipeline", {})))
     return load_config(PipelineConfig, None, over)
 
 

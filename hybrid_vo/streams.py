@@ -1,6 +1,7 @@
-"""What one odometry step measures: the stream names and a stream's estimate of a pair.
+"""The pose streams of a run: their names and what a stream measures of a pair.
 
-A stream's estimate of the pair k -> k+1 is a :class:`PairMeasurement`: T_rel (camera k+1 in
+Below every package that handles streams (odometry measures them, fusion fuses them, eval scores
+them), so each takes the names from here. A stream's estimate of the pair k -> k+1 is a :class:`PairMeasurement`: T_rel (camera k+1 in
 camera k), a 6x6 covariance in the frame of camera k (rotation first, docs/conventions.md), an ok
 flag and a status. A stride-s PnP factor (:func:`skip_stream`) measures frame i -> i + s and is
 stored at entry i.
@@ -8,7 +9,7 @@ stored at entry i.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -56,17 +57,3 @@ class PairMeasurement:
     def failed(cls, status: str) -> "PairMeasurement":
         """A pair the stream could not measure (identity pose, unit covariance, ok False)."""
         return cls(np.eye(4), np.eye(6), False, status)
-
-
-@dataclass
-class PairOutput:
-    """Everything one step measured for pair k.
-
-    measurements: {stream name: PairMeasurement}, the skip factors' under their
-    :func:`skip_stream` names (entry k + 1 - stride); aux: {name: float} per-pair figures (the
-    road's depth factors, whether the rig's normal carried the homography, the road's length);
-    seconds: {stage: seconds} of the stages the step ran (hybrid_vo.odometry.results.STAGES)."""
-
-    measurements: dict = field(default_factory=dict)
-    aux: dict = field(default_factory=dict)
-    seconds: dict = field(default_factory=dict)
