@@ -50,7 +50,7 @@ class DepthDataConfig:
     """Sources. Sequence entries are "SEQ/CAMERA" of KITTI odometry (left camera; its right
     neighbour is used for stereo), or "SEQ/CAMERA/A:B" for source frames A..B-1 of it (a
     clip, e.g. to keep a held-out tail out of training). Empty roots mean ``$HYBRID_VO_SHARED_DATA`` or
-    ``../shared/data`` next to the repository (kitti/ and kitti_raw/)."""
+    the development data folder (kitti/ and kitti_raw/; :func:`hybrid_vo.datasets.shared.shared_data_dir`)."""
 
     kitti_root: str = ""
     kitti_raw_root: str = ""

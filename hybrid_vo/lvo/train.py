@@ -62,7 +62,7 @@ class LVODataConfig:
     """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: ``synth_windows``
     per sequence, each ``synth_frames`` frames of the real KITTI trajectory (windows spread
     over it, one world seed each) when its pose file is available; ``synth_windows: 0`` trains
-    on real data only. Real KITTI clips in ``kitti_root`` (default ../shared/data/kitti) are
+    on real data only. Real KITTI clips in ``kitti_root`` (default the development data's kitti/, :func:`hybrid_vo.datasets.shared.shared_data_dir`) are
     added (``real_kitti``): the split's sequences with SGBM stereo depth, or with
     ``real_seqs`` the entries listed ("SEQ/CAMERA" or "SEQ/CAMERA/A:B", any KITTI root) with
     ``real_depth`` (sgbm, or predicted: the depth network ``depth_weights``, "" = shipped) and
@@ -199,7 +199,7 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
     (hybrid_vo.datasets.factory.open_synthetic_sequence; world_dir: its cache root, default
     the common synthetic cache).
 
-    With the real KITTI pose file of ``seq`` (../shared/data/kitti/poses) the world follows
+    With the real KITTI pose file of ``seq`` (the development data's kitti/poses) the world follows
     frames ``offset .. offset + n_frames - 1`` of the real trajectory (rebased to start at the
     identity; that window is the world, opened whole); without it, frames 0..n_frames-1 (the
     id's default length when None) of the synth generator's KITTI-like drive of (seq, seed),

@@ -1,4 +1,4 @@
-"""Learning curves on the real clips of ../shared/data: what more real data buys.
+"""Learning curves on the real development clips (:func:`hybrid_vo.datasets.shared.shared_data_dir`): what more real data buys.
 
 depth: the depth network trained from scratch (stereo self-supervision + SGBM teacher, a fixed
 number of steps) on 20, 50, 100 and all real stereo pairs, KITTI 00 left out; AbsRel against
