@@ -2,7 +2,7 @@
 
 - supervised: multi-scale end-point error against the synthetic world's exact flow
   (PWC-Net level weights), on worlds of :mod:`hybrid_vo.synth` (seeds disjoint from the
-  evaluation worlds of tools/eval_flow.py);
+  evaluation worlds of ``hybrid-vo eval flow``);
 - ``w_photo``: unsupervised SSIM + L1 photometric loss of img2 warped by the flow into img1
   on real KITTI pairs, with edge-aware flow smoothness, masked where img1 pixels leave the view.
 Run: ``hybrid-vo train flow [--config YAML] [--out DIR] [--resume]`` (torchrun-ready).

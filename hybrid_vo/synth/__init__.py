@@ -16,5 +16,5 @@ Modules (maths first, I/O at the edge):
 - dataset.py: training/test sets, several seeds per sequence id, paper split.
 
 Command line: ``hybrid-vo synth --seq 05 --out ROOT [--frames N] [--size WxH] [--seed S]
-[--trajectory POSES.txt] [--moving-cars N]``; training sets: ``tools/make_synth_dataset.py``.
+[--trajectory POSES.txt] [--moving-cars N]``; training sets: ``hybrid-vo synth --split train --seeds 0,1,2 --out DIR``.
 """

@@ -1,4 +1,4 @@
-"""``hybrid-vo synth --split``: a set of worlds (what tools/make_synth_dataset.py did), and
+"""``hybrid-vo synth --split``: a set of worlds (training and test sets of worlds), and
 bad input exit 2 with one line."""
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Measured with this test's loop at 320x96 (RoadStream, PnPConfig defaults): the step-gated
 road homography reads the metric step 1.6 % (02, 9 of 9 pairs not flagged) and 0.7 % (08, 6 of
 9) off in the median; the learned depth's road factor times the PnP step 10.2 % (8 of 9) and
-6.8 % (9 of 9); tools/diag_road.py's figures are in docs/road.md. The tolerances leave a
+6.8 % (9 of 9); tools/diag_road.py's figures are in the road's lab log (git show e593376:docs/road.md). The tolerances leave a
 margin over those figures.
 """
 from __future__ import annotations
@@ -65,7 +65,7 @@ def _sgbm_road_planes(kitti_root, seq_id, camera, frames):
 @pytest.mark.parametrize("seq_id", ["02", "08"])
 def test_kitti_prior_pitch_matches_the_clips_it_was_set_from(kitti_root, seq_id):
     """In-sample check: DATASET_DEFAULTS' KITTI pitch was set from SGBM stereo on these two
-    clips (docs/road.md, "The rig's pitch": 02 -0.010, 08 -0.012 rad), so this only guards
+    clips (the road's lab log, "The rig's pitch": 02 -0.010, 08 -0.012 rad), so this only guards
     that the prior and the plane fit still agree with that measurement; the held-out clips
     are the test below."""
     from hybrid_vo.road import pitch_of
