@@ -12,7 +12,7 @@ factor) against the ground truth where both are valid (synthetic depth_2/, KITTI
         --kitti ../shared/data/kitti:00/2 --out runs/depth_noise.json
 
 Synthetic entries SEQ:SEED:N[:OFFSET] are worlds along frames OFFSET.. of the real trajectory
-of SEQ (as L-VO trains on; not 08 from 0, whose world is broken: hybrid_vo.lvo.train.window_offsets);
+of SEQ (as L-VO trains on; not 08 from 0, whose world is broken: hybrid_vo.lvo.train_data.window_offsets);
 KITTI entries ROOT:SEQ/CAMERA need ground-truth depth (velodyne).
 """
 from __future__ import annotations
@@ -75,7 +75,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default="runs/depth_noise.json")
     a = ap.parse_args(argv)
     from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.lvo.train import synthetic_world
+    from hybrid_vo.lvo.train_data import synthetic_world
 
     res = {}
     for e in a.synth:

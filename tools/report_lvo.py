@@ -46,7 +46,7 @@ TEST_SEED = 100
 
 def test_pairs(seq: str, frames: int, depth: str, size, cache: Path, flow: str = "dis"):
     from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
-    from hybrid_vo.lvo.train import synthetic_world
+    from hybrid_vo.lvo.train_data import synthetic_world
     from hybrid_vo.synth.export import VERSION
 
     traj = SHARED / "kitti" / "poses" / f"{seq}.txt"
@@ -72,7 +72,8 @@ def perturb_depth(invd: np.ndarray, pixel: float, scale: float, seed: int) -> np
     (here per frame pair k, k+1 sharing the scale of frame k's pair)."""
     import torch
 
-    from hybrid_vo.lvo.train import LVOAugConfig, augment_batch
+    from hybrid_vo.lvo.train_config import LVOAugConfig
+    from hybrid_vo.lvo.augment import augment_batch
 
     if pixel <= 0 and scale <= 0:
         return invd
@@ -181,7 +182,7 @@ def main(argv=None) -> int:
     from hybrid_vo.lvo.bivariate import nees
     from hybrid_vo.lvo.data import pair_depth_factors
     from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_predictor
-    from hybrid_vo.lvo.train import default_cache_dir
+    from hybrid_vo.lvo.train_config import default_cache_dir
 
     torch.set_num_threads(a.threads)
     seqs = [f"{int(s):02d}" for s in a.seqs.split(",") if s.strip()]

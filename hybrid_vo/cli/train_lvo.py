@@ -1,4 +1,4 @@
-"""``hybrid-vo train lvo``: train the L-VO network (paper recipe; see hybrid_vo/lvo/train.py)."""
+"""``hybrid-vo train lvo``: train the L-VO network (paper recipe: hybrid_vo/lvo/train.py; config in train_config.py)."""
 from __future__ import annotations
 
 from typing import Optional
@@ -46,7 +46,9 @@ def train_lvo_cmd(
     """Train L-VO (3D or the 2D ablation) on cached flow + depth of synthetic worlds and the
     real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
     from hybrid_vo.cli.common import note
-    from hybrid_vo.lvo.train import build_datasets, load_train_config, train_lvo
+    from hybrid_vo.lvo.train_config import load_train_config
+    from hybrid_vo.lvo.train_data import build_datasets
+    from hybrid_vo.lvo.train import train_lvo
     from hybrid_vo.lvo.predictor import WEIGHTS_DIR
 
     over = {k: v for k, v in {
@@ -72,7 +74,7 @@ def train_lvo_cmd(
         note(f"lvo: shipped {ship_run(out or f'out/train_lvo_{cfg.net.variant}', cfg.net.variant, WEIGHTS_DIR)}")
         return
     if prepare_only:
-        from hybrid_vo.lvo.train import build_calibration_pairs
+        from hybrid_vo.lvo.train_data import build_calibration_pairs
 
         tr, va, _ = build_datasets(cfg, note)
         cal = build_calibration_pairs(cfg, note)

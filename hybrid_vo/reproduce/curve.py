@@ -127,7 +127,9 @@ def depth_curve(steps: int, out: Path, counts) -> list[dict]:
 def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
     from hybrid_vo.lvo.data import PairDataset
     from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_checkpoint
-    from hybrid_vo.lvo.train import load_train_config, predict_dataset, real_entry_sets, train_lvo
+    from hybrid_vo.lvo.train_config import load_train_config
+    from hybrid_vo.lvo.train_data import real_entry_sets
+    from hybrid_vo.lvo.train import predict_dataset, train_lvo
 
     cache = out / "lvo_cache"
     base = {"data.kitti_root": str(shared_data_dir() / "kitti"), "data.real_depth": "predicted",

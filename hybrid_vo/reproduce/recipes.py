@@ -57,7 +57,7 @@ def flow_config(opt: Options, budget: Budget, plan: dict, device: str):
 
 def lvo_config(opt: Options, budget: Budget, plan: dict, device: str, depth_weights: str, out: Path):
     """The L-VO stage's training config (its pair caches under OUT/cache/lvo)."""
-    from hybrid_vo.lvo.train import load_train_config
+    from hybrid_vo.lvo.train_config import load_train_config
 
     over = {"epochs": budget.lvo_epochs, "batch_size": budget.lvo_batch, "max_steps": budget.lvo_max_steps,
             "time_limit_min": budget.lvo_time_min, "device": device,

@@ -108,7 +108,7 @@ def _estimate(opt, budget, plan, device, W, H, root, est):
     n_lvo = _frames_of(plan["lvo_fit"]) + sum(c["frames"][1] - c["frames"][0] for c in plan["calib"])
     if plan["lvo_fit"]:
         from hybrid_vo.lvo.network import LVONet
-        from hybrid_vo.lvo.train import arch_from_config
+        from hybrid_vo.lvo.train_config import arch_from_config
 
         cfg = lvo_config(opt, budget, plan, "cpu", "", Path("."))
         net = LVONet(arch_from_config(cfg)).to(device)

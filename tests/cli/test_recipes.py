@@ -41,7 +41,8 @@ def test_flow_recipe_is_the_shipped_run():
 
 
 def test_lvo_scale_recipe_loads_checked():
-    from hybrid_vo.lvo.train import LVOTrainConfig, synthetic_worlds
+    from hybrid_vo.lvo.train_config import LVOTrainConfig
+    from hybrid_vo.lvo.train_data import synthetic_worlds
 
     cfg = load_config(LVOTrainConfig, recipe_path("lvo_scale_320x96"))
     assert (cfg.batch_size, cfg.bf16, cfg.threads, cfg.data.depth_input, cfg.data.real_kitti) == (16, True, 1, "road", False)
@@ -54,7 +55,7 @@ def test_lvo_scale_recipe_loads_checked():
 def test_lvo_scene_scale_recipe_is_the_scale_recipe_fine_tuned():
     """The experiment's recipe (not shipped): the scale recipe's data and noise, from its run's
     weights, with the scene-scale augmentation on."""
-    from hybrid_vo.lvo.train import LVOTrainConfig
+    from hybrid_vo.lvo.train_config import LVOTrainConfig
 
     base = load_config(LVOTrainConfig, recipe_path("lvo_scale_320x96"))
     cfg = load_config(LVOTrainConfig, recipe_path("lvo_scene_scale_320x96"))

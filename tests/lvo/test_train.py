@@ -11,8 +11,9 @@ from hybrid_vo.geometry.se3 import euler_zyx_to_matrix, matrix_to_euler_zyx
 from hybrid_vo.lvo.bivariate import LossWeights, lvo_loss
 from hybrid_vo.lvo.data import PairDataset, PairSet
 from hybrid_vo.lvo.network import LVOArch, LVONet
-from hybrid_vo.lvo.train import (LVOAugConfig, LVOTrainConfig, augment_batch, forward_batch,
-                                 mirror_about_cx)
+from hybrid_vo.lvo.augment import augment_batch, mirror_about_cx
+from hybrid_vo.lvo.train import forward_batch
+from hybrid_vo.lvo.train_config import LVOAugConfig, LVODataConfig, LVOTrainConfig
 
 from lvo_planes import make_pair, make_pairs
 
@@ -87,6 +88,7 @@ def test_tiny_overfit_loss_decreases():
 
 def test_train_lvo_end_to_end(tmp_path, monkeypatch):
     import hybrid_vo.lvo.train as T
+    import hybrid_vo.lvo.train_data as D
     from hybrid_vo.lvo.predictor import load_lvo_predictor
 
     intr, t, e, data = make_pairs(12, seed=4)
@@ -125,12 +127,12 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
         T.recalibrate_run(cfg, tmp_path / "nothing")
     cfg.calibration = "median"
     # calibration worlds of their own: the calibration comes from them, not the validation pairs
-    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: PairDataset(sets[:5]))
+    monkeypatch.setattr(D, "build_calibration_pairs", lambda cfg, log=print: PairDataset(sets[:5]))
     rc2 = T.recalibrate_run(cfg, tmp_path / "run", log=lambda *a: None)
     summ_cal = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summ_cal["calibration_pairs"] == 5 and summ_cal["calibrated_on"].startswith("calibration worlds")
     assert rc2["after"]["calibration"] != summ["calibration"]
-    monkeypatch.setattr(T, "build_calibration_pairs", lambda cfg, log=print: None)
+    monkeypatch.setattr(D, "build_calibration_pairs", lambda cfg, log=print: None)
     # resume continues from last.pt to the new epoch count
     cfg.epochs = 3
     summ2 = T.train_lvo(cfg, tmp_path / "run", resume=True, log=lambda *a: None)
@@ -140,7 +142,7 @@ def test_train_lvo_end_to_end(tmp_path, monkeypatch):
 def test_associated_augmentation_matches_raw_path():
     """Noise-free, mirror-free: the cached association gives the same network inputs; the
     post-association depth noise equals the raw-path noise when the fields are constant."""
-    from hybrid_vo.lvo.train import AssociatedPairs, augment_associated, forward_associated
+    from hybrid_vo.lvo.augment import AssociatedPairs, augment_associated, forward_associated
 
     torch.manual_seed(0)
     intr, t, e, data = make_pairs(3, seed=5)
@@ -180,7 +182,8 @@ def test_sigma_floor_warmup():
 
 
 def test_subset_parts_takes_whole_sets_until_the_count():
-    from hybrid_vo.lvo.train import AssociatedPart, subset_parts
+    from hybrid_vo.lvo.train_data import subset_parts
+    from hybrid_vo.lvo.augment import AssociatedPart
 
     parts = [AssociatedPart(np.zeros((n, 4, 2, 2), np.float16), np.arange(n), np.zeros((n, 3)),
                             np.zeros((n, 3)), 1.0) for n in (5, 7, 3, 9)]
@@ -192,7 +195,7 @@ def test_subset_parts_takes_whole_sets_until_the_count():
 
 def test_trajectory_grade_finds_the_steep_stretch():
     from hybrid_vo.geometry.se3 import pose_from_xyz_euler
-    from hybrid_vo.lvo.train import trajectory_grade
+    from hybrid_vo.lvo.train_data import trajectory_grade
 
     z = np.arange(60) * 1.0
     y = np.where(np.arange(60) < 30, 0.0, -(np.arange(60) - 30) * 0.25)  # 25 % climb from frame 30
@@ -202,7 +205,8 @@ def test_trajectory_grade_finds_the_steep_stretch():
 
 
 def test_calibration_worlds_are_whole_worlds_never_trained_on():
-    from hybrid_vo.lvo.train import LVODataConfig, calibration_worlds, synthetic_worlds
+    from hybrid_vo.lvo.train_config import LVODataConfig
+    from hybrid_vo.lvo.train_data import calibration_worlds, synthetic_worlds
 
     d = LVODataConfig(synth_windows=2, synth_frames=50, synth_seqs=["00", "08"], generated_seeds=[20, 21],
                       pair_strides=[1, 2], calib_generated_seeds=[30])
@@ -219,12 +223,12 @@ def test_calibration_worlds_are_whole_worlds_never_trained_on():
 
 
 def test_calibration_windows_lie_between_the_training_windows(monkeypatch):
-    import hybrid_vo.lvo.train as T
+    import hybrid_vo.lvo.train_data as T
 
     # a trajectory of 1000 clean frames: window starts spread over 0..1000 - frames
     monkeypatch.setattr(T, "window_offsets", lambda seq, n, frames, max_grade=0.15:
                         [int(round(x)) for x in np.linspace(0, 1000 - frames, n)])
-    d = T.LVODataConfig(synth_windows=3, synth_frames=200, synth_seqs=["00"], calib_windows=2, calib_seed=40)
+    d = LVODataConfig(synth_windows=3, synth_frames=200, synth_seqs=["00"], calib_windows=2, calib_seed=40)
     train = [w["offset"] for w in T.synthetic_worlds(d, ["00"])]
     cal = T.calibration_worlds(d, ["00"])
     assert train == [0, 400, 800] and [w["offset"] for w in cal] == [200, 600]
@@ -238,7 +242,7 @@ def test_scene_scale_augmentation_equals_a_scaled_scene():
     """Scaling the planes and the motion by k renders the same flow, depths times k and the
     translation times k: what the scene-scale augmentation gives, raw and associated alike."""
     import lvo_planes as C
-    from hybrid_vo.lvo.train import AssociatedPairs, augment_associated, scene_scale_factors
+    from hybrid_vo.lvo.augment import AssociatedPairs, augment_associated, scene_scale_factors
 
     intr, t, e, data = make_pairs(2, seed=4)
     ds = PairDataset(_pairset("a", intr, t, e, data))

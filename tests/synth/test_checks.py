@@ -21,7 +21,7 @@ def test_clearance_reads_the_camera_height():
 
 
 def test_clear_pairs_needs_both_frames():
-    from hybrid_vo.lvo.train import clear_pairs
+    from hybrid_vo.lvo.train_data import clear_pairs
 
     ok = clear_pairs(np.array([1.65, 1.6, 1.2, 1.66, 1.7]), 0.15)
     assert ok.tolist() == [True, False, False, True]
