@@ -1,7 +1,7 @@
 """Sanity checks of rendered synthetic frames.
 
 A world is laid along its camera path, but the terrain under every place takes its height
-from the nearest road sample in plan view (:func:`hybrid_vo.synth.world._terrain`). Where a
+from the nearest road sample in plan view (:func:`hybrid_vo.synth.street.terrain`). Where a
 drive comes back to a place at another height (a generated drive's height wanders; a loop in
 a trajectory with height drift), the other pass's terrain and road rise through this one: on
 the generated drive of 02 (seed 0) the camera sinks from 1.65 m to 0.02 m above the surface

@@ -13,7 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hybrid_vo.synth import world as W
+from hybrid_vo.synth import mesh as M
+from hybrid_vo.synth.street import WorldStyle, road_edges
 
 TILE = 256
 _FEATURE_TEXELS = 6.0  # typical feature size of the tile's noise, in texels
@@ -125,10 +126,10 @@ class _Points(NamedTuple):
 class Shader:
     """Colour of surface points from their material attributes, plus sky and lighting."""
 
-    def __init__(self, style: "W.WorldStyle", seed: int):
+    def __init__(self, style: "WorldStyle", seed: int):
         self.style = style
         self.noise = NoiseBank(seed)
-        left, right = W.road_edges(style)
+        left, right = road_edges(style)
         lw = style.lane_width
         # lane markings: (lateral position, half width, dashed)
         marks = [(lw / 2, 0.06, False), (-(style.n_lanes - 0.5) * lw, 0.06, False)]
@@ -169,7 +170,7 @@ class Shader:
         crack = np.clip(1.0 - np.abs(cn) / width, 0.0, 1.0) * (0.05 / width)
         crack *= np.clip(2.0 * patch, 0.0, 1.0) * np.clip(0.25 / fp - 1.0, 0.0, 1.0)
         col = col * (1.0 - 0.75 * crack)[:, None]
-        if m == W.ROAD:
+        if m == M.ROAD:
             cov = self._marking_coverage(p.u, p.v, fp)
             wear = np.clip(0.85 + 0.15 * grain, 0.5, 1.0)
             col = col * (1 - cov)[:, None] + (0.7 * wear * cov)[:, None]
@@ -345,11 +346,11 @@ class Shader:
 
 
 # material id -> Shader method (points of that material, material id) -> linear albedo (N,3)
-_TEXTURES = {W.ROAD: Shader._asphalt, W.GROUND: Shader._asphalt, W.KERB: Shader._kerb,
-             W.PAVEMENT: Shader._pavement, W.GRASS: Shader._grass, W.FACADE: Shader._facade_points,
-             W.ROOF: Shader._roof, W.POLE: Shader._metal, W.TYRE: Shader._metal, W.TRUNK: Shader._trunk,
-             W.FOLIAGE: Shader._foliage, W.CAR_BODY: Shader._car_body, W.CAR_GLASS: Shader._car_glass,
-             W.SIGN: Shader._sign}
+_TEXTURES = {M.ROAD: Shader._asphalt, M.GROUND: Shader._asphalt, M.KERB: Shader._kerb,
+             M.PAVEMENT: Shader._pavement, M.GRASS: Shader._grass, M.FACADE: Shader._facade_points,
+             M.ROOF: Shader._roof, M.POLE: Shader._metal, M.TYRE: Shader._metal, M.TRUNK: Shader._trunk,
+             M.FOLIAGE: Shader._foliage, M.CAR_BODY: Shader._car_body, M.CAR_GLASS: Shader._car_glass,
+             M.SIGN: Shader._sign}
 
 
 _SRGB_LUT = (np.linspace(0.0, 1.0, 4096) ** (1.0 / 2.2) * 255.0 + 0.5).astype(np.uint8)

@@ -14,7 +14,8 @@ from hybrid_vo.geometry.se3 import invert
 from hybrid_vo.synth.export import VERSION, T_cam0_cam, ensure_synthetic_sequence, export_sequence, kitti_intrinsics
 from hybrid_vo.synth.render import Renderer
 from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, default_length, generate_trajectory
-from hybrid_vo.synth.world import MovingCar, _car_mesh, build_world
+from hybrid_vo.synth.objects import car_mesh
+from hybrid_vo.synth.world import MovingCar, build_world
 
 T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
 
@@ -24,7 +25,7 @@ def scene():
     """A world along a generated trajectory, with one oncoming car in view, at 320x96."""
     poses = generate_trajectory("03", 60, seed=0)
     world = build_world(poses, seed=0, seq="03")
-    mesh, _, _ = _car_mesh(np.random.default_rng(1), 0.3)
+    mesh, _, _ = car_mesh(np.random.default_rng(1), 0.3)
     world.cars.append(MovingCar(mesh, -world.style.lane_width, -1, 10.0, 45.0))
     intr = kitti_intrinsics((320, 96))
     return poses, world, intr, Renderer(world, intr)

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from hybrid_vo.synth.world import (FACADE, MeshParts, _lateral_extents, _runs, _Street, _style, build_world,
-                                   make_centreline, road_edges)
+from hybrid_vo.synth.centreline import make_centreline
+from hybrid_vo.synth.mesh import FACADE, MeshParts
+from hybrid_vo.synth.street import Street, draw_style, lateral_extents, road_edges, runs
+from hybrid_vo.synth.world import build_world
 from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, sequence_rng
 
 GAP_M = 25.0  # distance between the two legs of the hairpin
@@ -26,27 +28,27 @@ def hairpin_poses(leg_m: float = 200.0) -> np.ndarray:
     return P
 
 
-def straight_street(length_m: float = 120.0) -> _Street:
+def straight_street(length_m: float = 120.0) -> Street:
     poses = np.tile(np.eye(4), (int(length_m), 1, 1))
     poses[:, 2, 3] = np.arange(length_m)
     cl = make_centreline(poses[:, :3, 3])
-    style = _style(sequence_rng("00", 0, "world"))
+    style = draw_style(sequence_rng("00", 0, "world"))
     left, right = road_edges(style)
     full = np.full(len(cl.s), 40.0)
-    return _Street(cl=cl, style=style, parts=MeshParts(), tree=cKDTree(cl.c[:, [0, 2]]),
+    return Street(cl=cl, style=style, parts=MeshParts(), tree=cKDTree(cl.c[:, [0, 2]]),
                    gnd=cl.c + CAMERA_HEIGHT_M * cl.d, left_edge=left, right_edge=right, ext_l=full, ext_r=full)
 
 
 def test_runs_keep_consecutive_samples_and_drop_single_ones():
     mask = np.array([1, 1, 0, 1, 0, 0, 1, 1, 1, 0], bool)
-    assert [r.tolist() for r in _runs(mask)] == [[0, 1], [6, 7, 8]]
-    assert _runs(np.zeros(5, bool)) == []
+    assert [r.tolist() for r in runs(mask)] == [[0, 1], [6, 7, 8]]
+    assert runs(np.zeros(5, bool)) == []
 
 
 def test_lateral_extent_stops_before_the_street_coming_back():
     cl = make_centreline(hairpin_poses()[:, :3, 3])
     tree = cKDTree(cl.c[:, [0, 2]])
-    ext_r, ext_l = _lateral_extents(cl, tree, 10.0)
+    ext_r, ext_l = lateral_extents(cl, tree, 10.0)
     mid = np.flatnonzero((cl.s > 50) & (cl.s < 150))  # on the outbound leg, away from both ends
     # right (+x) is open country: the full 40 m; to the left the other leg is 25 m away, and the
     # ground stops where that leg is closer than the 10 m clearance: at 15 m
