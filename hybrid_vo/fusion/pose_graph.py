@@ -35,26 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_vo.geometry.se3 import cov_first_to_local, cov_local_to_first
+
 ROBUST_DEFAULT_K = {"huber": 3.0, "cauchy": 3.0}  # on the whitened 6-dof error norm
-
-
-def _rot_block(R: np.ndarray) -> np.ndarray:
-    B = np.zeros((6, 6))
-    B[:3, :3] = R
-    B[3:, 3:] = R
-    return B
-
-
-def cov_first_to_local(T_rel: np.ndarray, cov_first: np.ndarray) -> np.ndarray:
-    """Covariance in the frame of the first pose -> GTSAM's BetweenFactor tangent."""
-    B = _rot_block(np.asarray(T_rel)[:3, :3].T)
-    return B @ np.asarray(cov_first) @ B.T
-
-
-def cov_local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`cov_first_to_local`."""
-    B = _rot_block(np.asarray(T_rel)[:3, :3])
-    return B @ np.asarray(cov_local) @ B.T
 
 
 def _check_cov(cov: np.ndarray, what: str) -> np.ndarray:

@@ -83,3 +83,18 @@ def project(points: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, np.ndarra
     u = intr.fx * x + intr.skew * y + intr.cx
     v = intr.fy * y + intr.cy
     return np.stack([u, v], axis=-1), z
+
+
+def projection_jacobian(P: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(N, 2, 3) d(u, v) / d(X, Y, Z) of the pixel projections of camera-frame points P (N, 3),
+    u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy."""
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    fx, fy, s = intr.fx, intr.fy, intr.skew
+    zi = 1.0 / z
+    Jp = np.zeros((len(P), 2, 3))
+    Jp[:, 0, 0] = fx * zi
+    Jp[:, 0, 1] = s * zi
+    Jp[:, 0, 2] = -(fx * x + s * y) * zi**2
+    Jp[:, 1, 1] = fy * zi
+    Jp[:, 1, 2] = -fy * y * zi**2
+    return Jp

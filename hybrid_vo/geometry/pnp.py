@@ -18,12 +18,12 @@ Conventions (docs/conventions.md):
   ``T_rel = inv(T_{k+1<-k}) = inv(T_k) @ T_{k+1}`` (camera k+1 in camera k).
 - The covariance is 6x6 in GTSAM Pose3 order (rotation, translation) "in the frame of the first
   pose of the pair": the error (d_theta, d_t) with R_true = Exp(d_theta) @ R and
-  t_true = t + d_t, both in camera-k axes. :func:`hybrid_vo.fusion.pose_graph.cov_first_to_local`
+  t_true = t + d_t, both in camera-k axes. :func:`hybrid_vo.geometry.se3.cov_first_to_local`
   turns it into GTSAM's BetweenFactor tangent.
 
 The covariance is sigma^2 (J^T J)^-1 of the reprojection residuals at the solution (sigma^2 the
 inlier residual variance, floored; in the essential mode each point's depth is marginalised,
-:func:`essential_covariance`), times calibrated multipliers, plus the term a common depth-scale
+:func:`~hybrid_vo.geometry.pnp_covariance.essential_covariance`), times calibrated multipliers, plus the term a common depth-scale
 error adds: the depth's scale error s moves the translation by (s - 1) t, so
 ``depth_scale_sigma^2 t t^T`` is added to the translation block.
 
@@ -41,10 +41,11 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from hybrid_vo.geometry.camera import Intrinsics, backproject, project
+from hybrid_vo.geometry.camera import Intrinsics, backproject, project, projection_jacobian
 from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
                                                 refine_with_warp, rigid_warp_jacobian,
                                                 refine_with_klt, select_correspondences)
+from hybrid_vo.geometry.pnp_covariance import essential_covariance, pose_covariance
 from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
 
 FAILED_SIGMA = (1.0, 10.0)  # (rad, m) standard deviations of a failed estimate
@@ -143,46 +144,6 @@ def failed(status: str, **kw) -> PnPResult:
     return PnPResult(np.eye(4), cov, False, status, **kw)
 
 
-def projection_jacobian(P: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """(N, 2, 3) d(u, v) / d(X, Y, Z) of the pixel projections of camera-frame points P (N, 3),
-    u = fx X/Z + s Y/Z + cx, v = fy Y/Z + cy."""
-    x, y, z = P[:, 0], P[:, 1], P[:, 2]
-    fx, fy, s = intr.fx, intr.fy, intr.skew
-    zi = 1.0 / z
-    Jp = np.zeros((len(P), 2, 3))
-    Jp[:, 0, 0] = fx * zi
-    Jp[:, 0, 1] = s * zi
-    Jp[:, 0, 2] = -(fx * x + s * y) * zi**2
-    Jp[:, 1, 1] = fy * zi
-    Jp[:, 1, 2] = -fy * y * zi**2
-    return Jp
-
-
-def reprojection_jacobian(P1: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """(2N, 6) Jacobian of the pixel projections of points P1 (N,3) (in camera k+1) with
-    respect to a right perturbation T_rel -> T_rel @ Exp(xi), xi = (omega, v).
-
-    Then P1 -> Exp(-xi) P1 ~ P1 + [P1]x omega - v.
-    """
-    x, y, z = P1[:, 0], P1[:, 1], P1[:, 2]
-    Jp = projection_jacobian(P1, intr)
-    dP = np.zeros((len(P1), 3, 6))
-    dP[:, 0, 1], dP[:, 0, 2] = -z, y        # [P1]x
-    dP[:, 1, 0], dP[:, 1, 2] = z, -x
-    dP[:, 2, 0], dP[:, 2, 1] = -y, x
-    dP[:, :, 3:] = -np.eye(3)
-    return np.einsum("nij,njk->nik", Jp, dP).reshape(-1, 6)
-
-
-def local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
-    """Covariance of a right perturbation of T_rel (GTSAM's tangent) -> frame of camera k
-    (d_theta = R omega, d_t = R v)."""
-    B = np.zeros((6, 6))
-    B[:3, :3] = T_rel[:3, :3]
-    B[3:, 3:] = T_rel[:3, :3]
-    return B @ cov_local @ B.T
-
-
 def _check_inliers(inl: np.ndarray, n: int, cells: np.ndarray | None, cfg: PnPConfig) -> PnPResult | None:
     """The failure for too few inliers (count, ratio) or too little grid coverage, else None."""
     n_in = len(inl)
@@ -255,7 +216,7 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
         return failed("degenerate", n_points=n, n_inliers=n_in,
                       extras={"reason": "inlier behind camera k+1"})
     res_px = project(P1, intr)[0] - img[inl].reshape(-1, 2)
-    cov = pose_covariance(P1, res_px, T_rel, intr, cfg)
+    cov = pose_covariance(P1, res_px, T_rel, intr, cfg.min_pixel_sigma, (cfg.cov_scale_rot, cfg.cov_scale_trans))
     if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
     t = T_rel[:3, 3]
@@ -336,62 +297,6 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
             return stat
     res.median_flow_px = med_flow
     return res
-
-
-def _scaled_first(T_rel: np.ndarray, info: np.ndarray, scale_rot: float, scale_trans: float
-                  ) -> np.ndarray | None:
-    """Covariance in the frame of camera k from the information matrix of a right
-    perturbation of T_rel, times the (rotation, translation) variance multipliers; None when
-    ``info`` is singular."""
-    try:
-        cov_local = np.linalg.inv(0.5 * (info + info.T))
-    except np.linalg.LinAlgError:
-        return None
-    cov = local_to_first(T_rel, 0.5 * (cov_local + cov_local.T))
-    D = np.diag([np.sqrt(scale_rot)] * 3 + [np.sqrt(scale_trans)] * 3)
-    return D @ cov @ D
-
-
-def pose_covariance(P1: np.ndarray, residuals: np.ndarray, T_rel: np.ndarray, intr: Intrinsics,
-                    cfg: PnPConfig) -> np.ndarray | None:
-    """6x6 covariance (frame of camera k) of the pose that maps the points P1 (N, 3, camera
-    k+1 coordinates) to their pixels, with reprojection ``residuals`` (N, 2) px:
-    sigma^2 (J^T J)^-1 with sigma^2 the residual variance (floored), times the calibrated
-    multipliers. None when J^T J is singular."""
-    r = np.asarray(residuals, float).ravel()
-    sigma2 = max(float(r @ r) / max(len(r) - 6, 1), cfg.min_pixel_sigma**2)
-    J = reprojection_jacobian(P1, intr)
-    return _scaled_first(T_rel, J.T @ J / sigma2, cfg.cov_scale_rot, cfg.cov_scale_trans)
-
-
-def essential_covariance(P1: np.ndarray, rays_k: np.ndarray, uv_k1: np.ndarray, T_rel: np.ndarray,
-                         intr: Intrinsics, cfg: PnPConfig, res_k: np.ndarray | None = None
-                         ) -> np.ndarray | None:
-    """6x6 covariance (frame of camera k) of a two-view pose with uncertain point depths.
-
-    P1: (N, 3) points in camera k+1; rays_k: (N, 3) their viewing rays in camera k (z = 1),
-    so X_k = z * ray. Each point's depth z is a nuisance parameter with a prior of relative
-    std ``point_depth_sigma`` (the depth map); it is marginalised out per point (Schur
-    complement), which leaves rotation and direction to the flow and the scale to the depth
-    priors. Residual variance from the k+1 reprojections (floored); calibrated multipliers
-    applied. The model puts all pixel noise on frame k+1; triangulation splits it between
-    the views, so the frame-k residuals ``res_k`` ((N, 2) px), when given, are added back.
-    None when the information matrix is singular."""
-    r = (project(P1, intr)[0] - uv_k1).ravel()
-    n = len(P1)
-    ss = float(r @ r) + (float(np.sum(np.square(res_k))) if res_k is not None else 0.0)
-    sigma2 = max(ss / max(n - 5, 1), cfg.min_pixel_sigma**2)
-    Jx = reprojection_jacobian(P1, intr).reshape(n, 2, 6)
-    # d pixel / d z_i: the projection Jacobian times d P1 / d z = R_{k+1<-k} ray_i
-    R_k1k = T_rel[:3, :3].T
-    Jz = np.einsum("nij,nj->ni", projection_jacobian(P1, intr), rays_k @ R_k1k.T)   # (n, 2)
-    zk = np.linalg.norm(P1 - T_rel[:3, :3].T @ (-T_rel[:3, 3]), axis=1) / np.linalg.norm(rays_k, axis=1)
-    prior = 1.0 / np.maximum(cfg.point_depth_sigma * zk, 1e-6) ** 2       # info of each z_i
-    A = np.einsum("nij,nik->jk", Jx, Jx) / sigma2
-    b = np.einsum("nij,ni->nj", Jx, Jz) / sigma2                           # (n, 6)
-    c = np.einsum("ni,ni->n", Jz, Jz) / sigma2 + prior
-    info = A - np.einsum("nj,nk,n->jk", b, b, 1.0 / c)
-    return _scaled_first(T_rel, info, cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
 
 
 def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
@@ -492,8 +397,9 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     P1 = scale * X @ est.R.T + scale * est.t
     ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
     rays = X[ok_pts] / X[ok_pts, 2:3]
-    cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg,
-                                res_k=project(rays, intr)[0] - uv_k[inl][ok_pts])
+    scales = (cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
+    cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg.point_depth_sigma,
+                                cfg.min_pixel_sigma, scales, res_k=project(rays, intr)[0] - uv_k[inl][ok_pts])
            if ok_pts.sum() >= 6 else None)
     if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})

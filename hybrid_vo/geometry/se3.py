@@ -165,3 +165,24 @@ def adjoint(T: np.ndarray) -> np.ndarray:
     A[3:, 3:] = R
     A[3:, :3] = tx @ R
     return A
+
+
+def _rot_block(R: np.ndarray) -> np.ndarray:
+    B = np.zeros((6, 6))
+    B[:3, :3] = R
+    B[3:, 3:] = R
+    return B
+
+
+def cov_first_to_local(T_rel: np.ndarray, cov_first: np.ndarray) -> np.ndarray:
+    """(6, 6) covariance of a relative pose in the frame of the pair's first pose (d_theta, d_t
+    in its axes, rotation first) -> GTSAM's BetweenFactor tangent (a right perturbation of
+    T_rel: omega = R^T d_theta, v = R^T d_t)."""
+    B = _rot_block(np.asarray(T_rel)[:3, :3].T)
+    return B @ np.asarray(cov_first) @ B.T
+
+
+def cov_local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`cov_first_to_local`."""
+    B = _rot_block(np.asarray(T_rel)[:3, :3])
+    return B @ np.asarray(cov_local) @ B.T

@@ -24,6 +24,7 @@ import numpy as np
 
 from hybrid_vo.frontend.depth_source import drop_unconfident
 from hybrid_vo.odometry.config import PipelineConfig
+from hybrid_vo.geometry.se3 import cov_local_to_first
 from hybrid_vo.odometry.results import PairOutput, Stopwatch
 from hybrid_vo.road.measurement import road_measurement
 from hybrid_vo.road.stream import make_road_stream
@@ -262,8 +263,6 @@ class OdometryStep:
     def lvo_measure(self, flow: np.ndarray, depth_k: np.ndarray, depth_k1: np.ndarray) -> PairMeasurement:
         """L-VO's estimate of a pair from the flow and both depths. The predictor gives GTSAM's
         local tangent; streams store the frame of camera k."""
-        from hybrid_vo.fusion.pose_graph import cov_local_to_first
-
         T, cov = self.lvo.predict(flow, inverse_depth(depth_k), inverse_depth(depth_k1))
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(cov))):
             return PairMeasurement.failed("non_finite")

@@ -7,8 +7,8 @@ import pytest
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.correspondences import forward_backward_error, select_correspondences
-from hybrid_vo.geometry.pnp import (PnPConfig, estimate_relative_pose, reprojection_jacobian,
-                                    solve_pnp)
+from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose, solve_pnp
+from hybrid_vo.geometry.pnp_covariance import reprojection_jacobian
 from hybrid_vo.geometry.se3 import invert, pose_from_xyz_euler, so3_exp, so3_log
 
 INTR = Intrinsics(fx=180.0, fy=180.0, cx=159.5, cy=47.5, width=320, height=96)
