@@ -161,6 +161,49 @@ def check_sequence_images(seq, i: int, img: np.ndarray) -> None:
                          f"{img.shape[0]} but the intrinsics are for {w}x{h}")
 
 
+@dataclass(frozen=True)
+class _Step:
+    """One frame's motion against the reference frame: status, the metric relative pose (None
+    where there is none), its scale (m per unit baseline), the essential inliers and the ground
+    points (None where not counted)."""
+
+    status: str
+    rel: np.ndarray | None = None
+    scale: float = float("nan")
+    inliers: int | None = None
+    ground_points: int | None = None
+
+
+def _metric_step(q0: np.ndarray, q1: np.ndarray, K: np.ndarray, p: MonoParams, thresh: float, gap: int,
+                 last_speed: float | None) -> _Step:
+    """The five-point motion of the tracks q0 -> q1 (gap frames apart), its length from the
+    camera height over the triangulated ground (else the last speed, else none)."""
+    est = essential_step(q0, q1, K, thresh, p.ransac_prob, p.min_inliers)
+    if est is None:
+        return _Step(ESSENTIAL_FAILED)
+    n_in = int(est.inliers.sum())
+    X, par = triangulate(q0[est.inliers], q1[est.inliers], K, est.R, est.t)
+    keep = par >= p.min_parallax_deg
+    ground = ground_plane_height(X[keep], p.pitch, p.ground, weights=par[keep])
+    n_ground = None
+    if ground is not None:
+        scale, status, n_ground = p.height / ground["height"], OK, int(ground["inliers"].sum())
+    elif last_speed is not None:
+        scale, status = last_speed * gap, NO_GROUND
+    else:
+        return _Step(NO_SCALE, inliers=n_in)
+    if scale > p.max_step_m * gap:
+        return _Step(IMPLAUSIBLE, inliers=n_in, ground_points=n_ground)
+    return _Step(status, relative_from_essential(est.R, est.t, scale), float(scale), n_in, n_ground)
+
+
+def _check_run(seq, height: float) -> None:
+    if len(seq) < 2:
+        raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {len(seq)}")
+    if not height > 0:
+        raise InputError(f"camera height must be positive, got {height}")
+
+
 def run_mono_fixed_height(seq, height: float = PAPER_CAMERA[0], pitch: float = PAPER_CAMERA[1],
                           progress: bool = True, params: MonoParams | None = None
                           ) -> tuple[np.ndarray, dict]:
@@ -172,95 +215,71 @@ def run_mono_fixed_height(seq, height: float = PAPER_CAMERA[0], pitch: float = P
     ``scale`` (metres per unit baseline, NaN where none) and ``median_flow_px``, plus
     ``n_failed`` and ``params``.
     """
-    p = params or MonoParams()
-    p = replace(p, height=float(height), pitch=float(pitch))
-    n = len(seq)
-    if n < 2:
-        raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {n}")
-    if not height > 0:
-        raise InputError(f"camera height must be positive, got {height}")
-    intr = seq.intrinsics
-    K = intr.K
-    w = intr.width
-    s = w / 1242.0
-    tp = p.tracking.for_width(w)
+    _check_run(seq, height)
+    p = replace(params or MonoParams(), height=float(height), pitch=float(pitch))
+    n, intr = len(seq), seq.intrinsics
+    s = intr.width / 1242.0
+    tp = p.tracking.for_width(intr.width)
     thresh = max(0.3, p.ransac_thresh_px * min(1.0, 2 * s))
     min_flow = max(0.3, p.min_median_flow_px * s)
-
     poses = np.tile(np.eye(4), (n, 1, 1))
     info = {k: [None] * n for k in ("status", "tracks", "inliers", "ground_points")}
-    info["scale"] = [float("nan")] * n
-    info["median_flow_px"] = [float("nan")] * n
+    info["scale"], info["median_flow_px"] = [float("nan")] * n, [float("nan")] * n
     info["status"][0] = FIRST
-
     img0 = seq.image(0)
     check_sequence_images(seq, 0, img0)
     ref_i, ref_grey = 0, to_grey(img0)
     ref_pts = detect_features(ref_grey, tp)
     last_speed = None  # metres per frame of the last frame with a ground fit
-
-    frames = range(1, n)
-    if progress:
-        from tqdm import tqdm
-
-        frames = tqdm(frames, desc=f"mono-fixed-height {seq.name}", unit="frame")
-    for i in frames:
+    for i in _frames(n, progress, seq.name):
         img = seq.image(i)
         check_sequence_images(seq, i, img)
         grey = to_grey(img)
         pts1, ok = track_features(ref_grey, grey, ref_pts, tp)
         q0, q1 = ref_pts[ok], pts1[ok]
-        info["tracks"][i] = int(ok.sum())
         flow = median_flow(q0, q1)
-        info["median_flow_px"][i] = flow
-        status, rel = None, None
+        info["tracks"][i], info["median_flow_px"][i] = int(ok.sum()), flow
         if len(q0) < p.min_tracks:
-            status = FEW_TRACKS
+            step = _Step(FEW_TRACKS)
         elif flow < min_flow:
-            status = STATIONARY
+            step = _Step(STATIONARY)
             if i - ref_i < p.max_stationary_frames:
-                poses[i] = poses[ref_i]
-                info["status"][i] = status
+                poses[i], info["status"][i] = poses[ref_i], STATIONARY
                 continue  # keep the reference frame and its features
         else:
-            est = essential_step(q0, q1, K, thresh, p.ransac_prob, p.min_inliers)
-            if est is None:
-                status = ESSENTIAL_FAILED
-            else:
-                info["inliers"][i] = int(est.inliers.sum())
-                X, par = triangulate(q0[est.inliers], q1[est.inliers], K, est.R, est.t)
-                keep = par >= p.min_parallax_deg
-                ground = ground_plane_height(X[keep], p.pitch, p.ground, weights=par[keep])
-                if ground is not None:
-                    scale = p.height / ground["height"]
-                    info["ground_points"][i] = int(ground["inliers"].sum())
-                    status = OK
-                elif last_speed is not None:
-                    scale = last_speed * (i - ref_i)
-                    status = NO_GROUND
-                else:
-                    status, scale = NO_SCALE, None
-                if scale is not None:
-                    if scale > p.max_step_m * (i - ref_i):
-                        status = IMPLAUSIBLE
-                    else:
-                        rel = relative_from_essential(est.R, est.t, scale)
-                        info["scale"][i] = float(scale)
-                        if status == OK:
-                            last_speed = scale / (i - ref_i)
-        info["status"][i] = status
-        if rel is None and status in FAILED and status != FEW_TRACKS \
+            step = _metric_step(q0, q1, intr.K, p, thresh, i - ref_i, last_speed)
+        _record(info, i, step)
+        if step.status == OK:
+            last_speed = step.scale / (i - ref_i)
+        if step.rel is None and step.status in FAILED and step.status != FEW_TRACKS \
                 and i - ref_i <= p.max_retry_frames:
             poses[i] = poses[ref_i]  # identity motion; retry the next frame against the
             continue                 # same reference, which then has more parallax
-        if rel is None:
-            rel = np.eye(4)  # VISO2-M outputs identity motion on failure
-        poses[i] = poses[ref_i] @ rel
-        ref_i, ref_grey = i, grey
-        ref_pts = detect_features(grey, tp)
+        poses[i] = poses[ref_i] @ (np.eye(4) if step.rel is None else step.rel)  # VISO2-M: identity on failure
+        ref_i, ref_grey, ref_pts = i, grey, detect_features(grey, tp)
     info["n_failed"] = int(sum(st in FAILED for st in info["status"]))
     info["params"] = {"height": p.height, "pitch": p.pitch, "size": list(intr.size)}
     return poses, info
+
+
+def _frames(n: int, progress: bool, name: str):
+    """Frames 1..n-1, with a progress bar when asked."""
+    if not progress:
+        return range(1, n)
+    from tqdm import tqdm
+
+    return tqdm(range(1, n), desc=f"mono-fixed-height {name}", unit="frame")
+
+
+def _record(info: dict, i: int, step: _Step) -> None:
+    """Frame i's figures into the per-frame lists of ``info``."""
+    info["status"][i] = step.status
+    if step.inliers is not None:
+        info["inliers"][i] = step.inliers
+    if step.ground_points is not None:
+        info["ground_points"][i] = step.ground_points
+    if step.rel is not None:
+        info["scale"][i] = step.scale
 
 
 def main(argv: list[str] | None = None) -> int:
