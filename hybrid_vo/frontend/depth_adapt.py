@@ -242,10 +242,7 @@ def adapt_depth_net(net, images, K: np.ndarray, motions: list, road_mask: np.nda
         raise ValueError(f"adapt: {len(motions)} motions for {n} frames")
     h, w = images.shape[-2:]
     f_ratio = float(K[0, 0]) / net.f0
-    valid = np.array([m is not None for m in motions])
-    targets = np.array([k for k in range(1, n - 1) if valid[k - 1] and valid[k]], dtype=np.int64)
-    R = torch.tensor(np.stack([m.R if m is not None else np.eye(3) for m in motions]), dtype=torch.float32)
-    t = torch.tensor(np.stack([m.t_unit if m is not None else np.zeros(3) for m in motions]), dtype=torch.float32)
+    valid, targets, R, t = _pair_tensors(motions)
     rays = pixel_rays(K, h, w)
     mask = torch.as_tensor(np.asarray(road_mask, bool))
     net.eval()   # batch-norm statistics frozen: a few frames of one street are not a batch
@@ -254,35 +251,15 @@ def adapt_depth_net(net, images, K: np.ndarray, motions: list, road_mask: np.nda
     lengths0 = [float(m.length) if m is not None else float("nan") for m in motions]
     if len(targets) == 0 or cfg.steps == 0:
         return AdaptReport(0, 0.0, len(targets), float("nan"), float("nan"), before, before, 1.0, lengths0)
-    # depth and lengths share one scale exp(log_scale), which the photometric loss cannot see
-    # and the camera-height anchor sets; it starts where the unadapted road plane puts it
-    s0 = -np.log(before) if np.isfinite(before) and before > 0 else 0.0
-    log_scale = torch.tensor(s0, dtype=torch.float32, requires_grad=True)
-    log_len = torch.tensor([np.log(m.length) if m is not None else 0.0 for m in motions],
-                           dtype=torch.float32, requires_grad=True)
-    params = _trainable(net, cfg)
-    opt = torch.optim.Adam([{"params": params, "lr": cfg.lr},
-                            {"params": [log_len, log_scale], "lr": cfg.length_lr}])
-    gen = torch.Generator().manual_seed(int(cfg.seed))
+    log_scale, log_len, opt, gen = _optimiser(net, cfg, motions, before)
     step0, first = 0, float("nan")
     sp = Path(state_path) if state_path is not None else None
     st = _load_state(sp, state_tag) if sp is not None else None
     if st is not None:
-        net.load_state_dict(st["net"])
-        opt.load_state_dict(st["opt"])
-        with torch.no_grad():
-            log_len.copy_(st["log_len"])
-            log_scale.copy_(st["log_scale"])
-        gen.set_state(st["generator"])
-        step0, first = int(st["step"]), float(st["loss_first"])
+        step0, first = _restore(st, net, opt, log_len, log_scale, gen)
         log.info(f"depth adapt: resuming at step {step0} of {cfg.steps} ({sp})")
-    steps = range(step0, cfg.steps)
-    if progress and cfg.steps - step0 > 1:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc="adapt depth", unit="step", total=cfg.steps, initial=step0)
     t0, last = time.perf_counter(), float("nan")
-    for step in steps:
+    for step in _step_range(step0, cfg.steps, progress):
         idx = torch.as_tensor(targets)[torch.randint(len(targets), (cfg.batch,), generator=gen)]
         L = adaptation_loss(net, images, K, f_ratio * torch.exp(log_scale), R, t, log_len + log_scale, idx,
                             rays, mask, normal, camera_height, cfg, gen)
@@ -295,9 +272,8 @@ def adapt_depth_net(net, images, K: np.ndarray, motions: list, road_mask: np.nda
         done = step + 1
         if sp is not None and (done % cfg.checkpoint_every == 0 or done == cfg.steps):
             _save_state(sp, {"net": net.state_dict(), "opt": opt.state_dict(), "log_len": log_len.detach().clone(),
-                             "log_scale": log_scale.detach().clone(),
-                             "generator": gen.get_state(), "step": done, "loss_first": first,
-                             "tag": state_tag, "version": ADAPT_VERSION})
+                             "log_scale": log_scale.detach().clone(), "generator": gen.get_state(), "step": done,
+                             "loss_first": first, "tag": state_tag, "version": ADAPT_VERSION})
     for p in net.parameters():
         p.requires_grad_(True)
     scale = float(torch.exp(log_scale.detach()))
@@ -307,6 +283,57 @@ def adapt_depth_net(net, images, K: np.ndarray, motions: list, road_mask: np.nda
     lengths = [float(np.exp(x) * scale) if v else float("nan") for x, v in zip(log_len.detach().tolist(), valid)]
     return AdaptReport(cfg.steps, time.perf_counter() - t0, len(targets), first, last, before, after,
                        scale, lengths, resumed_at=step0)
+
+
+def _optimiser(net, cfg: DepthAdaptConfig, motions: list, height_ratio: float):
+    """(log_scale, log_len, Adam, generator) of an adaptation. Depth and lengths share one scale
+    exp(log_scale), which the photometric loss cannot see and the camera-height anchor sets; it
+    starts where the unadapted road plane puts it (``height_ratio``: road height / camera height)."""
+    import torch
+
+    s0 = -np.log(height_ratio) if np.isfinite(height_ratio) and height_ratio > 0 else 0.0
+    log_scale = torch.tensor(s0, dtype=torch.float32, requires_grad=True)
+    log_len = torch.tensor([np.log(m.length) if m is not None else 0.0 for m in motions],
+                           dtype=torch.float32, requires_grad=True)
+    params = _trainable(net, cfg)
+    opt = torch.optim.Adam([{"params": params, "lr": cfg.lr},
+                            {"params": [log_len, log_scale], "lr": cfg.length_lr}])
+    return log_scale, log_len, opt, torch.Generator().manual_seed(int(cfg.seed))
+
+
+def _pair_tensors(motions: list):
+    """(valid (N-1,) bool, target frames (M,) int64 whose both pairs are measured, R (N-1, 3, 3),
+    t_unit (N-1, 3) float32 tensors; identity / zero where a pair is not measured)."""
+    import torch
+
+    n = len(motions) + 1
+    valid = np.array([m is not None for m in motions])
+    targets = np.array([k for k in range(1, n - 1) if valid[k - 1] and valid[k]], dtype=np.int64)
+    R = torch.tensor(np.stack([m.R if m is not None else np.eye(3) for m in motions]), dtype=torch.float32)
+    t = torch.tensor(np.stack([m.t_unit if m is not None else np.zeros(3) for m in motions]), dtype=torch.float32)
+    return valid, targets, R, t
+
+
+def _restore(st: dict, net, opt, log_len, log_scale, gen) -> tuple[int, float]:
+    """Put a saved adaptation state back; returns (its step, its first loss)."""
+    import torch
+
+    net.load_state_dict(st["net"])
+    opt.load_state_dict(st["opt"])
+    with torch.no_grad():
+        log_len.copy_(st["log_len"])
+        log_scale.copy_(st["log_scale"])
+    gen.set_state(st["generator"])
+    return int(st["step"]), float(st["loss_first"])
+
+
+def _step_range(step0: int, steps: int, progress: bool):
+    """Steps step0..steps-1, with a progress bar when asked and more than one is left."""
+    if not (progress and steps - step0 > 1):
+        return range(step0, steps)
+    from tqdm import tqdm
+
+    return tqdm(range(step0, steps), desc="adapt depth", unit="step", total=steps, initial=step0)
 
 
 def _load_state(path: Path, tag: str) -> dict | None:
@@ -396,7 +423,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     an interrupted one resumes."""
     import torch
 
-    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net, network_image
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
     from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.road import normal_from_pitch, road_camera, road_region
     from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
@@ -404,12 +431,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
     cam_h, pitch = road_camera(seq.source, cfg.road.camera_height_m, cfg.road.pitch_rad, seq.rig_pitch_rad)
-    key = {"version": ADAPT_VERSION, "adapt": dataclasses.asdict(acfg), "weights": file_digest(src),
-           "flow": dataclasses.asdict(cfg.flow), "pnp": dataclasses.asdict(cfg.pnp),
-           "sequence": seq.name, "camera": int(seq.camera), "source": seq.source, "size": list(seq.size),
-           "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])], "road_camera": [cam_h, pitch],
-           "road_region": dataclasses.asdict(cfg.road.fit)}
-    digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    digest = _adapt_digest(seq, cfg, file_digest(src), cam_h, pitch)
     weights_out = adapted_weights_path(out_dir)
     folder = weights_out.parent
     state, report_path = folder / "state.pt", folder / "report.json"
@@ -419,20 +441,11 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     net, ck = load_depth_net(src)
     net = net.float()
     f0_unadapted = net.f0
-    size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
-    w, h = int(size[0]), int(size[1])
-    intr_net = seq.intrinsics.scaled(w, h)  # the network's input size (the same at 320x96)
-    imgs = [np.ascontiguousarray(network_image(seq.image(i), (w, h))) for i in range(len(seq))]
+    (w, h), intr_net, imgs = _network_frames(seq, ck)
     images_u8 = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy())   # (N, 3, H, W)
     normal = normal_from_pitch(pitch)
     region = road_region(intr_net, dataclasses.replace(cfg.road.fit, camera_height_m=cam_h, pitch_rad=pitch), normal)
-    f_ratio = intr_net.fx / net.f0
-    depths = []   # the unadapted depth: the motions' lengths are in its scale
-    with torch.no_grad():
-        for i in range(0, len(seq), 8):
-            d = metric_depth(net(images_u8[i:i + 8].float().div_(255.0))[0][:, :1], f_ratio)
-            d[d >= cfg.depth.learned_max_depth] = 0.0
-            depths.extend(x[0].numpy() for x in d)
+    depths = _unadapted_depths(net, images_u8, intr_net.fx / net.f0, cfg.depth.learned_max_depth)
     motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_estimator_from_config(cfg.flow))
     plan = online_blocks(len(seq), acfg.window)
     extra = dict(ck.get("extra") or {})
@@ -468,18 +481,8 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
         tmp = weights_out.with_name(f".{weights_out.name}.tmp")
         shutil.copyfile(blocks[-1][1], tmp)   # the final weights saw the whole sequence
         os.replace(tmp, weights_out)
-    last = reports[-1]
-    rep = {"digest": digest, "from_weights": str(src), "camera_height_m": cam_h, "pitch_rad": pitch,
-           "pairs_with_motion": int(sum(m is not None for m in motions)), "window": acfg.window,
-           "scale": float(f0_unadapted / net.f0), "steps": int(sum(r["steps"] for r in reports)),
-           "seconds": float(sum(r["seconds"] for r in reports)), "targets": last["targets"],
-           "height_ratio_before": reports[0]["height_ratio_before"],
-           "height_ratio_after": last["height_ratio_after"],
-           "lengths": last["lengths"] if len(blocks) == 1 else None,
-           "blocks": [dict(r, weights=str(p)) for r, (_, p) in zip(reports, blocks)]}
-    tmp = report_path.with_name(f".{report_path.name}.tmp")
-    tmp.write_text(json.dumps(rep, indent=2))
-    os.replace(tmp, report_path)
+    rep = _summary(digest, src, cam_h, pitch, motions, acfg.window, f0_unadapted / net.f0, reports, blocks)
+    _write_json(report_path, rep)
     msg = (f"depth adapted to {seq.name}: {rep['steps']} steps in {len(blocks)} block(s) in "
            f"{rep['seconds']:.1f} s, road height / camera height {rep['height_ratio_before']:.3f} -> "
            f"{rep['height_ratio_after']:.3f} ({weights_out})")
@@ -487,6 +490,62 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     if notes is not None:
         notes.append(msg)
     return AdaptedDepth(weights_out, tuple(blocks), rep)
+
+
+def _network_frames(seq, ck: dict):
+    """((w, h) the network's input size from its checkpoint, the intrinsics at that size, every
+    frame of ``seq`` at that size (H, W, 3) uint8)."""
+    from hybrid_vo.frontend.depth import network_image
+
+    size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
+    w, h = int(size[0]), int(size[1])
+    intr_net = seq.intrinsics.scaled(w, h)  # the network's input size (the same at 320x96)
+    return (w, h), intr_net, [np.ascontiguousarray(network_image(seq.image(i), (w, h))) for i in range(len(seq))]
+
+
+def _adapt_digest(seq, cfg, weights_digest: str, cam_h: float, pitch: float) -> str:
+    """12 hex digits of everything an adaptation depends on (a finished one of the same digest
+    is reused)."""
+    key = {"version": ADAPT_VERSION, "adapt": dataclasses.asdict(cfg.depth.adapt), "weights": weights_digest,
+           "flow": dataclasses.asdict(cfg.flow), "pnp": dataclasses.asdict(cfg.pnp),
+           "sequence": seq.name, "camera": int(seq.camera), "source": seq.source, "size": list(seq.size),
+           "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])], "road_camera": [cam_h, pitch],
+           "road_region": dataclasses.asdict(cfg.road.fit)}
+    return hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def _unadapted_depths(net, images_u8, f_ratio: float, max_depth: float) -> list[np.ndarray]:
+    """The network's metric depth of every frame ((H, W) float32, 0 at or beyond ``max_depth``),
+    in batches of 8: the scale the motions' lengths are measured in."""
+    import torch
+
+    depths = []
+    with torch.no_grad():
+        for i in range(0, images_u8.shape[0], 8):
+            d = metric_depth(net(images_u8[i:i + 8].float().div_(255.0))[0][:, :1], f_ratio)
+            d[d >= max_depth] = 0.0
+            depths.extend(x[0].numpy() for x in d)
+    return depths
+
+
+def _summary(digest: str, src: Path, cam_h: float, pitch: float, motions: list, window: int, scale: float,
+             reports: list, blocks: list) -> dict:
+    """report.json of an adaptation: its blocks' reports and the totals."""
+    last = reports[-1]
+    return {"digest": digest, "from_weights": str(src), "camera_height_m": cam_h, "pitch_rad": pitch,
+            "pairs_with_motion": int(sum(m is not None for m in motions)), "window": window,
+            "scale": float(scale), "steps": int(sum(r["steps"] for r in reports)),
+            "seconds": float(sum(r["seconds"] for r in reports)), "targets": last["targets"],
+            "height_ratio_before": reports[0]["height_ratio_before"],
+            "height_ratio_after": last["height_ratio_after"],
+            "lengths": last["lengths"] if len(blocks) == 1 else None,
+            "blocks": [dict(r, weights=str(p)) for r, (_, p) in zip(reports, blocks)]}
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
 
 
 def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:
