@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """How much of each method's t_rel is the length of its steps, and how much their direction.
 
-Reads the pose files of ``tools/report_hybrid.py`` / ``hybrid-vo compare`` runs (``RUN/<world>/
+Reads the pose files of ``hybrid-vo eval synthetic`` / ``hybrid-vo compare`` runs (``RUN/<world>/
 <method>/*.txt`` and ``RUN/<world>/gt/*.txt``, or one compare folder ``RUN/<method>/*.txt``) and
 prints, per method and world, the KITTI t_rel (%) / r_rel (deg/100 m) and t_rel again after
 each of three repairs from the ground truth:
@@ -15,7 +15,7 @@ removes is step length; what ``true rotations`` removes is heading drift. ``pitc
 the mean pitch error (deg) per 100 moving pairs, and ``r_rel, no pitch drift`` the r_rel with
 that one constant per world taken off every moving pair.
 
-    python tools/diag_length.py runs/report_hybrid --methods fused,pnp,lvo,road
+    python tools/diag_length.py runs/eval_synthetic --methods fused,pnp,lvo,road
 
 The maths is :func:`hybrid_vo.eval.kitti_metric.length_heading_split`.
 """
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     from hybrid_vo.eval.kitti_metric import length_heading_split
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run", type=Path, help="a tools/report_hybrid.py --out or hybrid-vo compare --out folder")
+    ap.add_argument("run", type=Path, help="a hybrid-vo eval synthetic --out or hybrid-vo compare --out folder")
     ap.add_argument("--methods", default="fused,pnp,lvo,road,baseline")
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     a = ap.parse_args(argv)

@@ -16,7 +16,7 @@ Grids: ``--lvo-rot`` / ``--lvo-trans`` (L-VO rotation / translation variance mul
 stream), ``--skip-trans`` (stride-s skip factors' translation on top of PnP's), ``--road-trans``
 (the road stream's length variance; 0 = the config's). The worlds are the training
 sequences' with ``--seed`` (default TUNING_SEED, 50: worlds no shipped network was trained on). Keep the
-test split (03-07, 10) out of this: it is for reporting (tools/report_hybrid.py).
+test split (03-07, 10) out of this: it is for reporting (hybrid-vo eval synthetic).
 """
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
 """``hybrid-vo eval``: score a trajectory against ground truth (``--gt --est``), or the depth
-network (``eval depth``) or the flow backends (``eval flow``). The work:
+network (``eval depth``), the flow backends (``eval flow``), every method on the real clips out
+of sample (``eval real``) or on synthetic worlds (``eval synthetic``). The work:
 :mod:`hybrid_vo.eval.trajectory_eval`, :mod:`hybrid_vo.eval.depth_eval`,
-:mod:`hybrid_vo.eval.flow_eval`."""
+:mod:`hybrid_vo.eval.flow_eval`, :mod:`hybrid_vo.eval.real_benchmark`,
+:mod:`hybrid_vo.eval.synthetic_benchmark`."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -171,3 +173,38 @@ def eval_real_command(
     res = run_real_benchmark(data, ws, out, methods=ms, config=str(config) if config else None,
                              reference=reference, clips=select_clips(clips), preset=preset)
     typer.echo(json.dumps(res) if as_json else format_real(res, ms))
+
+
+@eval_app.command("synthetic")
+def eval_synthetic_command(
+    seqs: str = typer.Option("03,04,05,06,07,10", "--seqs",
+                             help="comma list of world ids (default: the paper's test sequences)"),
+    frames: int = typer.Option(300, "--frames", help="frames per world (a world's trajectory may be shorter)"),
+    seed: int = typer.Option(0, "--seed", help="world seed"),
+    trajectories: Optional[Path] = typer.Option(None, "--trajectories", help="folder of KITTI pose files: worlds laid "
+                                                "along these real trajectories (SEQ.txt) instead of generated drives"),
+    methods: str = typer.Option("baseline,pnp,lvo,road,fused", "--methods", help="comma list of baseline, pnp, "
+                                "lvo, road, fused"),
+    preset: PresetOption = "default",
+    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (on top of the preset)"),
+    baseline_camera: str = typer.Option("road", "--baseline-camera", help="the fixed-height baseline's camera: road "
+                                        "(the road stream's) or paper (the paper's VISO2-M 1.7 m, -0.03 rad)"),
+    out: Path = typer.Option(Path("runs/eval_synthetic"), "--out", help="output folder"),
+    as_json: bool = typer.Option(False, "--json", help="print the results as JSON instead of a table"),
+) -> None:
+    """Every method on synthetic worlds, Table-I style: t_rel % / r_rel deg/100 m (KITTI devkit),
+    each stream's NEES, the mean row and whether fused is at or below the best single stream per
+    world. Worlds are rendered once and cached; writes OUT/report.md, OUT/report.json and each
+    world's compare outputs under OUT/NN/."""
+    import json
+
+    from hybrid_vo.datasets.splits import parse_seqs
+    from hybrid_vo.eval.compare import check_baseline_camera, parse_methods
+    from hybrid_vo.eval.synthetic_benchmark import run_synthetic_benchmark
+
+    res = run_synthetic_benchmark(parse_seqs(seqs), frames, parse_methods(methods), out,
+                                  config=str(config) if config else None, seed=seed,
+                                  baseline_cam=check_baseline_camera(baseline_camera), trajectories=trajectories,
+                                  preset=preset)
+    typer.echo(json.dumps({k: v for k, v in res.items() if k != "report_md"}) if as_json else res["report_md"])
+
