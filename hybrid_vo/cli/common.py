@@ -20,6 +20,8 @@ SizeOption = Annotated[str, typer.Option("--size", help="working size WxH")]
 # The shipped pipeline presets (hybrid_vo.presets); --config goes on top.
 PresetOption = Annotated[str, typer.Option("--preset", help="pipeline preset: fast (real time: PnP and road), default "
                                            "(the README's tables) or accurate (offline); --config goes on top")]
+PipelineConfigOption = Annotated[Optional[Path], typer.Option("--config", help="pipeline YAML (on top of the preset)")]
+JsonOption = Annotated[bool, typer.Option("--json", help="print the results as JSON instead of a table")]
 
 
 def parse_size(text: str) -> tuple[int, int]:

@@ -12,7 +12,8 @@ from typing import List, Optional
 import typer
 
 from hybrid_vo.cli.app import app
-from hybrid_vo.cli.common import FramesOption, PresetOption, RootOption, SeqOption
+from hybrid_vo.cli.common import (FramesOption, JsonOption, PipelineConfigOption, PresetOption, RootOption,
+                                  SeqOption)
 
 eval_app = typer.Typer(invoke_without_command=True, rich_markup_mode=None, no_args_is_help=False)
 app.add_typer(eval_app, name="eval")
@@ -152,11 +153,11 @@ def eval_real_command(
     reference: str = typer.Option("stereo_ba", "--reference", help="the raw drive's pseudo ground truth: "
                                   "stereo_ba (bundle-adjusted) or stereo_pnp (frame to frame)"),
     preset: PresetOption = "default",
-    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (on top of the preset)"),
+    config: PipelineConfigOption = None,
     clips: str = typer.Option("", "--clips", help="comma list of the clips to score ('raw 0001', 01, 02, 08, 09; "
                               "default: all)"),
     out: Path = typer.Option(Path("runs/eval_real"), "--out", help="output folder"),
-    as_json: bool = typer.Option(False, "--json", help="print the results as JSON instead of a table"),
+    as_json: JsonOption = False,
 ) -> None:
     """Out-of-sample per-pair scale error on the real clips: KITTI 01 (0-50), 02, 08, 09 against
     their ground truth, the raw drive 2011_09_26_drive_0001 against a stereo pseudo ground
@@ -186,11 +187,11 @@ def eval_synthetic_command(
     methods: str = typer.Option("baseline,pnp,lvo,road,fused", "--methods", help="comma list of baseline, pnp, "
                                 "lvo, road, fused"),
     preset: PresetOption = "default",
-    config: Optional[Path] = typer.Option(None, "--config", help="pipeline YAML (on top of the preset)"),
+    config: PipelineConfigOption = None,
     baseline_camera: str = typer.Option("road", "--baseline-camera", help="the fixed-height baseline's camera: road "
                                         "(the road stream's) or paper (the paper's VISO2-M 1.7 m, -0.03 rad)"),
     out: Path = typer.Option(Path("runs/eval_synthetic"), "--out", help="output folder"),
-    as_json: bool = typer.Option(False, "--json", help="print the results as JSON instead of a table"),
+    as_json: JsonOption = False,
 ) -> None:
     """Every method on synthetic worlds, Table-I style: t_rel % / r_rel deg/100 m (KITTI devkit),
     each stream's NEES, the mean row and whether fused is at or below the best single stream per
