@@ -126,7 +126,7 @@ class LVOTrainConfig:
     # median (squared residuals and NEES matched by their medians) or mean. The scale run's
     # 24 000-step L-VO(3D) read 6-dof NEES 7.36 mean / 5.17 median on the unseen test worlds
     # calibrated by the median (ideal 6 / 5.35), and 2.55 / 1.88 by the mean, whose
-    # validation variances a few gross errors inflate (docs/lvo.md)
+    # validation variances a few gross errors inflate (git show 3991067:docs/lvo.md)
     calibration: Literal["mean", "median"] = "median"
     ckpt_every: int = 1
     # also write last.pt every this many optimiser steps inside an epoch (a resumed run goes

@@ -7,7 +7,7 @@ them with the wall-time limit and cache folder on top as ``--set``).
   (docs/decisions.md, "A second depth stage")
 - ``flow_synth_320x96.yaml``: hybrid_vo/weights/flow_synth_320x96.pt (FlowTrainConfig)
 - ``lvo_scale_320x96.yaml``: L-VO at scale, 50 synthetic worlds (LVOTrainConfig;
-  ``tools/train_lvo scale``, docs/lvo.md); its weights are not shipped (see there)
+  ``tools/train_lvo scale``, docs/lvo.md's history); its weights are not shipped (see there)
 """
 from __future__ import annotations
 
