@@ -62,7 +62,7 @@ def run_baseline_cli(argv: list[str] | None, prog: str, description: str,
                      extra_args: Callable[[argparse.ArgumentParser], object] | None = None) -> int:
     """Parse arguments, open the sequence, run ``method(seq, args) -> (poses, info)``, write
     and report. Returns the exit status (0, or 2 for bad input)."""
-    from hybrid_vo.cli.common import parse_frames, parse_seq, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_seq, parse_size
     from hybrid_vo.errors import InputError
 
     ap = build_parser(prog, description)

@@ -94,7 +94,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import hybrid_vo
-    from hybrid_vo.cli.common import parse_frames, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_size
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.mapping.map_builder import MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
@@ -110,17 +110,11 @@ def main(argv=None) -> int:
     size = parse_size(args.size)
     seq = open_sequence(args.seq, root=args.root, frames=fr, size=size, root_only=True)
     source = seq.source
-    try:
-        from hybrid_vo.frontend.depth_source import DepthSource
-        from hybrid_vo.mapping.poses import resolve_poses
-    except ImportError:  # a checkout from before commit 773b752 (PYTHONPATH=/tmp/map_before)
-        from hybrid_vo.cli.map import depth_source, resolve_poses
+    from hybrid_vo.frontend.depth_source import DepthSource
+    from hybrid_vo.mapping.poses import resolve_poses
 
-        poses = resolve_poses("gt", seq)
-        depth_of = depth_source(args.depth, seq, None)
-    else:
-        poses = resolve_poses("gt", seq)
-        depth_of = DepthSource(seq, args.depth, fallback="none")
+    poses = resolve_poses("gt", seq)
+    depth_of = DepthSource(seq, args.depth, fallback="none")
     frames = [(depth_of(i), seq.image(i), poses[i]) for i in range(len(seq))]
     cfg = MapConfig(filter=DepthFilter(max_depth=args.max_depth), occupancy=OccupancyConfig(resolution=args.resolution),
                     tsdf=TSDFConfig(voxel_size=args.voxel, depth_max=args.max_depth))

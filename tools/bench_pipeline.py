@@ -52,7 +52,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(a.threads)
     except ImportError:
         pass
-    from hybrid_vo.cli.common import parse_frames, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_size
     from hybrid_vo.datasets.factory import open_sequence, resolve_root
     from hybrid_vo.errors import InputError
     from hybrid_vo.odometry.config import load_pipeline_config

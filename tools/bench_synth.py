@@ -100,7 +100,7 @@ def write_preview(path: Path, size=(1241, 376), seq: str = "05", frame: int = 25
 
 
 def main(argv=None) -> int:
-    from hybrid_vo.cli.common import parse_size
+    from hybrid_vo.datasets.selection import parse_size
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="320x96,1241x376")

@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
 
-    from hybrid_vo.cli.common import parse_frames, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_size
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.mapping.preview import save_preview
 

@@ -171,7 +171,7 @@ def main() -> int:
     ap.add_argument("--force", action="store_true", help="rerun runs that already have results")
     args = ap.parse_args()
 
-    from hybrid_vo.cli.common import parse_size
+    from hybrid_vo.datasets.selection import parse_size
     from hybrid_vo.datasets.kitti import KittiOdometry
     from hybrid_vo.geometry.se3 import invert, relative_poses
 

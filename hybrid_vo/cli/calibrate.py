@@ -26,7 +26,9 @@ def calibrate(
     ground-truth depth; median / 2.366 with learned depth), as YAML for --config."""
     import json
 
-    from hybrid_vo.cli.common import note, parse_seq
+    from hybrid_vo.cli.common import note
+
+    from hybrid_vo.datasets.selection import parse_seq
     from hybrid_vo.datasets.splits import TUNING_SEED
     from hybrid_vo.eval.calibrate import calibration_yaml, run_calibration
 

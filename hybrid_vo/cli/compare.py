@@ -33,7 +33,7 @@ def compare(
 ) -> None:
     """Run each method, print a Table-I style table, write poses, config.yaml, summary.json
     and plots."""
-    from hybrid_vo.cli.common import parse_frames, parse_seq, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_seq, parse_size
     from hybrid_vo.eval.compare import format_table, parse_methods, run_compare
 
     summary = run_compare(parse_seq(seq, raw_drives=True), root=root, camera=camera,

@@ -28,7 +28,9 @@ def depth_command(
     ``hybrid-vo map --depth-weights`` and ``--weights`` elsewhere."""
     from tqdm import tqdm
 
-    from hybrid_vo.cli.common import note, parse_frames, parse_seq
+    from hybrid_vo.cli.common import note
+
+    from hybrid_vo.datasets.selection import parse_frames, parse_seq
     from hybrid_vo.datasets.depth_io import write_depth_png
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.frontend.depth import load_depth_predictor

@@ -48,7 +48,7 @@ def eval_command(
         return
     import json
 
-    from hybrid_vo.cli.common import parse_frames
+    from hybrid_vo.datasets.selection import parse_frames
     from hybrid_vo.errors import InputError
     from hybrid_vo.eval import trajectory_eval as te
 
@@ -87,7 +87,9 @@ def eval_depth_command(
 
     import torch
 
-    from hybrid_vo.cli.common import note, parse_frames, parse_seq
+    from hybrid_vo.cli.common import note
+
+    from hybrid_vo.datasets.selection import parse_frames, parse_seq
     from hybrid_vo.datasets.factory import resolve_root
     from hybrid_vo.errors import InputError
     from hybrid_vo.eval.depth_eval import format_depth_report, parse_worlds, run_depth_eval
@@ -199,7 +201,7 @@ def eval_synthetic_command(
     world's compare outputs under OUT/NN/."""
     import json
 
-    from hybrid_vo.datasets.splits import parse_seqs
+    from hybrid_vo.datasets.selection import parse_seqs
     from hybrid_vo.eval.compare import check_baseline_camera, parse_methods
     from hybrid_vo.eval.synthetic_benchmark import run_synthetic_benchmark
 

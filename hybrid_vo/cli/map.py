@@ -35,7 +35,7 @@ def map_command(
 ) -> None:
     """Fuse every frame's depth into an OctoMap occupancy tree (map.bt, map.ot) and an Open3D
     TSDF (map.ply, mesh.ply); writes occupied.ply, preview.png and map_stats.json."""
-    from hybrid_vo.cli.common import parse_frames, parse_seq, parse_size
+    from hybrid_vo.datasets.selection import parse_frames, parse_seq, parse_size
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.errors import InputError
     from hybrid_vo.mapping.build import map_config, map_sequence

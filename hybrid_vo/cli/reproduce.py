@@ -33,8 +33,8 @@ def reproduce(
     OUT/summary.json, OUT/config.yaml (for `hybrid-vo compare --config`), OUT/weights/."""
     import yaml
 
-    from hybrid_vo.cli.common import parse_size
-    from hybrid_vo.datasets.splits import parse_seqs
+    from hybrid_vo.datasets.selection import parse_size
+    from hybrid_vo.datasets.selection import parse_seqs
     from hybrid_vo.errors import InputError
     from hybrid_vo.eval.compare import parse_methods
     from hybrid_vo.reproduce import Options

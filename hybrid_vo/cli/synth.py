@@ -40,7 +40,8 @@ def synth(
 
     Frames already written are kept (resume); a folder holding another world is refused.
     """
-    from hybrid_vo.cli.common import note, parse_seq, parse_size
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.datasets.selection import parse_seq, parse_size
     from hybrid_vo.errors import InputError
 
     w, h = parse_size(size)

@@ -19,18 +19,6 @@ FUSION_TUNING = ("00", "01", "02", "08", "09", "11", "12", "13")
 TUNING_SEED = 50
 
 
-def parse_seqs(text: str) -> list[str]:
-    """'3, 05,10' -> ['03', '05', '10']."""
-    out = []
-    for s in (text or "").split(","):
-        s = s.strip()
-        if s:
-            if not s.isdigit():
-                raise InputError(f"sequence ids must be numbers like 05, got {s!r}")
-            out.append(f"{int(s):02d}")
-    return out
-
-
 def refuse_test_split(seqs, what: str = "tuning") -> None:
     """InputError when any of ``seqs`` belongs to the paper's test split (which reports the
     results and so must never choose a setting or train a model)."""

@@ -99,7 +99,7 @@ def test_kitti_raw_drives_open_behind_the_same_factory(no_defaults):
 
 
 def test_parse_seq_takes_raw_drive_names_where_asked():
-    from hybrid_vo.cli.common import parse_seq
+    from hybrid_vo.datasets.selection import parse_seq
 
     assert parse_seq("5") == "05"
     assert parse_seq("2011_09_26_drive_0001_sync", raw_drives=True) == "2011_09_26_drive_0001_sync"
