@@ -91,7 +91,7 @@ class OdometryPipeline:
             return None
         import tempfile
 
-        from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
+        from hybrid_vo.frontend.depth_adapt_run import adapt_for_sequence
 
         out = self.out_dir
         if out is None:

@@ -56,7 +56,7 @@ def _adapted_weights(sequence, weights: Optional[Path], steps: int, config: Opti
     (one, OUT/depth_adapt/weights.pt, unless the config's depth.adapt.window is online)."""
     from hybrid_vo.cli.common import note
     from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.depth_adapt import adapt_for_sequence
+    from hybrid_vo.frontend.depth_adapt_run import adapt_for_sequence
     from hybrid_vo.odometry.config import PipelineConfig
 
     over = {"depth.adapt.enabled": True, "depth.adapt.steps": int(steps),

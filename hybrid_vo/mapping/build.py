@@ -137,7 +137,7 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     (created). depth: learned | gt | sgbm | auto (learned, else SGBM, else ground truth);
     poses: gt | fused (the pipeline runs in out/pipeline) | a KITTI pose file. Returns the
     map_stats.json content."""
-    from hybrid_vo.frontend.depth_adapt import adapted_weights_path
+    from hybrid_vo.frontend.depth_adapt_run import adapted_weights_path
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.mapping.poses import resolve_poses
 

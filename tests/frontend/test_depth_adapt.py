@@ -10,6 +10,7 @@ import torch
 
 from hybrid_vo.datasets.factory import open_synthetic_sequence
 from hybrid_vo.frontend import depth_adapt as da
+from hybrid_vo.frontend import depth_adapt_run as dar
 from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
 from hybrid_vo.frontend.depth_net import DepthNet
 from hybrid_vo.frontend.losses import monocular_pose_loss
@@ -194,7 +195,7 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, progress=False))
     seq = _LeftImagesOnly(world)
     notes: list = []
-    adapted = da.adapt_for_sequence(seq, cfg, tmp_path, notes)
+    adapted = dar.adapt_for_sequence(seq, cfg, tmp_path, notes)
     w = adapted.weights
     assert adapted.blocks == ((0, w),)
     rep = json.loads((tmp_path / "depth_adapt" / "report.json").read_text())
@@ -204,7 +205,7 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
     assert ck["extra"]["adapted"]["sequence"] == world.name
     assert net.f0 == pytest.approx(load_depth_net(DEFAULT_WEIGHTS)[0].f0 / rep["scale"])
     mtime = w.stat().st_mtime_ns
-    assert da.adapt_for_sequence(seq, cfg, tmp_path).weights == w and w.stat().st_mtime_ns == mtime   # reused
+    assert dar.adapt_for_sequence(seq, cfg, tmp_path).weights == w and w.stat().st_mtime_ns == mtime   # reused
 
     # the pipeline's step: PnP and the road read the adapted network, L-VO the one it trained on
     from hybrid_vo.frontend.depth_source import DepthSource
@@ -223,8 +224,8 @@ def test_adapt_for_sequence_reads_only_left_images_and_writes_reusable_weights(w
 
 
 def test_online_blocks_never_look_further_than_the_window():
-    assert da.online_blocks(10, 0) == [(0, 10, 0)] and da.online_blocks(10, 10) == [(0, 10, 0)]
-    blocks = da.online_blocks(10, 4)
+    assert dar.online_blocks(10, 0) == [(0, 10, 0)] and dar.online_blocks(10, 10) == [(0, 10, 0)]
+    blocks = dar.online_blocks(10, 4)
     assert blocks == [(0, 4, 0), (4, 8, 0), (8, 10, 4)]
     for first, end, lo in blocks:       # frame k's weights trained on frames lo..end only
         assert all(end <= k + 4 for k in range(first, end)) and first - lo <= 4
@@ -244,8 +245,8 @@ def test_online_adaptation_is_causal_and_feeds_each_block_its_weights(tmp_path):
         run=dataclasses.replace(cfg.run, progress=False))
     short, long = (open_synthetic_sequence(WORLD, frames=(40, 40 + n), size=(320, 96), reason=None,
                                            progress=False) for n in (11, 15))
-    a = da.adapt_for_sequence(short, cfg, tmp_path / "a")
-    b = da.adapt_for_sequence(long, cfg, tmp_path / "b")
+    a = dar.adapt_for_sequence(short, cfg, tmp_path / "a")
+    b = dar.adapt_for_sequence(long, cfg, tmp_path / "b")
     assert [f for f, _ in a.blocks] == [0, 4, 8] and [f for f, _ in b.blocks] == [0, 4, 8, 12]
     def same(wa, wb) -> bool:
         na, nb = load_depth_net(wa)[0], load_depth_net(wb)[0]
@@ -275,7 +276,7 @@ def test_an_interrupted_online_adaptation_resumes_to_the_uninterrupted_weights(t
         cfg.depth, adapt=da.DepthAdaptConfig(enabled=True, steps=2, batch=2, window=4, checkpoint_every=1)),
         run=dataclasses.replace(cfg.run, progress=False))
     seq = open_synthetic_sequence(WORLD, frames=(40, 49), size=(320, 96), reason=None, progress=False)
-    whole = da.adapt_for_sequence(seq, cfg, tmp_path / "whole")
+    whole = dar.adapt_for_sequence(seq, cfg, tmp_path / "whole")
 
     real_loss, calls = da.adaptation_loss, []
 
@@ -287,9 +288,9 @@ def test_an_interrupted_online_adaptation_resumes_to_the_uninterrupted_weights(t
 
     monkeypatch.setattr(da, "adaptation_loss", dying_loss)
     with pytest.raises(KeyboardInterrupt):
-        da.adapt_for_sequence(seq, cfg, tmp_path / "cut")
+        dar.adapt_for_sequence(seq, cfg, tmp_path / "cut")
     monkeypatch.setattr(da, "adaptation_loss", real_loss)
-    resumed = da.adapt_for_sequence(seq, cfg, tmp_path / "cut")
+    resumed = dar.adapt_for_sequence(seq, cfg, tmp_path / "cut")
     rep = json.loads((tmp_path / "cut" / "depth_adapt" / "report.json").read_text())
     assert [b["resumed_at"] for b in rep["blocks"]] == [0, 1, 0]
     for (_, wa), (_, wb) in zip(whole.blocks, resumed.blocks):
