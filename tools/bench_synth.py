@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 def bench_render(size, frames: int, runs: int, seq: str = "05", moving_cars: int = 5) -> dict:
     import numpy as np
 
-    from hybrid_vo.synth.export import T_cam0_cam, kitti_intrinsics
+    from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
     from hybrid_vo.synth.render import Renderer
     from hybrid_vo.synth.trajectory import generate_trajectory
     from hybrid_vo.synth.world import build_world
@@ -72,7 +72,7 @@ def write_preview(path: Path, size=(1241, 376), seq: str = "05", frame: int = 25
     import cv2
     import numpy as np
 
-    from hybrid_vo.synth.export import T_cam0_cam, kitti_intrinsics
+    from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
     from hybrid_vo.synth.render import Renderer
     from hybrid_vo.synth.trajectory import generate_trajectory
     from hybrid_vo.synth.world import build_world

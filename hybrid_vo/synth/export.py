@@ -41,6 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.synth.render_frames import FrameWriter, worker_count, worker_init, worker_render
+from hybrid_vo.synth.rig import calib_text
 
 FORMAT = "hybrid-vo-synth"
 VERSION = 9  # bump whenever the rendered world changes (cache folders are per version)
@@ -50,31 +52,7 @@ VERSION = 9  # bump whenever the rendered world changes (cache folders are per v
 #    slice of it; moving_cars is a density (per 1000 frames)
 ENV_KITTI = "HYBRID_VO_KITTI"
 
-# KITTI sequence 00 calibration (full resolution 1241 x 376)
-KITTI_FULL_SIZE = (1241, 376)
-KITTI_FX, KITTI_CX, KITTI_CY = 718.856, 607.1928, 185.2157
-# x offsets t_x = P[0,3] / fx of KITTI's rectified cameras (P_c = K [I | t_c])
-CAMERA_TX = {0: 0.0, 1: -386.1448 / 718.856, 2: 45.38225 / 718.856, 3: -337.2877 / 718.856}
-KITTI_TR = np.array([
-    [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
-    [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
-    [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01]])
 GENERATED = "generated"
-
-
-def kitti_intrinsics(size=(320, 96)):
-    """KITTI cam2 intrinsics (sequence 00) scaled to ``size`` (W, H)."""
-    from hybrid_vo.geometry.camera import Intrinsics
-
-    full = Intrinsics(KITTI_FX, KITTI_FX, KITTI_CX, KITTI_CY, *KITTI_FULL_SIZE)
-    return full if tuple(size) == KITTI_FULL_SIZE else full.scaled(int(size[0]), int(size[1]))
-
-
-def T_cam0_cam(camera: int) -> np.ndarray:
-    """Pose of rectified camera ``camera`` in camera 0 (a pure x translation, -t_x)."""
-    T = np.eye(4)
-    T[0, 3] = -CAMERA_TX[camera]
-    return T
 
 
 def _read_poses(path: Path) -> np.ndarray:
@@ -168,31 +146,10 @@ def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=Non
     return poses[:clip_length(seq, n_frames, poses, desc)].copy(), desc
 
 
-def _calib_text(size) -> str:
-    K = kitti_intrinsics(size).K
-    lines = []
-    for c in range(4):
-        P = K @ np.hstack([np.eye(3), np.array([[CAMERA_TX[c]], [0.0], [0.0]])])
-        lines.append(f"P{c}: " + " ".join(f"{x:.12e}" for x in P.ravel()))
-    lines.append("Tr: " + " ".join(f"{x:.12e}" for x in KITTI_TR.ravel()))
-    return "\n".join(lines) + "\n"
-
-
 def _atomic_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _write_png(path: Path, img: np.ndarray) -> None:
-    import cv2
-
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-        raise InputError("could not write image", path)
     os.replace(tmp, path)
 
 
@@ -291,7 +248,7 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
 
     # the layout is written once (same world, same content) and atomically
     if not (seq_dir / "calib.txt").is_file():
-        _atomic_text(seq_dir / "calib.txt", _calib_text(size))
+        _atomic_text(seq_dir / "calib.txt", calib_text(size))
     if not (seq_dir / "times.txt").is_file():
         _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
     if n < len(world_poses) and not (seq_dir / "world_poses.txt").is_file():
@@ -301,7 +258,7 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
         pose_file.parent.mkdir(parents=True, exist_ok=True)
         write_kitti_poses(pose_file, world_poses[:n])
 
-    writer = _FrameWriter(seq_dir, n, moving_cars > 0, right_flow)
+    writer = FrameWriter(seq_dir, n, moving_cars > 0, right_flow)
     todo = [k for k in todo if 0 <= k < n and not writer.done(k)]
     if not todo:
         return out_root
@@ -309,9 +266,9 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
     job = dict(seq=seq, poses0=world_poses, n=n, size=size, seed=seed, cars=cars, seq_dir=seq_dir,
                world_key=(seq, int(seed), cars, desc["sha256"], len(world_poses)),
                supersample=int(supersample), right_flow=bool(right_flow))
-    n_workers = _worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
+    n_workers = worker_count(len(todo), (size[0] * supersample, size[1] * supersample), workers)
     if n_workers <= 1:
-        _worker_init(job)  # the world is built before the progress bar starts
+        worker_init(job)  # the world is built before the progress bar starts
     bar = None
     if progress:
         from tqdm import tqdm
@@ -320,7 +277,7 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
     try:
         if n_workers <= 1:
             for k in todo:
-                _worker_render([k])
+                worker_render([k])
                 if bar is not None:
                     bar.update(1)
         else:
@@ -330,8 +287,8 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
             chunk = max(1, min(16, len(todo) // (4 * n_workers)))
             parts = [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
             with ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"),
-                                     initializer=_worker_init, initargs=(job,)) as pool:
-                for fut in as_completed([pool.submit(_worker_render, part) for part in parts]):
+                                     initializer=worker_init, initargs=(job,)) as pool:
+                for fut in as_completed([pool.submit(worker_render, part) for part in parts]):
                     done = fut.result()
                     if bar is not None:
                         bar.update(done)
@@ -339,102 +296,6 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
         if bar is not None:
             bar.close()
     return out_root
-
-
-def _worker_count(n_todo: int, size, workers: int | None) -> int:
-    """Processes to render with: ``workers``, else $HYBRID_VO_SYNTH_WORKERS, else up to 2
-    when the job is big enough to pay for starting them (a few seconds each)."""
-    if workers is None:
-        env = os.environ.get("HYBRID_VO_SYNTH_WORKERS")
-        if env:
-            try:
-                workers = int(env)
-            except ValueError:
-                raise InputError(f"HYBRID_VO_SYNTH_WORKERS must be an integer, got {env!r}") from None
-        else:
-            cost = n_todo * size[0] * size[1]
-            workers = min(2, os.cpu_count() or 1) if cost > 300 * 320 * 96 else 1
-    return max(1, min(int(workers), n_todo))
-
-
-class _FrameWriter:
-    """Paths of one frame's files and whether they are all there."""
-
-    def __init__(self, seq_dir: Path, n: int, with_mask: bool, right_flow: bool = False):
-        self.n = n
-        names = ["image_2", "image_3", "depth_2", "depth_3", "flow_2"] + (["mask_2", "mask_3"] if with_mask else []) \
-            + (["flow_3"] if right_flow else [])
-        self.dirs = {d: seq_dir / d for d in names}
-        for d in self.dirs.values():
-            d.mkdir(exist_ok=True)
-
-    def files(self, k: int) -> dict:
-        f = {d: self.dirs[d] / f"{k:06d}.png" for d in ("image_2", "image_3", "depth_2", "depth_3")}
-        for d in ("flow_2", "flow_3"):
-            if k + 1 < self.n and d in self.dirs:
-                f[d] = self.dirs[d] / f"{k:06d}.npy"
-        for d in ("mask_2", "mask_3"):
-            if d in self.dirs:
-                f[d] = self.dirs[d] / f"{k:06d}.png"
-        return f
-
-    def done(self, k: int) -> bool:
-        return all(p.is_file() for p in self.files(k).values())
-
-
-_STATE: dict = {}
-_LAST_WORLD: dict = {}  # (seq, seed, cars, trajectory sha256, frames) -> World, the last one built
-
-
-def _storable(depth: np.ndarray) -> np.ndarray:
-    """Depth the PNG format can hold: beyond 255.99 m (road straight to the horizon) is marked
-    invalid (0) rather than clipped to a wrong value."""
-    from hybrid_vo.datasets.depth_io import MAX_DEPTH_PNG
-
-    return np.where(depth < MAX_DEPTH_PNG, depth, 0.0).astype(np.float32)
-
-
-def _worker_init(job: dict) -> None:
-    """Build the world and renderer once per process."""
-    from hybrid_vo.synth.render import Renderer
-    from hybrid_vo.synth.world import build_world
-
-    key = job["world_key"]
-    world = _LAST_WORLD.get(key)
-    if world is None:
-        world = build_world(job["poses0"], seed=job["seed"], moving_cars=job["cars"], seq=job["seq"])
-        _LAST_WORLD.clear()  # one world kept per process, for the next clip of it
-        _LAST_WORLD[key] = world
-    _STATE.clear()
-    _STATE.update(job=job, renderer=Renderer(world, kitti_intrinsics(job["size"]), supersample=job["supersample"]),
-                  writer=_FrameWriter(job["seq_dir"], job["n"], job["cars"] > 0, job["right_flow"]))
-
-
-def _worker_render(frames: list) -> int:
-    """Render and write the given frames (both cameras, depth, flow, mask); returns the count."""
-    from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
-
-    poses0, renderer, writer = _STATE["job"]["poses0"], _STATE["renderer"], _STATE["writer"]
-    n = writer.n  # frames of the folder: frame n-1 has no flow even where the world goes on
-    T2, T3 = T_cam0_cam(2), T_cam0_cam(3)
-    for k in frames:
-        f = writer.files(k)
-        t = k * 0.1
-        nxt2 = poses0[k + 1] @ T2 if k + 1 < n else None
-        nxt3 = poses0[k + 1] @ T3 if k + 1 < n and "flow_3" in f else None
-        left, right = renderer.render_views([(poses0[k] @ T2, nxt2), (poses0[k] @ T3, nxt3)], t, t + 0.1)
-        write_depth_png(f["depth_2"], _storable(left.depth))
-        write_depth_png(f["depth_3"], _storable(right.depth))
-        if "flow_2" in f:
-            write_flow(f["flow_2"], left.flow)
-        if "flow_3" in f:
-            write_flow(f["flow_3"], right.flow)
-        if "mask_2" in f:
-            _write_png(f["mask_2"], (left.moving * 255).astype(np.uint8))
-            _write_png(f["mask_3"], (right.moving * 255).astype(np.uint8))
-        _write_png(f["image_3"], right.rgb)
-        _write_png(f["image_2"], left.rgb)
-    return len(frames)
 
 
 def default_cache_dir() -> Path:

@@ -142,7 +142,7 @@ def test_associated_inputs_on_disk_and_road_rescaled(tmp_path, monkeypatch):
 def test_road_depth_factors_undo_a_long_depth():
     """A flat road whose depth reads 30 % long: the factor converges to 1 / 1.3."""
     from hybrid_vo.road.stream import road_depth_factors
-    from hybrid_vo.synth.export import kitti_intrinsics
+    from hybrid_vo.synth.rig import kitti_intrinsics
 
     intr = kitti_intrinsics((320, 96))
     v = np.arange(96, dtype=np.float64)[:, None] * np.ones((1, 320))

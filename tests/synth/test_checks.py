@@ -2,7 +2,7 @@
 import numpy as np
 
 from hybrid_vo.synth.checks import camera_clearance
-from hybrid_vo.synth.export import kitti_intrinsics
+from hybrid_vo.synth.rig import kitti_intrinsics
 
 
 def _road(h):

@@ -11,7 +11,8 @@ import pytest
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import backproject, pixel_grid, project
 from hybrid_vo.geometry.se3 import invert
-from hybrid_vo.synth.export import VERSION, T_cam0_cam, ensure_synthetic_sequence, export_sequence, kitti_intrinsics
+from hybrid_vo.synth.export import VERSION, ensure_synthetic_sequence, export_sequence
+from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
 from hybrid_vo.synth.render import Renderer
 from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M, default_length, generate_trajectory
 from hybrid_vo.synth.objects import car_mesh
@@ -111,9 +112,9 @@ def test_flow_is_exact_for_static_pixels_and_warps_moving_ones(scene):
 def _written_calib(tmp_path, size):
     """The calib.txt the exporter writes at ``size``, read back."""
     from hybrid_vo.datasets.calib import read_odometry_calib
-    from hybrid_vo.synth.export import _calib_text
+    from hybrid_vo.synth.rig import calib_text
 
-    (tmp_path / "calib.txt").write_text(_calib_text(size))
+    (tmp_path / "calib.txt").write_text(calib_text(size))
     return read_odometry_calib(tmp_path / "calib.txt")
 
 
