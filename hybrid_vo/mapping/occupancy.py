@@ -17,14 +17,11 @@ asks for two), and a wrong depth in front of a real surface is carved away by th
 other views that pass through it. This is the multi-view outlier removal the paper relies on;
 tools/eval_map.py measures the trade-off (stricter: more accurate, less complete).
 
-Speed (issue 14): the live tree is OctoMap's ``ColorOcTree``, whose colour per node replaces a
-Python-side colour table. Scans go in with ``lazy_eval`` and the tree is pruned and its inner
-nodes refreshed every ``prune_every`` scans and before any query or file write: pyoctomap's
-``insertPointCloud`` otherwise walks the whole tree after every scan (``updateInnerOccupancy``),
-a cost that grows with the map. With ``discretize`` each scan casts one ray per end voxel
-(to the mean of the points in it, with their mean colour) instead of one per pixel; the end
-voxel of every pixel is the same, the free space along the bundle of rays to one voxel is
-nearly so (tools/eval_map.py measures the effect).
+Speed: the live tree is OctoMap's ``ColorOcTree`` (a colour per node). Scans go in with
+``lazy_eval``; the tree is pruned and its inner nodes refreshed every ``prune_every`` scans and
+before any query or file write (``insertPointCloud`` otherwise walks the whole tree after every
+scan). With ``discretize`` each scan casts one ray per end voxel (to the mean of its points, with
+their mean colour) instead of one per pixel: the same end voxels, nearly the same free space.
 
 Each voxel's colour is the mean colour of the points that hit it in the latest scan that hit
 it (OctoMap's ``ColorOcTree`` keeps one colour per node; the .bt format is colourless).
@@ -36,8 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_vo.errors import InputError
-
-_KEY_OFFSET = 32768  # OctoMap's tree_max_val at depth 16: key = floor(x / res) + 32768
+from hybrid_vo.mapping.octree_keys import KEY_OFFSET, discretize_scan, expand_leaves
 
 
 def logit(p: float) -> float:
@@ -126,53 +122,6 @@ def tree_from_stream(cls, data: bytes, cfg: OccupancyConfig, prefix: str, failur
     return tree
 
 
-def pack_keys(keys: np.ndarray) -> np.ndarray:
-    """(N, 3) OctoMap keys (16 bits each) -> (N,) int64, one number per voxel."""
-    k = np.asarray(keys).astype(np.int64)
-    return (k[:, 0] << 32) | (k[:, 1] << 16) | k[:, 2]
-
-
-def unpack_keys(packed: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`pack_keys`."""
-    p = np.asarray(packed, np.int64)
-    return np.stack([(p >> 32) & 0xFFFF, (p >> 16) & 0xFFFF, p & 0xFFFF], -1)
-
-
-def discretize_scan(points: np.ndarray, colors: np.ndarray | None, resolution: float
-                    ) -> tuple[np.ndarray, np.ndarray | None]:
-    """One point per voxel of edge ``resolution``: the mean of the points (N, 3) in it, with
-    their mean colour (N, 3) uint8. Returns (M, 3) float64 and (M, 3) float (0..255) or None."""
-    keys = np.floor(points / resolution).astype(np.int64)
-    lo = keys.min(0)
-    k = keys - lo
-    span = k.max(0) + 1
-    packed = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
-    uniq, inv, counts = np.unique(packed, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    M = len(uniq)
-    mean = np.stack([np.bincount(inv, points[:, j], M) for j in range(3)], -1) / counts[:, None]
-    if colors is None:
-        return mean, None
-    col = np.stack([np.bincount(inv, colors[:, j].astype(float), M) for j in range(3)], -1) / counts[:, None]
-    return mean, col
-
-
-def expand_leaves(lower: np.ndarray, depth: np.ndarray, to_depth: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """Leaves given by their lowest key (N, 3) and depth (N,) split into nodes at depth
-    ``to_depth`` (coarser leaves only; finer ones are kept). Returns the lowest keys (M, 3) and
-    the index (M,) of the leaf each comes from, in leaf order (x slowest within a leaf)."""
-    d = depth.astype(np.int64)
-    n = np.where(d < to_depth, 1 << np.maximum(to_depth - d, 0), 1)      # nodes per axis
-    step = 1 << np.maximum(16 - np.maximum(d, to_depth), 0)              # keys per node
-    counts = n ** 3
-    src = np.repeat(np.arange(len(d)), counts)
-    start = np.cumsum(counts) - counts
-    t = np.arange(counts.sum()) - start[src]
-    nn = n[src]
-    ijk = np.stack([t // (nn * nn), (t // nn) % nn, t % nn], -1)
-    return lower[src] + ijk * step[src, None], src
-
-
 class OccupancyMap:
     """An OctoMap occupancy tree fed one scan (frame) at a time, with a colour per voxel.
 
@@ -232,11 +181,11 @@ class OccupancyMap:
     # --- keys --------------------------------------------------------------------------
     def keys_of(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) int64 OctoMap keys of points (metres)."""
-        return np.floor(np.asarray(points, float) / self._tree.getResolution()).astype(np.int64) + _KEY_OFFSET
+        return np.floor(np.asarray(points, float) / self._tree.getResolution()).astype(np.int64) + KEY_OFFSET
 
     def centers_of(self, keys: np.ndarray) -> np.ndarray:
         """(N, 3) voxel centres of OctoMap keys."""
-        return (np.asarray(keys, float) - _KEY_OFFSET + 0.5) * self._tree.getResolution()
+        return (np.asarray(keys, float) - KEY_OFFSET + 0.5) * self._tree.getResolution()
 
     # --- sliding window ------------------------------------------------------------------
     @property
@@ -247,7 +196,7 @@ class OccupancyMap:
         """(T,) distance (m) from ``origin`` to the cubes of tiles (T, 3) (tile coordinates)."""
         res = self.cfg.resolution
         edge = res * (1 << self._tile_shift)
-        lo = (tiles.astype(float) * (1 << self._tile_shift) - _KEY_OFFSET) * res
+        lo = (tiles.astype(float) * (1 << self._tile_shift) - KEY_OFFSET) * res
         gap = np.maximum(np.maximum(lo - origin, origin - (lo + edge)), 0.0)
         return np.linalg.norm(gap, axis=1)
 
