@@ -67,7 +67,8 @@ def run_clip(seq, cfg, cfg_tv=None) -> dict:
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.correspondences import refine_with_klt, select_correspondences
-    from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose
+    from hybrid_vo.geometry.pnp import estimate_relative_pose
+    from hybrid_vo.geometry.pnp_types import PnPConfig
     from hybrid_vo.road import (RoadTracker, dense_road_matches, fit_road_homography, fit_road_plane,
                                          points_from_depth, two_view_tracker,
                                          points_from_two_view, road_region)

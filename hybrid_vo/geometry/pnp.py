@@ -9,7 +9,7 @@ backward checked, optionally LK-refined flow vectors) and solved by ``PnPConfig.
 - "essential" (DF-VO style): the five-point essential matrix of the same matches (OpenCV USAC)
   gives rotation and translation direction from the flow alone; the metric length of the
   translation is a 1-D robust fit of the depth-lifted points' reprojection
-  (:func:`fit_translation_scale`). Depth errors reach only the scale.
+  (:func:`~hybrid_vo.geometry.pnp_essential.fit_translation_scale`). Depth errors reach only the scale.
 - "auto" (default): essential, and PnP where the essential step is ill posed (too little
   parallax: turning on the spot, creeping) or fails.
 
@@ -36,123 +36,17 @@ that could hide under that flow; slow but clearly measured motion keeps its PnP 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import cv2
 import numpy as np
 
-from hybrid_vo.geometry.camera import Intrinsics, backproject, project, projection_jacobian
+from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.correspondences import (Correspondences, median_flow_magnitude,
                                                 refine_with_warp, rigid_warp_jacobian,
                                                 refine_with_klt, select_correspondences)
-from hybrid_vo.geometry.pnp_covariance import essential_covariance, pose_covariance
-from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle, so3_exp
-
-FAILED_SIGMA = (1.0, 10.0)  # (rad, m) standard deviations of a failed estimate
-
-
-@dataclass
-class PnPConfig:
-    """Settings of the PnP/RANSAC stream (pixels at the working image size)."""
-
-    # "pnp": PnP on the depth-lifted points; "essential": rotation and direction from the
-    # five-point essential matrix of the same correspondences, metric scale from the depth
-    # (scale_fit below), so depth errors reach the scale only; "auto": essential, PnP where
-    # the parallax is too small (turning on the spot, creeping) or the essential step fails,
-    # or where PnP's rotation disagrees and explains the epipolar geometry as well
-    method: str = "auto"
-    essential_px: float = 0.5              # five-point RANSAC threshold (px)
-    min_parallax_deg: float = 0.25         # median inlier parallax needed by the essential mode
-    max_disagreement_deg: float = 1.0      # auto: essential vs PnP rotation beyond which they are checked
-    point_depth_sigma: float = 0.3         # essential mode's covariance: relative depth prior per point
-    # essential mode's scale: "reprojection" (1-D Gauss-Newton of the k+1 reprojection of the
-    # depth-lifted points, weighted by their sensitivity) or "ratio" (median of depth over
-    # triangulated depth on points of enough parallax; the threshold biases it up at stride 1)
-    scale_fit: str = "reprojection"
-    grid: tuple[int, int] = (16, 6)        # cells along u, v for spreading correspondences
-    per_cell: int = 6                      # pixels kept per cell
-    fb_thresh_px: float = 1.0              # forward-backward error limit
-    min_depth: float = 1.0                 # m; nearer points are not trusted
-    max_depth: float = 120.0               # m; farther points (and sky) are not used
-    # learned depth with a confidence channel: pixels less confident than this lend no depth
-    # (the essential mode keeps them for the rotation); 0 = every pixel's depth
-    min_depth_confidence: float = 0.0
-    ransac_px: float = 0.7                 # RANSAC inlier threshold (px; 1.0 lets biased tails in)
-    ransac_iters: int = 200
-    ransac_confidence: float = 0.999
-    refine: str = "lm"                     # "lm" | "sqpnp" | "none"
-    refit_rounds: int = 4                  # re-score all points and refit on the new inliers, at most this often
-    klt_refine: bool = True                # refine chosen flow targets with LK (needs images)
-    klt_fb_px: float = 0.3                 # LK forward-backward limit
-    klt_win: int = 7                       # LK window (px); small: the road shears patches
-    klt_levels: int = 2                    # LK pyramid levels above the image
-    klt_symmetric: bool = False            # split the LK round-trip residual between tracks
-    # after the first solve, polish the LK targets with each patch's deformation under that
-    # motion (correspondences.refine_with_warp: LK models a translation only and misreads the
-    # road's stretching patches) and solve again, kept unless looser than the first; the
-    # fast preset turns it off (docs/decisions.md, "Figures behind the config")
-    klt_warp: bool = True
-    # with klt_warp, polish the stride-s skip factors too (most of the polish's rotation gain)
-    klt_warp_skips: bool = True
-    min_points: int = 20
-    min_inliers: int = 15
-    min_inlier_ratio: float = 0.25
-    min_inlier_cells: int = 6              # inliers must cover at least this many grid cells
-    stationary_px: float = 0.3             # median static flow below this: the car stands
-    min_pixel_sigma: float = 0.3           # floor of the residual standard deviation (px)
-    depth_scale_sigma: float = 0.03        # relative std of the depth's common scale error
-    # variance multipliers of the reprojection covariance: flow errors are correlated across
-    # pixels, so sigma^2 (J^T J)^-1 is over-confident; calibrated with SGBM depth on training
-    # worlds (`hybrid-vo calibrate`: mean 3-dof NEES of each block = 3)
-    cov_scale_rot: float = 4.7
-    cov_scale_trans: float = 8.4
-    # the same for the essential mode's covariance, calibrated with the shipped learned depth
-    # on training worlds (`hybrid-vo calibrate --seqs 00,02 --seed 50`: median block NEES /
-    # 2.366, the chi2(3) median); recalibrate whenever the depth weights change
-    essential_cov_scale_rot: float = 1.08
-    essential_cov_scale_trans: float = 1.52
-    max_translation: float = 5.0           # m per frame; more is implausible for a car
-    max_rotation: float = 0.35             # rad per frame
-    max_translation_sigma: float = 1.0     # m; a looser solution is degenerate
-
-
-@dataclass
-class PnPResult:
-    """One relative-pose estimate of the PnP stream.
-
-    T_rel: (4,4) camera k+1 in camera k; cov: (6,6) (rotation, translation), frame of camera
-    k; ok: usable as a factor; status: "ok", "stationary" or the reason of failure;
-    n_points / n_inliers: correspondences used / RANSAC inliers; rms_px: inlier reprojection
-    RMS; median_flow_px: median static flow magnitude.
-    """
-
-    T_rel: np.ndarray
-    cov: np.ndarray
-    ok: bool
-    status: str
-    n_points: int = 0
-    n_inliers: int = 0
-    rms_px: float = float("nan")
-    median_flow_px: float = float("nan")
-    extras: dict = field(default_factory=dict)
-
-
-def failed(status: str, **kw) -> PnPResult:
-    """An explicit failure: identity pose with an inflated covariance, ok=False."""
-    sr, st = FAILED_SIGMA
-    cov = np.diag([sr**2] * 3 + [st**2] * 3)
-    return PnPResult(np.eye(4), cov, False, status, **kw)
-
-
-def _check_inliers(inl: np.ndarray, n: int, cells: np.ndarray | None, cfg: PnPConfig) -> PnPResult | None:
-    """The failure for too few inliers (count, ratio) or too little grid coverage, else None."""
-    n_in = len(inl)
-    if n_in < cfg.min_inliers or n_in < cfg.min_inlier_ratio * n:
-        return failed("too_few_inliers", n_points=n, n_inliers=n_in)
-    if cells is not None and len(np.unique(np.asarray(cells)[inl])) < cfg.min_inlier_cells:
-        return failed("degenerate", n_points=n, n_inliers=n_in,
-                      extras={"reason": "inliers cover too few grid cells"})
-    return None
+from hybrid_vo.geometry.pnp_covariance import pose_covariance
+from hybrid_vo.geometry.pnp_essential import solve_essential
+from hybrid_vo.geometry.pnp_types import PnPConfig, PnPResult, check_inliers, failed
+from hybrid_vo.geometry.se3 import invert, make_pose, rotation_angle
 
 
 def _refine(obj: np.ndarray, img: np.ndarray, K: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
@@ -204,7 +98,7 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
             inl = new
             rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
     n_in = len(inl)
-    bad = _check_inliers(inl, n, cells, cfg)
+    bad = check_inliers(inl, n, cells, cfg)
     if bad is not None:
         return bad
 
@@ -299,121 +193,6 @@ def estimate_relative_pose(flow: np.ndarray, depth_k: np.ndarray, intr: Intrinsi
     return res
 
 
-def fit_translation_scale(X_k: np.ndarray, uv_k1: np.ndarray, R: np.ndarray, t_unit: np.ndarray,
-                          intr: Intrinsics, s0: float, huber_px: float = 1.0, iters: int = 6
-                          ) -> tuple[float, float]:
-    """Metric length s of the translation given rotation and direction (X_1 = R X_0 + s t_unit)
-    and depth-lifted points X_k (N, 3) of frame k with their pixels uv_k1 (N, 2) in k+1:
-    Huber-weighted Gauss-Newton on the k+1 reprojection error from s0. Every point counts by
-    how much its pixel moves with s (far and low-parallax points hardly do), so there is no
-    parallax threshold to bias the scale. Returns (s, relative std of s)."""
-    base = X_k @ R.T
-
-    def residuals(sv):  # k+1 reprojection residuals (n, 2) of the points in front, their mask
-        P1 = base + sv * t_unit
-        ok = P1[:, 2] > 1e-3
-        return P1[ok], ok, project(P1[ok], intr)[0] - uv_k1[ok]
-
-    def costs(svs):  # (G,) Huber costs of the k+1 reprojection at lengths svs (points behind: huber_px)
-        P1 = base[None] + np.asarray(svs, float)[:, None, None] * t_unit       # (G, N, 3)
-        ok = P1[..., 2] > 1e-3
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = project(P1, intr)[0]
-        e = np.where(ok, np.linalg.norm(uv - uv_k1[None], axis=-1), huber_px)
-        return np.sum(np.where(e <= huber_px, 0.5 * e**2, huber_px * (e - 0.5 * huber_px)), axis=1)
-
-    # a coarse log-spaced search around s0 first: Gauss-Newton alone can walk into the wrong
-    # basin when a few near points dominate
-    grid = float(s0) * np.exp(np.linspace(-1.0, 1.0, 41))
-    s = float(grid[int(np.argmin(costs(grid)))])
-    var = np.inf
-    for _ in range(iters):
-        P, ok, r = residuals(s)
-        if ok.sum() < 6:
-            return float(s0), 1.0
-        J = projection_jacobian(P, intr) @ t_unit                             # d uv / d s, (n, 2)
-        e = np.linalg.norm(r, axis=1)
-        w = np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
-        h = float(np.sum(w[:, None] * J * J))
-        if h <= 1e-12:
-            return float(s0), 1.0
-        step = -float(np.sum(w[:, None] * J * r)) / h
-        s = max(s + step, 1e-6)
-        sigma2 = float(np.sum(w[:, None] * r * r)) / max(2 * len(r) - 1, 1)
-        var = sigma2 / h
-        if abs(step) < 1e-6 * max(s, 1e-3):
-            break
-    return s, float(np.sqrt(var)) / s
-
-
-def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, intr: Intrinsics,
-                    cfg: PnPConfig | None = None, cells: np.ndarray | None = None) -> PnPResult:
-    """Relative pose from the essential matrix of matches uv_k -> uv_k1 ((N, 2) px), with the
-    metric scale from the depth of frame k at uv_k ((N,) m, NaN where none): the median over
-    well-triangulated inliers of depth / triangulated depth (unit baseline), which with
-    ``cfg.scale_fit == "reprojection"`` (default) only starts :func:`fit_translation_scale`.
-
-    The covariance is that of the pose given the scaled triangulated points (the reprojection
-    Jacobian with each point's depth marginalised, :func:`essential_covariance`) plus the
-    scale term: the common depth-scale error (``depth_scale_sigma``) and the spread of the
-    per-point ratios, times t t^T. Fails
-    ("low_parallax", "too_few_inliers", "degenerate", "implausible") rather than guess.
-    """
-    from hybrid_vo.geometry.two_view import essential_step, relative_from_essential, triangulate
-
-    cfg = cfg or PnPConfig()
-    n = len(uv_k)
-    if n < max(cfg.min_points, 8):
-        return failed("too_few_points", n_points=n)
-    est = essential_step(uv_k, uv_k1, intr.K, thresh_px=cfg.essential_px,
-                         prob=cfg.ransac_confidence, min_inliers=cfg.min_inliers)
-    if est is None:
-        return failed("too_few_inliers", n_points=n)
-    inl = np.flatnonzero(est.inliers)
-    n_in = len(inl)
-    bad = _check_inliers(inl, n, cells, cfg)
-    if bad is not None:
-        return bad
-    X, parallax = triangulate(uv_k[inl], uv_k1[inl], intr.K, est.R, est.t)
-    if not np.isfinite(parallax).any() or float(np.median(parallax)) < cfg.min_parallax_deg:
-        return failed("low_parallax", n_points=n, n_inliers=n_in)
-    d = np.asarray(depth_k, float)[inl]
-    good = (np.isfinite(X).all(1) & (X[:, 2] > 0) & (parallax >= cfg.min_parallax_deg)
-            & np.isfinite(d) & (d > 0))
-    if good.sum() < cfg.min_inliers:
-        return failed("low_parallax", n_points=n, n_inliers=n_in)
-    log_ratio = np.log(d[good] / X[good, 2])
-    med = float(np.median(log_ratio))
-    scale = float(np.exp(med))
-    spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
-    if cfg.scale_fit == "reprojection":
-        dv = np.isfinite(d) & (d > 0)          # pixels without depth served E only
-        scale, spread = fit_translation_scale(backproject(d[dv], intr, uv_k[inl][dv]), uv_k1[inl][dv],
-                                              est.R, est.t, intr, scale, huber_px=cfg.essential_px * 2)
-    elif cfg.scale_fit != "ratio":
-        raise ValueError(f"PnPConfig.scale_fit must be reprojection or ratio, got {cfg.scale_fit!r}")
-    T_rel = relative_from_essential(est.R, est.t, scale)
-    t = T_rel[:3, 3]
-    P1 = scale * X @ est.R.T + scale * est.t
-    ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
-    rays = X[ok_pts] / X[ok_pts, 2:3]
-    scales = (cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
-    cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg.point_depth_sigma,
-                                cfg.min_pixel_sigma, scales, res_k=project(rays, intr)[0] - uv_k[inl][ok_pts])
-           if ok_pts.sum() >= 6 else None)
-    if cov is None:
-        return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
-    cov[3:, 3:] += (cfg.depth_scale_sigma**2 + spread**2) * np.outer(t, t)
-    extras = {"method": "essential", "scale": scale, "scale_spread": spread,
-              "median_parallax_deg": float(np.median(parallax))}
-    if not np.all(np.isfinite(cov)) or np.sqrt(np.max(np.diag(cov)[3:])) > cfg.max_translation_sigma:
-        return failed("degenerate", n_points=n, n_inliers=n_in,
-                      extras={**extras, "reason": "translation unobservable"})
-    if np.linalg.norm(t) > cfg.max_translation or rotation_angle(T_rel[:3, :3]) > cfg.max_rotation:
-        return failed("implausible", n_points=n, n_inliers=n_in, extras=extras)
-    return PnPResult(T_rel, cov, True, "ok", n_points=n, n_inliers=n_in, extras=extras)
-
-
 def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
                                cfg: PnPConfig | None = None) -> PnPResult:
     """Solve the pair from the chosen pixels of frame k by ``cfg.method``: the essential
@@ -455,10 +234,3 @@ def solve_from_correspondences(corr: Correspondences, intr: Intrinsics,
     return ess
 
 
-def perturb_pose(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """T perturbed in the frame-of-camera-k convention: R' = Exp(d_theta) R, t' = t + d_t,
-    xi = (d_theta, d_t) (6,). Used to sample and to test covariances."""
-    out = np.array(T, dtype=float)
-    out[:3, :3] = so3_exp(xi[:3]) @ out[:3, :3]
-    out[:3, 3] = out[:3, 3] + xi[3:]
-    return out

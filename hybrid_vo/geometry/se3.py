@@ -186,3 +186,12 @@ def cov_local_to_first(T_rel: np.ndarray, cov_local: np.ndarray) -> np.ndarray:
     """Inverse of :func:`cov_first_to_local`."""
     B = _rot_block(np.asarray(T_rel)[:3, :3])
     return B @ np.asarray(cov_local) @ B.T
+
+
+def perturb_pose(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """T perturbed in the frame-of-camera-k convention: R' = Exp(d_theta) R, t' = t + d_t,
+    xi = (d_theta, d_t) (6,). Used to sample and to test covariances."""
+    out = np.array(T, dtype=float)
+    out[:3, :3] = so3_exp(xi[:3]) @ out[:3, :3]
+    out[:3, 3] = out[:3, 3] + xi[3:]
+    return out

@@ -10,7 +10,7 @@ from typing import Literal
 
 from hybrid_vo.config import field
 from hybrid_vo.frontend.depth_adapt import DepthAdaptConfig
-from hybrid_vo.geometry.pnp import PnPConfig
+from hybrid_vo.geometry.pnp_types import PnPConfig
 from hybrid_vo.road.config import RoadStreamConfig
 from hybrid_vo.streams import ALL_STREAMS, StreamName
 

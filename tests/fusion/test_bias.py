@@ -10,7 +10,7 @@ import pytest
 from hybrid_vo.errors import InputError
 from hybrid_vo.fusion.bias import align_to_reference, apply_correction, correction_at, pair_bias
 from hybrid_vo.fusion.nees import relative_pose_error
-from hybrid_vo.geometry.pnp import perturb_pose
+from hybrid_vo.geometry.se3 import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, so3_exp, so3_log
 from hybrid_vo.fusion.streams import align_lvo, fuse, lvo_aligner
 from hybrid_vo.odometry.config import FusionConfig

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hybrid_vo.fusion import PoseGraph, cov_first_to_local, mean_nees, nees, relative_pose_error
-from hybrid_vo.geometry.pnp import perturb_pose
+from hybrid_vo.geometry.se3 import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, adjoint, invert, pose_from_xyz_euler, relative_poses
 
 

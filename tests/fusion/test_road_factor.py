@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybrid_vo.fusion.streams import fuse
-from hybrid_vo.geometry.pnp import perturb_pose
+from hybrid_vo.geometry.se3 import perturb_pose
 from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, relative_poses
 from hybrid_vo.odometry.config import FusionConfig, RoadStreamConfig
 from hybrid_vo.odometry.results import StreamResults

@@ -7,7 +7,8 @@ import pytest
 
 from hybrid_vo.geometry.camera import Intrinsics, backproject, project
 from hybrid_vo.geometry.correspondences import forward_backward_error, select_correspondences
-from hybrid_vo.geometry.pnp import PnPConfig, estimate_relative_pose, solve_pnp
+from hybrid_vo.geometry.pnp import estimate_relative_pose, solve_pnp
+from hybrid_vo.geometry.pnp_types import PnPConfig
 from hybrid_vo.geometry.pnp_covariance import reprojection_jacobian
 from hybrid_vo.geometry.se3 import invert, pose_from_xyz_euler, so3_exp, so3_log
 
@@ -333,7 +334,7 @@ def test_solve_pnp_too_few_points():
 def test_translation_scale_fit_is_unbiased_by_flow_noise():
     """Scale from the reprojection of depth-lifted points: noisy flow leaves it unbiased (the
     median-ratio estimate on points above a parallax threshold is biased up by the selection)."""
-    from hybrid_vo.geometry.pnp import fit_translation_scale
+    from hybrid_vo.geometry.pnp_essential import fit_translation_scale
 
     rng = np.random.default_rng(5)
     depth = street_depth()
