@@ -70,7 +70,7 @@ def training_clips(weights: str | Path) -> set[str]:
     so name such weights only when you know that)."""
     import torch
 
-    from hybrid_vo.frontend.depth_train import parse_entry
+    from hybrid_vo.datasets.entries import parse_entry
 
     ck = torch.load(str(weights), map_location="cpu", weights_only=False)
     data = ((ck.get("config") or {}).get("data") or {}) if isinstance(ck, dict) else {}

@@ -25,12 +25,7 @@ from pathlib import Path
 from typing import Literal
 
 from hybrid_vo.datasets.shared import shared_data_dir
-from hybrid_vo.errors import InputError
-
-# the one locator of the development data; the old private name stays for
-# hybrid_vo/frontend/flow_train.py, which imports it
-_shared_data = shared_data_dir
-
+from hybrid_vo.datasets.entries import open_entry, open_raw_drive, open_synthetic
 
 @dataclass
 class DepthNetConfig:
@@ -111,38 +106,6 @@ class DepthTrainConfig:
     data: DepthDataConfig = field(default_factory=DepthDataConfig)
 
 
-def parse_entry(entry: str) -> tuple[str, int, tuple[int | None, int | None] | None]:
-    """"SEQ/CAMERA" or "SEQ/CAMERA/A:B" -> (seq, camera, frames (A, B) or None)."""
-    parts = str(entry).split("/")
-    try:
-        if len(parts) not in (2, 3):
-            raise ValueError
-        frames = None
-        if len(parts) == 3:
-            a, b = parts[2].split(":")
-            frames = (int(a) if a.strip() else None, int(b) if b.strip() else None)
-        return f"{int(parts[0]):02d}", int(parts[1]), frames
-    except ValueError:
-        raise InputError(f"training config: sequence entries look like '01/0' (SEQ/CAMERA) or "
-                         f"'01/0/0:40' (frames 0..39), got {entry!r}") from None
-
-
-def _parse_entry(entry: str) -> tuple[str, int]:
-    """"SEQ/CAMERA" -> (seq, camera); a frame range is refused here (see :func:`parse_entry`)."""
-    seq, cam, frames = parse_entry(entry)
-    if frames is not None:
-        raise InputError(f"training config: {entry!r}: a frame range is not supported here")
-    return seq, cam
-
-
-def open_entry(root: Path, entry: str, size):
-    """The KITTI odometry Sequence an entry names, at ``size``."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
-    seq, cam, frames = parse_entry(entry)
-    return KittiOdometry(root, seq, camera=cam, frames=frames, size=tuple(size) if size else None)
-
-
 def open_trajectory_world(d: DepthDataConfig, entry: str, size):
     """The synthetic world a "SEQ:SEED:A:B" entry names, along the real trajectory of SEQ."""
     from hybrid_vo.datasets.factory import open_trajectory_world as open_world
@@ -157,14 +120,6 @@ def _kitti_root(cfg: DepthDataConfig) -> Path:
 
 def _raw_root(cfg: DepthDataConfig) -> Path:
     return Path(cfg.kitti_raw_root) if cfg.kitti_raw_root else shared_data_dir() / "kitti_raw"
-
-
-def _open_raw(root: Path, drive: str, size):
-    """A KITTI raw drive ("DATE/DATE_drive_XXXX_sync") as a stereo Sequence (grey cams 0/1)."""
-    from hybrid_vo.datasets.kitti_raw import KittiRaw
-
-    date, name = drive.split("/")
-    return KittiRaw(root / date, name, camera=0, size=size)
 
 
 def build_datasets(cfg: DepthTrainConfig, log=print):
@@ -188,8 +143,8 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
             t = open_entry(root, e, hi) if cfg.w_sgbm > 0 else None
             stereo += stereo_samples(s, f0, teacher=t)
         for drive in d.raw_drives:
-            s = _open_raw(_raw_root(d), drive, size)
-            t = _open_raw(_raw_root(d), drive, hi) if cfg.w_sgbm > 0 else None
+            s = open_raw_drive(_raw_root(d), drive, size)
+            t = open_raw_drive(_raw_root(d), drive, hi) if cfg.w_sgbm > 0 else None
             stereo += stereo_samples(s, f0, step=d.raw_step, teacher=t)
     if cfg.w_mono > 0:
         for e in d.mono:
@@ -227,15 +182,6 @@ def build_datasets(cfg: DepthTrainConfig, log=print):
                                        crop_width=cfg.crop_width)
         log(f"depth data: {kind}: {len(samples)} samples" + ("" if w[kind] > 0 else " (mode off)"))
     return MixedDepthDataset(modes), {"stereo": val_stereo, "synth": synth_val}
-
-
-def open_synthetic(seq: str, size, n_frames: int, seed: int, cache: str | Path | None = None):
-    """Frames 0..n_frames-1 of the cached synthetic world (seq, seed) as a Sequence with depth
-    and flow (hybrid_vo.datasets.factory.open_synthetic_sequence)."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-
-    return open_synthetic_sequence(seq, frames=(0, int(n_frames)), size=tuple(size), seed=seed, reason=None,
-                                   cache_dir=Path(cache) if cache else None)
 
 
 def _down(x, s: int):

@@ -60,7 +60,7 @@ def _to_chw(img):
 
 def _world(entry: str, size, n_frames: int, cache: str = ""):
     """A synthetic world from "SEQ:SEED[:FRAMES]" (FRAMES overrides ``n_frames``)."""
-    from hybrid_vo.frontend.depth_train import open_synthetic
+    from hybrid_vo.datasets.entries import open_synthetic
 
     parts = entry.split(":")
     seq, seed = parts[0], int(parts[1])
@@ -187,7 +187,8 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     import torch
 
     from hybrid_vo.config import save_config
-    from hybrid_vo.frontend.depth_train import _shared_data, open_entry
+    from hybrid_vo.datasets.entries import open_entry
+    from hybrid_vo.datasets.shared import shared_data_dir
     from hybrid_vo.frontend.flow_net import FlowNet
     from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
                                     seed_everything, wrap_model)
@@ -204,7 +205,7 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     val = synth_flow_samples(_world(cfg.synth_val, size, 10, cfg.synth_cache)) if cfg.synth_val else []
     real = []
     if cfg.w_photo > 0:
-        root = Path(cfg.kitti_root) if cfg.kitti_root else _shared_data() / "kitti"
+        root = Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
         for e in cfg.real_pairs:   # "SEQ/CAMERA" or "SEQ/CAMERA/A:B"
             real += real_pairs(open_entry(root, e, size))
     log(f"flow data: {len(synth)} synthetic pairs, {len(real)} real pairs, {len(val)} val pairs "

@@ -184,7 +184,7 @@ def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progres
     ``cfg.kitti_root`` with ``cfg.real_flow`` flow and ``cfg.real_depth`` depth (the pipeline's
     own front end with ``predicted``). A sequence without poses (or, for SGBM depth, without
     a right camera) cannot be trained on: it is skipped and said so."""
-    from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.datasets.entries import open_entry
     from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
 
     if cfg.real_depth not in ("sgbm", "predicted"):

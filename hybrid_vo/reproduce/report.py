@@ -62,7 +62,7 @@ def estimate_stages(opt, budget, plan: dict, device: str) -> dict:
 def _estimate(opt, budget, plan, device, W, H, root, est):
     import torch
 
-    from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.datasets.entries import open_entry
     from hybrid_vo.reproduce.recipes import depth_config, lvo_config
 
     torch.set_num_threads(1)     # as the pipeline runs the networks (RunConfig.torch_threads)

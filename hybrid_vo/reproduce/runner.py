@@ -230,7 +230,7 @@ def stage_calibrate(opt, budget, plan, out: Path) -> dict:
     from hybrid_vo.fusion.nees import nees
     from hybrid_vo.fusion.streams import align_lvo
     from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.frontend.depth_train import open_entry
+    from hybrid_vo.datasets.entries import open_entry
     from hybrid_vo.fusion.calibration import CHI2_MEDIAN, multiplier
     from hybrid_vo.road.measurement import length_nees
     from hybrid_vo.pipeline import run_pipeline
