@@ -81,3 +81,16 @@ def flat_overrides(d: dict, prefix: str = "") -> dict:
         else:
             out[f"{prefix}{k}"] = v
     return out
+
+
+def base_config(opt: Options, out: Path):
+    """The pipeline config with the new weights (depth, L-VO; learned flow if asked)."""
+    from hybrid_vo.config import load_config
+    from hybrid_vo.odometry.config import PipelineConfig
+
+    over = {"depth.weights": str((out / "weights" / "depth.pt").resolve()),
+            "lvo.weights": str((out / "weights" / "lvo_3d.pt").resolve()), "flow.name": opt.flow}
+    if opt.flow == "learned" and (out / "weights" / "flow.pt").is_file():
+        over["flow.weights"] = str((out / "weights" / "flow.pt").resolve())
+    over.update(flat_overrides(opt.recipe.get("pipeline", {})))
+    return load_config(PipelineConfig, None, over)

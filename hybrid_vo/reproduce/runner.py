@@ -28,11 +28,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from hybrid_vo.errors import InputError
-from hybrid_vo.reproduce.plan import BUDGETS, Budget, Options, SeqInfo, split_calibration, survey
-from hybrid_vo.reproduce.recipes import depth_config, flat_overrides, flow_config, lvo_config, shipped_weights
+from hybrid_vo.reproduce.calibration import stage_calibrate
+from hybrid_vo.reproduce.plan import BUDGETS, Budget, Options, split_calibration, survey
+from hybrid_vo.reproduce.recipes import depth_config, flow_config, lvo_config, shipped_weights
 from hybrid_vo.reproduce.state import RunState
 
 log = logging.getLogger(__name__)
@@ -205,102 +204,6 @@ def stage_lvo(opt, budget, plan, out: Path, device, n_gpus) -> dict:
     return {"weights": "weights/lvo_3d.pt", "trained": True, "epochs": summ["epochs_done"],
             "steps": summ["steps"], "train_pairs": summ["train_pairs"], "val_pairs": summ["val_pairs"],
             "val": summ.get("val", {})}
-
-
-def base_config(opt: Options, out: Path):
-    """The pipeline config with the new weights (depth, L-VO; learned flow if asked)."""
-    from hybrid_vo.config import load_config
-    from hybrid_vo.odometry.config import PipelineConfig
-
-    over = {"depth.weights": str((out / "weights" / "depth.pt").resolve()),
-            "lvo.weights": str((out / "weights" / "lvo_3d.pt").resolve()), "flow.name": opt.flow}
-    if opt.flow == "learned" and (out / "weights" / "flow.pt").is_file():
-        over["flow.weights"] = str((out / "weights" / "flow.pt").resolve())
-    over.update(flat_overrides(opt.recipe.get("pipeline", {})))
-    return load_config(PipelineConfig, None, over)
-
-
-def stage_calibrate(opt, budget, plan, out: Path) -> dict:
-    """Median block NEES (rotation, translation) of the PnP stream (unscaled essential-mode
-    multipliers) and of the aligned L-VO stream (unit lvo_cov_scale) on the held-out tails,
-    divided by the chi2(3) median: the multipliers that make each block's median calibrated;
-    and the road stream's median length NEES (unit road_cov_scale) over the chi2(1) median.
-    The streams run as deployed (the road stream on, so PnP sees road-rescaled depth)."""
-    from hybrid_vo.config import save_config
-    from hybrid_vo.fusion.nees import nees
-    from hybrid_vo.fusion.streams import align_lvo
-    from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.fusion.calibration import CHI2_MEDIAN, multiplier
-    from hybrid_vo.road.measurement import length_nees
-    from hybrid_vo.pipeline import run_pipeline
-
-    cfg = base_config(opt, out)
-    cal_cfg = dataclasses.replace(cfg)
-    cal_cfg.pnp = dataclasses.replace(cfg.pnp, essential_cov_scale_rot=1.0, essential_cov_scale_trans=1.0)
-    cal_cfg.fusion = dataclasses.replace(cfg.fusion, lvo_cov_scale=(1.0, 1.0), road_cov_scale=(1.0, 1.0))
-    cal_cfg.skip_strides = ()
-    cal_cfg.run = dataclasses.replace(cfg.run, progress=True)
-    streams = ("pnp", "lvo") + (("road",) if "road" in cfg.fusion.streams and cfg.road.enabled else ())
-    acc = {"pnp": {"rot": [], "trans": []}, "lvo": {"rot": [], "trans": []}}
-    road_nees = []
-    used = []
-    for c in plan["calib"]:
-        if not c["poses"]:
-            continue
-        seq = open_entry(Path(opt.root), c["entry"], tuple(opt.size))
-        r = run_pipeline(seq, cal_cfg, out_dir=out / "calibrate" / c["seq"], streams=streams)
-        st = align_lvo(r.streams, cal_cfg.fusion, len(seq) - 1)
-        rel = relative_poses(seq.poses)
-        if "road" in st.T:
-            ok = np.asarray(st.ok["road"][: len(rel)], bool)
-            if ok.any():
-                road_nees.append(length_nees(st.T["road"][: len(rel)][ok], st.cov["road"][: len(rel)][ok], rel[ok]))
-        for s in ("pnp", "lvo"):
-            if s not in st.T:
-                continue
-            ok = np.asarray(st.ok[s][: len(rel)], bool)
-            if ok.any():
-                acc[s]["rot"].append(nees(st.T[s][: len(rel)][ok], st.cov[s][: len(rel)][ok], rel[ok], slice(0, 3)))
-                acc[s]["trans"].append(nees(st.T[s][: len(rel)][ok], st.cov[s][: len(rel)][ok], rel[ok], slice(3, 6)))
-        used.append(c["entry"])
-    res = {"entries": used, "statistic": "median block NEES / chi2(3) median (2.366)"}
-    for s, keys, current in (("pnp", ("pnp.essential_cov_scale_rot", "pnp.essential_cov_scale_trans"),
-                              (cfg.pnp.essential_cov_scale_rot, cfg.pnp.essential_cov_scale_trans)),
-                             ("lvo", ("fusion.lvo_cov_scale[0]", "fusion.lvo_cov_scale[1]"),
-                              tuple(cfg.fusion.lvo_cov_scale))):
-        r_ = np.concatenate(acc[s]["rot"]) if acc[s]["rot"] else np.zeros(0)
-        t_ = np.concatenate(acc[s]["trans"]) if acc[s]["trans"] else np.zeros(0)
-        if len(r_) >= 2:
-            val = (multiplier(r_, robust=True), multiplier(t_, robust=True))
-            # a multiplier must stay positive; one of a degenerate (zero) NEES keeps the default
-            val = tuple(v if v > 0 and np.isfinite(v) else d for v, d in zip(val, current))
-            res[s] = {"pairs": int(len(r_)), "median_nees_rot": float(np.median(r_)),
-                      "median_nees_trans": float(np.median(t_)), "scale": list(val)}
-        else:
-            val = current
-            res[s] = {"pairs": int(len(r_)), "scale": list(val),
-                      "note": "fewer than 2 held-out pairs: the default multipliers are kept"}
-        if s == "pnp":
-            cfg.pnp = dataclasses.replace(cfg.pnp, essential_cov_scale_rot=val[0], essential_cov_scale_trans=val[1])
-        else:
-            cfg.fusion = dataclasses.replace(cfg.fusion, lvo_cov_scale=(val[0], val[1]))
-    if "road" in streams:
-        n = np.concatenate(road_nees) if road_nees else np.zeros(0)
-        current = tuple(cfg.fusion.road_cov_scale)
-        val = float(np.median(n)) / CHI2_MEDIAN[1] if len(n) >= 2 else 0.0
-        if val > 0 and np.isfinite(val):
-            res["road"] = {"pairs": int(len(n)), "median_nees_length": float(np.median(n)),
-                           "statistic": "median length NEES / chi2(1) median (0.455)",
-                           "scale": [current[0], val]}
-            cfg.fusion = dataclasses.replace(cfg.fusion, road_cov_scale=(current[0], val))
-        else:
-            res["road"] = {"pairs": int(len(n)), "scale": list(current),
-                           "note": "fewer than 2 held-out pairs the road measured: the default multipliers are kept"}
-    save_config(cfg, out / "config.yaml")
-    (out / "calibrate").mkdir(parents=True, exist_ok=True)
-    (out / "calibrate" / "calibration.json").write_text(json.dumps(res, indent=2))
-    return res
 
 
 def stage_test(opt, budget, plan, out: Path, state: RunState) -> dict:
