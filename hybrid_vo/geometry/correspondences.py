@@ -151,19 +151,26 @@ def select_correspondences(flow: np.ndarray, depth: np.ndarray, *, flow_bw: np.n
     if idx.size == 0:
         e = np.zeros((0, 2))
         return Correspondences(e, e.copy(), np.zeros(0), np.zeros(0), 0)
+    keep, n_cells = _best_per_cell(u[idx], v[idx], score[idx], grid, per_cell, W, H)
+    keep = idx[keep]
+    uv_k = np.stack([u[keep], v[keep]], axis=-1).astype(np.float64)
+    uv_k1 = np.stack([u1[keep], v1[keep]], axis=-1).astype(np.float64)
+    return Correspondences(uv_k, uv_k1, d[keep].astype(np.float64), score[keep].astype(np.float64), n_cells)
+
+
+def _best_per_cell(u: np.ndarray, v: np.ndarray, score: np.ndarray, grid: tuple[int, int], per_cell: int,
+                   W: int, H: int) -> tuple[np.ndarray, int]:
+    """(indices into u, v of the ``per_cell`` lowest-score candidates of each cell of a
+    ``grid`` over the W x H image, the number of cells holding candidates)."""
     gx, gy = grid
-    cell = (np.minimum((u[idx] * gx / W).astype(np.int64), gx - 1)
-            + gx * np.minimum((v[idx] * gy / H).astype(np.int64), gy - 1))
-    sc = score[idx].astype(np.float64)
+    cell = (np.minimum((u * gx / W).astype(np.int64), gx - 1)
+            + gx * np.minimum((v * gy / H).astype(np.int64), gy - 1))
+    sc = score.astype(np.float64)
     order = np.argsort(cell + sc / (sc.max() + 1.0), kind="stable")  # by cell, then score
     cell_sorted = cell[order]
     first = np.r_[0, np.flatnonzero(np.diff(cell_sorted)) + 1]
     rank = np.arange(len(order)) - np.repeat(first, np.diff(np.r_[first, len(order)]))
-    keep = idx[order[rank < per_cell]]
-    uv_k = np.stack([u[keep], v[keep]], axis=-1).astype(np.float64)
-    uv_k1 = np.stack([u1[keep], v1[keep]], axis=-1).astype(np.float64)
-    return Correspondences(uv_k, uv_k1, d[keep].astype(np.float64), score[keep].astype(np.float64),
-                           int(len(first)))
+    return order[rank < per_cell], int(len(first))
 
 
 def median_flow_magnitude(flow: np.ndarray, mask: np.ndarray | None = None) -> float:

@@ -81,22 +81,7 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
         return failed("failed", n_points=n)
     if not ok or inl is None or len(inl) < 4:
         return failed("too_few_inliers", n_points=n, n_inliers=0 if inl is None else len(inl))
-    inl = np.sort(inl.ravel())
-    if cfg.refine not in ("lm", "sqpnp", "none"):
-        raise ValueError(f"PnPConfig.refine must be lm, sqpnp or none, got {cfg.refine!r}")
-    if cfg.refine != "none":
-        # Refine on the inliers; then, refit_rounds times, re-score every point at the refined
-        # pose and refit on the new set until it stops changing. Either way the pose, the
-        # inlier set and the covariance built on it describe one least-squares estimate.
-        rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
-        for _ in range(cfg.refit_rounds):
-            proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
-            res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
-            new = np.flatnonzero(res_all < cfg.ransac_px)
-            if len(new) < 4 or np.array_equal(new, inl):
-                break
-            inl = new
-            rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
+    rvec, tvec, inl = _refit(obj, img, K, rvec, tvec, np.sort(inl.ravel()), cfg)
     n_in = len(inl)
     bad = check_inliers(inl, n, cells, cfg)
     if bad is not None:
@@ -122,6 +107,28 @@ def solve_pnp(points_k: np.ndarray, uv_k1: np.ndarray, intr: Intrinsics,
     if np.linalg.norm(t) > cfg.max_translation or rotation_angle(T_rel[:3, :3]) > cfg.max_rotation:
         return failed("implausible", n_points=n, n_inliers=n_in, rms_px=rms)
     return PnPResult(T_rel, cov, True, "ok", n_points=n, n_inliers=n_in, rms_px=rms)
+
+
+def _refit(obj: np.ndarray, img: np.ndarray, K: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
+           inl: np.ndarray, cfg: PnPConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RANSAC's pose refined on its inliers (``cfg.refine``); then, ``refit_rounds`` times, every
+    point re-scored at the refined pose and the pose refitted on the new set until it stops
+    changing, so the pose, the inlier set and the covariance built on it describe one
+    least-squares estimate. Returns (rvec, tvec, inliers)."""
+    if cfg.refine not in ("lm", "sqpnp", "none"):
+        raise ValueError(f"PnPConfig.refine must be lm, sqpnp or none, got {cfg.refine!r}")
+    if cfg.refine == "none":
+        return rvec, tvec, inl
+    rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
+    for _ in range(cfg.refit_rounds):
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+        res_all = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
+        new = np.flatnonzero(res_all < cfg.ransac_px)
+        if len(new) < 4 or np.array_equal(new, inl):
+            break
+        inl = new
+        rvec, tvec = _refine(obj[inl], img[inl], K, rvec, tvec, cfg.refine)
+    return rvec, tvec, inl
 
 
 def stationary_result(median_flow_px: float, median_depth: float, intr: Intrinsics,

@@ -90,30 +90,13 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     X, parallax = triangulate(uv_k[inl], uv_k1[inl], intr.K, est.R, est.t)
     if not np.isfinite(parallax).any() or float(np.median(parallax)) < cfg.min_parallax_deg:
         return failed("low_parallax", n_points=n, n_inliers=n_in)
-    d = np.asarray(depth_k, float)[inl]
-    good = (np.isfinite(X).all(1) & (X[:, 2] > 0) & (parallax >= cfg.min_parallax_deg)
-            & np.isfinite(d) & (d > 0))
-    if good.sum() < cfg.min_inliers:
+    fit = _depth_scale(X, parallax, np.asarray(depth_k, float)[inl], uv_k[inl], uv_k1[inl], est, intr, cfg)
+    if fit is None:
         return failed("low_parallax", n_points=n, n_inliers=n_in)
-    log_ratio = np.log(d[good] / X[good, 2])
-    med = float(np.median(log_ratio))
-    scale = float(np.exp(med))
-    spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
-    if cfg.scale_fit == "reprojection":
-        dv = np.isfinite(d) & (d > 0)          # pixels without depth served E only
-        scale, spread = fit_translation_scale(backproject(d[dv], intr, uv_k[inl][dv]), uv_k1[inl][dv],
-                                              est.R, est.t, intr, scale, huber_px=cfg.essential_px * 2)
-    elif cfg.scale_fit != "ratio":
-        raise ValueError(f"PnPConfig.scale_fit must be reprojection or ratio, got {cfg.scale_fit!r}")
+    scale, spread = fit
     T_rel = relative_from_essential(est.R, est.t, scale)
     t = T_rel[:3, 3]
-    P1 = scale * X @ est.R.T + scale * est.t
-    ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
-    rays = X[ok_pts] / X[ok_pts, 2:3]
-    scales = (cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
-    cov = (essential_covariance(P1[ok_pts], rays, uv_k1[inl][ok_pts], T_rel, intr, cfg.point_depth_sigma,
-                                cfg.min_pixel_sigma, scales, res_k=project(rays, intr)[0] - uv_k[inl][ok_pts])
-           if ok_pts.sum() >= 6 else None)
+    cov = _point_covariance(X, scale, est, uv_k[inl], uv_k1[inl], T_rel, intr, cfg)
     if cov is None:
         return failed("degenerate", n_points=n, n_inliers=n_in, extras={"reason": "singular J^T J"})
     cov[3:, 3:] += (cfg.depth_scale_sigma**2 + spread**2) * np.outer(t, t)
@@ -125,3 +108,42 @@ def solve_essential(uv_k: np.ndarray, uv_k1: np.ndarray, depth_k: np.ndarray, in
     if np.linalg.norm(t) > cfg.max_translation or rotation_angle(T_rel[:3, :3]) > cfg.max_rotation:
         return failed("implausible", n_points=n, n_inliers=n_in, extras=extras)
     return PnPResult(T_rel, cov, True, "ok", n_points=n, n_inliers=n_in, extras=extras)
+
+
+def _depth_scale(X: np.ndarray, parallax: np.ndarray, d: np.ndarray, uv_k: np.ndarray, uv_k1: np.ndarray,
+                 est, intr: Intrinsics, cfg: PnPConfig) -> tuple[float, float] | None:
+    """(scale, its relative spread) of the unit-baseline triangulation X (M, 3) from the depth d
+    (M,) m of frame k at the inliers uv_k: the median depth ratio of the well-triangulated
+    points, refined by :func:`fit_translation_scale` with ``scale_fit`` "reprojection"; None
+    with fewer than ``min_inliers`` such points."""
+    good = (np.isfinite(X).all(1) & (X[:, 2] > 0) & (parallax >= cfg.min_parallax_deg)
+            & np.isfinite(d) & (d > 0))
+    if good.sum() < cfg.min_inliers:
+        return None
+    log_ratio = np.log(d[good] / X[good, 2])
+    med = float(np.median(log_ratio))
+    scale = float(np.exp(med))
+    spread = 1.4826 * float(np.median(np.abs(log_ratio - med))) / np.sqrt(good.sum())
+    if cfg.scale_fit == "reprojection":
+        dv = np.isfinite(d) & (d > 0)          # pixels without depth served E only
+        scale, spread = fit_translation_scale(backproject(d[dv], intr, uv_k[dv]), uv_k1[dv],
+                                              est.R, est.t, intr, scale, huber_px=cfg.essential_px * 2)
+    elif cfg.scale_fit != "ratio":
+        raise ValueError(f"PnPConfig.scale_fit must be reprojection or ratio, got {cfg.scale_fit!r}")
+    return scale, spread
+
+
+def _point_covariance(X: np.ndarray, scale: float, est, uv_k: np.ndarray, uv_k1: np.ndarray,
+                      T_rel: np.ndarray, intr: Intrinsics, cfg: PnPConfig) -> np.ndarray | None:
+    """The pose covariance given the scaled triangulated points, each point's depth marginalised
+    (:func:`~hybrid_vo.geometry.pnp_covariance.essential_covariance`); None with fewer than 6
+    points in front of both cameras or a singular information matrix."""
+    P1 = scale * X @ est.R.T + scale * est.t
+    ok_pts = (P1[:, 2] > 1e-6) & (X[:, 2] > 1e-6)
+    if ok_pts.sum() < 6:
+        return None
+    rays = X[ok_pts] / X[ok_pts, 2:3]
+    scales = (cfg.essential_cov_scale_rot, cfg.essential_cov_scale_trans)
+    return essential_covariance(P1[ok_pts], rays, uv_k1[ok_pts], T_rel, intr, cfg.point_depth_sigma,
+                                cfg.min_pixel_sigma, scales, res_k=project(rays, intr)[0] - uv_k[ok_pts])
+
