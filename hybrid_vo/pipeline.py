@@ -235,7 +235,7 @@ class OdometryPipeline:
             traj[s], n_fb = dead_reckon(res.T[s], res.ok[s], self.T0, still)
             if n_fb:
                 failed = ~res.ok[s] & ~still
-                counts = {st: int(np.sum(res.status[s][failed] == st)) for st in set(res.status[s][failed])}
+                counts = {st: int(np.sum(res.status[s][failed] == st)) for st in sorted(set(res.status[s][failed]))}
                 self.notes.append(f"{s}: {n_fb} of {self.n_pairs} pairs failed {counts}; "
                                   "constant velocity used there"
                                   + (f" ({int(still.sum())} standstills held still)" if still.any() else ""))

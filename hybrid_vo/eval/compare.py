@@ -109,12 +109,7 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
             _run_baseline(m, seq, progress, traj, results, notes, cam)
     gt = seq.poses
     path_len = None if gt is None else _path_length(gt)
-    short = False
-    for m, P in traj.items():
-        results[m].update(evaluate(gt, P))
-        short |= gt is not None and results[m].get("segments") == 0
-    if pipe is not None and gt is not None:
-        _stream_nees(pipe, gt, results)
+    short = _score(gt, traj, pipe, results)
     if short:
         msg = (f"the run is {path_len:.1f} m long, shorter than KITTI's shortest 100 m segment: "
                "no t_rel / r_rel; drift over the run and per-frame errors are reported instead")
@@ -123,26 +118,42 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     if gt is None:
         notes.append("no ground truth: errors not computed")
     _write_poses(seq, traj, out, tum)
-    n = len(seq)
     summary = {"sequence": seq.name, "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1])],
-               "source": seq.source, "camera": int(seq.camera), "size": list(seq.size), "n_frames": n,
+               "source": seq.source, "camera": int(seq.camera), "size": list(seq.size), "n_frames": len(seq),
                "path_length_m": path_len, "short_run": short, "preset": preset, "config": "config.yaml",
                "methods": {m: clean_json(r) for m, r in results.items()}, "notes": notes}
     if pipe is not None:
-        summary["stage_ms"] = pipe.stage_ms
-        summary["depth_source"] = pipe.depth_source
-        if pipe.fusion_check:
-            summary["fusion_check"] = pipe.fusion_check
-        if pipe.depth_adapt:
-            # paths in summary.json are relative to the output folder
-            rel = os.path.relpath(pipe.depth_adapt["weights"], out)
-            summary["depth_adapt"] = clean_json({**pipe.depth_adapt, "weights": rel})
+        summary.update(_pipeline_summary(pipe, out))
     if plots and traj:
         summary["plots"] = make_plots(traj, gt, out, seq.name, notes)
     tmp = out / ".summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(out / "summary.json")
     return summary
+
+
+def _score(gt, traj: dict, pipe, results: dict) -> bool:
+    """Every method's errors against the ground truth ``gt`` into ``results`` (and the streams'
+    NEES); True when the run is shorter than KITTI's shortest segment."""
+    short = False
+    for m, P in traj.items():
+        results[m].update(evaluate(gt, P))
+        short |= gt is not None and results[m].get("segments") == 0
+    if pipe is not None and gt is not None:
+        _stream_nees(pipe, gt, results)
+    return short
+
+
+def _pipeline_summary(pipe, out: Path) -> dict:
+    """The pipeline run's part of summary.json: stage times, depth source, the fusion's checks
+    and the depth adaptation (its weights' path relative to the output folder)."""
+    part = {"stage_ms": pipe.stage_ms, "depth_source": pipe.depth_source}
+    if pipe.fusion_check:
+        part["fusion_check"] = pipe.fusion_check
+    if pipe.depth_adapt:
+        rel = os.path.relpath(pipe.depth_adapt["weights"], out)
+        part["depth_adapt"] = clean_json({**pipe.depth_adapt, "weights": rel})
+    return part
 
 
 def _open(seq_id, root, camera, frames, size):
