@@ -143,6 +143,37 @@ def refine_translation_near(T_rel: np.ndarray, X0: np.ndarray, pts1: np.ndarray,
     return T
 
 
+def _check_stereo(seq):
+    """The sequence's stereo rig; InputError without two frames, a rig or a positive baseline."""
+    if len(seq) < 2:
+        raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {len(seq)}")
+    rig = seq.stereo
+    if rig is None:
+        raise InputError(f"sequence {seq.name} (camera {seq.camera}) has no stereo rig: "
+                         "the stereo baseline needs rectified right images")
+    if not rig.baseline > 0:
+        raise InputError(f"sequence {seq.name}: stereo baseline must be positive, "
+                         f"got {rig.baseline}")
+    return rig
+
+
+def _left_right(seq, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frame i's left and right images, grey; InputError for a missing or mis-sized right one."""
+    from baselines.mono_fixed_height import check_sequence_images
+
+    left = seq.image(i)
+    check_sequence_images(seq, i, left)
+    right = seq.right_image(i)
+    if right is None:
+        raise InputError(f"sequence {seq.name}: frame {i} has no right image "
+                         f"(camera {seq.stereo.right_camera})")
+    if right.shape != left.shape:
+        raise InputError(f"sequence {seq.name}: right image of frame {i} is "
+                         f"{right.shape[1]}x{right.shape[0]}, left is "
+                         f"{left.shape[1]}x{left.shape[0]}")
+    return to_grey(left), to_grey(right)
+
+
 def run_stereo_pnp(seq, progress: bool = True, params: StereoParams | None = None
                    ) -> tuple[np.ndarray, dict]:
     """Stereo PnP odometry over a sequence with a rectified right camera.
@@ -151,48 +182,24 @@ def run_stereo_pnp(seq, progress: bool = True, params: StereoParams | None = Non
     lists ``status``, ``points`` (tracked with valid depth), ``inliers``, plus ``n_failed``.
     Raises InputError when the sequence has no stereo rig or right images.
     """
-    from baselines.mono_fixed_height import check_sequence_images
-
     p = params or StereoParams()
     n = len(seq)
-    if n < 2:
-        raise InputError(f"sequence {seq.name}: needs at least 2 frames, got {n}")
-    rig = seq.stereo
-    if rig is None:
-        raise InputError(f"sequence {seq.name} (camera {seq.camera}) has no stereo rig: "
-                         "the stereo baseline needs rectified right images")
-    if not rig.baseline > 0:
-        raise InputError(f"sequence {seq.name}: stereo baseline must be positive, "
-                         f"got {rig.baseline}")
+    rig = _check_stereo(seq)
     intr = seq.intrinsics
     K = intr.K
     s = intr.width / 1242.0
     tp = p.tracking.for_width(intr.width)
     thr = max(0.5, p.reproj_thresh_px * min(1.0, 2 * s))
-
-    def left_right(i):
-        left = seq.image(i)
-        check_sequence_images(seq, i, left)
-        right = seq.right_image(i)
-        if right is None:
-            raise InputError(f"sequence {seq.name}: frame {i} has no right image "
-                             f"(camera {rig.right_camera})")
-        if right.shape != left.shape:
-            raise InputError(f"sequence {seq.name}: right image of frame {i} is "
-                             f"{right.shape[1]}x{right.shape[0]}, left is "
-                             f"{left.shape[1]}x{left.shape[0]}")
-        return to_grey(left), to_grey(right)
-
     poses = np.tile(np.eye(4), (n, 1, 1))
     info = {"status": [FIRST] + [None] * (n - 1), "points": [None] * n, "inliers": [None] * n}
-    grey0, right0 = left_right(0)
+    grey0, right0 = _left_right(seq, 0)
     frames = range(1, n)
     if progress:
         from tqdm import tqdm
 
         frames = tqdm(frames, desc=f"stereo-pnp {seq.name}", unit="frame")
     for i in frames:
-        grey1, right1 = left_right(i)
+        grey1, right1 = _left_right(seq, i)
         depth0 = stereo_depth(grey0, right0, intr, rig.baseline, p)
         pts0 = detect_features(grey0, tp)
         pts1, ok = track_features(grey0, grey1, pts0, tp)
