@@ -83,7 +83,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
     from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.road import normal_from_pitch, road_camera, road_region
-    from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
+    from hybrid_vo.training.checkpoint import file_digest
 
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
@@ -105,39 +105,21 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     depths = _unadapted_depths(net, images_u8, intr_net.fx / net.f0, cfg.depth.learned_max_depth)
     motions = sequence_motions(imgs, depths, intr_net, cfg.pnp, flow_estimator_from_config(cfg.flow))
     plan = online_blocks(len(seq), acfg.window)
-    extra = dict(ck.get("extra") or {})
+    run = _Run(seq.name, src, digest, ck, (w, h), intr_net, images_u8, motions, region.mask, normal, cam_h, acfg,
+               state, cfg.run.progress, f0_unadapted, len(plan))
     blocks, reports = [], []
     for j, (first, end, lo) in enumerate(plan):
         path = weights_out if len(plan) == 1 else folder / f"block_{j:03d}.pt"
-        tag = f"{digest}:{j}"
-        done_report = _finished_block(path, tag)
+        done_report = _finished_block(path, f"{digest}:{j}")
         if done_report is not None:      # a resumed run: this block finished before
             net, _ = load_depth_net(path)
             net = net.float()
             reports.append(done_report)
-            blocks.append((first, path))
-            continue
-        hi = min(end + 1, len(seq))     # frames lo..end: the block's own and its look-ahead
-        # the motions' lengths in the scale of the network as this block starts
-        s = f0_unadapted / net.f0
-        mots = [None if m is None else dataclasses.replace(m, length=m.length * s) for m in motions[lo:hi - 1]]
-        if len(plan) > 1:
-            log.info(f"hybrid-vo: depth adapt block {j + 1} of {len(plan)} (frames {lo}..{hi - 1})")
-        report = adapt_depth_net(net, images_u8[lo:hi].float().div_(255.0), intr_net.K, mots, region.mask,
-                                 normal, cam_h, dataclasses.replace(acfg, seed=acfg.seed + j),
-                                 state_path=state, state_tag=tag, progress=cfg.run.progress)
-        rep = {"block": j, "frames": [first, end - 1], "trained_on": [lo, hi - 1], **report.as_dict()}
-        ex = dict(extra, size=[w, h], adapted={"sequence": seq.name, "digest": digest, "tag": tag,
-                                               "from": str(src), "report": rep})
-        save_checkpoint(path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(), extra=ex)
-        reports.append(rep)
+        else:
+            reports.append(_adapt_block(run, net, j, first, end, lo, path))
         blocks.append((first, path))
     if len(plan) > 1:
-        import shutil
-
-        tmp = weights_out.with_name(f".{weights_out.name}.tmp")
-        shutil.copyfile(blocks[-1][1], tmp)   # the final weights saw the whole sequence
-        os.replace(tmp, weights_out)
+        _copy_atomic(blocks[-1][1], weights_out)   # the final weights saw the whole sequence
     rep = _summary(digest, src, cam_h, pitch, motions, acfg.window, f0_unadapted / net.f0, reports, blocks)
     _write_json(report_path, rep)
     msg = (f"depth adapted to {seq.name}: {rep['steps']} steps in {len(blocks)} block(s) in "
@@ -147,6 +129,58 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     if notes is not None:
         notes.append(msg)
     return AdaptedDepth(weights_out, tuple(blocks), rep)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What every block of one adaptation shares."""
+
+    sequence: str
+    src: Path
+    digest: str
+    ck: dict
+    size: tuple[int, int]
+    intr_net: object
+    images_u8: object          # (N, 3, H, W) uint8 torch tensor at the network's size
+    motions: list
+    road_mask: np.ndarray
+    normal: np.ndarray
+    cam_h: float
+    acfg: object               # DepthAdaptConfig
+    state: Path
+    progress: bool
+    f0_unadapted: float
+    n_blocks: int
+
+
+def _adapt_block(run: _Run, net, j: int, first: int, end: int, lo: int, path: Path) -> dict:
+    """Adapt ``net`` (in place) on block j (frames lo..end: the block's own and its
+    look-ahead), save it to ``path`` and return the block's report."""
+    from hybrid_vo.training.checkpoint import save_checkpoint
+
+    hi = min(end + 1, run.images_u8.shape[0])
+    # the motions' lengths in the scale of the network as this block starts
+    s = run.f0_unadapted / net.f0
+    mots = [None if m is None else dataclasses.replace(m, length=m.length * s) for m in run.motions[lo:hi - 1]]
+    if run.n_blocks > 1:
+        log.info(f"hybrid-vo: depth adapt block {j + 1} of {run.n_blocks} (frames {lo}..{hi - 1})")
+    tag = f"{run.digest}:{j}"
+    report = adapt_depth_net(net, run.images_u8[lo:hi].float().div_(255.0), run.intr_net.K, mots, run.road_mask,
+                             run.normal, run.cam_h, dataclasses.replace(run.acfg, seed=run.acfg.seed + j),
+                             state_path=run.state, state_tag=tag, progress=run.progress)
+    rep = {"block": j, "frames": [first, end - 1], "trained_on": [lo, hi - 1], **report.as_dict()}
+    ex = dict(dict(run.ck.get("extra") or {}), size=list(run.size),
+              adapted={"sequence": run.sequence, "digest": run.digest, "tag": tag, "from": str(run.src), "report": rep})
+    save_checkpoint(path, net, None, run.ck.get("epoch", 0), run.ck.get("config"), net.arch(), extra=ex)
+    return rep
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    import shutil
+
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
 
 
 def _network_frames(seq, ck: dict):
