@@ -228,36 +228,15 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
             supersample, right_flow) -> Path:
     """Write the layout of frames 0..n-1 of the world along ``world_poses`` and render the
     frames of ``todo`` that are not all on disk yet."""
-    from hybrid_vo.datasets.poses import write_kitti_poses
-
     seq = _seq_id(seq)
     size = (int(size[0]), int(size[1]))
-    if size[0] < 16 or size[1] < 16:
-        raise InputError(f"image size {size[0]}x{size[1]} is too small (16x16 at least)")
-    if int(supersample) < 1 or int(supersample) > 4:
-        raise InputError(f"supersample must be 1..4, got {supersample}")
-    if moving_cars < 0:
-        raise InputError(f"moving_cars must be >= 0, got {moving_cars}")
+    _check_export(size, supersample, moving_cars, Path(out_root))
     out_root = Path(out_root)
-    if out_root.exists() and not out_root.is_dir():
-        raise InputError("output path exists and is not a folder", out_root)
     seq_dir = out_root / "sequences" / seq
     ident = _identity(seq, size, seed, n, moving_cars, desc, supersample, len(world_poses))
     seq_dir.mkdir(parents=True, exist_ok=True)
     _check_world(seq_dir, ident, desc, world_poses)
-
-    # the layout is written once (same world, same content) and atomically
-    if not (seq_dir / "calib.txt").is_file():
-        _atomic_text(seq_dir / "calib.txt", calib_text(size))
-    if not (seq_dir / "times.txt").is_file():
-        _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
-    if n < len(world_poses) and not (seq_dir / "world_poses.txt").is_file():
-        write_kitti_poses(seq_dir / "world_poses.txt", world_poses)
-    pose_file = out_root / "poses" / f"{seq}.txt"
-    if not pose_file.is_file():
-        pose_file.parent.mkdir(parents=True, exist_ok=True)
-        write_kitti_poses(pose_file, world_poses[:n])
-
+    _write_layout(out_root, seq, seq_dir, size, n, world_poses)
     writer = FrameWriter(seq_dir, n, moving_cars > 0, right_flow)
     todo = [k for k in todo if 0 <= k < n and not writer.done(k)]
     if not todo:
@@ -296,6 +275,35 @@ def _export(seq, out_root, world_poses, desc, n, todo, size, seed, moving_cars, 
         if bar is not None:
             bar.close()
     return out_root
+
+
+def _check_export(size: tuple[int, int], supersample, moving_cars, out_root: Path) -> None:
+    if size[0] < 16 or size[1] < 16:
+        raise InputError(f"image size {size[0]}x{size[1]} is too small (16x16 at least)")
+    if int(supersample) < 1 or int(supersample) > 4:
+        raise InputError(f"supersample must be 1..4, got {supersample}")
+    if moving_cars < 0:
+        raise InputError(f"moving_cars must be >= 0, got {moving_cars}")
+    if out_root.exists() and not out_root.is_dir():
+        raise InputError("output path exists and is not a folder", out_root)
+
+
+def _write_layout(out_root: Path, seq: str, seq_dir: Path, size: tuple[int, int], n: int,
+                  world_poses: np.ndarray) -> None:
+    """calib.txt, times.txt, the world's trajectory (when longer than the clip) and the clip's
+    poses: written once (same world, same content) and atomically."""
+    from hybrid_vo.datasets.poses import write_kitti_poses
+
+    if not (seq_dir / "calib.txt").is_file():
+        _atomic_text(seq_dir / "calib.txt", calib_text(size))
+    if not (seq_dir / "times.txt").is_file():
+        _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
+    if n < len(world_poses) and not (seq_dir / "world_poses.txt").is_file():
+        write_kitti_poses(seq_dir / "world_poses.txt", world_poses)
+    pose_file = out_root / "poses" / f"{seq}.txt"
+    if not pose_file.is_file():
+        pose_file.parent.mkdir(parents=True, exist_ok=True)
+        write_kitti_poses(pose_file, world_poses[:n])
 
 
 def default_cache_dir() -> Path:
