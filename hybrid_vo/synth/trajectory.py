@@ -193,25 +193,29 @@ def level_revisits(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 
     by the slope of c about its horizontal right axis, so the camera keeps its attitude to the
     road. The first pose and the first segment stay as they are; poses without a revisit gap
     above ``tol_m`` come back unchanged."""
-    from scipy.sparse import coo_matrix, vstack
-    from scipy.sparse.linalg import lsqr
-
-    from hybrid_vo.geometry.se3 import so3_exp
-
     poses = np.array(poses, dtype=float)
     pairs = revisit_pairs(poses, radius_m, min_gap_m)
-    y = poses[:, 1, 3]
-    p = poses[:, :3, 3]
     gaps = revisit_gaps(poses, pairs) if len(pairs) else np.zeros(0)  # wanted c_i - c_j
     if len(pairs) == 0 or np.abs(gaps).max() <= tol_m:
         return poses
-    s = arc_length(p)
+    corr, slope = _height_correction(arc_length(poses[:, :3, 3]), pairs, gaps, knot_step_m, smoothness)
+    return _lift_and_pitch(poses, corr, slope)
+
+
+def _height_correction(s: np.ndarray, pairs: np.ndarray, gaps: np.ndarray, knot_step_m: float,
+                       smoothness: float) -> tuple[np.ndarray, np.ndarray]:
+    """The correction c (N,) m along y at the arc lengths ``s`` (piecewise linear, knots every
+    ``knot_step_m``, 0 and level over the first segment) that best closes the revisit ``gaps``
+    (P,) of ``pairs`` (P, 2) with a ``smoothness``-weighted bending penalty (sparse least
+    squares), and its continuous slope (N,)."""
+    from scipy.sparse import coo_matrix, vstack
+    from scipy.sparse.linalg import lsqr
+
     knots = np.arange(0.0, s[-1] + knot_step_m, knot_step_m)
     K = len(knots)
     # c(s_k) = (1 - w) a_m + w a_{m+1}: the interpolation rows of every pose
     m = np.clip(np.searchsorted(knots, s, side="right") - 1, 0, K - 2)
     w = (s - knots[m]) / knot_step_m
-    N = len(s)
 
     def interp_rows(idx):
         n = len(idx)
@@ -236,17 +240,24 @@ def level_revisits(poses: np.ndarray, radius_m: float = 8.0, min_gap_m: float = 
     corr = (1.0 - w) * a[m] + w * a[m + 1]
     # slope of c, continuous: the segments' slopes interpolated between their midpoints
     seg_slope = np.diff(a) / knot_step_m
-    slope = np.interp(s, knots[:-1] + 0.5 * knot_step_m, seg_slope)
+    return corr, np.interp(s, knots[:-1] + 0.5 * knot_step_m, seg_slope)
+
+
+def _lift_and_pitch(poses: np.ndarray, corr: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """Each pose raised by corr (N,) m along y and pitched by the slope's angle about its
+    horizontal right axis, so the camera keeps its attitude to the corrected road."""
+    from hybrid_vo.geometry.se3 import so3_exp
+
     down = np.array([0.0, 1.0, 0.0])
     out = poses.copy()
-    for k in range(N):
+    for k in range(len(poses)):
         fwd = poses[k, :3, 2]
         h = np.array([fwd[0], 0.0, fwd[2]])
         axis = np.cross(h, down)
         norm = np.linalg.norm(axis)
         if norm > 1e-9:
             out[k, :3, :3] = so3_exp(axis / norm * np.arctan(slope[k])) @ poses[k, :3, :3]
-        out[k, 1, 3] = y[k] + corr[k]
+        out[k, 1, 3] = poses[k, 1, 3] + corr[k]
     return out
 
 
