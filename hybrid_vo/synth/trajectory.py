@@ -261,6 +261,42 @@ def _lift_and_pitch(poses: np.ndarray, corr: np.ndarray, slope: np.ndarray) -> n
     return out
 
 
+def _speed_and_time(s: np.ndarray, vlim: np.ndarray, stops: list, stop_idx: list):
+    """The speed (m/s) at the arc lengths ``s`` under the limits ``vlim`` (forward acceleration
+    and backward braking passes on v^2), the time (s) to reach each (1 s standing at the start,
+    the dwell at each stop), and the (s, t) knots of the drive, a stop a repeated s at two times."""
+    v2 = vlim ** 2
+    for i in range(1, len(s)):
+        v2[i] = min(v2[i], v2[i - 1] + 2 * ACCEL_MPS2 * _DS)
+    for i in range(len(s) - 2, -1, -1):
+        v2[i] = min(v2[i], v2[i + 1] + 2 * DECEL_MPS2 * _DS)
+    v = np.sqrt(v2)
+    dt = _DS / np.maximum(0.5 * (v[1:] + v[:-1]), 0.05)
+    t = np.concatenate([[0.0], np.cumsum(dt)]) + 1.0
+    for i, (_, dwell) in zip(stop_idx, stops):
+        t[i + 1:] += dwell
+    ks, kt = [0.0], [0.0]
+    dwell_at = {i: dw for i, (_, dw) in zip(stop_idx, stops)}
+    for i in range(len(s)):
+        ks.append(s[i])
+        kt.append(t[i])
+        if i in dwell_at:
+            ks.append(s[i])
+            kt.append(t[i] + dwell_at[i])
+    return v, t, ks, kt
+
+
+def _hills(rng, s: np.ndarray) -> np.ndarray:
+    """Gentle hills along the arc lengths ``s``: a sum of three low-frequency sinusoids (slope
+    below about 3 %), 0 at the start."""
+    hill = np.zeros_like(s)
+    for _ in range(3):
+        wl = rng.uniform(150.0, 600.0)
+        amp = rng.uniform(0.0, 0.025) * wl / (2 * np.pi)
+        hill += amp * np.sin(2 * np.pi * s / wl + rng.uniform(0, 2 * np.pi))
+    return hill - hill[0]
+
+
 def _simulate(rng, lengths, curv, vmax, stops, n_frames):
     total = float(lengths.sum())
     s = np.arange(0.0, total, _DS)
@@ -271,40 +307,14 @@ def _simulate(rng, lengths, curv, vmax, stops, n_frames):
     stop_idx = [min(int(round(a / _DS)), len(s) - 1) for a, _ in stops]
     for i in stop_idx:
         vlim[i] = 0.0
-    # forward (acceleration) and backward (braking) passes on v^2
-    v2 = vlim ** 2
-    for i in range(1, len(s)):
-        v2[i] = min(v2[i], v2[i - 1] + 2 * ACCEL_MPS2 * _DS)
-    for i in range(len(s) - 2, -1, -1):
-        v2[i] = min(v2[i], v2[i + 1] + 2 * DECEL_MPS2 * _DS)
-    v = np.sqrt(v2)
-    # time to reach each arc length; standing still 1 s at the start and dwell at stops
-    dt = _DS / np.maximum(0.5 * (v[1:] + v[:-1]), 0.05)
-    t = np.concatenate([[0.0], np.cumsum(dt)]) + 1.0
-    for i, (_, dwell) in zip(stop_idx, stops):
-        t[i + 1:] += dwell
-    ks, kt = [0.0], [0.0]  # knots (s, t); a stop is a repeated s at two times
-    dwell_at = {i: dw for i, (_, dw) in zip(stop_idx, stops)}
-    for i in range(len(s)):
-        ks.append(s[i])
-        kt.append(t[i])
-        if i in dwell_at:
-            ks.append(s[i])
-            kt.append(t[i] + dwell_at[i])
-    s, t = np.asarray(s), np.asarray(t)
+    v, t, ks, kt = _speed_and_time(s, vlim, stops, stop_idx)
     t_frames = np.arange(n_frames) / FRAME_RATE_HZ
     if t_frames[-1] > t[-1]:
         return None
     s_frames = np.interp(t_frames, np.asarray(kt), np.asarray(ks))
 
     heading = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * _DS)])
-    # gentle hills: sum of low-frequency sinusoids, slope < ~3 %
-    hill = np.zeros_like(s)
-    for _ in range(3):
-        wl = rng.uniform(150.0, 600.0)
-        amp = rng.uniform(0.0, 0.025) * wl / (2 * np.pi)
-        hill += amp * np.sin(2 * np.pi * s / wl + rng.uniform(0, 2 * np.pi))
-    hill -= hill[0]
+    hill = _hills(rng, s)
     fwd = np.stack([np.sin(heading), np.cos(heading)], axis=1)  # (x, z) per unit arc length
     xz = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (fwd[1:] + fwd[:-1]) * _DS, axis=0)])
     slope = np.gradient(hill, _DS)
