@@ -157,23 +157,18 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
         done_before = int(part["batches"]) if part else 0
         total = len(train_loader) if hasattr(train_loader, "__len__") else None
         bar = tqdm(_skip_batches(train_loader, done_before), desc=f"{desc} {epoch + 1}/{epochs}",
-                   leave=False, initial=done_before, total=total,
-                   disable=not (progress and ctx.is_main), dynamic_ncols=True)
-        ckpt = None
-        if ckpt_every_steps and ctx.is_main:
-            def ckpt(n_done, sums_done, _epoch=epoch):
-                save_checkpoint(out / "last.pt", model, optimizer, _epoch - 1, config, arch,
-                                state.extra(scheduler, {"batches": n_done, "sums": sums_done}))
+                   leave=False, initial=done_before, total=total, disable=not (progress and ctx.is_main),
+                   dynamic_ncols=True)
+        ckpt = (_mid_epoch_checkpointer(out, model, optimizer, epoch, config, arch, state, scheduler)
+                if ckpt_every_steps and ctx.is_main else None)
         sums, n, stopped_by_time = _train_epoch(bar, model, optimizer, step_fn, state, epoch, ctx, log, out,
                                                 grad_clip, log_every, max_steps, time_limit_s,
                                                 sums=dict(part["sums"]) if part else None, n=done_before,
                                                 ckpt=ckpt, ckpt_every_steps=ckpt_every_steps)
         if stopped_by_time and total is not None and n < total:
-            # stopped inside the epoch: keep its place as the mid-epoch checkpoints do (no
-            # scheduler step, no history entry), so a resumed run finishes this epoch
+            # stopped inside the epoch: a mid-epoch checkpoint, so a resumed run finishes it
             if ctx.is_main:
-                save_checkpoint(out / "last.pt", model, optimizer, epoch - 1, config, arch,
-                                state.extra(scheduler, {"batches": n, "sums": dict(sums)}))
+                _mid_epoch_checkpointer(out, model, optimizer, epoch, config, arch, state, scheduler)(n, dict(sums))
             barrier(ctx)
             return FitResult(epochs_done=epoch, steps_done=state.step, history=state.history,
                              stopped_by_time=True, wall_s=state.wall_s())
@@ -183,18 +178,35 @@ def fit(model, optimizer, train_loader, step_fn: Callable, *, epochs: int, out_d
         state.history.append(entry)
         done = (max_steps is not None and state.step >= max_steps) or stopped_by_time or epoch == epochs - 1
         if ctx.is_main:
-            vk = f"val_{val_key}"
-            if vk in entry and entry[vk] < state.best:
-                state.best = entry[vk]
-                save_checkpoint(out / "best.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
-            if (epoch + 1) % max(1, ckpt_every) == 0 or done:
-                save_checkpoint(out / "last.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
-            write_json_atomic(out / "history.json", state.history)
+            _save_epoch(out, model, optimizer, epoch, config, arch, state, scheduler, entry[f"val_{val_key}"]
+                        if f"val_{val_key}" in entry else None, (epoch + 1) % max(1, ckpt_every) == 0 or done)
         barrier(ctx)
         if done:
             break
     return FitResult(epochs_done=epoch + 1, steps_done=state.step, history=state.history,
                      stopped_by_time=stopped_by_time, wall_s=state.wall_s())
+
+
+def _mid_epoch_checkpointer(out: Path, model, optimizer, epoch: int, config, arch: dict, state: _FitState,
+                            scheduler) -> Callable:
+    """ckpt(batches done, their loss sums): last.pt inside epoch ``epoch`` (saved as the end of the
+    epoch before, with the batches to skip on a resume)."""
+    def ckpt(n_done, sums_done):
+        save_checkpoint(out / "last.pt", model, optimizer, epoch - 1, config, arch,
+                        state.extra(scheduler, {"batches": n_done, "sums": sums_done}))
+    return ckpt
+
+
+def _save_epoch(out: Path, model, optimizer, epoch: int, config, arch: dict, state: _FitState, scheduler,
+                val: float | None, last: bool) -> None:
+    """An epoch's end on the main process: best.pt when the validation figure ``val`` improved,
+    last.pt when ``last``, and history.json."""
+    if val is not None and val < state.best:
+        state.best = val
+        save_checkpoint(out / "best.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
+    if last:
+        save_checkpoint(out / "last.pt", model, optimizer, epoch, config, arch, state.extra(scheduler))
+    write_json_atomic(out / "history.json", state.history)
 
 
 def _train_epoch(bar, model, optimizer, step_fn: Callable, state: _FitState, epoch: int, ctx: DistContext,
