@@ -243,16 +243,7 @@ def reproduce(opt: Options, out: str | Path, resume: bool = False, estimate: boo
     returns the summary."""
     from hybrid_vo.reproduce.report import estimate_stages, format_estimate, table1
 
-    if opt.budget not in BUDGETS:
-        raise InputError(f"--budget must be one of {', '.join(BUDGETS)}, got {opt.budget!r}")
-    for key, allowed in (("init", ("shipped", "scratch")), ("flow", ("dis", "learned"))):
-        if getattr(opt, key) not in allowed:
-            raise InputError(f"--{key} must be one of {', '.join(allowed)}, got {getattr(opt, key)!r}")
-    root = Path(opt.root)
-    if not (root / "sequences").is_dir():
-        raise InputError("not a KITTI odometry root (no sequences/ folder)", root)
-    if not opt.train or not opt.test:
-        raise InputError("--train and --test each need at least one sequence")
+    _check_options(opt)
     budget = BUDGETS[opt.budget]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -288,19 +279,40 @@ def reproduce(opt: Options, out: str | Path, resume: bool = False, estimate: boo
                 stage_test(opt, budget, plan, out, state)
                 box["result"] = {"sequences": [t["seq"] for t in plan["test"]]}
         _say(f"reproduce: [{i}/{len(STAGES)}] {name}: {state.seconds()[name]:.0f} s")
-    tests = {t["seq"]: json.loads((out / "test" / t["seq"] / "summary.json").read_text()) for t in plan["test"]}
-    summary = {"train": list(opt.train), "test": tests, "budget": budget.name,
-               "seconds": state.seconds(), "estimate_s": est, "plan": plan,
-               "calibration": state.result("calibrate"), "weights": {
-                   "depth": state.result("depth").get("weights"), "lvo": state.result("lvo").get("weights"),
-                   "flow": state.result("flow").get("weights", opt.flow)},
-               "depth": state.result("depth"), "lvo": state.result("lvo"), "config": "config.yaml",
-               "wall_s_this_call": time.monotonic() - t_all}
-    from hybrid_vo.eval.compare import clean_json
-
-    summary = clean_json(summary)
+    summary = _summary(opt, out, budget, state, plan, est, time.monotonic() - t_all)
     (out / "table1.md").write_text(table1(summary))
     from hybrid_vo.training.loop import write_json_atomic
 
     write_json_atomic(out / "summary.json", summary)
     return summary
+
+
+def _check_options(opt: Options) -> None:
+    """InputError for an unknown budget, init or flow, a root without sequences/, or no train
+    or test sequence."""
+    if opt.budget not in BUDGETS:
+        raise InputError(f"--budget must be one of {', '.join(BUDGETS)}, got {opt.budget!r}")
+    for key, allowed in (("init", ("shipped", "scratch")), ("flow", ("dis", "learned"))):
+        if getattr(opt, key) not in allowed:
+            raise InputError(f"--{key} must be one of {', '.join(allowed)}, got {getattr(opt, key)!r}")
+    root = Path(opt.root)
+    if not (root / "sequences").is_dir():
+        raise InputError("not a KITTI odometry root (no sequences/ folder)", root)
+    if not opt.train or not opt.test:
+        raise InputError("--train and --test each need at least one sequence")
+
+
+def _summary(opt: Options, out: Path, budget: Budget, state: RunState, plan: dict, est, wall_s: float) -> dict:
+    """summary.json of a reproduce run: the test sequences' compare summaries, the stages'
+    seconds, results and weights, the plan and the estimate (JSON-clean)."""
+    from hybrid_vo.eval.compare import clean_json
+
+    tests = {t["seq"]: json.loads((out / "test" / t["seq"] / "summary.json").read_text()) for t in plan["test"]}
+    return clean_json({"train": list(opt.train), "test": tests, "budget": budget.name,
+                       "seconds": state.seconds(), "estimate_s": est, "plan": plan,
+                       "calibration": state.result("calibrate"), "weights": {
+                           "depth": state.result("depth").get("weights"), "lvo": state.result("lvo").get("weights"),
+                           "flow": state.result("flow").get("weights", opt.flow)},
+                       "depth": state.result("depth"), "lvo": state.result("lvo"), "config": "config.yaml",
+                       "wall_s_this_call": wall_s})
+
