@@ -180,7 +180,7 @@ def main(argv=None) -> int:
     from hybrid_vo.eval.kitti_metric import evaluate_sequences, length_heading_split
     from hybrid_vo.geometry.se3 import accumulate, relative_poses
     from hybrid_vo.lvo.bivariate import nees
-    from hybrid_vo.lvo.data import pair_depth_factors
+    from hybrid_vo.lvo.assoc_cache import pair_depth_factors
     from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_predictor
     from hybrid_vo.lvo.train_config import default_cache_dir
 

@@ -110,7 +110,7 @@ def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
 @dataclass
 class AssociatedPart:
     """Pairs ``idx`` of one pair set's associated inputs ``x`` ((N, 4, H, W) float16, a
-    memory map or an array; :func:`hybrid_vo.lvo.data.associated_inputs`), their labels t,
+    memory map or an array; :func:`hybrid_vo.lvo.assoc_cache.associated_inputs`), their labels t,
     euler (N, 3) and the principal point column cx (px)."""
 
     x: np.ndarray
@@ -145,7 +145,7 @@ class AssociatedPairs:
         """The pairs of a PairDataset (``to_disk``: memory-mapped beside their cache files)."""
         from tqdm import tqdm
 
-        from hybrid_vo.lvo.data import associated_inputs
+        from hybrid_vo.lvo.assoc_cache import associated_inputs
 
         parts = [AssociatedPart.of(v.ps, v.idx, associated_inputs(v.ps, depth_input, to_disk=to_disk))
                  for v in tqdm(ds.parts, desc="associate", disable=not progress, leave=False)]

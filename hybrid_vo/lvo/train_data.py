@@ -118,7 +118,7 @@ def world_clearance(ps, seq=None) -> np.ndarray:
     """(N,) the camera's height above the surface under it in each cached frame of a synthetic
     world (:func:`hybrid_vo.synth.checks.camera_clearance` of its ground-truth depth), cached
     beside the pair file; ``seq``: the world (opened again from the cache when None)."""
-    from hybrid_vo.lvo.data import side_array
+    from hybrid_vo.lvo.assoc_cache import side_array
     from hybrid_vo.synth.checks import camera_clearance
 
     def compute():
@@ -223,7 +223,8 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     let go, so no pair is held in memory."""
     from tqdm import tqdm
 
-    from hybrid_vo.lvo.data import SPLITS, associated_inputs, split_train_val
+    from hybrid_vo.lvo.assoc_cache import associated_inputs
+    from hybrid_vo.lvo.data import SPLITS, split_train_val
 
     d = cfg.data
     if d.split not in SPLITS:
@@ -320,7 +321,8 @@ def build_calibration_pairs(cfg: LVOTrainConfig, log=print):
     config names none; cached like the training worlds."""
     from tqdm import tqdm
 
-    from hybrid_vo.lvo.data import SPLITS, associated_inputs
+    from hybrid_vo.lvo.assoc_cache import associated_inputs
+    from hybrid_vo.lvo.data import SPLITS
 
     d = cfg.data
     worlds = calibration_worlds(d, SPLITS[d.split][0])

@@ -25,6 +25,7 @@ import numpy as np
 from hybrid_vo.frontend.depth_source import drop_unconfident
 from hybrid_vo.odometry.config import PipelineConfig
 from hybrid_vo.geometry.se3 import cov_local_to_first
+from hybrid_vo.lvo.data import inverse_depth
 from hybrid_vo.odometry.results import PairOutput, Stopwatch
 from hybrid_vo.road.measurement import road_measurement
 from hybrid_vo.road.stream import make_road_stream
@@ -48,14 +49,6 @@ class Frame:
     def metric_depth(self) -> np.ndarray:
         """The depth times its road factor (as computed when no factor applies)."""
         return self.depth if not self.road_factor or self.road_factor == 1.0 else self.depth * np.float32(self.road_factor)
-
-
-def inverse_depth(d: np.ndarray) -> np.ndarray:
-    """(H, W) 1 / depth, 0 where the depth is invalid (the association layer's input)."""
-    out = np.zeros_like(d, dtype=np.float32)
-    ok = np.isfinite(d) & (d > 0)
-    out[ok] = 1.0 / d[ok]
-    return out
 
 
 def adapted_blocks(adapted) -> tuple[tuple[int, str], ...] | None:

@@ -117,7 +117,7 @@ def test_stride_pairs(tmp_path):
 def test_associated_inputs_on_disk_and_road_rescaled(tmp_path, monkeypatch):
     """The association is written once beside the cache (memory-mapped, reused, the same as
     in memory); the road input divides both inverse depths of pair k by frame k's factor."""
-    import hybrid_vo.lvo.data as D
+    import hybrid_vo.lvo.assoc_cache as D
 
     ps = load_pair_cache(build_pair_cache(TinySeq(), tmp_path / "c.npz", flow="gt", depth="gt", progress=False))
     x = D.associated_inputs(ps)
