@@ -222,6 +222,28 @@ def _morton_prefix(keys: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return code
 
 
+def _parents(cp: np.ndarray, cv: np.ndarray, cc: np.ndarray | None):
+    """The parents of nodes at one depth (path prefixes cp (M, 3), log-odds cv (M,), colours cc
+    (M, 3) or None): (their prefixes (P, 3), the children's maximum log-odds (OctoMap's inner
+    value), the children bit mask (bit x | y << 1 | z << 2), the children's mean colour floored
+    or None)."""
+    par = cp >> 1
+    packed = (par[:, 0] << 32) | (par[:, 1] << 16) | par[:, 2]
+    uniq, inv = np.unique(packed, return_inverse=True)
+    inv = inv.ravel()
+    m = len(uniq)
+    pv = np.full(m, -np.inf, np.float32)
+    np.maximum.at(pv, inv, cv)
+    cidx = (cp[:, 0] & 1) | ((cp[:, 1] & 1) << 1) | ((cp[:, 2] & 1) << 2)
+    chb = np.zeros(m, np.int64)
+    np.bitwise_or.at(chb, inv, 1 << cidx)
+    pp = np.stack([(uniq >> 32) & 0xFFFF, (uniq >> 16) & 0xFFFF, uniq & 0xFFFF], -1)
+    if cc is None:
+        return pp, pv, chb, None
+    cnt = np.bincount(inv, minlength=m)[:, None]
+    return pp, pv, chb, np.floor(np.stack([np.bincount(inv, cc[:, j], m) for j in range(3)], -1) / cnt)
+
+
 def encode_ot(leaves: Leaves, resolution: float, color: bool | None = None) -> bytes:
     """The ``.ot`` stream (``OcTree``, or ``ColorOcTree`` when ``color``; default: whether the
     leaves have colours) of the tree holding exactly ``leaves`` (disjoint, any order)."""
@@ -253,24 +275,8 @@ def encode_ot(leaves: Leaves, resolution: float, color: bool | None = None) -> b
         if len(cp) == 0:
             child_p, child_v, child_c = np.zeros((0, 3), np.int64), np.zeros(0, np.float32), np.zeros((0, 3))
             continue
-        par = cp >> 1
-        packed = (par[:, 0] << 32) | (par[:, 1] << 16) | par[:, 2]
-        uniq, inv = np.unique(packed, return_inverse=True)
-        inv = inv.ravel()
-        m = len(uniq)
-        pv = np.full(m, -np.inf, np.float32)
-        np.maximum.at(pv, inv, cv)
-        cidx = (cp[:, 0] & 1) | ((cp[:, 1] & 1) << 1) | ((cp[:, 2] & 1) << 2)
-        chb = np.zeros(m, np.int64)
-        np.bitwise_or.at(chb, inv, 1 << cidx)
-        pp = np.stack([(uniq >> 32) & 0xFFFF, (uniq >> 16) & 0xFFFF, uniq & 0xFFFF], -1)
-        if color:
-            cnt = np.bincount(inv, minlength=m)[:, None]
-            pc = np.stack([np.bincount(inv, cc[:, j], m) for j in range(3)], -1) / cnt
-            pc = np.floor(pc)
-        else:
-            pc = None
-        inner_p.append(pp); inner_v.append(pv); inner_ch.append(chb); inner_d.append(np.full(m, d))
+        pp, pv, chb, pc = _parents(cp, cv, cc)
+        inner_p.append(pp); inner_v.append(pv); inner_ch.append(chb); inner_d.append(np.full(len(pp), d))
         if color:
             inner_c.append(pc)
         child_p, child_v, child_c = pp, pv, (pc if color else np.zeros((0, 3)))
