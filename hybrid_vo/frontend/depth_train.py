@@ -222,11 +222,6 @@ def make_step_fn(cfg: DepthTrainConfig):
     own resolution against 2^s-average-pooled images/targets (as in Godard et al. 2017)."""
     import torch
 
-    from hybrid_vo.frontend.losses import (edge_aware_smoothness, laplacian_relative_nll,
-                                           monocular_pose_loss, stereo_losses,
-                                           supervised_inv_depth_loss)
-
-    f0 = cfg.net.f0
     c = 2 if cfg.net.conf else None     # the confidence channel (after the two inverse depths)
     w_conf = cfg.w_conf if c is not None else 0.0
 
@@ -247,37 +242,56 @@ def make_step_fn(cfg: DepthTrainConfig):
         for s_i, q_all in enumerate(outs):
             parts = dict(zip(keys, torch.split(q_all, sizes, 0)))
             if "stereo" in parts:
-                b, q = batch["stereo"], parts["stereo"]
-                if cfg.w_stereo > 0:
-                    L = stereo_losses(_down(b["left"], s_i), _down(b["right"], s_i), q[:, :1], q[:, 1:2],
-                                      b["f0b"] / 2 ** s_i, smooth_w=cfg.smooth / 2 ** s_i,
-                                      lr_w=cfg.lr_consistency)
-                    for k, v in L.items():
-                        add(f"st_{k}", v, cfg.w_stereo)
-                if cfg.w_sgbm > 0 and "q_sgbm" in b:
-                    qt, vt = _down_target(b["q_sgbm"], b["sgbm_valid"], s_i)
-                    add("sgbm", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_sgbm)
-                    if w_conf > 0:
-                        add("conf_sgbm", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
+                _stereo_terms(batch["stereo"], parts["stereo"], s_i, cfg, c, w_conf, add)
             if "synth" in parts:
-                b, q = batch["synth"], parts["synth"]
-                qt, vt = _down_target(b["q_gt"], b["valid"], s_i)
-                add("synth", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_synth)
-                if w_conf > 0:
-                    add("conf_synth", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
+                _synth_terms(batch["synth"], parts["synth"], s_i, cfg, c, w_conf, add)
             if "mono" in parts:
-                b, q = batch["mono"], parts["mono"][:, :1]
-                tgt = _down(b["target"], s_i)
-                K = _scale_K(b["K"], s_i)
-                f = b["K"][:, 0, 0].view(-1, 1, 1, 1)   # depth from q uses the focal at full size
-                depth = f / (f0 * q)
-                Lm = monocular_pose_loss(tgt, [_down(b["prev"], s_i), _down(b["next"], s_i)], depth, K,
-                                         [b["T_prev_tgt"], b["T_next_tgt"]])
-                Lm = Lm + cfg.smooth / 2 ** s_i * edge_aware_smoothness(q, tgt)
-                add("mono", Lm, cfg.w_mono)
+                _mono_terms(batch["mono"], parts["mono"][:, :1], s_i, cfg, add)
         return total, logs
 
     return step
+
+
+def _stereo_terms(b: dict, q, s_i: int, cfg: DepthTrainConfig, c: int | None, w_conf: float, add) -> None:
+    """Scale s_i's stereo self-supervision (Godard) and SGBM teacher terms (with the confidence's
+    likelihood on the teacher), each booked through ``add(name, value, weight)``."""
+    from hybrid_vo.frontend.losses import laplacian_relative_nll, stereo_losses, supervised_inv_depth_loss
+
+    if cfg.w_stereo > 0:
+        L = stereo_losses(_down(b["left"], s_i), _down(b["right"], s_i), q[:, :1], q[:, 1:2],
+                          b["f0b"] / 2 ** s_i, smooth_w=cfg.smooth / 2 ** s_i, lr_w=cfg.lr_consistency)
+        for k, v in L.items():
+            add(f"st_{k}", v, cfg.w_stereo)
+    if cfg.w_sgbm > 0 and "q_sgbm" in b:
+        qt, vt = _down_target(b["q_sgbm"], b["sgbm_valid"], s_i)
+        add("sgbm", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_sgbm)
+        if w_conf > 0:
+            add("conf_sgbm", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
+
+
+def _synth_terms(b: dict, q, s_i: int, cfg: DepthTrainConfig, c: int | None, w_conf: float, add) -> None:
+    """Scale s_i's supervised term on the synthetic exact depth (and the confidence's likelihood)."""
+    from hybrid_vo.frontend.losses import laplacian_relative_nll, supervised_inv_depth_loss
+
+    qt, vt = _down_target(b["q_gt"], b["valid"], s_i)
+    add("synth", supervised_inv_depth_loss(q[:, :1], qt, vt), cfg.w_synth)
+    if w_conf > 0:
+        add("conf_synth", laplacian_relative_nll(q[:, :1], q[:, c:c + 1], qt, vt), w_conf)
+
+
+def _mono_terms(b: dict, q, s_i: int, cfg: DepthTrainConfig, add) -> None:
+    """Scale s_i's monocular term: monodepth2's minimum reprojection with the known poses, plus
+    edge-aware smoothness."""
+    from hybrid_vo.frontend.losses import edge_aware_smoothness, monocular_pose_loss
+
+    tgt = _down(b["target"], s_i)
+    K = _scale_K(b["K"], s_i)
+    f = b["K"][:, 0, 0].view(-1, 1, 1, 1)   # depth from q uses the focal at full size
+    depth = f / (cfg.net.f0 * q)
+    Lm = monocular_pose_loss(tgt, [_down(b["prev"], s_i), _down(b["next"], s_i)], depth, K,
+                             [b["T_prev_tgt"], b["T_next_tgt"]])
+    Lm = Lm + cfg.smooth / 2 ** s_i * edge_aware_smoothness(q, tgt)
+    add("mono", Lm, cfg.w_mono)
 
 
 def make_val_fn(val: dict, cfg: DepthTrainConfig):
