@@ -47,7 +47,6 @@ def train_lvo_cmd(
     real KITTI clips; writes checkpoints, losses.csv, history.json and summary.json."""
     from hybrid_vo.cli.common import note
     from hybrid_vo.lvo.train_config import load_train_config
-    from hybrid_vo.lvo.train_data import build_datasets
     from hybrid_vo.lvo.train import train_lvo
     from hybrid_vo.lvo.predictor import WEIGHTS_DIR
 
@@ -62,24 +61,33 @@ def train_lvo_cmd(
     if recalibrate is not None:
         over["calibration"] = recalibrate
     cfg = load_train_config(config, over)
+    out_dir = out or f"out/train_lvo_{cfg.net.variant}"
+    if not _other_mode(cfg, out_dir, recalibrate, ship_only, prepare_only):
+        train_lvo(cfg, out_dir, resume=resume, log=note, ship_to=WEIGHTS_DIR if ship else None)
+
+
+def _other_mode(cfg, out_dir: str, recalibrate: str | None, ship_only: bool, prepare_only: bool) -> bool:
+    """--recalibrate, --ship-only or --prepare-only instead of training; True when one ran."""
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.lvo.predictor import WEIGHTS_DIR
+
     if recalibrate is not None:
         from hybrid_vo.lvo.train import recalibrate_run
 
-        recalibrate_run(cfg, out or f"out/train_lvo_{cfg.net.variant}", log=note)
+        recalibrate_run(cfg, out_dir, log=note)
         if not ship_only:
-            return
+            return True
     if ship_only:
         from hybrid_vo.lvo.train import ship_run
 
-        note(f"lvo: shipped {ship_run(out or f'out/train_lvo_{cfg.net.variant}', cfg.net.variant, WEIGHTS_DIR)}")
-        return
+        note(f"lvo: shipped {ship_run(out_dir, cfg.net.variant, WEIGHTS_DIR)}")
+        return True
     if prepare_only:
-        from hybrid_vo.lvo.train_data import build_calibration_pairs
+        from hybrid_vo.lvo.train_data import build_calibration_pairs, build_datasets
 
         tr, va, _ = build_datasets(cfg, note)
         cal = build_calibration_pairs(cfg, note)
         note(f"lvo: cached {len(tr)} training and {len(va)} validation pairs"
              + (f", {len(cal)} calibration pairs" if cal is not None else ""))
-        return
-    out_dir = out or f"out/train_lvo_{cfg.net.variant}"
-    train_lvo(cfg, out_dir, resume=resume, log=note, ship_to=WEIGHTS_DIR if ship else None)
+        return True
+    return False
