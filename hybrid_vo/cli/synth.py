@@ -52,18 +52,10 @@ def synth(
     if (seq is None) == (split is None):
         raise InputError("give either --seq (one sequence) or --split (a set of worlds)")
     if split is not None:
-        from hybrid_vo.synth.dataset import generate_dataset, parse_seeds, parse_split, resolve_pose_dir
-
         if trajectory is not None or right_flow:
             raise InputError("--trajectory and --right-flow are for one --seq, not --split")
-        seqs, seed_list = parse_split(split), parse_seeds(seeds)
-        pose_dir = None if generated else resolve_pose_dir(poses)
-        note(f"synth: sequences {','.join(seqs)}, seeds {seed_list}, {w}x{h}, "
-             f"trajectories from {pose_dir or 'the generator'}")
-        for r in generate_dataset(out, seqs, seed_list, size=(w, h), n_frames=frames, pose_dir=pose_dir,
-                                  moving_cars=moving_cars, progress=not quiet, supersample=supersample):
-            typer.echo(str(r))
-        note(f"synth: wrote {out}/dataset.json")
+        _synth_split(out, split, seeds, (w, h), frames, None if generated else poses, generated, moving_cars,
+                     not quiet, supersample)
         return
     from hybrid_vo.synth.export import export_sequence, resolve_trajectory
 
@@ -76,3 +68,20 @@ def synth(
                     moving_cars=moving_cars, progress=not quiet, supersample=supersample,
                     right_flow=right_flow)
     note(f"synth: wrote {out}/sequences/{seq_id} and {out}/poses/{seq_id}.txt")
+
+
+def _synth_split(out: Path, split: str, seeds: str, size: tuple[int, int], frames: int | None, poses: Path | None,
+                 generated: bool, moving_cars: int, progress: bool, supersample: int) -> None:
+    """--split: every sequence of the split for every seed, OUT/seed_S/ each and OUT/dataset.json."""
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.synth.dataset import generate_dataset, parse_seeds, parse_split, resolve_pose_dir
+
+    seqs, seed_list = parse_split(split), parse_seeds(seeds)
+    pose_dir = None if generated else resolve_pose_dir(poses)
+    note(f"synth: sequences {','.join(seqs)}, seeds {seed_list}, {size[0]}x{size[1]}, "
+         f"trajectories from {pose_dir or 'the generator'}")
+    for r in generate_dataset(out, seqs, seed_list, size=size, n_frames=frames, pose_dir=pose_dir,
+                              moving_cars=moving_cars, progress=progress, supersample=supersample):
+        typer.echo(str(r))
+    note(f"synth: wrote {out}/dataset.json")
+
