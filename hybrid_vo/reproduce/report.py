@@ -62,75 +62,11 @@ def estimate_stages(opt, budget, plan: dict, device: str) -> dict:
 def _estimate(opt, budget, plan, device, W, H, root, est):
     import torch
 
-    from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.reproduce.recipes import depth_config, lvo_config
-
     torch.set_num_threads(1)     # as the pipeline runs the networks (RunConfig.torch_threads)
-    # front end per frame (flow + depth inference), on a real frame of the first training clip
-    first = plan["flow_fit"][0] if plan["flow_fit"] else None
-    per_frame = 0.05
-    if first:
-        from hybrid_vo.frontend.depth import load_depth_predictor
-        from hybrid_vo.frontend.flow import make_flow_estimator
-
-        s = open_entry(root, first, (W, H))
-        if len(s) >= 2:
-            im0, im1 = s.image(0), s.image(1)
-            flow = make_flow_estimator("dis")
-            dp = load_depth_predictor()
-            per_frame = _time(lambda: flow(im0, im1)) + _time(lambda: dp.predict(im0, s.intrinsics))
-    # depth
-    n_depth = _frames_of(plan["depth_fit"])
-    if n_depth:
-        cfg = depth_config(opt, budget, plan, "cpu")
-        from hybrid_vo.frontend.depth_net import DepthNet
-        import dataclasses
-
-        net = DepthNet(**dataclasses.asdict(cfg.net)).to(device)
-        b = max(1, min(cfg.batch_size, n_depth))
-        x = torch.rand(b, 3, H, W, device=device)
-
-        def depth_step():
-            sum(o.mean() for o in net(x)).backward()
-
-        torch.set_num_threads(max(1, cfg.threads))   # as training runs
-        step = _time(depth_step)
-        steps = _steps(n_depth, cfg.batch_size, cfg.epochs, cfg.max_steps)
-        t = steps * step * (2.5 if cfg.w_stereo > 0 else 1.0)   # stereo losses: ~1.5 x the net
-        t += n_depth * 0.05 * (4 if cfg.w_sgbm > 0 else 1)         # loading (+ SGBM teacher)
-        if cfg.time_limit_min:
-            t = min(t, 60 * cfg.time_limit_min)
-        est["depth"] = t
-    else:
-        est["depth"] = 0.0
+    per_frame = _front_end_s(plan, root, W, H)
+    est["depth"] = _depth_stage_s(opt, budget, plan, device, W, H)
     est["flow"] = 0.0 if opt.flow == "dis" else est["depth"]
-    # L-VO: pair caching with the pipeline's front end, then training
-    n_lvo = _frames_of(plan["lvo_fit"]) + sum(c["frames"][1] - c["frames"][0] for c in plan["calib"])
-    if plan["lvo_fit"]:
-        from hybrid_vo.lvo.network import LVONet
-        from hybrid_vo.lvo.train_config import arch_from_config
-
-        cfg = lvo_config(opt, budget, plan, "cpu", "", Path("."))
-        net = LVONet(arch_from_config(cfg)).to(device)
-        aw, ah = net.arch.input_size
-        n_pairs = max(1, _frames_of(plan["lvo_fit"]) - len(plan["lvo_fit"]))
-        b = max(1, min(cfg.batch_size, n_pairs))
-        f_in = torch.rand(b, 2, ah, aw, device=device)
-        d_in = torch.rand(b, 2, ah, aw, device=device)
-
-        def lvo_step():
-            tr, rot = net(f_in, d_in)
-            (tr.square().mean() + rot.square().mean()).backward()
-
-        torch.set_num_threads(max(1, cfg.threads))
-        step = _time(lvo_step)
-        steps = _steps(n_pairs, cfg.batch_size, cfg.epochs, cfg.max_steps)
-        t = steps * step
-        if cfg.time_limit_min:
-            t = min(t, 60 * cfg.time_limit_min)
-        est["lvo"] = n_lvo * per_frame + t
-    else:
-        est["lvo"] = 0.0
+    est["lvo"] = _lvo_stage_s(opt, budget, plan, device, per_frame)
     # calibration and test: the pipeline per frame (front end with the backward flow and a
     # stride-2 pair, L-VO, PnP ~ 2 x the front end; the baseline about a third more)
     pipe = 2.0 * per_frame + 0.02
@@ -138,6 +74,85 @@ def _estimate(opt, budget, plan, device, W, H, root, est):
     est["test"] = sum(t["frames"][1] - t["frames"][0] for t in plan["test"]) * pipe * 1.35
     est["per_frame_front_end_s"] = per_frame
     return {k: float(v) for k, v in est.items()}
+
+
+def _front_end_s(plan, root, W, H) -> float:
+    """Seconds of the front end per frame (flow + depth inference) on a real frame of the first
+    training clip (0.05 without one)."""
+    from hybrid_vo.datasets.entries import open_entry
+
+    first = plan["flow_fit"][0] if plan["flow_fit"] else None
+    if not first:
+        return 0.05
+    from hybrid_vo.frontend.depth import load_depth_predictor
+    from hybrid_vo.frontend.flow import make_flow_estimator
+
+    s = open_entry(root, first, (W, H))
+    if len(s) < 2:
+        return 0.05
+    im0, im1 = s.image(0), s.image(1)
+    flow = make_flow_estimator("dis")
+    dp = load_depth_predictor()
+    return _time(lambda: flow(im0, im1)) + _time(lambda: dp.predict(im0, s.intrinsics))
+
+
+def _depth_stage_s(opt, budget, plan, device, W, H) -> float:
+    """Seconds of the depth stage: its steps times one timed training step (more with the
+    stereo losses), plus loading (and the SGBM teacher), capped by its time limit."""
+    n_depth = _frames_of(plan["depth_fit"])
+    if not n_depth:
+        return 0.0
+    import dataclasses
+
+    import torch
+
+    from hybrid_vo.frontend.depth_net import DepthNet
+    from hybrid_vo.reproduce.recipes import depth_config
+
+    cfg = depth_config(opt, budget, plan, "cpu")
+    net = DepthNet(**dataclasses.asdict(cfg.net)).to(device)
+    x = torch.rand(max(1, min(cfg.batch_size, n_depth)), 3, H, W, device=device)
+
+    def depth_step():
+        sum(o.mean() for o in net(x)).backward()
+
+    torch.set_num_threads(max(1, cfg.threads))   # as training runs
+    step = _time(depth_step)
+    steps = _steps(n_depth, cfg.batch_size, cfg.epochs, cfg.max_steps)
+    t = steps * step * (2.5 if cfg.w_stereo > 0 else 1.0)   # stereo losses: ~1.5 x the net
+    t += n_depth * 0.05 * (4 if cfg.w_sgbm > 0 else 1)         # loading (+ SGBM teacher)
+    return min(t, 60 * cfg.time_limit_min) if cfg.time_limit_min else t
+
+
+def _lvo_stage_s(opt, budget, plan, device, per_frame: float) -> float:
+    """Seconds of the L-VO stage: caching the pairs with the pipeline's front end, then its steps
+    times one timed training step, capped by its time limit."""
+    if not plan["lvo_fit"]:
+        return 0.0
+    import torch
+
+    from hybrid_vo.lvo.network import LVONet
+    from hybrid_vo.lvo.train_config import arch_from_config
+    from hybrid_vo.reproduce.recipes import lvo_config
+
+    n_lvo = _frames_of(plan["lvo_fit"]) + sum(c["frames"][1] - c["frames"][0] for c in plan["calib"])
+    cfg = lvo_config(opt, budget, plan, "cpu", "", Path("."))
+    net = LVONet(arch_from_config(cfg)).to(device)
+    aw, ah = net.arch.input_size
+    n_pairs = max(1, _frames_of(plan["lvo_fit"]) - len(plan["lvo_fit"]))
+    b = max(1, min(cfg.batch_size, n_pairs))
+    f_in = torch.rand(b, 2, ah, aw, device=device)
+    d_in = torch.rand(b, 2, ah, aw, device=device)
+
+    def lvo_step():
+        tr, rot = net(f_in, d_in)
+        (tr.square().mean() + rot.square().mean()).backward()
+
+    torch.set_num_threads(max(1, cfg.threads))
+    t = _steps(n_pairs, cfg.batch_size, cfg.epochs, cfg.max_steps) * _time(lvo_step)
+    if cfg.time_limit_min:
+        t = min(t, 60 * cfg.time_limit_min)
+    return n_lvo * per_frame + t
 
 
 def format_estimate(est: dict) -> str:
