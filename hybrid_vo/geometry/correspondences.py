@@ -189,7 +189,7 @@ def refine_with_klt(corr: Correspondences, grey_k: np.ndarray, grey_k1: np.ndarr
     flow, keeping points whose backward track returns within ``fb_px`` pixels.
 
     Dense flow at low resolution (DIS at 320x96) under-estimates large motions by 10-25 %
-    on KITTI; LK on the chosen pixels removes most of that bias (tools/bench_pipeline.py).
+    on KITTI; LK on the chosen pixels removes most of that bias (hybrid-vo bench pipeline).
     grey_k, grey_k1: (H, W) uint8.
     """
     if len(corr) == 0:

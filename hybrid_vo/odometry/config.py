@@ -119,7 +119,7 @@ class RunConfig:
     # run each pair's PnP and skip factors on a worker thread beside the networks (depth,
     # L-VO) and the road stream (which waits for PnP's motion) instead of after them, and read
     # the frame after next on a reader thread; the same results, the wall time per pair drops
-    # from the sum of the stages towards the longer of the two (tools/bench_pipeline.py
+    # from the sum of the stages towards the longer of the two (hybrid-vo bench pipeline
     # --serial; docs/speed.md)
     parallel: bool = True
 

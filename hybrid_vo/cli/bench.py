@@ -1,0 +1,54 @@
+"""``hybrid-vo bench``: timings of the product (``bench pipeline``: every stage of the pipeline
+on one sequence). The work: :mod:`hybrid_vo.eval.pipeline_bench`. Comparisons against a
+previous release: tools/bench_release.py (docs/speed.md)."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from hybrid_vo.cli.app import app
+from hybrid_vo.cli.common import (CameraOption, FramesOption, JsonOption, PipelineConfigOption, PresetOption,
+                                  RootOption, SeqOption, SizeOption)
+
+bench_app = typer.Typer(help="Timings of the product.", no_args_is_help=True, rich_markup_mode=None)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("pipeline")
+def bench_pipeline_command(
+    seq: SeqOption = "05",
+    root: RootOption = None,
+    camera: CameraOption = 2,
+    frames: FramesOption = None,
+    size: SizeOption = "320x96",
+    preset: PresetOption = "default",
+    config: PipelineConfigOption = None,
+    depth: Optional[str] = typer.Option(None, "--depth", help="depth.source instead of the config's: learned, sgbm, gt"),
+    fusion: Optional[str] = typer.Option(None, "--fusion", help="fusion.mode instead of the config's: batch or isam2"),
+    threads: int = typer.Option(1, "--threads", help="torch and OpenCV threads (1 is fastest on a busy 2-core CPU)"),
+    serial: bool = typer.Option(False, "--serial", help="PnP after the networks instead of beside them (run.parallel off)"),
+    as_json: JsonOption = False,
+) -> None:
+    """Median milliseconds per frame pair of every stage, their sum, the measured wall time per
+    pair and each method's frames/s, on one sequence (the synthetic world's frames 0-99 by
+    default). Fusion is batch LM at the end by default: its cost is shown per pair."""
+    import json
+
+    import cv2
+
+    from hybrid_vo.datasets.factory import open_sequence, resolve_root
+    from hybrid_vo.datasets.selection import parse_frames, parse_size
+    from hybrid_vo.eval.pipeline_bench import bench_pipeline, format_bench
+    from hybrid_vo.odometry.config import load_pipeline_config
+
+    cv2.setNumThreads(threads)
+    over = {k: v for k, v in (("depth.source", depth), ("fusion.mode", fusion)) if v is not None}
+    cfg = load_pipeline_config(preset, str(config) if config else None, overrides=over)
+    cfg.run.torch_threads = threads
+    cfg.run.parallel = cfg.run.parallel and not serial
+    fr = parse_frames(frames)
+    if fr is None and resolve_root(root)[0] is None:
+        fr = (0, 100)
+    out = bench_pipeline(open_sequence(seq, root=root, camera=camera, frames=fr, size=parse_size(size)), cfg)
+    typer.echo(json.dumps(out, indent=2) if as_json else format_bench(out))
