@@ -160,7 +160,7 @@ class OdometryPipeline:
             raise
         finally:
             for ex in (executor, reader.pool):  # the geometry worker finishes before any save
-                if hasattr(ex, "shutdown"):
+                if ex is not None:
                     ex.shutdown(wait=True, cancel_futures=True)
             if failure is not None:
                 self._save_on_failure(res, meta, start, saved, failure)

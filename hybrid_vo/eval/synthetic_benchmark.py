@@ -32,6 +32,7 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
     "median_nees", "goals", "report_md"}."""
     from hybrid_vo.datasets.factory import open_tuning_world
     from hybrid_vo.eval.compare import run_compare
+    from hybrid_vo.training.loop import write_json_atomic
 
     out = Path(out)
     rows = {}
@@ -46,7 +47,7 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
     res = {"sequences": rows, **agg}
     out.mkdir(parents=True, exist_ok=True)
     _write(out / "report.md", text + "\n")
-    _write(out / "report.json", json.dumps(res, indent=2))
+    write_json_atomic(out / "report.json", res)
     return {**res, "report_md": text}
 
 

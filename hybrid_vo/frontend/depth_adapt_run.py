@@ -84,6 +84,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.road import normal_from_pitch, road_camera, road_region
     from hybrid_vo.training.checkpoint import file_digest
+    from hybrid_vo.training.loop import write_json_atomic
 
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
@@ -121,7 +122,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     if len(plan) > 1:
         _copy_atomic(blocks[-1][1], weights_out)   # the final weights saw the whole sequence
     rep = _summary(digest, src, cam_h, pitch, motions, acfg.window, f0_unadapted / net.f0, reports, blocks)
-    _write_json(report_path, rep)
+    write_json_atomic(report_path, rep)
     msg = (f"depth adapted to {seq.name}: {rep['steps']} steps in {len(blocks)} block(s) in "
            f"{rep['seconds']:.1f} s, road height / camera height {rep['height_ratio_before']:.3f} -> "
            f"{rep['height_ratio_after']:.3f} ({weights_out})")
@@ -231,12 +232,6 @@ def _summary(digest: str, src: Path, cam_h: float, pitch: float, motions: list, 
             "height_ratio_after": last["height_ratio_after"],
             "lengths": last["lengths"] if len(blocks) == 1 else None,
             "blocks": [dict(r, weights=str(p)) for r, (_, p) in zip(reports, blocks)]}
-
-
-def _write_json(path: Path, obj: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
 
 
 def _finished(report_path: Path, digest: str) -> AdaptedDepth | None:

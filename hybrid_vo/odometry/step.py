@@ -88,6 +88,9 @@ class SerialExecutor:
         fut.set_result(fn(*args))
         return fut
 
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        """Nothing runs in the background: nothing to wait for."""
+
 
 def _timed(fn, *args):
     """(fn(*args), its seconds): a stage's own time, wherever it ran."""
