@@ -15,3 +15,11 @@ app = typer.Typer(
 train_app = typer.Typer(help="Train a network (depth, flow, lvo).", no_args_is_help=True,
                         rich_markup_mode=None)
 app.add_typer(train_app, name="train")
+# command groups whose commands live in several modules of this package
+eval_app = typer.Typer(invoke_without_command=True, rich_markup_mode=None, no_args_is_help=False)
+app.add_typer(eval_app, name="eval")
+bench_app = typer.Typer(help="Timings of the product.", no_args_is_help=True, rich_markup_mode=None)
+app.add_typer(bench_app, name="bench")
+tune_app = typer.Typer(help="Choose defaults on training data (never on what is scored).", no_args_is_help=True,
+                       rich_markup_mode=None)
+app.add_typer(tune_app, name="tune")

@@ -7,12 +7,10 @@ from typing import Optional
 
 import typer
 
-from hybrid_vo.cli.app import app
+from hybrid_vo.cli.app import bench_app
 from hybrid_vo.cli.common import (CameraOption, FramesOption, JsonOption, PipelineConfigOption, PresetOption,
                                   RootOption, SeqOption, SizeOption)
 
-bench_app = typer.Typer(help="Timings of the product.", no_args_is_help=True, rich_markup_mode=None)
-app.add_typer(bench_app, name="bench")
 
 
 @bench_app.command("pipeline")

@@ -11,12 +11,10 @@ from typing import List, Optional
 
 import typer
 
-from hybrid_vo.cli.app import app
+from hybrid_vo.cli.app import eval_app
 from hybrid_vo.cli.common import (FramesOption, JsonOption, PipelineConfigOption, PresetOption, RootOption,
                                   SeqOption)
 
-eval_app = typer.Typer(invoke_without_command=True, rich_markup_mode=None, no_args_is_help=False)
-app.add_typer(eval_app, name="eval")
 SYNTH_TEST = "05:2000:60,07:2001:60"  # test worlds SEQ:SEED:FRAMES, disjoint from the training seeds
 SynthOption = typer.Option(SYNTH_TEST, "--synth", help="synthetic test worlds SEQ:SEED:FRAMES, comma "
                            "separated ('' = none)")
