@@ -1,4 +1,8 @@
-"""``hybrid-vo train depth`` and ``hybrid-vo train flow``: train the front-end networks."""
+"""``hybrid-vo train depth`` and ``hybrid-vo train flow``: train the front-end networks.
+
+The shipped weights come from the shipped recipes (hybrid_vo/recipes/), e.g.
+``hybrid-vo train depth --recipe depth_kitti_320x96 --time-limit 80 --out runs/depth --ship``.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,8 +12,15 @@ import typer
 
 from hybrid_vo.cli.app import train_app
 
+RecipeOption = typer.Option(None, "--recipe", help="a shipped recipe (hybrid_vo/recipes/NAME.yaml) instead of --config")
+ResumeOption = typer.Option(False, "--resume", help="continue from OUT/last.pt")
+TimeLimitOption = typer.Option(None, "--time-limit", help="stop (and checkpoint) after this many minutes of wall time")
+ExportOption = typer.Option(None, "--export", help="then write OUT/last.pt as float16 weights to this file")
+ShipOption = typer.Option(False, "--ship", help="then write OUT/last.pt as float16 weights over the shipped file")
 
-def _overrides(items: list[str] | None) -> dict:
+
+def _overrides(items: list[str] | None, time_limit: float | None) -> dict:
+    """``--set key=value`` items (values parsed as YAML) and ``--time-limit`` as a config dict."""
     import yaml
 
     from hybrid_vo.errors import InputError
@@ -20,38 +31,82 @@ def _overrides(items: list[str] | None) -> dict:
             raise InputError(f"--set expects key=value (e.g. epochs=5), got {it!r}")
         k, v = it.split("=", 1)
         out[k.strip()] = yaml.safe_load(v)
+    if time_limit is not None:
+        out["time_limit_min"] = time_limit
     return out
+
+
+def _config_file(config: Path | None, recipe: str | None) -> Path | None:
+    """The YAML to load: ``--config`` or the shipped ``--recipe`` (not both)."""
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.recipes import recipe_path
+
+    if config is not None and recipe is not None:
+        raise InputError("give --config or --recipe, not both")
+    return recipe_path(recipe) if recipe is not None else config
+
+
+def _export_to(export: Path | None, ship: bool, shipped: Path) -> Path | None:
+    """Where the finished run's weights go: ``--export``, the shipped file (``--ship``) or nowhere."""
+    from hybrid_vo.errors import InputError
+
+    if export is not None and ship:
+        raise InputError("give --export or --ship, not both")
+    return shipped if ship else export
 
 
 @train_app.command("depth")
 def train_depth_command(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding DepthTrainConfig defaults"),
+    recipe: Optional[str] = RecipeOption,
     out: Path = typer.Option(Path("runs/depth"), "--out", help="run folder (checkpoints, logs)"),
-    resume: bool = typer.Option(False, "--resume", help="continue from OUT/last.pt"),
+    resume: bool = ResumeOption,
+    time_limit: Optional[float] = TimeLimitOption,
     set_: Optional[List[str]] = typer.Option(None, "--set", help="dotted override, e.g. --set data.synth_frames=20"),
+    export: Optional[Path] = ExportOption,
+    ship: bool = ShipOption,
 ) -> None:
     """Train the monocular depth network (stereo / synthetic / monocular-with-poses / SGBM
     teacher modes, see hybrid_vo/frontend/depth_train.py). Works under torchrun (DDP)."""
     from hybrid_vo.config import load_config
+    from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, export_depth_weights
     from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
 
-    cfg = load_config(DepthTrainConfig, config, _overrides(set_))
+    dest = _export_to(export, ship, DEFAULT_WEIGHTS)
+    cfg = load_config(DepthTrainConfig, _config_file(config, recipe), _overrides(set_, time_limit))
     res = train_depth(cfg, out, resume=resume)
     print(f"depth training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
+    if dest is not None and _is_main_process():
+        print(f"exported {export_depth_weights(out / 'last.pt', dest)}")
 
 
 @train_app.command("flow")
 def train_flow_command(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding FlowTrainConfig defaults"),
+    recipe: Optional[str] = RecipeOption,
     out: Path = typer.Option(Path("runs/flow"), "--out", help="run folder (checkpoints, logs)"),
-    resume: bool = typer.Option(False, "--resume", help="continue from OUT/last.pt"),
+    resume: bool = ResumeOption,
+    time_limit: Optional[float] = TimeLimitOption,
     set_: Optional[List[str]] = typer.Option(None, "--set", help="dotted override, e.g. --set epochs=5"),
+    export: Optional[Path] = ExportOption,
+    ship: bool = ShipOption,
 ) -> None:
     """Train the compact learned optical flow on the synthetic world's exact flow (plus a
     photometric loss on real KITTI pairs). Works under torchrun (DDP)."""
     from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.flow_train import FlowTrainConfig, train_flow
+    from hybrid_vo.frontend.flow_net import DEFAULT_FLOW_WEIGHTS
+    from hybrid_vo.frontend.flow_train import FlowTrainConfig, export_flow_weights, train_flow
 
-    cfg = load_config(FlowTrainConfig, config, _overrides(set_))
+    dest = _export_to(export, ship, DEFAULT_FLOW_WEIGHTS)
+    cfg = load_config(FlowTrainConfig, _config_file(config, recipe), _overrides(set_, time_limit))
     res = train_flow(cfg, out, resume=resume)
     print(f"flow training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
+    if dest is not None and _is_main_process():
+        print(f"exported {export_flow_weights(out / 'last.pt', dest)}")
+
+
+def _is_main_process() -> bool:
+    """False in the ranks other than 0 of a torchrun launch (only rank 0 writes files)."""
+    import os
+
+    return int(os.environ.get("RANK", "0")) == 0

@@ -130,7 +130,7 @@ def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple
 
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
     if not p.is_file():
-        hint = " (the shipped depth weights are missing: train them with tools/train_depth.sh)" if path is None else ""
+        hint = " (the shipped depth weights are missing: train them with hybrid-vo train depth --recipe depth_kitti_320x96 --ship)" if path is None else ""
         raise InputError("depth weights not found" + hint, p)
     net, ck = load_network(p, DepthNet, "depthnet", "depth network")
     return net.to(device).eval(), ck

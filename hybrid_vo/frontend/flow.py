@@ -160,7 +160,7 @@ class LearnedFlow(FlowEstimator):
             logging.getLogger(__name__).warning(
                 f"hybrid-vo: the learned flow weights ({path or 'shipped'}) read a {SELF_TEST_SHIFT_PX:g} px "
                 f"shift as {self.shift_read_px:.2f} px: they do not track motion; use flow.name: dis "
-                "or train the network longer (tools/train_flow.sh)")
+                "or train the network longer (hybrid-vo train flow --recipe flow_synth_320x96)")
 
     def __call__(self, img1: np.ndarray, img2: np.ndarray) -> np.ndarray:
         from hybrid_vo.frontend.flow_net import predict_flow

@@ -97,7 +97,7 @@ def depth_tag(depth: str, weights: str | Path | None = None) -> str:
     path = Path(weights) if weights else DEFAULT_WEIGHTS
     digest = file_digest(path)
     if not digest:
-        raise InputError("depth weights not found (train them with tools/train_depth.sh)", path)
+        raise InputError("depth weights not found (train them with hybrid-vo train depth --recipe depth_kitti_320x96 --ship)", path)
     return "predicted-" + digest
 
 

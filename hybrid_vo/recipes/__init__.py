@@ -1,6 +1,6 @@
 """Training recipes shipped with the package: the YAML configs that produced the shipped
-weights (``hybrid-vo train depth|flow --config``; tools/train_depth.sh and train_flow.sh run
-them with the wall-time limit and cache folder on top as ``--set``).
+weights: ``hybrid-vo train depth|flow --recipe NAME [--time-limit MIN] [--ship]`` (``--ship``
+writes the run's last checkpoint over the shipped weights file).
 
 - ``depth_kitti_320x96.yaml``: hybrid_vo/weights/depth_kitti_320x96.pt (DepthTrainConfig)
 - ``depth_kitti_320x96_stage2.yaml``: a fine-tuning stage after it, measured and not shipped

@@ -1,6 +1,6 @@
 # DepthTrainConfig of the shipped depth weights hybrid_vo/weights/depth_kitti_320x96.pt
-# (tools/train_depth.sh sets time_limit_min and data.synth_cache on top):
-#   hybrid-vo train depth --config hybrid_vo/recipes/depth_kitti_320x96.yaml --out runs/depth_main
+# (the recipe's wall limit: 80 minutes; --ship writes the weights file):
+#   hybrid-vo train depth --recipe depth_kitti_320x96 --out runs/depth_v5 --ship
 # Network: a ResNet-style encoder (half the widths of ResNet-18) with the skip decoder and a
 # confidence channel. Data: the four modes of hybrid_vo/frontend/depth_train.py; synthetic exact
 # depth on the generated drives of data.synth_seqs (seeds 0-7) and on worlds along the real

@@ -3,6 +3,7 @@ import json
 import socket
 
 import pytest
+import torch
 import torch.multiprocessing as mp
 from typer.testing import CliRunner
 
@@ -98,7 +99,8 @@ def test_train_flow_cli_tiny(kitti_root, tmp_path):
             "synth_frames=4", "synth_val=''", f"synth_cache={tmp_path / 'cache'}", "w_photo=0.1",
             "real_pairs=['09/2']", f"kitti_root={kitti_root}", "net.feat=[4, 8, 8, 8]", "net.est=[8, 8, 8]",
             "net.radius=2"]
-    r = _run(["train", "flow", "--out", str(out), *_set_args(sets)])
+    shipped = tmp_path / "weights" / "flow.pt"
+    r = _run(["train", "flow", "--out", str(out), *_set_args(sets), "--export", str(shipped)])
     assert r.exit_code == 0, r.output
     hist = json.loads((out / "history.json").read_text())
     assert hist[0]["train_photo"] > 0 and hist[0]["train_epe"] >= 0
@@ -106,3 +108,23 @@ def test_train_flow_cli_tiny(kitti_root, tmp_path):
 
     net, ck = load_flow_net(out / "last.pt")
     assert ck["arch"]["radius"] == 2
+    # --export wrote the run's last weights, in float16, with the same architecture
+    exported, ck_exp = load_flow_net(shipped)
+    assert ck_exp["arch"] == ck["arch"]
+    for (name, a), (_, b) in zip(net.state_dict().items(), exported.state_dict().items()):
+        assert torch.allclose(a.float(), b.float(), rtol=1e-3, atol=1e-4), name
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--recipe", "flow_synth_320x96", "--config", "x.yaml"], "--config or --recipe"),
+    (["--recipe", "no_such_recipe"], "no shipped recipe 'no_such_recipe'"),
+    (["--export", "x.pt", "--ship"], "--export or --ship"),
+])
+def test_train_refuses_conflicting_or_unknown_recipe_options(args, message, capsys, tmp_path):
+    """Checked before any training starts: exit 2 with one line naming the options."""
+    from cli_helpers import run
+
+    for net in ("depth", "flow"):
+        code, _, err = run(["train", net, "--out", str(tmp_path / net), *args], capsys)
+        assert code == 2 and message in err
+        assert not (tmp_path / net).exists()
