@@ -1,8 +1,9 @@
-"""``hybrid-vo bench``: timings of the product (``bench pipeline``: every stage of the pipeline
-on one sequence). The work: :mod:`hybrid_vo.eval.pipeline_bench`. Comparisons against a
-previous release: tools/bench_release.py (docs/speed.md)."""
+"""``hybrid-vo bench``: timings of the product. ``bench pipeline``: every stage of the pipeline on
+one sequence (:mod:`hybrid_vo.eval.pipeline_bench`); ``bench release``: the whole ``compare``
+process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`)."""
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Optional
 
 import typer
@@ -50,3 +51,27 @@ def bench_pipeline_command(
         fr = (0, 100)
     out = bench_pipeline(open_sequence(seq, root=root, camera=camera, frames=fr, size=parse_size(size)), cfg)
     typer.echo(json.dumps(out, indent=2) if as_json else format_bench(out))
+
+
+@bench_app.command("release")
+def bench_release_command(
+    rev: str = typer.Option(..., "--rev", help="the previous release (a git revision of this checkout)"),
+    runs: int = typer.Option(3, "--runs", help="counted runs of each side, after one warm-up each (at least 3)"),
+    seq: SeqOption = "05",
+    frames: str = typer.Option("0:300", "--frames", help="A:B frames of the sequence ('' = all of it)"),
+    root: RootOption = None,
+    size: SizeOption = "320x96",
+    methods: str = typer.Option("fused", "--methods", help="compare's --methods"),
+    preset: str = typer.Option("default", "--preset", help="the checkout's preset(s), comma list (fast,default,accurate)"),
+    config: PipelineConfigOption = None,
+    out: Path = typer.Option(Path("runs/bench_release"), "--out", help="folder of the trees, runs, runs.log, bench.json"),
+) -> None:
+    """Frames/s of ``hybrid-vo compare`` (the whole process) of this checkout against a previous
+    release, in alternating runs; the ratio is the median of the per-round ratios."""
+    from hybrid_vo.eval.release_bench import ReleaseBench, bench_release, format_release_bench
+
+    b = ReleaseBench(rev=rev, runs=runs, seq=seq, frames=frames, root=str(root) if root else None, size=size,
+                     methods=methods, presets=tuple(p.strip() for p in preset.split(",") if p.strip()),
+                     config=str(config) if config else None)
+    res = bench_release(b, out, progress=lambda s: typer.echo(s, err=True))
+    typer.echo(format_release_bench(res, runs))
