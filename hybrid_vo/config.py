@@ -150,6 +150,20 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def parse_overrides(items: Sequence[str] | None, option: str = "--set") -> dict:
+    """``["key=value", ...]`` (dotted keys; values parsed as YAML) -> {key: value}, for
+    :func:`load_config`'s overrides; an item without ``=`` is an InputError naming ``option``."""
+    import yaml
+
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise InputError(f"{option} expects key=value (e.g. epochs=5), got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
 def load_config(cls: type[C], yaml_path: str | Path | Sequence[str | Path] | None = None,
                 overrides: dict[str, Any] | None = None) -> C:
     """Defaults of ``cls``, then the YAML file (or each of a sequence of files, in order), then

@@ -20,17 +20,10 @@ ShipOption = typer.Option(False, "--ship", help="then write OUT/last.pt as float
 
 
 def _overrides(items: list[str] | None, time_limit: float | None) -> dict:
-    """``--set key=value`` items (values parsed as YAML) and ``--time-limit`` as a config dict."""
-    import yaml
+    """``--set key=value`` items and ``--time-limit`` as a config dict."""
+    from hybrid_vo.config import parse_overrides
 
-    from hybrid_vo.errors import InputError
-
-    out = {}
-    for it in items or []:
-        if "=" not in it:
-            raise InputError(f"--set expects key=value (e.g. epochs=5), got {it!r}")
-        k, v = it.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+    out = parse_overrides(items)
     if time_limit is not None:
         out["time_limit_min"] = time_limit
     return out

@@ -3,7 +3,8 @@
 Measured with this test's loop at 320x96 (RoadStream, PnPConfig defaults): the step-gated
 road homography reads the metric step 1.6 % (02, 9 of 9 pairs not flagged) and 0.7 % (08, 6 of
 9) off in the median; the learned depth's road factor times the PnP step 10.2 % (8 of 9) and
-6.8 % (9 of 9); tools/diag_road.py's figures are in the road's lab log (git show e593376:docs/road.md). The tolerances leave a
+6.8 % (9 of 9); the road's lab log (git show e593376:docs/road.md) holds the figures of the
+other cues. The tolerances leave a
 margin over those figures.
 """
 from __future__ import annotations
