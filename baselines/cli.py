@@ -74,7 +74,7 @@ def run_baseline_cli(argv: list[str] | None, prog: str, description: str,
         frames = parse_frames(args.frames)
         size = None if args.size.strip().lower() == "full" else parse_size(args.size)
         from hybrid_vo.datasets.factory import open_sequence
-        from hybrid_vo.datasets.poses import write_kitti_poses
+        from hybrid_vo.io.poses import write_kitti_poses
 
         seq = open_sequence(seq_id, root=args.root, camera=args.camera, frames=frames, size=size)
         t0 = time.perf_counter()

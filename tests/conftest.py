@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from hybrid_vo.datasets.shared import shared_data_dir
+from hybrid_vo.io.paths import shared_data_dir
 
 SHARED_DATA = shared_data_dir()
 

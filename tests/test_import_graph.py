@@ -11,10 +11,6 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "hybrid_vo"
-# cycles that are known and not yet broken, each one work left, and a new cycle fails the test:
-# datasets.factory renders the built-in synthetic world on demand (synth.export), and synth writes
-# its worlds in the formats of datasets (poses, depth_io, shared)
-KNOWN_PACKAGE_CYCLES = [["hybrid_vo.datasets", "hybrid_vo.synth"]]
 
 
 def _modules() -> dict[str, Path]:
@@ -100,7 +96,11 @@ def test_no_import_cycle_between_modules():
     assert _cycles(mod_graph) == []
 
 
-def test_no_import_cycle_between_packages_but_the_known_ones():
+def test_no_import_cycle_between_packages():
     _, pkg_graph = _graphs()
     assert "hybrid_vo.road" in pkg_graph and "hybrid_vo.odometry" in pkg_graph["hybrid_vo.pipeline"]
-    assert _cycles(pkg_graph) == KNOWN_PACKAGE_CYCLES
+    # the layers: file formats know nothing of datasets, and the synthetic world writes them
+    # without the datasets that read them back (datasets.factory opens the synthetic world)
+    assert "hybrid_vo.synth" in pkg_graph["hybrid_vo.datasets"]
+    assert not pkg_graph["hybrid_vo.io"] - {"hybrid_vo.errors"}
+    assert _cycles(pkg_graph) == []

@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(a.threads)
     cv2.setNumThreads(a.threads)
     w, h = (int(x) for x in a.size.lower().split("x"))
-    from hybrid_vo.datasets.shared import shared_data_dir
+    from hybrid_vo.io.paths import shared_data_dir
 
     root = shared_data_dir() / "kitti"
     try:

@@ -42,7 +42,7 @@ def worlds_of(run: Path) -> dict[str, Path]:
 
 
 def main(argv=None) -> int:
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
     from hybrid_vo.errors import InputError
     from hybrid_vo.eval.kitti_metric import length_heading_split
 

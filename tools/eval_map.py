@@ -86,7 +86,7 @@ def world_surface_samples(root: Path, seq, spacing: float, radius: float,
     mesh, in the map's world frame (camera ``seq.camera`` at the clip's first frame), kept
     within ``radius`` m of a camera centre. None when the world cannot be rebuilt."""
     try:
-        from hybrid_vo.datasets.poses import read_kitti_poses
+        from hybrid_vo.io.poses import read_kitti_poses
         from hybrid_vo.synth.world import build_world
     except ImportError:
         return None

@@ -78,7 +78,7 @@ def icp_steps(seq, n: int) -> np.ndarray | None:
 def run_one(name: str, seq, method: str, runs_dir: Path, force: bool, **kwargs) -> dict:
     from baselines.mono_fixed_height import run_mono_fixed_height
     from baselines.stereo_pnp import run_stereo_pnp
-    from hybrid_vo.datasets.poses import write_kitti_poses
+    from hybrid_vo.io.poses import write_kitti_poses
 
     js = runs_dir / f"{name}.json"
     if js.is_file() and not force:

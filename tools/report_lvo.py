@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.datasets.shared import shared_data_dir
+from hybrid_vo.io.paths import shared_data_dir
 from hybrid_vo.datasets.splits import PAPER_TEST
 
 REPO = Path(__file__).resolve().parents[1]

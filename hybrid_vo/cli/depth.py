@@ -31,7 +31,7 @@ def depth_command(
     from hybrid_vo.cli.common import note
 
     from hybrid_vo.datasets.selection import parse_frames, parse_seq
-    from hybrid_vo.datasets.depth_io import write_depth_png
+    from hybrid_vo.io.depth_flow import write_depth_png
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.frontend.depth import load_depth_predictor
     from hybrid_vo.frontend.depth_source import BlockDepthSource, DepthSource

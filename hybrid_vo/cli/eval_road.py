@@ -35,7 +35,7 @@ def eval_road_command(
     from hybrid_vo.eval.real_benchmark import open_clip, select_clips
     from hybrid_vo.eval.road_check import check_road, format_road_check, road_ahead_m
     from hybrid_vo.road import RoadConfig, road_camera
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     try:
         pitch_list = [float(x) for x in pitches.split(",") if x.strip()]

@@ -99,7 +99,7 @@ class KittiOdometry(ImageFilesMixin, Sequence):
 
     # -- poses and times ----------------------------------------------------------------
     def _load_poses(self) -> np.ndarray | None:
-        from hybrid_vo.datasets.poses import read_kitti_poses
+        from hybrid_vo.io.poses import read_kitti_poses
 
         path = self.root / "poses" / f"{self.name}.txt"
         if not path.is_file():
@@ -159,7 +159,7 @@ class KittiOdometry(ImageFilesMixin, Sequence):
     def depth(self, i: int) -> np.ndarray | None:
         """Ground-truth depth at the working size: ``depth_C/`` when present, else the
         velodyne scan projected into this camera, else None."""
-        from hybrid_vo.datasets.depth_io import read_depth_png
+        from hybrid_vo.io.depth_flow import read_depth_png
 
         p = self._extra("depth", i, ".png")
         if p is not None:
@@ -173,7 +173,7 @@ class KittiOdometry(ImageFilesMixin, Sequence):
         return None
 
     def flow(self, i: int) -> np.ndarray | None:
-        from hybrid_vo.datasets.depth_io import read_flow
+        from hybrid_vo.io.depth_flow import read_flow
 
         p = self._extra("flow", i, ".npy")
         if p is None:

@@ -257,7 +257,7 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
 def _write_poses(seq, traj: dict, out: Path, tum: bool) -> None:
     """OUT/<method>/NN.txt (and .tum) per method, and the ground truth of the frames run as
     OUT/gt/NN.txt, for `hybrid-vo eval --gt` or evo beside the methods' files."""
-    from hybrid_vo.datasets.poses import write_kitti_poses, write_tum_poses
+    from hybrid_vo.io.poses import write_kitti_poses, write_tum_poses
 
     times = seq.times if seq.times is not None else 0.1 * np.asarray(seq.frame_ids, dtype=float)
     files = dict(traj)

@@ -123,7 +123,7 @@ def open_clip(clip: Clip, data_root: Path, size=(320, 96)):
 def reference_poses(clip: Clip, data_root: Path, method: str, cache: Path) -> np.ndarray:
     """Stereo reference poses (N, 4, 4) of the clip (world = its first frame), cached in
     ``cache`` (KITTI pose format) so a rerun reuses them."""
-    from hybrid_vo.datasets.poses import read_kitti_poses, write_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses, write_kitti_poses
 
     path = cache / f"{clip.seq}_{method}.txt"
     if path.is_file():  # a clip of other frames than the cache's is refused by WithPoses
@@ -211,7 +211,7 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
             if "skipped" in r or m not in summ["methods"]:
                 row["methods"][m] = {"skipped": r.get("skipped", "not run")}
                 continue
-            from hybrid_vo.datasets.poses import read_kitti_poses
+            from hybrid_vo.io.poses import read_kitti_poses
 
             est = read_kitti_poses(out / clip.seq / m / f"{seq.name}.txt")
             est = np.linalg.inv(est[0]) @ est

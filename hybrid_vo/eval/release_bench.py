@@ -117,7 +117,7 @@ def frames_of(out: Path) -> int:
 
 def bench_release(b: ReleaseBench, out: Path, progress: Callable[[str], None] = lambda s: None) -> dict:
     """Alternating runs of the release and the checkout's presets; the result is also OUT/bench.json."""
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.io.atomic import write_text_atomic
 from hybrid_vo.streams import ALL_STREAMS, Stream
 
 log = logging.getLogger(__name__)
@@ -32,7 +33,7 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
     "median_nees", "goals", "report_md"}."""
     from hybrid_vo.datasets.factory import open_tuning_world
     from hybrid_vo.eval.compare import run_compare
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     out = Path(out)
     rows = {}
@@ -46,7 +47,7 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
     text, agg = format_synthetic(rows, methods)
     res = {"sequences": rows, **agg}
     out.mkdir(parents=True, exist_ok=True)
-    _write(out / "report.md", text + "\n")
+    write_text_atomic(out / "report.md", text + "\n")
     write_json_atomic(out / "report.json", res)
     return {**res, "report_md": text}
 
@@ -108,9 +109,3 @@ def format_synthetic(rows: dict, methods: list[str]) -> tuple[str, dict]:
         "(calibrated: 6 / 5.35; mean row: mean of the means / median of the medians)\n" + \
         "".join(f"{n}\n" for n in baseline_notes(rows)) + "\ngoals: " + json.dumps(goals)
     return text, {"mean": mean, "mean_nees": mnees, "median_nees": mnees_med, "goals": goals}
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

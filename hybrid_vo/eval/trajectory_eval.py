@@ -16,7 +16,7 @@ from hybrid_vo.errors import InputError
 
 def read_trajectory(path: Path):
     """KITTI (12/16 values per line) or TUM (8 values, '#' comments) pose file -> (N, 4, 4)."""
-    from hybrid_vo.datasets.poses import read_kitti_poses, read_tum_poses
+    from hybrid_vo.io.poses import read_kitti_poses, read_tum_poses
 
     path = Path(path)
     if not path.is_file():

@@ -84,7 +84,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.road import normal_from_pitch, road_camera, road_region
     from hybrid_vo.training.checkpoint import file_digest
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS

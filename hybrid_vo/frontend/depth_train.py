@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from hybrid_vo.datasets.shared import shared_data_dir
+from hybrid_vo.io.paths import shared_data_dir
 from hybrid_vo.datasets.entries import open_entry, open_raw_drive, open_synthetic
 
 @dataclass
@@ -45,7 +45,7 @@ class DepthDataConfig:
     """Sources. Sequence entries are "SEQ/CAMERA" of KITTI odometry (left camera; its right
     neighbour is used for stereo), or "SEQ/CAMERA/A:B" for source frames A..B-1 of it (a
     clip, e.g. to keep a held-out tail out of training). Empty roots mean ``$HYBRID_VO_SHARED_DATA`` or
-    the development data folder (kitti/ and kitti_raw/; :func:`hybrid_vo.datasets.shared.shared_data_dir`)."""
+    the development data folder (kitti/ and kitti_raw/; :func:`hybrid_vo.io.paths.shared_data_dir`)."""
 
     kitti_root: str = ""
     kitti_raw_root: str = ""

@@ -188,7 +188,7 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
 
     from hybrid_vo.config import save_config
     from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.datasets.shared import shared_data_dir
+    from hybrid_vo.io.paths import shared_data_dir
     from hybrid_vo.frontend.flow_net import FlowNet
     from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
                                     seed_everything, wrap_model)

@@ -52,7 +52,7 @@ def resolve_backend(backend: str, device: str = "cpu") -> str:
 
 def onnx_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/onnx, else ~/.cache/hybrid-vo/onnx."""
-    from hybrid_vo.datasets.shared import cache_dir
+    from hybrid_vo.io.paths import cache_dir
 
     return cache_dir("onnx")
 

@@ -288,7 +288,7 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
 
     from hybrid_vo.lvo.predictor import save_lvo_checkpoint
     from hybrid_vo.training.checkpoint import unwrap
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     net = unwrap(model)
     arch = net.arch
@@ -352,7 +352,7 @@ def recalibrate_run(cfg: LVOTrainConfig, out_dir: str | Path, log=print) -> dict
     are not touched); rewrites the checkpoint and summary.json (atomically) and returns
     {"before": ..., "after": ...} calibrations with their NEES on those pairs."""
     from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     out = Path(out_dir)
     src = finished_run(out, cfg.net.variant)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 
-from hybrid_vo.datasets.shared import cache_dir
+from hybrid_vo.io.paths import cache_dir
 
 
 def default_cache_dir() -> Path:
@@ -27,7 +27,7 @@ class LVODataConfig:
     """split: "paper" (train 00,02,08,09) or "full" (00-10). Synthetic worlds: ``synth_windows``
     per sequence, each ``synth_frames`` frames of the real KITTI trajectory (windows spread
     over it, one world seed each) when its pose file is available; ``synth_windows: 0`` trains
-    on real data only. Real KITTI clips in ``kitti_root`` (default the development data's kitti/, :func:`hybrid_vo.datasets.shared.shared_data_dir`) are
+    on real data only. Real KITTI clips in ``kitti_root`` (default the development data's kitti/, :func:`hybrid_vo.io.paths.shared_data_dir`) are
     added (``real_kitti``): the split's sequences with SGBM stereo depth, or with
     ``real_seqs`` the entries listed ("SEQ/CAMERA" or "SEQ/CAMERA/A:B", any KITTI root) with
     ``real_depth`` (sgbm, or predicted: the depth network ``depth_weights``, "" = shipped) and

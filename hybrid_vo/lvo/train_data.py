@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.datasets.shared import cache_dir, shared_data_dir
+from hybrid_vo.io.paths import cache_dir, shared_data_dir
 from hybrid_vo.errors import InputError
 from hybrid_vo.lvo.augment import AssociatedPairs, AssociatedPart
 from hybrid_vo.lvo.train_config import LVODataConfig, LVOTrainConfig, default_cache_dir
@@ -37,7 +37,7 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
     which ``generated`` asks for whatever pose files exist. moving_cars: per 1000 frames.
     """
     from hybrid_vo.datasets.factory import open_synthetic_sequence
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     size = (int(size[0]), int(size[1]))
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
@@ -74,7 +74,7 @@ def window_offsets(seq: str, n_windows: int, n_frames: int, max_grade: float = 0
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     if not traj.is_file() or not n_frames:
         return [0] * max(1, n_windows)
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     steep = trajectory_grade(read_kitti_poses(traj)) > max_grade
     last = max(0, len(steep) - n_frames)

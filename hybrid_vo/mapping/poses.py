@@ -31,7 +31,7 @@ def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None) -> np.n
         if P.shape != (n, 4, 4):
             raise InputError(f"the pipeline returned {P.shape[0]} fused poses for {n} frames")
         return P
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     path = Path(spec)
     P = read_kitti_poses(path)

@@ -1,4 +1,4 @@
-"""Learning curves on the real development clips (:func:`hybrid_vo.datasets.shared.shared_data_dir`): what more real data buys.
+"""Learning curves on the real development clips (:func:`hybrid_vo.io.paths.shared_data_dir`): what more real data buys.
 
 depth: the depth network trained from scratch (stereo self-supervision + SGBM teacher, a fixed
 number of steps) on 20, 50, 100 and all real stereo pairs, KITTI 00 left out; AbsRel against
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.datasets.shared import shared_data_dir
+from hybrid_vo.io.paths import shared_data_dir
 
 RAW = "2011_09_26/2011_09_26_drive_0001_sync"
 # nested subsets of the real stereo pairs (00 excluded): (stereo entries, raw step or 0)
@@ -58,7 +58,7 @@ def run_points(path: Path, steps: int, points, measure) -> list[dict]:
     """The curve's rows, one per point in ``points`` (keys of the "pairs" column), in order:
     rows already in ``path`` (a JSON list) for the same ``steps`` are kept, the others are
     ``measure(point)`` (a dict) and ``path`` is rewritten atomically after each."""
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     done = {}
     if path.is_file():

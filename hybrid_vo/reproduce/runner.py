@@ -281,7 +281,7 @@ def reproduce(opt: Options, out: str | Path, resume: bool = False, estimate: boo
         _say(f"reproduce: [{i}/{len(STAGES)}] {name}: {state.seconds()[name]:.0f} s")
     summary = _summary(opt, out, budget, state, plan, est, time.monotonic() - t_all)
     (out / "table1.md").write_text(table1(summary))
-    from hybrid_vo.training.loop import write_json_atomic
+    from hybrid_vo.io.atomic import write_json_atomic
 
     write_json_atomic(out / "summary.json", summary)
     return summary

@@ -8,7 +8,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.training.loop import write_json_atomic
+from hybrid_vo.io.atomic import write_json_atomic
 
 STATE_VERSION = 1
 

@@ -96,7 +96,7 @@ def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96
                 traj = pose_dir / f"{seq}.txt"
             n = n_frames
             if traj != GENERATED and n is not None:
-                from hybrid_vo.datasets.poses import read_kitti_poses
+                from hybrid_vo.io.poses import read_kitti_poses
 
                 n = min(n, len(read_kitti_poses(traj)))
             manifest["trajectories"][seq] = "generated" if traj == GENERATED else str(traj)

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_text_atomic
 from hybrid_vo.synth.render_frames import FrameWriter, worker_count, worker_init, worker_render
 from hybrid_vo.synth.rig import calib_text
 
@@ -57,7 +58,7 @@ GENERATED = "generated"
 
 def _read_poses(path: Path) -> np.ndarray:
     try:
-        from hybrid_vo.datasets.poses import read_kitti_poses
+        from hybrid_vo.io.poses import read_kitti_poses
     except ImportError:  # pragma: no cover - foundation module missing
         rows = np.loadtxt(path, ndmin=2)
         if rows.shape[1] != 12:
@@ -146,13 +147,6 @@ def resolve_trajectory(seq: str, n_frames: int | None, seed: int, trajectory=Non
     return poses[:clip_length(seq, n_frames, poses, desc)].copy(), desc
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _identity(seq, size, seed, n_frames, moving_cars, traj_desc, supersample, n_world) -> dict:
     return {"format": FORMAT, "version": VERSION, "sequence": seq, "seed": int(seed),
             "size": [int(size[0]), int(size[1])], "frames": int(n_frames), "world_frames": int(n_world),
@@ -185,7 +179,7 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict, world_poses: np.ndarray
     from hybrid_vo.synth.trajectory import rig_pitch
 
     pitch = 0.0 if desc["source"] == GENERATED else round(rig_pitch(world_poses), 6)
-    _atomic_text(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65, "rig_pitch_rad": pitch,
+    write_text_atomic(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65, "rig_pitch_rad": pitch,
                                  "frame_rate_hz": 10.0}, indent=2) + "\n")
 
 
@@ -292,12 +286,12 @@ def _write_layout(out_root: Path, seq: str, seq_dir: Path, size: tuple[int, int]
                   world_poses: np.ndarray) -> None:
     """calib.txt, times.txt, the world's trajectory (when longer than the clip) and the clip's
     poses: written once (same world, same content) and atomically."""
-    from hybrid_vo.datasets.poses import write_kitti_poses
+    from hybrid_vo.io.poses import write_kitti_poses
 
     if not (seq_dir / "calib.txt").is_file():
-        _atomic_text(seq_dir / "calib.txt", calib_text(size))
+        write_text_atomic(seq_dir / "calib.txt", calib_text(size))
     if not (seq_dir / "times.txt").is_file():
-        _atomic_text(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
+        write_text_atomic(seq_dir / "times.txt", "".join(f"{k * 0.1:.6e}\n" for k in range(n)))
     if n < len(world_poses) and not (seq_dir / "world_poses.txt").is_file():
         write_kitti_poses(seq_dir / "world_poses.txt", world_poses)
     pose_file = out_root / "poses" / f"{seq}.txt"
@@ -308,7 +302,7 @@ def _write_layout(out_root: Path, seq: str, seq_dir: Path, size: tuple[int, int]
 
 def default_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/synth, else ~/.cache/hybrid-vo/synth."""
-    from hybrid_vo.datasets.shared import cache_dir
+    from hybrid_vo.io.paths import cache_dir
 
     return cache_dir("synth")
 

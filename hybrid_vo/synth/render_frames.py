@@ -73,7 +73,7 @@ _LAST_WORLD: dict = {}  # (seq, seed, cars, trajectory sha256, frames) -> World,
 def _storable(depth: np.ndarray) -> np.ndarray:
     """Depth the PNG format can hold: beyond 255.99 m (road straight to the horizon) is marked
     invalid (0) rather than clipped to a wrong value."""
-    from hybrid_vo.datasets.depth_io import MAX_DEPTH_PNG
+    from hybrid_vo.io.depth_flow import MAX_DEPTH_PNG
 
     return np.where(depth < MAX_DEPTH_PNG, depth, 0.0).astype(np.float32)
 
@@ -96,7 +96,7 @@ def worker_init(job: dict) -> None:
 
 def worker_render(frames: list) -> int:
     """Render and write the given frames (both cameras, depth, flow, mask); returns the count."""
-    from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
+    from hybrid_vo.io.depth_flow import write_depth_png, write_flow
 
     poses0, renderer, writer = _STATE["job"]["poses0"], _STATE["renderer"], _STATE["writer"]
     n = writer.n  # frames of the folder: frame n-1 has no flow even where the world goes on

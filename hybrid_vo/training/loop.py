@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_json_atomic
 from hybrid_vo.training.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint, unwrap
 from hybrid_vo.training.distributed import DistContext, all_reduce_mean, barrier, set_epoch
 
@@ -49,14 +50,6 @@ class LossLog:
             if new:
                 w.writeheader()
             w.writerow({k: row.get(k, "") for k in self._fields})
-
-
-def write_json_atomic(path: str | Path, obj: Any) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
 
 
 @dataclass

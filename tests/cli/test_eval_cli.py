@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cli_helpers import run
-from hybrid_vo.datasets.poses import write_kitti_poses, write_tum_poses
+from hybrid_vo.io.poses import write_kitti_poses, write_tum_poses
 from hybrid_vo.geometry.se3 import make_pose
 
 
@@ -119,7 +119,7 @@ def test_folders_of_sequences(tmp_path, capsys):
 
 
 def test_frames_selects_the_clip_of_the_ground_truth(files, capsys):
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     est = read_kitti_poses(files / "est.txt")[500:1500]
     write_kitti_poses(files / "clip.txt", est)

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hybrid_vo.datasets.poses import write_kitti_poses
+from hybrid_vo.io.poses import write_kitti_poses
 from hybrid_vo.geometry.se3 import make_pose, rot_y
 
 FX, CX, CY = 50.0, 39.5, 23.5
@@ -50,7 +50,7 @@ def make_kitti(root: Path, seq: str = "04", n: int = 12, present=range(2, 10), s
     (d / "times.txt").write_text("".join(f"{0.1 * k:.6e}\n" for k in range(n)))
     write_kitti_poses(root / "poses" / f"{seq}.txt", gt_poses(n))
     if extras:
-        from hybrid_vo.datasets.depth_io import write_depth_png, write_flow
+        from hybrid_vo.io.depth_flow import write_depth_png, write_flow
 
         for f in present:
             depth = np.full((H, W), 10.0 + f)

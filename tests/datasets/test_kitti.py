@@ -7,7 +7,7 @@ import pytest
 
 from kitti_layout import BASELINE, FX, T2X, gt_poses, make_kitti
 from hybrid_vo.datasets.kitti import KittiOdometry
-from hybrid_vo.datasets.poses import write_kitti_poses
+from hybrid_vo.io.poses import write_kitti_poses
 from hybrid_vo.errors import InputError
 
 

@@ -132,7 +132,7 @@ def test_bad_input():
 
 
 def test_real_ground_truth_perturbed(kitti_root):
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     gt = read_kitti_poses(kitti_root / "poses" / "04.txt")  # 271 frames, ~394 m
     e = kitti_odometry_errors(gt, scaled(gt, 1.02))
@@ -179,7 +179,7 @@ def devkit_loop(gt, est):
 
 
 def test_vectorised_matches_devkit_transliteration(kitti_root):
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     gt = read_kitti_poses(kitti_root / "poses" / "04.txt")
     rng = np.random.default_rng(7)

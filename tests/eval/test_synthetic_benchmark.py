@@ -41,7 +41,7 @@ def test_worlds_follow_the_pose_file_and_a_missing_one_exits_2(tmp_path, monkeyp
     cut to the file's length; a world without its file is refused before any run."""
     from cli_helpers import run
     from hybrid_vo.datasets.factory import open_tuning_world
-    from hybrid_vo.datasets.poses import write_kitti_poses
+    from hybrid_vo.io.poses import write_kitti_poses
 
     monkeypatch.setenv("HYBRID_VO_CACHE", str(tmp_path / "cache"))
     T = np.tile(np.eye(4), (5, 1, 1))

@@ -7,7 +7,7 @@ from hybrid_vo.training import save_checkpoint
 
 def test_depth_command_writes_pngs_at_source_resolution(kitti_root, tmp_path):
     from hybrid_vo.cli import app
-    from hybrid_vo.datasets.depth_io import read_depth_png
+    from hybrid_vo.io.depth_flow import read_depth_png
 
     net = DepthNet(enc=(4, 8, 8, 8, 8), dec=(4, 4, 8, 8, 8))
     w = save_checkpoint(tmp_path / "d.pt", net, None, arch=net.arch(), config={"data": {"size": [320, 96]}})
@@ -34,7 +34,7 @@ def test_depth_command_missing_weights_is_input_error(kitti_root, tmp_path):
 
 def test_depth_command_adapts_to_the_sequence_first(tmp_path, monkeypatch):
     from hybrid_vo.cli import app
-    from hybrid_vo.datasets.depth_io import read_depth_png
+    from hybrid_vo.io.depth_flow import read_depth_png
 
     monkeypatch.delenv("HYBRID_VO_KITTI", raising=False)   # the synthetic world 07
     runs = {}

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from hybrid_vo.datasets.depth_io import write_depth_png
+from hybrid_vo.io.depth_flow import write_depth_png
 from hybrid_vo.datasets.factory import open_sequence
 from hybrid_vo.errors import InputError
 from hybrid_vo.mapping.build import fuse_sequence, map_config, map_sequence, write_map

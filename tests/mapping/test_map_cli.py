@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from hybrid_vo.cli import main
-from hybrid_vo.datasets.depth_io import write_depth_png
-from hybrid_vo.datasets.poses import write_kitti_poses
+from hybrid_vo.io.depth_flow import write_depth_png
+from hybrid_vo.io.poses import write_kitti_poses
 from hybrid_vo.mapping.io import read_octree, read_ply
 from hybrid_vo.mapping.metrics import nearest_distances
 from bt_reader import read_bt_counts

@@ -224,7 +224,7 @@ def test_cameras_sit_where_kittis_do(kitti_root, tmp_path):
 
 
 def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
     from hybrid_vo.synth.trajectory import level_revisits, revisit_gaps, revisit_pairs
 
     whole = read_kitti_poses(kitti_root / "poses" / "00.txt")
@@ -249,8 +249,8 @@ def test_follows_a_kitti_trajectory(kitti_root, tmp_path):
 
 def test_export_layout_resume_refusal_and_determinism(tmp_path):
     from hybrid_vo.datasets.calib import read_odometry_calib
-    from hybrid_vo.datasets.depth_io import read_depth_png, read_flow
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.depth_flow import read_depth_png, read_flow
+    from hybrid_vo.io.poses import read_kitti_poses
 
     root = export_sequence("05", tmp_path / "a", n_frames=4, size=(64, 32), seed=2, progress=False)
     sd = root / "sequences" / "05"
@@ -324,7 +324,7 @@ def test_cache_and_cli(tmp_path, monkeypatch, capsys):
 
 
 def test_moving_cars_masks_and_right_flow_exported(tmp_path):
-    from hybrid_vo.datasets.depth_io import read_depth_png, read_flow
+    from hybrid_vo.io.depth_flow import read_depth_png, read_flow
 
     root = export_sequence("06", tmp_path, n_frames=3, size=(64, 32), moving_cars=4, progress=False,
                            right_flow=True)
@@ -334,7 +334,7 @@ def test_moving_cars_masks_and_right_flow_exported(tmp_path):
         assert len(masks) == 3 and cv2.imread(str(masks[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint8
     assert sorted(p.name for p in (sd / "flow_3").iterdir()) == ["000000.npy", "000001.npy"]
     # the right flow is the flow of the right camera: its static pixels follow its own motion
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
 
     P = read_kitti_poses(root / "poses/06.txt")
     intr = kitti_intrinsics((64, 32))
@@ -348,7 +348,7 @@ def test_moving_cars_masks_and_right_flow_exported(tmp_path):
 
 
 def test_dataset_generator_follows_kitti_poses_per_seed(tmp_path, kitti_root):
-    from hybrid_vo.datasets.poses import read_kitti_poses
+    from hybrid_vo.io.poses import read_kitti_poses
     from hybrid_vo.synth.dataset import PAPER_TEST, PAPER_TRAIN, generate_dataset
 
     assert PAPER_TRAIN == ("00", "02", "08", "09") and PAPER_TEST == ("03", "04", "05", "06", "07", "10")

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from hybrid_vo.datasets.poses import write_kitti_poses
+from hybrid_vo.io.poses import write_kitti_poses
 from hybrid_vo.geometry.se3 import accumulate, make_pose, relative_poses
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hybrid_vo.datasets.depth_io import read_depth_png, read_flow, write_depth_png, write_flow
+from hybrid_vo.io.depth_flow import read_depth_png, read_flow, write_depth_png, write_flow
 from hybrid_vo.errors import InputError
 
 

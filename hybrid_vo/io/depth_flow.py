@@ -12,13 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import atomic_tmp_path
 
 DEPTH_SCALE = 256.0
 MAX_DEPTH_PNG = 65535 / DEPTH_SCALE  # 255.996 m
-
-
-def _atomic_tmp(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
 
 
 def write_depth_png(path: str | Path, depth: np.ndarray) -> None:
@@ -33,7 +30,7 @@ def write_depth_png(path: str | Path, depth: np.ndarray) -> None:
     q = np.zeros(d.shape, dtype=np.uint16)
     q[valid] = np.clip(np.round(d[valid] * DEPTH_SCALE), 1, 65535).astype(np.uint16)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _atomic_tmp(path)
+    tmp = atomic_tmp_path(path)
     if not cv2.imwrite(str(tmp), q):
         raise InputError("could not write depth PNG", path)
     os.replace(tmp, path)
@@ -61,7 +58,7 @@ def write_flow(path: str | Path, flow: np.ndarray) -> None:
     if f.ndim != 3 or f.shape[2] != 2:
         raise InputError(f"flow must have shape (H, W, 2), got {f.shape}", path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _atomic_tmp(path)
+    tmp = atomic_tmp_path(path)
     with open(tmp, "wb") as fh:
         np.save(fh, f)
     os.replace(tmp, path)

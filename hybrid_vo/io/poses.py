@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_text_atomic
 
 # |R^T R - I| tolerated in a pose file's rotation block: loose enough for values written with
 # four significant digits, tight enough to catch a wrong column order or garbage.
@@ -115,21 +116,13 @@ def _check_pose_array(poses: np.ndarray, path: Path) -> np.ndarray:
     return P
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def write_kitti_poses(path: str | os.PathLike, poses: np.ndarray) -> None:
     """Write (N, 4, 4) poses as a KITTI pose file (12 values per line, %.9e)."""
     path = Path(path)
     P = _check_pose_array(poses, path)
     rows = P[:, :3, :].reshape(len(P), 12)
     text = "".join(" ".join(f"{v:.9e}" for v in row) + "\n" for row in rows)
-    _atomic_write_text(path, text)
+    write_text_atomic(path, text)
 
 
 def read_tum_poses(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -184,4 +177,4 @@ def write_tum_poses(path: str | os.PathLike, times: np.ndarray, poses: np.ndarra
         f"{ti:.9f} {x[0]:.9e} {x[1]:.9e} {x[2]:.9e} {qq[0]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f}\n"
         for ti, x, qq in zip(t, P[:, :3, 3], q)
     ]
-    _atomic_write_text(path, "# timestamp tx ty tz qx qy qz qw\n" + "".join(lines))
+    write_text_atomic(path, "# timestamp tx ty tz qx qy qz qw\n" + "".join(lines))

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hybrid_vo.datasets.poses import read_kitti_poses, read_tum_poses, write_kitti_poses, write_tum_poses
+from hybrid_vo.io.poses import read_kitti_poses, read_tum_poses, write_kitti_poses, write_tum_poses
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.se3 import pose_from_xyz_euler
 

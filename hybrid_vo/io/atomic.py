@@ -1,0 +1,29 @@
+"""Atomic writes: a file is written beside its destination and renamed over it, so an
+interrupted run leaves the old file or the new one, never half of one."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+
+def atomic_tmp_path(path: str | os.PathLike) -> Path:
+    """The temporary file to write before renaming it to ``path``: hidden, in the same folder (one
+    file system), per process, keeping the suffix (writers such as cv2.imwrite choose the format by it)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path``, creating its folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_tmp_path(path)
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as indented JSON to ``path``, creating its folder."""
+    write_text_atomic(path, json.dumps(obj, indent=2))
