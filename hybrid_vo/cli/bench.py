@@ -1,10 +1,12 @@
 """``hybrid-vo bench``: timings of the product. ``bench pipeline``: every stage of the pipeline on
 one sequence (:mod:`hybrid_vo.eval.pipeline_bench`); ``bench release``: the whole ``compare``
-process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`)."""
+process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`);
+``bench frontend``: inference time per frame of each network and flow backend
+(:mod:`hybrid_vo.eval.frontend_bench`)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -75,3 +77,45 @@ def bench_release_command(
                      config=str(config) if config else None)
     res = bench_release(b, out, progress=lambda s: typer.echo(s, err=True))
     typer.echo(format_release_bench(res, runs))
+
+
+@bench_app.command("frontend")
+def bench_frontend_command(
+    seq: SeqOption = "05",
+    root: RootOption = None,
+    camera: CameraOption = 2,
+    size: SizeOption = "320x96",
+    threads: int = typer.Option(1, "--threads", help="torch and OpenCV threads (the pipeline's setting is 1)"),
+    repeats: int = typer.Option(30, "--repeats", help="timed calls of each network or backend"),
+    rounds: int = typer.Option(3, "--rounds", help="alternating rounds the networks' calls are spread over"),
+    depth_weights: Optional[List[Path]] = typer.Option(None, "--depth-weights", help="depth checkpoint to time, "
+                                                       "repeatable (default: the shipped weights)"),
+    json_out: Optional[Path] = typer.Option(None, "--json-out", help="also write the timings to this JSON file"),
+    as_json: JsonOption = False,
+) -> None:
+    """Inference time per frame (median and 90th percentile wall time, median CPU time) of the
+    depth and L-VO networks on each backend (torch, ONNX Runtime) and of every flow backend, on
+    the first frame pair of the sequence (the synthetic world by default)."""
+    import json
+
+    import cv2
+    import torch
+
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.datasets.selection import parse_size
+    from hybrid_vo.eval.frontend_bench import bench_frontend, format_frontend_bench
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.io.atomic import write_json_atomic
+
+    if min(threads, repeats, rounds) < 1:
+        raise InputError("--threads, --repeats and --rounds must be at least 1")
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
+    s = open_sequence(seq, root=root, camera=camera, frames=(0, 2), size=parse_size(size))
+    weights = [str(w) for w in depth_weights] if depth_weights else [None]
+    res = {"size": list(s.size), "threads": threads, "images": f"{s.source} {s.name}",
+           "backends": bench_frontend(s.image(0), s.image(1), s.intrinsics, weights, repeats, rounds)}
+    if json_out is not None:
+        write_json_atomic(json_out, res)
+    header = f"front end at {s.size[0]}x{s.size[1]}, {threads} thread(s), {res['images']}:"
+    typer.echo(json.dumps(res, indent=2) if as_json else format_frontend_bench(res["backends"], header))

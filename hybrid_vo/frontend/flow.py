@@ -62,7 +62,7 @@ class DISFlow(FlowEstimator):
     """OpenCV Dense Inverse Search (Kroeger et al. 2016) on grey images.
 
     preset "fast" (default) runs well above 100 frames/s at 320x96 on one core
-    (see tools/bench_frontend.py); "medium" is slower and more accurate, "ultrafast" faster.
+    (``hybrid-vo bench frontend``); "medium" is slower and more accurate, "ultrafast" faster.
     """
 
     name = "dis"
