@@ -7,7 +7,7 @@
 # augmentation on: every pair's scene and motion scaled by one factor in [0.74, 1.35] (depths
 # and translation label times k, flow unchanged). Without it the network reads the step length
 # from the flow and a speed prior and follows the depth's scale by only ~12 %
-# (tools/report_lvo.py, depth-scale elasticity). Same worlds and inputs as the scale recipe.
+# (hybrid-vo eval lvo, depth-scale elasticity). Same worlds and inputs as the scale recipe.
 #   hybrid-vo train lvo --config hybrid_vo/recipes/lvo_scene_scale_320x96.yaml --variant 3d --out out/train_lvo_scene_3d
 init_weights: out/train_lvo_scale_3d/lvo_3d.pt   # STEPS=36000 VARIANTS=3d tools/train_lvo scale
 max_steps: 3000

@@ -9,7 +9,7 @@ TOOLS = Path(__file__).resolve().parents[2] / "tools"
 
 @pytest.fixture
 def load_tool():
-    """load_tool("report_lvo") -> the module tools/report_lvo.py."""
+    """load_tool("NAME") -> the module tools/NAME.py."""
     def load(name: str):
         spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
