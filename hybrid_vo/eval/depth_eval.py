@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_figure_atomic
 
 KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 BANDS = ((0, 10), (10, 20), (20, 40), (40, 80))  # m, ground-truth depth bands of the by-band rows
@@ -247,5 +248,5 @@ def _figure(pred, sets, path: Path) -> None:
         for a_ in ax[r]:
             a_.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    write_figure_atomic(fig, path, dpi=80)
     plt.close(fig)

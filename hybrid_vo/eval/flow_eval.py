@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_figure_atomic
 
 SIZE = (320, 96)
 
@@ -214,5 +215,5 @@ def _figure(backends, synth, path: Path) -> None:
         a_.set_title(t, fontsize=8)
         a_.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    write_figure_atomic(fig, path, dpi=90)
     plt.close(fig)

@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from hybrid_vo.io.atomic import write_figure_atomic
 
 _COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
             "tab:olive", "tab:cyan"]
@@ -23,12 +24,7 @@ def _pyplot():
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
+    return write_figure_atomic(fig, path, dpi=110, bbox_inches="tight")
 
 
 def plot_trajectories(trajectories: dict[str, np.ndarray], gt: np.ndarray | None, path: str | os.PathLike,

@@ -21,6 +21,7 @@ import numpy as np
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.streams import ALL_STREAMS as SINGLE_STREAMS
+from hybrid_vo.io.atomic import write_figure_atomic
 
 # metric -> (path into a method's entry, column label); lower is better for all but fps
 METRICS = {
@@ -233,11 +234,8 @@ def plot_report(agg: dict, path: Path) -> Path:
             ax.set_xticklabels(groups, rotation=30 if len(groups) > 6 else 0, fontsize=8)
             ax.grid(axis="y", alpha=0.3)
         axes[0, 0].legend(fontsize=8, ncol=min(n_m, 6))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
         fig.tight_layout()
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
+        write_figure_atomic(fig, path, dpi=100)
     finally:
         plt.close(fig)
     return path

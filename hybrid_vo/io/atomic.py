@@ -27,3 +27,13 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
     """Write ``obj`` as indented JSON to ``path``, creating its folder."""
     write_text_atomic(path, json.dumps(obj, indent=2))
+
+
+def write_figure_atomic(fig, path: str | os.PathLike, **savefig_kw) -> Path:
+    """Save a matplotlib figure to ``path`` (its suffix picks the format), creating its folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_tmp_path(path)
+    fig.savefig(tmp, **savefig_kw)
+    os.replace(tmp, path)
+    return path

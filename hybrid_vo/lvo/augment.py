@@ -76,7 +76,6 @@ def scene_scale_factors(B: int, aug: LVOAugConfig, gen=None):
 def augment_batch(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     """Label-consistent mirror + input noise (see the module docstring). Returns a new dict."""
     import torch
-    import torch.nn.functional as F
 
     flow, dk, dk1 = batch["flow"].clone(), batch["invd_k"].clone(), batch["invd_k1"].clone()
     t, e = batch["t"].clone(), batch["euler"].clone()

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.geometry.camera import Intrinsics, project
+from hybrid_vo.io.atomic import write_figure_atomic
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -160,8 +161,6 @@ def save_preview(path: str | Path, points: np.ndarray, colors: np.ndarray, poses
     ax.set_title("perspective (from above and behind the start)")
     fig.suptitle(title or f"{len(points)} map points, {len(poses)} frames")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    write_figure_atomic(fig, path, dpi=100)
     plt.close(fig)
-    tmp.replace(path)
     return path

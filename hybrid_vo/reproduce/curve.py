@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.io.paths import shared_data_dir
+from hybrid_vo.io.atomic import write_figure_atomic
 
 RAW = "2011_09_26/2011_09_26_drive_0001_sync"
 # nested subsets of the real stereo pairs (00 excluded): (stereo entries, raw step or 0)
@@ -100,7 +101,7 @@ def plot_curve(rows: list[dict], what: str, path: Path) -> None:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    write_figure_atomic(fig, path, dpi=120)
     plt.close(fig)
 
 

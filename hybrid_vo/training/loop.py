@@ -16,9 +16,7 @@ Files written in ``out_dir``:
 from __future__ import annotations
 
 import csv
-import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
