@@ -282,7 +282,7 @@ def main(argv=None) -> int:
                     for sq in data], ""] if el else []
     lv = [v for v in variants if v in lengths]
     length_md = ["Step length: path-length ratio (estimated / true) and t_rel (%) with every step at its "
-                 "true length (direction and rotation kept; tools/diag_length.py):", "",
+                 "true length (direction and rotation kept; hybrid-vo eval lengths):", "",
                  "| Seq. | " + " | ".join(f"{name(v)} length ratio | {name(v)} t_rel, true lengths" for v in lv) + " |",
                  "|---|" + "---|---|" * len(lv),
                  *[f"| {sq} | " + " | ".join(f"{lengths[v][sq]['length_ratio']:.3f} | {fmt(lengths[v][sq]['t_rel_true_lengths'])}"

@@ -8,7 +8,7 @@ from hybrid_vo.errors import InputError
 PAPER_TRAIN = ("00", "02", "08", "09")
 PAPER_TEST = ("03", "04", "05", "06", "07", "10")
 FULL_TRAIN = tuple(f"{i:02d}" for i in range(11))          # KITTI odometry 00-10 (with poses)
-# synthetic worlds tools/sweep_fusion.py chose the fusion's variance multipliers on
+# synthetic worlds `hybrid-vo tune fusion` chose the fusion's variance multipliers on
 FUSION_TUNING = ("00", "01", "02", "08", "09", "11", "12", "13")
 # the world seed covariances and fusion settings are chosen on: with seed 0 the training
 # sequences' worlds include one the depth network was trained on (00; it trained on 00, 01,

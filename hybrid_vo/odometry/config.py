@@ -77,7 +77,7 @@ class FusionConfig:
     # mode with learned depth gets LEARNED_PNP_COV_SCALE (a median-NEES calibration)
     pnp_cov_scale: tuple[float, float] = field((-1.0, -1.0), gt=0.0, allow=(-1.0,))
     # lvo: L-VO's rotation trusted at 3x its calibrated variance, its translation at 30x
-    # (chosen with lvo_align by tools/sweep_fusion.py on training worlds: docs/decisions.md)
+    # (chosen with lvo_align by `hybrid-vo tune fusion` on training worlds: docs/decisions.md)
     lvo_cov_scale: tuple[float, float] = field((3.0, 30.0), gt=0.0)
     # road: (rot, trans) multipliers of the road stream's length covariance (its rotation and
     # direction are loose by construction, so only the translation one matters; chosen on
