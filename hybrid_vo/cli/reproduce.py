@@ -59,4 +59,4 @@ def reproduce(
                   size=list(parse_size(size)), methods=parse_methods(methods), recipe=rec)
     summary = run(opt, out, resume=resume, estimate=estimate)
     print((out / "table1.md").read_text())
-    print(f"seconds per stage: " + ", ".join(f"{k} {v:.0f}" for k, v in summary["seconds"].items()))
+    print("seconds per stage: " + ", ".join(f"{k} {v:.0f}" for k, v in summary["seconds"].items()))

@@ -85,7 +85,7 @@ def _length_table(seqs: list[str], reports: dict) -> list[str]:
         return []
     cell = lambda d: f"{d['length_ratio']:.3f} | {_num(d['t_rel_true_lengths'])}"
     return ["Step length: path-length ratio (estimated / true) and t_rel (%) with every step at its "
-            "true length (direction and rotation kept; tools/diag_length.py):", "",
+            "true length (direction and rotation kept; hybrid-vo eval lengths):", "",
             "| Seq. | " + " | ".join(f"{_name(v)} length ratio | {_name(v)} t_rel, true lengths" for v in lv) + " |",
             "|---|" + "---|---|" * len(lv),
             *[f"| {sq} | " + " | ".join(cell(reports[v].lengths[sq]) for v in lv) + " |" for sq in seqs], ""]
