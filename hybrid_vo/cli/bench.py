@@ -2,7 +2,8 @@
 one sequence (:mod:`hybrid_vo.eval.pipeline_bench`); ``bench release``: the whole ``compare``
 process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`);
 ``bench frontend``: inference time per frame of each network and flow backend
-(:mod:`hybrid_vo.eval.frontend_bench`)."""
+(:mod:`hybrid_vo.eval.frontend_bench`); ``bench map``: time and memory of the dense map
+(:mod:`hybrid_vo.eval.map_bench`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -119,3 +120,48 @@ def bench_frontend_command(
         write_json_atomic(json_out, res)
     header = f"front end at {s.size[0]}x{s.size[1]}, {threads} thread(s), {res['images']}:"
     typer.echo(json.dumps(res, indent=2) if as_json else format_frontend_bench(res["backends"], header))
+
+
+@bench_app.command("map")
+def bench_map_command(
+    seq: SeqOption = "07",
+    root: RootOption = None,
+    frames: str = typer.Option("0:100", "--frames", help="A:B frames of the sequence"),
+    size: SizeOption = "320x96",
+    depth: str = typer.Option("gt", "--depth", help="depth of every frame: gt, sgbm or learned (no fallback)"),
+    resolution: float = typer.Option(0.2, "--resolution", help="OctoMap voxel edge (m)"),
+    voxel: float = typer.Option(0.15, "--voxel", help="TSDF voxel edge (m)"),
+    max_depth: float = typer.Option(40.0, "--max-depth", help="depth beyond this (m) is not fused"),
+    fusions: str = typer.Option("map", "--fusions", help="comma list: map (the whole map, as 'hybrid-vo map'), "
+                                "octomap, tsdf (each alone)"),
+    out: Path = typer.Option(Path("runs/bench_map"), "--out", help="folder of bench_map.json and bench_map.png"),
+) -> None:
+    """Time and memory of the dense map per frame (ground-truth poses; the depth loaded up front,
+    so only the mapping is timed), the map's memory and the cost of extracting it."""
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.datasets.selection import parse_frames, parse_size
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.map_bench import format_map_fusion, load_map_frames, parse_fusions, plot_map_bench, time_map_fusion
+    from hybrid_vo.io.atomic import write_json_atomic
+    from hybrid_vo.mapping.map_builder import MapConfig
+    from hybrid_vo.mapping.occupancy import OccupancyConfig
+    from hybrid_vo.mapping.points import DepthFilter
+    from hybrid_vo.mapping.tsdf import TSDFConfig
+
+    kinds = parse_fusions(fusions)
+    if depth not in ("gt", "sgbm", "learned"):
+        raise InputError(f"--depth takes gt, sgbm or learned, got {depth!r}")
+    wh = parse_size(size)
+    s = open_sequence(seq, root=root, frames=parse_frames(frames), size=wh, root_only=True)
+    loaded = load_map_frames(s, depth)
+    cfg = MapConfig(filter=DepthFilter(max_depth=max_depth), occupancy=OccupancyConfig(resolution=resolution),
+                    tsdf=TSDFConfig(voxel_size=voxel, depth_max=max_depth))
+    res = {}
+    for kind in kinds:
+        res[kind] = time_map_fusion(kind, loaded, s.intrinsics, cfg)
+        typer.echo(format_map_fusion(kind, res[kind], wh))
+    write_json_atomic(out / "bench_map.json", {"sequence": seq, "source": s.source, "size": list(wh), "depth": depth,
+                                               "fusions": kinds, "results": res})
+    plot_map_bench(res, out / "bench_map.png", f"map cost, sequence {seq} ({s.source}) at {wh[0]}x{wh[1]}, "
+                   f"depth {depth}")
+    typer.echo(f"wrote {out / 'bench_map.json'} and {out / 'bench_map.png'}", err=True)
