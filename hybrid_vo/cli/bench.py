@@ -3,7 +3,8 @@ one sequence (:mod:`hybrid_vo.eval.pipeline_bench`); ``bench release``: the whol
 process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`);
 ``bench frontend``: inference time per frame of each network and flow backend
 (:mod:`hybrid_vo.eval.frontend_bench`); ``bench map``: time and memory of the dense map
-(:mod:`hybrid_vo.eval.map_bench`)."""
+(:mod:`hybrid_vo.eval.map_bench`); ``bench synth``: rendering and export speed of the synthetic
+world (:mod:`hybrid_vo.eval.synth_bench`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -165,3 +166,53 @@ def bench_map_command(
     plot_map_bench(res, out / "bench_map.png", f"map cost, sequence {seq} ({s.source}) at {wh[0]}x{wh[1]}, "
                    f"depth {depth}")
     typer.echo(f"wrote {out / 'bench_map.json'} and {out / 'bench_map.png'}", err=True)
+
+
+@bench_app.command("synth")
+def bench_synth_command(
+    sizes: str = typer.Option("320x96,1241x376", "--sizes", help="comma list of render sizes WxH"),
+    runs: int = typer.Option(5, "--runs", help="render runs per size (the median is reported)"),
+    frames: int = typer.Option(0, "--frames", help="frames per render run (0: 40 at small sizes, 8 at full size)"),
+    export_frames: int = typer.Option(200, "--export-frames", help="frames of the 320x96 export run (0: skip it)"),
+    workers: int = typer.Option(2, "--workers", help="render processes of the export"),
+    json_out: Optional[Path] = typer.Option(None, "--json-out", help="also write the results to this JSON file"),
+    preview: Optional[Path] = typer.Option(None, "--preview", help="only write a contact sheet PNG of one full-size "
+                                           "frame (left, right, depth, flow, moving cars) here"),
+) -> None:
+    """Frames/s of rendering the synthetic world (both cameras, depth, flow) per size, and of a
+    whole 320x96 export with its file writes; wall clock and process CPU."""
+    import os
+
+    from hybrid_vo.datasets.selection import parse_size
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.synth_bench import bench_export, bench_render, format_export, format_render
+    from hybrid_vo.io.atomic import write_json_atomic
+
+    if preview is not None:
+        import cv2
+
+        from hybrid_vo.io.atomic import atomic_tmp_path
+        from hybrid_vo.synth.preview import render_contact_sheet
+
+        preview.parent.mkdir(parents=True, exist_ok=True)
+        tmp = atomic_tmp_path(preview)
+        if not cv2.imwrite(str(tmp), render_contact_sheet()):
+            raise InputError("could not write the preview PNG", preview)
+        os.replace(tmp, preview)
+        typer.echo(str(preview))
+        return
+    if min(runs, workers) < 1 or frames < 0 or export_frames < 0:
+        raise InputError("--runs and --workers must be at least 1, --frames and --export-frames at least 0")
+    res = {"load_average_before": os.getloadavg(), "cpu_count": os.cpu_count(), "render": [], "export": []}
+    for text in sizes.split(","):
+        wh = parse_size(text)
+        res["render"].append(bench_render(wh, frames or (40 if wh[0] * wh[1] <= 320 * 96 * 2 else 8), runs))
+        typer.echo(format_render(res["render"][-1]))
+    if export_frames:
+        res["export"].append(bench_export((320, 96), export_frames, workers))
+        typer.echo(format_export(res["export"][-1]))
+    res["load_average_after"] = os.getloadavg()
+    typer.echo(f"load average before/after: {res['load_average_before'][0]:.1f} / "
+               f"{res['load_average_after'][0]:.1f} on {res['cpu_count']} CPUs")
+    if json_out is not None:
+        write_json_atomic(json_out, res)
