@@ -105,6 +105,45 @@ def eval_depth_command(
     note(f"eval depth: wrote {out / 'eval_depth.json'} and {out / 'eval_depth.png'}")
 
 
+@eval_app.command("depth-noise")
+def eval_depth_noise_command(
+    synth: Optional[List[str]] = typer.Option(None, "--synth", help="L-VO training world SEQ:SEED:N[:OFFSET] (frames "
+                                              "OFFSET.. of the real trajectory of SEQ), repeatable "
+                                              "(default: 00:0:120 and 08:1:120:813)"),
+    root: RootOption = None,
+    real: str = typer.Option("", "--real", help="KITTI clips with velodyne SEQ/CAMERA, comma separated (under --root)"),
+    out: Path = typer.Option(Path("runs/depth_noise.json"), "--out", help="JSON file of the results"),
+) -> None:
+    """The learned depth's error against ground truth as L-VO's depth augmentation models it:
+    per-frame scale (mean, spread, frame to frame) and smooth shape error, raw and after the
+    road depth factor."""
+    import json
+
+    from hybrid_vo.cli.common import note
+    from hybrid_vo.datasets.factory import open_sequence
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.eval.depth_noise import depth_error_model, parse_window
+    from hybrid_vo.eval.flow_eval import parse_real
+    from hybrid_vo.io.atomic import write_json_atomic
+    from hybrid_vo.lvo.train_data import synthetic_world
+
+    windows = [parse_window(e) for e in (synth or ["00:0:120", "08:1:120:813"])]
+    clips = parse_real(real)
+    if clips and root is None:
+        raise InputError("--real names KITTI clips: give their --root")
+    res = {}
+    for sq, seed, n, off in windows:
+        label = f"{sq}:{seed}:{n}" + (f":{off}" if off else "")
+        res[f"synthetic {label}"] = depth_error_model(synthetic_world(sq, seed, (320, 96), n, off, progress=False), label)
+        note(f"{label}: {json.dumps(res[f'synthetic {label}'])}")
+    for sq, cam in clips:
+        seq = open_sequence(sq, root=root, camera=cam, size=(320, 96), root_only=True)
+        res[f"kitti {sq}/{cam}"] = depth_error_model(seq, f"{sq}/{cam}")
+        note(f"{sq}/{cam}: {json.dumps(res[f'kitti {sq}/{cam}'])}")
+    write_json_atomic(out, res)
+    typer.echo(json.dumps(res, indent=2))
+
+
 @eval_app.command("flow")
 def eval_flow_command(
     weights: Optional[Path] = typer.Option(None, "--weights", help="learned flow checkpoint (default: the shipped weights)"),

@@ -29,7 +29,7 @@ data:
   # validation tail of the training worlds
   calib_windows: 2
   calib_seed: 40
-# depth noise from tools/measure_depth_noise.py (learned depth against ground truth, after the
+# depth noise from hybrid-vo eval depth-noise (learned depth against ground truth, after the
 # road factor): synthetic training worlds 00 / 08 frame log-scale spread 0.047 / 0.026, frame
 # to frame 0.013 / 0.011, smooth shape error 0.22 / 0.24; real KITTI 00 (velodyne, 10 frames)
 # 0.018, 0.022, 0.46. The cached synthetic inputs carry their own ~0.23 shape error; the
