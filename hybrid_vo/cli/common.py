@@ -19,6 +19,9 @@ SizeOption = Annotated[str, typer.Option("--size", help="working size WxH")]
 PresetOption = Annotated[str, typer.Option("--preset", help="pipeline preset: fast (real time: PnP and road), default "
                                            "(the README's tables) or accurate (offline); --config goes on top")]
 PipelineConfigOption = Annotated[Optional[Path], typer.Option("--config", help="pipeline YAML (on top of the preset)")]
+# The training recipes of the shipped weights (hybrid_vo.recipes), instead of --config.
+RecipeOption = Annotated[Optional[str], typer.Option("--recipe", help="a shipped recipe (hybrid_vo/recipes/NAME.yaml) "
+                                                     "instead of --config")]
 JsonOption = Annotated[bool, typer.Option("--json", help="print the results as JSON instead of a table")]
 
 
@@ -28,3 +31,13 @@ def note(msg: str) -> None:
     import sys
 
     print(msg, file=sys.stderr, flush=True)
+
+
+def config_or_recipe(config, recipe: str | None):
+    """The training YAML to load: ``--config`` or the shipped ``--recipe`` (not both), or None."""
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.recipes import recipe_path
+
+    if config is not None and recipe is not None:
+        raise InputError("give --config or --recipe, not both")
+    return recipe_path(recipe) if recipe is not None else config

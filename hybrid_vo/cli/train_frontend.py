@@ -11,8 +11,8 @@ from typing import List, Optional
 import typer
 
 from hybrid_vo.cli.app import train_app
+from hybrid_vo.cli.common import RecipeOption, config_or_recipe
 
-RecipeOption = typer.Option(None, "--recipe", help="a shipped recipe (hybrid_vo/recipes/NAME.yaml) instead of --config")
 ResumeOption = typer.Option(False, "--resume", help="continue from OUT/last.pt")
 TimeLimitOption = typer.Option(None, "--time-limit", help="stop (and checkpoint) after this many minutes of wall time")
 ExportOption = typer.Option(None, "--export", help="then write OUT/last.pt as float16 weights to this file")
@@ -29,16 +29,6 @@ def _overrides(items: list[str] | None, time_limit: float | None) -> dict:
     return out
 
 
-def _config_file(config: Path | None, recipe: str | None) -> Path | None:
-    """The YAML to load: ``--config`` or the shipped ``--recipe`` (not both)."""
-    from hybrid_vo.errors import InputError
-    from hybrid_vo.recipes import recipe_path
-
-    if config is not None and recipe is not None:
-        raise InputError("give --config or --recipe, not both")
-    return recipe_path(recipe) if recipe is not None else config
-
-
 def _export_to(export: Path | None, ship: bool, shipped: Path) -> Path | None:
     """Where the finished run's weights go: ``--export``, the shipped file (``--ship``) or nowhere."""
     from hybrid_vo.errors import InputError
@@ -51,7 +41,7 @@ def _export_to(export: Path | None, ship: bool, shipped: Path) -> Path | None:
 @train_app.command("depth")
 def train_depth_command(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding DepthTrainConfig defaults"),
-    recipe: Optional[str] = RecipeOption,
+    recipe: RecipeOption = None,
     out: Path = typer.Option(Path("runs/depth"), "--out", help="run folder (checkpoints, logs)"),
     resume: bool = ResumeOption,
     time_limit: Optional[float] = TimeLimitOption,
@@ -66,7 +56,7 @@ def train_depth_command(
     from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
 
     dest = _export_to(export, ship, DEFAULT_WEIGHTS)
-    cfg = load_config(DepthTrainConfig, _config_file(config, recipe), _overrides(set_, time_limit))
+    cfg = load_config(DepthTrainConfig, config_or_recipe(config, recipe), _overrides(set_, time_limit))
     res = train_depth(cfg, out, resume=resume)
     print(f"depth training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
     if dest is not None and _is_main_process():
@@ -76,7 +66,7 @@ def train_depth_command(
 @train_app.command("flow")
 def train_flow_command(
     config: Optional[Path] = typer.Option(None, "--config", help="YAML overriding FlowTrainConfig defaults"),
-    recipe: Optional[str] = RecipeOption,
+    recipe: RecipeOption = None,
     out: Path = typer.Option(Path("runs/flow"), "--out", help="run folder (checkpoints, logs)"),
     resume: bool = ResumeOption,
     time_limit: Optional[float] = TimeLimitOption,
@@ -91,7 +81,7 @@ def train_flow_command(
     from hybrid_vo.frontend.flow_train import FlowTrainConfig, export_flow_weights, train_flow
 
     dest = _export_to(export, ship, DEFAULT_FLOW_WEIGHTS)
-    cfg = load_config(FlowTrainConfig, _config_file(config, recipe), _overrides(set_, time_limit))
+    cfg = load_config(FlowTrainConfig, config_or_recipe(config, recipe), _overrides(set_, time_limit))
     res = train_flow(cfg, out, resume=resume)
     print(f"flow training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
     if dest is not None and _is_main_process():

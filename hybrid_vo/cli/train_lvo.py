@@ -6,11 +6,13 @@ from typing import Optional
 import typer
 
 from hybrid_vo.cli.app import train_app
+from hybrid_vo.cli.common import RecipeOption, config_or_recipe
 
 
 @train_app.command("lvo")
 def train_lvo_cmd(
     config: Optional[str] = typer.Option(None, "--config", help="YAML overriding LVOTrainConfig defaults"),
+    recipe: RecipeOption = None,
     out: str = typer.Option("", "--out", help="run folder (default out/train_lvo_<variant>)"),
     resume: bool = typer.Option(False, "--resume", help="continue from OUT/last.pt"),
     variant: Optional[str] = typer.Option(None, "--variant", help="3d (dual stream) or 2d (flow only)"),
@@ -60,7 +62,7 @@ def train_lvo_cmd(
     }.items() if v is not None}
     if recalibrate is not None:
         over["calibration"] = recalibrate
-    cfg = load_train_config(config, over)
+    cfg = load_train_config(config_or_recipe(config, recipe), over)
     out_dir = out or f"out/train_lvo_{cfg.net.variant}"
     if not _other_mode(cfg, out_dir, recalibrate, ship_only, prepare_only):
         train_lvo(cfg, out_dir, resume=resume, log=note, ship_to=WEIGHTS_DIR if ship else None)

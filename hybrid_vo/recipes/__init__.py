@@ -1,13 +1,13 @@
 """Training recipes shipped with the package: the YAML configs that produced the shipped
-weights: ``hybrid-vo train depth|flow --recipe NAME [--time-limit MIN] [--ship]`` (``--ship``
-writes the run's last checkpoint over the shipped weights file).
+weights: ``hybrid-vo train depth|flow|lvo --recipe NAME`` (depth and flow: ``--time-limit MIN``
+and ``--ship``, which writes the run's last checkpoint over the shipped weights file).
 
 - ``depth_kitti_320x96.yaml``: hybrid_vo/weights/depth_kitti_320x96.pt (DepthTrainConfig)
 - ``depth_kitti_320x96_stage2.yaml``: a fine-tuning stage after it, measured and not shipped
   (docs/decisions.md, "A second depth stage")
 - ``flow_synth_320x96.yaml``: hybrid_vo/weights/flow_synth_320x96.pt (FlowTrainConfig)
 - ``lvo_scale_320x96.yaml``: L-VO at scale, 50 synthetic worlds (LVOTrainConfig;
-  ``tools/train_lvo scale``, docs/lvo.md's history); its weights are not shipped (see there)
+  ``hybrid-vo train lvo --recipe lvo_scale_320x96`` or ``tools/train_lvo scale``, docs/lvo.md's history); its weights are not shipped (see there)
 """
 from __future__ import annotations
 

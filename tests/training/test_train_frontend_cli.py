@@ -128,3 +128,10 @@ def test_train_refuses_conflicting_or_unknown_recipe_options(args, message, caps
         code, _, err = run(["train", net, "--out", str(tmp_path / net), *args], capsys)
         assert code == 2 and message in err
         assert not (tmp_path / net).exists()
+
+
+def test_train_lvo_takes_a_shipped_recipe_by_name(capsys, tmp_path):
+    from cli_helpers import run
+
+    code, _, err = run(["train", "lvo", "--recipe", "no_such_recipe", "--out", str(tmp_path / "l")], capsys)
+    assert code == 2 and "no shipped recipe 'no_such_recipe'" in err and "lvo_scale_320x96" in err
