@@ -202,3 +202,13 @@ def test_reproduce_trains_under_torchrun_with_several_devices(root, tmp_path, mo
     assert all("--nproc_per_node=2" in c for c in launched)
     assert (out / "weights" / "depth.pt").is_file() and (out / "weights" / "lvo_3d.pt").is_file()
     assert summary["test"]["09"]["methods"]["fused"]["n_frames"] == 10
+
+
+@pytest.mark.parametrize("args, message", [(["wings"], "depth or lvo"), (["depth", "--steps", "0"], "--steps"),
+                                           (["depth", "--counts", "20,33"], "not [33]"),
+                                           (["lvo", "--counts", "a"], "--counts")])
+def test_train_curve_refuses_bad_options_before_training(args, message, capsys, tmp_path):
+    from cli_helpers import run
+
+    code, _, err = run(["train", "curve", *args, "--out", str(tmp_path / "c")], capsys)
+    assert code == 2 and message in err and not (tmp_path / "c").exists()

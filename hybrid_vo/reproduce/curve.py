@@ -7,8 +7,8 @@ lvo: the shipped L-VO fine-tuned (fixed steps) on 0, 9, 18, 27 real pairs of 02,
 pipeline's DIS flow and shipped depth; per-pair error on clip 01 (frames 0-50, grey camera 0),
 which no L-VO here was trained on.
 
-    python -m hybrid_vo.reproduce.curve depth --steps 250 --out runs/curve
-    python -m hybrid_vo.reproduce.curve lvo --steps 40 --out runs/curve
+    hybrid-vo train curve depth --steps 250 --out runs/curve
+    hybrid-vo train curve lvo --steps 40 --out runs/curve
 
 Each point's row is written to OUT/<what>_curve.json as soon as it is measured (atomically), and
 a rerun with the same --steps skips the points already there (an interrupted curve loses at most
@@ -16,9 +16,8 @@ the point in progress). OUT/<what>_curve.png plots the rows.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
+import logging
 import time
 from pathlib import Path
 
@@ -26,6 +25,8 @@ import numpy as np
 
 from hybrid_vo.io.paths import shared_data_dir
 from hybrid_vo.io.atomic import write_figure_atomic
+
+log = logging.getLogger(__name__)
 
 RAW = "2011_09_26/2011_09_26_drive_0001_sync"
 # nested subsets of the real stereo pairs (00 excluded): (stereo entries, raw step or 0)
@@ -71,7 +72,7 @@ def run_points(path: Path, steps: int, points, measure) -> list[dict]:
         r = done.get(str(p))
         if r is None:
             r = {"pairs": p, "steps": steps, **measure(p)}
-            print(json.dumps(r), file=sys.stderr, flush=True)
+            log.info("curve point: %s", json.dumps(r))
         rows.append(r)
         write_json_atomic(path, rows)
     return rows
@@ -164,24 +165,25 @@ def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
     return run_points(out / "lvo_curve.json", steps, [0, *counts], measure)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["depth", "lvo"])
-    ap.add_argument("--steps", type=int, default=250)
-    ap.add_argument("--counts", default="")
-    ap.add_argument("--out", type=Path, default=Path("runs/curve"))
-    a = ap.parse_args(argv)
-    a.out.mkdir(parents=True, exist_ok=True)
-    if a.what == "depth":
-        counts = [int(x) for x in a.counts.split(",")] if a.counts else sorted(DEPTH_SUBSETS)
-        rows = depth_curve(a.steps, a.out, counts)
+def run_curve(what: str, steps: int, out: Path, counts: list[int] | None = None) -> list[dict]:
+    """The ``what`` ("depth" or "lvo") curve's rows at ``steps`` steps a point, resumed from and
+    written to OUT/<what>_curve.json, plotted to OUT/<what>_curve.png; counts: the points (default
+    every depth subset, or 9, 18, 27 real L-VO pairs)."""
+    from hybrid_vo.errors import InputError
+
+    if what not in ("depth", "lvo"):
+        raise InputError(f"the curve is depth or lvo, got {what!r}")
+    if steps < 1:
+        raise InputError(f"--steps must be at least 1, got {steps}")
+    if what == "depth":
+        counts = counts or sorted(DEPTH_SUBSETS)
+        unknown = sorted(set(counts) - set(DEPTH_SUBSETS))
+        if unknown:
+            raise InputError(f"--counts: the depth subsets are {sorted(DEPTH_SUBSETS)}, not {unknown}")
+        out.mkdir(parents=True, exist_ok=True)
+        rows = depth_curve(steps, out, counts)
     else:
-        counts = [int(x) for x in a.counts.split(",")] if a.counts else [9, 18, 27]
-        rows = lvo_curve(a.steps, a.out, counts)
-    plot_curve(rows, a.what, a.out / f"{a.what}_curve.png")
-    print(json.dumps(rows, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        out.mkdir(parents=True, exist_ok=True)
+        rows = lvo_curve(steps, out, counts or [9, 18, 27])
+    plot_curve(rows, what, out / f"{what}_curve.png")
+    return rows
