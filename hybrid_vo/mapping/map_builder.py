@@ -34,7 +34,7 @@ def rss_bytes() -> int:
 @dataclass(frozen=True)
 class MapConfig:
     """What to build and how. keep_raw: also keep the unfused cloud of all frames (the
-    baseline tools/eval_map.py compares against; ``hybrid-vo map`` writes no such cloud, so
+    baseline ``hybrid-vo eval map`` compares against; ``hybrid-vo map`` writes no such cloud, so
     it is off by default); raw_voxel: its voxel (m; the mean of the points in each voxel),
     merged every ``raw_compact_every`` frames; stats_every: frames between measurements of the maps' own memory and the octree's
     leaves (each is a pass over the whole tree; 1 = every frame)."""

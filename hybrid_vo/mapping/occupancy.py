@@ -15,7 +15,7 @@ With the defaults (hit 0.7, miss 0.4, threshold 0.9) one or two hits (P = 0.7, 0
 *below* the threshold: a voxel must be confirmed by three views before it enters the map (0.75
 asks for two), and a wrong depth in front of a real surface is carved away by the rays of the
 other views that pass through it. This is the multi-view outlier removal the paper relies on;
-tools/eval_map.py measures the trade-off (stricter: more accurate, less complete).
+``hybrid-vo eval map`` measures the trade-off (stricter: more accurate, less complete).
 
 Speed: the live tree is OctoMap's ``ColorOcTree`` (a colour per node). Scans go in with
 ``lazy_eval``; the tree is pruned and its inner nodes refreshed every ``prune_every`` scans and

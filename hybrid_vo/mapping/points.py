@@ -31,7 +31,7 @@ class DepthFilter:
         and the image border); 0 disables.
     min_confidence: keep pixels whose confidence is at least this (only when one is given);
         0.3 has the best F-score of {0, 0.3, 0.5, 0.7} on training world 02 / seed 50
-        (tools/eval_map.py, docs/mapping.md).
+        (``hybrid-vo eval map``, docs/mapping.md).
     stride: keep every ``stride``-th pixel in u and v (subsampling; 1 keeps all).
     """
 

@@ -26,7 +26,7 @@ from hybrid_vo.geometry.camera import Intrinsics
 @dataclass(frozen=True)
 class TSDFConfig:
     """voxel_size (m), block_resolution (voxels per block edge), trunc_voxels (truncation distance
-    in voxels; 4 x 0.15 m = 0.6 m. tools/eval_map.py on the synthetic world: 8 voxels helps
+    in voxels; 4 x 0.15 m = 0.6 m. ``hybrid-vo eval map`` on the synthetic world: 8 voxels helps
     zero-mean depth noise (F 0.77 -> 0.87) but hurts the biased errors of the shipped depth
     network (accuracy 0.20 -> 0.13), so the default stays at 4), depth_min/depth_max (m, integration range), min_weight (frames a voxel needs at
     extraction), outlier_neighbors / outlier_std (statistical outlier removal; 0 neighbours

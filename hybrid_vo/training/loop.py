@@ -51,12 +51,18 @@ class LossLog:
             w.writerow({k: row.get(k, "") for k in self._fields})
 
 
-def write_json_atomic(path: str | Path, obj: Any) -> None:
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """``text`` written to ``path`` through a temporary file and a rename (never half a file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: str | Path, obj: Any, indent: int = 2, default: Callable | None = None) -> None:
+    """``obj`` as JSON (``indent``; ``default``: json.dumps' converter of other objects), atomically."""
+    write_text_atomic(path, json.dumps(obj, indent=indent, default=default))
 
 
 @dataclass

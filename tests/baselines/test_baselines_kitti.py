@@ -1,7 +1,7 @@
 """The baselines on the real KITTI clips of ../shared/data (skipped when absent).
 
-Measured (full resolution, camera 0, sequence 01 frames 0-50; see the report in
-tools/report_baselines.py): the fixed-height mono baseline's per-frame translation error is
+Measured (full resolution, camera 0, sequence 01 frames 0-50; see the report of
+hybrid-vo eval baselines): the fixed-height mono baseline's per-frame translation error is
 7 % of the step (median), scale ratio 0.94 (the highway road is poorly textured and the
 paper's pitch -0.03 is ~0.01 rad off for this camera: pitch -0.02 gives 0.99). The
 tolerances below leave a margin over those figures.
