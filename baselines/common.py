@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hybrid_vo.frontend.flow import to_grey  # noqa: F401 (the one grey conversion; baselines import it from here)
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from baselines.common import (TrackingParams, detect_features, median_flow, to_grey,
+from hybrid_vo.frontend.flow import to_grey
+from baselines.common import (TrackingParams, detect_features, median_flow,
                               track_features)
 from hybrid_vo.errors import InputError
 from hybrid_vo import road

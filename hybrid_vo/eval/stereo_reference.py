@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from baselines.common import TrackingParams, detect_features, to_grey, track_features
+from hybrid_vo.frontend.flow import to_grey
+from baselines.common import TrackingParams, detect_features, track_features
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import backproject
 

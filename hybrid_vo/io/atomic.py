@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 
 def atomic_tmp_path(path: str | os.PathLike) -> Path:
@@ -24,9 +24,11 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     os.replace(tmp, path)
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as indented JSON to ``path``, creating its folder."""
-    write_text_atomic(path, json.dumps(obj, indent=2))
+def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2,
+                      default: Callable[[Any], Any] | None = None) -> None:
+    """Write ``obj`` as JSON to ``path`` (``indent``; ``default``: json.dumps' converter of other
+    objects), creating its folder."""
+    write_text_atomic(path, json.dumps(obj, indent=indent, default=default))
 
 
 def write_figure_atomic(fig, path: str | os.PathLike, **savefig_kw) -> Path:

@@ -169,7 +169,6 @@ def augment_associated(batch: dict, aug: LVOAugConfig, gen=None) -> dict:
     """Mirror about cx (labels mirrored) and input noise on associated batches ("x" =
     (B, 4, H, W) u, v, F_Z, D_k); same model as :func:`augment_batch`."""
     import torch
-    import torch.nn.functional as F
 
     x, t, e = batch["x"].clone(), batch["t"].clone(), batch["euler"].clone()
     B, _, H, W = x.shape

@@ -196,7 +196,7 @@ def cut_subtrees(data: bytes, depth: int, far) -> tuple[bytes, list[tuple[np.nda
     keep = np.cumsum(drop)[:-1] == 0
     newch = ch.copy()
     # clear the child bits of the cut nodes; an ancestor left without children goes too
-    gone_rec, gone_par, gone_bit = cur[sel], par[sel], bits[sel]
+    gone_par, gone_bit = par[sel], bits[sel]
     for lvl in range(len(levels) - 1, 0, -1):
         np.bitwise_and.at(newch, gone_par, ~(1 << gone_bit))
         _, pcur, _, ppar, pbits = levels[lvl - 1]

@@ -8,7 +8,7 @@ from plane_world import PlaneWorldSequence, forward_poses, kitti_like_intrinsics
 from baselines.common import per_frame_errors
 from baselines.stereo_pnp import (FEW_POINTS, OK, StereoParams, lift_points, pnp_step,
                                   run_stereo_pnp, sgbm_disparity, stereo_depth)
-from baselines.common import to_grey
+from hybrid_vo.frontend.flow import to_grey
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.se3 import make_pose, rot_y, rotation_angle
 

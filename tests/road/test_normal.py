@@ -1,7 +1,6 @@
 """The road normal's angles (hybrid_vo.road.normal)."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from hybrid_vo.road import normal_from_pitch
