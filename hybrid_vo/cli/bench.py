@@ -1,10 +1,10 @@
 """``hybrid-vo bench``: timings of the product. ``bench pipeline``: every stage of the pipeline on
-one sequence (:mod:`hybrid_vo.eval.pipeline_bench`); ``bench release``: the whole ``compare``
-process against a previous release, alternately (:mod:`hybrid_vo.eval.release_bench`);
+one sequence (:mod:`hybrid_vo.bench.pipeline`); ``bench release``: the whole ``compare``
+process against a previous release, alternately (:mod:`hybrid_vo.bench.release`);
 ``bench frontend``: inference time per frame of each network and flow backend
-(:mod:`hybrid_vo.eval.frontend_bench`); ``bench map``: time and memory of the dense map
-(:mod:`hybrid_vo.eval.map_bench`); ``bench synth``: rendering and export speed of the synthetic
-world (:mod:`hybrid_vo.eval.synth_bench`)."""
+(:mod:`hybrid_vo.bench.frontend`); ``bench map``: time and memory of the dense map
+(:mod:`hybrid_vo.bench.map`); ``bench synth``: rendering and export speed of the synthetic
+world (:mod:`hybrid_vo.bench.synth`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -42,7 +42,7 @@ def bench_pipeline_command(
 
     from hybrid_vo.datasets.factory import open_sequence, resolve_root
     from hybrid_vo.datasets.selection import parse_frames, parse_size
-    from hybrid_vo.eval.pipeline_bench import bench_pipeline, format_bench
+    from hybrid_vo.bench.pipeline import bench_pipeline, format_bench
     from hybrid_vo.odometry.config import load_pipeline_config
 
     cv2.setNumThreads(threads)
@@ -72,7 +72,7 @@ def bench_release_command(
 ) -> None:
     """Frames/s of ``hybrid-vo compare`` (the whole process) of this checkout against a previous
     release, in alternating runs; the ratio is the median of the per-round ratios."""
-    from hybrid_vo.eval.release_bench import ReleaseBench, bench_release, format_release_bench
+    from hybrid_vo.bench.release import ReleaseBench, bench_release, format_release_bench
 
     b = ReleaseBench(rev=rev, runs=runs, seq=seq, frames=frames, root=str(root) if root else None, size=size,
                      methods=methods, presets=tuple(p.strip() for p in preset.split(",") if p.strip()),
@@ -105,7 +105,7 @@ def bench_frontend_command(
 
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.datasets.selection import parse_size
-    from hybrid_vo.eval.frontend_bench import bench_frontend, format_frontend_bench
+    from hybrid_vo.bench.frontend import bench_frontend, format_frontend_bench
     from hybrid_vo.errors import InputError
     from hybrid_vo.io.atomic import write_json_atomic
 
@@ -142,7 +142,7 @@ def bench_map_command(
     from hybrid_vo.datasets.factory import open_sequence
     from hybrid_vo.datasets.selection import parse_frames, parse_size
     from hybrid_vo.errors import InputError
-    from hybrid_vo.eval.map_bench import format_map_fusion, load_map_frames, parse_fusions, plot_map_bench, time_map_fusion
+    from hybrid_vo.bench.map import format_map_fusion, load_map_frames, parse_fusions, plot_map_bench, time_map_fusion
     from hybrid_vo.io.atomic import write_json_atomic
     from hybrid_vo.mapping.map_builder import MapConfig
     from hybrid_vo.mapping.occupancy import OccupancyConfig
@@ -185,7 +185,7 @@ def bench_synth_command(
 
     from hybrid_vo.datasets.selection import parse_size
     from hybrid_vo.errors import InputError
-    from hybrid_vo.eval.synth_bench import bench_export, bench_render, format_export, format_render
+    from hybrid_vo.bench.synth import bench_export, bench_render, format_export, format_render
     from hybrid_vo.io.atomic import write_json_atomic
 
     if preview is not None:

@@ -1,4 +1,4 @@
-"""hybrid_vo.eval.map_bench (``hybrid-vo bench map``): every fusion is timed per frame, the
+"""hybrid_vo.bench.map (``hybrid-vo bench map``): every fusion is timed per frame, the
 fusions alone build only their own map, and the command writes its JSON and plot."""
 from __future__ import annotations
 

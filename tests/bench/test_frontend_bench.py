@@ -1,4 +1,4 @@
-"""hybrid_vo.eval.frontend_bench (``hybrid-vo bench frontend``): the rounds alternate every
+"""hybrid_vo.bench.frontend (``hybrid-vo bench frontend``): the rounds alternate every
 function, the medians are over the rounds, and the command times every network and backend."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cli_helpers import run
-from hybrid_vo.eval.frontend_bench import time_alternating, time_call
+from hybrid_vo.bench.frontend import time_alternating, time_call
 
 
 def test_time_call_counts_warmup_and_repeats():

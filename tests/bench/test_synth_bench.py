@@ -1,4 +1,4 @@
-"""hybrid_vo.eval.synth_bench (``hybrid-vo bench synth``): render and export speed."""
+"""hybrid_vo.bench.synth (``hybrid-vo bench synth``): render and export speed."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""hybrid_vo.eval.release_bench (``hybrid-vo bench release``): the release tree is the revision's tracked files (extracted once),
+"""hybrid_vo.bench.release (``hybrid-vo bench release``): the release tree is the revision's tracked files (extracted once),
 the runs alternate release / checkout after a warm-up of each, and the ratio is the median of
 the per-round ratios; a revision that is no commit is refused."""
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from cli_helpers import run
 from hybrid_vo.errors import InputError
-from hybrid_vo.eval import release_bench as bench
+from hybrid_vo.bench import release as bench
 
 
 def test_release_tree_is_the_revision_extracted_once(tmp_path):

@@ -1,4 +1,4 @@
-"""``hybrid-vo bench pipeline`` (hybrid_vo.eval.pipeline_bench): every stage timed, the wall time
+"""``hybrid-vo bench pipeline`` (hybrid_vo.bench.pipeline): every stage timed, the wall time
 per pair, frames/s per method, serial and beside the networks; bad options exit 2."""
 from __future__ import annotations
 
