@@ -9,7 +9,7 @@ the merged result.
 - ``accurate``: the default's streams with a second skip stride and DIS at its medium preset:
   for offline runs.
 
-Their measured frame rates and errors, with the commands: the README's presets table and
+Their measured frame rates and errors, with the commands: the README's results table (docs/results.md in full) and
 docs/speed.md.
 """
 from __future__ import annotations
