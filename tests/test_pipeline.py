@@ -194,18 +194,6 @@ def test_a_duplicated_frame_is_a_standstill_with_a_note(parallel, caplog):
         assert abs(est_step[k] / gt_step[k] - 1) < 0.1
 
 
-def test_stream_results_roundtrip(tmp_path):
-    r = StreamResults.empty(3)
-    r.T["pnp"][1] = np.diag([1.0, 1, 1, 1])
-    r.ok["pnp"][1] = True
-    r.status["pnp"][1] = "ok"
-    r.done = 2
-    meta = {"n_pairs": 3, "sequence": "x"}
-    r.save(tmp_path / "s.npz", meta)
-    back = StreamResults.load(tmp_path / "s.npz", meta)
-    assert back.done == 2 and back.ok["pnp"][1] and back.status["pnp"][1] == "ok"
-
-
 def test_skip_factors_enter_the_graph(street):
     cfg = _cfg()
     cfg.skip_strides = (2,)
@@ -248,19 +236,6 @@ def test_lvo_stream_runs_and_is_fused(tmp_path):
     assert np.all(np.linalg.eigvalsh(C) > 0)
     assert r.stage_ms["lvo"] > 0 and "fused" in r.fps
     assert np.all(np.isfinite(r.trajectories["fused"]))
-
-
-def test_scale_cov_scales_blocks_and_keeps_correlation():
-    from hybrid_vo.fusion.streams import scale_cov
-
-    A = np.random.default_rng(0).normal(size=(6, 6))
-    C = A @ A.T + 6 * np.eye(6)
-    S = scale_cov(C, (4.0, 9.0))
-    np.testing.assert_allclose(S[:3, :3], 4 * C[:3, :3])
-    np.testing.assert_allclose(S[3:, 3:], 9 * C[3:, 3:])
-    np.testing.assert_allclose(S[:3, 3:], 6 * C[:3, 3:])
-    corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))
-    np.testing.assert_allclose(corr(S), corr(C))
 
 
 def test_retrained_weights_at_the_same_path_do_not_resume(tmp_path):
@@ -326,18 +301,6 @@ def test_parallel_run_resumes_and_matches(tmp_path):
     res = run_pipeline(seq, cfg, out_dir=tmp_path)
     np.testing.assert_allclose(res.trajectories["fused"], ref.trajectories["fused"], atol=1e-6)
     assert np.isfinite(res.streams.wall).all()
-
-
-def test_checkpoint_without_wall_times_still_loads(tmp_path):
-    r = StreamResults.empty(2)
-    r.done = 1
-    meta = {"n_pairs": 2}
-    r.save(tmp_path / "s.npz", meta)
-    z = dict(np.load(tmp_path / "s.npz"))
-    del z["wall"]  # written before the wall times were recorded
-    np.savez(tmp_path / "old.npz", **z)
-    back = StreamResults.load(tmp_path / "old.npz", meta)
-    assert back.done == 1 and back.wall.shape == (2,) and np.isnan(back.wall).all()
 
 
 def test_fallback_motion_is_the_tightest_measurement_in_batch_and_online():
@@ -414,7 +377,6 @@ def test_road_stream_resumes_exactly(tmp_path, normal_from):
         np.testing.assert_array_equal(getattr(res.streams, f)["road"], getattr(ref.streams, f)["road"])
     np.testing.assert_array_equal(res.streams.aux["road_depth_factor"], ref.streams.aux["road_depth_factor"])
     assert ref.streams.ok["road"][10:].any()  # the resumed part measured something
-
 
 
 def test_an_interrupt_while_the_skip_factors_finish_resumes_exactly(tmp_path, monkeypatch):

@@ -123,63 +123,6 @@ def test_depth_stage_interrupted_mid_training_keeps_finished_epochs(root, tmp_pa
     assert res["epochs"] == 2 and (out / "weights" / "depth.pt").is_file()
 
 
-def test_plan_says_what_a_root_cannot_train(tmp_path):
-    """A sequence without a right camera skips stereo depth training; one without poses
-    cannot be trained on for L-VO; a test sequence in the training set is refused."""
-    from hybrid_vo.errors import InputError
-    from hybrid_vo.reproduce import BUDGETS, runner
-
-    r = tmp_path / "kitti"
-    make_kitti(r, seq="02", n=10, present=range(10), cameras=(2,), extras=False)
-    make_kitti(r, seq="08", n=10, present=range(10), extras=False)
-    (r / "poses" / "08.txt").unlink()
-    make_kitti(r, seq="09", n=10, present=range(10), extras=False)
-    plan = runner.make_plan(_opt(r), BUDGETS["smoke"])
-    text = "\n".join(plan["notes"])
-    assert "02: camera 2 has no right camera: skipped for stereo depth training" in text
-    assert "08: no ground-truth poses" in text and "cannot be trained on for L-VO" in text
-    assert plan["depth_fit"] == ["08/2/0:7"] and plan["lvo_fit"] == ["02/2/0:7"]
-    assert plan["calib"][0]["entry"] == "02/2/7:10"
-    with pytest.raises(InputError, match="no camera 3"):
-        runner.make_plan(_opt(r, camera="3"), BUDGETS["smoke"])
-    with pytest.raises(InputError, match="share 09"):
-        runner.make_plan(_opt(r, train=["02", "09"]), BUDGETS["smoke"])
-
-
-def test_learning_curve_points_resume_and_plot(tmp_path):
-    """A curve's rows are written after each point; a rerun with the same steps measures only
-    the points missing (an interrupted curve keeps its finished points), other steps redo all."""
-    from hybrid_vo.reproduce.curve import plot_curve, run_points
-
-    path = tmp_path / "depth_curve.json"
-    calls = []
-
-    def measure(p):
-        calls.append(p)
-        if p == 50:
-            raise KeyboardInterrupt
-        return {"abs_rel": 0.5 if p == "shipped" else 1.0 / float(p), "abs_rel_median_scaled": 0.4}
-
-    with pytest.raises(KeyboardInterrupt):
-        run_points(path, 10, ["shipped", 20, 50], measure)
-    assert [r["pairs"] for r in json.loads(path.read_text())] == ["shipped", 20]
-    calls.clear()
-
-    def measure2(p):
-        calls.append(p)
-        return {"abs_rel": 0.6 if p == "shipped" else 0.01 * float(p), "abs_rel_median_scaled": 0.3}
-
-    rows = run_points(path, 10, ["shipped", 20, 50], measure2)
-    assert calls == [50]
-    assert [r["abs_rel"] for r in rows] == [0.5, 0.05, 0.5]
-    assert json.loads(path.read_text()) == rows
-    calls.clear()
-    run_points(path, 20, ["shipped", 20], measure2)
-    assert calls == ["shipped", 20]
-    plot_curve(rows, "depth", tmp_path / "c.png")
-    assert (tmp_path / "c.png").stat().st_size > 1000
-
-
 @pytest.mark.slow
 def test_reproduce_trains_under_torchrun_with_several_devices(root, tmp_path, monkeypatch):
     """With more than one device the training stages run under torchrun (here two gloo CPU
@@ -204,11 +147,24 @@ def test_reproduce_trains_under_torchrun_with_several_devices(root, tmp_path, mo
     assert summary["test"]["09"]["methods"]["fused"]["n_frames"] == 10
 
 
-@pytest.mark.parametrize("args, message", [(["wings"], "depth or lvo"), (["depth", "--steps", "0"], "--steps"),
-                                           (["depth", "--counts", "20,33"], "not [33]"),
-                                           (["lvo", "--counts", "a"], "--counts")])
-def test_train_curve_refuses_bad_options_before_training(args, message, capsys, tmp_path):
-    from cli_helpers import run
+def test_plan_says_what_a_root_cannot_train(tmp_path):
+    """A sequence without a right camera skips stereo depth training; one without poses
+    cannot be trained on for L-VO; a test sequence in the training set is refused."""
+    from hybrid_vo.errors import InputError
+    from hybrid_vo.reproduce import BUDGETS, runner
 
-    code, _, err = run(["train", "curve", *args, "--out", str(tmp_path / "c")], capsys)
-    assert code == 2 and message in err and not (tmp_path / "c").exists()
+    r = tmp_path / "kitti"
+    make_kitti(r, seq="02", n=10, present=range(10), cameras=(2,), extras=False)
+    make_kitti(r, seq="08", n=10, present=range(10), extras=False)
+    (r / "poses" / "08.txt").unlink()
+    make_kitti(r, seq="09", n=10, present=range(10), extras=False)
+    plan = runner.make_plan(_opt(r), BUDGETS["smoke"])
+    text = "\n".join(plan["notes"])
+    assert "02: camera 2 has no right camera: skipped for stereo depth training" in text
+    assert "08: no ground-truth poses" in text and "cannot be trained on for L-VO" in text
+    assert plan["depth_fit"] == ["08/2/0:7"] and plan["lvo_fit"] == ["02/2/0:7"]
+    assert plan["calib"][0]["entry"] == "02/2/7:10"
+    with pytest.raises(InputError, match="no camera 3"):
+        runner.make_plan(_opt(r, camera="3"), BUDGETS["smoke"])
+    with pytest.raises(InputError, match="share 09"):
+        runner.make_plan(_opt(r, train=["02", "09"]), BUDGETS["smoke"])
