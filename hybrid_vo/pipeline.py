@@ -30,12 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.config import validate
 from hybrid_vo.datasets.checks import check_frame, check_sequence, is_duplicate
-from hybrid_vo.odometry.config import (DepthConfig, FlowConfig, FusionConfig,  # noqa: F401 (API)
-                                       LVOConfig, PipelineConfig, RunConfig)
+from hybrid_vo.frontend.depth_adapt_run import adapt_for_sequence
+from hybrid_vo.fusion.streams import StreamFusion, dead_reckon, fuse
+from hybrid_vo.odometry.config import (DepthConfig, FlowConfig, FusionConfig, LVOConfig,  # noqa: F401 (API)
+                                       PipelineConfig, RunConfig)
 from hybrid_vo.odometry.results import STAGES, PipelineResult, Stopwatch, StreamResults, method_fps, stage_medians_ms
 from hybrid_vo.odometry.step import Frame, OdometryStep, SerialExecutor, adapted_blocks
 from hybrid_vo.streams import ALL_STREAMS
+from hybrid_vo.training.checkpoint import file_digest
 
 log = logging.getLogger(__name__)
 STATE_VERSION = 10  # bump when the per-frame computation changes: old checkpoints are refused
@@ -57,8 +61,6 @@ class OdometryPipeline:
 
     def __init__(self, seq, cfg: PipelineConfig | None = None, out_dir: str | Path | None = None,
                  streams: tuple[str, ...] = ALL_STREAMS):
-        from hybrid_vo.config import validate
-
         self.seq = seq
         self.cfg = validate(cfg or PipelineConfig())
         self.out_dir = None if out_dir is None else Path(out_dir)
@@ -91,8 +93,6 @@ class OdometryPipeline:
             return None
         import tempfile
 
-        from hybrid_vo.frontend.depth_adapt_run import adapt_for_sequence
-
         out = self.out_dir
         if out is None:
             out = Path(tempfile.mkdtemp(prefix="hybrid-vo-adapt-"))
@@ -118,7 +118,6 @@ class OdometryPipeline:
         """iSAM2: a StreamFusion holding the pairs already done (resume), else None."""
         if self.cfg.fusion.mode != "isam2":
             return None
-        from hybrid_vo.fusion.streams import StreamFusion
 
         fcfg = dataclasses.replace(self.cfg.fusion, streams=self._fused_streams(step))
         fusion = StreamFusion(fcfg, step.scales, self.n_pairs, self.T0)
@@ -227,8 +226,6 @@ class OdometryPipeline:
     # -- outputs -----------------------------------------------------------------------------
     def _finish(self, step: OdometryStep, res: StreamResults, fusion) -> PipelineResult:
         """Each stream dead-reckoned, the fused trajectory, marginals, notes, timings."""
-        from hybrid_vo.fusion.streams import dead_reckon, fuse
-
         traj: dict[str, np.ndarray] = {}
         for s in step.active:  # a standstill the road skipped is no motion, not the last one
             still = (res.status[s] == "standstill") & ~res.ok[s]
@@ -343,9 +340,8 @@ def compute_threads(n: int):
     if n <= 0:
         yield
         return
-    from threadpoolctl import threadpool_limits
-
     import torch
+    from threadpoolctl import threadpool_limits
 
     old = torch.get_num_threads()
     torch.set_num_threads(n)
@@ -360,8 +356,6 @@ def _weights_digests(cfg: PipelineConfig, depth_kind: str, lvo_on: bool,
                      adapted_depth: tuple[tuple[int, str], ...] | None = None) -> dict:
     """Digests of the network weights in use, so that retrained (shipped) weights never
     resume from results of the old ones."""
-    from hybrid_vo.training.checkpoint import file_digest
-
     out = {}
     if depth_kind == "learned":
         from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS

@@ -14,6 +14,9 @@ from typing import Callable
 
 import numpy as np
 
+from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
+from hybrid_vo.frontend.onnx_runtime import have_onnxruntime
+
 log = logging.getLogger(__name__)
 
 DIS_PRESETS = ("ultrafast", "fast", "medium")
@@ -61,8 +64,6 @@ def bench_frontend(img1: np.ndarray, img2: np.ndarray, intr, depth_weights=(None
     with intrinsics ``intr`` -> {name: time_call-like dict (+ params_M for networks)}.
     depth_weights: depth checkpoints to time (None = the shipped weights)."""
     from hybrid_vo.frontend.depth import load_depth_predictor
-    from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
-    from hybrid_vo.frontend.onnx_runtime import have_onnxruntime
     from hybrid_vo.lvo.predictor import load_lvo_predictor
 
     backends = ["torch"] + (["onnxruntime"] if have_onnxruntime() else [])

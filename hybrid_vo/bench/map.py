@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_figure_atomic
+from hybrid_vo.mapping.map_builder import MapBuilder, rss_bytes
 
 FUSIONS = ("map", "octomap", "tsdf")
 
@@ -45,8 +47,6 @@ def load_map_frames(seq, depth: str) -> list[tuple[np.ndarray, np.ndarray, np.nd
 def time_map_fusion(kind: str, frames: list, intr, cfg) -> dict:
     """Fuse ``frames`` into a map of ``kind`` ('map': everything the map command builds,
     'octomap' or 'tsdf' alone) with the MapConfig ``cfg``; its times, memory and sizes."""
-    from hybrid_vo.mapping.map_builder import MapBuilder, rss_bytes
-
     if kind != "map":
         cfg = replace(cfg, use_occupancy=kind == "octomap", use_tsdf=kind == "tsdf", keep_raw=False)
     rss0 = rss_bytes()
@@ -95,8 +95,6 @@ def plot_map_bench(results: dict, path: Path, title: str) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from hybrid_vo.io.atomic import write_figure_atomic
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     for kind, r in results.items():

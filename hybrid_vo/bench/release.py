@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import IO, Callable
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.atomic import write_json_atomic
 
 REPO = Path(__file__).resolve().parents[2]   # the checkout this package runs from
 
@@ -117,8 +118,6 @@ def frames_of(out: Path) -> int:
 
 def bench_release(b: ReleaseBench, out: Path, progress: Callable[[str], None] = lambda s: None) -> dict:
     """Alternating runs of the release and the checkout's presets; the result is also OUT/bench.json."""
-    from hybrid_vo.io.atomic import write_json_atomic
-
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     tree, sha = release_tree(b.rev, out / "trees")

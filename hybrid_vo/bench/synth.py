@@ -10,16 +10,17 @@ import tempfile
 import time
 from pathlib import Path
 
+from hybrid_vo.synth.export import export_sequence
+from hybrid_vo.synth.render import Renderer
+from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
+from hybrid_vo.synth.trajectory import generate_trajectory
+from hybrid_vo.synth.world import build_world
+
 
 def bench_render(size: tuple[int, int], frames: int, runs: int, seq: str = "05", moving_cars: int = 5) -> dict:
     """Median frames/s of ``runs`` runs of ``frames`` consecutive frames each (random starts on
     a 600-frame generated drive), and the world's build time and triangle count."""
     import numpy as np
-
-    from hybrid_vo.synth.render import Renderer
-    from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
-    from hybrid_vo.synth.trajectory import generate_trajectory
-    from hybrid_vo.synth.world import build_world
 
     poses = generate_trajectory(seq, 600, seed=0)
     t0 = time.perf_counter()
@@ -43,8 +44,6 @@ def bench_render(size: tuple[int, int], frames: int, runs: int, seq: str = "05",
 
 def bench_export(size: tuple[int, int], frames: int, workers: int) -> dict:
     """Frames/s of exporting ``frames`` frames of world 05 into a temporary folder (start-up included)."""
-    from hybrid_vo.synth.export import export_sequence
-
     tmp = Path(tempfile.mkdtemp(prefix="bench_synth_"))
     try:
         w0, c0 = time.perf_counter(), time.process_time()

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hybrid_vo.datasets.factory import open_synthetic_sequence
+from hybrid_vo.datasets.kitti import KittiOdometry
+from hybrid_vo.datasets.kitti_raw import KittiRaw
 from hybrid_vo.errors import InputError
 
 
@@ -26,16 +29,12 @@ def parse_entry(entry: str) -> tuple[str, int, tuple[int | None, int | None] | N
 
 def open_entry(root: Path, entry: str, size):
     """The KITTI odometry Sequence an entry names, at ``size``."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
     seq, cam, frames = parse_entry(entry)
     return KittiOdometry(root, seq, camera=cam, frames=frames, size=tuple(size) if size else None)
 
 
 def open_raw_drive(root: Path, drive: str, size):
     """A KITTI raw drive ("DATE/DATE_drive_XXXX_sync") as a stereo Sequence (grey cams 0/1)."""
-    from hybrid_vo.datasets.kitti_raw import KittiRaw
-
     date, name = drive.split("/")
     return KittiRaw(root / date, name, camera=0, size=size)
 
@@ -43,7 +42,5 @@ def open_raw_drive(root: Path, drive: str, size):
 def open_synthetic(seq: str, size, n_frames: int, seed: int, cache: str | Path | None = None):
     """Frames 0..n_frames-1 of the cached synthetic world (seq, seed) as a Sequence with depth
     and flow (hybrid_vo.datasets.factory.open_synthetic_sequence)."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-
     return open_synthetic_sequence(seq, frames=(0, int(n_frames)), size=tuple(size), seed=seed, reason=None,
                                    cache_dir=Path(cache) if cache else None)

@@ -13,7 +13,9 @@ import sys
 from pathlib import Path
 
 from hybrid_vo.datasets.base import Sequence
+from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
+from hybrid_vo.synth.export import GENERATED, ensure_synthetic_sequence
 
 ENV_ROOT = "HYBRID_VO_KITTI"
 RAW_DRIVE = r"\d{4}_\d{2}_\d{2}_drive_\d{4}_sync"  # a KITTI raw drive folder's name
@@ -52,8 +54,6 @@ def open_sequence(seq: str | int, root: str | os.PathLike | None = None, camera:
     $HYBRID_VO_KITTI nor data/kitti (for tools that need the synthetic ground truth unless
     told otherwise).
     """
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
     seq = str(seq).strip()
     path, _ = resolve_root(root) if root is not None or not root_only else (None, "synthetic")
     if path is not None:
@@ -109,9 +109,6 @@ def open_synthetic_sequence(seq: str | int, camera: int = 2,
     root (default $HYBRID_VO_CACHE/synth). reason: said on stderr with the folder (None: silent).
     For tools that need ground truth whatever $HYBRID_VO_KITTI says.
     """
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.synth.export import GENERATED, ensure_synthetic_sequence
-
     seq = f"{int(seq):02d}" if str(seq).strip().isdigit() else str(seq).strip()
     synth_size = tuple(size) if size is not None else (320, 96)
     synth_root, clip = ensure_synthetic_sequence(

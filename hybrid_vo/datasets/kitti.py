@@ -26,11 +26,13 @@ import numpy as np
 from hybrid_vo.datasets.base import Sequence
 from hybrid_vo.datasets.calib import OdometryCalib, read_odometry_calib
 from hybrid_vo.datasets.imageio import (ImageFilesMixin, check_same_size, check_size, find_right_images, list_frames,
-                                        read_times,
-                                        resize_depth, resize_flow, resize_image, select_frames)
+                                        read_times, resize_depth, resize_flow, resize_image, select_frames)
+from hybrid_vo.datasets.velodyne import project_to_depth, read_velodyne
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 from hybrid_vo.geometry.se3 import conjugate, invert
+from hybrid_vo.io.depth_flow import read_depth_png, read_flow
+from hybrid_vo.io.poses import read_kitti_poses
 
 RIGHT_OF = {0: 1, 2: 3}
 GREY_CAMERAS = (0, 1)
@@ -99,8 +101,6 @@ class KittiOdometry(ImageFilesMixin, Sequence):
 
     # -- poses and times ----------------------------------------------------------------
     def _load_poses(self) -> np.ndarray | None:
-        from hybrid_vo.io.poses import read_kitti_poses
-
         path = self.root / "poses" / f"{self.name}.txt"
         if not path.is_file():
             return None
@@ -159,8 +159,6 @@ class KittiOdometry(ImageFilesMixin, Sequence):
     def depth(self, i: int) -> np.ndarray | None:
         """Ground-truth depth at the working size: ``depth_C/`` when present, else the
         velodyne scan projected into this camera, else None."""
-        from hybrid_vo.io.depth_flow import read_depth_png
-
         p = self._extra("depth", i, ".png")
         if p is not None:
             d = read_depth_png(p)
@@ -173,8 +171,6 @@ class KittiOdometry(ImageFilesMixin, Sequence):
         return None
 
     def flow(self, i: int) -> np.ndarray | None:
-        from hybrid_vo.io.depth_flow import read_flow
-
         p = self._extra("flow", i, ".npy")
         if p is None:
             return None
@@ -212,15 +208,11 @@ class KittiOdometry(ImageFilesMixin, Sequence):
 
     def velodyne_points(self, i: int) -> np.ndarray:
         """(N, 4) float32 scan of frame i (velodyne frame)."""
-        from hybrid_vo.datasets.velodyne import read_velodyne
-
         return read_velodyne(self._velo_path(i))
 
     def velodyne_depth(self, i: int, camera: int | None = None, full_resolution: bool = False) -> np.ndarray:
         """Sparse z-depth (H, W) float32 of frame i's scan projected into ``camera`` (default
         this one), at the working size or at full resolution (0 = no point)."""
-        from hybrid_vo.datasets.velodyne import project_to_depth
-
         if self.calib.Tr is None:
             raise InputError("calib.txt has no Tr (velodyne -> camera), cannot project scans",
                              self.calib.path)

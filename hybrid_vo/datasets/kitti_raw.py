@@ -23,6 +23,7 @@ from hybrid_vo.datasets.base import Sequence
 from hybrid_vo.datasets.calib import RawCalib, read_raw_calib
 from hybrid_vo.datasets.imageio import (ImageFilesMixin, check_same_size, check_size, find_right_images, list_frames,
                                         select_frames)
+from hybrid_vo.datasets.velodyne import project_to_depth, read_velodyne
 from hybrid_vo.errors import InputError
 from hybrid_vo.geometry.camera import Intrinsics
 
@@ -137,8 +138,6 @@ class KittiRaw(ImageFilesMixin, Sequence):
 
     def velodyne_depth(self, i: int, camera: int | None = None, full_resolution: bool = False) -> np.ndarray:
         """Sparse z-depth (H, W) float32 of frame i's scan in ``camera`` (default this one)."""
-        from hybrid_vo.datasets.velodyne import project_to_depth, read_velodyne
-
         if self.calib.Tr is None:
             raise InputError("no calib_velo_to_cam.txt, cannot project scans", self.date_dir)
         cam = self.camera if camera is None else int(camera)

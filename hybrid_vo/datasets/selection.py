@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 
+from hybrid_vo.datasets.factory import RAW_DRIVE
 from hybrid_vo.errors import InputError
 
 
@@ -48,8 +49,6 @@ def parse_seqs(text: str) -> list[str]:
 def parse_seq(text: str, raw_drives: bool = False) -> str:
     """'5' or '05' -> '05' (KITTI sequence ids are two digits); with ``raw_drives`` also a
     KITTI raw drive folder name such as 2011_09_26_drive_0001_sync (kept as it is)."""
-    from hybrid_vo.datasets.factory import RAW_DRIVE
-
     t = (text or "").strip()
     if raw_drives and re.fullmatch(RAW_DRIVE, t):
         return t

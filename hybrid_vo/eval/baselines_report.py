@@ -23,7 +23,15 @@ from typing import Callable
 
 import numpy as np
 
+from hybrid_vo.datasets.factory import open_synthetic_sequence
+from hybrid_vo.datasets.kitti import KittiOdometry
+from hybrid_vo.datasets.selection import parse_size
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+from hybrid_vo.eval.trajectory_metrics import ate, scale_errors
+from hybrid_vo.geometry.se3 import invert, relative_poses
+from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
+from hybrid_vo.io.poses import write_kitti_poses
 
 # (sequence, camera, frames) of the real clips; None = every frame of the clip on disk
 KITTI_CLIPS = [("01", 0, (0, 51)), ("00", 2, None), ("02", 2, None), ("08", 2, None),
@@ -36,9 +44,6 @@ def run_metrics(gt: np.ndarray, est: np.ndarray) -> dict:
     (%) / r_rel (deg/100 m), ATE (SE(3), m) and scale errors of ``est`` against ``gt``, both
     (N, 4, 4) T_world_cam (gt re-anchored at its first pose)."""
     from baselines.common import per_frame_errors, summarize_errors
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.eval.trajectory_metrics import ate, scale_errors
-    from hybrid_vo.geometry.se3 import invert
 
     gt = invert(gt[0]) @ gt
     err = per_frame_errors(gt, est)
@@ -81,8 +86,6 @@ def run_one(name: str, seq, method: str, runs_dir: Path, force: bool, **kwargs) 
     truth, and written there (with its poses, NAME.txt)."""
     from baselines.mono_fixed_height import run_mono_fixed_height
     from baselines.stereo_pnp import run_stereo_pnp
-    from hybrid_vo.io.poses import write_kitti_poses
-    from hybrid_vo.io.atomic import write_json_atomic
 
     js = runs_dir / f"{name}.json"
     if js.is_file() and not force:
@@ -162,8 +165,6 @@ def plot_scales(rows: list[dict], icp_ratios: dict[str, list[float]], path: Path
 def parse_sizes(text: str, option: str, full: bool = False) -> list[tuple[str, tuple[int, int] | None]]:
     """[(as written, (width, height) or None for "full")] of comma-separated sizes; InputError
     naming ``option``."""
-    from hybrid_vo.datasets.selection import parse_size
-
     out = []
     for item in [s.strip() for s in text.split(",") if s.strip()]:
         if full and item == "full":
@@ -193,9 +194,6 @@ def kitti_rows(kroot: Path, sizes, runs_dir: Path, force: bool, log: Callable[[s
     """(rows, icp, icp_ratios): both baselines on every clip of KITTI_CLIPS at each of
     ``sizes`` [(name, (w, h) or None)], and on 00 the velodyne ICP steps against the ground
     truth's ({"icp_step_m", "gt_step_m"} rounded, and their unrounded ratio)."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.geometry.se3 import invert, relative_poses
-
     rows, icp, icp_ratios = [], {}, {}
     for size_txt, size in sizes:
         for sid, cam, frames in KITTI_CLIPS:
@@ -219,9 +217,6 @@ def synth_rows(jobs, n_frames: int, cache: Path, runs_dir: Path, force: bool, lo
     """Rows of the mono baseline (the paper's camera, then the synthetic camera's own) and the
     stereo one on the first ``n_frames`` of each synthetic world of ``jobs`` [(id, WxH)],
     rendered at that size (its full resolution) into ``cache``."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-    from hybrid_vo.datasets.selection import parse_size
-
     rows = []
     for sid, size_txt in jobs:
         seq = open_synthetic_sequence(sid, frames=(0, n_frames), size=parse_size(size_txt), cache_dir=cache,
@@ -262,8 +257,6 @@ def run_baselines_report(out: Path, kitti: Path | None, sizes: str = "full,320x9
     :func:`parse_synth_jobs`), ``synth_frames`` frames each, cached in ``synth_cache``
     (default OUT/synth_cache); writes OUT/runs/, OUT/report.json (returned, with "report_md"
     added), OUT/report.md and, with KITTI runs, OUT/scale_per_frame.png."""
-    from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
-
     kitti_sizes, jobs = parse_sizes(sizes, "--sizes", full=True), parse_synth_jobs(synth, synth_sizes)
     if synth_frames < 2:
         raise InputError(f"--synth-frames must be at least 2, got {synth_frames}")

@@ -13,8 +13,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from hybrid_vo.config import load_config
+from hybrid_vo.datasets.factory import open_synthetic_sequence
 from hybrid_vo.datasets.splits import TUNING_SEED, refuse_test_split
 from hybrid_vo.errors import InputError
+from hybrid_vo.fusion.calibration import block_nees, calibrate_strides, gt_relative
+from hybrid_vo.streams import skip_stream
 
 UNSCALED = {"pnp.cov_scale_rot": 1.0, "pnp.cov_scale_trans": 1.0, "pnp.essential_cov_scale_rot": 1.0,
             "pnp.essential_cov_scale_trans": 1.0, "skip_cov_scale": 1.0, "lvo.enabled": False}
@@ -22,8 +26,6 @@ UNSCALED = {"pnp.cov_scale_rot": 1.0, "pnp.cov_scale_trans": 1.0, "pnp.essential
 
 def open_world(seq: str, frames: int, size=(320, 96), seed: int = 0):
     """Frames 0..frames-1 of the cached synthetic world (seq, seed)."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-
     return open_synthetic_sequence(seq, frames=(0, int(frames)), size=size, seed=seed, reason=None)
 
 
@@ -36,10 +38,7 @@ def run_calibration(seqs: list[str], frames: int, config=None, out: Path = Path(
     The paper's test split is refused (InputError) unless ``allow_test_split``."""
     import numpy as np
 
-    from hybrid_vo.config import load_config
-    from hybrid_vo.fusion.calibration import block_nees, calibrate_strides, gt_relative
     from hybrid_vo.odometry.config import PipelineConfig
-    from hybrid_vo.streams import skip_stream
     from hybrid_vo.pipeline import run_pipeline
 
     if not seqs:

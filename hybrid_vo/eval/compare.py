@@ -19,7 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.config import save_config
+from hybrid_vo.datasets.checks import check_sequence
+from hybrid_vo.datasets.factory import open_sequence, resolve_root
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval import plots
+from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
+from hybrid_vo.eval.trajectory_metrics import ate, path_length, per_frame_errors, step_scale_errors
+from hybrid_vo.fusion.nees import nees
+from hybrid_vo.fusion.streams import scale_cov
+from hybrid_vo.geometry.se3 import relative_poses
+from hybrid_vo.io.poses import write_kitti_poses, write_tum_poses
 from hybrid_vo.streams import ALL_STREAMS as STREAM_METHODS
 
 log = logging.getLogger(__name__)
@@ -84,7 +94,6 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     ``sequence`` (a Sequence) skips opening one from ``seq_id``/``root``; ``baseline_cam``: the
     fixed-height baseline's camera (:data:`BASELINE_CAMERAS`, :func:`baseline_camera`).
     """
-    from hybrid_vo.config import save_config
     from hybrid_vo.odometry.config import load_pipeline_config
 
     out = Path(out)
@@ -94,7 +103,6 @@ def run_compare(seq_id: str, root=None, camera: int = 2, frames=None, size=(320,
     if "fused" not in methods:  # the streams alone: no graph to build (nor to note)
         cfg.fusion.streams, cfg.fusion.mode = (), "batch"
     seq = sequence if sequence is not None else _open(seq_id, root, camera, frames, size)
-    from hybrid_vo.datasets.checks import check_sequence
 
     check_sequence(seq)
     out.mkdir(parents=True, exist_ok=True)
@@ -157,8 +165,6 @@ def _pipeline_summary(pipe, out: Path) -> dict:
 
 
 def _open(seq_id, root, camera, frames, size):
-    from hybrid_vo.datasets.factory import open_sequence, resolve_root
-
     path, _ = resolve_root(root)
     if path is None and frames is None:
         frames = (0, DEFAULT_SYNTH_FRAMES)
@@ -228,10 +234,6 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
     """NEES of each stream's accepted pairs with its fusion-time covariance, their number and
     mean per-pair scale error (%, steps of 5 cm or more), and statuses (the road stream's NEES
     of its length alone: 1 dof, calibrated mean 1, median 0.455)."""
-    from hybrid_vo.fusion.nees import nees
-    from hybrid_vo.fusion.streams import scale_cov
-    from hybrid_vo.geometry.se3 import relative_poses
-    from hybrid_vo.eval.trajectory_metrics import step_scale_errors
     from hybrid_vo.road.measurement import length_nees
 
     rel_gt = relative_poses(gt)
@@ -257,8 +259,6 @@ def _stream_nees(pipe, gt: np.ndarray, results: dict) -> None:
 def _write_poses(seq, traj: dict, out: Path, tum: bool) -> None:
     """OUT/<method>/NN.txt (and .tum) per method, and the ground truth of the frames run as
     OUT/gt/NN.txt, for `hybrid-vo eval --gt` or evo beside the methods' files."""
-    from hybrid_vo.io.poses import write_kitti_poses, write_tum_poses
-
     times = seq.times if seq.times is not None else 0.1 * np.asarray(seq.frame_ids, dtype=float)
     files = dict(traj)
     if seq.poses is not None:
@@ -270,8 +270,6 @@ def _write_poses(seq, traj: dict, out: Path, tum: bool) -> None:
 
 
 def _path_length(gt: np.ndarray) -> float:
-    from hybrid_vo.eval.trajectory_metrics import path_length
-
     return path_length(gt)
 
 
@@ -279,8 +277,6 @@ def evaluate(gt, est) -> dict:
     """KITTI t_rel / r_rel / segments, ATE (SE(3)-aligned, m), drift and per-frame errors."""
     if gt is None:
         return {"t_rel": None, "r_rel": None, "segments": 0, "ate": None}
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.eval.trajectory_metrics import ate, per_frame_errors
 
     k = kitti_odometry_errors(gt, est)
     pf = per_frame_errors(gt, est)
@@ -295,9 +291,6 @@ def evaluate(gt, est) -> dict:
 def make_plots(traj: dict, gt, out: Path, name: str, notes: list) -> list[str]:
     """Bird's-eye trajectories and (with ground truth ``gt``) errors vs length/speed
     (hybrid_vo.eval.plots); returns the PNG paths relative to ``out``."""
-    from hybrid_vo.eval import plots
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-
     paths = []
     p = out / f"trajectories_{name}.png"
     try:

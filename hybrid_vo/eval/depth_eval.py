@@ -17,7 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.factory import open_synthetic_sequence, open_trajectory_world
+from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.depth_metrics import confidence_report, depth_errors
+from hybrid_vo.frontend.stereo import sgbm_depth
 from hybrid_vo.io.atomic import write_figure_atomic
 
 KEYS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
@@ -51,7 +55,6 @@ def evaluate(predict, samples, crop: bool, with_error: bool = False) -> dict:
     With ``with_error`` ``predict`` returns (depth, expected relative error (H, W) or None), and
     where the error is given the result holds "confidence" too
     (:func:`~hybrid_vo.eval.depth_metrics.confidence_report`, pooled over the scored pixels)."""
-    from hybrid_vo.eval.depth_metrics import confidence_report, depth_errors
     from hybrid_vo.frontend.depth import confidence_from_error
 
     true_rel, pred_rel = [], []
@@ -91,8 +94,6 @@ def evaluate(predict, samples, crop: bool, with_error: bool = False) -> dict:
 def kitti_samples(root: Path, seq: str, frames: tuple | None) -> list[dict]:
     """The frames of KITTI odometry ``seq`` (camera 2, full resolution) that have a velodyne
     scan, with its projected depth as 'gt'."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
     s = KittiOdometry(root, seq, camera=2, frames=frames, size=None)
     out = []
     for i in range(len(s)):
@@ -121,8 +122,6 @@ def parse_worlds(text: str | None) -> list[tuple[str, int, int]]:
 
 def open_world(seq: str, seed: int, n: int, cache=None, size=(320, 96)):
     """Frames 0..n-1 of the cached synthetic world (seq, seed), with depth and flow."""
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-
     return open_synthetic_sequence(seq, frames=(0, int(n)), size=tuple(size), seed=int(seed), reason=None,
                                    cache_dir=Path(cache) if cache else None, progress=False)
 
@@ -134,8 +133,6 @@ def synth_samples(worlds, cache=None) -> list[dict]:
 
 def trajectory_samples(entries, pose_dir, cache=None) -> list[dict]:
     """Every frame of the worlds along real trajectories, entries "SEQ:SEED:A:B"."""
-    from hybrid_vo.datasets.factory import open_trajectory_world
-
     return [s for e in entries for s in _world_samples(open_trajectory_world(e, pose_dir, cache_dir=cache), e)]
 
 
@@ -153,7 +150,6 @@ def run_depth_eval(out: Path, weights=None, root: Path | None = None, seq: str =
     (``sgbm``); ``trajectory_worlds`` ("SEQ:SEED:A:B" along ``pose_dir``/SEQ.txt) as a set of
     their own. Writes OUT/eval_depth.json (and OUT/eval_depth.png) and returns the report."""
     from hybrid_vo.frontend.depth import load_depth_predictor
-    from hybrid_vo.frontend.stereo import sgbm_depth
 
     if weights is not None and not Path(weights).is_file():
         raise InputError("depth weights not found", weights)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.lvo.data import pair_depth_source
 
 MAX_GT_M = 80.0   # ground truth beyond this is not scored
 
@@ -40,7 +41,6 @@ def depth_error_model(seq, label: str) -> dict:
     """The error model of the learned depth on every frame of ``seq`` with ground truth:
     {"frames", "raw": {...}, "road": {...}}, each with log_scale_mean, log_scale_std,
     frame_to_frame_log_scale_std and shape_std."""
-    from hybrid_vo.lvo.data import pair_depth_source
     from hybrid_vo.road.stream import road_depth_factors
 
     src = pair_depth_source(seq, "predicted")

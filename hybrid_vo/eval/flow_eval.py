@@ -16,7 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.depth_eval import open_world
+from hybrid_vo.eval.depth_metrics import flow_errors
+from hybrid_vo.frontend.flow import DISFlow, LearnedFlow, forward_backward_mask, to_grey, warp_backward
 from hybrid_vo.io.atomic import write_figure_atomic
 
 SIZE = (320, 96)
@@ -25,8 +29,6 @@ SIZE = (320, 96)
 def synth_pairs(worlds, cache=None) -> list[tuple]:
     """(img1, img2, exact flow (H, W, 2)) of every consecutive pair of the synthetic worlds
     [(seq, seed, frames)]."""
-    from hybrid_vo.eval.depth_eval import open_world
-
     out = []
     for seq, seed, n in worlds:
         s = open_world(seq, seed, n, cache, SIZE)
@@ -51,8 +53,6 @@ def parse_real(text: str | None) -> list[tuple[str, int]]:
 
 def real_pairs(root: Path, entries) -> list[tuple]:
     """(img1, img2) of every consecutive pair of the KITTI clips [(seq, camera)] at 320x96."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
     out = []
     for seq, cam in entries:
         s = KittiOdometry(root, seq, camera=cam, size=SIZE)
@@ -63,9 +63,6 @@ def real_pairs(root: Path, entries) -> list[tuple]:
 
 def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
     """{"synthetic": {...}, "real_kitti": {...}} of one flow estimator ``est(img1, img2)``."""
-    from hybrid_vo.eval.depth_metrics import flow_errors
-    from hybrid_vo.frontend.flow import forward_backward_mask, to_grey, warp_backward
-
     r = {}
     epe, epe_fb, cov, outl, t = [], [], [], [], []
     for i1, i2, gt in synth:
@@ -119,8 +116,6 @@ def check_backends(names, weights=None) -> None:
 def make_backends(names, weights=None, log=None) -> dict:
     """{name: estimator} for 'dis_fast', 'dis_medium', 'learned' (the learned one is left out,
     said through ``log``, when its weights cannot be loaded)."""
-    from hybrid_vo.frontend.flow import DISFlow, LearnedFlow
-
     check_backends(names, weights)
     out = {}
     for n in names:
@@ -168,8 +163,6 @@ def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | N
 
 def to_grey_f(img: np.ndarray) -> np.ndarray:
     """Grey image as float32 grey levels 0-255."""
-    from hybrid_vo.frontend.flow import to_grey
-
     return to_grey(img).astype(np.float32)
 
 

@@ -16,8 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.factory import open_tuning_world
 from hybrid_vo.datasets.splits import TUNING_SEED, refuse_test_split
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.kitti_metric import kitti_odometry_errors, trajectory_distances
+from hybrid_vo.fusion.streams import LVO_ALIGN_MODES, fuse, stream_cov_scales
+from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
 
 # the grid axes, in the order of the table's columns; each is a list of values
 GRID_NAMES = ("pnp_rot", "pnp_trans", "skip_trans", "lvo_rot", "lvo_trans", "lvo_align", "road_trans",
@@ -37,8 +41,6 @@ def parse_grid(text: str, option: str) -> list[float]:
 
 def parse_align_modes(text: str) -> list[str]:
     """'none,scale' -> ['none', 'scale']: FusionConfig.lvo_align modes (InputError on others)."""
-    from hybrid_vo.fusion.streams import LVO_ALIGN_MODES
-
     modes = [x.strip() for x in text.split(",") if x.strip()]
     bad = [m for m in modes if m not in LVO_ALIGN_MODES]
     if bad or not modes:
@@ -48,17 +50,12 @@ def parse_align_modes(text: str) -> list[str]:
 
 def _t_r(gt: np.ndarray, est: np.ndarray, seq: str) -> tuple[float, float]:
     """(t_rel %, r_rel deg/100 m) of est against gt, the KITTI devkit's."""
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-
     k = kitti_odometry_errors(gt, est, seq)
     return float(k.t_rel), float(k.r_rel)
 
 
 def _open_worlds(seqs, frames: int, seed: int, trajectories) -> list:
     """The synthetic worlds (frames 0..frames-1), each long enough for the KITTI metric."""
-    from hybrid_vo.datasets.factory import open_tuning_world
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors, trajectory_distances
-
     worlds = []
     for q in seqs:
         seq = open_tuning_world(q, frames, seed=seed, trajectories=trajectories)
@@ -105,8 +102,6 @@ def score_grid(runs: list, cfg, grids: dict) -> list[dict]:
     """Every grid point fused again on every run -> rows {axis: value, "t_rel", "r_rel", "score"
     (their sum), "per_sequence": {world: (t_rel, r_rel)}}, best (lowest score) first."""
     from tqdm import tqdm
-
-    from hybrid_vo.fusion.streams import fuse, stream_cov_scales
 
     rows = []
     combos = list(itertools.product(*(grids[n] for n in GRID_NAMES)))
@@ -160,8 +155,6 @@ def run_fusion_sweep(seqs, frames: int, config: str | None, out: Path, grids: di
 
 def _write(res: dict, out: Path) -> None:
     """OUT/sweep.json and OUT/sweep.md, each atomically (temporary file + rename)."""
-    from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
-
     write_json_atomic(out / "sweep.json", res)
     write_text_atomic(out / "sweep.md", f"{sweep_table(res)}\n\n{single_streams_line(res)}\n")
 

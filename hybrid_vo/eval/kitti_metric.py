@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.se3 import accumulate, relative_poses, so3_exp, so3_log
 
 LENGTHS = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)  # metres
 STEP_SIZE = 10  # frames between segment starts ("every second" at 10 Hz)
@@ -281,8 +282,6 @@ def length_heading_split(gt: np.ndarray, est: np.ndarray) -> dict:
     5 cm), and ``r_rel_no_pitch_drift`` the r_rel with that one constant taken off every moving
     pair: how much of r_rel is a steady pitch drift (None where r_rel is).
     """
-    from hybrid_vo.geometry.se3 import accumulate, relative_poses, so3_exp, so3_log
-
     gt, est = _check(gt, "gt"), _check(est, "est")
     if gt.shape != est.shape:
         raise InputError(f"{len(est)} estimated poses against {len(gt)} ground-truth poses")

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.kitti_metric import length_heading_split
+from hybrid_vo.io.poses import read_kitti_poses
 
 SPLIT_KEYS = ("t_rel", "r_rel", "length_ratio", "t_rel_true_lengths", "t_rel_one_scale", "t_rel_true_rotations",
               "pitch_drift", "r_rel_no_pitch_drift")
@@ -51,9 +53,6 @@ def _mean(rows: dict[str, dict]) -> dict:
 def length_heading_report(run: Path, methods: list[str]) -> dict:
     """{method: {"worlds": {world: length_heading_split's dict}, "mean": {key: mean or None}}}
     for the ``methods`` (in order) that have pose files in the run folder ``run``."""
-    from hybrid_vo.io.poses import read_kitti_poses
-    from hybrid_vo.eval.kitti_metric import length_heading_split
-
     worlds = worlds_of(run)
     out: dict = {}
     for m in methods:

@@ -23,10 +23,21 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.selection import parse_seqs
 from hybrid_vo.errors import InputError
-from hybrid_vo.io.atomic import write_text_atomic
-from hybrid_vo.eval.kitti_metric import SequenceSetErrors
+from hybrid_vo.eval.kitti_metric import SequenceSetErrors, evaluate_sequences, length_heading_split
 from hybrid_vo.eval.lvo_report_format import PAPER, format_lvo_report
+from hybrid_vo.eval.plots import plot_trajectories
+from hybrid_vo.frontend.flow import DISFlow
+from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler, relative_poses
+from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
+from hybrid_vo.io.paths import shared_data_dir
+from hybrid_vo.lvo.assoc_cache import pair_depth_factors
+from hybrid_vo.lvo.augment import augment_batch
+from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
+from hybrid_vo.lvo.train_config import LVOAugConfig, default_cache_dir
+from hybrid_vo.lvo.train_data import synthetic_world
+from hybrid_vo.synth.export import VERSION
 
 TEST_SEED = 100
 TEST_SIZE = (320, 96)  # W, H of the test worlds (the training size)
@@ -96,8 +107,6 @@ def select_models(model_args: list[str], variants: str) -> dict[str, Path]:
 def parse_report_options(seqs: str, frames: int, depth: str, flow: str, flow_noise: float, depth_noise: str,
                          mean: str, model_args: list[str], variants: str) -> LVOReportOptions:
     """The command line's options checked and parsed (InputError naming the option)."""
-    from hybrid_vo.datasets.selection import parse_seqs
-
     try:
         ids = tuple(parse_seqs(seqs))
     except InputError as exc:
@@ -120,11 +129,6 @@ def parse_report_options(seqs: str, frames: int, depth: str, flow: str, flow_noi
 def load_test_pairs(seq: str, frames: int, depth: str, cache: Path, flow: str = "dis"):
     """The test world of ``seq`` (its first ``frames`` frames, at TEST_SIZE) as a PairSet,
     rendered and cached on first use, and its ground-truth poses (N, 4, 4)."""
-    from hybrid_vo.io.paths import shared_data_dir
-    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
-    from hybrid_vo.lvo.train_data import synthetic_world
-    from hybrid_vo.synth.export import VERSION
-
     size = TEST_SIZE
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     n_all = sum(1 for l in traj.read_text().splitlines() if l.strip()) if traj.is_file() else frames
@@ -144,8 +148,6 @@ def prepare_test_data(opts: LVOReportOptions, cache: Path) -> dict:
 
 def poses_from_pairs(ps) -> np.ndarray:
     """Ground-truth camera poses (N, 4, 4) chained from the cached relative motions."""
-    from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler
-
     return accumulate(pose_from_xyz_euler(ps.t, ps.euler))
 
 
@@ -153,9 +155,6 @@ def perturb_depth(invd: np.ndarray, pixel: float, scale: float, seed: int) -> np
     """The training noise model, fixed by ``seed``: smooth per-frame field + per-pair scale
     (here per frame pair k, k+1 sharing the scale of frame k's pair)."""
     import torch
-
-    from hybrid_vo.lvo.train_config import LVOAugConfig
-    from hybrid_vo.lvo.augment import augment_batch
 
     if pixel <= 0 and scale <= 0:
         return invd
@@ -171,7 +170,6 @@ def perturb_depth(invd: np.ndarray, pixel: float, scale: float, seed: int) -> np
 
 def time_inference(pred, ps, n: int = 30) -> dict:
     """Seconds per frame pair: DIS flow, association + network (batch 1), sampling mean."""
-    from hybrid_vo.frontend.flow import DISFlow
     from hybrid_vo.lvo.predictor import LVOPredictor
 
     rng = np.random.default_rng(0)
@@ -210,8 +208,6 @@ def depth_scale_elasticity(pred, flow, invd_k, invd_k1) -> float:
 def _model_inputs(pred, ps, si: int, opts: LVOReportOptions):
     """Flow (P, H, W, 2) and both inverse depths (P, H, W) of sequence number ``si`` as the
     pipeline feeds this model, with the report's noise."""
-    from hybrid_vo.lvo.assoc_cache import pair_depth_factors
-
     # the noise model stands in for a learned depth's errors on exact depth only (the learned
     # depth is reported as the pipeline gives it)
     invd = perturb_depth(ps.inv_depth, *opts.depth_noise, seed=1000 + si) if opts.depth == "gt" else ps.inv_depth
@@ -227,8 +223,6 @@ def _model_inputs(pred, ps, si: int, opts: LVOReportOptions):
 def evaluate_variant(variant: str, path: Path, data: dict, opts: LVOReportOptions, out: Path) -> VariantReport:
     """One model on every test sequence of ``data`` ({seq: (PairSet, gt poses)}); writes its
     estimated poses to OUT/<variant>_<seq>.txt (KITTI format, %.6e)."""
-    from hybrid_vo.eval.kitti_metric import evaluate_sequences, length_heading_split
-    from hybrid_vo.geometry.se3 import accumulate, relative_poses
     from hybrid_vo.lvo.bivariate import nees
     from hybrid_vo.lvo.predictor import load_lvo_predictor
 
@@ -263,9 +257,6 @@ def mean_motion_reference(cache: Path, data: dict) -> tuple[SequenceSetErrors, d
     """The reference without any input: every step the mean relative motion of the training
     worlds cached in ``cache`` (synth_*.npz). Returns (SequenceSetErrors, description), or None
     when no training world is cached."""
-    from hybrid_vo.eval.kitti_metric import evaluate_sequences
-    from hybrid_vo.geometry.se3 import accumulate, pose_from_xyz_euler
-
     train_files = sorted(cache.glob("synth_*.npz"))
     if not train_files:
         return None
@@ -302,10 +293,6 @@ def run_lvo_report(opts: LVOReportOptions, out: Path, cache: Path | None = None)
     Writes OUT/report.md, OUT/report.json, OUT/traj_<seq>.png and OUT/<variant>_<seq>.txt;
     returns the report (as in report.json) and its markdown. ``cache``: the pair caches
     (default hybrid_vo.lvo.train_config.default_cache_dir())."""
-    from hybrid_vo.eval.plots import plot_trajectories
-    from hybrid_vo.lvo.train_config import default_cache_dir
-    from hybrid_vo.io.atomic import write_json_atomic
-
     out.mkdir(parents=True, exist_ok=True)
     cache = default_cache_dir() if cache is None else cache
     data = prepare_test_data(opts, cache)

@@ -24,12 +24,20 @@ from typing import Callable
 
 import numpy as np
 
+from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
+from hybrid_vo.datasets.selection import parse_frames, parse_size
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.map_reference import reference_surface, world_surface_samples
+from hybrid_vo.io.atomic import write_json_atomic
+from hybrid_vo.mapping.build import fuse_sequence
 from hybrid_vo.mapping.consistency import ConsistencyConfig
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
+from hybrid_vo.mapping.metrics import map_quality
 from hybrid_vo.mapping.occupancy import OccupancyConfig
-from hybrid_vo.mapping.points import DepthFilter
+from hybrid_vo.mapping.points import DepthFilter, frame_points
+from hybrid_vo.mapping.preview import save_preview
 from hybrid_vo.mapping.tsdf import TSDFConfig
+
 
 @dataclass(frozen=True)
 class MapEvalOptions:
@@ -120,9 +128,6 @@ def parse_variants(text: str | None, cfg: MapConfig) -> dict[str, MapConfig]:
 def open_eval_sequence(o: MapEvalOptions):
     """The clip the options name: the synthetic world, or a KITTI-layout root; InputError
     without ground-truth depth and poses."""
-    from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
-    from hybrid_vo.datasets.selection import parse_frames, parse_size
-
     fr, size = parse_frames(o.frames), parse_size(o.size)
     if o.root is None:
         seq = open_synthetic_sequence(o.seq, frames=fr, size=size, seed=o.world_seed, reason=None)
@@ -210,8 +215,6 @@ def evaluate(b: MapBuilder, surface_tree, seen: np.ndarray, thresh: float,
     """{map: MapQuality dict}: accuracy against the true geometry (``surface_tree``, a cKDTree
     of its samples), completeness against ``seen`` (M, 3) (the true surface points the cameras
     observed), of the first frame's points (K, 3) and of ``b``'s maps."""
-    from hybrid_vo.mapping.metrics import map_quality
-
     maps = {"single frame 0": first_frame_pts, "all frames, unfused": b.raw_points()[0],
             "octomap": b.occupancy_points()[0], "tsdf": b.tsdf_points()[0]}
     return {name: map_quality(p, surface_tree.data, thresh, completeness_ref=seen,
@@ -222,10 +225,6 @@ def _measure(seq, name: str, variant: str, depth_of, poses: np.ndarray, cfg: Map
              surface_tree, seen: np.ndarray, o: MapEvalOptions, out: Path) -> dict:
     """The maps of one condition (``depth_of``, ``poses`` (N, 4, 4)) and variant (``cfg``)
     built, scored (:func:`evaluate`) and their TSDF preview written."""
-    from hybrid_vo.mapping.build import fuse_sequence
-    from hybrid_vo.mapping.points import frame_points
-    from hybrid_vo.mapping.preview import save_preview
-
     t0 = time.perf_counter()
     b = fuse_sequence(seq, poses, depth_of, cfg, desc=name, confidence_of=confidence_of)
     secs = time.perf_counter() - t0
@@ -243,8 +242,6 @@ def _measure(seq, name: str, variant: str, depth_of, poses: np.ndarray, cfg: Map
 def _references(seq, o: MapEvalOptions, gt_poses: np.ndarray, log: Callable[[str], None]):
     """(seen (M, 3), surface (S, 3)): the points the cameras saw (completeness) and the true
     geometry (accuracy: the world's mesh, else the same points)."""
-    from hybrid_vo.eval.map_reference import reference_surface, world_surface_samples
-
     seen = reference_surface(seq, gt_poses, o.max_depth)
     log(f"completeness reference: {len(seen)} ground-truth depth points from {len(seq)} frames")
     surface = None
@@ -262,8 +259,6 @@ def run_map_eval(o: MapEvalOptions, log: Callable[[str], None] = lambda msg: Non
     """Every condition x variant of the options built and scored; writes OUT/eval_map.json
     (returned), OUT/eval_map.png and the previews. ``log``: one-line progress messages."""
     from scipy.spatial import cKDTree
-
-    from hybrid_vo.io.atomic import write_json_atomic
 
     variants = parse_variants(o.variants, eval_map_config(o))
     seq = open_eval_sequence(o)

@@ -8,6 +8,8 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from hybrid_vo.eval.kitti_metric import KittiErrors
 from hybrid_vo.io.atomic import write_figure_atomic
 
 _COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink",
@@ -58,8 +60,6 @@ def plot_errors_vs_length_speed(errors, path: str | os.PathLike, title: str | No
     """Translation (%) and rotation (deg/100 m) errors against segment length (m) and speed
     (km/h) for {method: KittiErrors} (or one KittiErrors), binned as the devkit does.
     Returns the PNG path."""
-    from hybrid_vo.eval.kitti_metric import KittiErrors
-
     if isinstance(errors, KittiErrors):
         errors = {"estimate": errors}
     plt = _pyplot()

@@ -24,7 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.entries import parse_entry
+from hybrid_vo.datasets.kitti import KittiOdometry
+from hybrid_vo.datasets.kitti_raw import KittiRaw
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.compare import run_compare
+from hybrid_vo.eval.trajectory_metrics import scale_errors
+from hybrid_vo.io.poses import read_kitti_poses, write_kitti_poses
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +76,6 @@ def training_clips(weights: str | Path) -> set[str]:
     so name such weights only when you know that)."""
     import torch
 
-    from hybrid_vo.datasets.entries import parse_entry
-
     ck = torch.load(str(weights), map_location="cpu", weights_only=False)
     data = ((ck.get("config") or {}).get("data") or {}) if isinstance(ck, dict) else {}
     seen = {parse_entry(e)[0] for key in ("stereo", "mono", "val") for e in data.get(key) or []}
@@ -110,9 +114,6 @@ class WithPoses:
 
 def open_clip(clip: Clip, data_root: Path, size=(320, 96)):
     """The clip at ``size`` (None: full resolution)."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.datasets.kitti_raw import KittiRaw
-
     if clip.raw:
         return KittiRaw(data_root / "kitti_raw" / clip.seq[:10], clip.seq, camera=clip.camera,
                         frames=clip.frames, size=size)
@@ -123,8 +124,6 @@ def open_clip(clip: Clip, data_root: Path, size=(320, 96)):
 def reference_poses(clip: Clip, data_root: Path, method: str, cache: Path) -> np.ndarray:
     """Stereo reference poses (N, 4, 4) of the clip (world = its first frame), cached in
     ``cache`` (KITTI pose format) so a rerun reuses them."""
-    from hybrid_vo.io.poses import read_kitti_poses, write_kitti_poses
-
     path = cache / f"{clip.seq}_{method}.txt"
     if path.is_file():  # a clip of other frames than the cache's is refused by WithPoses
         return read_kitti_poses(path)
@@ -145,8 +144,6 @@ def reference_poses(clip: Clip, data_root: Path, method: str, cache: Path) -> np
 
 def pair_scale_errors(ref: np.ndarray, est: np.ndarray) -> np.ndarray:
     """(M,) |t_est| / |t_ref| - 1 per frame pair where the reference moves 5 cm or more."""
-    from hybrid_vo.eval.trajectory_metrics import scale_errors
-
     s = scale_errors(ref, est)
     return s.ratio_minus_one[s.valid]
 
@@ -176,8 +173,6 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
     """Run ``methods`` on every clip with the out-of-sample depth weights (the pipeline preset
     ``preset``, then ``config`` on top); write OUT/real.md,
     OUT/real.json and each clip's compare outputs under OUT/<seq>/. Returns the results."""
-    from hybrid_vo.eval.compare import run_compare
-
     data_root, out = Path(data_root), Path(out)
     if reference not in REFERENCES:
         raise InputError(f"--reference: unknown reference {reference!r} (choose from {', '.join(REFERENCES)})")
@@ -211,8 +206,6 @@ def run_real_benchmark(data_root: Path, weights: list[str], out: Path, methods=M
             if "skipped" in r or m not in summ["methods"]:
                 row["methods"][m] = {"skipped": r.get("skipped", "not run")}
                 continue
-            from hybrid_vo.io.poses import read_kitti_poses
-
             est = read_kitti_poses(out / clip.seq / m / f"{seq.name}.txt")
             est = np.linalg.inv(est[0]) @ est
             e = pair_scale_errors(ref_poses, est)

@@ -16,6 +16,10 @@ import dataclasses
 
 import numpy as np
 
+from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
+from hybrid_vo.geometry.camera import backproject
+from hybrid_vo.geometry.se3 import relative_poses, rotation_angle
+
 MOVING_M = 0.2   # pairs shorter than this (m) say nothing about scale
 
 
@@ -48,7 +52,6 @@ def road_planes(seq, cfg, weights=None) -> tuple[list[dict], list[np.ndarray]]:
 def stereo_motion_check(T_true: np.ndarray, T_stereo: np.ndarray) -> dict:
     """The stereo motion (4, 4) against the true one (4, 4): length ratio, direction and rotation
     differences (deg) and both unit directions."""
-    from hybrid_vo.geometry.se3 import rotation_angle
     from hybrid_vo.road import angle_deg
 
     ts, tg = T_stereo[:3, 3], T_true[:3, 3]
@@ -63,9 +66,7 @@ def homography_length_ratios(seq, cfg, frames: list[dict], depths: list[np.ndarr
     """Per moving pair k -> k+1: the road homography's s / |t_true| with the true motion along
     each normal (prior pitch, ``pitches`` rad, SGBM's plane of frame k where it has one; NaN
     where the fit is flagged) and :func:`stereo_motion_check`."""
-    from hybrid_vo.frontend.flow import make_flow_estimator, to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
-    from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.road import essential_motion, fit_road_homography, normal_from_pitch, road_region
 
     intr, region = seq.intrinsics, road_region(seq.intrinsics, cfg)
@@ -103,7 +104,6 @@ def check_road(seq, cfg, pitches=(), weights=None) -> dict:
 
 def road_ahead_m(intr, cfg) -> float:
     """How far ahead (m, along the optical axis) the lowest image row meets the prior road plane."""
-    from hybrid_vo.geometry.camera import backproject
     from hybrid_vo.road import normal_from_pitch
 
     ray = backproject(np.ones(1), intr, np.array([[intr.cx, intr.height - 1.0]]))[0]

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.io.atomic import write_text_atomic
+from hybrid_vo.datasets.factory import open_tuning_world
+from hybrid_vo.eval.compare import camera_note, run_compare
+from hybrid_vo.io.atomic import write_json_atomic, write_text_atomic
 from hybrid_vo.streams import ALL_STREAMS, Stream
 
 log = logging.getLogger(__name__)
@@ -30,10 +32,6 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
     """Run ``methods`` on the worlds ``seqs`` (``frames`` frames each, world seed ``seed``) and
     write the report; returns {"sequences": {seq: compare summary}, "mean", "mean_nees",
     "median_nees", "goals", "report_md"}."""
-    from hybrid_vo.datasets.factory import open_tuning_world
-    from hybrid_vo.eval.compare import run_compare
-    from hybrid_vo.io.atomic import write_json_atomic
-
     out = Path(out)
     rows = {}
     for s in seqs:
@@ -53,8 +51,6 @@ def run_synthetic_benchmark(seqs, frames: int, methods: list[str], out: str | Pa
 
 def baseline_notes(rows: dict) -> list[str]:
     """The baseline's cameras over the runs ``rows`` (compare summaries), one line each."""
-    from hybrid_vo.eval.compare import camera_note
-
     cams = [summ["methods"]["baseline"]["camera"] for summ in rows.values()
             if "camera" in summ["methods"].get("baseline", {})]
     return sorted({camera_note(c) for c in cams})

@@ -12,12 +12,13 @@ import math
 from pathlib import Path
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.kitti_metric import evaluate_sequences, kitti_odometry_errors
+from hybrid_vo.eval.trajectory_metrics import ALIGNMENTS, ate, drift, path_length, rpe, scale_errors
+from hybrid_vo.io.poses import read_kitti_poses, read_tum_poses
 
 
 def read_trajectory(path: Path):
     """KITTI (12/16 values per line) or TUM (8 values, '#' comments) pose file -> (N, 4, 4)."""
-    from hybrid_vo.io.poses import read_kitti_poses, read_tum_poses
-
     path = Path(path)
     if not path.is_file():
         raise InputError("pose file not found", path)
@@ -47,9 +48,6 @@ def evaluate_files(gt: Path, est: Path, align: str = "se3", frames: tuple | None
     """Score the poses of ``est`` against ``gt`` (frame k of est is frame k of gt; ``frames``
     = (a, b) scores ground-truth frames a..b-1 only). ``plot``: a bird's-eye PNG (and
     *_errors.png beside it when there are KITTI segments). Returns the JSON-safe result."""
-    from hybrid_vo.eval.kitti_metric import kitti_odometry_errors
-    from hybrid_vo.eval.trajectory_metrics import ALIGNMENTS, ate, drift, path_length, rpe, scale_errors
-
     if align not in ALIGNMENTS:
         raise InputError(f"--align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
     gt, est = Path(gt), Path(est)
@@ -112,9 +110,6 @@ def format_result(result: dict) -> str:
 def evaluate_folders(gt_dir: Path, est_dir: Path, align: str = "se3") -> dict:
     """Score every sequence NN.txt found in both folders: per sequence, pooled over all
     segments (the devkit's statistics) and the mean of the per-sequence values."""
-    from hybrid_vo.eval.kitti_metric import evaluate_sequences
-    from hybrid_vo.eval.trajectory_metrics import ALIGNMENTS, ate
-
     if align not in ALIGNMENTS:
         raise InputError(f"--align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
     gt_dir, est_dir = Path(gt_dir), Path(est_dir)

@@ -24,7 +24,9 @@ import numpy as np
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.frontend.depth_net import DepthNet
+from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx, resolve_backend
 from hybrid_vo.geometry.camera import Intrinsics
+from hybrid_vo.training.checkpoint import interpolate_states, load_network, save_checkpoint
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "depth_kitti_320x96.pt"
@@ -126,8 +128,6 @@ def confidence_from_error(rel_error: np.ndarray, scale: float = 0.1) -> np.ndarr
 
 def load_depth_net(path: str | Path | None = None, device: str = "cpu") -> tuple[DepthNet, dict]:
     """The network and its checkpoint dict from ``path`` (None: the shipped weights)."""
-    from hybrid_vo.training.checkpoint import load_network
-
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
     if not p.is_file():
         hint = " (the shipped depth weights are missing: train them with hybrid-vo train depth --recipe depth_kitti_320x96 --ship)" if path is None else ""
@@ -167,8 +167,6 @@ def load_depth_predictor(path: str | Path | None = None, device: str = "cpu",
     and the device is the CPU)."""
     import torch
 
-    from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx, resolve_backend
-
     net, ck = load_depth_net(path, device)
     size = (ck.get("extra") or {}).get("size") or ((ck.get("config") or {}).get("data") or {}).get("size") or [320, 96]
     w, h = int(size[0]), int(size[1])
@@ -187,8 +185,6 @@ def export_depth_weights(ckpt_path: str | Path, out_path: str | Path, metrics: d
     ``start`` (the checkpoint the run was fine-tuned from) the shipped weights are
     (1 - alpha) * start + alpha * ckpt (:func:`~hybrid_vo.training.checkpoint.interpolate_states`),
     recorded in the file's config as ``export``."""
-    from hybrid_vo.training.checkpoint import interpolate_states, save_checkpoint
-
     net, ck = load_depth_net(ckpt_path)
     if start is not None:
         base, _ = load_depth_net(start)

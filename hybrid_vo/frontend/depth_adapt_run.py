@@ -15,6 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.frontend.depth_adapt import ADAPT_VERSION, adapt_depth_net, metric_depth, motion_from_T_rel
+from hybrid_vo.frontend.flow import flow_estimator_from_config, to_grey
+from hybrid_vo.io.atomic import write_json_atomic
+from hybrid_vo.training.checkpoint import file_digest, save_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +57,6 @@ def sequence_motions(images_u8: list, depths: list, intr, pnp_cfg, flow_est) -> 
     """N-1 :class:`PairMotion` (None where the pair fails) from the pipeline's PnP on the
     given metric depths (H, W) of frames 0..N-2 and the flow of each pair (forward and
     backward). images_u8: N (H, W, 3) uint8 at the intrinsics' size."""
-    from hybrid_vo.frontend.flow import to_grey
     from hybrid_vo.geometry.pnp import estimate_relative_pose
 
     out = []
@@ -81,10 +83,7 @@ def adapt_for_sequence(seq, cfg, out_dir: str | Path, notes: list | None = None)
     import torch
 
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, load_depth_net
-    from hybrid_vo.frontend.flow import flow_estimator_from_config
     from hybrid_vo.road import normal_from_pitch, road_camera, road_region
-    from hybrid_vo.training.checkpoint import file_digest
-    from hybrid_vo.io.atomic import write_json_atomic
 
     acfg = cfg.depth.adapt
     src = Path(cfg.depth.weights) if cfg.depth.weights else DEFAULT_WEIGHTS
@@ -157,8 +156,6 @@ class _Run:
 def _adapt_block(run: _Run, net, j: int, first: int, end: int, lo: int, path: Path) -> dict:
     """Adapt ``net`` (in place) on block j (frames lo..end: the block's own and its
     look-ahead), save it to ``path`` and return the block's report."""
-    from hybrid_vo.training.checkpoint import save_checkpoint
-
     hi = min(end + 1, run.images_u8.shape[0])
     # the motions' lengths in the scale of the network as this block starts
     s = run.f0_unadapted / net.f0

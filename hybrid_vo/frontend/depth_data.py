@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from hybrid_vo.datasets.base import Sequence
+from hybrid_vo.frontend.stereo import sgbm_depth
 
 
 def _to_chw(img: np.ndarray) -> np.ndarray:
@@ -29,8 +30,6 @@ def stereo_samples(seq: Sequence, f0: float, step: int = 1, teacher: Sequence | 
     """Stereo pairs of ``seq``; with ``teacher`` (the same frames at a higher resolution) each
     sample also carries SGBM's normalised inverse depth ``q_sgbm`` and ``sgbm_valid``."""
     import cv2
-
-    from hybrid_vo.frontend.stereo import sgbm_depth
 
     rig = seq.stereo
     if rig is None:

@@ -14,6 +14,7 @@ import logging
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.frontend.stereo import sgbm_depth
 
 log = logging.getLogger(__name__)
 SOURCES = ("learned", "sgbm", "gt", "auto")
@@ -109,7 +110,6 @@ class DepthSource:
             if np.isfinite(self.learned_max_depth):
                 d[~(d < self.learned_max_depth)] = 0.0
             return d, (None if err is None else confidence_from_error(err))
-        from hybrid_vo.frontend.stereo import sgbm_depth
 
         return sgbm_depth(img, seq.right_image(i), seq.intrinsics, seq.stereo.baseline), None
 

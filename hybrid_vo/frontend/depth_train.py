@@ -24,8 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from hybrid_vo.io.paths import shared_data_dir
+from hybrid_vo.config import save_config
 from hybrid_vo.datasets.entries import open_entry, open_raw_drive, open_synthetic
+from hybrid_vo.datasets.factory import open_trajectory_world as open_world
+from hybrid_vo.io.paths import shared_data_dir
+from hybrid_vo.training import cleanup_distributed, fit, init_distributed, make_loader, seed_everything, wrap_model
+
 
 @dataclass
 class DepthNetConfig:
@@ -108,8 +112,6 @@ class DepthTrainConfig:
 
 def open_trajectory_world(d: DepthDataConfig, entry: str, size):
     """The synthetic world a "SEQ:SEED:A:B" entry names, along the real trajectory of SEQ."""
-    from hybrid_vo.datasets.factory import open_trajectory_world as open_world
-
     poses = Path(d.synth_poses) if d.synth_poses else _kitti_root(d) / "poses"
     return open_world(entry, poses, size, d.synth_moving_cars, d.synth_cache or None)
 
@@ -125,8 +127,8 @@ def _raw_root(cfg: DepthDataConfig) -> Path:
 def build_datasets(cfg: DepthTrainConfig, log=print):
     """(train MixedDepthDataset, val dict) from the config; missing optional sources are
     reported and skipped, a listed KITTI sequence that is missing is an InputError."""
-    from hybrid_vo.frontend.depth_data import (MixedDepthDataset, ModeDataset, mono_samples,
-                                               stereo_samples, synth_samples)
+    from hybrid_vo.frontend.depth_data import (MixedDepthDataset, ModeDataset, mono_samples, stereo_samples,
+                                               synth_samples)
 
     d = cfg.data
     size = tuple(d.size)
@@ -336,10 +338,7 @@ def train_depth(cfg: DepthTrainConfig, out_dir: str | Path, resume: bool = False
     """Train per ``cfg`` into ``out_dir`` (last.pt, best.pt, losses.csv, history.json, config.yaml)."""
     import torch
 
-    from hybrid_vo.config import save_config
     from hybrid_vo.frontend.depth_net import DepthNet
-    from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
-                                    seed_everything, wrap_model)
 
     torch.set_num_threads(max(1, int(cfg.threads)))
     ctx = init_distributed(device=cfg.device)

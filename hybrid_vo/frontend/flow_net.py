@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 import torch.nn.functional as F
+from torch import nn
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.training.checkpoint import load_network
 
 
 def _conv(cin, cout, stride=1):
@@ -122,8 +123,6 @@ DEFAULT_FLOW_WEIGHTS = WEIGHTS_DIR / "flow_synth_320x96.pt"
 
 def load_flow_net(path: str | Path | None = None, device: str = "cpu") -> tuple[FlowNet, dict]:
     """The flow network and its checkpoint dict (None: the shipped weights)."""
-    from hybrid_vo.training.checkpoint import load_network
-
     p = Path(path) if path is not None else DEFAULT_FLOW_WEIGHTS
     if not p.is_file():
         raise InputError("flow weights not found" + (" (shipped learned flow missing: use 'dis' or train it "

@@ -15,6 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.config import save_config
+from hybrid_vo.datasets.entries import open_entry, open_synthetic
+from hybrid_vo.io.paths import shared_data_dir
+from hybrid_vo.training import cleanup_distributed, fit, init_distributed, make_loader, seed_everything, wrap_model
+from hybrid_vo.training.checkpoint import save_checkpoint
+
 
 @dataclass
 class FlowNetConfig:
@@ -60,8 +66,6 @@ def _to_chw(img):
 
 def _world(entry: str, size, n_frames: int, cache: str = ""):
     """A synthetic world from "SEQ:SEED[:FRAMES]" (FRAMES overrides ``n_frames``)."""
-    from hybrid_vo.datasets.entries import open_synthetic
-
     parts = entry.split(":")
     seq, seed = parts[0], int(parts[1])
     n = int(parts[2]) if len(parts) > 2 else n_frames
@@ -186,12 +190,7 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
 
     import torch
 
-    from hybrid_vo.config import save_config
-    from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.io.paths import shared_data_dir
     from hybrid_vo.frontend.flow_net import FlowNet
-    from hybrid_vo.training import (cleanup_distributed, fit, init_distributed, make_loader,
-                                    seed_everything, wrap_model)
 
     torch.set_num_threads(max(1, int(cfg.threads)))
     ctx = init_distributed(device=cfg.device)
@@ -239,7 +238,6 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
 def export_flow_weights(ckpt_path, out_path, metrics: dict | None = None):
     """Ship a flow checkpoint as float16 weights with its architecture and config."""
     from hybrid_vo.frontend.flow_net import load_flow_net
-    from hybrid_vo.training.checkpoint import save_checkpoint
 
     net, ck = load_flow_net(ckpt_path)
     return save_checkpoint(out_path, net, None, ck.get("epoch", 0), ck.get("config"), net.arch(),

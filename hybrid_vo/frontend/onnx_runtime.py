@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.paths import cache_dir
+from hybrid_vo.training.checkpoint import file_digest
 
 BACKENDS = ("auto", "torch", "onnxruntime")
 OPSET = 17
@@ -52,8 +54,6 @@ def resolve_backend(backend: str, device: str = "cpu") -> str:
 
 def onnx_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/onnx, else ~/.cache/hybrid-vo/onnx."""
-    from hybrid_vo.io.paths import cache_dir
-
     return cache_dir("onnx")
 
 
@@ -66,8 +66,6 @@ def cached_onnx(module, example, weights_file: str | Path, tag: str, cache_dir: 
     import warnings
 
     import torch
-
-    from hybrid_vo.training.checkpoint import file_digest
 
     out = (cache_dir or onnx_cache_dir()) / f"{Path(weights_file).stem}-{file_digest(weights_file)[:16]}-{tag}.onnx"
     if out.is_file():

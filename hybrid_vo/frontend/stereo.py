@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.frontend.flow import to_grey
 from hybrid_vo.geometry.camera import Intrinsics
 
 
@@ -18,8 +19,6 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, num_disparities: int | N
     down to ~1.5 m with the KITTI rig).
     """
     import cv2
-
-    from hybrid_vo.frontend.flow import to_grey
 
     if left.shape[:2] != right.shape[:2]:
         raise InputError(f"sgbm: left and right differ in size: {left.shape[:2]} vs {right.shape[:2]}")

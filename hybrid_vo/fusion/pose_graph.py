@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_vo.geometry.se3 import cov_first_to_local, cov_local_to_first
+from hybrid_vo.geometry.se3 import accumulate, cov_first_to_local, cov_local_to_first
 
 ROBUST_DEFAULT_K = {"huber": 3.0, "cauchy": 3.0}  # on the whitened 6-dof error norm
 
@@ -340,6 +340,4 @@ class PoseGraph:
 
 def chain_poses(rel: np.ndarray, T0: np.ndarray | None = None) -> np.ndarray:
     """Dead reckoning of (M, 4, 4) relative motions -> (M+1, 4, 4) poses (no fusion)."""
-    from hybrid_vo.geometry.se3 import accumulate
-
     return accumulate(rel, T0)

@@ -20,7 +20,11 @@ import logging
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.fusion.bias import OnlineAlignment, align_to_reference, road_anchor_at, road_log_ratios
+from hybrid_vo.fusion.consistency import factor_nees, relative_of, windowed_inflation
+from hybrid_vo.fusion.pose_graph import PoseGraph
 from hybrid_vo.geometry.se3 import accumulate
+from hybrid_vo.streams import skip_stride
 
 log = logging.getLogger(__name__)
 
@@ -126,8 +130,6 @@ def lvo_align_settings(cfg) -> dict | None:
 def lvo_aligner(cfg, n_pairs: int):
     """The :class:`~hybrid_vo.fusion.bias.OnlineAlignment` of L-VO to PnP that
     FusionConfig.lvo_align asks for, or None for "none"."""
-    from hybrid_vo.fusion.bias import OnlineAlignment
-
     settings = lvo_align_settings(cfg)
     return None if settings is None else OnlineAlignment(n_pairs, **settings)
 
@@ -136,8 +138,6 @@ def align_lvo(res, cfg, n_pairs: int):
     """``res`` with the L-VO stream of the first n_pairs aligned to the PnP stream
     (FusionConfig.lvo_align); ``res`` itself when there is nothing to align. The stored
     stream results are not changed."""
-    from hybrid_vo.fusion.bias import align_to_reference
-
     settings = lvo_align_settings(cfg)
     if (settings is None or "lvo" not in cfg.streams or "lvo" not in res.T or "pnp" not in res.T
             or n_pairs == 0):
@@ -163,8 +163,6 @@ class StreamFusion:
 
     def __init__(self, cfg, scales: dict | None, n_pairs: int, T0: np.ndarray | None = None,
                  inflation: dict | None = None):
-        from hybrid_vo.fusion.pose_graph import PoseGraph
-
         self.cfg = cfg
         self.scales = scales or {}
         # {(source, i): variance multiplier} from the consistency check (:func:`fuse`)
@@ -184,8 +182,6 @@ class StreamFusion:
     def anchor_scale(self, res, k: int) -> float:
         """PnP's translation multiplier for pair k from the road anchor (1 when off or without
         the road's lengths), from the pairs before k only."""
-        from hybrid_vo.fusion.bias import road_anchor_at, road_log_ratios
-
         road = getattr(res, "aux", {}).get("road_length")
         if self.cfg.road_anchor_window <= 0 or road is None or "pnp" not in res.T:
             return 1.0
@@ -235,8 +231,6 @@ class StreamFusion:
 
     def skip_streams(self, res) -> list[tuple[str, int]]:
         """[(name, stride)] of the skip streams in ``res`` that enter the graph."""
-        from hybrid_vo.streams import skip_stride
-
         if "pnp" not in self.cfg.streams:
             return []
         return [(n, skip_stride(n)) for n in res.T if skip_stride(n) is not None]
@@ -301,8 +295,6 @@ def fuse(res, cfg, T0: np.ndarray | None = None, n_pairs: int | None = None,
 def consistency_check(fusion: StreamFusion, poses: np.ndarray, cfg) -> tuple[dict, dict]:
     """Each stream's factors in ``fusion`` against the solved ``poses`` (N, 4, 4) ->
     ({source: {"factors", "nees_mean", "nees_median"}}, {(source, i): variance multiplier > 1})."""
-    from hybrid_vo.fusion.consistency import factor_nees, relative_of, windowed_inflation
-
     stats, infl = {}, {}
     for s in dict.fromkeys(src for src, *_ in fusion.added):
         rows = [a for a in fusion.added if a[0] == s]

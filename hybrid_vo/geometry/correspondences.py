@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from hybrid_vo.geometry.camera import backproject, project
+
 
 @dataclass(frozen=True)
 class Correspondences:
@@ -222,8 +224,6 @@ def rigid_warp_jacobian(uv: np.ndarray, depth: np.ndarray, intr, T_rel: np.ndarr
     shear as the car drives on). T_rel: camera k+1 in camera k; depth: (H, W) metric depth of
     frame k. The identity where the depth is invalid or the Jacobian departs from it by more
     than ``max_dev`` (a depth edge inside the stencil)."""
-    from hybrid_vo.geometry.camera import backproject, project
-
     uv = np.asarray(uv, float)
     d = np.asarray(depth, np.float64)
     d = np.where(np.isfinite(d) & (d > 0), d, np.nan)

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.camera import Intrinsics
 from hybrid_vo.lvo.data import PairSet, inverse_depth
-
 
 DEPTH_INPUTS = ("raw", "road")
 ASSOC_VERSION = 1
@@ -53,7 +53,6 @@ def side_array(ps: PairSet, suffix: str, compute) -> np.ndarray:
 
 def pair_depth_factors(ps: PairSet) -> np.ndarray:
     """(N,) the road depth factor of each frame of ``ps`` (cached beside its file)."""
-    from hybrid_vo.geometry.camera import Intrinsics
     from hybrid_vo.road.stream import road_depth_factors
 
     def compute():

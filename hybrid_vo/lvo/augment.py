@@ -8,8 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_vo.lvo.assoc_cache import associated_inputs
 from hybrid_vo.lvo.train_config import LVOAugConfig
-
+from hybrid_vo.training.checkpoint import unwrap
 
 # -- augmentation (batch level, torch) ---------------------------------------------------
 
@@ -144,8 +145,6 @@ class AssociatedPairs:
         """The pairs of a PairDataset (``to_disk``: memory-mapped beside their cache files)."""
         from tqdm import tqdm
 
-        from hybrid_vo.lvo.assoc_cache import associated_inputs
-
         parts = [AssociatedPart.of(v.ps, v.idx, associated_inputs(v.ps, depth_input, to_disk=to_disk))
                  for v in tqdm(ds.parts, desc="associate", disable=not progress, leave=False)]
         return cls(parts)
@@ -200,7 +199,6 @@ def forward_associated(model, batch: dict, device="cpu"):
     import torch
 
     from hybrid_vo.lvo.network import normalise_inputs
-    from hybrid_vo.training.checkpoint import unwrap
 
     net = unwrap(model)
     x = batch["x"].to(device)

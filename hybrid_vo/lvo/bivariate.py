@@ -31,6 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from hybrid_vo.fusion.calibration import CHI2_MEDIAN
+from hybrid_vo.geometry.se3 import rot_x, rot_y
+
 LOG_SIGMA_MIN = math.log(5e-3)   # sigma >= 5 mm: no per-frame estimate is better than that
 LOG_SIGMA_MAX = 3.0
 RHO_RAW_MAX = 2.5  # |rho| <= tanh(2.5) = 0.987
@@ -128,8 +131,6 @@ def xz_mean(trans: np.ndarray, mode: str = "closed", n_samples: int = 10000,
 
 def euler_right_jacobian(e: np.ndarray) -> np.ndarray:
     """(3, 3) J with R(e + de) ~= R(e) Exp(J de), e = (e_z, e_y, e_x), R = Rz Ry Rx."""
-    from hybrid_vo.geometry.se3 import rot_x, rot_y
-
     _, ey, ex = np.asarray(e, dtype=float)
     Rx, Ry = rot_x(ex), rot_y(ey)
     return np.stack([Rx.T @ Ry.T @ np.array([0.0, 0.0, 1.0]),
@@ -186,8 +187,6 @@ def calibrate(trans: np.ndarray, euler_pred_rad: np.ndarray, t_gt: np.ndarray,
     the chi2(2) median), so a few gross errors (which the fusion's robust kernel handles) do
     not inflate every pair's covariance.
     """
-    from hybrid_vo.fusion.calibration import CHI2_MEDIAN
-
     if statistic not in ("mean", "median"):
         raise ValueError(f"calibrate: statistic must be mean or median, got {statistic!r}")
     trans = np.asarray(trans, dtype=np.float64)

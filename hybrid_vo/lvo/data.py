@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.errors import InputError
-
 from hybrid_vo.datasets.splits import FULL_TRAIN, PAPER_TEST, PAPER_TRAIN  # noqa: E402
+from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.se3 import matrix_to_euler_zyx, relative_poses
+from hybrid_vo.training.checkpoint import file_digest
 
 SPLITS = {"paper": (PAPER_TRAIN, PAPER_TEST), "full": (FULL_TRAIN, ())}
 CACHE_VERSION = 1
@@ -63,8 +64,6 @@ def inverse_depth(depth: np.ndarray) -> np.ndarray:
 def motion_labels(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4, 4) poses -> translations (N-1, 3) and Euler (e_z, e_y, e_x) (N-1, 3) of
     T_rel = inv(T_k) T_{k+1}."""
-    from hybrid_vo.geometry.se3 import matrix_to_euler_zyx, relative_poses
-
     rel = relative_poses(poses)
     return rel[:, :3, 3].copy(), matrix_to_euler_zyx(rel[:, :3, :3])
 
@@ -92,7 +91,6 @@ def depth_tag(depth: str, weights: str | Path | None = None) -> str:
     if depth != "predicted":
         return depth
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS
-    from hybrid_vo.training.checkpoint import file_digest
 
     path = Path(weights) if weights else DEFAULT_WEIGHTS
     digest = file_digest(path)

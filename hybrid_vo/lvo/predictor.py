@@ -18,9 +18,12 @@ import torch
 import torch.nn.functional as F
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx, resolve_backend
+from hybrid_vo.geometry.se3 import euler_zyx_to_matrix
 from hybrid_vo.lvo.association import associate_3d_flow
 from hybrid_vo.lvo.bivariate import Calibration, pose_covariance, xz_mean
 from hybrid_vo.lvo.network import LVOArch, LVONet, normalise_inputs
+from hybrid_vo.training.checkpoint import check_arch, load_checkpoint, read_checkpoint, save_checkpoint, unwrap
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 SHIPPED = {"3d": WEIGHTS_DIR / "lvo_3d.pt", "2d": WEIGHTS_DIR / "lvo_2d.pt"}
@@ -125,8 +128,6 @@ class LVOPredictor:
     def predict_batch(self, flows: np.ndarray, inv_depth_k: np.ndarray, inv_depth_k1: np.ndarray,
                       batch_size: int = 64) -> LVOPrediction:
         """flows (N, H, W, 2) px, inverse depths (N, H, W) 1/m -> :class:`LVOPrediction`."""
-        from hybrid_vo.geometry.se3 import euler_zyx_to_matrix
-
         flows = np.asarray(flows, dtype=np.float32)
         dk = np.asarray(inv_depth_k, dtype=np.float32)
         dk1 = np.asarray(inv_depth_k1, dtype=np.float32)
@@ -175,8 +176,6 @@ def save_lvo_checkpoint(path: str | Path, model: LVONet, calib: Calibration | No
                         optimizer=None, epoch: int = 0, quantize: str | None = None) -> Path:
     """Write weights + architecture + calibration atomically (fp16 weights with ``half``,
     per-row int8 matrices with ``quantize="int8"``, as shipped)."""
-    from hybrid_vo.training.checkpoint import save_checkpoint, unwrap
-
     extra = {"calibration": (calib or Calibration()).to_dict(), "meta": meta or {}}
     return save_checkpoint(path, model, optimizer, epoch, config, lvo_arch_dict(unwrap(model).arch),
                            extra, half=half, quantize=quantize)
@@ -204,8 +203,6 @@ def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
     """Read an L-VO checkpoint -> (model, calibration, checkpoint dict). InputError when the
     file is no L-VO checkpoint, its architecture differs from ``expect_arch``, or the weights
     do not fit."""
-    from hybrid_vo.training.checkpoint import check_arch, load_checkpoint, read_checkpoint
-
     ck = read_checkpoint(path)
     found = dict(ck.get("arch") or {})
     if found.get("name") != ARCH_NAME:
@@ -227,8 +224,6 @@ def load_lvo_checkpoint(path: str | Path, expect_arch: LVOArch | None = None
 def lvo_onnx_runner(model: LVONet, weights_file: str | Path):
     """An :class:`~hybrid_vo.frontend.onnx_runtime.OrtRunner` of ``model`` (exported once per
     weights file, cached; any batch size), with as many threads as torch has now."""
-    from hybrid_vo.frontend.onnx_runtime import OrtRunner, cached_onnx
-
     W, H = model.arch.input_size
     names, example = ("flow",), (torch.zeros(1, 2, H, W),)
     if model.depth_stream is not None:
@@ -244,8 +239,6 @@ def load_lvo_predictor(path: str | Path | None = None, variant: str = "3d",
     backend: "torch", "onnxruntime" (exported once, cached by the weights' digest) or "auto"
     (ONNX Runtime when installed and the model runs in float32); on another device than the
     CPU it is torch (:func:`~hybrid_vo.frontend.onnx_runtime.resolve_backend`)."""
-    from hybrid_vo.frontend.onnx_runtime import resolve_backend
-
     if path is None:
         if variant not in SHIPPED:
             raise InputError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")

@@ -40,17 +40,21 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.se3 import pose_from_xyz_euler
+from hybrid_vo.io.atomic import write_json_atomic
 from hybrid_vo.lvo.augment import AssociatedPairs, augment_associated, forward_associated
 from hybrid_vo.lvo.train_config import LVOTrainConfig, arch_from_config
 from hybrid_vo.lvo.train_data import build_datasets, calibration_pairs
-
+from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint, unwrap
+from hybrid_vo.training.distributed import cleanup_distributed, init_distributed, make_loader, wrap_model
+from hybrid_vo.training.loop import fit
+from hybrid_vo.training.seeding import seed_everything
 
 # -- steps -----------------------------------------------------------------------------
 
 def forward_batch(model, batch: dict, device="cpu"):
     """Network outputs (trans (B, 6), rot_deg (B, 3)) for a batch of raw pairs."""
     from hybrid_vo.lvo.predictor import prepare_inputs
-    from hybrid_vo.training.checkpoint import unwrap
 
     arch = unwrap(model).arch
     flow_in, depth_in, _ = prepare_inputs(batch["flow"].to(device), batch["invd_k"].to(device),
@@ -101,7 +105,6 @@ def val_metrics(trans, rot, t_gt, e_gt, calib=None) -> dict:
 
 def nees6(trans, rot, t_gt, e_gt, calib) -> dict:
     """Mean 6-dof NEES (should be ~6) and 2-dof x/z NEES (~2) under ``calib``."""
-    from hybrid_vo.geometry.se3 import pose_from_xyz_euler
     from hybrid_vo.lvo.bivariate import nees, pose_covariance, xz_nees
 
     t_pred = np.stack([trans[:, 0], trans[:, 5], trans[:, 1]], 1)
@@ -145,9 +148,6 @@ def train_lvo(cfg: LVOTrainConfig, out_dir: str | Path, resume: bool = False, lo
     import torch
 
     from hybrid_vo.lvo.predictor import lvo_arch_dict
-    from hybrid_vo.training.distributed import cleanup_distributed, init_distributed, make_loader
-    from hybrid_vo.training.loop import fit
-    from hybrid_vo.training.seeding import seed_everything
 
     out = Path(out_dir)
     torch.set_num_threads(max(1, int(cfg.threads)))
@@ -215,7 +215,6 @@ def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):
     import torch
 
     from hybrid_vo.lvo.network import LVONet
-    from hybrid_vo.training.distributed import wrap_model
 
     net0 = LVONet(arch)
     if cfg.init_weights and not resume:
@@ -236,8 +235,6 @@ def _build_model(cfg: LVOTrainConfig, arch, train_ds, resume: bool, ctx, log):
 def _resumed_extra(out: Path) -> dict:
     """The ``extra`` record (optimiser step, scheduler state, ...) of the latest checkpoint in
     ``out``; {} when there is none."""
-    from hybrid_vo.training.checkpoint import latest_checkpoint, read_checkpoint
-
     last = latest_checkpoint(out)
     return {} if last is None else dict(read_checkpoint(last).get("extra") or {})
 
@@ -287,8 +284,6 @@ def _calibrate_and_export(cfg: LVOTrainConfig, model, train_ds, val_ds, desc, re
     import torch
 
     from hybrid_vo.lvo.predictor import save_lvo_checkpoint
-    from hybrid_vo.training.checkpoint import unwrap
-    from hybrid_vo.io.atomic import write_json_atomic
 
     net = unwrap(model)
     arch = net.arch
@@ -352,7 +347,6 @@ def recalibrate_run(cfg: LVOTrainConfig, out_dir: str | Path, log=print) -> dict
     are not touched); rewrites the checkpoint and summary.json (atomically) and returns
     {"before": ..., "after": ...} calibrations with their NEES on those pairs."""
     from hybrid_vo.lvo.predictor import load_lvo_checkpoint, save_lvo_checkpoint
-    from hybrid_vo.io.atomic import write_json_atomic
 
     out = Path(out_dir)
     src = finished_run(out, cfg.net.variant)

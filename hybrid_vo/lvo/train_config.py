@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-
+from hybrid_vo.config import load_config
 from hybrid_vo.io.paths import cache_dir
 
 
@@ -150,6 +150,4 @@ def arch_from_config(cfg: LVOTrainConfig):
 
 
 def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> LVOTrainConfig:
-    from hybrid_vo.config import load_config
-
     return load_config(LVOTrainConfig, path, overrides)

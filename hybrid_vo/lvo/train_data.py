@@ -9,17 +9,23 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_vo.io.paths import cache_dir, shared_data_dir
+from hybrid_vo.datasets.entries import open_entry
+from hybrid_vo.datasets.factory import open_synthetic_sequence
+from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.paths import cache_dir, shared_data_dir
+from hybrid_vo.io.poses import read_kitti_poses
+from hybrid_vo.lvo.assoc_cache import associated_inputs, side_array
 from hybrid_vo.lvo.augment import AssociatedPairs, AssociatedPart
+from hybrid_vo.lvo.data import SPLITS, build_pair_cache, depth_tag, load_pair_cache, split_train_val
 from hybrid_vo.lvo.train_config import LVODataConfig, LVOTrainConfig, default_cache_dir
-
+from hybrid_vo.synth.checks import camera_clearance
+from hybrid_vo.synth.export import VERSION
+from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M
 
 # -- data ------------------------------------------------------------------------------
 
 def default_world_dir() -> Path:
-    from hybrid_vo.synth.export import VERSION
-
     return cache_dir("lvo_worlds") / f"v{VERSION}"
 
 
@@ -36,9 +42,6 @@ def synthetic_world(seq: str, seed: int, size, n_frames: int | None, offset: int
     id's default length when None) of the synth generator's KITTI-like drive of (seq, seed),
     which ``generated`` asks for whatever pose files exist. moving_cars: per 1000 frames.
     """
-    from hybrid_vo.datasets.factory import open_synthetic_sequence
-    from hybrid_vo.io.poses import read_kitti_poses
-
     size = (int(size[0]), int(size[1]))
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     if traj.is_file() and not generated:
@@ -74,7 +77,6 @@ def window_offsets(seq: str, n_windows: int, n_frames: int, max_grade: float = 0
     traj = shared_data_dir() / "kitti" / "poses" / f"{seq}.txt"
     if not traj.is_file() or not n_frames:
         return [0] * max(1, n_windows)
-    from hybrid_vo.io.poses import read_kitti_poses
 
     steep = trajectory_grade(read_kitti_poses(traj)) > max_grade
     last = max(0, len(steep) - n_frames)
@@ -92,9 +94,6 @@ def cache_synthetic(seq: str, seed: int, cfg: LVODataConfig, cache: Path, offset
     it is (the world is neither opened nor re-rendered). Its name holds the renderer version
     and, for predicted depth, the depth weights' hash, so a new world or depth network makes a
     new cache."""
-    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
-    from hybrid_vo.synth.export import VERSION
-
     def name(n):
         kind = "g" if generated else "o"
         extra = (f"_m{cfg.moving_cars}" if cfg.moving_cars else "") + (f"_k{stride}" if stride != 1 else "")
@@ -118,9 +117,6 @@ def world_clearance(ps, seq=None) -> np.ndarray:
     """(N,) the camera's height above the surface under it in each cached frame of a synthetic
     world (:func:`hybrid_vo.synth.checks.camera_clearance` of its ground-truth depth), cached
     beside the pair file; ``seq``: the world (opened again from the cache when None)."""
-    from hybrid_vo.lvo.assoc_cache import side_array
-    from hybrid_vo.synth.checks import camera_clearance
-
     def compute():
         world = seq
         if world is None:
@@ -155,9 +151,6 @@ def synthetic_worlds(d: LVODataConfig, train_seqs) -> list[dict]:
 def real_kitti_sets(cfg: LVODataConfig, seqs, cache: Path, log=print):
     """Cached pair sets of the real KITTI clips (colour camera 2 with SGBM depth; the grey
     sequence 01 uses cameras 0/1)."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.lvo.data import build_pair_cache, load_pair_cache
-
     root = Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
     if not (root / "sequences").is_dir():
         log(f"lvo data: no real KITTI clips at {root}; training on synthetic data only")
@@ -184,9 +177,6 @@ def real_entry_sets(cfg: LVODataConfig, entries, cache: Path, log=print, progres
     ``cfg.kitti_root`` with ``cfg.real_flow`` flow and ``cfg.real_depth`` depth (the pipeline's
     own front end with ``predicted``). A sequence without poses (or, for SGBM depth, without
     a right camera) cannot be trained on: it is skipped and said so."""
-    from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.lvo.data import build_pair_cache, depth_tag, load_pair_cache
-
     if cfg.real_depth not in ("sgbm", "predicted"):
         raise InputError(f"lvo: data.real_depth must be sgbm or predicted, got {cfg.real_depth!r}")
     root = Path(cfg.kitti_root) if cfg.kitti_root else shared_data_dir() / "kitti"
@@ -222,9 +212,6 @@ def build_datasets(cfg: LVOTrainConfig, log=print):
     is cached, associated (``data.depth_input``) into a memory map beside its cache file and
     let go, so no pair is held in memory."""
     from tqdm import tqdm
-
-    from hybrid_vo.lvo.assoc_cache import associated_inputs
-    from hybrid_vo.lvo.data import SPLITS, split_train_val
 
     d = cfg.data
     if d.split not in SPLITS:
@@ -321,9 +308,6 @@ def build_calibration_pairs(cfg: LVOTrainConfig, log=print):
     config names none; cached like the training worlds."""
     from tqdm import tqdm
 
-    from hybrid_vo.lvo.assoc_cache import associated_inputs
-    from hybrid_vo.lvo.data import SPLITS
-
     d = cfg.data
     worlds = calibration_worlds(d, SPLITS[d.split][0])
     if not worlds:
@@ -360,8 +344,6 @@ def calibration_pairs(cfg: LVOTrainConfig, val_ds=None, train_ds=None, log=print
 def clear_pairs(clearance: np.ndarray, max_error: float) -> np.ndarray:
     """(N-1,) bool: pairs whose two frames both have the camera within ``max_error`` m of its
     height above the surface under it (a world defect, or a car close ahead, otherwise)."""
-    from hybrid_vo.synth.trajectory import CAMERA_HEIGHT_M
-
     ok = np.abs(np.asarray(clearance) - CAMERA_HEIGHT_M) <= max_error
     return ok[:-1] & ok[1:]
 

@@ -24,10 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.mapping.consistency import ConsistencyConfig
+from hybrid_vo.frontend.depth_adapt_run import adapted_weights_path
+from hybrid_vo.mapping.consistency import ConsistencyConfig, consistent_mask
+from hybrid_vo.mapping.io import write_mesh_ply, write_octree, write_ply
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
 from hybrid_vo.mapping.occupancy import OccupancyConfig
 from hybrid_vo.mapping.points import DepthFilter
+from hybrid_vo.mapping.preview import save_preview
 from hybrid_vo.mapping.tsdf import TSDFConfig
 
 log = logging.getLogger(__name__)
@@ -69,8 +72,6 @@ def fuse_sequence(sequence, T_world: np.ndarray, depth_of, cfg: MapConfig, *, de
     i-n..i+n agree with (:func:`~hybrid_vo.mapping.consistency.consistent_mask`)."""
     from tqdm import tqdm
 
-    from hybrid_vo.mapping.consistency import consistent_mask
-
     builder = MapBuilder(cfg)
     intr = sequence.intrinsics
     n_side = cfg.consistency.neighbours
@@ -91,9 +92,6 @@ def write_map(builder: MapBuilder, out: Path, sequence, T_world: np.ndarray, *, 
               depth: str, poses: str) -> dict:
     """Write the map files of ``builder`` (module doc) into the existing folder ``out`` and
     return the map_stats.json content; ``depth`` and ``poses`` name the sources used."""
-    from hybrid_vo.mapping.io import write_mesh_ply, write_octree, write_ply
-    from hybrid_vo.mapping.preview import save_preview
-
     cfg = builder.cfg
     if builder.occupancy is None or builder.tsdf is None:
         raise InputError("write_map needs both maps: MapConfig use_occupancy and use_tsdf must be true")
@@ -137,7 +135,6 @@ def map_sequence(sequence, out: Path, *, cfg: MapConfig | None = None, depth: st
     (created). depth: learned | gt | sgbm | auto (learned, else SGBM, else ground truth);
     poses: gt | fused (the pipeline runs in out/pipeline) | a KITTI pose file. Returns the
     map_stats.json content."""
-    from hybrid_vo.frontend.depth_adapt_run import adapted_weights_path
     from hybrid_vo.frontend.depth_source import DepthSource
     from hybrid_vo.mapping.poses import resolve_poses
 

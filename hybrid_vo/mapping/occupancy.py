@@ -34,6 +34,7 @@ import numpy as np
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.mapping.octree_keys import KEY_OFFSET, discretize_scan, expand_leaves
+from hybrid_vo.mapping.octree_stream import Leaves, cut_subtrees, decode_ot, empty_leaves, encode_ot
 
 
 def logit(p: float) -> float:
@@ -202,8 +203,6 @@ class OccupancyMap:
 
     def _rebuild(self, leaves) -> None:
         """Replace the live tree by a ColorOcTree holding exactly ``leaves`` (octree_stream.Leaves)."""
-        from hybrid_vo.mapping.octree_stream import encode_ot
-
         self._load_live(encode_ot(leaves, self.cfg.resolution, color=True), dirty=False)
 
     def _load_live(self, data: bytes, dirty: bool) -> None:
@@ -216,8 +215,6 @@ class OccupancyMap:
         self._dirty = dirty
 
     def _live_leaves(self):
-        from hybrid_vo.mapping.octree_stream import decode_ot, empty_leaves
-
         self.sync()
         if self._tree.size() == 0:
             return empty_leaves(True)
@@ -227,8 +224,6 @@ class OccupancyMap:
         """Move the tiles beyond the window out of the live tree. Checked on the tiles that
         scans touched (their bounding boxes); the tree is cut only when a tile lies a whole
         tile edge beyond the window, and then every tile beyond it goes, so cuts are rare."""
-        from hybrid_vo.mapping.octree_stream import cut_subtrees
-
         if not self._live_tiles:
             return
         limit = self._reach + self.cfg.window_margin
@@ -261,8 +256,6 @@ class OccupancyMap:
 
     def _final_leaves(self, tiles=None):
         """Finalised leaves (all, or of the given tile keys) as octree_stream.Leaves."""
-        from hybrid_vo.mapping.octree_stream import Leaves, empty_leaves
-
         keys = sorted(self._final) if tiles is None else tiles
         parts = []
         for t in keys:
@@ -273,8 +266,6 @@ class OccupancyMap:
 
     def _reload_near_tiles(self, origin: np.ndarray) -> None:
         """Put finalised tiles a ray from ``origin`` could reach back into the live tree."""
-        from hybrid_vo.mapping.octree_stream import Leaves
-
         tiles = list(self._final)
         d = self._tile_distance(np.array(tiles, np.int64), origin)
         near = [t for t, dist in zip(tiles, d) if dist <= self._reach + 0.5 * self.cfg.window_margin]
@@ -328,8 +319,6 @@ class OccupancyMap:
     def all_leaves(self):
         """Every leaf of the map, finalised tiles (by tile) then the live tree (iterator order):
         ``octree_stream.Leaves`` with colours."""
-        from hybrid_vo.mapping.octree_stream import Leaves
-
         live = self._live_leaves()
         if not self._final:
             return live
@@ -367,8 +356,6 @@ class OccupancyMap:
         (and (M, 3) uint8 colours when ``with_colors``), only those with P > ``min_prob`` when
         given. Pruned (coarse) leaves are expanded into their finest voxels. Decoded from the
         tree's own stream with numpy (:mod:`.octree_stream`), not a per-leaf loop."""
-        from hybrid_vo.mapping.octree_stream import decode_ot
-
         if self._final or hasattr(self._tree, "integrateNodeColor"):
             L = self.all_leaves()
         else:                                   # an OcTree assigned to ``tree``

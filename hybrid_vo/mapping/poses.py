@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.poses import read_kitti_poses
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +32,6 @@ def resolve_poses(spec: str, sequence, pipeline_dir: Path | None = None) -> np.n
         if P.shape != (n, 4, 4):
             raise InputError(f"the pipeline returned {P.shape[0]} fused poses for {n} frames")
         return P
-    from hybrid_vo.io.poses import read_kitti_poses
 
     path = Path(spec)
     P = read_kitti_poses(path)

@@ -8,9 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from hybrid_vo.config import field
+from hybrid_vo.config import field, load_config
 from hybrid_vo.frontend.depth_adapt import DepthAdaptConfig
 from hybrid_vo.geometry.pnp_types import PnPConfig
+from hybrid_vo.presets import preset_path
 from hybrid_vo.road.config import RoadStreamConfig
 from hybrid_vo.streams import ALL_STREAMS, StreamName
 
@@ -146,7 +147,4 @@ class PipelineConfig:
 def load_pipeline_config(preset: str = "default", config=None, overrides: dict | None = None) -> PipelineConfig:
     """The defaults, then the shipped preset ``preset`` (:mod:`hybrid_vo.presets`), then the
     YAML file ``config`` (None: none), then dotted ``overrides``; every value checked."""
-    from hybrid_vo.config import load_config
-    from hybrid_vo.presets import preset_path
-
     return load_config(PipelineConfig, [preset_path(preset)] + ([] if config is None else [config]), overrides)

@@ -22,10 +22,14 @@ from typing import Sequence
 
 import numpy as np
 
+from hybrid_vo.errors import InputError
 from hybrid_vo.frontend.depth_source import drop_unconfident
-from hybrid_vo.odometry.config import PipelineConfig
+from hybrid_vo.frontend.flow import flow_estimator_from_config, to_grey
+from hybrid_vo.fusion.streams import stream_cov_scales
+from hybrid_vo.geometry.pnp import estimate_relative_pose
 from hybrid_vo.geometry.se3 import cov_local_to_first
 from hybrid_vo.lvo.data import inverse_depth
+from hybrid_vo.odometry.config import PipelineConfig
 from hybrid_vo.odometry.results import PairOutput, Stopwatch
 from hybrid_vo.road.measurement import road_measurement
 from hybrid_vo.road.stream import make_road_stream
@@ -64,8 +68,6 @@ def adapted_blocks(adapted) -> tuple[tuple[int, str], ...] | None:
 def load_lvo(cfg, notes: list):
     """The L-VO predictor of an LVOConfig, or None (with a note) when it is disabled or not
     shipped."""
-    from hybrid_vo.errors import InputError
-
     if not cfg.enabled:
         return None
     try:
@@ -112,8 +114,6 @@ class OdometryStep:
     def __init__(self, seq, cfg: PipelineConfig, streams=ALWAYS_STORED, notes: list | None = None,
                  adapted_depth: str | Sequence[tuple[int, str]] | None = None):
         from hybrid_vo.frontend.depth_source import DepthSource
-        from hybrid_vo.frontend.flow import flow_estimator_from_config
-        from hybrid_vo.fusion.streams import stream_cov_scales
 
         notes = [] if notes is None else notes
         self.seq = seq
@@ -202,9 +202,6 @@ class OdometryStep:
 
     def pnp(self, fk: Frame, fk1: Frame, flow, flow_bw, moving) -> PairMeasurement:
         """The PnP estimate of pair k on frame k's metric depth (its road factor set)."""
-        from hybrid_vo.frontend.flow import to_grey
-        from hybrid_vo.geometry.pnp import estimate_relative_pose
-
         depth = drop_unconfident(fk.metric_depth(), fk.confidence, self.cfg.pnp.min_depth_confidence)
         p = estimate_relative_pose(flow, depth, self.seq.intrinsics, flow_bw=flow_bw,
                                    moving_mask=moving, cfg=self.cfg.pnp,
@@ -215,9 +212,6 @@ class OdometryStep:
         """The skip factors i -> k+1 (``past``: {stride: frame i}, each with its road factor
         set), {skip stream name: measurement}; reads nothing the road stream or :meth:`pnp` of
         pair k writes, so it may run beside them."""
-        from hybrid_vo.frontend.flow import to_grey
-        from hybrid_vo.geometry.pnp import estimate_relative_pose
-
         out = {}
         grey_k1 = to_grey(fk1.image)
         for stride, fi in past.items():

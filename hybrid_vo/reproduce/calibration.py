@@ -8,6 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.config import save_config
+from hybrid_vo.datasets.entries import open_entry
+from hybrid_vo.fusion.calibration import CHI2_MEDIAN, multiplier
+from hybrid_vo.fusion.nees import nees
+from hybrid_vo.fusion.streams import align_lvo
+from hybrid_vo.geometry.se3 import relative_poses
 from hybrid_vo.reproduce.recipes import base_config
 
 
@@ -18,8 +24,6 @@ def stage_calibrate(opt, budget, plan, out: Path) -> dict:
     and the road stream's median length NEES (unit road_cov_scale) over the chi2(1) median.
     The streams run as deployed (the road stream on, so PnP sees road-rescaled depth). Writes
     OUT/config.yaml with them and OUT/calibrate/calibration.json."""
-    from hybrid_vo.config import save_config
-
     cfg = base_config(opt, out)
     streams = ("pnp", "lvo") + (("road",) if "road" in cfg.fusion.streams and cfg.road.enabled else ())
     acc, road_nees, used = _held_out_nees(opt, plan, out, _uncalibrated(cfg), streams)
@@ -55,10 +59,6 @@ def _uncalibrated(cfg):
 def _held_out_nees(opt, plan, out: Path, cal_cfg, streams):
     """The streams' NEES on the held-out tails with ground truth: ({"pnp"|"lvo": {"rot", "trans":
     [arrays]}}, [road length NEES arrays], the entries used)."""
-    from hybrid_vo.datasets.entries import open_entry
-    from hybrid_vo.fusion.nees import nees
-    from hybrid_vo.fusion.streams import align_lvo
-    from hybrid_vo.geometry.se3 import relative_poses
     from hybrid_vo.pipeline import run_pipeline
     from hybrid_vo.road.measurement import length_nees
 
@@ -89,8 +89,6 @@ def _held_out_nees(opt, plan, out: Path, cal_cfg, streams):
 def _block_multipliers(acc: dict, current: tuple) -> tuple[dict, tuple]:
     """(the report, the (rotation, translation) multipliers) of one stream's block NEES; the
     current ones where fewer than 2 pairs were held out or a multiplier degenerates."""
-    from hybrid_vo.fusion.calibration import multiplier
-
     r_ = np.concatenate(acc["rot"]) if acc["rot"] else np.zeros(0)
     t_ = np.concatenate(acc["trans"]) if acc["trans"] else np.zeros(0)
     if len(r_) < 2:
@@ -106,8 +104,6 @@ def _block_multipliers(acc: dict, current: tuple) -> tuple[dict, tuple]:
 def _road_multiplier(road_nees: list, current: tuple) -> tuple[dict, tuple]:
     """(the report, road_cov_scale) from the road stream's length NEES (median over the chi2(1)
     median); the current one with fewer than 2 measured pairs."""
-    from hybrid_vo.fusion.calibration import CHI2_MEDIAN
-
     n = np.concatenate(road_nees) if road_nees else np.zeros(0)
     val = float(np.median(n)) / CHI2_MEDIAN[1] if len(n) >= 2 else 0.0
     if not (val > 0 and np.isfinite(val)):

@@ -23,8 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.config import load_config
+from hybrid_vo.datasets.kitti import KittiOdometry
+from hybrid_vo.errors import InputError
+from hybrid_vo.eval.depth_metrics import depth_errors
+from hybrid_vo.io.atomic import write_figure_atomic, write_json_atomic
 from hybrid_vo.io.paths import shared_data_dir
-from hybrid_vo.io.atomic import write_figure_atomic
+from hybrid_vo.lvo.data import PairDataset
+from hybrid_vo.lvo.train import predict_dataset, train_lvo
+from hybrid_vo.lvo.train_config import load_train_config
+from hybrid_vo.lvo.train_data import real_entry_sets
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +48,6 @@ DEPTH_SUBSETS = {
 
 def eval_depth_00(weights: str | Path | None) -> dict:
     """AbsRel (metric and median-scaled) of the depth network against KITTI 00's velodyne."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-    from hybrid_vo.eval.depth_metrics import depth_errors
     from hybrid_vo.frontend.depth import load_depth_predictor
 
     seq = KittiOdometry(shared_data_dir() / "kitti", "00", camera=2, size=None)
@@ -60,8 +66,6 @@ def run_points(path: Path, steps: int, points, measure) -> list[dict]:
     """The curve's rows, one per point in ``points`` (keys of the "pairs" column), in order:
     rows already in ``path`` (a JSON list) for the same ``steps`` are kept, the others are
     ``measure(point)`` (a dict) and ``path`` is rewritten atomically after each."""
-    from hybrid_vo.io.atomic import write_json_atomic
-
     done = {}
     if path.is_file():
         for r in json.loads(path.read_text()):
@@ -107,7 +111,6 @@ def plot_curve(rows: list[dict], what: str, path: Path) -> None:
 
 
 def depth_curve(steps: int, out: Path, counts) -> list[dict]:
-    from hybrid_vo.config import load_config
     from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
 
     def measure(n):
@@ -127,11 +130,7 @@ def depth_curve(steps: int, out: Path, counts) -> list[dict]:
 
 
 def lvo_curve(steps: int, out: Path, counts) -> list[dict]:
-    from hybrid_vo.lvo.data import PairDataset
     from hybrid_vo.lvo.predictor import SHIPPED, load_lvo_checkpoint
-    from hybrid_vo.lvo.train_config import load_train_config
-    from hybrid_vo.lvo.train_data import real_entry_sets
-    from hybrid_vo.lvo.train import predict_dataset, train_lvo
 
     cache = out / "lvo_cache"
     base = {"data.kitti_root": str(shared_data_dir() / "kitti"), "data.real_depth": "predicted",
@@ -169,8 +168,6 @@ def run_curve(what: str, steps: int, out: Path, counts: list[int] | None = None)
     """The ``what`` ("depth" or "lvo") curve's rows at ``steps`` steps a point, resumed from and
     written to OUT/<what>_curve.json, plotted to OUT/<what>_curve.png; counts: the points (default
     every depth subset, or 9, 18, 27 real L-VO pairs)."""
-    from hybrid_vo.errors import InputError
-
     if what not in ("depth", "lvo"):
         raise InputError(f"the curve is depth or lvo, got {what!r}")
     if steps < 1:

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
 
 DEFAULT_METHODS = ("baseline", "pnp", "lvo", "fused")
@@ -112,8 +113,6 @@ def survey(root: Path, seq: str, camera: int | str) -> SeqInfo:
     """The camera and frames of ``seq`` under ``root``: ``camera`` "auto" takes the camera
     with the most frames (colour 2 on a tie); a clip is its longest run of consecutive frames.
     InputError when the sequence or the camera is missing."""
-    from hybrid_vo.datasets.kitti import KittiOdometry
-
     d = root / "sequences" / seq
     if not d.is_dir():
         have = sorted(p.name for p in (root / "sequences").glob("*") if p.is_dir()) \

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hybrid_vo.config import load_config
+from hybrid_vo.frontend.depth_train import DepthTrainConfig
+from hybrid_vo.frontend.flow_train import FlowTrainConfig
+from hybrid_vo.lvo.train_config import load_train_config
 from hybrid_vo.reproduce.plan import Budget, Options
 
 
@@ -18,9 +22,6 @@ def shipped_weights(kind: str) -> str:
 
 def depth_config(opt: Options, budget: Budget, plan: dict, device: str):
     """The depth stage's training config: the budget's schedule on the plan's training pairs."""
-    from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.depth_train import DepthTrainConfig
-
     val = [c["entry"] for c in plan["calib"] if c["stereo"]]
     over = {"epochs": budget.depth_epochs, "batch_size": budget.depth_batch,
             "max_steps": budget.depth_max_steps, "time_limit_min": budget.depth_time_min,
@@ -42,9 +43,6 @@ def depth_config(opt: Options, budget: Budget, plan: dict, device: str):
 
 def flow_config(opt: Options, budget: Budget, plan: dict, device: str):
     """The flow stage's training config."""
-    from hybrid_vo.config import load_config
-    from hybrid_vo.frontend.flow_train import FlowTrainConfig
-
     over = {"epochs": budget.flow_epochs, "batch_size": budget.flow_batch,
             "max_steps": budget.flow_max_steps, "time_limit_min": budget.flow_time_min,
             "device": device, "w_photo": 1.0, "kitti_root": opt.root, "real_pairs": list(plan["flow_fit"]),
@@ -57,8 +55,6 @@ def flow_config(opt: Options, budget: Budget, plan: dict, device: str):
 
 def lvo_config(opt: Options, budget: Budget, plan: dict, device: str, depth_weights: str, out: Path):
     """The L-VO stage's training config (its pair caches under OUT/cache/lvo)."""
-    from hybrid_vo.lvo.train_config import load_train_config
-
     over = {"epochs": budget.lvo_epochs, "batch_size": budget.lvo_batch, "max_steps": budget.lvo_max_steps,
             "time_limit_min": budget.lvo_time_min, "device": device,
             "init_weights": shipped_weights("lvo") if opt.init == "shipped" else "",
@@ -85,7 +81,6 @@ def flat_overrides(d: dict, prefix: str = "") -> dict:
 
 def base_config(opt: Options, out: Path):
     """The pipeline config with the new weights (depth, L-VO; learned flow if asked)."""
-    from hybrid_vo.config import load_config
     from hybrid_vo.odometry.config import PipelineConfig
 
     over = {"depth.weights": str((out / "weights" / "depth.pt").resolve()),

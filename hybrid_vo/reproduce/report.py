@@ -7,6 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_vo.datasets.entries import open_entry
+from hybrid_vo.frontend.flow import make_flow_estimator
+from hybrid_vo.lvo.train_config import arch_from_config
+from hybrid_vo.reproduce.recipes import depth_config, lvo_config
+
 # Table I of Zhao et al. 2018 (real KITTI): (t_rel %, r_rel deg/100 m); VISO2-M: the mean only
 PAPER_LVO = {
     "2d": {"03": (3.35, 1.62), "04": (4.15, 2.53), "05": (2.49, 1.19), "06": (3.19, 1.54),
@@ -79,13 +84,10 @@ def _estimate(opt, budget, plan, device, W, H, root, est):
 def _front_end_s(plan, root, W, H) -> float:
     """Seconds of the front end per frame (flow + depth inference) on a real frame of the first
     training clip (0.05 without one)."""
-    from hybrid_vo.datasets.entries import open_entry
-
     first = plan["flow_fit"][0] if plan["flow_fit"] else None
     if not first:
         return 0.05
     from hybrid_vo.frontend.depth import load_depth_predictor
-    from hybrid_vo.frontend.flow import make_flow_estimator
 
     s = open_entry(root, first, (W, H))
     if len(s) < 2:
@@ -107,7 +109,6 @@ def _depth_stage_s(opt, budget, plan, device, W, H) -> float:
     import torch
 
     from hybrid_vo.frontend.depth_net import DepthNet
-    from hybrid_vo.reproduce.recipes import depth_config
 
     cfg = depth_config(opt, budget, plan, "cpu")
     net = DepthNet(**dataclasses.asdict(cfg.net)).to(device)
@@ -132,8 +133,6 @@ def _lvo_stage_s(opt, budget, plan, device, per_frame: float) -> float:
     import torch
 
     from hybrid_vo.lvo.network import LVONet
-    from hybrid_vo.lvo.train_config import arch_from_config
-    from hybrid_vo.reproduce.recipes import lvo_config
 
     n_lvo = _frames_of(plan["lvo_fit"]) + sum(c["frames"][1] - c["frames"][0] for c in plan["calib"])
     cfg = lvo_config(opt, budget, plan, "cpu", "", Path("."))

@@ -28,10 +28,15 @@ import sys
 import time
 from pathlib import Path
 
+from hybrid_vo.config import save_config
 from hybrid_vo.errors import InputError
+from hybrid_vo.eval.compare import clean_json, run_compare
+from hybrid_vo.frontend.flow_train import export_flow_weights
+from hybrid_vo.io.atomic import write_json_atomic
 from hybrid_vo.reproduce.calibration import stage_calibrate
 from hybrid_vo.reproduce.plan import BUDGETS, Budget, Options, split_calibration, survey
 from hybrid_vo.reproduce.recipes import depth_config, flow_config, lvo_config, shipped_weights
+from hybrid_vo.reproduce.report import estimate_stages, format_estimate, table1
 from hybrid_vo.reproduce.state import RunState
 
 log = logging.getLogger(__name__)
@@ -101,8 +106,6 @@ def make_plan(opt: Options, budget: Budget) -> dict:
 def _train(kind: str, cfg, out: Path, resume: bool, n_gpus: int) -> None:
     """Run ``hybrid-vo train KIND`` on ``cfg`` (its YAML in OUT/KIND/train.yaml): in this
     process, or under torchrun on several GPUs."""
-    from hybrid_vo.config import save_config
-
     out.mkdir(parents=True, exist_ok=True)
     yaml_path = out / "train.yaml"
     save_config(cfg, yaml_path)
@@ -170,7 +173,6 @@ def stage_flow(opt, budget, plan, out: Path, device, n_gpus) -> dict:
     cfg = flow_config(opt, budget, plan, device)
     run = out / "flow"
     _train("flow", cfg, run, _resumable(run), n_gpus)
-    from hybrid_vo.frontend.flow_train import export_flow_weights
 
     hist = json.loads((run / "history.json").read_text())
     export_flow_weights(run / "last.pt", out / "weights" / "flow.pt")
@@ -211,8 +213,6 @@ def stage_test(opt, budget, plan, out: Path, state: RunState) -> dict:
     in the stage's partial results) is not run again."""
     from tqdm import tqdm
 
-    from hybrid_vo.eval.compare import run_compare
-
     done = state.data["stages"].setdefault("test", {}).setdefault("finished", {})
     for t in tqdm(plan["test"], desc="test", disable=False, leave=True):
         s = t["seq"]
@@ -241,8 +241,6 @@ def _card(path: Path, title: str, lines: list[str], metrics: dict) -> None:
 def reproduce(opt: Options, out: str | Path, resume: bool = False, estimate: bool = True) -> dict:
     """Run the stages not yet finished in ``out`` and write table1.md and summary.json;
     returns the summary."""
-    from hybrid_vo.reproduce.report import estimate_stages, format_estimate, table1
-
     _check_options(opt)
     budget = BUDGETS[opt.budget]
     out = Path(out)
@@ -281,7 +279,6 @@ def reproduce(opt: Options, out: str | Path, resume: bool = False, estimate: boo
         _say(f"reproduce: [{i}/{len(STAGES)}] {name}: {state.seconds()[name]:.0f} s")
     summary = _summary(opt, out, budget, state, plan, est, time.monotonic() - t_all)
     (out / "table1.md").write_text(table1(summary))
-    from hybrid_vo.io.atomic import write_json_atomic
 
     write_json_atomic(out / "summary.json", summary)
     return summary
@@ -305,8 +302,6 @@ def _check_options(opt: Options) -> None:
 def _summary(opt: Options, out: Path, budget: Budget, state: RunState, plan: dict, est, wall_s: float) -> dict:
     """summary.json of a reproduce run: the test sequences' compare summaries, the stages'
     seconds, results and weights, the plan and the estimate (JSON-clean)."""
-    from hybrid_vo.eval.compare import clean_json
-
     tests = {t["seq"]: json.loads((out / "test" / t["seq"] / "summary.json").read_text()) for t in plan["test"]}
     return clean_json({"train": list(opt.train), "test": tests, "budget": budget.name,
                        "seconds": state.seconds(), "estimate_s": est, "plan": plan,

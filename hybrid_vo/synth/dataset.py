@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.synth.export import GENERATED, export_sequence
 
 PAPER_TRAIN = ("00", "02", "08", "09")
 PAPER_TEST = ("03", "04", "05", "06", "07", "10")
@@ -74,8 +75,6 @@ def generate_dataset(root, sequences=PAPER_TRAIN, seeds=(0, 1, 2), size=(320, 96
     generated trajectories for every id); a sequence missing there is generated.
     supersample: s x s colour rays per pixel (see export_sequence).
     """
-    from hybrid_vo.synth.export import GENERATED, export_sequence
-
     root = Path(root)
     pose_dir = None if pose_dir is None else Path(pose_dir)
     if pose_dir is not None and not pose_dir.is_dir():

@@ -41,9 +41,13 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.geometry.se3 import invert
 from hybrid_vo.io.atomic import write_text_atomic
+from hybrid_vo.io.paths import cache_dir
+from hybrid_vo.io.poses import write_kitti_poses
 from hybrid_vo.synth.render_frames import FrameWriter, worker_count, worker_init, worker_render
 from hybrid_vo.synth.rig import calib_text
+from hybrid_vo.synth.trajectory import default_length, drive, level_revisits, rig_pitch
 
 FORMAT = "hybrid-vo-synth"
 VERSION = 9  # bump whenever the rendered world changes (cache folders are per version)
@@ -80,9 +84,6 @@ def world_trajectory(seq: str, seed: int, trajectory=None):
     :func:`hybrid_vo.synth.trajectory.level_revisits`), so the world's ground-truth poses are
     the levelled ones; the generated one is the drive of (seq, seed), WORLD_FRAMES long.
     """
-    from hybrid_vo.geometry.se3 import invert
-    from hybrid_vo.synth.trajectory import drive, level_revisits
-
     poses, source, path = None, None, None
     if isinstance(trajectory, np.ndarray):
         poses, source = np.asarray(trajectory, float), "array"
@@ -118,8 +119,6 @@ def _digest(poses: np.ndarray) -> str:
 def clip_length(seq: str, n_frames: int | None, world_poses: np.ndarray, desc: dict, path=None) -> int:
     """Frames N of the clip 0..N-1 of a world: ``n_frames``, else the whole given trajectory,
     else the default length of a generated id (00-21); InputError when out of range."""
-    from hybrid_vo.synth.trajectory import default_length
-
     n_world = len(world_poses)
     if n_frames is None:
         n_frames = n_world if desc["source"] != GENERATED else default_length(seq)
@@ -176,7 +175,6 @@ def _check_world(seq_dir: Path, ident: dict, desc: dict, world_poses: np.ndarray
                                 for d in ("image_2", "image_3")):
         raise InputError("holds images but no world.json: refusing to mix them with a synthetic world",
                          seq_dir)
-    from hybrid_vo.synth.trajectory import rig_pitch
 
     pitch = 0.0 if desc["source"] == GENERATED else round(rig_pitch(world_poses), 6)
     write_text_atomic(wj, json.dumps({**ident, "trajectory": desc, "camera_height_m": 1.65, "rig_pitch_rad": pitch,
@@ -286,8 +284,6 @@ def _write_layout(out_root: Path, seq: str, seq_dir: Path, size: tuple[int, int]
                   world_poses: np.ndarray) -> None:
     """calib.txt, times.txt, the world's trajectory (when longer than the clip) and the clip's
     poses: written once (same world, same content) and atomically."""
-    from hybrid_vo.io.poses import write_kitti_poses
-
     if not (seq_dir / "calib.txt").is_file():
         write_text_atomic(seq_dir / "calib.txt", calib_text(size))
     if not (seq_dir / "times.txt").is_file():
@@ -302,8 +298,6 @@ def _write_layout(out_root: Path, seq: str, seq_dir: Path, size: tuple[int, int]
 
 def default_cache_dir() -> Path:
     """$HYBRID_VO_CACHE/synth, else ~/.cache/hybrid-vo/synth."""
-    from hybrid_vo.io.paths import cache_dir
-
     return cache_dir("synth")
 
 

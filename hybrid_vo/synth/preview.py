@@ -3,6 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybrid_vo.synth.render import Renderer
+from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
+from hybrid_vo.synth.trajectory import generate_trajectory
+from hybrid_vo.synth.world import build_world
+
 
 def render_contact_sheet(size=(1241, 376), seq: str = "05", frame: int = 250, seed: int = 0,
                          moving_cars: int = 5) -> np.ndarray:
@@ -11,11 +16,6 @@ def render_contact_sheet(size=(1241, 376), seq: str = "05", frame: int = 250, se
     hue = direction, value = magnitude up to its 99th percentile) and the moving-car mask (red)
     -> (5 H, W, 3) uint8 BGR, ready for cv2.imwrite."""
     import cv2
-
-    from hybrid_vo.synth.render import Renderer
-    from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
-    from hybrid_vo.synth.trajectory import generate_trajectory
-    from hybrid_vo.synth.world import build_world
 
     poses = generate_trajectory(seq, frame + 2, seed=seed)
     world = build_world(poses, seed=seed, moving_cars=moving_cars, seq=seq)

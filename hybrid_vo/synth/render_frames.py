@@ -9,7 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_vo.errors import InputError
+from hybrid_vo.io.depth_flow import MAX_DEPTH_PNG, write_depth_png, write_flow
+from hybrid_vo.synth.render import Renderer
 from hybrid_vo.synth.rig import T_cam0_cam, kitti_intrinsics
+from hybrid_vo.synth.world import build_world
 
 
 def write_png(path: Path, img: np.ndarray) -> None:
@@ -73,16 +76,11 @@ _LAST_WORLD: dict = {}  # (seq, seed, cars, trajectory sha256, frames) -> World,
 def _storable(depth: np.ndarray) -> np.ndarray:
     """Depth the PNG format can hold: beyond 255.99 m (road straight to the horizon) is marked
     invalid (0) rather than clipped to a wrong value."""
-    from hybrid_vo.io.depth_flow import MAX_DEPTH_PNG
-
     return np.where(depth < MAX_DEPTH_PNG, depth, 0.0).astype(np.float32)
 
 
 def worker_init(job: dict) -> None:
     """Build the world and renderer once per process."""
-    from hybrid_vo.synth.render import Renderer
-    from hybrid_vo.synth.world import build_world
-
     key = job["world_key"]
     world = _LAST_WORLD.get(key)
     if world is None:
@@ -96,8 +94,6 @@ def worker_init(job: dict) -> None:
 
 def worker_render(frames: list) -> int:
     """Render and write the given frames (both cameras, depth, flow, mask); returns the count."""
-    from hybrid_vo.io.depth_flow import write_depth_png, write_flow
-
     poses0, renderer, writer = _STATE["job"]["poses0"], _STATE["renderer"], _STATE["writer"]
     n = writer.n  # frames of the folder: frame n-1 has no flow even where the world goes on
     T2, T3 = T_cam0_cam(2), T_cam0_cam(3)

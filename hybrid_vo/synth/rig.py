@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybrid_vo.geometry.camera import Intrinsics
 
 # KITTI sequence 00 calibration (full resolution 1241 x 376)
 KITTI_FULL_SIZE = (1241, 376)
@@ -25,8 +26,6 @@ KITTI_TR = np.array([
 
 def kitti_intrinsics(size=(320, 96)):
     """KITTI cam2 intrinsics (sequence 00) scaled to ``size`` (W, H)."""
-    from hybrid_vo.geometry.camera import Intrinsics
-
     full = Intrinsics(KITTI_FX, KITTI_FX, KITTI_CX, KITTI_CY, *KITTI_FULL_SIZE)
     return full if tuple(size) == KITTI_FULL_SIZE else full.scaled(int(size[0]), int(size[1]))
 

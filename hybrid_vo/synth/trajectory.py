@@ -20,7 +20,7 @@ import zlib
 
 import numpy as np
 
-from hybrid_vo.geometry.se3 import invert, rot_x, rot_y, rot_z
+from hybrid_vo.geometry.se3 import invert, rot_x, rot_y, rot_z, so3_exp
 
 FRAME_RATE_HZ = 10.0
 CAMERA_HEIGHT_M = 1.65
@@ -246,8 +246,6 @@ def _height_correction(s: np.ndarray, pairs: np.ndarray, gaps: np.ndarray, knot_
 def _lift_and_pitch(poses: np.ndarray, corr: np.ndarray, slope: np.ndarray) -> np.ndarray:
     """Each pose raised by corr (N,) m along y and pitched by the slope's angle about its
     horizontal right axis, so the camera keeps its attitude to the corrected road."""
-    from hybrid_vo.geometry.se3 import so3_exp
-
     down = np.array([0.0, 1.0, 0.0])
     out = poses.copy()
     for k in range(len(poses)):

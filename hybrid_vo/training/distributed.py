@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from hybrid_vo.training.seeding import make_generator, worker_init_fn
+
 
 @dataclass(frozen=True)
 class DistContext:
@@ -110,8 +112,6 @@ def make_loader(dataset, batch_size: int, ctx: DistContext, shuffle: bool = True
     :func:`set_epoch`): an :class:`EpochSampler` in one process, a DistributedSampler under
     torchrun."""
     from torch.utils.data import DataLoader, DistributedSampler
-
-    from hybrid_vo.training.seeding import make_generator, worker_init_fn
 
     if ctx.distributed:
         sampler = DistributedSampler(dataset, num_replicas=ctx.world_size, rank=ctx.rank,

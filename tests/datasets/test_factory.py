@@ -1,8 +1,6 @@
 """open_sequence: root resolution (--root, $HYBRID_VO_KITTI, data/kitti, synthetic fallback)."""
 from __future__ import annotations
 
-import sys
-import types
 
 import pytest
 
@@ -53,10 +51,7 @@ def test_synthetic_fallback(no_defaults, monkeypatch, capsys):
         calls.append((seq, size, frames))
         return make_kitti(no_defaults / "cache" / seq, seq=seq, extras=True), frames
 
-    mod = types.ModuleType("hybrid_vo.synth.export")
-    mod.ensure_synthetic_sequence = fake_ensure
-    mod.GENERATED = "generated"
-    monkeypatch.setitem(sys.modules, "hybrid_vo.synth.export", mod)
+    monkeypatch.setattr(factory, "ensure_synthetic_sequence", fake_ensure)
     s = open_sequence("07", frames=(2, 8), size=(40, 24))
     assert s.source == "synthetic" and s.name == "07" and len(s) == 6
     assert calls == [("07", (40, 24), (2, 8))]  # the clip asked for, not a frame count
