@@ -1,7 +1,7 @@
 """User-facing messages: the package logs to the ``hybrid_vo`` logger (one logger per module,
 ``logging.getLogger(__name__)``) and never prints.
 
-The command line (and the scripts in tools/) call :func:`enable_stderr`, which shows INFO and
+The command line calls :func:`enable_stderr`, which shows INFO and
 above on stderr as plain lines, as the one-line notes of the CLI contract (docs/conventions.md);
 a program that imports the package sees nothing unless it configures logging itself.
 """
