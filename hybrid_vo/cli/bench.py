@@ -70,7 +70,7 @@ def bench_release_command(
     config: PipelineConfigOption = None,
     out: Path = typer.Option(Path("runs/bench_release"), "--out", help="folder of the trees, runs, runs.log, bench.json"),
 ) -> None:
-    """Frames/s of ``hybrid-vo compare`` (the whole process) of this checkout against a previous
+    """Frames/s of "hybrid-vo compare" (the whole process) of this checkout against a previous
     release, in alternating runs; the ratio is the median of the per-round ratios."""
     from hybrid_vo.bench.release import ReleaseBench, bench_release, format_release_bench
 

@@ -25,7 +25,7 @@ def depth_command(
     0 = invalid) at the resolution of the source images, named by source frame number. With
     --adapt the network is first fine-tuned on the sequence's own left frames
     (hybrid_vo.frontend.depth_adapt); its weights, OUT/depth_adapt/weights.pt, serve
-    ``hybrid-vo map --depth-weights`` and ``--weights`` elsewhere."""
+    'hybrid-vo map --depth-weights' and --weights elsewhere."""
     from tqdm import tqdm
 
     from hybrid_vo.cli.common import note
