@@ -153,13 +153,15 @@ def eval_flow_command(
     real: str = typer.Option("00/2,09/2", "--real", help="real KITTI clips SEQ/CAMERA, comma separated ('' = none)"),
     backends: str = typer.Option("dis_fast,dis_medium,learned", "--backends", help="comma list of dis_fast, dis_medium, learned"),
     fb_thresh: float = typer.Option(1.0, "--fb-thresh", help="forward-backward check threshold (px)"),
+    strides: str = typer.Option("", "--strides", help="frame skips to score too on the synthetic worlds, e.g. 2,3 "
+                                "(pairs k -> k+s: larger displacements, as the skip factors see them)"),
     threads: int = ThreadsOption,
     out: Path = typer.Option(Path("runs/eval_flow"), "--out", help="output folder"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON instead of a table"),
 ) -> None:
     """Flow EPE and KITTI outlier rate against the exact flow of synthetic test worlds (320x96),
-    with forward-backward coverage, and the photometric warp error on real KITTI pairs, per
-    backend. Writes OUT/eval_flow.json and OUT/eval_flow.png."""
+    with forward-backward coverage, by true displacement and on moving objects, also over frame
+    skips (--strides), and the photometric warp error on real KITTI pairs, per backend. Writes OUT/eval_flow.json and OUT/eval_flow.png."""
     import json
 
     import torch
@@ -175,8 +177,12 @@ def eval_flow_command(
         raise InputError(f"--fb-thresh must be > 0 px, got {fb_thresh}")
     names = [b.strip() for b in backends.split(",") if b.strip()]
     kroot, _ = resolve_root(root)
+    try:
+        skips = [int(x) for x in strides.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--strides expects a comma list of integers, got {strides!r}")
     rep = run_flow_eval(out, weights=weights, worlds=parse_worlds(synth), cache=synth_cache, root=kroot,
-                        real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note)
+                        real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note, strides=skips)
     typer.echo(json.dumps(rep) if as_json else format_flow_report(rep))
     note(f"eval flow: wrote {out / 'eval_flow.json'} and {out / 'eval_flow.png'}")
 

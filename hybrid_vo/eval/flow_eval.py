@@ -10,7 +10,6 @@
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -20,23 +19,29 @@ from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
 from hybrid_vo.eval.depth_eval import open_world
 from hybrid_vo.eval.depth_metrics import flow_errors
-from hybrid_vo.frontend.flow import DISFlow, LearnedFlow, forward_backward_mask, to_grey, warp_backward
-from hybrid_vo.io.atomic import write_figure_atomic
+from hybrid_vo.frontend.flow import (DISFlow, LearnedFlow, compose_flows, forward_backward_mask, to_grey,
+                                     warp_backward)
+from hybrid_vo.io.atomic import write_figure_atomic, write_json_atomic
 
 SIZE = (320, 96)
 
 
-def synth_pairs(worlds, cache=None) -> list[tuple]:
-    """(img1, img2, exact flow (H, W, 2)) of every consecutive pair of the synthetic worlds
-    [(seq, seed, frames)]."""
+def synth_pairs(worlds, cache=None, stride: int = 1) -> list[tuple]:
+    """(img1, img2, exact flow (H, W, 2), moving mask (H, W) or None) of every pair k -> k + stride
+    of the synthetic worlds [(seq, seed, frames)]; beyond stride 1 the exact flow is the
+    composition of the consecutive ones (:func:`~hybrid_vo.frontend.flow.compose_flows`)."""
     out = []
     for seq, seed, n in worlds:
         s = open_world(seq, seed, n, cache, SIZE)
         imgs = [s.image(i) for i in range(len(s))]
-        for i in range(len(s) - 1):
-            f = s.flow(i)
-            if f is not None:
-                out.append((imgs[i], imgs[i + 1], f))
+        flows = [s.flow(i) for i in range(len(s) - 1)]
+        for i in range(len(s) - stride):
+            if any(f is None for f in flows[i:i + stride]):
+                continue
+            gt = flows[i]
+            for f in flows[i + 1:i + stride]:
+                gt = compose_flows(gt, f)
+            out.append((imgs[i], imgs[i + stride], gt, s.moving_mask(i)))
     return out
 
 
@@ -61,11 +66,21 @@ def real_pairs(root: Path, entries) -> list[tuple]:
     return out
 
 
-def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
-    """{"synthetic": {...}, "real_kitti": {...}} of one flow estimator ``est(img1, img2)``."""
-    r = {}
+BANDS_PX = (0.0, 2.0, 8.0, 32.0, np.inf)   # bands of the true displacement |flow| (px)
+
+
+def _band_name(lo: float, hi: float) -> str:
+    return f"{lo:g}-{hi:g} px" if np.isfinite(hi) else f">={lo:g} px"
+
+
+def score_synthetic(est, synth, fb_thresh: float = 1.0) -> dict:
+    """EPE, outliers, the forward-backward-consistent EPE and coverage, seconds per pair, the EPE
+    by band of true displacement and on moving-object pixels, of ``est(img1, img2)`` on the
+    :func:`synth_pairs`; pixels pooled over the pairs for the bands and the moving objects."""
     epe, epe_fb, cov, outl, t = [], [], [], [], []
-    for i1, i2, gt in synth:
+    band_sum, band_n = np.zeros(len(BANDS_PX) - 1), np.zeros(len(BANDS_PX) - 1)
+    mov_sum, mov_n = 0.0, 0
+    for i1, i2, gt, moving in synth:
         t0 = time.perf_counter()
         fw = est(i1, i2)
         t.append(time.perf_counter() - t0)
@@ -77,11 +92,26 @@ def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
         if ef["n"]:
             epe_fb.append(ef["epe"])
         cov.append(float(m.mean()))
-    if synth:
-        r["synthetic"] = {"epe": float(np.mean(epe)), "outliers": float(np.mean(outl)),
-                          "epe_fb_consistent": float(np.mean(epe_fb)) if epe_fb else None,
-                          "fb_coverage": float(np.mean(cov)), "pairs": len(synth),
-                          "seconds_per_pair": float(np.median(t))}
+        err = np.linalg.norm(fw - gt, axis=2)
+        ok = np.isfinite(err)
+        mag = np.linalg.norm(gt, axis=2)
+        band = np.digitize(mag, BANDS_PX[1:-1])
+        band_sum += np.bincount(band[ok], err[ok], len(band_sum))
+        band_n += np.bincount(band[ok], minlength=len(band_n))
+        if moving is not None:
+            mov_sum, mov_n = mov_sum + float(err[ok & moving].sum()), mov_n + int((ok & moving).sum())
+    return {"epe": float(np.mean(epe)), "outliers": float(np.mean(outl)),
+            "epe_fb_consistent": float(np.mean(epe_fb)) if epe_fb else None,
+            "fb_coverage": float(np.mean(cov)), "pairs": len(synth), "seconds_per_pair": float(np.median(t)),
+            "epe_by_displacement": {_band_name(lo, hi): (float(band_sum[b] / band_n[b]) if band_n[b] else None)
+                                    for b, (lo, hi) in enumerate(zip(BANDS_PX[:-1], BANDS_PX[1:]))},
+            "pixels_by_displacement": [int(x) for x in band_n],
+            "epe_moving": float(mov_sum / mov_n) if mov_n else None, "pixels_moving": mov_n}
+
+
+def score_real(est, real, fb_thresh: float = 1.0) -> dict:
+    """The photometric warp error of ``est(img1, img2)`` on real pairs (grey levels), over the
+    pixels whose target is inside the image and over the forward-backward-consistent ones."""
     ph, ph_fb, cov = [], [], []
     for i1, i2 in real:
         fw = est(i1, i2)
@@ -93,10 +123,22 @@ def score_backend(est, synth, real, fb_thresh: float = 1.0) -> dict:
         if m.any():
             ph_fb.append(float(err[m].mean()))
         cov.append(float(m.mean()))
+    return {"photometric_l1": float(np.mean(ph)),
+            "photometric_l1_fb_consistent": float(np.mean(ph_fb)) if ph_fb else None,
+            "fb_coverage": float(np.mean(cov)), "pairs": len(real)}
+
+
+def score_backend(est, synth, real, fb_thresh: float = 1.0, strided: dict | None = None) -> dict:
+    """{"synthetic": ..., "synthetic_stride_S": ... for each of ``strided`` {S: pairs},
+    "real_kitti": ...} of one flow estimator ``est(img1, img2)``."""
+    r = {}
+    if synth:
+        r["synthetic"] = score_synthetic(est, synth, fb_thresh)
+    for stride, pairs in (strided or {}).items():
+        if pairs:
+            r[f"synthetic_stride_{stride}"] = score_synthetic(est, pairs, fb_thresh)
     if real:
-        r["real_kitti"] = {"photometric_l1": float(np.mean(ph)),
-                           "photometric_l1_fb_consistent": float(np.mean(ph_fb)) if ph_fb else None,
-                           "fb_coverage": float(np.mean(cov)), "pairs": len(real)}
+        r["real_kitti"] = score_real(est, real, fb_thresh)
     return r
 
 
@@ -132,12 +174,16 @@ def make_backends(names, weights=None, log=None) -> dict:
 
 def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | None = None,
                   real=(), fb_thresh: float = 1.0, backends=("dis_fast", "dis_medium", "learned"),
-                  figure: bool = True, log=None) -> dict:
-    """Score each backend on the synthetic ``worlds`` and the real KITTI clips ``real`` under
-    ``root`` (when present). Writes OUT/eval_flow.json (and OUT/eval_flow.png); returns the
-    report."""
+                  figure: bool = True, log=None, strides=()) -> dict:
+    """Score each backend on the synthetic ``worlds`` (consecutive pairs, and pairs k -> k + s
+    for each of ``strides`` beyond 1: the frame skips, larger displacements) and the real KITTI
+    clips ``real`` under ``root`` (when present). Writes OUT/eval_flow.json (and
+    OUT/eval_flow.png); returns the report."""
     check_backends(backends, weights)
+    if any(int(s) < 2 for s in strides):
+        raise InputError(f"--strides: frame skips are 2 or more, got {list(strides)}")
     synth = synth_pairs(worlds, cache) if worlds else []
+    strided = {int(s): synth_pairs(worlds, cache, int(s)) for s in strides} if worlds else {}
     pairs = []
     if real and root is not None and (Path(root) / "sequences").is_dir():
         pairs = real_pairs(Path(root), real)
@@ -146,16 +192,16 @@ def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | N
     if not synth and not pairs:
         raise InputError("nothing to evaluate: no --synth world and no real KITTI pair")
     est = make_backends(backends, weights, log)  # the networks load once there is data
-    res = {name: score_backend(e, synth, pairs, fb_thresh) for name, e in est.items()}
+    res = {name: score_backend(e, synth, pairs, fb_thresh, strided) for name, e in est.items()}
     if pairs:
         zero = [float(np.abs(to_grey_f(i2) - to_grey_f(i1)).mean()) for i1, i2 in pairs]
         res["zero_flow"] = {"real_kitti": {"photometric_l1": float(np.mean(zero)), "pairs": len(pairs)}}
-    report = {"synthetic_worlds": [f"{s}:{seed}:{n}" for s, seed, n in worlds],
+    report = {"synthetic_worlds": [f"{s}:{seed}:{n}" for s, seed, n in worlds], "strides": sorted(strided),
               "real": [f"{s}/{c}" for s, c in real], "fb_thresh": fb_thresh,
               "weights": str(weights or "shipped"), "results": res}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "eval_flow.json").write_text(json.dumps(report, indent=2))
+    write_json_atomic(out / "eval_flow.json", report)
     if figure:
         _figure(est, synth, out / "eval_flow.png")
     return report
@@ -177,7 +223,23 @@ def format_flow_report(report: dict) -> str:
             f"{f(s.get('epe_fb_consistent'))} {f(s.get('fb_coverage'), '6.2f')} {f(k.get('photometric_l1'))} "
             f"{f(k.get('photometric_l1_fb_consistent'))} "
             f"{f(1e3 * s['seconds_per_pair'] if 'seconds_per_pair' in s else None, '6.1f')}")
-    return "\n".join(lines)
+    return "\n".join(lines + _hard_cases(report))
+
+
+def _hard_cases(report: dict) -> list[str]:
+    """Lines of the synthetic EPE by frame skip, by true displacement and on moving objects."""
+    bands = [_band_name(lo, hi) for lo, hi in zip(BANDS_PX[:-1], BANDS_PX[1:])]
+    lines = ["", f"{'backend':12s} {'pairs':>12s} {'EPE':>7s} {'outl%':>7s} "
+             + " ".join(f"{b:>10s}" for b in bands) + f" {'moving':>7s}"]
+    for name, r in report["results"].items():
+        for key in sorted(k for k in r if k.startswith("synthetic")):
+            s = r[key]
+            f = lambda v, w=7: f"{v:{w}.3f}" if isinstance(v, float) else f"{'-':>{w}s}"  # noqa: E731
+            label = "k -> k+1" if key == "synthetic" else f"k -> k+{key.rsplit('_', 1)[1]}"
+            lines.append(f"{name:12s} {label:>12s} {f(s['epe'])} {f(100 * s['outliers'])} "
+                         + " ".join(f(s["epe_by_displacement"][b], 10) for b in bands)
+                         + f" {f(s['epe_moving'])}")
+    return lines if len(lines) > 2 else []
 
 
 def _figure(backends, synth, path: Path) -> None:
@@ -198,7 +260,7 @@ def _figure(backends, synth, path: Path) -> None:
         hsv[..., 2] = np.clip(mag / vmax * 255, 0, 255).astype(np.uint8)
         return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
 
-    i1, i2, gt = synth[len(synth) // 2]
+    i1, i2, gt, _ = synth[len(synth) // 2]
     vmax = float(np.percentile(np.linalg.norm(gt, axis=2), 99)) + 1e-3
     panels = [("image 1", i1), ("exact flow", colour(gt, vmax))] + \
              [(n, colour(e(i1, i2), vmax)) for n, e in backends.items()]

@@ -101,6 +101,16 @@ def warp_backward(field: np.ndarray, flow: np.ndarray) -> tuple[np.ndarray, np.n
     return sampled, inside
 
 
+def compose_flows(flow_01: np.ndarray, flow_12: np.ndarray) -> np.ndarray:
+    """Flow 0 -> 2 (H, W, 2) from flow 0 -> 1 and flow 1 -> 2: f02(x) = f01(x) + f12(x + f01(x)),
+    f12 sampled bilinearly; NaN where x + f01(x) leaves frame 1. Exact for points seen in all
+    three frames (a point hidden in frame 1 takes its occluder's motion there)."""
+    f12, inside = warp_backward(flow_12, flow_01)
+    out = np.asarray(flow_01, np.float32) + f12
+    out[~inside] = np.nan
+    return out
+
+
 def forward_backward_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, thresh: float = 1.0,
                           rel: float = 0.05) -> np.ndarray:
     """Forward-backward consistency of flow (H, W, 2) img1->img2 with flow_bw img2->img1.

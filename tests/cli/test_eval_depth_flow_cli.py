@@ -46,11 +46,15 @@ def test_eval_depth_kitti_velodyne(tmp_path, capsys, kitti_root):
 
 def test_eval_flow_synthetic(tmp_path, capsys, cache):
     code, out, err = run(["eval", "flow", "--synth", "05:2000:3", "--synth-cache", str(cache), "--real", "",
-                          "--backends", "dis_fast,learned", "--out", str(tmp_path), "--json"], capsys)
+                          "--backends", "dis_fast,learned", "--strides", "2", "--out", str(tmp_path), "--json"], capsys)
     assert code == 0, err
     res = json.loads(out)["results"]
     assert set(res) == {"dis_fast", "learned"} and res["dis_fast"]["synthetic"]["pairs"] == 2
+    assert res["dis_fast"]["synthetic_stride_2"]["pairs"] == 1   # frames 0 -> 2
     assert json.loads((tmp_path / "eval_flow.json").read_text())["results"] == res
+    bands = res["dis_fast"]["synthetic"]["epe_by_displacement"]
+    assert list(bands) == ["0-2 px", "2-8 px", "8-32 px", ">=32 px"]
+    assert sum(res["dis_fast"]["synthetic"]["pixels_by_displacement"]) > 2 * 320 * 96 * 0.9
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -62,6 +66,8 @@ def test_eval_flow_synthetic(tmp_path, capsys, cache):
     (["flow", "--real", "00"], "--real"),
     (["flow", "--synth", "", "--real", ""], "nothing to evaluate"),
     (["flow", "--fb-thresh", "0"], "--fb-thresh"),
+    (["flow", "--strides", "1"], "--strides"),
+    (["flow", "--strides", "two"], "--strides"),
     (["real", "--data", "/nonexistent/data"], "/nonexistent/data"),
     (["real", "--data", ".", "--methods", "viso"], "--methods"),
     (["real", "--data", ".", "--reference", "lidar"], "--reference"),

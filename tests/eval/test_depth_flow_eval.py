@@ -7,7 +7,7 @@ import pytest
 
 from hybrid_vo.errors import InputError
 from hybrid_vo.eval.depth_eval import BANDS, evaluate, garg_crop, parse_worlds
-from hybrid_vo.eval.flow_eval import parse_real, score_backend
+from hybrid_vo.eval.flow_eval import parse_real, score_backend, score_synthetic
 
 
 def _depth_samples(n=3):
@@ -56,12 +56,32 @@ def test_flow_scores_of_exact_and_offset_flow():
         f[..., 0] = 2.0 if a is img1 else -2.0
         return f
 
-    r = score_backend(exact, [(img1, img2, gt)], [(img1, img2)])
+    r = score_backend(exact, [(img1, img2, gt, None)], [(img1, img2)])
     assert r["synthetic"]["epe"] == pytest.approx(0.0) and r["synthetic"]["outliers"] == 0.0
     assert r["real_kitti"]["photometric_l1"] < 1.0 and r["synthetic"]["fb_coverage"] > 0.9
-    off = score_backend(lambda a, b: exact(a, b) + np.float32([1.0, 0.0]), [(img1, img2, gt)], [(img1, img2)])
+    off = score_backend(lambda a, b: exact(a, b) + np.float32([1.0, 0.0]), [(img1, img2, gt, None)], [(img1, img2)])
     assert off["synthetic"]["epe"] == pytest.approx(1.0)
     assert off["real_kitti"]["photometric_l1"] > 20.0  # random texture, 1 px off
+
+
+def test_flow_error_by_displacement_band_and_on_moving_objects():
+    rng = np.random.default_rng(2)
+    img = (rng.random((48, 64, 3)) * 255).astype(np.uint8)
+    gt = np.zeros((48, 64, 2), np.float32)
+    gt[:, 32:, 0] = 10.0                        # the right half moves 10 px: the 8-32 px band
+    moving = np.zeros((48, 64), bool)
+    moving[:10, :10] = True                     # a mover in the still half
+
+    def est(a, b):                              # exact, but 0.5 px off on the moving pixels
+        f = gt.copy()
+        f[moving, 1] += 0.5
+        return f
+
+    s = score_synthetic(est, [(img, img, gt, moving)])
+    assert s["epe_moving"] == pytest.approx(0.5) and s["pixels_moving"] == 100
+    assert s["epe_by_displacement"]["0-2 px"] == pytest.approx(0.5 * 100 / (48 * 32))
+    assert s["epe_by_displacement"]["8-32 px"] == pytest.approx(0.0)
+    assert s["epe_by_displacement"][">=32 px"] is None and s["pixels_by_displacement"] == [48 * 32, 0, 48 * 32, 0]
 
 
 def test_world_and_clip_parsing():

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.frontend.flow import DISFlow, forward_backward_mask, make_flow_estimator, warp_backward
+from hybrid_vo.frontend.flow import (DISFlow, compose_flows, forward_backward_mask, make_flow_estimator,
+                                     warp_backward)
 from hybrid_vo.frontend.stereo import sgbm_depth
 from hybrid_vo.geometry.camera import Intrinsics
 
@@ -69,6 +70,21 @@ def test_forward_backward_on_real_pair_shape():
     sampled, inside = warp_backward(img2.astype(np.float32), fw)
     err = np.abs(sampled - img1.astype(np.float32))[mask].mean()
     assert err < 6.0
+
+
+def test_composed_flow_follows_the_point_through_the_middle_frame():
+    h, w = 40, 60
+    u = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))[0]
+    f01 = np.zeros((h, w, 2), np.float32)
+    f01[..., 0] = 2.0                           # every point 2 px right
+    f12 = np.zeros((h, w, 2), np.float32)
+    f12[..., 0] = 0.1 * u                       # then 0.1 x its column in frame 1
+    f12[..., 1] = 1.0
+    f02 = compose_flows(f01, f12)
+    inner = f02[:, : w - 3]
+    np.testing.assert_allclose(inner[..., 0], (2.0 + 0.1 * (u + 2.0))[:, : w - 3], atol=1e-4)
+    np.testing.assert_allclose(inner[..., 1], 1.0, atol=1e-5)
+    assert np.isnan(f02[:, w - 2:]).all()      # their target leaves frame 1: unknown
 
 
 def test_sgbm_depth_recovers_plane():
