@@ -155,6 +155,8 @@ def eval_flow_command(
     fb_thresh: float = typer.Option(1.0, "--fb-thresh", help="forward-backward check threshold (px)"),
     strides: str = typer.Option("", "--strides", help="frame skips to score too on the synthetic worlds, e.g. 2,3 "
                                 "(pairs k -> k+s: larger displacements, as the skip factors see them)"),
+    moving_cars: int = typer.Option(0, "--moving-cars", help="moving cars per 1000 frames in the synthetic worlds "
+                                    "(worlds of their own; 0: the test worlds as shipped)"),
     threads: int = ThreadsOption,
     out: Path = typer.Option(Path("runs/eval_flow"), "--out", help="output folder"),
     as_json: bool = typer.Option(False, "--json", help="print the report as JSON instead of a table"),
@@ -182,7 +184,8 @@ def eval_flow_command(
     except ValueError:
         raise InputError(f"--strides expects a comma list of integers, got {strides!r}")
     rep = run_flow_eval(out, weights=weights, worlds=parse_worlds(synth), cache=synth_cache, root=kroot,
-                        real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note, strides=skips)
+                        real=parse_real(real), fb_thresh=fb_thresh, backends=names, log=note, strides=skips,
+                        moving_cars=moving_cars)
     typer.echo(json.dumps(rep) if as_json else format_flow_report(rep))
     note(f"eval flow: wrote {out / 'eval_flow.json'} and {out / 'eval_flow.png'}")
 

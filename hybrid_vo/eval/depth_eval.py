@@ -120,10 +120,12 @@ def parse_worlds(text: str | None) -> list[tuple[str, int, int]]:
     return out
 
 
-def open_world(seq: str, seed: int, n: int, cache=None, size=(320, 96)):
-    """Frames 0..n-1 of the cached synthetic world (seq, seed), with depth and flow."""
+def open_world(seq: str, seed: int, n: int, cache=None, size=(320, 96), moving_cars: int = 0):
+    """Frames 0..n-1 of the cached synthetic world (seq, seed), with depth and flow; moving_cars:
+    per 1000 frames (a world of its own)."""
     return open_synthetic_sequence(seq, frames=(0, int(n)), size=tuple(size), seed=int(seed), reason=None,
-                                   cache_dir=Path(cache) if cache else None, progress=False)
+                                   cache_dir=Path(cache) if cache else None, progress=False,
+                                   moving_cars=int(moving_cars))
 
 
 def synth_samples(worlds, cache=None) -> list[dict]:

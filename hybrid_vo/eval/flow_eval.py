@@ -26,13 +26,14 @@ from hybrid_vo.io.atomic import write_figure_atomic, write_json_atomic
 SIZE = (320, 96)
 
 
-def synth_pairs(worlds, cache=None, stride: int = 1) -> list[tuple]:
+def synth_pairs(worlds, cache=None, stride: int = 1, moving_cars: int = 0) -> list[tuple]:
     """(img1, img2, exact flow (H, W, 2), moving mask (H, W) or None) of every pair k -> k + stride
     of the synthetic worlds [(seq, seed, frames)]; beyond stride 1 the exact flow is the
-    composition of the consecutive ones (:func:`~hybrid_vo.frontend.flow.compose_flows`)."""
+    composition of the consecutive ones (:func:`~hybrid_vo.frontend.flow.compose_flows`);
+    moving_cars: per 1000 frames (worlds of their own)."""
     out = []
     for seq, seed, n in worlds:
-        s = open_world(seq, seed, n, cache, SIZE)
+        s = open_world(seq, seed, n, cache, SIZE, moving_cars)
         imgs = [s.image(i) for i in range(len(s))]
         flows = [s.flow(i) for i in range(len(s) - 1)]
         for i in range(len(s) - stride):
@@ -174,16 +175,18 @@ def make_backends(names, weights=None, log=None) -> dict:
 
 def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | None = None,
                   real=(), fb_thresh: float = 1.0, backends=("dis_fast", "dis_medium", "learned"),
-                  figure: bool = True, log=None, strides=()) -> dict:
+                  figure: bool = True, log=None, strides=(), moving_cars: int = 0) -> dict:
     """Score each backend on the synthetic ``worlds`` (consecutive pairs, and pairs k -> k + s
     for each of ``strides`` beyond 1: the frame skips, larger displacements) and the real KITTI
     clips ``real`` under ``root`` (when present). Writes OUT/eval_flow.json (and
-    OUT/eval_flow.png); returns the report."""
+    OUT/eval_flow.png); returns the report. moving_cars: per 1000 frames of the synthetic worlds."""
     check_backends(backends, weights)
     if any(int(s) < 2 for s in strides):
         raise InputError(f"--strides: frame skips are 2 or more, got {list(strides)}")
-    synth = synth_pairs(worlds, cache) if worlds else []
-    strided = {int(s): synth_pairs(worlds, cache, int(s)) for s in strides} if worlds else {}
+    if moving_cars < 0:
+        raise InputError(f"--moving-cars must be >= 0, got {moving_cars}")
+    synth = synth_pairs(worlds, cache, 1, moving_cars) if worlds else []
+    strided = {int(s): synth_pairs(worlds, cache, int(s), moving_cars) for s in strides} if worlds else {}
     pairs = []
     if real and root is not None and (Path(root) / "sequences").is_dir():
         pairs = real_pairs(Path(root), real)
@@ -197,6 +200,7 @@ def run_flow_eval(out: Path, weights=None, worlds=(), cache=None, root: Path | N
         zero = [float(np.abs(to_grey_f(i2) - to_grey_f(i1)).mean()) for i1, i2 in pairs]
         res["zero_flow"] = {"real_kitti": {"photometric_l1": float(np.mean(zero)), "pairs": len(pairs)}}
     report = {"synthetic_worlds": [f"{s}:{seed}:{n}" for s, seed, n in worlds], "strides": sorted(strided),
+              "moving_cars_per_1000_frames": moving_cars,
               "real": [f"{s}/{c}" for s, c in real], "fb_thresh": fb_thresh,
               "weights": str(weights or "shipped"), "results": res}
     out = Path(out)

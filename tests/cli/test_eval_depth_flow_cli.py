@@ -68,6 +68,7 @@ def test_eval_flow_synthetic(tmp_path, capsys, cache):
     (["flow", "--fb-thresh", "0"], "--fb-thresh"),
     (["flow", "--strides", "1"], "--strides"),
     (["flow", "--strides", "two"], "--strides"),
+    (["flow", "--moving-cars", "-1"], "--moving-cars"),
     (["real", "--data", "/nonexistent/data"], "/nonexistent/data"),
     (["real", "--data", ".", "--methods", "viso"], "--methods"),
     (["real", "--data", ".", "--reference", "lidar"], "--reference"),
