@@ -19,7 +19,7 @@ from hybrid_vo.datasets.kitti import KittiOdometry
 from hybrid_vo.errors import InputError
 from hybrid_vo.eval.depth_eval import open_world
 from hybrid_vo.eval.depth_metrics import flow_errors
-from hybrid_vo.frontend.flow import (DISFlow, LearnedFlow, compose_flows, forward_backward_mask, to_grey,
+from hybrid_vo.frontend.flow import (DISFlow, LearnedFlow, forward_backward_mask, skip_flow, to_grey,
                                      warp_backward)
 from hybrid_vo.io.atomic import write_figure_atomic, write_json_atomic
 
@@ -37,12 +37,9 @@ def synth_pairs(worlds, cache=None, stride: int = 1, moving_cars: int = 0) -> li
         imgs = [s.image(i) for i in range(len(s))]
         flows = [s.flow(i) for i in range(len(s) - 1)]
         for i in range(len(s) - stride):
-            if any(f is None for f in flows[i:i + stride]):
-                continue
-            gt = flows[i]
-            for f in flows[i + 1:i + stride]:
-                gt = compose_flows(gt, f)
-            out.append((imgs[i], imgs[i + stride], gt, s.moving_mask(i)))
+            gt = skip_flow(flows, i, stride)
+            if gt is not None:
+                out.append((imgs[i], imgs[i + stride], gt, s.moving_mask(i)))
     return out
 
 

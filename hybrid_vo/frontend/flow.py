@@ -111,6 +111,18 @@ def compose_flows(flow_01: np.ndarray, flow_12: np.ndarray) -> np.ndarray:
     return out
 
 
+def skip_flow(flows: list, i: int, stride: int) -> np.ndarray | None:
+    """Flow i -> i + stride (H, W, 2) from the consecutive flows ``flows[k]``: k -> k+1, composed
+    (:func:`compose_flows`); None when one of them is missing."""
+    steps = flows[i:i + stride]
+    if len(steps) < stride or any(f is None for f in steps):
+        return None
+    out = steps[0]
+    for f in steps[1:]:
+        out = compose_flows(out, f)
+    return out
+
+
 def forward_backward_mask(flow_fw: np.ndarray, flow_bw: np.ndarray, thresh: float = 1.0,
                           rel: float = 0.05) -> np.ndarray:
     """Forward-backward consistency of flow (H, W, 2) img1->img2 with flow_bw img2->img1.

@@ -17,6 +17,8 @@ import numpy as np
 
 from hybrid_vo.config import save_config
 from hybrid_vo.datasets.entries import open_entry, open_synthetic
+from hybrid_vo.datasets.factory import open_trajectory_world
+from hybrid_vo.frontend.flow import skip_flow
 from hybrid_vo.io.paths import shared_data_dir
 from hybrid_vo.training import cleanup_distributed, fit, init_distributed, make_loader, seed_everything, wrap_model
 from hybrid_vo.training.checkpoint import save_checkpoint
@@ -43,6 +45,14 @@ class FlowTrainConfig:
     grey_prob: float = 0.5
     synth_worlds: list = field(default_factory=lambda: ["00:0", "01:1", "02:2", "08:3", "09:4", "01:5"])
     synth_frames: int = 40
+    # worlds along real KITTI trajectories "SEQ:SEED:A:B" (frames A..B-1 of poses/SEQ.txt under
+    # ``synth_poses``, default the KITTI root's poses/): the training side only (00, 02, 08, 09)
+    synth_trajectories: list = field(default_factory=list)
+    synth_poses: str = ""
+    synth_moving_cars: int = 0        # moving cars per 1000 frames in the trajectory worlds
+    # frame skips: pairs k -> k+s of every synthetic world for each s here (exact flow composed
+    # from the consecutive ones), the large displacements that DIS gets wrong
+    synth_strides: list = field(default_factory=lambda: [1])
     synth_val: str = "03:1001:30"     # SEQ:SEED[:FRAMES] of the validation world
     synth_cache: str = ""             # "" = hybrid_vo.synth's default cache
     real_pairs: list = field(default_factory=lambda: ["01/0", "02/2", "08/2"])
@@ -72,15 +82,19 @@ def _world(entry: str, size, n_frames: int, cache: str = ""):
     return open_synthetic(seq, size, n, seed, cache)
 
 
-def synth_flow_samples(seq) -> list[dict]:
+def synth_flow_samples(seq, strides=(1,)) -> list[dict]:
+    """Training pairs k -> k+s of a synthetic world for each s in ``strides``, with the exact flow
+    (2, H, W) (composed beyond s = 1; NaN where unknown, left out of the loss)."""
     out = []
     imgs = [_to_chw(seq.image(i)) for i in range(len(seq))]
-    for i in range(len(seq) - 1):
-        f = seq.flow(i)
-        if f is None:
-            continue
-        out.append({"img1": imgs[i], "img2": imgs[i + 1],
-                    "flow": np.ascontiguousarray(f.transpose(2, 0, 1), dtype=np.float32)})
+    flows = [seq.flow(i) for i in range(len(seq) - 1)]
+    for stride in strides:
+        for i in range(len(seq) - stride):
+            f = skip_flow(flows, i, stride)
+            if f is None:
+                continue
+            out.append({"img1": imgs[i], "img2": imgs[i + stride],
+                        "flow": np.ascontiguousarray(f.transpose(2, 0, 1), dtype=np.float32)})
     return out
 
 
@@ -122,9 +136,31 @@ class FlowDataset:
         return out
 
 
-def make_step_fn(cfg: FlowTrainConfig):
+def _levels(gt, preds):
+    """[(exact flow at each prediction's size, valid mask or None)]: average-pooled, and where the
+    exact flow is unknown (NaN: composed flows that leave the view) pooled over the known pixels
+    only, a coarse pixel valid when most of it is known."""
     import torch
     import torch.nn.functional as F
+
+    known = torch.isfinite(gt).all(dim=1, keepdim=True)
+    if bool(known.all()):
+        return [(gt if f.shape[-2:] == gt.shape[-2:] else F.adaptive_avg_pool2d(gt, f.shape[-2:]), None)
+                for f in preds]
+    known = known.to(gt.dtype)
+    gt = torch.nan_to_num(gt) * known
+    out = []
+    for f in preds:
+        if f.shape[-2:] == gt.shape[-2:]:
+            out.append((gt, known))
+            continue
+        share = F.adaptive_avg_pool2d(known, f.shape[-2:])
+        out.append((F.adaptive_avg_pool2d(gt, f.shape[-2:]) / share.clamp(min=1e-6), (share > 0.5).to(gt.dtype)))
+    return out
+
+
+def make_step_fn(cfg: FlowTrainConfig):
+    import torch
 
     from hybrid_vo.frontend.losses import edge_aware_smoothness, flow_epe, photometric_error, warp_by_flow
 
@@ -139,13 +175,10 @@ def make_step_fn(cfg: FlowTrainConfig):
         logs, total = {}, x1.new_zeros(())
         parts = [dict(zip(keys, torch.split(f, sizes, 0))) for f in flows]
         if "synth" in batch:
-            gt = batch["synth"]["flow"]
-            for w, p in zip(level_w, parts):
-                f = p["synth"]
-                g = gt if f.shape[-2:] == gt.shape[-2:] else F.adaptive_avg_pool2d(gt, f.shape[-2:])
-                e = flow_epe(f, g)
+            for w, p, (g, valid) in zip(level_w, parts, _levels(batch["synth"]["flow"], [p["synth"] for p in parts])):
+                e = flow_epe(p["synth"], g, valid)
                 total = total + w * e
-                if f.shape[-2:] == gt.shape[-2:]:
+                if p["synth"].shape[-2:] == batch["synth"]["flow"].shape[-2:]:
                     logs["epe"] = float(e.detach())
         if "real" in batch and cfg.w_photo > 0:
             b = batch["real"]
@@ -199,8 +232,14 @@ def train_flow(cfg: FlowTrainConfig, out_dir, resume: bool = False, progress: bo
     size = tuple(cfg.size)
     t0 = time.monotonic()
     synth = []
+    strides = [int(x) for x in cfg.synth_strides] or [1]
     for e in cfg.synth_worlds:
-        synth += synth_flow_samples(_world(e, size, cfg.synth_frames, cfg.synth_cache))
+        synth += synth_flow_samples(_world(e, size, cfg.synth_frames, cfg.synth_cache), strides)
+    poses = Path(cfg.synth_poses) if cfg.synth_poses else (Path(cfg.kitti_root) if cfg.kitti_root
+                                                           else shared_data_dir() / "kitti") / "poses"
+    for e in cfg.synth_trajectories:
+        world = open_trajectory_world(e, poses, size, cfg.synth_moving_cars, cfg.synth_cache or None)
+        synth += synth_flow_samples(world, strides)
     val = synth_flow_samples(_world(cfg.synth_val, size, 10, cfg.synth_cache)) if cfg.synth_val else []
     real = []
     if cfg.w_photo > 0:

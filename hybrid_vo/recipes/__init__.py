@@ -6,6 +6,8 @@ and ``--ship``, which writes the run's last checkpoint over the shipped weights 
 - ``depth_kitti_320x96_stage2.yaml``: a fine-tuning stage after it, measured and not shipped
   (docs/decisions.md, "A second depth stage")
 - ``flow_synth_320x96.yaml``: hybrid_vo/weights/flow_synth_320x96.pt (FlowTrainConfig)
+- ``flow_traj_320x96.yaml``: the learned flow for the hard cases (frame skips, moving cars, worlds
+  along the training trajectories); not shipped (the flow model card)
 - ``lvo_scale_320x96.yaml``: L-VO at scale, 50 synthetic worlds (LVOTrainConfig;
   ``hybrid-vo train lvo --recipe lvo_scale_320x96`` or ``tools/train_lvo scale``, docs/lvo.md's history); its weights are not shipped (see there)
 """

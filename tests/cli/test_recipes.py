@@ -65,7 +65,8 @@ def test_lvo_scene_scale_recipe_is_the_scale_recipe_fine_tuned():
 
 
 def test_recipe_names_and_unknown_name():
-    assert recipe_names() == ["depth_kitti_320x96", "depth_kitti_320x96_stage2", "flow_synth_320x96", "lvo_scale_320x96",
+    assert recipe_names() == ["depth_kitti_320x96", "depth_kitti_320x96_stage2", "flow_synth_320x96", "flow_traj_320x96",
+                              "lvo_scale_320x96",
                               "lvo_scene_scale_320x96"]
     with pytest.raises(InputError, match="depth_kitti_320x96"):
         recipe_path("depth_v9")

@@ -98,12 +98,12 @@ def test_train_flow_cli_tiny(kitti_root, tmp_path):
     sets = ["epochs=1", "batch_size=2", "threads=1", "size=[64, 32]", "synth_worlds=['00:0']",
             "synth_frames=4", "synth_val=''", f"synth_cache={tmp_path / 'cache'}", "w_photo=0.1",
             "real_pairs=['09/2']", f"kitti_root={kitti_root}", "net.feat=[4, 8, 8, 8]", "net.est=[8, 8, 8]",
-            "net.radius=2"]
+            "net.radius=2", "synth_strides=[1, 2]"]
     shipped = tmp_path / "weights" / "flow.pt"
     r = _run(["train", "flow", "--out", str(out), *_set_args(sets), "--export", str(shipped)])
     assert r.exit_code == 0, r.output
     hist = json.loads((out / "history.json").read_text())
-    assert hist[0]["train_photo"] > 0 and hist[0]["train_epe"] >= 0
+    assert hist[0]["train_photo"] > 0 and 0 <= hist[0]["train_epe"] < 1e3   # finite with composed flows
     from hybrid_vo.frontend.flow_net import load_flow_net
 
     net, ck = load_flow_net(out / "last.pt")
