@@ -191,15 +191,11 @@ def bench_synth_command(
     if preview is not None:
         import cv2
 
-        from hybrid_vo.io.atomic import atomic_tmp_path
+        from hybrid_vo.io.atomic import write_atomic
         from hybrid_vo.synth.preview import render_contact_sheet
 
-        preview.parent.mkdir(parents=True, exist_ok=True)
-        tmp = atomic_tmp_path(preview)
-        if not cv2.imwrite(str(tmp), render_contact_sheet()):
-            raise InputError("could not write the preview PNG", preview)
-        os.replace(tmp, preview)
-        typer.echo(str(preview))
+        sheet = render_contact_sheet()
+        typer.echo(str(write_atomic(preview, lambda tmp: cv2.imwrite(str(tmp), sheet))))
         return
     if min(runs, workers) < 1 or frames < 0 or export_frames < 0:
         raise InputError("--runs and --workers must be at least 1, --frames and --export-frames at least 0")

@@ -54,12 +54,13 @@ def train_depth_command(
     from hybrid_vo.config import load_config
     from hybrid_vo.frontend.depth import DEFAULT_WEIGHTS, export_depth_weights
     from hybrid_vo.frontend.depth_train import DepthTrainConfig, train_depth
+    from hybrid_vo.training.distributed import is_main_launch
 
     dest = _export_to(export, ship, DEFAULT_WEIGHTS)
     cfg = load_config(DepthTrainConfig, config_or_recipe(config, recipe), _overrides(set_, time_limit))
     res = train_depth(cfg, out, resume=resume)
     print(f"depth training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
-    if dest is not None and _is_main_process():
+    if dest is not None and is_main_launch():
         print(f"exported {export_depth_weights(out / 'last.pt', dest)}")
 
 
@@ -79,17 +80,11 @@ def train_flow_command(
     from hybrid_vo.config import load_config
     from hybrid_vo.frontend.flow_net import DEFAULT_FLOW_WEIGHTS
     from hybrid_vo.frontend.flow_train import FlowTrainConfig, export_flow_weights, train_flow
+    from hybrid_vo.training.distributed import is_main_launch
 
     dest = _export_to(export, ship, DEFAULT_FLOW_WEIGHTS)
     cfg = load_config(FlowTrainConfig, config_or_recipe(config, recipe), _overrides(set_, time_limit))
     res = train_flow(cfg, out, resume=resume)
     print(f"flow training: {res.epochs_done} epochs, {res.steps_done} steps, {res.wall_s:.0f} s -> {out}")
-    if dest is not None and _is_main_process():
+    if dest is not None and is_main_launch():
         print(f"exported {export_flow_weights(out / 'last.pt', dest)}")
-
-
-def _is_main_process() -> bool:
-    """False in the ranks other than 0 of a torchrun launch (only rank 0 writes files)."""
-    import os
-
-    return int(os.environ.get("RANK", "0")) == 0

@@ -28,7 +28,7 @@ from hybrid_vo.datasets.factory import open_sequence, open_synthetic_sequence
 from hybrid_vo.datasets.selection import parse_frames, parse_size
 from hybrid_vo.errors import InputError
 from hybrid_vo.eval.map_reference import reference_surface, world_surface_samples
-from hybrid_vo.io.atomic import write_json_atomic
+from hybrid_vo.io.atomic import write_figure_atomic, write_json_atomic
 from hybrid_vo.mapping.build import fuse_sequence
 from hybrid_vo.mapping.consistency import ConsistencyConfig
 from hybrid_vo.mapping.map_builder import MapBuilder, MapConfig
@@ -300,8 +300,6 @@ def format_map_eval(summary: dict) -> str:
 def plot_map_eval(results: dict, path: Path, thresh: float) -> None:
     """Bars of accuracy share, completeness share and median accuracy per condition and map,
     written atomically to ``path`` (PNG)."""
-    import os
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -324,7 +322,5 @@ def plot_map_eval(results: dict, path: Path, thresh: float) -> None:
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    write_figure_atomic(fig, path, dpi=100)
     plt.close(fig)
-    os.replace(tmp, path)

@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 from typing import Any, Callable
 
+from hybrid_vo.errors import InputError
+
 
 def atomic_tmp_path(path: str | os.PathLike) -> Path:
     """The temporary file to write before renaming it to ``path``: hidden, in the same folder (one
@@ -15,13 +17,22 @@ def atomic_tmp_path(path: str | os.PathLike) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path``, creating its folder."""
+def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
+    """``write(tmp)`` writes the file to a temporary path, then it is renamed to ``path`` (its
+    folder created first); a ``write`` that returns False (as cv2.imwrite does) is an error."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = atomic_tmp_path(path)
-    tmp.write_text(text, encoding="utf-8")
+    if write(tmp) is False:
+        tmp.unlink(missing_ok=True)
+        raise InputError("could not write the file", path)
     os.replace(tmp, path)
+    return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path``, creating its folder."""
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2,
@@ -33,9 +44,4 @@ def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2,
 
 def write_figure_atomic(fig, path: str | os.PathLike, **savefig_kw) -> Path:
     """Save a matplotlib figure to ``path`` (its suffix picks the format), creating its folder."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_tmp_path(path)
-    fig.savefig(tmp, **savefig_kw)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, lambda tmp: fig.savefig(tmp, **savefig_kw))

@@ -6,13 +6,12 @@ Writes are atomic (temporary file, then rename) so an interrupted run leaves no 
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from hybrid_vo.errors import InputError
-from hybrid_vo.io.atomic import atomic_tmp_path
+from hybrid_vo.io.atomic import write_atomic
 
 DEPTH_SCALE = 256.0
 MAX_DEPTH_PNG = 65535 / DEPTH_SCALE  # 255.996 m
@@ -29,11 +28,7 @@ def write_depth_png(path: str | Path, depth: np.ndarray) -> None:
     valid = np.isfinite(d) & (d > 0)
     q = np.zeros(d.shape, dtype=np.uint16)
     q[valid] = np.clip(np.round(d[valid] * DEPTH_SCALE), 1, 65535).astype(np.uint16)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_tmp_path(path)
-    if not cv2.imwrite(str(tmp), q):
-        raise InputError("could not write depth PNG", path)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: cv2.imwrite(str(tmp), q))
 
 
 def read_depth_png(path: str | Path) -> np.ndarray:
@@ -57,11 +52,7 @@ def write_flow(path: str | Path, flow: np.ndarray) -> None:
     f = np.asarray(flow, dtype=np.float32)
     if f.ndim != 3 or f.shape[2] != 2:
         raise InputError(f"flow must have shape (H, W, 2), got {f.shape}", path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = atomic_tmp_path(path)
-    with open(tmp, "wb") as fh:
-        np.save(fh, f)
-    os.replace(tmp, path)
+    write_atomic(path, lambda tmp: np.save(tmp, f))
 
 
 def read_flow(path: str | Path) -> np.ndarray:

@@ -30,6 +30,12 @@ class DistContext:
         return self.world_size > 1
 
 
+def is_main_launch() -> bool:
+    """Whether this process is rank 0 of a torchrun launch (or not under torchrun): the one that
+    writes files, also after the process group is gone."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
 def init_distributed(device: str | None = None, backend: str | None = None) -> DistContext:
     """Initialise the process group from torchrun's environment variables (if present).
 
